@@ -1,0 +1,79 @@
+"""Threat level (paper Eq. 1), time to contact and the β schedule g(T), vectorised over tracks.
+
+Conventions (design.md §2): Δp = p_O − p_R points from the robot to the obstacle (W, m),
+v_rel = v_O − v_R (W, m/s) and d̂ = Δp/‖Δp‖. An approaching obstacle has v_rel·d̂ < 0, so the
+closing speed is c = max(0, −v_rel·d̂) (m/s) and
+
+    T   = α·c/(‖Δp‖ + ε) + (1 − α)·(r_safe/(‖Δp‖ + ε))^γ        (1/s and dimensionless mixed,
+    TTC = ‖Δp‖/(c + ε_c)                                         as in the paper)
+
+The same functions serve both sources: LiDAR tracks give T^L, camera tracks T^C.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from aprebot.messages import RobotState, ThreatTable, TrackSet
+
+__all__ = ["closing_speed", "threat_level", "time_to_contact", "beta_schedule", "assess"]
+
+
+def _rel(p_obs: np.ndarray, v_obs: np.ndarray, p_robot: np.ndarray, v_robot: np.ndarray):
+    dp = np.asarray(p_obs, dtype=float) - np.asarray(p_robot, dtype=float)
+    v_rel = np.asarray(v_obs, dtype=float) - np.asarray(v_robot, dtype=float)
+    dist = np.sqrt(np.einsum("...i,...i->...", dp, dp))
+    return dp, v_rel, dist
+
+
+def closing_speed(dp: np.ndarray, v_rel: np.ndarray, dist: np.ndarray | None = None) -> np.ndarray:
+    """c = max(0, −v_rel·d̂) in m/s, for Δp (…, 3) robot→obstacle and v_rel (…, 3)."""
+    if dist is None:
+        dist = np.sqrt(np.einsum("...i,...i->...", dp, dp))
+    radial = np.einsum("...i,...i->...", v_rel, dp) / np.maximum(dist, 1e-9)
+    return np.maximum(0.0, -radial)
+
+
+def threat_level(
+    dist: np.ndarray, closing: np.ndarray, alpha: float, gamma: float, r_safe_m: float, epsilon_m: float
+) -> np.ndarray:
+    """Eq. 1 from distance ‖Δp‖ (m) and closing speed c (m/s)."""
+    denom = dist + epsilon_m
+    return alpha * closing / denom + (1.0 - alpha) * (r_safe_m / denom) ** gamma
+
+
+def time_to_contact(dist: np.ndarray, closing: np.ndarray, epsilon_m_s: float) -> np.ndarray:
+    """TTC = ‖Δp‖/(c + ε) in s (large, not infinite, for a receding or static obstacle)."""
+    return dist / (closing + epsilon_m_s)
+
+
+def beta_schedule(threat, low: float, high: float, shape: str = "smoothstep"):
+    """β = g(T): 0 below ``low``, 1 above ``high``, monotone between (smoothstep or linear)."""
+    s = np.clip((np.asarray(threat, dtype=float) - low) / (high - low), 0.0, 1.0)
+    if shape == "smoothstep":
+        s = s * s * (3.0 - 2.0 * s)
+    elif shape != "linear":
+        raise ValueError(f"unknown beta schedule {shape!r} (expected 'smoothstep' or 'linear')")
+    return float(s) if s.ndim == 0 else s
+
+
+def assess(robot: RobotState, lidar: TrackSet, camera: TrackSet, threat_cfg) -> ThreatTable:
+    """Threat and TTC of every LiDAR and camera track; ``threat_cfg`` is the config's ``threat``.
+
+    Both sources go through one vectorised pass (this runs every tick).
+    """
+    n = len(lidar)
+    if n and len(camera):
+        p, v = np.concatenate((lidar.p, camera.p)), np.concatenate((lidar.v, camera.v))
+    elif n:
+        p, v = lidar.p, lidar.v
+    elif len(camera):
+        p, v = camera.p, camera.v
+    else:
+        z = np.zeros(0)
+        return ThreatTable(lidar.ids, z, z, camera.ids, z, z)
+    dp, v_rel, dist = _rel(p, v, robot.p, robot.v)
+    c = closing_speed(dp, v_rel, dist)
+    t = threat_level(dist, c, threat_cfg.alpha, threat_cfg.gamma, threat_cfg.r_safe_m, threat_cfg.epsilon_m)
+    ttc = time_to_contact(dist, c, threat_cfg.ttc_epsilon_m_s)
+    return ThreatTable(lidar.ids, t[:n], ttc[:n], camera.ids, t[n:], ttc[n:])

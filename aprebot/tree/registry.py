@@ -1,0 +1,114 @@
+"""The node registry: every node type a tree file may name, with its declared parameters.
+
+Each node class declares, as class attributes,
+
+- ``KIND``: ``"leaf"``, ``"decorator"`` (exactly one child) or ``"composite"`` (one or more);
+- ``PARAMS``: a tuple of :class:`aprebot.params.Param` (type, default, unit, range, text);
+- ``READS`` / ``WRITES``: the blackboard keys (``aprebot.keys``) it reads and writes;
+- a docstring whose first line describes it.
+
+Those declarations drive load-time validation, ``aprebot tree show`` and the docs. A class is
+built with ``cls(name=..., params=..., ctx=..., children=[...])`` (see :class:`BuildContext`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+from aprebot.params import Param
+
+__all__ = ["NodeSpec", "BuildContext", "register", "REGISTRY", "node_spec"]
+
+KINDS = ("leaf", "decorator", "composite")
+
+
+@dataclass(frozen=True)
+class NodeSpec:
+    """What the registry knows of a node type."""
+
+    type_name: str
+    cls: type
+    kind: str
+    params: tuple[Param, ...]
+    description: str
+    reads: tuple[str, ...]
+    writes: tuple[str, ...]
+
+    @property
+    def param_names(self) -> tuple[str, ...]:
+        return tuple(p.name for p in self.params)
+
+    def param(self, name: str) -> Param | None:
+        return next((p for p in self.params if p.name == name), None)
+
+    @property
+    def child_count_text(self) -> str:
+        return {"leaf": "no children", "decorator": "exactly one child", "composite": "one or more children"}[
+            self.kind
+        ]
+
+    def accepts_children(self, n: int) -> bool:
+        if self.kind == "leaf":
+            return n == 0
+        if self.kind == "decorator":
+            return n == 1
+        return n >= 1
+
+
+@dataclass
+class BuildContext:
+    """What node constructors may use: the validated config and injected services.
+
+    ``config`` is an :class:`aprebot.config.Config`; ``reflex_policies`` maps policy names to
+    factories ``f(config) -> ReflexPolicy``; ``clock`` returns the current time in s (injected:
+    the tree never reads the wall clock); ``perception`` returns the latest
+    :class:`aprebot.messages.Perception` (read by the ``ReadPerception`` adapter);
+    ``namespace`` sandboxes this tree's blackboard keys, so several controllers can coexist.
+    """
+
+    config: Any
+    reflex_policies: dict[str, Callable[[Any], Any]] = field(default_factory=dict)
+    clock: Callable[[], float] | None = None
+    perception: Callable[[], Any] | None = None
+    namespace: str = "/aprebot"
+
+
+REGISTRY: dict[str, NodeSpec] = {}
+
+
+def register(cls: type | None = None, *, type_name: str | None = None):
+    """Class decorator adding a node type to :data:`REGISTRY` under its class name (or ``type_name``)."""
+
+    def wrap(c: type) -> type:
+        name = type_name or c.__name__
+        kind = getattr(c, "KIND", None)
+        if kind not in KINDS:
+            raise TypeError(f"{c.__name__}.KIND must be one of {KINDS}, found {kind!r}")
+        doc = (c.__doc__ or "").strip().splitlines()
+        if name in REGISTRY and REGISTRY[name].cls is not c:
+            raise TypeError(f"node type '{name}' registered twice ({REGISTRY[name].cls} and {c})")
+        REGISTRY[name] = NodeSpec(
+            type_name=name,
+            cls=c,
+            kind=kind,
+            params=tuple(getattr(c, "PARAMS", ())),
+            description=doc[0] if doc else "",
+            reads=tuple(getattr(c, "READS", ())),
+            writes=tuple(getattr(c, "WRITES", ())),
+        )
+        c.TYPE_NAME = name
+        return c
+
+    return wrap(cls) if cls is not None else wrap
+
+
+def node_spec(type_name: str) -> NodeSpec | None:
+    """The spec of a registered type, importing the built-in node modules first."""
+    _ensure_builtin_nodes()
+    return REGISTRY.get(type_name)
+
+
+def _ensure_builtin_nodes() -> None:
+    # Importing these modules registers their classes.
+    from aprebot.tree import composites, behaviours, decorators  # noqa: F401

@@ -1,0 +1,146 @@
+"""Safe YAML loading that remembers where every key and value stood (file, line, column).
+
+Only YAML's plain data types are built (``yaml.SafeLoader``'s constructors): a tag such as
+``!!python/object`` is refused, so a config or tree file can never run code. Duplicate keys,
+which ``yaml.safe_load`` silently resolves to the last one, are reported.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+__all__ = ["Mark", "Located", "YamlFileError", "load_yaml_file", "load_yaml_text"]
+
+PathKey = tuple  # tuple of str (mapping keys) and int (sequence indices)
+
+
+@dataclass(frozen=True)
+class Mark:
+    """A position in a file, 1-based line and column."""
+
+    file: str
+    line: int
+    col: int
+
+    def __str__(self) -> str:
+        return f"{self.file}:{self.line}:{self.col}"
+
+
+class YamlFileError(Exception):
+    """A file that cannot be read or parsed as safe YAML; ``str()`` is ``FILE:LINE:COL: message``."""
+
+    def __init__(self, message: str, mark: Mark | None = None, file: str | None = None):
+        self.mark = mark
+        self.message = message
+        where = str(mark) if mark else (file or "<unknown>")
+        super().__init__(f"{where}: {message}")
+
+
+@dataclass
+class Located:
+    """Plain data (dicts, lists, scalars) plus the marks of its values and mapping keys."""
+
+    data: Any
+    file: str
+    value_marks: dict[PathKey, Mark]
+    key_marks: dict[PathKey, Mark]
+
+    def mark(self, path: PathKey) -> Mark:
+        """Mark of the value at ``path``; falls back to the nearest enclosing value."""
+        path = tuple(path)
+        while path not in self.value_marks and path:
+            path = path[:-1]
+        return self.value_marks.get(path, Mark(self.file, 1, 1))
+
+    def key_mark(self, path: PathKey) -> Mark:
+        """Mark of the mapping key that ends ``path`` (the value's mark if it is not a key)."""
+        path = tuple(path)
+        return self.key_marks.get(path) or self.mark(path)
+
+
+def _mark(file: str, m: yaml.Mark) -> Mark:
+    return Mark(file, m.line + 1, m.column + 1)
+
+
+def load_yaml_text(text: str, file: str = "<string>") -> Located:
+    """Parse one YAML document from text; an empty document gives ``data=None``."""
+    loader = yaml.SafeLoader(text)
+    values: dict[PathKey, Mark] = {}
+    keys: dict[PathKey, Mark] = {}
+    try:
+        root = loader.get_single_node()
+        data = None if root is None else _build(loader, root, (), file, values, keys)
+    except yaml.MarkedYAMLError as exc:
+        mark = exc.problem_mark or exc.context_mark
+        problem = exc.problem or "invalid YAML"
+        if exc.context and "constructor" in type(exc).__name__.lower():
+            problem = f"{exc.context}: {problem}"
+        raise YamlFileError(
+            f"YAML error: {problem}", _mark(file, mark) if mark else None, file
+        ) from None
+    except yaml.YAMLError as exc:
+        raise YamlFileError(f"YAML error: {exc}", None, file) from None
+    finally:
+        loader.dispose()
+    return Located(data, file, values, keys)
+
+
+def load_yaml_file(path: str | Path) -> Located:
+    """Read and parse a file; a missing or unreadable file raises :class:`YamlFileError`."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise YamlFileError("file not found", None, str(path)) from None
+    except IsADirectoryError:
+        raise YamlFileError("is a directory, not a YAML file", None, str(path)) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise YamlFileError(f"cannot read: {exc}", None, str(path)) from None
+    return load_yaml_text(text, str(path))
+
+
+_PLAIN_TAGS = {
+    yaml.MappingNode: "tag:yaml.org,2002:map",
+    yaml.SequenceNode: "tag:yaml.org,2002:seq",
+}
+
+
+def _build(loader, node, path, file, values, keys) -> Any:
+    values[path] = _mark(file, node.start_mark)
+    plain = _PLAIN_TAGS.get(type(node))
+    if plain is not None and node.tag != plain:
+        raise yaml.constructor.ConstructorError(
+            None, None, f"tag '{node.tag}' is not allowed (only plain YAML data)", node.start_mark
+        )
+    if isinstance(node, yaml.MappingNode):
+        loader.flatten_mapping(node)
+        out: dict[Any, Any] = {}
+        for key_node, value_node in node.value:
+            if not isinstance(key_node, yaml.ScalarNode):
+                raise yaml.constructor.ConstructorError(
+                    None, None, "mapping keys must be plain scalars", key_node.start_mark
+                )
+            key = loader.construct_object(key_node, deep=True)
+            if not isinstance(key, (str, int, float, bool)):
+                key = str(key)
+            if key in out:
+                first = keys[path + (key,)]
+                raise yaml.constructor.ConstructorError(
+                    None,
+                    None,
+                    f"duplicate key '{key}' (first at line {first.line})",
+                    key_node.start_mark,
+                )
+            keys[path + (key,)] = _mark(file, key_node.start_mark)
+            out[key] = _build(loader, value_node, path + (key,), file, values, keys)
+        return out
+    if isinstance(node, yaml.SequenceNode):
+        return [
+            _build(loader, child, path + (i,), file, values, keys)
+            for i, child in enumerate(node.value)
+        ]
+    return loader.construct_object(node, deep=True)

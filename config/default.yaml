@@ -1,0 +1,70 @@
+# APREBot controller configuration: every parameter the controller reads, with its unit.
+#
+# This file is loaded and validated at start: every key must be present here, and an
+# unknown key, a wrong type or an out-of-range value is refused with FILE:LINE:COL.
+# Do not edit it to tune a run; override instead, later layers winning:
+#   aprebot ... --config mine.yaml          # a partial file with only the keys you change
+#   aprebot ... --set threat.alpha=0.4      # one key, the value read as YAML
+# Each line reads `key: value  # [unit] description`; [-] means dimensionless.
+
+# threat level of a track, Eq. 1 with closing speed c = max(0, -v_rel·d) (design.md §2)
+threat:
+  alpha: 0.5                 # [-] weight of the closing-speed term against the proximity prior
+  gamma: 2.0                 # [-] exponent of the proximity prior
+  r_safe_m: 1.0              # [m] proximity radius of the prior
+  epsilon_m: 0.05            # [m] regulariser of the distance in Eq. 1
+  ttc_epsilon_m_s: 0.001     # [m/s] regulariser of the closing speed in TTC = d/(c+eps)
+
+# β = g(T): blend of navigation and reflex commands, a = (1-β)·a_nav + β·a_reflex
+beta:
+  schedule: smoothstep       # [-] shape of g between the thresholds
+  threat_low: 0.5            # [-] threat at which β starts to rise from 0
+  threat_high: 1.2           # [-] threat at which β reaches 1
+
+# target selection and switching hysteresis
+target:
+  engage_threat: 0.05        # [-] lowest LiDAR threat for a track to become the target
+  release_threat: 0.03       # [-] the target is released when its threat falls below this
+  switch_ticks: 3            # [ticks] ticks a challenger must hold a higher threat before the target switches
+  switch_margin: 0.1         # [-] relative margin the challenger's threat must exceed the target's by
+
+# active reorientation and camera tracking, ψ̇ = sat(k_ψ·[T^L_max − T^C]₊·wrap(φ − ψ))
+reorient:
+  k_psi: 6.0                 # [rad/s per rad] yaw-rate gain per unit threat gap
+  max_yaw_rate_rad_s: 2.0    # [rad/s] yaw-rate saturation
+  track_gain_1_s: 1.5        # [1/s] gain keeping the target centred while the camera has it
+  track_deadband_rad: 0.05   # [rad] bearing error under which tracking does not turn
+  heading_gain_1_s: 2.0      # [1/s] constant heading gain used when reorientation ignores threat (w/o threat ablation)
+
+# navigation-based retreat, v = (k_r_min + (k_r_max − k_r_min)·g(T))·(p_R − p_O)/‖·‖
+retreat:
+  threat_on: 0.15            # [-] fused threat at which retreat engages
+  threat_off: 0.1            # [-] fused threat under which an engaged retreat stops
+  k_r_min_m_s: 0.3           # [m/s] retreat speed at β = 0
+  k_r_max_m_s: 1.0           # [m/s] retreat speed at β = 1
+  max_speed_m_s: 1.0         # [m/s] retreat speed limit
+
+# reflex evasion: the policy and its trigger
+reflex:
+  policy: analytic_sidestep  # [-] reflex policy name (checked against the reflex registry)
+  trigger_beta: 0.5          # [-] β at which the reflex counts as triggered (behaviour 'reflex')
+  max_speed_m_s: 1.0         # [m/s] reflex speed limit (the walking policy sidesteps at about 1 m/s)
+  away_fraction: 0.3         # [-] share of the reflex step directed away from the obstacle rather than sideways
+
+# the fixed time-to-contact rule of the 'w/o threat' ablation
+ttc_rule:
+  engage_ttc_s: 5.0          # [s] TTC under which a track becomes the target
+  retreat_ttc_s: 3.0         # [s] TTC under which the robot retreats
+  retreat_off_ttc_s: 4.0     # [s] TTC over which an engaged retreat stops
+  reflex_ttc_s: 1.0          # [s] TTC under which the reflex takes over (β = 1)
+  retreat_speed_m_s: 0.5     # [m/s] fixed retreat speed
+
+# sanity limits on perception inputs; bad tracks are dropped and logged
+inputs:
+  max_track_speed_m_s: 30.0  # [m/s] tracks faster than this are treated as corrupt
+  max_track_range_m: 50.0    # [m] tracks farther than this are ignored
+
+# structured decision log (structlog)
+logging:
+  level: warning             # [-] lowest level written to the decision log
+  json: false                # [-] JSON lines instead of key=value text

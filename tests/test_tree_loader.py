@@ -1,0 +1,500 @@
+"""Tree loader: every class of problem is refused with FILE:LINE:COL, valid trees build and tick."""
+
+from __future__ import annotations
+
+import os
+import re
+import textwrap
+from pathlib import Path
+
+import py_trees
+import pytest
+
+from aprebot.params import Param
+from aprebot.tree.display import render_tree, render_types
+from aprebot.tree.loader import NodeParamError, TreeError, check_tree, load_tree
+from aprebot.tree.registry import BuildContext, register
+
+DATA = Path(__file__).parent / "data" / "trees"
+Status = py_trees.common.Status
+
+
+# ----------------------------------------------------------------------------- test node types
+
+
+class _Leaf(py_trees.behaviour.Behaviour):
+    """Counts its ticks and succeeds."""
+
+    KIND = "leaf"
+    PARAMS = (Param("gain", float, 1.0, unit="m", description="a gain", lo=0.0),)
+
+    def __init__(self, name, params, ctx, children):
+        super().__init__(name=name)
+        self.params = params
+        self.ticks = 0
+
+    def update(self):
+        self.ticks += 1
+        return Status.SUCCESS
+
+
+class _YawLimit(py_trees.decorators.Decorator):
+    """Passes its child's status through."""
+
+    KIND = "decorator"
+    PARAMS = (
+        Param("max_rate_rad_s", float, unit="rad/s", description="yaw-rate limit", lo=0.0, lo_open=True),
+    )
+
+    def __init__(self, name, params, ctx, children):
+        super().__init__(name=name, child=children[0])
+        self.params = params
+
+    def update(self):
+        return self.decorated.status
+
+
+class _Writer(_Leaf):
+    """Writes test/target."""
+
+    PARAMS = ()
+    WRITES = ("test/target",)
+
+
+class _Reader(_Leaf):
+    """Reads test/target; its threshold defaults to a config key."""
+
+    PARAMS = (Param("threshold", float, unit="-", description="a threshold", config="beta.threshold"),)
+    READS = ("test/target",)
+
+
+class _Fussy(_Leaf):
+    """Refuses a limit of 10 or more in its constructor."""
+
+    PARAMS = (Param("limit", float, 1.0, description="a limit"),)
+
+    def __init__(self, name, params, ctx, children):
+        if params["limit"] >= 10:
+            raise NodeParamError("limit", "must be below 10 for this test node")
+        super().__init__(name, params, ctx, children)
+
+
+register(_Leaf, type_name="TestLeaf")
+register(_YawLimit, type_name="TestYawRateSaturation")
+register(_Writer, type_name="TestWriter")
+register(_Reader, type_name="TestReader")
+register(_Fussy, type_name="TestFussy")
+
+
+class FakeConfig:
+    """The few Config methods the loader uses."""
+
+    def __init__(self, values):
+        self.values = dict(values)
+
+    def get(self, key):
+        return self.values[key]
+
+    def has(self, key):
+        return key in self.values
+
+    def source(self, key):
+        return "config/test.yaml:3:5"
+
+    def keys(self):
+        return list(self.values)
+
+
+CONFIG = FakeConfig({"beta.threshold": 0.3, "beta.threat_high": 0.8, "limits.yaw_rate": 1.5, "limits.bad": -2.0})
+
+
+def ctx(config=CONFIG):
+    return BuildContext(config=config)
+
+
+def write(tmp_path, text, name="x.yaml"):
+    path = tmp_path / name
+    path.write_text(textwrap.dedent(text).lstrip("\n"))
+    return str(path)
+
+
+def problems(path, config=CONFIG):
+    with pytest.raises(TreeError) as info:
+        load_tree(path, ctx(config))
+    assert str(info.value) == "\n".join(info.value.messages)
+    return info.value.messages
+
+
+# ----------------------------------------------------------------------------- node errors
+
+
+def test_unknown_node_type(tmp_path):
+    p = write(tmp_path, """
+        root:
+          type: Sequence
+          children:
+            - type: TestLeaf
+            - name: Yaw limit
+              type: TestYawRateSaturaton
+              max_rate_rad_s: 1.0
+              child: {type: TestLeaf}
+        """)
+    assert problems(p) == [
+        f"{p}:6:13: unknown node type 'TestYawRateSaturaton' (did you mean 'TestYawRateSaturation'?)"
+    ]
+
+
+def test_unknown_parameter(tmp_path):
+    p = write(tmp_path, """
+        root:
+          name: Yaw limit
+          type: TestYawRateSaturation
+          max_rate: 1.0
+          child: {type: TestLeaf}
+        """)
+    assert problems(p) == [
+        f"{p}:4:3: node 'Yaw limit' (TestYawRateSaturation): unknown parameter 'max_rate'"
+        " (did you mean 'max_rate_rad_s'?)",
+        f"{p}:2:3: node 'Yaw limit' (TestYawRateSaturation): missing parameter 'max_rate_rad_s'"
+        " ([rad/s] yaw-rate limit)",
+    ]
+
+
+def test_missing_parameter(tmp_path):
+    p = write(tmp_path, """
+        root:
+          type: Sequence
+          children:
+            - name: Yaw limit
+              type: TestYawRateSaturation
+              child: {type: TestLeaf}
+        """)
+    assert problems(p) == [
+        f"{p}:4:7: node 'Yaw limit' (TestYawRateSaturation): missing parameter 'max_rate_rad_s'"
+        " ([rad/s] yaw-rate limit)"
+    ]
+
+
+def test_bad_parameter_value(tmp_path):
+    p = write(tmp_path, """
+        root:
+          name: Yaw limit
+          type: TestYawRateSaturation
+          max_rate_rad_s: -1
+          child: {type: TestLeaf, gain: fast}
+        """)
+    assert problems(p) == [
+        f"{p}:4:19: node 'Yaw limit' (TestYawRateSaturation): parameter 'max_rate_rad_s':"
+        " expected a number > 0, found -1",
+        f"{p}:5:33: node 'TestLeaf' (TestLeaf): parameter 'gain': expected a number >= 0, found 'fast'",
+    ]
+
+
+def test_child_counts(tmp_path):
+    p = write(tmp_path, """
+        root:
+          type: Sequence
+          children:
+            - name: Yaw limit
+              type: TestYawRateSaturation
+              max_rate_rad_s: 1
+              children: [{type: TestLeaf}, {type: TestLeaf}]
+            - type: TestLeaf
+              child: {type: TestLeaf}
+            - type: Selector
+              children: []
+        """)
+    assert problems(p) == [
+        f"{p}:4:7: node 'Yaw limit' (TestYawRateSaturation) takes exactly one child, found 2",
+        f"{p}:8:7: node 'TestLeaf' (TestLeaf) takes no children, found 1",
+        f"{p}:10:7: node 'Selector' (Selector) takes one or more children, found 0",
+    ]
+
+
+def test_decorator_accepts_one_element_children_list(tmp_path):
+    p = write(tmp_path, """
+        root:
+          type: TestYawRateSaturation
+          max_rate_rad_s: 1
+          children: [{type: TestLeaf}]
+        """)
+    tree = load_tree(p, ctx())
+    assert [c.name for c in tree.root.children] == ["TestLeaf"]
+
+
+def test_node_constructor_param_error(tmp_path):
+    p = write(tmp_path, """
+        root:
+          type: Sequence
+          children:
+            - {type: TestFussy, name: Picky, limit: 12}
+            - {type: TestFussy}
+        """)
+    assert problems(p) == [
+        f"{p}:4:45: node 'Picky' (TestFussy): parameter 'limit': must be below 10 for this test node"
+    ]
+    assert check_tree(p, CONFIG) == problems(p)
+
+
+# ----------------------------------------------------------------------------- subtrees
+
+
+def test_unknown_subtree(tmp_path):
+    p = write(tmp_path, """
+        root:
+          type: Sequence
+          children:
+            - type: Subtree
+              tree: evdae
+        subtrees:
+          evade: {type: TestLeaf}
+        """)
+    assert problems(p) == [f"{p}:5:13: unknown subtree 'evdae' (did you mean 'evade'?)"]
+
+
+def test_subtree_cycle(tmp_path):
+    p = write(tmp_path, """
+        root: {type: Subtree, tree: a}
+        subtrees:
+          a:
+            type: Sequence
+            children:
+              - {type: Subtree, tree: b}
+          b:
+            type: Inverter
+            child: {type: Subtree, tree: a}
+          self_loop:
+            type: Inverter
+            child: {type: Subtree, tree: self_loop}
+        """)
+    assert problems(p) == [
+        f"{p}:9:34: subtree 'a' includes itself: a -> b -> a",
+        f"{p}:12:34: subtree 'self_loop' includes itself: self_loop -> self_loop",
+    ]
+
+
+def test_subtree_used_twice_builds_and_ticks():
+    path = str(DATA / "subtree_twice.yaml")
+    tree = load_tree(path, ctx())
+    assert tree.description == "Two guarded copies of one subtree"
+    root = tree.root
+    assert root.name == "Main"
+    first, second = root.children[1], root.children[2]
+    assert (first.name, second.name) == ("First copy", "Yaw limit")
+    assert first is not second and first.decorated is not second.decorated
+    counts = [n for n in root.iterate() if isinstance(n, _Leaf) and n.name == "Count"]
+    assert len(counts) == 2 and counts[0] is not counts[1]
+    for _ in range(3):
+        root.tick_once()
+    assert root.status == Status.SUCCESS
+    assert [c.ticks for c in counts] == [3, 3]
+    assert counts[0].params["gain"] == 2.0 and isinstance(counts[0].params["gain"], float)
+    assert first.params["max_rate_rad_s"] == 1.5
+    assert check_tree(path, CONFIG) == []
+
+
+# ----------------------------------------------------------------------------- config references
+
+
+def test_config_references_and_sources(tmp_path):
+    p = write(tmp_path, """
+        root:
+          type: Sequence
+          children:
+            - {type: TestWriter}
+            - {type: TestYawRateSaturation, name: Yaw, max_rate_rad_s: $limits.yaw_rate, child: {type: TestReader}}
+            - {type: TestLeaf, gain: 0.5}
+            - {type: TestLeaf, name: Plain}
+        """)
+    info = load_tree(p, ctx()).info
+    yaw, leaf, plain = info.children[1], info.children[2], info.children[3]
+    assert yaw.params["max_rate_rad_s"] == (1.5, "config $limits.yaw_rate, from config/test.yaml:3:5")
+    assert yaw.children[0].params["threshold"] == (0.3, "config beta.threshold, from config/test.yaml:3:5")
+    assert leaf.params["gain"] == (0.5, f"literal at {p}:6:30")
+    assert plain.params["gain"] == (1.0, "default")
+
+
+def test_config_reference_errors(tmp_path):
+    p = write(tmp_path, """
+        root:
+          type: Sequence
+          children:
+            - {type: TestWriter}
+            - {type: TestYawRateSaturation, max_rate_rad_s: $limits.yaw_rat, child: {type: TestLeaf}}
+            - {type: TestYawRateSaturation, max_rate_rad_s: $limits.bad, child: {type: TestReader}}
+        """)
+    assert problems(p, FakeConfig({"limits.yaw_rate": 1.0, "limits.bad": -2.0})) == [
+        f"{p}:5:53: node 'TestYawRateSaturation' (TestYawRateSaturation): parameter 'max_rate_rad_s':"
+        " unknown config key 'limits.yaw_rat' (did you mean 'limits.yaw_rate'?)",
+        f"{p}:6:53: node 'TestYawRateSaturation' (TestYawRateSaturation): parameter 'max_rate_rad_s':"
+        " config key 'limits.bad': expected a number > 0, found -2.0",
+        f"{p}:6:73: node 'TestReader' (TestReader): missing parameter 'threshold' (a threshold);"
+        " config key 'beta.threshold' is not set",
+    ]
+
+
+# ----------------------------------------------------------------------------- structure
+
+
+def test_top_level_problems(tmp_path):
+    p = write(tmp_path, """
+        # comment
+        descripton: hi
+        subtree: {}
+        """)
+    assert problems(p) == [
+        f"{p}:2:1: unknown top-level key 'descripton' (did you mean 'description'?)"
+        " (allowed: description, root, subtrees)",
+        f"{p}:3:1: unknown top-level key 'subtree' (did you mean 'subtrees'?)"
+        " (allowed: description, root, subtrees)",
+        f"{p}:2:1: missing 'root' (the tree's top node)",
+    ]
+    q = write(tmp_path, "- a\n- b\n", "list.yaml")
+    assert problems(q) == [f"{q}:1:1: a tree file must be a mapping with a 'root' node, found a list of 2"]
+    e = write(tmp_path, "# nothing\n", "empty.yaml")
+    assert problems(e) == [f"{e}:1:1: a tree file must be a mapping with a 'root' node, found an empty file"]
+
+
+def test_node_shape_problems(tmp_path):
+    p = write(tmp_path, """
+        root:
+          type: Sequence
+          children:
+            - TestLeaf
+            - {name: Nameless}
+            - {type: 3}
+            - {type: TestLeaf, name: 7}
+            - {type: Inverter, child: {type: TestLeaf}, children: [{type: TestLeaf}]}
+            - {type: Selector, children: {type: TestLeaf}}
+            - {type: Inverter, child: [{type: TestLeaf}]}
+        """)
+    assert problems(p) == [
+        f"{p}:4:7: expected a node (a mapping with a 'type'), found 'TestLeaf'",
+        f"{p}:5:7: node 'Nameless': missing 'type' (a registered node type or 'Subtree';"
+        " see `aprebot tree types`)",
+        f"{p}:6:14: node: 'type' must be a string, found 3",
+        f"{p}:7:30: node (TestLeaf): 'name' must be a non-empty string, found 7",
+        f"{p}:8:49: node 'Inverter' (Inverter): give 'child' (one node) or 'children' (a list), not both",
+        f"{p}:8:7: node 'Inverter' (Inverter) takes exactly one child, found 2",
+        f"{p}:9:34: node 'Selector' (Selector): 'children' must be a list of nodes, found a mapping",
+        f"{p}:9:7: node 'Selector' (Selector) takes one or more children, found 0",
+        f"{p}:10:31: node 'Inverter' (Inverter): 'child' must be one node (a mapping);"
+        " use 'children' for a list",
+        f"{p}:10:7: node 'Inverter' (Inverter) takes exactly one child, found 0",
+    ]
+
+
+def test_blackboard_wiring(tmp_path):
+    p = write(tmp_path, """
+        root:
+          type: Sequence
+          children:
+            - type: TestReader
+              name: Reorient
+        """)
+    assert problems(p) == [
+        f"{p}:4:7: node 'Reorient' (TestReader) reads 'test/target' but no node in this tree writes it"
+    ]
+    ok = write(tmp_path, """
+        root:
+          type: Sequence
+          children: [{type: TestReader}, {type: TestWriter}]
+        """, "ok.yaml")
+    assert check_tree(ok, CONFIG) == []
+
+
+def test_many_problems_all_reported():
+    p = str(DATA / "many_problems.yaml")
+    assert check_tree(p, CONFIG) == [
+        f"{p}:2:1: unknown top-level key 'descripton' (did you mean 'description'?)"
+        " (allowed: description, root, subtrees)",
+        f"{p}:6:13: unknown node type 'TestLef' (did you mean 'TestLeaf'?)",
+        f"{p}:9:23: node 'Yaw limit' (TestYawRateSaturation): parameter 'max_rate_rad_s':"
+        " expected a number > 0, found -1",
+        f"{p}:10:37: node 'TestLeaf' (TestLeaf): parameter 'gain': expected a number >= 0, found 'fast'",
+        f"{p}:12:13: unknown subtree 'evdae' (did you mean 'evade'?)",
+        f"{p}:13:7: node 'TestLeaf' (TestLeaf) takes no children, found 1",
+        f"{p}:18:5: node 'TestLeaf' (TestLeaf): unknown parameter 'gian' (did you mean 'gain'?)",
+    ]
+
+
+# ----------------------------------------------------------------------------- file-level errors
+
+
+def test_yaml_syntax_error(tmp_path):
+    p = write(tmp_path, "root:\n  type: Sequence\n  children: [\n")
+    (msg,) = problems(p)
+    assert msg.startswith(f"{p}:4:1: YAML error:")
+
+
+def test_missing_file(tmp_path):
+    p = str(tmp_path / "nope.yaml")
+    assert problems(p) == [f"{p}: file not found"]
+
+
+def test_unsafe_tag_refused_and_runs_nothing(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    p = str(DATA / "unsafe_tag.yaml")
+    (msg,) = problems(p)
+    assert msg.startswith(f"{p}:4:9: YAML error:")
+    assert "python/object/apply:os.system" in msg
+    assert not os.path.exists(tmp_path / "UNSAFE_TAG_RAN")
+    assert check_tree(p, CONFIG) == [msg]
+
+
+def test_unsafe_tag_on_a_list_runs_nothing(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    p = write(tmp_path, """
+        root: !!python/object/apply:os.system ["touch UNSAFE_TAG_RAN"]
+        """)
+    assert len(problems(p)) == 1  # refused (by yamlpos, or as a list that is no node)
+    assert not os.path.exists(tmp_path / "UNSAFE_TAG_RAN")
+
+
+# ----------------------------------------------------------------------------- display
+
+
+UUID = re.compile(r"[0-9a-f]{8}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{12}", re.I)
+
+
+def test_render_tree_readable():
+    path = str(DATA / "subtree_twice.yaml")
+    text = render_tree(load_tree(path, ctx()))
+    lines = text.splitlines()
+    assert lines[0] == path and lines[1] == "Two guarded copies of one subtree"
+    assert lines[3] == "Main [Sequence]"
+    for expected in (
+        "├── Write target [TestWriter]",
+        "├── First copy [Subtree]",
+        "└── guarded [Subtree]",
+        "Yaw limit [TestYawRateSaturation]",
+        "max_rate_rad_s = 1.5 rad/s  (config $limits.yaw_rate, from config/test.yaml:3:5)",
+        f"gain = 2.0 m  (literal at {path}:25:17)",
+        "threshold = 0.3  (config beta.threshold, from config/test.yaml:3:5)",
+        "memory = false  (default)",
+        "Count [TestLeaf]",
+        "Read target [TestReader]",
+    ):
+        assert expected in text, expected
+    assert text.count("Count [TestLeaf]") == 2
+    assert not UUID.search(text) and "0x" not in text
+
+
+def test_description_falls_back_to_leading_comment(tmp_path):
+    p = write(tmp_path, """
+        # Just one leaf,
+        # counting.
+        root: {type: TestLeaf}
+        """)
+    tree = load_tree(p, ctx())
+    assert tree.description == "Just one leaf, counting."
+    assert render_tree(tree).splitlines()[1] == "Just one leaf, counting."
+
+
+def test_render_types_lists_registered():
+    text = render_types()
+    assert "TestYawRateSaturation  (decorator: exactly one child)" in text
+    assert "max_rate_rad_s [rad/s]: a number > 0; required - yaw-rate limit" in text
+    assert "threshold: a number; config beta.threshold - a threshold" in text
+    assert "reads: test/target" in text and "writes: test/target" in text
+    assert "Sequence  (composite: one or more children)" in text

@@ -1,0 +1,64 @@
+# APREBot: threat-aware active perception and reflexive evasion (paper Sec. III-IV, design.md §2-3).
+# Perceive writes the blackboard: tracks, their threat (Eq. 1), the engaged target with
+# switching hysteresis, and its fused state (the camera's while it sees it). Act then turns the
+# camera toward the target (reorient), keeps it in view (track) or holds heading (scan), and
+# blends navigation retreat with the reflex by beta = g(T).
+# A "$section.key" value reads that key of the config (config/default.yaml, --config, --set).
+description: "APREBot: scan, reorient, track, retreat and reflex-evade, blended by beta = g(T)"
+root:
+  type: Sequence
+  name: APREBot
+  children:
+    - type: Sequence
+      name: Perceive
+      children:
+        - type: ReadPerception
+          name: Read perception
+        - type: ThreatAssessment
+          name: Threat levels
+        - type: TargetHysteresis
+          name: Target switching
+          switch_ticks: $target.switch_ticks
+          switch_margin: $target.switch_margin
+          child:
+            type: SelectMostThreatening
+            name: Most threatening
+            rank_by: threat
+        - type: FuseTarget
+          name: Fuse target
+    - type: Parallel
+      name: Act
+      policy: all
+      children:
+        - type: YawRateSaturation
+          name: Yaw limit
+          max_rate_rad_s: $reorient.max_yaw_rate_rad_s
+          child:
+            type: Selector
+            name: Heading
+            children:
+              - type: Track
+                name: Track
+              - type: Reorient
+                name: Reorient
+              - type: Scan
+                name: Scan
+        - type: Subtree
+          tree: evade
+subtrees:
+  evade:
+    type: BetaBlend
+    name: Beta blend
+    schedule: $beta.schedule
+    threat_low: $beta.threat_low
+    threat_high: $beta.threat_high
+    child:
+      type: Parallel
+      name: Evade
+      policy: all
+      children:
+        - type: NavigateRetreat
+          name: Retreat
+        - type: ReflexEvade
+          name: Reflex
+          policy: $reflex.policy
