@@ -45,8 +45,11 @@ def _frames(n_tracks: int, n_frames: int, seed: int, dt: float = 0.02) -> list[P
         p = p0 + v * phase
         robot = RobotState(np.array([0.0, 0.0, 0.3]), np.zeros(3), 0.01 * k)
         lidar = TrackSet.from_arrays(ids, p, v, r)
-        near = int(np.argmin(np.linalg.norm(p[:, :2], axis=1)))
-        camera = TrackSet.from_arrays(ids[near : near + 1], p[near : near + 1] + 0.02, v[near : near + 1], r[near : near + 1])
+        camera = TrackSet.empty()
+        if n_tracks:
+            near = int(np.argmin(np.linalg.norm(p[:, :2], axis=1)))
+            sl = slice(near, near + 1)
+            camera = TrackSet.from_arrays(ids[sl], p[sl] + 0.02, v[sl], r[sl])
         frames.append(Perception(t, robot, lidar, camera))
     return frames
 
@@ -75,7 +78,7 @@ def bench_tick(tree, config, n_tracks: int = 20, n_ticks: int = 3000, warmup: in
         "max_ms": round(float(ms.max()), 4),
         "ticks": n_ticks,
         "lidar_tracks": n_tracks,
-        "camera_tracks": 1,
+        "camera_tracks": 1 if n_tracks else 0,
         "core": core,
         "behaviours": behaviours,
     }

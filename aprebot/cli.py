@@ -126,7 +126,8 @@ def _replay(args, cfg) -> int:
     ctrl = Controller(args.tree, cfg)
     name = "<stdin>" if args.ticks == "-" else args.ticks
     try:
-        stream = sys.stdin if args.ticks == "-" else open(args.ticks, encoding="utf-8")
+        # binary, decoded per line by read_ticks: a non-UTF-8 line is reported, not a crash
+        stream = getattr(sys.stdin, "buffer", sys.stdin) if args.ticks == "-" else open(args.ticks, "rb")
     except OSError as exc:
         raise UsageError(f"{name}: cannot read: {exc.strerror}") from None
     problems = 0

@@ -28,7 +28,8 @@ def timeline(steps) -> list[tuple[str, float]]:
     return out
 
 
-def run_demo(config, tree: str, scenarios: list[str], write_ticks: str | None, out=sys.stdout) -> int:
+def run_demo(config, tree: str, scenarios: list[str], write_ticks: str | None, out=None) -> int:
+    out = sys.stdout if out is None else out  # looked up per call, so redirection of stdout holds
     trees = sorted(trees_dir().glob("*.yaml"))
     bad = 0
     for f in trees:
@@ -44,6 +45,12 @@ def run_demo(config, tree: str, scenarios: list[str], write_ticks: str | None, o
     if unknown:
         print(f"unknown scenario(s) {', '.join(unknown)}; known: {', '.join(SCENARIOS)}", file=sys.stderr)
         return 2
+    if write_ticks:
+        try:
+            Path(write_ticks).mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            print(f"--write-ticks {write_ticks}: cannot create the folder: {exc.strerror}", file=sys.stderr)
+            return 2
     print(f"\nrehearsing {len(names)} scripted scenario(s) with {tree} (point robot, no simulator):", file=out)
     for name in names:
         desc, make, duration = SCENARIOS[name]
@@ -55,9 +62,7 @@ def run_demo(config, tree: str, scenarios: list[str], write_ticks: str | None, o
         peak = max(s.decision.beta for s in steps)
         print(f"  {name:15s} {desc}\n  {'':15s} {line}; {near}; peak beta {peak:.2f}", file=out)
         if write_ticks:
-            d = Path(write_ticks)
-            d.mkdir(parents=True, exist_ok=True)
-            write_jsonl(steps, d / f"{name}.jsonl")
+            write_jsonl(steps, Path(write_ticks) / f"{name}.jsonl")
     if write_ticks:
         print(f"\nreplay input written to {write_ticks}/ (try: aprebot tree replay --tree {tree} "
               f"--ticks {write_ticks}/{names[0]}.jsonl)", file=out)

@@ -13,8 +13,10 @@ import numpy as np
 
 __all__ = ["RobotState", "TrackSet", "Perception", "ThreatTable", "Target", "Decision", "BEHAVIOURS"]
 
-#: The five behaviours, in the priority used to name the dominant one of a tick (last wins).
-BEHAVIOURS = ("scan", "reorient", "track", "retreat", "reflex")
+#: The five behaviours, in the priority used to name the dominant one of a tick (last wins):
+#: the reflex once it is triggered; else turning toward a target the camera cannot see yet
+#: (a retreat may run meanwhile on the LiDAR's estimate); else retreat; else camera tracking.
+BEHAVIOURS = ("scan", "track", "retreat", "reorient", "reflex")
 
 
 @dataclass(frozen=True)

@@ -23,6 +23,9 @@ from aprebot.messages import Perception, RobotState, TrackSet
 __all__ = ["TickLineError", "parse_tick", "read_ticks", "ReplayProblem"]
 
 
+_INT64_MIN, _INT64_MAX = -(2**63), 2**63 - 1  # track ids are stored as int64
+
+
 class TickLineError(ValueError):
     """A tick line that does not match the input format; the message names the field."""
 
@@ -75,6 +78,8 @@ def _tracks(obj, where: str) -> TrackSet:
                 raise TickLineError(f"'{w}' is missing '{f}'")
         if not isinstance(tr["id"], int) or isinstance(tr["id"], bool):
             raise TickLineError(f"'{w}.id' must be an integer, found {_show(tr['id'])}")
+        if not _INT64_MIN <= tr["id"] <= _INT64_MAX:
+            raise TickLineError(f"'{w}.id' must fit in 64 bits, found {_show(tr['id'])}")
         r = _num(tr["r"], f"{w}.r")
         if r < 0:
             raise TickLineError(f"'{w}.r' must be >= 0 m, found {r}")
@@ -123,17 +128,25 @@ def parse_tick(obj) -> Perception:
     )
 
 
-def read_ticks(stream: IO[str]) -> Iterator[tuple[int, Perception | ReplayProblem]]:
+def read_ticks(stream: IO[str] | IO[bytes]) -> Iterator[tuple[int, Perception | ReplayProblem]]:
     """Yield ``(line_number, Perception)`` or ``(line_number, ReplayProblem)`` for each non-blank line.
 
-    Time must not run backwards: such a line is a problem too.
+    Time must not run backwards: such a line is a problem too. A binary stream is decoded line
+    by line as UTF-8, so a line that is not UTF-8 is a problem of that line, not a crash.
     """
     last_t = -math.inf
     for n, line in enumerate(stream, start=1):
+        if isinstance(line, bytes):
+            try:
+                line = line.decode("utf-8")
+            except UnicodeDecodeError as exc:
+                yield n, ReplayProblem(n, f"not valid UTF-8: {exc.reason} at byte {exc.start + 1}")
+                continue
         if not line.strip():
             continue
         try:
-            obj = json.loads(line)
+            # without its line break, so that an error at the end of the line reports its column
+            obj = json.loads(line.rstrip("\r\n"))
         except json.JSONDecodeError as exc:
             yield n, ReplayProblem(n, f"not valid JSON: {exc.msg} at column {exc.colno}")
             continue

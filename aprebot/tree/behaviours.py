@@ -100,6 +100,8 @@ class ReadPerception(Node):
     def __init__(self, name, params, ctx, children=()):
         super().__init__(name, params, ctx, children)
         self._dropping: dict[str, int] = {}
+        self._max_speed2 = params["max_track_speed_m_s"] ** 2
+        self._max_range2 = params["max_track_range_m"] ** 2
 
     def update(self) -> Status:
         frame = self.ctx.perception() if self.ctx.perception else None
@@ -107,7 +109,8 @@ class ReadPerception(Node):
             self.feedback_message = "no perception frame"
             return Status.FAILURE
         robot = frame.robot
-        if not (np.all(np.isfinite(robot.p)) and np.all(np.isfinite(robot.v)) and math.isfinite(robot.yaw)):
+        # a sum is finite only when every term is (NaN and inf propagate)
+        if not math.isfinite(sum(robot.p.tolist()) + sum(robot.v.tolist()) + robot.yaw):
             self.feedback_message = "robot state is not finite"
             _log.warning("robot_state_invalid", t=frame.t, p=robot.p.tolist(), yaw=robot.yaw)
             return Status.FAILURE
@@ -126,8 +129,7 @@ class ReadPerception(Node):
         speed2 = np.einsum("ij,ij->i", tracks.v, tracks.v)
         dist2 = np.einsum("ij,ij->i", dp, dp)
         # NaN compares false, so non-finite tracks fail these tests too
-        ok = (speed2 <= self.params["max_track_speed_m_s"] ** 2) & (dist2 <= self.params["max_track_range_m"] ** 2)
-        ok &= np.isfinite(tracks.r)
+        ok = (speed2 <= self._max_speed2) & (dist2 <= self._max_range2) & np.isfinite(tracks.r)
         dropped = len(tracks) - int(np.count_nonzero(ok))
         if dropped != self._dropping.get(source, 0):  # log changes, not every tick
             if dropped:

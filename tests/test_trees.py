@@ -1,0 +1,144 @@
+"""Every shipped tree (trees/*.yaml): valid with the default config, builds, ticks, and shows readably."""
+
+from __future__ import annotations
+
+import math
+import re
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from aprebot.cli import main
+from aprebot.config import load_config
+from aprebot.controller import Controller
+from aprebot.log import configure_logging
+from aprebot.messages import BEHAVIOURS, Decision, Perception, RobotState, TrackSet
+from aprebot.tree.loader import check_tree
+
+REPO = Path(__file__).resolve().parents[1]
+TREES = sorted((REPO / "trees").glob("*.yaml"))
+UUID_LIKE = re.compile(r"[0-9a-f]{8}-[0-9a-f]{4}")
+TRACK_ID = 5
+
+
+class _CurrentStderr:
+    """A stream that writes to whatever ``sys.stderr`` is now (pytest swaps it per test)."""
+
+    def write(self, text):
+        return sys.stderr.write(text)
+
+    def flush(self):
+        sys.stderr.flush()
+
+
+@pytest.fixture(autouse=True)
+def _logging_to_current_stderr():
+    # `aprebot ...` in-process binds the decision log to the stderr of that moment (a capsys
+    # buffer); route it back so a later test never writes to a closed capture.
+    yield
+    configure_logging(stream=_CurrentStderr())
+
+
+@pytest.fixture(scope="module")
+def cfg():
+    return load_config()
+
+
+def test_the_shipped_trees_are_found():
+    names = {p.name for p in TREES}
+    assert {"aprebot.yaml", "ablation_no_reorient.yaml", "ablation_no_threat.yaml"} <= names
+
+
+def _robot() -> RobotState:
+    return RobotState(np.array([0.0, 0.0, 0.3]), np.zeros(3), 0.0)
+
+
+def _approaching() -> TrackSet:
+    """One track 2.5 m ahead and slightly left, walking at 1 m/s straight at the robot."""
+    p = np.array([2.5, 0.4, 0.9])
+    v = -np.array([p[0], p[1], 0.0]) / math.hypot(p[0], p[1])
+    return TrackSet.from_arrays([TRACK_ID], [p], [v], [0.3], ["human"])
+
+
+FRAMES = {
+    "empty": lambda: Perception(0.0, _robot()),
+    "approaching": lambda: Perception(0.0, _robot(), _approaching()),
+    "approaching_in_camera": lambda: Perception(0.0, _robot(), _approaching(), _approaching()),
+}
+
+
+def _names_in(node) -> list[str]:
+    """Every node's ``name`` in a tree file's parsed YAML (root and subtrees)."""
+    out = []
+    if isinstance(node, dict):
+        if isinstance(node.get("name"), str) and "type" in node:
+            out.append(node["name"])
+        for v in node.values():
+            out += _names_in(v)
+    elif isinstance(node, list):
+        for v in node:
+            out += _names_in(v)
+    return out
+
+
+@pytest.mark.parametrize("tree", TREES, ids=lambda p: p.name)
+def test_check_tree_finds_no_problem(tree, cfg):
+    assert check_tree(tree, cfg) == []
+
+
+@pytest.mark.parametrize("frame", sorted(FRAMES))
+@pytest.mark.parametrize("tree", TREES, ids=lambda p: p.name)
+def test_tree_builds_and_ticks(tree, frame, cfg):
+    ctrl = Controller(tree, cfg)
+    d = ctrl.step(FRAMES[frame]())
+    assert isinstance(d, Decision)
+    assert d.behaviour in BEHAVIOURS
+    assert d.behaviour in {"scan", "reorient", "track", "retreat", "reflex"}
+    assert math.isfinite(d.yaw_rate)
+    v = np.asarray(d.v_cmd, dtype=float)
+    assert v.shape == (2,) and np.all(np.isfinite(v))
+    assert 0.0 <= d.beta <= 1.0
+    if frame == "empty":
+        # nothing to react to: hold heading and stand still
+        assert d.behaviour == "scan"
+        assert d.target_id is None
+        assert d.yaw_rate == 0.0 and np.all(v == 0.0)
+        assert d.threat_lidar == 0.0
+    else:
+        # a person 2.5 m away closing at 1 m/s is engaged by every tree
+        assert d.target_id == TRACK_ID
+        assert d.threat_lidar > 0.0
+        assert d.behaviour != "scan"
+
+
+@pytest.mark.parametrize("tree", TREES, ids=lambda p: p.name)
+def test_tree_keeps_ticking_over_changing_frames(tree, cfg):
+    """One controller over empty -> approaching -> in camera -> empty: no state leaks into 'empty'."""
+    ctrl = Controller(tree, cfg)
+    seq = ["empty", "approaching", "approaching_in_camera", "empty"]
+    decisions = [ctrl.step(_at(FRAMES[k](), 0.02 * i)) for i, k in enumerate(seq)]
+    assert [d.t for d in decisions] == pytest.approx([0.0, 0.02, 0.04, 0.06])
+    assert decisions[1].target_id == TRACK_ID and decisions[2].target_id == TRACK_ID
+    last = decisions[-1]
+    assert last.behaviour == "scan" and last.target_id is None
+    assert last.yaw_rate == 0.0 and np.all(np.asarray(last.v_cmd) == 0.0)
+
+
+def _at(frame: Perception, t: float) -> Perception:
+    return Perception(t, frame.robot, frame.lidar, frame.camera)
+
+
+@pytest.mark.parametrize("tree", TREES, ids=lambda p: p.name)
+def test_tree_show_names_every_node_and_no_ids(tree, capsys):
+    rc = main(["tree", "show", str(tree)])
+    out, err = capsys.readouterr()
+    assert rc == 0, err
+    names = _names_in(yaml.safe_load(tree.read_text(encoding="utf-8")))
+    assert len(names) >= 5
+    for name in names:
+        assert re.search(rf"(^|[ ─])({re.escape(name)}) \[\w+\]$", out, re.M), f"node {name!r} not shown"
+    assert not UUID_LIKE.search(out), "tree show leaks py_trees node ids"
+    assert "Traceback" not in err
