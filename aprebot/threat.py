@@ -19,27 +19,22 @@ from aprebot.messages import RobotState, ThreatTable, TrackSet
 __all__ = ["closing_speed", "threat_level", "time_to_contact", "beta_schedule", "assess"]
 
 
-def _rel(p_obs: np.ndarray, v_obs: np.ndarray, p_robot: np.ndarray, v_robot: np.ndarray):
-    dp = np.asarray(p_obs, dtype=float) - np.asarray(p_robot, dtype=float)
-    v_rel = np.asarray(v_obs, dtype=float) - np.asarray(v_robot, dtype=float)
-    dist = np.sqrt(np.einsum("...i,...i->...", dp, dp))
-    return dp, v_rel, dist
-
-
 def closing_speed(dp: np.ndarray, v_rel: np.ndarray, dist: np.ndarray | None = None) -> np.ndarray:
     """c = max(0, −v_rel·d̂) in m/s, for Δp (…, 3) robot→obstacle and v_rel (…, 3)."""
     if dist is None:
         dist = np.sqrt(np.einsum("...i,...i->...", dp, dp))
-    radial = np.einsum("...i,...i->...", v_rel, dp) / np.maximum(dist, 1e-9)
-    return np.maximum(0.0, -radial)
+    radial = np.einsum("...i,...i->...", v_rel, dp)
+    return np.maximum(-radial, 0.0) / np.maximum(dist, 1e-9)
 
 
 def threat_level(
     dist: np.ndarray, closing: np.ndarray, alpha: float, gamma: float, r_safe_m: float, epsilon_m: float
 ) -> np.ndarray:
     """Eq. 1 from distance ‖Δp‖ (m) and closing speed c (m/s)."""
-    denom = dist + epsilon_m
-    return alpha * closing / denom + (1.0 - alpha) * (r_safe_m / denom) ** gamma
+    inv = 1.0 / (dist + epsilon_m)
+    prior = r_safe_m * inv
+    prior = prior * prior if gamma == 2.0 else prior**gamma
+    return (alpha * inv) * closing + (1.0 - alpha) * prior
 
 
 def time_to_contact(dist: np.ndarray, closing: np.ndarray, epsilon_m_s: float) -> np.ndarray:
@@ -48,12 +43,18 @@ def time_to_contact(dist: np.ndarray, closing: np.ndarray, epsilon_m_s: float) -
 
 
 def beta_schedule(threat, low: float, high: float, shape: str = "smoothstep"):
-    """β = g(T): 0 below ``low``, 1 above ``high``, monotone between (smoothstep or linear)."""
+    """β = g(T): 0 below ``low``, 1 above ``high``, monotone between (smoothstep or linear).
+
+    A float in gives a float out (the per-tick path, without numpy); an array gives an array.
+    """
+    if shape not in ("smoothstep", "linear"):
+        raise ValueError(f"unknown beta schedule {shape!r} (expected 'smoothstep' or 'linear')")
+    if isinstance(threat, (float, int)):
+        x = min(max((float(threat) - low) / (high - low), 0.0), 1.0)
+        return x * x * (3.0 - 2.0 * x) if shape == "smoothstep" else x
     s = np.clip((np.asarray(threat, dtype=float) - low) / (high - low), 0.0, 1.0)
     if shape == "smoothstep":
         s = s * s * (3.0 - 2.0 * s)
-    elif shape != "linear":
-        raise ValueError(f"unknown beta schedule {shape!r} (expected 'smoothstep' or 'linear')")
     return float(s) if s.ndim == 0 else s
 
 
@@ -72,7 +73,9 @@ def assess(robot: RobotState, lidar: TrackSet, camera: TrackSet, threat_cfg) -> 
     else:
         z = np.zeros(0)
         return ThreatTable(lidar.ids, z, z, camera.ids, z, z)
-    dp, v_rel, dist = _rel(p, v, robot.p, robot.v)
+    dp = p - robot.p
+    v_rel = v - robot.v
+    dist = np.sqrt(np.einsum("ij,ij->i", dp, dp))
     c = closing_speed(dp, v_rel, dist)
     t = threat_level(dist, c, threat_cfg.alpha, threat_cfg.gamma, threat_cfg.r_safe_m, threat_cfg.epsilon_m)
     ttc = time_to_contact(dist, c, threat_cfg.ttc_epsilon_m_s)

@@ -14,7 +14,6 @@ import pytest
 import aprebot.demo  # noqa: F401  imported before any capture: demo output must still follow sys.stdout
 from aprebot.cli import main
 from aprebot.config import load_config
-from aprebot.log import configure_logging
 from aprebot.rehearsal import SCENARIOS
 from aprebot.tree.registry import REGISTRY, node_spec
 
@@ -23,21 +22,6 @@ TREES = sorted((REPO / "trees").glob("*.yaml"))
 SCRIPT = Path(sys.executable).parent / "aprebot"
 
 
-class _CurrentStderr:
-    """A stream that writes to whatever ``sys.stderr`` is now (pytest swaps it per test)."""
-
-    def write(self, text):
-        return sys.stderr.write(text)
-
-    def flush(self):
-        sys.stderr.flush()
-
-
-@pytest.fixture(autouse=True)
-def _logging_to_current_stderr():
-    # in-process `aprebot ...` binds the decision log to this test's capsys stderr; unbind it
-    yield
-    configure_logging(stream=_CurrentStderr())
 
 
 def run(capsys, *argv) -> tuple[int, str, str]:

@@ -14,7 +14,6 @@ import pytest
 
 from aprebot.cli import main
 from aprebot.config import load_config
-from aprebot.log import configure_logging
 
 REPO = Path(__file__).resolve().parents[1]
 TICKS = REPO / "tests" / "data" / "ticks"
@@ -25,21 +24,6 @@ KEYS = {"t", "behaviour", "target_id", "threat_lidar", "threat", "beta", "yaw_ra
 BEHAVIOURS = {"scan", "reorient", "track", "retreat", "reflex"}
 
 
-class _CurrentStderr:
-    """A stream that writes to whatever ``sys.stderr`` is now (pytest swaps it per test)."""
-
-    def write(self, text):
-        return sys.stderr.write(text)
-
-    def flush(self):
-        sys.stderr.flush()
-
-
-@pytest.fixture(autouse=True)
-def _logging_to_current_stderr():
-    # in-process `aprebot ...` binds the decision log to this test's capsys stderr; unbind it
-    yield
-    configure_logging(stream=_CurrentStderr())
 
 
 def _no_constants(name):

@@ -14,7 +14,6 @@ import yaml
 from aprebot.cli import main
 from aprebot.config import load_config
 from aprebot.controller import Controller
-from aprebot.log import configure_logging
 from aprebot.messages import BEHAVIOURS, Decision, Perception, RobotState, TrackSet
 from aprebot.tree.loader import check_tree
 
@@ -24,22 +23,6 @@ UUID_LIKE = re.compile(r"[0-9a-f]{8}-[0-9a-f]{4}")
 TRACK_ID = 5
 
 
-class _CurrentStderr:
-    """A stream that writes to whatever ``sys.stderr`` is now (pytest swaps it per test)."""
-
-    def write(self, text):
-        return sys.stderr.write(text)
-
-    def flush(self):
-        sys.stderr.flush()
-
-
-@pytest.fixture(autouse=True)
-def _logging_to_current_stderr():
-    # `aprebot ...` in-process binds the decision log to the stderr of that moment (a capsys
-    # buffer); route it back so a later test never writes to a closed capture.
-    yield
-    configure_logging(stream=_CurrentStderr())
 
 
 @pytest.fixture(scope="module")

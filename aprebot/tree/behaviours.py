@@ -9,6 +9,7 @@ when they shape this tick's command, which is how the controller names the domin
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import numpy as np
 import py_trees
@@ -153,7 +154,12 @@ class ThreatAssessment(Node):
 
     def __init__(self, name, params, ctx, children=()):
         super().__init__(name, params, ctx, children)
-        self._threat_cfg = ctx.config.threat
+        # plain attributes: read every tick, faster than the config's section view
+        th = ctx.config.threat
+        self._threat_cfg = SimpleNamespace(
+            alpha=th.alpha, gamma=th.gamma, r_safe_m=th.r_safe_m, epsilon_m=th.epsilon_m,
+            ttc_epsilon_m_s=th.ttc_epsilon_m_s,
+        )
 
     def update(self) -> Status:
         table = assess(

@@ -147,7 +147,7 @@ class YawRateSaturation(DecoratorNode):
     def update(self) -> Status:
         status = self.decorated.status
         limit = self.params["max_rate_rad_s"]
-        rate = 0.0 if status == Status.FAILURE else float(np.clip(self.read(keys.YAW_REQUEST), -limit, limit))
+        rate = 0.0 if status == Status.FAILURE else min(max(float(self.read(keys.YAW_REQUEST)), -limit), limit)
         self.write(keys.YAW_RATE, rate)
         self.feedback_message = f"yaw rate {rate:+.2f} rad/s (limit {limit:.2f})"
         return status
