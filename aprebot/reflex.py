@@ -1,7 +1,8 @@
 """Reflex policies behind one interface, and the analytic sidestep used until a learned one exists.
 
 A reflex policy maps the robot state, the engaged target and β = g(T) to a fast evasive
-command (body-frame planar velocity, m/s, and yaw rate, rad/s). The tree's ``ReflexEvade``
+command (body-frame planar velocity, m/s; heading stays with the tree's yaw branch, so the
+camera keeps the target). The tree's ``ReflexEvade``
 leaf takes any policy registered in :data:`REFLEX_POLICIES` by name.
 """
 
@@ -44,10 +45,9 @@ class ReflexObservation:
 
 @dataclass(frozen=True)
 class ReflexAction:
-    """Reflex command: ``v_body`` (vx, vy) m/s in the body frame and ``yaw_rate`` rad/s."""
+    """Reflex command: ``v_body`` (vx, vy) m/s in the body frame."""
 
     v_body: np.ndarray
-    yaw_rate: float = 0.0
 
 
 class ReflexPolicy(Protocol):
@@ -104,7 +104,7 @@ class AnalyticSidestepReflex:
             n = max(math.hypot(ux, uy), 1e-9)
             ux, uy = ux / n, uy / n
         speed = self.max_speed_m_s * min(max(float(obs.beta), 0.0), 1.0)
-        return ReflexAction(world_to_body((ux * speed, uy * speed), robot.yaw), 0.0)
+        return ReflexAction(world_to_body((ux * speed, uy * speed), robot.yaw))
 
 
 #: Reflex policies by the name a tree or config gives: factories taking the validated Config.
