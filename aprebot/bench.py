@@ -6,6 +6,7 @@ with N LiDAR tracks and one camera track on the target, pinned to one core.
 
 from __future__ import annotations
 
+import gc
 import os
 import time
 
@@ -63,6 +64,10 @@ def bench_tick(tree, config, n_tracks: int = 20, n_ticks: int = 3000, warmup: in
     frames = _frames(n_tracks, n_ticks + warmup, seed)
     for f in frames[:warmup]:
         ctrl.step(f)
+    # a long-running controller keeps its start-up objects (the tree, the config) for good: move
+    # them, and the pre-built frames, out of the cyclic collector's way as such a process would
+    gc.collect()
+    gc.freeze()
     times = np.empty(n_ticks)
     behaviours: dict[str, int] = {}
     clock = time.perf_counter
@@ -71,6 +76,7 @@ def bench_tick(tree, config, n_tracks: int = 20, n_ticks: int = 3000, warmup: in
         d = ctrl.step(f)
         times[i] = clock() - t0
         behaviours[d.behaviour] = behaviours.get(d.behaviour, 0) + 1
+    gc.unfreeze()
     ms = times * 1e3
     return {
         "median_ms": round(float(np.median(ms)), 4),
