@@ -17,10 +17,10 @@ import py_trees
 from aprebot import keys
 from aprebot.log import get_logger
 from aprebot.messages import Target, TrackSet
-from aprebot.params import Param
+from aprebot.params import Param, did_you_mean
 from aprebot.reflex import ReflexObservation, world_to_body
 from aprebot.threat import assess
-from aprebot.tree.registry import register
+from aprebot.tree.registry import NodeParamError, register
 
 Status = py_trees.common.Status
 _log = get_logger("aprebot.tree")
@@ -392,8 +392,6 @@ class NavigateRetreat(Node):
     def __init__(self, name, params, ctx, children=()):
         super().__init__(name, params, ctx, children)
         if params["threat_off"] > params["threat_on"]:
-            from aprebot.tree.loader import NodeParamError
-
             raise NodeParamError("threat_off", f"threat_off ({params['threat_off']}) must not exceed "
                                  f"threat_on ({params['threat_on']})")
         self._retreating: int | None = None  # id of the target being retreated from
@@ -449,9 +447,6 @@ class ReflexEvade(Node):
         super().__init__(name, params, ctx, children)
         factories = ctx.reflex_policies or {}
         if params["policy"] not in factories:
-            from aprebot.params import did_you_mean
-            from aprebot.tree.loader import NodeParamError
-
             known = ", ".join(sorted(factories)) or "none registered"
             raise NodeParamError(
                 "policy",

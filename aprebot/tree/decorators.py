@@ -13,7 +13,7 @@ from aprebot import keys
 from aprebot.params import Param
 from aprebot.threat import beta_schedule
 from aprebot.tree.behaviours import attach_ports
-from aprebot.tree.registry import register
+from aprebot.tree.registry import NodeParamError, register
 
 Status = py_trees.common.Status
 _STORAGE = py_trees.blackboard.Blackboard.storage
@@ -194,8 +194,6 @@ class BetaBlend(_Blend):
 
     def __init__(self, name, params, ctx, children):
         if params["threat_high"] <= params["threat_low"]:
-            from aprebot.tree.loader import NodeParamError
-
             raise NodeParamError(
                 "threat_high",
                 f"threat_high ({params['threat_high']}) must exceed threat_low ({params['threat_low']})",

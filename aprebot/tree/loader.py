@@ -17,7 +17,8 @@ from typing import Any
 import py_trees
 
 from aprebot.params import REQUIRED, Param, describe_value, did_you_mean
-from aprebot.tree.registry import REGISTRY, BuildContext, NodeSpec, node_spec
+from aprebot.reflex import REFLEX_POLICIES
+from aprebot.tree.registry import REGISTRY, BuildContext, NodeParamError, NodeSpec, node_spec
 from aprebot.yamlpos import Located, Mark, YamlFileError, load_yaml_file
 
 __all__ = [
@@ -42,15 +43,6 @@ class TreeError(Exception):
     def __init__(self, messages: list[str]):
         self.messages = list(messages)
         super().__init__("\n".join(self.messages))
-
-
-class NodeParamError(Exception):
-    """Raised by a node constructor to refuse a parameter value (reported at its mark)."""
-
-    def __init__(self, param: str, message: str):
-        self.param = param
-        self.message = message
-        super().__init__(f"parameter '{param}': {message}")
 
 
 @dataclass
@@ -100,11 +92,7 @@ def load_tree(path: str | Path, ctx: BuildContext) -> LoadedTree:
 
 def check_tree(path: str | Path, config: Any) -> list[str]:
     """Every problem of the tree file (empty when valid); builds the nodes to run their checks."""
-    try:
-        from aprebot.reflex import REFLEX_POLICIES as policies  # lazily: may not exist
-    except ImportError:
-        policies = {}
-    ctx = BuildContext(config=config, reflex_policies=dict(policies), clock=lambda: 0.0)
+    ctx = BuildContext(config=config, reflex_policies=dict(REFLEX_POLICIES), clock=lambda: 0.0)
     return _load(path, ctx)[1]
 
 
@@ -444,18 +432,10 @@ class _Loader:
         return self.config is not None and bool(self.config.has(key))
 
     def config_keys(self) -> list[str]:
-        keys = getattr(self.config, "keys", None)
-        try:
-            return [str(k) for k in keys()] if callable(keys) else []
-        except Exception:  # suggestions only: never fail the load over them
-            return []
+        return list(self.config.keys()) if self.config is not None else []
 
     def source(self, key: str) -> str:
-        fn = getattr(self.config, "source", None)
-        try:
-            where = fn(key) if callable(fn) else None
-        except Exception:
-            where = None
+        where = self.config.source(key)
         return f", from {where}" if where else ""
 
     # ------------------------------------------------------------------ whole-tree checks

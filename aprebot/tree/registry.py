@@ -18,7 +18,16 @@ from typing import Any, Callable
 
 from aprebot.params import Param
 
-__all__ = ["NodeSpec", "BuildContext", "register", "REGISTRY", "node_spec"]
+__all__ = ["NodeSpec", "BuildContext", "NodeParamError", "register", "REGISTRY", "node_spec"]
+
+
+class NodeParamError(Exception):
+    """Raised by a node constructor to refuse a parameter value (the loader reports it at its mark)."""
+
+    def __init__(self, param: str, message: str):
+        self.param = param
+        self.message = message
+        super().__init__(f"parameter '{param}': {message}")
 
 KINDS = ("leaf", "decorator", "composite")
 
@@ -97,7 +106,6 @@ def register(cls: type | None = None, *, type_name: str | None = None):
             reads=tuple(getattr(c, "READS", ())),
             writes=tuple(getattr(c, "WRITES", ())),
         )
-        c.TYPE_NAME = name
         return c
 
     return wrap(cls) if cls is not None else wrap
