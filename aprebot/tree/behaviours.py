@@ -25,7 +25,7 @@ from aprebot.tree.registry import NodeParamError, register
 Status = py_trees.common.Status
 _log = get_logger("aprebot.tree")
 
-__all__ = ["Node", "attach_ports", "wrap_angle", "fuse_target", "reorient_yaw_rate"]
+__all__ = ["Ports", "Node", "wrap_angle", "fuse_target", "reorient_yaw_rate"]
 
 
 def wrap_angle(a: float) -> float:
@@ -36,18 +36,35 @@ def wrap_angle(a: float) -> float:
     return a - math.pi
 
 
-class Node(py_trees.behaviour.Behaviour):
-    """Base of APREBot's nodes: declared ports, a namespaced blackboard client, resolved params."""
+_STORAGE = py_trees.blackboard.Blackboard.storage
 
-    KIND = "leaf"
+
+class Ports:
+    """Declared ports for APREBot's leaves and decorators (mixed into a py_trees Behaviour).
+
+    ``attach_ports`` gives the node its resolved params, context and a blackboard client with
+    the declared access (so py_trees' blackboard displays and activity tools see it); per-tick
+    ``read``/``write`` go straight to the absolute keys, and only to declared ones (another key
+    raises KeyError), without the client's per-access overhead.
+    """
+
     PARAMS: tuple[Param, ...] = ()
     READS: tuple[str, ...] = ()
     WRITES: tuple[str, ...] = ()
     LABEL: str | None = None
 
-    def __init__(self, name, params, ctx, children=()):
-        super().__init__(name=name)
-        attach_ports(self, params, ctx)
+    def attach_ports(self, params, ctx) -> None:
+        self.params = dict(params)
+        self.ctx = ctx
+        self.engaged = False
+        self.bb = self.attach_blackboard_client(name=self.name, namespace=ctx.namespace)
+        for key in self.READS:
+            self.bb.register_key(key, access=py_trees.common.Access.READ)
+        for key in self.WRITES:
+            self.bb.register_key(key, access=py_trees.common.Access.WRITE)
+        ns = ctx.namespace.rstrip("/")
+        self._reads = {k: f"{ns}/{k}" for k in (*self.READS, *self.WRITES)}
+        self._writes = {k: f"{ns}/{k}" for k in self.WRITES}
 
     def read(self, key: str):
         return _STORAGE[self._reads[key]]
@@ -56,27 +73,14 @@ class Node(py_trees.behaviour.Behaviour):
         _STORAGE[self._writes[key]] = value
 
 
-_STORAGE = py_trees.blackboard.Blackboard.storage
+class Node(Ports, py_trees.behaviour.Behaviour):
+    """Base of APREBot's leaves: declared ports, a namespaced blackboard client, resolved params."""
 
+    KIND = "leaf"
 
-def attach_ports(node: py_trees.behaviour.Behaviour, params, ctx) -> None:
-    """Give ``node`` its resolved params, context and a blackboard client with its declared keys.
-
-    The client registers the declared access (so py_trees' blackboard displays and activity
-    tools see it); per-tick reads and writes go straight to the absolute keys, and only to
-    declared ones (another key raises KeyError), without the client's per-access overhead.
-    """
-    node.params = dict(params)
-    node.ctx = ctx
-    node.engaged = False
-    node.bb = node.attach_blackboard_client(name=node.name, namespace=ctx.namespace)
-    for key in node.READS:
-        node.bb.register_key(key, access=py_trees.common.Access.READ)
-    for key in node.WRITES:
-        node.bb.register_key(key, access=py_trees.common.Access.WRITE)
-    ns = ctx.namespace.rstrip("/")
-    node._reads = {k: f"{ns}/{k}" for k in (*node.READS, *node.WRITES)}
-    node._writes = {k: f"{ns}/{k}" for k in node.WRITES}
+    def __init__(self, name, params, ctx, children=()):
+        super().__init__(name=name)
+        self.attach_ports(params, ctx)
 
 
 # ---------------------------------------------------------------- perception adapter

@@ -12,16 +12,15 @@ import py_trees
 from aprebot import keys
 from aprebot.params import Param
 from aprebot.threat import beta_schedule
-from aprebot.tree.behaviours import attach_ports
+from aprebot.tree.behaviours import Ports
 from aprebot.tree.registry import NodeParamError, register
 
 Status = py_trees.common.Status
-_STORAGE = py_trees.blackboard.Blackboard.storage
 
 __all__ = ["DecoratorNode", "TargetHysteresis", "YawRateSaturation", "BetaBlend", "TTCBlend"]
 
 
-class DecoratorNode(py_trees.decorators.Decorator):
+class DecoratorNode(Ports, py_trees.decorators.Decorator):
     """Base of APREBot's decorators: declared ports like :class:`aprebot.tree.behaviours.Node`.
 
     ``before_child()`` runs before the child is ticked (to publish what the child needs);
@@ -29,20 +28,10 @@ class DecoratorNode(py_trees.decorators.Decorator):
     """
 
     KIND = "decorator"
-    PARAMS: tuple[Param, ...] = ()
-    READS: tuple[str, ...] = ()
-    WRITES: tuple[str, ...] = ()
-    LABEL = None
 
     def __init__(self, name, params, ctx, children):
         super().__init__(name=name, child=children[0])
-        attach_ports(self, params, ctx)
-
-    def read(self, key: str):
-        return _STORAGE[self._reads[key]]
-
-    def write(self, key: str, value) -> None:
-        _STORAGE[self._writes[key]] = value
+        self.attach_ports(params, ctx)
 
     def before_child(self) -> None:
         pass
