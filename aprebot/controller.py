@@ -28,9 +28,15 @@ _PRIORITY = {name: i for i, name in enumerate(BEHAVIOURS)}
 
 
 def _defaults() -> dict:
-    """The value every key holds at the start of a tick, before any node writes it."""
+    """The value every key holds at the start of a tick, before any node writes it.
+
+    Resetting every key each tick means a branch that did not run leaves no stale state or
+    command behind: commands default to a safe zero.
+    """
     empty = TrackSet.empty()
-    out = {
+    zero = np.zeros(2)
+    zero.flags.writeable = False  # shared between ticks: nodes replace it, never write into it
+    return {
         keys.TIME: 0.0,
         keys.ROBOT: None,
         keys.LIDAR_TRACKS: empty,
@@ -39,13 +45,13 @@ def _defaults() -> dict:
         keys.TARGET_CANDIDATE: None,
         keys.TARGET_ID: None,
         keys.TARGET: None,
+        keys.YAW_REQUEST: 0.0,
+        keys.YAW_RATE: 0.0,
+        keys.BETA: 0.0,
+        keys.NAV_CMD: zero,
+        keys.REFLEX_CMD: zero,
+        keys.V_CMD: zero,
     }
-    out.update(keys.COMMAND_DEFAULTS)
-    for k in keys.VECTOR_COMMANDS:
-        zero = np.zeros(2)
-        zero.flags.writeable = False  # shared between ticks: nodes replace it, never write into it
-        out[k] = zero
-    return out
 
 
 class Controller:
@@ -71,8 +77,9 @@ class Controller:
         self.root = self.tree.root
         self._labelled = [n for n in self.root.iterate() if getattr(n, "LABEL", None)]
         self._storage = py_trees.blackboard.Blackboard.storage
-        self._defaults = [(f"{self.namespace}/{k}", v) for k, v in _defaults().items()]
-        self._abs = {k: f"{self.namespace}/{k}" for k in _defaults()}
+        defaults = _defaults()
+        self._abs = {k: f"{self.namespace}/{k}" for k in defaults}
+        self._defaults = [(self._abs[k], v) for k, v in defaults.items()]
         self._reset()
         self._last_decision: tuple | None = None
         self._holding = False

@@ -22,8 +22,3 @@ NAV_CMD = "command/nav"  # ndarray (2,), m/s, body frame: navigation (retreat) c
 REFLEX_CMD = "command/reflex"  # ndarray (2,), m/s, body frame: reflex command
 BETA = "command/beta"  # float in [0, 1]: blend weight of the reflex, β = g(T)
 V_CMD = "command/v_cmd"  # ndarray (2,), m/s, body frame: blended planar velocity command
-
-# Commands the controller resets to a safe zero before every tick, so that a branch that did
-# not run this tick never leaves a stale command behind.
-COMMAND_DEFAULTS = {YAW_REQUEST: 0.0, YAW_RATE: 0.0, BETA: 0.0}
-VECTOR_COMMANDS = (NAV_CMD, REFLEX_CMD, V_CMD)
