@@ -8,6 +8,7 @@ Go2 driver fills; nothing here depends on either.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -64,11 +65,14 @@ class TrackSet:
             tuple(labels) if labels else ("",) * n,
         )
 
+    @cached_property
+    def _rows(self) -> dict[int, int]:
+        """{track id: row}, built once per (immutable) TrackSet."""
+        return {i: k for k, i in enumerate(self.ids.tolist())}
+
     def index_of(self, track_id: int | None) -> int | None:
         """Row of ``track_id``, or None when absent."""
-        if track_id is None:
-            return None
-        return _row_index(self, self.ids).get(track_id)
+        return None if track_id is None else self._rows.get(track_id)
 
     def select(self, mask: np.ndarray) -> "TrackSet":
         """The tracks where ``mask`` is true."""
@@ -88,29 +92,33 @@ class Perception:
 
 @dataclass(frozen=True)
 class ThreatTable:
-    """Threat (Eq. 1) and TTC (s) of every LiDAR and camera track, aligned with their TrackSets."""
+    """Threat (Eq. 1) and TTC (s) of every LiDAR and camera track, row-aligned with the TrackSets."""
 
-    lidar_ids: np.ndarray
+    lidar: TrackSet
     lidar_threat: np.ndarray
     lidar_ttc_s: np.ndarray
-    camera_ids: np.ndarray
+    camera: TrackSet
     camera_threat: np.ndarray
     camera_ttc_s: np.ndarray
 
     @property
+    def lidar_ids(self) -> np.ndarray:
+        return self.lidar.ids
+
+    @property
+    def camera_ids(self) -> np.ndarray:
+        return self.camera.ids
+
+    @cached_property
     def lidar_max(self) -> float:
         """T^L_max: the highest LiDAR threat (0 with no tracks)."""
-        cached = self.__dict__.get("_lidar_max")
-        if cached is None:
-            cached = float(self.lidar_threat.max()) if self.lidar_threat.size else 0.0
-            object.__setattr__(self, "_lidar_max", cached)
-        return cached
+        return float(self.lidar_threat.max()) if self.lidar_threat.size else 0.0
 
     def lidar_threat_of(self, track_id: int | None) -> float | None:
-        return _lookup(self, "lidar", track_id, self.lidar_threat)
+        return _value(self.lidar, self.lidar_threat, track_id)
 
     def camera_threat_of(self, track_id: int | None) -> float | None:
-        return _lookup(self, "camera", track_id, self.camera_threat)
+        return _value(self.camera, self.camera_threat, track_id)
 
     def threat_of(self, track_id: int | None) -> float:
         """T^L of the track, else its T^C, else 0."""
@@ -121,32 +129,16 @@ class ThreatTable:
 
     def ttc_of(self, track_id: int | None) -> float | None:
         """TTC (s) of the track from the LiDAR, else from the camera, else None."""
-        t = _lookup(self, "lidar", track_id, self.lidar_ttc_s)
-        return _lookup(self, "camera", track_id, self.camera_ttc_s) if t is None else t
+        t = _value(self.lidar, self.lidar_ttc_s, track_id)
+        return _value(self.camera, self.camera_ttc_s, track_id) if t is None else t
 
     def alive(self, track_id: int | None) -> bool:
         """Whether the LiDAR or the camera still reports the track."""
-        if track_id is None:
-            return False
-        return track_id in _row_index(self, self.lidar_ids, "lidar") or track_id in _row_index(
-            self, self.camera_ids, "camera"
-        )
+        return self.lidar.index_of(track_id) is not None or self.camera.index_of(track_id) is not None
 
 
-def _row_index(owner, ids: np.ndarray, name: str = "") -> dict[int, int]:
-    """{track id: row}, built once per (frozen) owner and cached on it."""
-    attr = f"_rows_{name}"
-    rows = owner.__dict__.get(attr)
-    if rows is None:
-        rows = {int(i): k for k, i in enumerate(ids.tolist())}
-        object.__setattr__(owner, attr, rows)
-    return rows
-
-
-def _lookup(table: "ThreatTable", source: str, track_id: int | None, values: np.ndarray) -> float | None:
-    if track_id is None:
-        return None
-    row = _row_index(table, getattr(table, f"{source}_ids"), source).get(track_id)
+def _value(tracks: TrackSet, values: np.ndarray, track_id: int | None) -> float | None:
+    row = tracks.index_of(track_id)
     return None if row is None else float(values[row])
 
 

@@ -72,11 +72,11 @@ def assess(robot: RobotState, lidar: TrackSet, camera: TrackSet, threat_cfg) -> 
         p, v = camera.p, camera.v
     else:
         z = np.zeros(0)
-        return ThreatTable(lidar.ids, z, z, camera.ids, z, z)
+        return ThreatTable(lidar, z, z, camera, z, z)
     dp = p - robot.p
     v_rel = v - robot.v
     dist = np.sqrt(np.einsum("ij,ij->i", dp, dp))
     c = closing_speed(dp, v_rel, dist)
     t = threat_level(dist, c, threat_cfg.alpha, threat_cfg.gamma, threat_cfg.r_safe_m, threat_cfg.epsilon_m)
     ttc = time_to_contact(dist, c, threat_cfg.ttc_epsilon_m_s)
-    return ThreatTable(lidar.ids, t[:n], ttc[:n], camera.ids, t[n:], ttc[n:])
+    return ThreatTable(lidar, t[:n], ttc[:n], camera, t[n:], ttc[n:])

@@ -7,7 +7,7 @@ import py_trees
 import pytest
 
 from aprebot import keys
-from aprebot.messages import Target, ThreatTable
+from aprebot.messages import Target, ThreatTable, TrackSet
 from aprebot.threat import beta_schedule
 from aprebot.tree.decorators import BetaBlend, TargetHysteresis, TTCBlend, YawRateSaturation
 from aprebot.tree.registry import BuildContext
@@ -142,7 +142,8 @@ def _table(threats: dict[int, float]) -> ThreatTable:
     ids = np.array(list(threats), dtype=np.int64)
     t = np.array(list(threats.values()), dtype=float)
     e = np.zeros(0)
-    return ThreatTable(ids, t, 1.0 / np.maximum(t, 1e-6), np.zeros(0, dtype=np.int64), e, e)
+    lidar = TrackSet.from_arrays(ids, np.zeros((len(ids), 3)), np.zeros((len(ids), 3)), np.full(len(ids), 0.3))
+    return ThreatTable(lidar, t, 1.0 / np.maximum(t, 1e-6), TrackSet.empty(), e, e)
 
 
 def _hysteresis(cfg, n=3, margin=0.1, release=0.03):
