@@ -125,3 +125,28 @@ def test_tree_show_names_every_node_and_no_ids(tree, capsys):
         assert re.search(rf"(^|[ ─])({re.escape(name)}) \[\w+\]$", out, re.M), f"node {name!r} not shown"
     assert not UUID_LIKE.search(out), "tree show leaks py_trees node ids"
     assert "Traceback" not in err
+
+
+def test_node_parameter_orderings_are_refused_at_load_time(tmp_path, cfg):
+    """Orderings between a node's own parameters (literal values bypass the config's rules)."""
+    from aprebot.tree.loader import check_tree
+
+    f = tmp_path / "t.yaml"
+    f.write_text(
+        "root:\n"
+        "  type: Sequence\n"
+        "  children:\n"
+        "    - type: BetaBlend\n"
+        "      threat_low: 0.9\n"
+        "      threat_high: 0.6\n"
+        "      child: {type: Scan}\n"
+        "    - type: NavigateRetreat\n"
+        "      mode: ttc\n"
+        "      retreat_ttc_s: 5.0\n"
+        "      retreat_off_ttc_s: 4.0\n"
+    )
+    messages = check_tree(f, cfg)
+    assert any(m.startswith(f"{f}:6:20:") and "threat_high (0.6) must exceed threat_low (0.9)" in m
+               for m in messages), messages
+    assert any(m.startswith(f"{f}:10:22:") and "retreat_ttc_s (5.0) must not exceed retreat_off_ttc_s (4.0)" in m
+               for m in messages), messages

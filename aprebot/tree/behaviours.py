@@ -49,11 +49,19 @@ class Ports:
     """
 
     PARAMS: tuple[Param, ...] = ()
+    #: Orderings between parameters, ``(a, "<" | "<=", b)``, refused at load time when broken.
+    ORDER: tuple[tuple[str, str, str], ...] = ()
     READS: tuple[str, ...] = ()
     WRITES: tuple[str, ...] = ()
     LABEL: str | None = None
 
     def attach_ports(self, params, ctx) -> None:
+        for a, op, b in self.ORDER:
+            va, vb = params[a], params[b]
+            if op == "<" and not va < vb:
+                raise NodeParamError(b, f"{b} ({vb}) must exceed {a} ({va})")
+            if op == "<=" and not va <= vb:
+                raise NodeParamError(a, f"{a} ({va}) must not exceed {b} ({vb})")
         self.params = dict(params)
         self.ctx = ctx
         self.engaged = False
@@ -390,14 +398,12 @@ class NavigateRetreat(Node):
         Param("ttc_speed_m_s", float, unit="m/s", lo=0.0, lo_open=True, config="ttc_rule.retreat_speed_m_s",
               description="fixed retreat speed (mode: ttc)"),
     )
+    ORDER = (("threat_off", "<=", "threat_on"), ("retreat_ttc_s", "<=", "retreat_off_ttc_s"))
     READS = (keys.TARGET, keys.ROBOT, keys.BETA)
     WRITES = (keys.NAV_CMD,)
 
     def __init__(self, name, params, ctx, children=()):
         super().__init__(name, params, ctx, children)
-        if params["threat_off"] > params["threat_on"]:
-            raise NodeParamError("threat_off", f"threat_off ({params['threat_off']}) must not exceed "
-                                 f"threat_on ({params['threat_on']})")
         self._retreating: int | None = None  # id of the target being retreated from
 
     def update(self) -> Status:

@@ -13,7 +13,7 @@ from aprebot import keys
 from aprebot.params import Param
 from aprebot.threat import beta_schedule
 from aprebot.tree.behaviours import Ports
-from aprebot.tree.registry import NodeParamError, register
+from aprebot.tree.registry import register
 
 Status = py_trees.common.Status
 
@@ -181,13 +181,7 @@ class BetaBlend(_Blend):
               description="threat at which beta reaches 1"),
     )
 
-    def __init__(self, name, params, ctx, children):
-        if params["threat_high"] <= params["threat_low"]:
-            raise NodeParamError(
-                "threat_high",
-                f"threat_high ({params['threat_high']}) must exceed threat_low ({params['threat_low']})",
-            )
-        super().__init__(name, params, ctx, children)
+    ORDER = (("threat_low", "<", "threat_high"),)
 
     def beta(self, target) -> float:
         p = self.params
