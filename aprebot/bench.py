@@ -18,9 +18,7 @@ __all__ = ["pin_one_core", "bench_tick"]
 
 
 def pin_one_core() -> int | None:
-    """Restrict this process (and BLAS threads) to one CPU core; return the core or None."""
-    for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-        os.environ.setdefault(var, "1")
+    """Restrict this process, with any threads it starts, to one CPU core; return the core or None."""
     try:
         core = min(os.sched_getaffinity(0))
         os.sched_setaffinity(0, {core})

@@ -17,7 +17,7 @@ import numpy as np
 
 from aprebot.messages import Decision, Perception, RobotState, TrackSet
 
-__all__ = ["ScriptedObstacle", "IdealCamera", "Rehearsal", "Step", "SCENARIOS", "frame_to_json"]
+__all__ = ["ScriptedObstacle", "IdealCamera", "Rehearsal", "Step", "SCENARIOS", "frame_to_json", "write_jsonl"]
 
 
 @dataclass
