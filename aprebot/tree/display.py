@@ -8,7 +8,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from aprebot.params import REQUIRED, Param
+from aprebot.params import REQUIRED, Param, describe_value
 from aprebot.tree.loader import SUBTREE, LoadedTree, TreeNodeInfo
 from aprebot.tree.registry import REGISTRY, KINDS, node_spec
 
@@ -17,17 +17,11 @@ __all__ = ["render_tree", "render_info", "render_types", "format_value"]
 
 def format_value(value: Any) -> str:
     """YAML-like rendering: true/false, null, 0.5, 'text', [1.0, 2.0]."""
-    if value is None:
-        return "null"
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, str):
-        return repr(value)
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(format_value(v) for v in value) + "]"
     if isinstance(value, dict):
         return "{" + ", ".join(f"{k}: {format_value(v)}" for k, v in value.items()) + "}"
-    return repr(value)
+    return describe_value(value)
 
 
 def render_tree(loaded: LoadedTree) -> str:
