@@ -1,4 +1,4 @@
-"""The ``aprebot`` command: tree tools, config tools, benchmarks and the scripted demo.
+"""The ``aprebot`` command: missions and evaluation in the simulator, tree and config tools, benchmarks.
 
 Exit codes: 0 success, 2 invalid input (tree, config, tick file: messages on stderr),
 1 an unexpected internal error (set ``APREBOT_DEBUG=1`` for its traceback).
@@ -11,6 +11,8 @@ import json
 import os
 import sys
 from pathlib import Path
+
+from aprebot import cli_sim
 
 __all__ = ["main"]
 
@@ -62,12 +64,14 @@ def _parser() -> argparse.ArgumentParser:
     bt.add_argument("--tree", default=None, metavar="FILE", help="tree file (default trees/aprebot.yaml)")
     bt.add_argument("--json", action="store_true", help="print one JSON object")
     _add_config_args(bt)
+    cli_sim.add_bench_commands(bsub, _add_config_args)
 
     demo = sub.add_parser("demo", help="validate the shipped trees and rehearse scripted scenarios in closed loop (no simulator)")
     demo.add_argument("--tree", default=None, metavar="FILE", help="tree file (default trees/aprebot.yaml)")
     demo.add_argument("--scenario", action="append", default=[], help="scenario name (repeatable; default all)")
     demo.add_argument("--write-ticks", metavar="DIR", help="also write each scenario's frames as replay input")
     _add_config_args(demo)
+    cli_sim.add_commands(sub, _add_config_args)
     return ap
 
 
@@ -158,6 +162,8 @@ def cmd_config(args) -> int:
 def cmd_bench(args) -> int:
     from aprebot.bench import bench_tick
 
+    if args.bench_command in cli_sim.BENCH_HANDLERS:
+        return cli_sim.BENCH_HANDLERS[args.bench_command](args)
     cfg = _config(args)
     _setup_logging(args, cfg)
     if args.tracks < 0 or args.ticks < 1:
@@ -188,7 +194,7 @@ def main(argv: list[str] | None = None) -> int:
     from aprebot.yamlpos import YamlFileError
 
     args = _parser().parse_args(argv)
-    handlers = {"tree": cmd_tree, "config": cmd_config, "bench": cmd_bench, "demo": cmd_demo}
+    handlers = {"tree": cmd_tree, "config": cmd_config, "bench": cmd_bench, "demo": cmd_demo, **cli_sim.HANDLERS}
     try:
         return handlers[args.command](args)
     except (ConfigError, TreeError, YamlFileError, UsageError) as exc:

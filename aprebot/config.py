@@ -196,6 +196,9 @@ register_section(
     ],
 )
 
+# The robot, sensor, simulator and mission sections register themselves on import.
+from aprebot import config_world as _config_world  # noqa: E402,F401  (needs register_section)
+
 _OPS = {"<": operator.lt, "<=": operator.le}
 
 #: Cross-field constraints ``(a, op, b)`` meaning ``a op b``, checked after all layers.

@@ -480,21 +480,21 @@ def test_register_section_identical_is_noop_different_raises(restore_schema):
 
 
 def test_registered_section_is_required_in_base_and_loaded(tmp_path, restore_schema):
-    register_section("sim", "simulation settings", [
+    register_section("extra", "simulation settings", [
         Param("dt_s", float, 0.02, "s", "simulation step", lo=0, lo_open=True),
         Param("spawn_m", list, [1.0, 2.0], "m", "spawn point", length=2),
     ])
     base = shipped_base(tmp_path)
     assert errors_of(base=base) == [
-        f"{base}: missing key 'sim.dt_s' ([s] simulation step)",
-        f"{base}: missing key 'sim.spawn_m' ([m] spawn point)",
+        f"{base}: missing key 'extra.dt_s' ([s] simulation step)",
+        f"{base}: missing key 'extra.spawn_m' ([m] spawn point)",
     ]
-    base = shipped_base(tmp_path, lambda t: t + "sim:\n  dt_s: 0.01\n  spawn_m: [3, 4]\n")
-    cfg = load_config(base=base, sets=["sim.spawn_m=[5, 6.5]"])
-    assert cfg.sim.dt_s == 0.01
-    assert cfg.get("sim.spawn_m") == (5.0, 6.5) and cfg.to_dict()["sim"]["spawn_m"] == [5.0, 6.5]
-    assert errors_of(base=base, sets=["sim.spawn_m=[1]"]) == [
-        "--set sim.spawn_m=[1]: sim.spawn_m: expected a list of 2 numbers, found a list of 1"
+    base = shipped_base(tmp_path, lambda t: t + "extra:\n  dt_s: 0.01\n  spawn_m: [3, 4]\n")
+    cfg = load_config(base=base, sets=["extra.spawn_m=[5, 6.5]"])
+    assert cfg.extra.dt_s == 0.01
+    assert cfg.get("extra.spawn_m") == (5.0, 6.5) and cfg.to_dict()["extra"]["spawn_m"] == [5.0, 6.5]
+    assert errors_of(base=base, sets=["extra.spawn_m=[1]"]) == [
+        "--set extra.spawn_m=[1]: extra.spawn_m: expected a list of 2 numbers, found a list of 1"
     ]
-    assert "sim:" in render_defaults() and "# [s] simulation step" in render_defaults()
+    assert "extra:" in render_defaults() and "# [s] simulation step" in render_defaults()
 

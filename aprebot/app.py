@@ -1,0 +1,139 @@
+"""Backend wiring for ``aprebot run``, ``aprebot eval`` and ``aprebot bench sim``.
+
+This is the one place in ``aprebot`` that reaches the simulator, and it imports ``sim`` lazily,
+inside functions, so the controller package loads (and runs on a real robot) without MuJoCo.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from aprebot.controller import Controller
+from aprebot.metrics import MetricParams, TrialRecord, compute_metrics
+from aprebot.mission import MissionResult, run_mission
+from aprebot.perception.base import PerceptionModeError, available_modes, build_perception
+
+__all__ = ["TrialOptions", "run_trial", "load_trial", "DEFAULT_PERCEPTION", "trial_record"]
+
+#: The default perception mode of ``aprebot run``/``eval`` until the LiDAR pipeline lands.
+DEFAULT_PERCEPTION = "privileged"
+
+
+@dataclass(frozen=True)
+class TrialOptions:
+    """How to run one trial: tree file, perception mode, outputs (``out_dir`` None: none)."""
+
+    tree: str
+    perception: str = DEFAULT_PERCEPTION
+    out_dir: str | None = None
+    video: bool = False
+    plot: bool = True
+    log_ticks: bool = True
+
+
+def _sim():
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    import sim.backend
+    import sim.scenarios
+
+    return sim.backend, sim.scenarios
+
+
+def load_trial(scenario: str | None, suite: str | None, seed: int, index: int = 0):
+    """The sampled :class:`sim.scenarios.Trial` for a scenario name/file, or a suite's trial."""
+    _, scenarios = _sim()
+    if suite:
+        return scenarios.load_suite(suite).trial(index, seed)
+    return scenarios.load_scenario(scenario or scenarios.DEFAULT_SCENARIO).sample(seed)
+
+
+def trial_record(trial, robot, result: MissionResult, radius_m: float) -> TrialRecord:
+    """The metrics input of a finished mission (ground truth from the simulator's samples)."""
+    import numpy as np
+
+    samples = result.log.truth
+    return TrialRecord(
+        t_s=np.array(result.log.t_s),
+        robot_p=np.array([s.robot_p for s in samples]).reshape(-1, 3),
+        robot_v=np.array([s.robot_v for s in samples]).reshape(-1, 3),
+        robot_yaw=np.array([s.robot_yaw for s in samples]),
+        obstacle_closest=np.array([s.obstacle_closest for s in samples]).reshape(len(samples), -1, 3),
+        obstacle_v=np.array([s.obstacle_v for s in samples]).reshape(len(samples), -1, 3),
+        obstacle_radius_m=np.asarray(robot.obstacle_radius_m, dtype=float),
+        obstacle_dynamic=np.asarray(robot.obstacle_dynamic, dtype=bool),
+        contact=np.array([s.contact for s in samples], dtype=bool).reshape(len(samples), -1),
+        fallen=np.array([s.fallen for s in samples], dtype=bool),
+        # a sample holds the work done since the previous one; the record wants, at tick k, the
+        # work over [t_k, t_k+1) that tick k's command caused: shift by one (the last is 0)
+        energy_increment_j=np.append([s.energy_increment_j for s in samples[1:]], 0.0),
+        behaviour=[d.behaviour for d in result.log.decisions],
+        robot_radius_m=radius_m,
+        primary=robot.primary_index,
+        direction=trial.direction,
+        scenario=trial.scenario,
+        seed=trial.seed,
+    )
+
+
+def run_trial(trial, config, options: TrialOptions, progress=None) -> dict:
+    """Run one closed-loop trial in the simulator; return its metrics (and write the outputs)."""
+    backend, _ = _sim()
+    if options.perception not in available_modes():
+        raise PerceptionModeError(f"unknown perception mode {options.perception!r}; "
+                         f"available: {', '.join(sorted(available_modes()))}")
+    out = Path(options.out_dir) if options.out_dir else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    controller = Controller(options.tree, config)
+    with backend.SimRobot(trial, config, perception_mode=options.perception,
+                          chase_camera=options.video and out is not None) as robot:
+        perception = build_perception(options.perception, config, robot.rig, oracle=robot.oracle_tracks)
+        robot.enable_sensors(lidar=perception.needs_lidar, camera=perception.needs_camera)
+        video = backend.VideoRecorder(robot, out / "video.mp4", config.mission.video_fps) \
+            if options.video and out is not None else None
+        result = run_mission(
+            robot, perception, controller, trial.duration_s,
+            stale_odometry_s=config.mission.stale_odometry_s, truth=robot,
+            log_path=out / "log.jsonl" if out and options.log_ticks else None,
+            replay_path=out / "perception.jsonl" if out and options.log_ticks else None,
+            on_tick=video.on_tick if video else None, progress=progress,
+        )
+        if video:
+            video.close()
+        record = trial_record(trial, robot, result, config.robot.radius_m)
+    params = MetricParams(recover_speed_m_s=config.mission.recover_speed_m_s,
+                          recover_hold_s=config.mission.recover_hold_s)
+    metrics = compute_metrics(record, params)
+    metrics.update({"perception": options.perception, "tree": Path(options.tree).name,
+                    "end": result.end, "ticks": result.ticks, "rtf": round(result.rtf, 2),
+                    **{k: v for k, v in result.counters.items() if v}})
+    if out is not None:
+        (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        (out / "trial.json").write_text(json.dumps(trial.to_json(), indent=2) + "\n")
+        if options.plot:
+            from aprebot.plot import plot_trajectory
+
+            plot_trajectory(out / "trajectory.png", record,
+                            title=f"{trial.scenario} seed {trial.seed} ({options.perception})")
+    return metrics
+
+
+def progress_line(stream=None):
+    """A progress callback that rewrites one status line on a terminal (every 10 ticks)."""
+    stream = stream or sys.stderr
+
+    def show(k: int, n: int, decision) -> None:
+        if k % 10 and k != n - 1:
+            return
+        tgt = "-" if decision.target_id is None else decision.target_id
+        stream.write(f"\r  t={decision.t:5.2f}s {100 * (k + 1) // n:3d}%  {decision.behaviour:8s} "
+                     f"target {tgt}  T={decision.threat:5.2f}  beta={decision.beta:4.2f}   ")
+        if k == n - 1:
+            stream.write("\n")
+        stream.flush()
+
+    return show

@@ -1,0 +1,193 @@
+"""The simulator commands of ``aprebot``: run, eval, scenarios, bench sim, bench locomotion.
+
+Kept apart from :mod:`aprebot.cli` so that the tree and config tools never touch the
+simulator; everything here reaches ``sim`` through :mod:`aprebot.app` (lazily).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+__all__ = ["add_commands", "HANDLERS", "add_bench_commands", "BENCH_HANDLERS"]
+
+
+def _usage_error():
+    from aprebot.cli import UsageError
+
+    return UsageError
+
+
+def _perception_help() -> str:
+    from aprebot.perception.base import available_modes
+
+    modes = available_modes()
+    return "perception mode: " + "; ".join(f"{k} = {v}" for k, v in sorted(modes.items()))
+
+
+def add_commands(sub, add_config_args) -> None:
+    from aprebot.app import DEFAULT_PERCEPTION
+
+    run = sub.add_parser("run", help="run one closed-loop trial in the MuJoCo simulator and score it")
+    which = run.add_mutually_exclusive_group()
+    which.add_argument("--scenario", metavar="NAME|FILE", help="scenario name or YAML file (default: the default scenario)")
+    which.add_argument("--suite", metavar="S", help="take the trial from suite S (with --index)")
+    run.add_argument("--index", type=int, default=0, help="trial index within --suite (default 0)")
+    run.add_argument("--seed", type=int, default=0, help="seed of the scenario sample and sensor noise (default 0)")
+    run.add_argument("--tree", metavar="FILE", help="tree file (default trees/aprebot.yaml)")
+    run.add_argument("--perception", default=DEFAULT_PERCEPTION, metavar="MODE", help=_perception_help())
+    run.add_argument("--out", metavar="DIR", help="output folder (default runs/<scenario>-s<seed>)")
+    run.add_argument("--video", action="store_true", help="also write a chase-camera MP4")
+    run.add_argument("--no-plot", action="store_true", help="skip the trajectory PNG")
+    run.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
+    add_config_args(run)
+
+    ev = sub.add_parser("eval", help="run N seeded trials of a suite in parallel (resumable) and print ASR, d_min, TNL, E")
+    ev.add_argument("--suite", required=True, metavar="S")
+    ev.add_argument("--trials", type=int, required=True, metavar="N")
+    ev.add_argument("--seed", type=int, default=0, help="base seed: trial i uses seed+i (default 0)")
+    ev.add_argument("--workers", type=int, default=None, metavar="W", help="parallel processes (default: CPU count)")
+    ev.add_argument("--perception", default=DEFAULT_PERCEPTION, metavar="MODE", help=_perception_help())
+    ev.add_argument("--tree", metavar="FILE", help="tree file (default trees/aprebot.yaml)")
+    ev.add_argument("--out", metavar="DIR", help="campaign folder (default runs/eval-<suite>-<perception>-<tree>)")
+    ev.add_argument("--keep-logs", action="store_true", help="keep each trial's per-tick logs")
+    ev.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    add_config_args(ev)
+
+    sc = sub.add_parser("scenarios", help="list scenario suites and scenarios")
+    sc.add_argument("--json", action="store_true")
+
+
+def add_bench_commands(bsub, add_config_args) -> None:
+    bs = bsub.add_parser("sim", help="real-time factor of the closed loop, sensors on (rtf_full) and privileged/no rendering (rtf_fast)")
+    bs.add_argument("--scenario", default=None, metavar="NAME|FILE", help="scenario (default: the default scenario)")
+    bs.add_argument("--seconds", type=float, default=4.0, help="simulated seconds per measurement (default 4)")
+    bs.add_argument("--json", action="store_true")
+    add_config_args(bs)
+    bl = bsub.add_parser("locomotion", help="tracking error of vx, vy, wz steps and the fastest lateral step of the walking policy")
+    bl.add_argument("--json", action="store_true")
+
+
+def _resolve(args):
+    from aprebot.cli import _config, _default_tree, _setup_logging
+
+    cfg = _config(args)
+    _setup_logging(args, cfg)
+    tree = _default_tree(args.tree)
+    if not Path(tree).is_file():
+        raise _usage_error()(f"--tree {tree}: no such file")
+    return cfg, tree
+
+
+def _sim_errors():
+    from aprebot.robot import RobotError
+    from sim.scenarios import ScenarioError
+
+    from aprebot.perception.base import PerceptionModeError
+
+    return (ScenarioError, RobotError, PerceptionModeError)
+
+
+def cmd_run(args) -> int:
+    from aprebot.app import TrialOptions, load_trial, progress_line, run_trial
+    from aprebot.metrics import format_trial
+
+    cfg, tree = _resolve(args)
+    UsageError = _usage_error()
+    try:
+        trial = load_trial(args.scenario, args.suite, args.seed, args.index)
+        out = args.out or str(Path("runs") / f"{trial.scenario}-s{args.seed}")
+        options = TrialOptions(tree=tree, perception=args.perception, out_dir=out, video=args.video,
+                               plot=not args.no_plot)
+        print(f"trial: {trial.scenario} seed {trial.seed}, {trial.duration_s:.1f} s, primary threat from "
+              f"the {trial.direction}; perception {args.perception}; tree {Path(tree).name}", file=sys.stderr)
+        metrics = run_trial(trial, cfg, options, progress=progress_line() if sys.stderr.isatty() else None)
+    except _sim_errors() as exc:
+        raise UsageError(str(exc)) from None
+    if args.json:
+        print(json.dumps(metrics))
+    else:
+        print(format_trial(metrics))
+        files = ["log.jsonl", "perception.jsonl", "metrics.json", "trial.json"]
+        files += [] if args.no_plot else ["trajectory.png"]
+        files += ["video.mp4"] if args.video else []
+        print(f"wrote {out}/: " + ", ".join(f for f in files if (Path(out) / f).exists()))
+    return 0
+
+
+def cmd_eval(args) -> int:
+    import os
+
+    from aprebot.evaluate import CampaignError, run_campaign
+    from aprebot.metrics import format_summary
+
+    cfg, tree = _resolve(args)
+    UsageError = _usage_error()
+    if args.trials < 1:
+        raise UsageError("--trials must be >= 1")
+    workers = args.workers or os.cpu_count() or 1
+    if workers < 1:
+        raise UsageError("--workers must be >= 1")
+    out = args.out or str(Path("runs") / f"eval-{args.suite}-{args.perception}-{Path(tree).stem}")
+    try:
+        summary = run_campaign(suite=args.suite, trials=args.trials, base_seed=args.seed, workers=workers,
+                               perception=args.perception, tree=tree, config=cfg, config_files=args.config,
+                               sets=args.sets, out_dir=out, keep_logs=args.keep_logs)
+    except (CampaignError, *_sim_errors()) as exc:
+        raise UsageError(str(exc)) from None
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(format_summary(summary, f"{args.suite} x{args.trials}, perception {args.perception}, "
+                                      f"tree {Path(tree).name}"))
+        print(f"results: {out}/results.jsonl")
+    return 0 if not summary.get("errors") else 1
+
+
+def cmd_scenarios(args) -> int:
+    from aprebot.app import _sim
+
+    _, scenarios = _sim()
+    infos = scenarios.list_scenarios()
+    suites = scenarios.list_suites()
+    if args.json:
+        print(json.dumps({"suites": suites, "scenarios": {i.name: i.description for i in infos},
+                          "default": scenarios.DEFAULT_SCENARIO}))
+        return 0
+    print("suites:")
+    for name, members in suites.items():
+        print(f"  {name:14s} {len(members)} scenarios: {', '.join(members)}")
+    print("scenarios:")
+    for i in infos:
+        star = " (default)" if i.name == scenarios.DEFAULT_SCENARIO else ""
+        print(f"  {i.name:20s} {i.description}{star}")
+    return 0
+
+
+def cmd_bench_sim(args) -> int:
+    from aprebot.bench_sim import bench_sim, format_bench_sim
+
+    cfg, tree = _resolve(argparse.Namespace(**{**vars(args), "tree": None}))
+    try:
+        res = bench_sim(cfg, tree, scenario=args.scenario, seconds=args.seconds)
+    except _sim_errors() as exc:
+        raise _usage_error()(str(exc)) from None
+    print(json.dumps(res) if args.json else format_bench_sim(res))
+    return 0
+
+
+def cmd_bench_locomotion(args) -> int:
+    from aprebot.app import _sim
+
+    _sim()
+    from sim.locomotion_bench import format_report, measure_tracking
+
+    res = measure_tracking()
+    print(json.dumps(res) if args.json else format_report(res))
+    return 0
+
+
+HANDLERS = {"run": cmd_run, "eval": cmd_eval, "scenarios": cmd_scenarios}
+BENCH_HANDLERS = {"sim": cmd_bench_sim, "locomotion": cmd_bench_locomotion}

@@ -1,0 +1,148 @@
+"""``aprebot eval``: N seeded trials of a suite in parallel processes, resumable.
+
+Each finished trial is appended to ``OUT/results.jsonl`` at once (one JSON object per line), so
+a campaign that is interrupted resumes where it stopped: trials already in the file are not run
+again. ``OUT/campaign.json`` records what the campaign is (suite, seed, perception, tree and
+config fingerprints); resuming into a folder that holds a different campaign is refused.
+A trial that crashes the simulator is recorded with its ``error`` and retried on resume; it is
+not counted as a failure of the robot.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import multiprocessing
+import sys
+import traceback
+from pathlib import Path
+
+from aprebot.metrics import summarize
+
+__all__ = ["CampaignError", "run_campaign", "read_results"]
+
+
+class CampaignError(Exception):
+    """The campaign cannot start (unknown suite, a different campaign in the folder, ...)."""
+
+
+def _fingerprint(path: str) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+
+
+def read_results(path: Path) -> tuple[dict[int, dict], int]:
+    """{trial index: result} from a results file (later lines win), and the count of bad lines."""
+    done: dict[int, dict] = {}
+    bad = 0
+    if not path.exists():
+        return done, bad
+    for line in path.read_text(encoding="utf-8", errors="replace").splitlines():
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+            done[int(row["index"])] = row
+        except (ValueError, KeyError, TypeError):
+            bad += 1  # a line cut short by an interrupted write: that trial runs again
+    return done, bad
+
+
+# Worker state: built once per process (controller trees leak py_trees blackboard clients).
+_WORKER: dict = {}
+
+
+def _init_worker(config_files, sets, quiet: bool) -> None:
+    from aprebot.config import load_config
+    from aprebot.log import configure_logging
+
+    cfg = load_config(config_files, sets)
+    configure_logging(level="error" if quiet else cfg.logging.level, json_lines=cfg.logging.json)
+    _WORKER["config"] = cfg
+
+
+def _run_one(job: dict) -> dict:
+    from aprebot.app import TrialOptions, load_trial, run_trial
+
+    index = job["index"]
+    try:
+        trial = load_trial(None, job["suite"], job["base_seed"], index)
+        out = Path(job["out"]) / "trials" / f"{index:04d}"
+        options = TrialOptions(tree=job["tree"], perception=job["perception"], out_dir=str(out),
+                               plot=False, log_ticks=job["keep_logs"])
+        metrics = run_trial(trial, _WORKER["config"], options)
+        return {"index": index, **metrics}
+    except Exception as exc:  # noqa: BLE001 — recorded, reported and retried on resume
+        return {"index": index, "error": f"{type(exc).__name__}: {exc}",
+                "trace": traceback.format_exc(limit=4)}
+
+
+def run_campaign(*, suite: str, trials: int, base_seed: int, workers: int, perception: str, tree: str,
+                 config, config_files=(), sets=(), out_dir: str, keep_logs: bool = False,
+                 stream=None) -> dict:
+    """Run (or resume) the campaign; return :func:`aprebot.metrics.summarize` of all its trials."""
+    from aprebot.app import load_trial
+
+    stream = stream or sys.stderr
+    load_trial(None, suite, base_seed, 0)  # an unknown suite fails here, before any process starts
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    identity = {"suite": suite, "base_seed": base_seed, "perception": perception,
+                "tree": Path(tree).name, "tree_sha256": _fingerprint(tree),
+                "config_sha256": hashlib.sha256(json.dumps(config.to_dict(), sort_keys=True).encode())
+                .hexdigest()[:16]}
+    meta = out / "campaign.json"
+    if meta.exists():
+        try:
+            old = json.loads(meta.read_text())
+        except ValueError:
+            old = None
+        if old != identity:
+            diff = sorted(k for k in identity if not isinstance(old, dict) or old.get(k) != identity[k])
+            raise CampaignError(f"{out}: holds a different campaign (differs in {', '.join(diff)}); "
+                                f"use another --out or remove {meta}")
+    else:
+        meta.write_text(json.dumps(identity, indent=2) + "\n")
+    results_path = out / "results.jsonl"
+    done, bad = read_results(results_path)
+    if bad:
+        print(f"{results_path}: {bad} unreadable line(s) ignored; those trials run again", file=stream)
+    todo = [i for i in range(trials) if i not in done or "error" in done[i]]
+    if len(todo) < trials:
+        print(f"resuming: {trials - len(todo)} of {trials} trials already in {results_path}", file=stream)
+    jobs = [{"index": i, "suite": suite, "base_seed": base_seed, "perception": perception,
+             "tree": str(tree), "out": str(out), "keep_logs": keep_logs} for i in todo]
+    if jobs:
+        _execute(jobs, workers, list(config_files), list(sets), results_path, done, trials, stream)
+    rows = [done[i] for i in range(trials) if i in done]
+    errors = [r for r in rows if "error" in r]
+    summary = summarize([r for r in rows if "error" not in r])
+    summary["errors"] = len(errors)
+    for r in errors:
+        print(f"trial {r['index']}: {r['error']}", file=stream)
+    return summary
+
+
+def _execute(jobs, workers, config_files, sets, results_path, done, trials, stream) -> None:
+    workers = max(1, min(workers, len(jobs)))
+    with open(results_path, "a", encoding="utf-8") as f:
+        def record(row: dict) -> None:
+            f.write(json.dumps(row) + "\n")
+            f.flush()
+            done[row["index"]] = row
+            n_ok = sum(1 for r in done.values() if r.get("success"))
+            state = "ERROR" if "error" in row else ("ok" if row.get("success") else "FAIL")
+            print(f"  [{len(done):3d}/{trials}] trial {row['index']:3d} {row.get('scenario', '?'):18s} "
+                  f"{row.get('direction', '?'):5s} {state:5s}  ASR so far {n_ok}/{len(done)}",
+                  file=stream, flush=True)
+
+        if workers == 1:
+            _init_worker(config_files, sets, quiet=True)
+            for job in jobs:
+                record(_run_one(job))
+            return
+        method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
+        ctx = multiprocessing.get_context(method)
+        with ctx.Pool(workers, initializer=_init_worker, initargs=(config_files, sets, True),
+                      maxtasksperchild=25) as pool:
+            for row in pool.imap_unordered(_run_one, jobs):
+                record(row)

@@ -1,0 +1,70 @@
+"""The perception-source interface and the registry of modes (``--perception``)."""
+
+from __future__ import annotations
+
+import abc
+from typing import Callable
+
+import numpy as np
+
+from aprebot.messages import Perception, RobotState
+from aprebot.sensors import LidarFrame, Odometry, RGBDFrame, SensorRig
+
+__all__ = ["PerceptionSource", "MODES", "available_modes", "register_mode", "build_perception", "odometry_to_state", "PerceptionModeError"]
+
+
+class PerceptionModeError(ValueError):
+    """An unknown perception mode, or one this backend cannot provide."""
+
+
+def odometry_to_state(odom: Odometry) -> RobotState:
+    """The decision layer's robot state (W position, velocity, yaw) from an odometry message."""
+    return RobotState(np.asarray(odom.p, dtype=float), np.asarray(odom.v, dtype=float), odom.yaw)
+
+
+class PerceptionSource(abc.ABC):
+    """Turns the frames of one control tick into the tracks the tree reads."""
+
+    #: Name of the mode, as given to ``--perception``.
+    name: str = ""
+    #: Whether the source is an oracle reading ground truth (only for comparisons and tests).
+    oracle: bool = False
+    #: Which sensors the source needs, so a backend can skip rendering what nobody reads.
+    needs_lidar: bool = False
+    needs_camera: bool = False
+
+    @abc.abstractmethod
+    def update(self, t_s: float, odometry: Odometry, lidar: LidarFrame | None,
+               rgbd: RGBDFrame | None) -> Perception:
+        """Tracks at time ``t_s`` (s) from this tick's odometry and any new sensor frames."""
+
+    def stats(self) -> dict:
+        """Counters for the run log (frames used, dropped, ...)."""
+        return {}
+
+
+#: name -> (factory(config, rig, oracle) -> PerceptionSource, one-line description).
+MODES: dict[str, tuple[Callable, str]] = {}
+
+
+def register_mode(name: str, description: str):
+    def deco(factory):
+        MODES[name] = (factory, description)
+        return factory
+    return deco
+
+
+def available_modes() -> dict[str, str]:
+    """{mode name: description} of every perception mode."""
+    from aprebot.perception import privileged  # noqa: F401  (registers its mode)
+
+    return {name: desc for name, (_, desc) in MODES.items()}
+
+
+def build_perception(mode: str, config, rig: SensorRig, oracle=None) -> PerceptionSource:
+    """The source named ``mode``. ``oracle`` is the backend's ground-truth track callable
+    (simulator only); modes that need it refuse to start without it."""
+    if mode not in available_modes():
+        raise PerceptionModeError(f"unknown perception mode {mode!r}; available: {', '.join(sorted(MODES))}")
+    factory, _ = MODES[mode]
+    return factory(config, rig, oracle)

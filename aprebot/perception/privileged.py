@@ -1,0 +1,63 @@
+"""ORACLE perception: ground-truth obstacle states, as REBot used — for comparisons and tests only.
+
+``--perception privileged`` reads the simulator's true obstacle positions, velocities and radii
+(the backend hands in a callable; a real robot has none, so this mode cannot run there). The
+camera list holds the obstacles whose centre projects inside the RGB-D image within its depth
+range — what an ideal detector would report — under the same ids. (The test point is the part
+of the obstacle nearest the camera, which the simulator gives: a person's pelvis can be above
+the image while their body fills it.) Robot state still comes
+from (noisy) odometry, as on the robot.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+import numpy as np
+
+from aprebot.messages import Perception, TrackSet
+from aprebot.perception.base import PerceptionModeError, PerceptionSource, odometry_to_state, register_mode
+from aprebot.sensors import LidarFrame, Odometry, RGBDFrame, SensorRig
+
+__all__ = ["PrivilegedPerception", "in_camera_view"]
+
+
+def in_camera_view(p_world: np.ndarray, odometry: Odometry, rig: SensorRig,
+                   depth_min_m: float, depth_max_m: float) -> np.ndarray:
+    """(n,) bool: which world points (n, 3) project inside the image within the depth range."""
+    if len(p_world) == 0:
+        return np.zeros(0, dtype=bool)
+    world_from_cam = odometry.world_from_body.compose(rig.body_from_camera)
+    pc = world_from_cam.inverse().apply(p_world)
+    uv = rig.intrinsics.project(pc)
+    k = rig.intrinsics
+    with np.errstate(invalid="ignore"):
+        inside = (uv[:, 0] >= 0) & (uv[:, 0] <= k.width - 1) & (uv[:, 1] >= 0) & (uv[:, 1] <= k.height - 1)
+    return inside & (pc[:, 2] >= depth_min_m) & (pc[:, 2] <= depth_max_m)
+
+
+class PrivilegedPerception(PerceptionSource):
+    """The oracle: ``truth()`` returns the true obstacle TrackSet (W frame) at the current time and,
+    per track, the point of the obstacle nearest the camera (n, 3) m in W."""
+
+    name = "privileged"
+    oracle = True
+
+    def __init__(self, truth: Callable[[], tuple[TrackSet, np.ndarray]], rig: SensorRig, depth_min_m: float, depth_max_m: float):
+        self._truth = truth
+        self._rig = rig
+        self._depth = (depth_min_m, depth_max_m)
+
+    def update(self, t_s: float, odometry: Odometry, lidar: LidarFrame | None,
+               rgbd: RGBDFrame | None) -> Perception:
+        tracks, near_camera = self._truth()
+        seen = in_camera_view(near_camera, odometry, self._rig, *self._depth)
+        return Perception(t_s, odometry_to_state(odometry), tracks, tracks.select(seen))
+
+
+@register_mode("privileged", "ORACLE: ground-truth obstacle states (simulator only; upper bound)")
+def _privileged(config, rig: SensorRig, oracle):
+    if oracle is None:
+        raise PerceptionModeError("perception mode 'privileged' is an oracle: it needs the simulator's ground "
+                         "truth, which this robot backend does not provide")
+    return PrivilegedPerception(oracle, rig, config.camera.depth_min_m, config.camera.depth_max_m)

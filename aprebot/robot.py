@@ -1,0 +1,78 @@
+"""The robot interface the mission loop drives: read sensor frames and state, send a command.
+
+The MuJoCo world (``sim.backend.SimRobot``) implements it, and a real Go2 bridge (Livox and
+RealSense drivers, a LIO odometry node, the sport-mode velocity API) implements the same
+methods. The controller never sees which one it runs on. Time is the robot's own clock
+(:meth:`Robot.now_s`): simulated time in the simulator, the sensor clock on a robot.
+"""
+
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass
+
+from aprebot.sensors import LidarFrame, Odometry, RGBDFrame, SensorRig, VelocityCommand
+
+__all__ = ["Robot", "RobotHealth", "RobotError"]
+
+
+class RobotError(RuntimeError):
+    """A robot backend cannot start or run (missing model data, no OpenGL, lost connection)."""
+
+
+@dataclass(frozen=True)
+class RobotHealth:
+    """Whether the robot is still able to act: ``fallen`` (base low or tilted), with a reason."""
+
+    fallen: bool = False
+    reason: str = ""
+
+
+class Robot(abc.ABC):
+    """One robot, driven at a fixed control period by :meth:`wait_tick`."""
+
+    #: Control period of the mission loop, s (the walking policy runs at 50 Hz).
+    control_period_s: float = 0.02
+
+    @property
+    @abc.abstractmethod
+    def rig(self) -> SensorRig:
+        """Sensor mounting and camera intrinsics."""
+
+    @abc.abstractmethod
+    def now_s(self) -> float:
+        """The robot clock, s."""
+
+    @abc.abstractmethod
+    def odometry(self) -> Odometry:
+        """The latest base pose and twist estimate (noisy, as a LIO node would give)."""
+
+    @abc.abstractmethod
+    def lidar(self) -> LidarFrame | None:
+        """The newest complete LiDAR frame not returned before, else None."""
+
+    @abc.abstractmethod
+    def rgbd(self) -> RGBDFrame | None:
+        """The newest RGB-D frame not returned before, else None."""
+
+    @abc.abstractmethod
+    def send(self, command: VelocityCommand) -> None:
+        """Set the velocity command the locomotion stack tracks until the next one."""
+
+    @abc.abstractmethod
+    def wait_tick(self) -> None:
+        """Advance to the next control tick (the simulator steps physics; a robot sleeps)."""
+
+    def health(self) -> RobotHealth:
+        """Whether the robot is upright; backends that can tell override this."""
+        return RobotHealth()
+
+    def close(self) -> None:
+        """Release the backend (renderers, connections)."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False

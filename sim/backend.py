@@ -1,0 +1,238 @@
+"""The simulated Go2 behind the :class:`aprebot.robot.Robot` interface, plus its ground truth.
+
+``SimRobot(trial, config)`` builds the trial's world, stands the robot up, and then, each
+:meth:`wait_tick`, runs the walking policy on the last command and steps physics one 20 ms
+control tick, with the MID-360, the RGB-D camera and odometry sampling on the way. The
+controller only sees what a real Go2 would give it (frames, noisy odometry).
+
+Ground truth — :meth:`truth` for the metrics, :meth:`oracle_tracks` for the clearly named
+privileged perception mode — is here and nowhere in ``aprebot``'s perception.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+
+from aprebot.messages import TrackSet
+from aprebot.mission import TruthSample
+from aprebot.robot import Robot, RobotHealth
+from aprebot.sensors import (LidarFrame, Odometry, RGBDFrame, SensorRig, Transform, VelocityCommand,
+                             rig_from_config)
+from sim.go2 import Go2Params
+from sim.locomotion import Locomotion, LocomotionParams, WalkingPolicy
+from sim.odometry import OdometryModel
+from sim.world import LIDAR_SITE, RGBD_CAMERA, World, build_world
+
+__all__ = ["SimRobot", "VideoRecorder", "locomotion_params"]
+
+#: Seconds the robot stands under the policy (obstacles frozen) before the trial clock starts.
+SETTLE_S = 1.5  # the walking policy turns ~0.1 rad at zero command until its yaw trim settles (~1 s)
+_POLICY_CACHE: dict = {}
+
+
+def locomotion_params(config) -> LocomotionParams:
+    """The walking stack's limits from the config's ``locomotion`` section."""
+    lc = config.locomotion
+    mx, my, mw = lc.max_command
+    return LocomotionParams(command_min=(lc.min_vx_m_s, -my, -mw), command_max=(mx, my, mw),
+                            slew_per_tick=tuple(lc.slew_per_tick))
+
+
+def _policy() -> WalkingPolicy:
+    # one ONNX session per process: trials in an eval worker reuse it (reset() clears its memory)
+    if "policy" not in _POLICY_CACHE:
+        _POLICY_CACHE["policy"] = WalkingPolicy()
+    return _POLICY_CACHE["policy"]
+
+
+class SimRobot(Robot):
+    """One trial's simulated Go2. Sensors are built by :meth:`enable_sensors` (privileged runs
+    need neither LiDAR nor rendering); ``chase_camera`` enables :meth:`chase_frame` for videos."""
+
+    def __init__(self, trial, config, *, perception_mode: str = "", chase_camera: bool = False,
+                 seed: int | None = None):
+        self.trial = trial
+        self.config = config
+        self.seed = trial.seed if seed is None else int(seed)
+        self._rig = rig_from_config(config)
+        model, obstacles = build_world(trial, self._rig, go2_params=Go2Params())
+        self.model = model
+        loco_params = locomotion_params(config)
+        self.world = World(model, obstacles, loco_params.substeps)
+        self.go2 = self.world.go2
+        self.loco = Locomotion(model, self.go2, loco_params, _policy())
+        self.control_period_s = self.world.dt_s
+        rs = trial.robot_start
+        self.world.reset(rs[0], rs[1], rs[2])
+        self.loco.reset()
+        self.world.settle(SETTLE_S, lambda: self.loco.update(self.world.data))
+        sc = config.sim
+        self._odom_model = OdometryModel(
+            pos_noise_m=sc.odom_pos_noise_m, vel_noise_m_s=sc.odom_vel_noise_m_s,
+            yaw_noise_rad=sc.odom_yaw_noise_rad, drift_m_per_m=sc.odom_drift_m_per_m,
+            seed=self.seed * 7919 + 1)
+        self._lidar = None
+        self._camera = None
+        self._chase = None
+        self._pending_lidar: LidarFrame | None = None
+        self._pending_rgbd: RGBDFrame | None = None
+        self._odom = self._measure_odometry()
+        # facts for the metrics (TruthSource)
+        self.obstacles = obstacles
+        self.obstacle_ids = np.array([o.id for o in obstacles], dtype=np.int64)
+        self.obstacle_radius_m = np.array([o.radius_m for o in obstacles], dtype=float)
+        self.obstacle_dynamic = np.array([o.dynamic for o in obstacles], dtype=bool)
+        self.obstacle_kinds = tuple(o.kind for o in obstacles)
+        ids = list(self.obstacle_ids)
+        self.primary_index = ids.index(trial.primary_id) if trial.primary_id in ids else 0
+        self._dynamic_rows = np.flatnonzero(self.obstacle_dynamic)
+        self._fallen = RobotHealth()
+        if chase_camera:
+            from sim.camera import ChaseCamera
+
+            self._chase = ChaseCamera(model, self.go2.base_body_id)
+
+    # -- sensors ---------------------------------------------------------------------------
+
+    def enable_sensors(self, *, lidar: bool, camera: bool) -> None:
+        """Build the sensors a perception mode reads (rendering only when a camera is needed)."""
+        lc, cc, sc = self.config.lidar, self.config.camera, self.config.sim
+        if lidar and self._lidar is None:
+            from sim.lidar import Mid360
+
+            self._lidar = Mid360(self.model, LIDAR_SITE, rate_hz=lc.rate_hz, points_per_frame=lc.points_per_frame,
+                                 range_min_m=lc.range_min_m, range_max_m=lc.range_max_m,
+                                 range_noise_m=sc.lidar_range_noise_m, dropout=sc.lidar_dropout,
+                                 exclude_geom_ids=self.go2.robot_geom_ids, seed=self.seed * 7919 + 2)
+        if camera and self._camera is None:
+            from sim.camera import RGBDCamera
+
+            k = self._rig.intrinsics
+            self._camera = RGBDCamera(self.model, RGBD_CAMERA, width=k.width, height=k.height, rate_hz=cc.rate_hz,
+                                      depth_min_m=cc.depth_min_m, depth_max_m=cc.depth_max_m,
+                                      depth_noise_coeff=sc.depth_noise_coeff_1_m,
+                                      hole_fraction=sc.depth_hole_fraction, seed=self.seed * 7919 + 3)
+
+    def _measure_odometry(self) -> Odometry:
+        d, g = self.world.data, self.go2
+        return self._odom_model.measure(self.world.t_s, g.base_position(d), g.base_quat(d),
+                                        g.base_velocity_world(d), g.base_angvel_body(d))
+
+    # -- Robot interface ----------------------------------------------------------------------
+
+    @property
+    def rig(self) -> SensorRig:
+        return self._rig
+
+    def now_s(self) -> float:
+        return self.world.t_s
+
+    def odometry(self) -> Odometry:
+        return self._odom
+
+    def lidar(self) -> LidarFrame | None:
+        f, self._pending_lidar = self._pending_lidar, None
+        return f
+
+    def rgbd(self) -> RGBDFrame | None:
+        f, self._pending_rgbd = self._pending_rgbd, None
+        return f
+
+    def send(self, command: VelocityCommand) -> None:
+        self.loco.set_command(command.vx, command.vy, command.yaw_rate)
+
+    def wait_tick(self) -> None:
+        w = self.world
+        self.loco.update(w.data)
+        w.step_tick()
+        t = w.t_s
+        if self._lidar is not None:
+            frame = self._lidar.update(w.data, t)
+            if frame is not None:
+                self._pending_lidar = frame
+        if self._camera is not None:
+            frame = self._camera.update(w.data, t)
+            if frame is not None:
+                self._pending_rgbd = frame
+        self._odom = self._measure_odometry()
+        fallen, reason = self.go2.fallen(w.data, self.config.sim.fall_height_m, self.config.sim.fall_tilt_rad)
+        self._fallen = RobotHealth(bool(fallen), reason)
+
+    def health(self) -> RobotHealth:
+        return self._fallen
+
+    def close(self) -> None:
+        for s in (self._camera, self._chase):
+            if s is not None:
+                s.close()
+        self._camera = self._chase = None
+
+    # -- ground truth (metrics, oracle) -----------------------------------------------------
+
+    def oracle_tracks(self) -> tuple[TrackSet, np.ndarray]:
+        """ORACLE (privileged perception only): true states of the moving obstacles now, and for
+        each the point of its body nearest the true camera (W, m), to decide what the camera sees."""
+        t = self.world.t_s
+        rows = self._dynamic_rows
+        if not len(rows):
+            return TrackSet.empty(), np.zeros((0, 3))
+        states = [self.obstacles[i].state(t) for i in rows]
+        d, g = self.world.data, self.go2
+        cam = Transform.from_pose(g.base_position(d), g.base_quat(d)).apply(self._rig.body_from_camera.t)
+        near_cam = np.array([self.obstacles[i].closest_point(t, cam) for i in rows])
+        tracks = TrackSet.from_arrays(self.obstacle_ids[rows], [s[0] for s in states], [s[1] for s in states],
+                                      self.obstacle_radius_m[rows], [self.obstacle_kinds[i] for i in rows])
+        return tracks, near_cam
+
+    def truth(self) -> TruthSample:
+        """Ground truth now, with contacts and joint energy accumulated since the last call."""
+        d, g, t = self.world.data, self.go2, self.world.t_s
+        p_r = g.base_position(d).copy()
+        states = [o.state(t) for o in self.obstacles]
+        contact, energy = self.world.take_contacts_and_energy()
+        m = len(self.obstacles)
+        return TruthSample(
+            t_s=t, robot_p=p_r, robot_v=g.base_velocity_world(d).copy(), robot_yaw=g.base_yaw(d),
+            obstacle_closest=np.array([o.closest_point(t, p_r) for o in self.obstacles]).reshape(m, 3),
+            obstacle_p=np.array([s[0] for s in states]).reshape(m, 3),
+            obstacle_v=np.array([s[1] for s in states]).reshape(m, 3),
+            contact=contact, fallen=self._fallen.fallen, energy_increment_j=energy)
+
+    def chase_frame(self) -> np.ndarray:
+        return self._chase.render(self.world.data)
+
+
+class VideoRecorder:
+    """An MP4 of the chase camera at ``fps``, written frame by frame (opencv's mp4v encoder)."""
+
+    def __init__(self, robot: SimRobot, path: str | Path, fps: float):
+        import cv2
+
+        self._robot = robot
+        self._every = max(1, int(round(1.0 / (fps * robot.control_period_s))))
+        self._path = Path(path)
+        self._writer = None
+        self._cv2 = cv2
+        self._fps = 1.0 / (self._every * robot.control_period_s)
+        self.frames = 0
+
+    def on_tick(self, k: int, t_s: float) -> None:
+        if k % self._every:
+            return
+        rgb = self._robot.chase_frame()
+        if self._writer is None:
+            h, w = rgb.shape[:2]
+            fourcc = self._cv2.VideoWriter_fourcc(*"mp4v")
+            self._writer = self._cv2.VideoWriter(str(self._path), fourcc, self._fps, (w, h))
+            if not self._writer.isOpened():
+                raise RuntimeError(f"{self._path}: opencv cannot open an MP4 writer (mp4v)")
+        self._writer.write(self._cv2.cvtColor(rgb, self._cv2.COLOR_RGB2BGR))
+        self.frames += 1
+
+    def close(self) -> None:
+        if self._writer is not None:
+            self._writer.release()
+            self._writer = None

@@ -1,0 +1,196 @@
+"""The MuJoCo world of one trial: the Go2, its sensor mounts, the obstacles and the clutter.
+
+:func:`build_world` compiles a scene from a sampled :class:`sim.scenarios.Trial`:
+
+- the Go2 (:mod:`sim.go2`) with a ``lidar`` site and an ``rgbd`` camera on its base, placed
+  from the config's mounts (body frame);
+- every moving obstacle as a mocap body (scripted obstacles are mocap: free thin bodies pushed
+  hard go unstable), collision enabled so that a hit is a real contact;
+- static clutter as world geoms.
+
+:class:`World` advances it one 20 ms control tick at a time, moving the mocap obstacles every
+physics substep (interpolated between their analytic states at the tick's ends), and
+accumulates, over the substeps, the contacts between robot and obstacles and the mechanical
+energy Σ|τ·q̇|·dt of the joints.
+"""
+
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from aprebot.sensors import SensorRig
+from sim.go2 import BASE_BODY, Go2, Go2Params, add_ground, go2_spec
+
+__all__ = ["World", "build_world", "LIDAR_SITE", "RGBD_CAMERA", "OBSTACLE_PREFIX"]
+
+LIDAR_SITE = "lidar"
+RGBD_CAMERA = "rgbd"
+OBSTACLE_PREFIX = "obstacle_"
+_GEOM_TYPES = {"sphere": mujoco.mjtGeom.mjGEOM_SPHERE, "capsule": mujoco.mjtGeom.mjGEOM_CAPSULE,
+               "box": mujoco.mjtGeom.mjGEOM_BOX, "cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER}
+#: Obstacle geoms collide with the robot (contype 1 / conaffinity 1 of the Go2's geoms) only.
+_OBSTACLE_CONTYPE, _OBSTACLE_CONAFFINITY = 2, 1
+
+
+def _mat_to_quat(R: np.ndarray) -> np.ndarray:
+    q = np.zeros(4)
+    mujoco.mju_mat2Quat(q, np.ascontiguousarray(R, dtype=float).reshape(9))
+    return q
+
+
+def build_world(trial, rig: SensorRig, *, offscreen_wh: tuple[int, int] = (640, 480),
+                go2_params: Go2Params = Go2Params()) -> tuple[mujoco.MjModel, list]:
+    """The compiled model of ``trial`` and the obstacles, in model order (mocap ids follow it)."""
+    spec = go2_spec(go2_params)
+    add_ground(spec)
+    base = spec.body(BASE_BODY)
+    base.add_site(name=LIDAR_SITE, pos=rig.body_from_lidar.t.tolist(),
+                  quat=_mat_to_quat(rig.body_from_lidar.R).tolist(), size=[0.03, 0.03, 0.03],
+                  rgba=[0.1, 0.1, 0.1, 0.0])
+    # MuJoCo cameras look along −z with +y up; the rig's optical frame has +z forward, +y down.
+    R_mj = rig.body_from_camera.R @ np.diag([1.0, -1.0, -1.0])
+    base.add_camera(name=RGBD_CAMERA, pos=rig.body_from_camera.t.tolist(), quat=_mat_to_quat(R_mj).tolist(),
+                    fovy=math.degrees(rig.intrinsics.vfov_rad))
+    obstacles = list(trial.obstacles)
+    for ob in obstacles:
+        p0 = np.asarray(ob.state(0.0)[0], dtype=float)
+        q0 = np.asarray(ob.quat(0.0), dtype=float)
+        if ob.dynamic:
+            body = spec.worldbody.add_body(name=f"{OBSTACLE_PREFIX}{ob.id}", mocap=True, pos=p0.tolist(),
+                                           quat=q0.tolist())
+        else:
+            body = spec.worldbody.add_body(name=f"{OBSTACLE_PREFIX}{ob.id}", pos=p0.tolist(), quat=q0.tolist())
+        for k, g in enumerate(ob.shape):
+            size = list(g.size) + [0.0] * (3 - len(g.size))
+            body.add_geom(name=f"{OBSTACLE_PREFIX}{ob.id}_{k}", type=_GEOM_TYPES[g.type], size=size,
+                          pos=list(g.pos), quat=list(g.quat), rgba=list(g.rgba), contype=_OBSTACLE_CONTYPE,
+                          conaffinity=_OBSTACLE_CONAFFINITY, group=0)
+    vis = spec.visual
+    vis.global_.offwidth = max(int(offscreen_wh[0]), rig.intrinsics.width)
+    vis.global_.offheight = max(int(offscreen_wh[1]), rig.intrinsics.height)
+    vis.quality.shadowsize = 0
+    vis.quality.offsamples = 0
+    spec.stat.extent = 2.0  # znear = 0.01 × extent = 2 cm: close obstacles are not clipped
+    vis.map.znear = 0.01
+    vis.map.zfar = 50.0
+    try:
+        model = spec.compile()
+    except ValueError as exc:
+        raise ValueError(f"scenario {trial.scenario!r} (seed {trial.seed}) does not compile: {exc}") from None
+    return model, obstacles
+
+
+def _extent_m(obstacle) -> float:
+    """The farthest any geom of ``obstacle`` reaches from its reference point (m)."""
+    reach = 0.0
+    for g in obstacle.shape:
+        r = float(np.linalg.norm(g.pos)) + (sum(x * x for x in g.size) ** 0.5)
+        reach = max(reach, r)
+    return reach
+
+
+class World:
+    """A compiled trial world stepped in control ticks of ``substeps`` × ``model.opt.timestep`` s."""
+
+    def __init__(self, model: mujoco.MjModel, obstacles: list, substeps: int):
+        self.model = model
+        self.data = mujoco.MjData(model)
+        self.go2 = Go2(model)
+        self.obstacles = obstacles
+        self.substeps = int(substeps)
+        self.dt_s = self.substeps * float(model.opt.timestep)
+        self.t_s = 0.0  # trial (obstacle script) time
+        self._mocap = []  # (obstacle index, mocap id)
+        self._geom_owner = np.full(model.ngeom, -1, dtype=np.int64)
+        for i, ob in enumerate(obstacles):
+            body = model.body(f"{OBSTACLE_PREFIX}{ob.id}")
+            if ob.dynamic:
+                self._mocap.append((i, int(model.body_mocapid[body.id])))
+            self._geom_owner[model.body_geomadr[body.id]:model.body_geomadr[body.id] + model.body_geomnum[body.id]] = i
+        self._robot_geom = np.zeros(model.ngeom, dtype=bool)
+        self._robot_geom[list(self.go2.robot_geom_ids)] = True
+        self.contact_since = np.zeros(len(obstacles), dtype=bool)
+        self.energy_since_j = 0.0
+        self._frac = (np.arange(1, self.substeps + 1) / self.substeps)[:, None]
+        self._mocap_rows = [i for i, _ in self._mocap]
+        self._mocap_ids = [mid for _, mid in self._mocap]
+        # how far each obstacle's geoms reach from its reference point (a stick trails its tip)
+        self._mocap_extent_m = np.array([_extent_m(obstacles[i]) for i in self._mocap_rows])
+        #: Obstacle-to-base distance (m, beyond its extent) under which substeps are resolved.
+        self.near_m = 1.5
+        # the Go2's actuators drive its 12 joints one to one: power = Σ|force · joint velocity|
+        self._force, self._vel = self.data.actuator_force, self.data.actuator_velocity
+
+    def reset(self, x_m: float, y_m: float, yaw_rad: float) -> None:
+        mujoco.mj_resetData(self.model, self.data)
+        self.go2.reset(self.data, x_m, y_m, yaw_rad)
+        self.t_s = 0.0
+        self._place_obstacles(0.0)
+        mujoco.mj_forward(self.model, self.data)
+
+    def _place_obstacles(self, t_s: float) -> None:
+        d = self.data
+        for i, mid in self._mocap:
+            ob = self.obstacles[i]
+            d.mocap_pos[mid] = ob.state(t_s)[0]
+            d.mocap_quat[mid] = ob.quat(t_s)
+
+    def settle(self, seconds: float, before_tick) -> None:
+        """Let the robot stand (``before_tick()`` sets the controls) with the obstacles frozen at t = 0."""
+        for _ in range(int(round(seconds / self.dt_s))):
+            before_tick()
+            mujoco.mj_step(self.model, self.data, nstep=self.substeps)
+        self.contact_since[:] = False
+        self.energy_since_j = 0.0
+
+    def step_tick(self) -> None:
+        """Advance one control tick: obstacles move every substep; contacts and energy accumulate.
+
+        Obstacles farther than :attr:`near_m` from the base cannot touch the robot within a tick:
+        they jump to their end-of-tick pose at once and contacts are not inspected, which keeps
+        the common far case at the cost of the physics alone.
+        """
+        m, d = self.model, self.data
+        t0, t1 = self.t_s, self.t_s + self.dt_s
+        near = False
+        if self._mocap:
+            ids = self._mocap_ids
+            p1 = np.array([self.obstacles[i].state(t1)[0] for i in self._mocap_rows])
+            d.mocap_quat[ids] = [self.obstacles[i].quat(t1) for i in self._mocap_rows]
+            base = d.xpos[self.go2.base_body_id]
+            reach = np.sqrt(((p1[:, :2] - base[:2]) ** 2).sum(axis=1)) - self._mocap_extent_m
+            near = bool((reach < self.near_m).any())
+            if near:
+                p0 = np.array([self.obstacles[i].state(t0)[0] for i in self._mocap_rows])
+            else:
+                d.mocap_pos[ids] = p1
+        force, vel = self._force, self._vel
+        energy = 0.0
+        for s in range(self.substeps):
+            if near:
+                d.mocap_pos[ids] = p0 + (p1 - p0) * self._frac[s]
+            mujoco.mj_step(m, d)
+            energy += float(np.abs(force * vel).sum())
+            if near and d.ncon:
+                self._contacts()
+        self.energy_since_j += energy * float(m.opt.timestep)
+        self.t_s = t1
+
+    def _contacts(self) -> None:
+        g = self.data.contact.geom[: self.data.ncon]
+        a, b = g[:, 0], g[:, 1]
+        owner_a, owner_b = self._geom_owner[a], self._geom_owner[b]
+        hit = (self._robot_geom[a] & (owner_b >= 0)) | (self._robot_geom[b] & (owner_a >= 0))
+        if hit.any():
+            owners = np.where(owner_a[hit] >= 0, owner_a[hit], owner_b[hit])
+            self.contact_since[owners] = True
+
+    def take_contacts_and_energy(self) -> tuple[np.ndarray, float]:
+        """Contacts (M,) and energy (J) accumulated since the last call; resets both."""
+        c, e = self.contact_since.copy(), self.energy_since_j
+        self.contact_since[:] = False
+        self.energy_since_j = 0.0
+        return c, e

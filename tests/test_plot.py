@@ -1,0 +1,65 @@
+"""The trial plot writes a PNG without a display."""
+
+from __future__ import annotations
+
+import sys
+
+import numpy as np
+import pytest
+
+pytest.importorskip("matplotlib")
+
+from aprebot.metrics import TrialRecord  # noqa: E402
+from aprebot.plot import plot_trajectory  # noqa: E402
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def small_record(n_obstacles=2) -> TrialRecord:
+    k = 31
+    t = np.arange(k) * 0.1
+    robot_p = np.stack([np.zeros(k), -0.3 * np.clip(t - 1.0, 0, None), np.full(k, 0.3)], 1)
+    robot_v = np.gradient(robot_p, t, axis=0)
+    ball = np.stack([3.0 - 2.0 * t, np.full(k, 0.2), np.full(k, 0.3)], 1)
+    box = np.tile([1.0, 1.0, 0.3], (k, 1))
+    closest = np.stack([ball, box], 1)[:, :n_obstacles]
+    vel = np.zeros_like(closest)
+    vel[:, :1, 0] = -2.0
+    contact = np.zeros((k, n_obstacles), bool)
+    contact[15, :1] = True
+    behaviour = ["scan"] * 8 + ["reorient"] * 4 + ["retreat"] * 6 + ["reflex"] * 5 + ["track"] * 8
+    return TrialRecord(
+        t_s=t, robot_p=robot_p, robot_v=robot_v, robot_yaw=np.linspace(0.0, np.pi, k),
+        obstacle_closest=closest, obstacle_v=vel,
+        obstacle_radius_m=[0.11, 0.25][:n_obstacles], obstacle_dynamic=[True, False][:n_obstacles],
+        contact=contact, fallen=np.arange(k) >= 28, energy_increment_j=np.ones(k), behaviour=behaviour,
+        robot_radius_m=0.3, primary=0 if n_obstacles else None, direction="front",
+        scenario="front_ball", seed=3,
+    )
+
+
+def test_writes_a_png_without_a_display(tmp_path, monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.delenv("MPLBACKEND", raising=False)
+    out = plot_trajectory(tmp_path / "sub" / "trial.png", small_record(), title="front ball, seed 3")
+    data = out.read_bytes()
+    assert data[:8] == PNG_MAGIC
+    assert len(data) > 10_000
+    if "matplotlib.pyplot" in sys.modules:  # the plot itself never registers pyplot figures
+        import matplotlib.pyplot as plt
+
+        assert plt.get_fignums() == []
+
+
+@pytest.mark.parametrize("n_obstacles", [0, 1])
+def test_few_obstacles_and_one_tick(tmp_path, n_obstacles):
+    out = plot_trajectory(tmp_path / f"trial{n_obstacles}.png", small_record(n_obstacles))
+    assert out.read_bytes()[:8] == PNG_MAGIC
+    one = TrialRecord(
+        t_s=[0.0], robot_p=[[0.0, 0.0, 0.3]], robot_v=[[0.0, 0.0, 0.0]], robot_yaw=[0.0],
+        obstacle_closest=np.zeros((1, 0, 3)), obstacle_v=np.zeros((1, 0, 3)), obstacle_radius_m=[],
+        obstacle_dynamic=[], contact=np.zeros((1, 0), bool), fallen=[False], energy_increment_j=[0.0],
+        behaviour=["scan"], robot_radius_m=0.3, primary=None, direction="", scenario="", seed=None,
+    )
+    assert plot_trajectory(tmp_path / "one.png", one).read_bytes()[:8] == PNG_MAGIC
