@@ -15,6 +15,7 @@ from pathlib import Path
 from aprebot.controller import Controller
 from aprebot.metrics import MetricParams, TrialRecord, compute_metrics
 from aprebot.mission import MissionResult, run_mission
+from aprebot.robot import RobotError, opengl_error
 from aprebot.perception.base import PerceptionModeError, available_modes, build_perception
 
 __all__ = ["TrialOptions", "run_trial", "load_trial", "DEFAULT_PERCEPTION", "trial_record"]
@@ -36,7 +37,15 @@ class TrialOptions:
 
 
 def _sim():
+    """The simulator modules (imported on first use). MuJoCo loads its OpenGL backend on import,
+    so a bad ``MUJOCO_GL`` or missing GL libraries fail here, as a :class:`RobotError`."""
     os.environ.setdefault("MUJOCO_GL", "egl")
+    try:
+        import mujoco  # noqa: F401
+    except ImportError as exc:
+        raise RobotError(f"MuJoCo is not installed ({exc}); run `make install` (or pip install -e .)") from None
+    except (RuntimeError, AttributeError, OSError) as exc:
+        raise opengl_error(os.environ.get("MUJOCO_GL", ""), f"{type(exc).__name__}: {exc}") from None
     import sim.backend
     import sim.scenarios
 
@@ -123,16 +132,22 @@ def run_trial(trial, config, options: TrialOptions, progress=None) -> dict:
 
 
 def progress_line(stream=None):
-    """A progress callback that rewrites one status line on a terminal (every 10 ticks)."""
+    """A progress callback on stderr: one line rewritten in place on a terminal, else a line at
+    every quarter of the trial (logs stay short)."""
     stream = stream or sys.stderr
+    tty = stream.isatty()
 
     def show(k: int, n: int, decision) -> None:
-        if k % 10 and k != n - 1:
+        last = k == n - 1
+        if tty and k % 10 and not last:
+            return
+        if not tty and not last and (k + 1) % max(1, n // 4):
             return
         tgt = "-" if decision.target_id is None else decision.target_id
-        stream.write(f"\r  t={decision.t:5.2f}s {100 * (k + 1) // n:3d}%  {decision.behaviour:8s} "
-                     f"target {tgt}  T={decision.threat:5.2f}  beta={decision.beta:4.2f}   ")
-        if k == n - 1:
+        text = (f"  t={decision.t:5.2f}s {100 * (k + 1) // n:3d}%  {decision.behaviour:8s} "
+                f"target {tgt}  T={decision.threat:5.2f}  beta={decision.beta:4.2f}")
+        stream.write(f"\r{text}   " if tty else text + "\n")
+        if tty and last:
             stream.write("\n")
         stream.flush()
 

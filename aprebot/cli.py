@@ -213,4 +213,8 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # run as `python -m aprebot.cli`, this file is __main__ and a second copy is aprebot.cli:
+    # use that copy's main so that the errors its commands raise are the ones caught
+    from aprebot.cli import main as _main
+
+    sys.exit(_main())

@@ -103,7 +103,7 @@ def cmd_run(args) -> int:
                                plot=not args.no_plot)
         print(f"trial: {trial.scenario} seed {trial.seed}, {trial.duration_s:.1f} s, primary threat from "
               f"the {trial.direction}; perception {args.perception}; tree {Path(tree).name}", file=sys.stderr)
-        metrics = run_trial(trial, cfg, options, progress=progress_line() if sys.stderr.isatty() else None)
+        metrics = run_trial(trial, cfg, options, progress=progress_line())
     except _sim_errors() as exc:
         raise UsageError(str(exc)) from None
     if args.json:

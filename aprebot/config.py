@@ -107,8 +107,8 @@ register_section(
     [
         Param("schedule", str, "smoothstep", "-", "shape of g between the thresholds",
               choices=("smoothstep", "linear")),
-        _f("threat_low", 0.5, "-", "threat at which β starts to rise from 0", lo=0),
-        _f("threat_high", 1.2, "-", "threat at which β reaches 1", lo=0, lo_open=True),
+        _f("threat_low", 0.25, "-", "threat at which β starts to rise from 0 (tuned in the simulator: see README)", lo=0),
+        _f("threat_high", 0.6, "-", "threat at which β reaches 1", lo=0, lo_open=True),
     ],
 )
 register_section(
@@ -155,7 +155,7 @@ register_section(
     [
         Param("policy", str, "analytic_sidestep", "-",
               "reflex policy name (checked against the reflex registry)"),
-        _f("trigger_beta", 0.5, "-",
+        _f("trigger_beta", 0.3, "-",
            "β at which the reflex counts as triggered (behaviour 'reflex')", 0, 1),
         _f("max_speed_m_s", 1.0, "m/s",
            "reflex speed limit (the walking policy sidesteps at about 1 m/s)", 0, 3, lo_open=True),

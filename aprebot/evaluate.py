@@ -56,7 +56,7 @@ def _init_worker(config_files, sets, quiet: bool) -> None:
     from aprebot.log import configure_logging
 
     cfg = load_config(config_files, sets)
-    configure_logging(level="error" if quiet else cfg.logging.level, json_lines=cfg.logging.json)
+    configure_logging(level="error" if quiet else cfg.logging.level, json=cfg.logging.json)
     _WORKER["config"] = cfg
 
 
@@ -82,8 +82,13 @@ def run_campaign(*, suite: str, trials: int, base_seed: int, workers: int, perce
     """Run (or resume) the campaign; return :func:`aprebot.metrics.summarize` of all its trials."""
     from aprebot.app import load_trial
 
+    from aprebot.perception.base import PerceptionModeError, available_modes
+
     stream = stream or sys.stderr
     load_trial(None, suite, base_seed, 0)  # an unknown suite fails here, before any process starts
+    if perception not in available_modes():
+        raise PerceptionModeError(f"unknown perception mode {perception!r}; "
+                                  f"available: {', '.join(sorted(available_modes()))}")
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     identity = {"suite": suite, "base_seed": base_seed, "perception": perception,
@@ -124,6 +129,13 @@ def run_campaign(*, suite: str, trials: int, base_seed: int, workers: int, perce
 
 def _execute(jobs, workers, config_files, sets, results_path, done, trials, stream) -> None:
     workers = max(1, min(workers, len(jobs)))
+    if results_path.exists() and results_path.stat().st_size:
+        with open(results_path, "rb") as f:
+            f.seek(-1, 2)
+            cut_short = f.read(1) != b"\n"
+        if cut_short:  # an interrupted write left half a line: end it, so the next line is whole
+            with open(results_path, "a", encoding="utf-8") as f:
+                f.write("\n")
     with open(results_path, "a", encoding="utf-8") as f:
         def record(row: dict) -> None:
             f.write(json.dumps(row) + "\n")

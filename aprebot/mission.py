@@ -11,6 +11,7 @@ that tick; a fall ends the mission.
 
 from __future__ import annotations
 
+import gc
 import json
 import math
 import time
@@ -131,6 +132,8 @@ def run_mission(
     logf = open(log_path, "w", encoding="utf-8") if log_path else None
     replayf = open(replay_path, "w", encoding="utf-8") if replay_path else None
     end, k = "duration", 0
+    gc.collect()
+    gc.freeze()  # start-up objects (trees, models) leave the cyclic GC's scans: no long pauses
     start = time.perf_counter()
     t0 = robot.now_s()
     try:
@@ -186,6 +189,7 @@ def run_mission(
     except KeyboardInterrupt:
         end = "stopped"
     finally:
+        gc.unfreeze()
         for f in (logf, replayf):
             if f:
                 f.close()

@@ -13,11 +13,20 @@ from dataclasses import dataclass
 
 from aprebot.sensors import LidarFrame, Odometry, RGBDFrame, SensorRig, VelocityCommand
 
-__all__ = ["Robot", "RobotHealth", "RobotError"]
+__all__ = ["Robot", "RobotHealth", "RobotError", "opengl_error"]
 
 
 class RobotError(RuntimeError):
     """A robot backend cannot start or run (missing model data, no OpenGL, lost connection)."""
+
+
+def opengl_error(backend: str, reason: str) -> RobotError:
+    """The error for a simulator that cannot render: what failed and which packages to install."""
+    return RobotError(
+        f"MuJoCo could not open an OpenGL context with MUJOCO_GL={backend} ({reason}). "
+        "For headless rendering install the system packages: on Debian/Ubuntu "
+        "`apt install libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1` and use MUJOCO_GL=egl, or "
+        "`apt install libosmesa6` and use MUJOCO_GL=osmesa.")
 
 
 @dataclass(frozen=True)

@@ -18,8 +18,8 @@ threat:
 # β = g(T): blend of navigation and reflex commands, a = (1-β)·a_nav + β·a_reflex
 beta:
   schedule: smoothstep                  # [-] shape of g between the thresholds
-  threat_low: 0.5                       # [-] threat at which β starts to rise from 0
-  threat_high: 1.2                      # [-] threat at which β reaches 1
+  threat_low: 0.25                      # [-] threat at which β starts to rise from 0 (tuned in the simulator: see README)
+  threat_high: 0.6                      # [-] threat at which β reaches 1
 
 # target selection and switching hysteresis
 target:
@@ -47,7 +47,7 @@ retreat:
 # reflex evasion: the policy and its trigger
 reflex:
   policy: analytic_sidestep             # [-] reflex policy name (checked against the reflex registry)
-  trigger_beta: 0.5                     # [-] β at which the reflex counts as triggered (behaviour 'reflex')
+  trigger_beta: 0.3                     # [-] β at which the reflex counts as triggered (behaviour 'reflex')
   max_speed_m_s: 1.0                    # [m/s] reflex speed limit (the walking policy sidesteps at about 1 m/s)
   away_fraction: 0.3                    # [-] share of the reflex step directed away from the obstacle rather than sideways
 

@@ -93,7 +93,7 @@ class SimRobot(Robot):
         if chase_camera:
             from sim.camera import ChaseCamera
 
-            self._chase = ChaseCamera(model, self.go2.base_body_id)
+            self._chase = ChaseCamera(model, model.body(self.go2.base_body_id).name)
 
     # -- sensors ---------------------------------------------------------------------------
 

@@ -19,7 +19,7 @@ import warnings
 import mujoco
 import numpy as np
 
-from aprebot.robot import RobotError
+from aprebot.robot import RobotError, opengl_error
 from aprebot.sensors import CameraIntrinsics, RGBDFrame
 
 __all__ = ["RGBDCamera", "ChaseCamera", "gl_available", "gl_backend"]
@@ -42,11 +42,7 @@ def gl_backend() -> str:
 
 
 def _gl_error(backend: str, reason: str) -> RobotError:
-    return RobotError(
-        f"MuJoCo could not open an OpenGL context with MUJOCO_GL={backend} ({reason}). "
-        "For headless rendering install the system packages: on Debian/Ubuntu "
-        "`apt install libegl1 libegl-mesa0 libgl1-mesa-dri libgbm1` and use MUJOCO_GL=egl, or "
-        "`apt install libosmesa6` and use MUJOCO_GL=osmesa.")
+    return opengl_error(backend, reason)
 
 
 def _context_class(backend: str):

@@ -105,12 +105,14 @@ def test_approaching_obstacle_is_chosen_over_the_same_obstacle_receding():
 
 
 def test_static_obstacle_close_by_is_a_threat_and_is_retreated_from():
-    d = controller().step(frame(lidar=[(9, [0.0, -0.9, 0.8], [0.0, 0.0, 0.0], 0.3)]))
+    # β band set high so this threat (~0.43) stays below the reflex: the retreat branch is tested
+    band = ["beta.threat_low=0.5", "beta.threat_high=1.2", "reflex.trigger_beta=0.5"]
+    d = controller(sets=band).step(frame(lidar=[(9, [0.0, -0.9, 0.8], [0.0, 0.0, 0.0], 0.3)]))
     assert d.target_id == 9 and d.threat > 0.3
     assert d.behaviour == "reorient" and d.yaw_rate < 0  # out of view on the right: turn right to see it
     assert d.v_cmd[1] > 0.25  # and meanwhile retreat to the left
     p = [1.0, -0.2, 0.8]  # the same, ahead and in view
-    d = controller().step(frame(lidar=[(9, p, [0, 0, 0], 0.3)], camera=[(9, p, [0, 0, 0], 0.3)]))
+    d = controller(sets=band).step(frame(lidar=[(9, p, [0, 0, 0], 0.3)], camera=[(9, p, [0, 0, 0], 0.3)]))
     assert d.behaviour == "retreat" and d.v_cmd[0] < -0.25
 
 

@@ -359,11 +359,11 @@ def test_cross_field_constraint_names_both_keys_and_the_later_source(rule):
 
 
 def test_constraint_from_a_file_uses_the_file_mark(tmp_path):
-    f = write(tmp_path, "mine.yaml", "beta:\n  threat_high: 0.4\n")
+    f = write(tmp_path, "mine.yaml", "beta:\n  threat_high: 0.2\n")
     defaults = load_config()
     assert errors_of(files=[f]) == [
-        f"{f}:2:16: beta.threat_low (0.5, from {defaults.source('beta.threat_low')})"
-        f" must be < beta.threat_high (0.4)"
+        f"{f}:2:16: beta.threat_low (0.25, from {defaults.source('beta.threat_low')})"
+        f" must be < beta.threat_high (0.2)"
     ]
 
 

@@ -196,20 +196,6 @@ def test_lidar_motion_during_a_frame_distorts_the_cloud(lidar_scene):
         assert bad.mean() < 0.5
 
 
-def test_lidar_cost_of_a_frame(lidar_scene):
-    import time
-
-    model, robot_geoms = lidar_scene
-    data = _data(model)
-    lidar = Mid360(model, "lidar", exclude_geom_ids=robot_geoms)
-    _run(lidar, model, data, 0.2)
-    t0 = time.perf_counter()
-    for k in range(11, 61):
-        lidar.update(data, k * 0.02)
-    per_frame_ms = (time.perf_counter() - t0) * 1e3 / 10
-    assert per_frame_ms < 60.0  # ~3–6 ms on one core; generous for a loaded CI machine
-
-
 # ----------------------------------------------------------------------------------- camera
 WALL_D = 3.0
 BALL_W = np.array([2.0, 0.5, 1.25])

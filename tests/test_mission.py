@@ -1,0 +1,462 @@
+"""The mission app end to end: run_trial's outputs, a rear approach that turns the camera onto the
+person, a robot that does not react, safe fallbacks of the mission loop, and the ``aprebot
+run`` / ``eval`` / ``scenarios`` commands in the simulator."""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import io
+import json
+import math
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from structlog.testing import capture_logs
+
+from aprebot.app import TrialOptions, run_trial, trial_record
+from aprebot.cli import main
+from aprebot.config import load_config
+from aprebot.controller import Controller
+from aprebot.evaluate import read_results
+from aprebot.messages import Decision, Perception, TrackSet
+from aprebot.metrics import DIRECTIONS, compute_metrics
+from aprebot.mission import run_mission
+from aprebot.perception.base import PerceptionSource, build_perception, odometry_to_state
+from aprebot.robot import Robot
+from aprebot.sensors import Odometry, SensorRig, Transform, CameraIntrinsics, VelocityCommand
+from sim.backend import SimRobot
+from sim.obstacles import Ball
+from sim.scenarios import RobotStart, Trial, load_scenario
+
+REPO = Path(__file__).resolve().parents[1]
+TREE = REPO / "trees" / "aprebot.yaml"
+RUN_KEYS = ("success", "collision", "fell", "d_min_m", "tnl", "energy_j", "t_trig_s", "direction",
+            "scenario", "seed")
+SUMMARY_KEYS = ("asr", "d_min_m", "tnl", "energy_j", "asr_by_direction", "trials")
+
+
+@pytest.fixture(scope="module")
+def config():
+    return load_config()
+
+
+def cli(capsys, *argv) -> tuple[int, str, str]:
+    rc = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def read_jsonl(path: Path) -> list[dict]:
+    return [json.loads(line) for line in path.read_text().splitlines()]
+
+
+def wrap_deg(a_rad: float) -> float:
+    return math.degrees(math.remainder(a_rad, 2 * math.pi))
+
+
+def check_metric_values(m: dict) -> None:
+    for k in RUN_KEYS:
+        assert k in m, k
+    json.dumps(m, allow_nan=False)  # JSON-safe: no NaN/inf, no numpy types
+    for k in ("success", "collision", "fell"):
+        assert type(m[k]) is bool, k
+    for k in ("d_min_m", "tnl", "energy_j", "t_trig_s"):
+        assert m[k] is None or type(m[k]) is float, k
+    assert m["direction"] in DIRECTIONS
+    assert type(m["scenario"]) is str and type(m["seed"]) is int
+
+
+# ----------------------------------------------------------------------------- run_trial
+
+
+@pytest.fixture(scope="module")
+def stick_run(config, tmp_path_factory):
+    out = tmp_path_factory.mktemp("stick_body")
+    trial = load_scenario("stick_body").sample(1)
+    metrics = run_trial(trial, config, TrialOptions(tree=str(TREE), out_dir=str(out)))
+    return trial, metrics, out
+
+
+def test_run_trial_writes_metrics_log_replay_and_plot(stick_run, config):
+    trial, metrics, out = stick_run
+    saved = json.loads((out / "metrics.json").read_text())
+    assert saved == metrics
+    check_metric_values(saved)
+    assert saved["scenario"] == "stick_body" and saved["seed"] == 1
+    assert saved["direction"] == trial.direction
+    assert saved["d_min_m"] is not None  # the stick is a dynamic obstacle
+    n_ticks = round(trial.duration_s / 0.02)
+    assert saved["end"] == "duration" and saved["ticks"] == n_ticks
+    log = read_jsonl(out / "log.jsonl")
+    assert len(log) == n_ticks
+    t = [row["t"] for row in log]
+    assert t[0] == 0.0 and np.all(np.diff(t) > 0)
+    assert {"decision", "odom", "truth", "frames"} <= set(log[0])
+    assert (out / "trajectory.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert json.loads((out / "trial.json").read_text())["seed"] == 1
+
+
+def test_perception_log_replays_to_the_same_decisions(stick_run, capsys):
+    _, _, out = stick_run
+    replay = out / "perception.jsonl"
+    n = len(replay.read_text().splitlines())
+    rc, stdout, err = cli(capsys, "tree", "replay", "--tree", TREE, "--ticks", replay)
+    assert rc == 0, err
+    decisions = [json.loads(line) for line in stdout.splitlines()]
+    logged = [row["decision"] for row in read_jsonl(out / "log.jsonl")]
+    assert len(decisions) == n == len(logged)
+    # the same tree on the same frames decides the same (the log rounds to 4 digits)
+    assert [d["behaviour"] for d in decisions] == [d["behaviour"] for d in logged]
+    assert max(abs(a["yaw_rate"] - b["yaw_rate"]) for a, b in zip(decisions, logged)) < 1e-3
+    assert len({d["behaviour"] for d in decisions}) > 1  # the stick made it react
+
+
+def test_rear_approach_reorients_until_the_camera_takes_over(config, tmp_path):
+    trial = load_scenario("rear_human").sample(5)
+    assert trial.direction == "rear"
+    run_trial(trial, config, TrialOptions(tree=str(TREE), out_dir=str(tmp_path), plot=False))
+    rows = read_jsonl(tmp_path / "log.jsonl")
+    behaviour = [r["decision"]["behaviour"] for r in rows]
+    assert "reorient" in behaviour and "track" in behaviour
+    k_reorient, k_track = behaviour.index("reorient"), behaviour.index("track")
+    assert k_reorient < k_track
+
+    def person_error_deg(k: int) -> float:
+        """Bearing of the person from the robot minus the robot's true yaw at tick k."""
+        tr = rows[k]["truth"]
+        p, o = tr["robot_p"], tr["obstacle_p"][trial.primary_id - 1]
+        return wrap_deg(math.atan2(o[1] - p[1], o[0] - p[0]) - tr["robot_yaw"])
+
+    assert abs(person_error_deg(0)) > 135  # it starts behind the robot
+    assert abs(person_error_deg(k_reorient)) > 90  # out of the camera's view when it reacts
+    # the camera took over because the robot turned, not because the person walked into view
+    yaw = [r["truth"]["robot_yaw"] for r in rows]
+    assert abs(wrap_deg(yaw[k_track] - yaw[0])) > 90
+    assert abs(person_error_deg(k_track)) < 0.5 * config.camera.hfov_deg + 5
+    assert rows[k_track]["tracks"]["camera"] == [trial.primary_id]
+    tr = rows[k_track]["truth"]
+    p, o = tr["robot_p"], tr["obstacle_p"][trial.primary_id - 1]
+    bearing_at_takeover = math.atan2(o[1] - p[1], o[0] - p[0])
+    assert abs(wrap_deg(yaw[-1] - bearing_at_takeover)) < 60
+
+
+def test_run_trial_video_is_an_mp4(config, tmp_path):
+    trial = dataclasses.replace(load_scenario("front_human").sample(0), duration_s=1.0)
+    metrics = run_trial(trial, config, TrialOptions(tree=str(TREE), out_dir=str(tmp_path), video=True,
+                                                    plot=False))
+    assert metrics["ticks"] == 50
+    video = tmp_path / "video.mp4"
+    head = video.read_bytes()[:64]
+    assert len(head) == 64 and b"ftyp" in head[:12]
+    import cv2
+
+    cap = cv2.VideoCapture(str(video))
+    try:
+        frames = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
+    finally:
+        cap.release()
+    assert abs(frames - round(1.0 * config.mission.video_fps)) <= 1
+
+
+# --------------------------------------------------------------------- a robot that does not react
+
+
+class Frozen:
+    """A controller that never reacts: every step is a zero scan decision."""
+
+    def step(self, frame: Perception) -> Decision:
+        return Decision(frame.t, "scan", None, 0.0, 0.0, 0.0, 0.0, np.zeros(2))
+
+
+def test_a_robot_that_does_not_react_is_hit_by_a_thrown_ball(config):
+    ball = Ball(id=1, start_m=(3.0, 0.0, 0.4), aim_m=(0.0, 0.0, 0.3), speed_m_s=5.0, start_s=0.5)
+    trial = Trial("thrown_at", 0, 2.0, RobotStart(0.0, 0.0, 0.0), [ball], 1, "front", 0.0, {1: {}})
+    with SimRobot(trial, config) as robot:
+        perception = build_perception("privileged", config, robot.rig, oracle=robot.oracle_tracks)
+        result = run_mission(robot, perception, Frozen(), trial.duration_s, truth=robot,
+                             stale_odometry_s=config.mission.stale_odometry_s)
+        record = trial_record(trial, robot, result, config.robot.radius_m)
+    assert result.ticks > 40  # it ran until the hit (which may knock it over)
+    metrics = compute_metrics(record)
+    assert metrics["collision"] is True
+    assert metrics["success"] is False
+    assert metrics["t_trig_s"] is None  # it never reacted
+    assert metrics["d_min_m"] < 0
+
+
+# -------------------------------------------------------------------------- mission fallbacks
+
+
+class FakeRobot(Robot):
+    """A robot standing at the origin whose odometry goes stale (frozen clock) from
+    ``stale_from_s`` and non-finite from ``nan_from_s``; it records every command."""
+
+    def __init__(self, stale_from_s: float = math.inf, nan_from_s: float = math.inf):
+        self.k = 0
+        self.stale_from_s, self.nan_from_s = stale_from_s, nan_from_s
+        self.sent: list[VelocityCommand] = []
+        self._rig = SensorRig(Transform(), Transform.mount(0.3, 0.0, 0.05, optical=True),
+                              CameraIntrinsics.from_hfov(424, 240, math.radians(69.0)))
+
+    @property
+    def rig(self):
+        return self._rig
+
+    def now_s(self) -> float:
+        return round(self.k * self.control_period_s, 9)
+
+    def odometry(self) -> Odometry:
+        t = self.now_s()
+        p = np.array([0.0, 0.0, 0.3])
+        if t >= self.nan_from_s - 1e-9:
+            p = np.array([np.nan, 0.0, 0.3])
+        return Odometry(min(t, self.stale_from_s), p, np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3),
+                        np.zeros(3))
+
+    def lidar(self):
+        return None
+
+    def rgbd(self):
+        return None
+
+    def send(self, command: VelocityCommand) -> None:
+        self.sent.append(command)
+
+    def wait_tick(self) -> None:
+        self.k += 1
+
+
+class PersonBehind(PerceptionSource):
+    """A person 3 m behind the robot walking at it (the tree turns toward it and retreats);
+    raises on the ticks in ``fail_at``."""
+
+    name = "person_behind"
+
+    def __init__(self, fail_at=()):
+        self.fail_at = set(fail_at)
+        self.calls = 0
+
+    def update(self, t_s, odometry, lidar, rgbd) -> Perception:
+        k = self.calls
+        self.calls += 1
+        if k in self.fail_at:
+            raise RuntimeError("detector crashed")
+        tracks = TrackSet.from_arrays([3], [[-3.0 + 0.6 * t_s, 0.2, 0.9]], [[0.6, 0.0, 0.0]], [0.3])
+        return Perception(t_s, odometry_to_state(odometry), tracks, TrackSet.empty())
+
+
+def moving(c: VelocityCommand) -> bool:
+    return bool(np.any(np.abs(c.as_array()) > 1e-6))
+
+
+def test_stale_odometry_holds_the_robot_still(config):
+    robot = FakeRobot(stale_from_s=0.2)
+    result = run_mission(robot, PersonBehind(), Controller(str(TREE), config), 1.0, stale_odometry_s=0.1)
+    assert result.end == "duration" and result.ticks == 50
+    t = np.array(result.log.t_s)
+    stale = t - 0.2 > 0.1 + 1e-9
+    assert all(moving(c) for c, s in zip(robot.sent, stale) if not s)  # it wanted to turn away
+    assert not any(moving(c) for c, s in zip(robot.sent, stale) if s)
+    assert result.counters["held_odometry"] == int(stale.sum()) > 0
+
+
+def test_non_finite_odometry_holds_the_robot_still(config):
+    robot = FakeRobot(nan_from_s=0.3)
+    with capture_logs() as logs:
+        result = run_mission(robot, PersonBehind(), Controller(str(TREE), config), 0.6)
+    assert result.ticks == 30
+    bad = np.array(result.log.t_s) >= 0.3 - 1e-9
+    assert all(moving(c) for c, b in zip(robot.sent, bad) if not b)
+    assert not any(moving(c) for c, b in zip(robot.sent, bad) if b)
+    assert result.counters["held_odometry"] == int(bad.sum()) == 15
+    held = [e for e in logs if e["event"] == "holding_still"]
+    assert len(held) == 1 and "non-finite" in held[0]["reason"]  # logged once per episode
+
+
+def test_a_failing_perception_source_holds_still_and_the_loop_goes_on(config, tmp_path):
+    robot = FakeRobot()
+    fail_at = range(10, 15)
+    with capture_logs() as logs:
+        result = run_mission(robot, PersonBehind(fail_at), Controller(str(TREE), config), 1.0,
+                             log_path=tmp_path / "log.jsonl")
+    assert result.end == "duration" and result.ticks == 50
+    assert result.counters["perception_errors"] == 5
+    assert result.counters["held_odometry"] == 0
+    for k, c in enumerate(robot.sent):
+        assert moving(c) == (k not in fail_at), k
+    errors = [e for e in logs if e["event"] == "perception_failed"]
+    assert len(errors) == 1 and "detector crashed" in errors[0]["error"]
+    assert len((tmp_path / "log.jsonl").read_text().splitlines()) == 50
+
+
+# ----------------------------------------------------------------------------------- the CLI
+
+
+def test_cli_run_json_prints_one_metrics_object(capsys, tmp_path):
+    rc, out, err = cli(capsys, "run", "--scenario", "stick_body", "--seed", 1, "--out", tmp_path,
+                       "--no-plot", "--json")
+    assert rc == 0, err
+    lines = out.splitlines()
+    assert len(lines) == 1
+    metrics = json.loads(lines[0])
+    check_metric_values(metrics)
+    assert metrics["scenario"] == "stick_body" and metrics["seed"] == 1
+    assert json.loads((tmp_path / "metrics.json").read_text()) == metrics
+
+
+def test_cli_run_unknown_scenario_lists_the_scenarios(capsys):
+    rc, out, err = cli(capsys, "run", "--scenario", "nope")
+    assert rc == 2 and out == ""
+    assert "nope" in err and "available" in err
+    for name in ("rear_human", "front_human", "stick_body"):
+        assert name in err
+    assert "Traceback" not in err
+
+
+def test_cli_run_broken_scenario_file_names_file_line_col(capsys, tmp_path):
+    text = (REPO / "config" / "scenarios" / "stick_body.yaml").read_text()
+    assert "    retract:" in text
+    broken = tmp_path / "broken.yaml"
+    broken.write_text(text.replace("    retract:", "    colour: red\n    retract:"))
+    line = next(i for i, s in enumerate(broken.read_text().splitlines(), 1) if "colour:" in s)
+    rc, out, err = cli(capsys, "run", "--scenario", broken, "--out", tmp_path / "out")
+    assert rc == 2
+    assert re.search(rf"broken\.yaml:{line}:5: .*colour", err), err
+    assert not (tmp_path / "out").exists()
+
+
+def test_cli_run_unknown_perception_lists_the_modes(capsys, tmp_path):
+    rc, out, err = cli(capsys, "run", "--scenario", "stick_body", "--perception", "nope", "--out", tmp_path)
+    assert rc == 2
+    assert "nope" in err and "privileged" in err
+    assert "Traceback" not in err
+
+
+def test_cli_scenarios_json_lists_suites_and_scenarios(capsys):
+    rc, out, err = cli(capsys, "scenarios", "--json")
+    assert rc == 0, err
+    data = json.loads(out)
+    assert "paper" in data["suites"] and "quick" in data["suites"]
+    assert "rear_human" in data["suites"]["paper"]
+    assert set(data["suites"]["paper"]) <= set(data["scenarios"])
+    assert data["default"] in data["scenarios"]
+
+
+def eval_args(out: Path, *extra) -> list:
+    return ["eval", "--suite", "quick", "--trials", 2, "--workers", 2, "--out", out, "--json", *extra]
+
+
+@pytest.fixture(scope="module")
+def campaign(tmp_path_factory):
+    """A finished 2-trial quick campaign, run once: (exit code, summary printed, stderr, folder).
+    Tests that resume it work on a copy of the folder."""
+    out = tmp_path_factory.mktemp("campaign") / "eval"
+    stdout, stderr = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(stdout), contextlib.redirect_stderr(stderr):
+        rc = main([str(a) for a in eval_args(out)])
+    return rc, stdout.getvalue(), stderr.getvalue(), out
+
+
+def copy_of(campaign, tmp_path: Path) -> Path:
+    rc, _, err, out = campaign
+    assert rc == 0, err
+    return Path(shutil.copytree(out, tmp_path / "eval"))
+
+
+def test_cli_eval_runs_a_campaign(campaign):
+    rc, out, err, folder = campaign
+    assert rc == 0, err
+    lines = out.splitlines()
+    assert len(lines) == 1
+    summary = json.loads(lines[0])
+    for k in SUMMARY_KEYS:
+        assert k in summary, k
+    assert summary["trials"] == 2 and summary["errors"] == 0
+    assert set(summary["asr_by_direction"]) == {"front", "rear"}  # quick: front_human, rear_human, ...
+    rows = read_jsonl(folder / "results.jsonl")
+    assert len(rows) == 2
+    rows.sort(key=lambda r: r["index"])
+    assert [r["index"] for r in rows] == [0, 1]
+    assert [(r["scenario"], r["seed"]) for r in rows] == [("front_human", 0), ("rear_human", 1)]
+    assert summary["asr"] == sum(r["success"] for r in rows) / 2
+    for r in rows:
+        check_metric_values(r)
+
+
+def test_cli_eval_resumed_runs_nothing_new(campaign, capsys, tmp_path):
+    folder = copy_of(campaign, tmp_path)
+    results = folder / "results.jsonl"
+    before = results.read_text()
+    rc, out, err = cli(capsys, *eval_args(folder))
+    assert rc == 0, err
+    assert results.read_text() == before  # still the same 2 lines: nothing ran again
+    assert "resuming: 2 of 2" in err and "trial " not in err
+    assert json.loads(out) == json.loads(campaign[1])
+
+
+def _truncate_last_line(results: Path) -> int:
+    lines = results.read_text().splitlines()
+    results.write_text("\n".join(lines[:-1]) + "\n" + lines[-1][:30])
+    return json.loads(lines[-1])["index"]
+
+
+def test_cli_eval_reruns_a_trial_whose_line_was_cut_short(campaign, capsys, tmp_path):
+    folder = copy_of(campaign, tmp_path)
+    cut = _truncate_last_line(folder / "results.jsonl")
+    rc, out, err = cli(capsys, *eval_args(folder))
+    assert rc == 0, err
+    assert "1 unreadable line" in err and "resuming: 1 of 2" in err
+    assert re.search(rf"trial +{cut} ", err)  # that trial ran again ...
+    assert len(re.findall(r"\] trial ", err)) == 1  # ... and only that one
+    assert json.loads(out) == json.loads(campaign[1])  # ... to the same result (seeded)
+
+
+def test_cli_eval_after_a_cut_short_line_the_file_is_whole_again(campaign, capsys, tmp_path):
+    folder = copy_of(campaign, tmp_path)
+    results = folder / "results.jsonl"
+    _truncate_last_line(results)
+    assert cli(capsys, *eval_args(folder))[0] == 0
+    done, bad = read_results(results)
+    assert sorted(done) == [0, 1] and all("error" not in r for r in done.values())
+    rc, _, err = cli(capsys, *eval_args(folder))
+    assert rc == 0 and "resuming: 2 of 2" in err  # nothing runs a third time
+
+
+def test_cli_eval_refuses_a_different_campaign_in_the_same_folder(campaign, capsys, tmp_path):
+    folder = copy_of(campaign, tmp_path)
+    results = (folder / "results.jsonl").read_text()
+    tree = tmp_path / "ablation_no_reorient.yaml"
+    shutil.copy(REPO / "trees" / "ablation_no_reorient.yaml", tree)
+    rc, out, err = cli(capsys, *eval_args(folder, "--tree", tree))
+    assert rc == 2 and out == ""
+    assert "different campaign" in err and "tree" in err
+    rc, out, err = cli(capsys, *eval_args(folder, "--seed", 99))
+    assert rc == 2 and out == ""
+    assert "different campaign" in err and "base_seed" in err
+    assert (folder / "results.jsonl").read_text() == results  # nothing ran
+
+
+def test_cli_eval_unknown_perception_is_refused_before_any_trial(capsys, tmp_path):
+    rc, out, err = cli(capsys, "eval", "--suite", "quick", "--trials", 1, "--workers", 1,
+                       "--perception", "nope", "--out", tmp_path / "eval", "--json")
+    assert rc == 2 and "privileged" in err
+    assert not (tmp_path / "eval" / "results.jsonl").exists()
+
+
+def test_cli_run_with_a_bogus_gl_backend_says_what_to_install(tmp_path):
+    env = {k: v for k, v in os.environ.items() if k != "APREBOT_DEBUG"}
+    env["MUJOCO_GL"] = "bogus"
+    proc = subprocess.run([sys.executable, "-m", "aprebot.cli", "run", "--scenario", "stick_body",
+                           "--out", str(tmp_path / "out")], cwd=REPO, env=env, capture_output=True,
+                          text=True, timeout=120)
+    assert proc.returncode == 2, proc.stderr
+    assert "libegl1" in proc.stderr and "MUJOCO_GL=bogus" in proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert "internal error" not in proc.stderr
