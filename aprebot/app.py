@@ -1,11 +1,12 @@
 """Backend wiring for ``aprebot run``, ``aprebot eval`` and ``aprebot bench sim``.
 
-This is the one place in ``aprebot`` that reaches the simulator, and it imports ``sim`` lazily,
-inside functions, so the controller package loads (and runs on a real robot) without MuJoCo.
+This is where ``aprebot`` loads the simulator (:func:`_sim`), lazily, inside functions, so the
+controller package loads (and runs on a real robot) without MuJoCo.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sys
@@ -16,9 +17,9 @@ from aprebot.controller import Controller
 from aprebot.metrics import MetricParams, TrialRecord, compute_metrics
 from aprebot.mission import MissionResult, run_mission
 from aprebot.robot import RobotError, opengl_error
-from aprebot.perception.base import PerceptionModeError, available_modes, build_perception
+from aprebot.perception.base import build_perception, check_mode
 
-__all__ = ["TrialOptions", "run_trial", "load_trial", "DEFAULT_PERCEPTION", "trial_record"]
+__all__ = ["TrialOptions", "run_trial", "load_trial", "DEFAULT_PERCEPTION", "trial_record", "progress_line"]
 
 #: The default perception mode of ``aprebot run``/``eval`` until the LiDAR pipeline lands.
 DEFAULT_PERCEPTION = "privileged"
@@ -61,24 +62,30 @@ def load_trial(scenario: str | None, suite: str | None, seed: int, index: int = 
 
 
 def trial_record(trial, robot, result: MissionResult, radius_m: float) -> TrialRecord:
-    """The metrics input of a finished mission (ground truth from the simulator's samples)."""
+    """The metrics input of a finished mission (ground truth from the simulator's samples);
+    ``radius_m`` is the robot's safety radius R_robot, m."""
     import numpy as np
 
     samples = result.log.truth
+    n = len(samples)
+    # A sample holds the contacts and work since the previous one, and whether the robot is down
+    # now; the record wants, at tick k, what happened over [t_k, t_k+1) after tick k's command:
+    # the next sample's (the last tick's is in the sample taken after the loop).
+    if result.log.final_truth is None:
+        raise ValueError("trial_record needs a mission run with its truth source (run_mission(truth=...))")
+    after = samples[1:] + [result.log.final_truth]
     return TrialRecord(
         t_s=np.array(result.log.t_s),
         robot_p=np.array([s.robot_p for s in samples]).reshape(-1, 3),
         robot_v=np.array([s.robot_v for s in samples]).reshape(-1, 3),
         robot_yaw=np.array([s.robot_yaw for s in samples]),
-        obstacle_closest=np.array([s.obstacle_closest for s in samples]).reshape(len(samples), -1, 3),
-        obstacle_v=np.array([s.obstacle_v for s in samples]).reshape(len(samples), -1, 3),
+        obstacle_closest=np.array([s.obstacle_closest for s in samples]).reshape(n, -1, 3),
+        obstacle_v=np.array([s.obstacle_v for s in samples]).reshape(n, -1, 3),
         obstacle_radius_m=np.asarray(robot.obstacle_radius_m, dtype=float),
         obstacle_dynamic=np.asarray(robot.obstacle_dynamic, dtype=bool),
-        contact=np.array([s.contact for s in samples], dtype=bool).reshape(len(samples), -1),
-        fallen=np.array([s.fallen for s in samples], dtype=bool),
-        # a sample holds the work done since the previous one; the record wants, at tick k, the
-        # work over [t_k, t_k+1) that tick k's command caused: shift by one (the last is 0)
-        energy_increment_j=np.append([s.energy_increment_j for s in samples[1:]], 0.0),
+        contact=np.array([s.contact for s in after], dtype=bool).reshape(n, -1),
+        fallen=np.array([s.fallen for s in after], dtype=bool),
+        energy_increment_j=np.array([s.energy_increment_j for s in after], dtype=float),
         behaviour=[d.behaviour for d in result.log.decisions],
         robot_radius_m=radius_m,
         primary=robot.primary_index,
@@ -91,28 +98,25 @@ def trial_record(trial, robot, result: MissionResult, radius_m: float) -> TrialR
 def run_trial(trial, config, options: TrialOptions, progress=None) -> dict:
     """Run one closed-loop trial in the simulator; return its metrics (and write the outputs)."""
     backend, _ = _sim()
-    if options.perception not in available_modes():
-        raise PerceptionModeError(f"unknown perception mode {options.perception!r}; "
-                         f"available: {', '.join(sorted(available_modes()))}")
+    check_mode(options.perception)  # before the world is built
     out = Path(options.out_dir) if options.out_dir else None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
     controller = Controller(options.tree, config)
-    with backend.SimRobot(trial, config, perception_mode=options.perception,
-                          chase_camera=options.video and out is not None) as robot:
+    video_on = options.video and out is not None
+    with backend.SimRobot(trial, config, chase_camera=video_on) as robot:
         perception = build_perception(options.perception, config, robot.rig, oracle=robot.oracle_tracks)
         robot.enable_sensors(lidar=perception.needs_lidar, camera=perception.needs_camera)
-        video = backend.VideoRecorder(robot, out / "video.mp4", config.mission.video_fps) \
-            if options.video and out is not None else None
-        result = run_mission(
-            robot, perception, controller, trial.duration_s,
-            stale_odometry_s=config.mission.stale_odometry_s, truth=robot,
-            log_path=out / "log.jsonl" if out and options.log_ticks else None,
-            replay_path=out / "perception.jsonl" if out and options.log_ticks else None,
-            on_tick=video.on_tick if video else None, progress=progress,
-        )
-        if video:
-            video.close()
+        recorder = backend.VideoRecorder(robot, out / "video.mp4", config.mission.video_fps) if video_on \
+            else contextlib.nullcontext()
+        with recorder as video:  # an MP4 is finished even when the run fails
+            result = run_mission(
+                robot, perception, controller, trial.duration_s,
+                stale_odometry_s=config.mission.stale_odometry_s, truth=robot,
+                log_path=out / "log.jsonl" if out and options.log_ticks else None,
+                replay_path=out / "perception.jsonl" if out and options.log_ticks else None,
+                on_tick=video.on_tick if video else None, progress=progress,
+            )
         record = trial_record(trial, robot, result, config.robot.radius_m)
     params = MetricParams(recover_speed_m_s=config.mission.recover_speed_m_s,
                           recover_hold_s=config.mission.recover_hold_s)

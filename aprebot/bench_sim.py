@@ -3,55 +3,54 @@
 Two measurements on the same scenario and seed, each ``seconds`` of simulated time after
 start-up (model build, stand-up and renderer creation are not timed):
 
-- ``rtf_full``: MID-360 ray casting and RGB-D rendering on, every frame delivered to the loop;
+- ``rtf_full``: MID-360 ray casting and RGB-D rendering on, every frame delivered to the loop
+  (the tree still reads privileged tracks: the frames are made, not yet perceived);
 - ``rtf_fast``: privileged perception, no LiDAR and no rendering — the evaluation fast path.
 
-Each also reports the per-tick wall time split (physics + policy, sensors, controller).
+Both run the mission loop itself (:func:`aprebot.mission.run_mission`) and report its wall time
+per tick split into the robot's tick (physics, policy, sensors: ``sim_ms_per_tick``) and the
+rest (odometry checks, perception, the tree: ``controller_ms_per_tick``).
 """
 
 from __future__ import annotations
 
-import gc
 import time
 
 from aprebot.bench import pin_one_core
 from aprebot.controller import Controller
+from aprebot.mission import run_mission
 from aprebot.perception.base import build_perception
-from aprebot.sensors import VelocityCommand
 
 __all__ = ["bench_sim", "format_bench_sim"]
 
 
 def _measure(trial, config, tree: str, seconds: float, sensors: bool) -> dict:
-    from sim.backend import SimRobot
+    """One timed run of the mission loop (:func:`aprebot.mission.run_mission`, no logs, no
+    truth): its wall time split between the robot's tick (physics, policy, sensors) and the rest
+    (odometry checks, perception, the tree)."""
+    from aprebot.app import _sim
 
+    backend, _ = _sim()
     controller = Controller(tree, config)
-    with SimRobot(trial, config) as robot:
+    with backend.SimRobot(trial, config) as robot:
         perception = build_perception("privileged", config, robot.rig, oracle=robot.oracle_tracks)
         robot.enable_sensors(lidar=sensors, camera=sensors)
-        n = int(round(seconds / robot.control_period_s))
-        t_ctrl = t_robot = 0.0
-        frames = {"lidar": 0, "rgbd": 0}
-        gc.collect()
-        gc.freeze()
-        start = time.perf_counter()
-        for _ in range(n):
+        in_tick = [0.0]
+        step = robot.wait_tick
+
+        def timed_wait_tick() -> None:
             a = time.perf_counter()
-            odom = robot.odometry()
-            lidar, rgbd = robot.lidar(), robot.rgbd()
-            frames["lidar"] += lidar is not None
-            frames["rgbd"] += rgbd is not None
-            d = controller.step(perception.update(robot.now_s(), odom, lidar, rgbd))
-            robot.send(VelocityCommand(float(d.v_cmd[0]), float(d.v_cmd[1]), float(d.yaw_rate)))
-            b = time.perf_counter()
-            robot.wait_tick()
-            t_ctrl += b - a
-            t_robot += time.perf_counter() - b
-        wall = time.perf_counter() - start
-        gc.unfreeze()
-    return {"rtf": round(seconds / wall, 2), "wall_s": round(wall, 3),
-            "controller_ms_per_tick": round(1e3 * t_ctrl / n, 3),
-            "sim_ms_per_tick": round(1e3 * t_robot / n, 3), "frames": frames}
+            step()
+            in_tick[0] += time.perf_counter() - a
+
+        robot.wait_tick = timed_wait_tick
+        result = run_mission(robot, perception, controller, seconds,
+                             stale_odometry_s=config.mission.stale_odometry_s)
+    n, wall = result.ticks, result.wall_s
+    return {"rtf": round(result.sim_s / wall, 2), "wall_s": round(wall, 3),
+            "controller_ms_per_tick": round(1e3 * (wall - in_tick[0]) / n, 3),
+            "sim_ms_per_tick": round(1e3 * in_tick[0] / n, 3),
+            "frames": {"lidar": result.counters["lidar_frames"], "rgbd": result.counters["rgbd_frames"]}}
 
 
 def bench_sim(config, tree: str, scenario: str | None = None, seconds: float = 4.0, seed: int = 0) -> dict:

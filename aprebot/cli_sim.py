@@ -1,12 +1,14 @@
 """The simulator commands of ``aprebot``: run, eval, scenarios, bench sim, bench locomotion.
 
 Kept apart from :mod:`aprebot.cli` so that the tree and config tools never touch the
-simulator; everything here reaches ``sim`` through :mod:`aprebot.app` (lazily).
+simulator; everything here reaches ``sim`` lazily, through :mod:`aprebot.app` (which loads
+MuJoCo with a clear error), apart from the scenario files and error types, which need no MuJoCo.
 """
 
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import sys
 from pathlib import Path
@@ -38,7 +40,7 @@ def add_commands(sub, add_config_args) -> None:
     run.add_argument("--seed", type=int, default=0, help="seed of the scenario sample and sensor noise (default 0)")
     run.add_argument("--tree", metavar="FILE", help="tree file (default trees/aprebot.yaml)")
     run.add_argument("--perception", default=DEFAULT_PERCEPTION, metavar="MODE", help=_perception_help())
-    run.add_argument("--out", metavar="DIR", help="output folder (default runs/<scenario>-s<seed>)")
+    run.add_argument("--out", metavar="DIR", help="output folder (default runs/<scenario>-s<trial seed>)")
     run.add_argument("--video", action="store_true", help="also write a chase-camera MP4")
     run.add_argument("--no-plot", action="store_true", help="skip the trajectory PNG")
     run.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
@@ -82,30 +84,58 @@ def _resolve(args):
 
 
 def _sim_errors():
+    from aprebot.perception.base import PerceptionModeError
     from aprebot.robot import RobotError
     from sim.scenarios import ScenarioError
-
-    from aprebot.perception.base import PerceptionModeError
 
     return (ScenarioError, RobotError, PerceptionModeError)
 
 
+def _os_error(exc: OSError) -> str:
+    """A file-system error as one line: the file and what went wrong with it."""
+    what = exc.strerror or str(exc)
+    return f"{exc.filename}: {what}" if exc.filename else what
+
+
+def _clear_errors(handler):
+    """The command ``handler``, with what a user can cause or mend (a bad scenario or suite, no
+    MuJoCo or OpenGL, an unknown perception mode, another campaign in the folder, a file that
+    cannot be written) raised as one :class:`aprebot.cli.UsageError` line instead of a traceback."""
+
+    @functools.wraps(handler)
+    def run(args) -> int:
+        from aprebot.evaluate import CampaignError
+
+        try:
+            return handler(args)
+        except BrokenPipeError:
+            raise  # stdout closed by the reader (| head): aprebot.cli.main ends quietly
+        except (CampaignError, *_sim_errors()) as exc:
+            raise _usage_error()(str(exc)) from None
+        except OSError as exc:
+            raise _usage_error()(_os_error(exc)) from None
+
+    return run
+
+
+@_clear_errors
 def cmd_run(args) -> int:
     from aprebot.app import TrialOptions, load_trial, progress_line, run_trial
     from aprebot.metrics import format_trial
 
     cfg, tree = _resolve(args)
     UsageError = _usage_error()
-    try:
-        trial = load_trial(args.scenario, args.suite, args.seed, args.index)
-        out = args.out or str(Path("runs") / f"{trial.scenario}-s{args.seed}")
-        options = TrialOptions(tree=tree, perception=args.perception, out_dir=out, video=args.video,
-                               plot=not args.no_plot)
-        print(f"trial: {trial.scenario} seed {trial.seed}, {trial.duration_s:.1f} s, primary threat from "
-              f"the {trial.direction}; perception {args.perception}; tree {Path(tree).name}", file=sys.stderr)
-        metrics = run_trial(trial, cfg, options, progress=progress_line())
-    except _sim_errors() as exc:
-        raise UsageError(str(exc)) from None
+    if args.seed < 0 or args.index < 0:
+        raise UsageError("--seed and --index must be >= 0")
+    if args.index and not args.suite:
+        raise UsageError("--index picks a trial of a --suite; give --suite S, or leave --index out")
+    trial = load_trial(args.scenario, args.suite, args.seed, args.index)
+    out = args.out or str(Path("runs") / f"{trial.scenario}-s{trial.seed}")
+    options = TrialOptions(tree=tree, perception=args.perception, out_dir=out, video=args.video,
+                           plot=not args.no_plot)
+    print(f"trial: {trial.scenario} seed {trial.seed}, {trial.duration_s:.1f} s, primary threat from "
+          f"the {trial.direction}; perception {args.perception}; tree {Path(tree).name}", file=sys.stderr)
+    metrics = run_trial(trial, cfg, options, progress=progress_line())
     if args.json:
         print(json.dumps(metrics))
     else:
@@ -117,26 +147,26 @@ def cmd_run(args) -> int:
     return 0
 
 
+@_clear_errors
 def cmd_eval(args) -> int:
     import os
 
-    from aprebot.evaluate import CampaignError, run_campaign
+    from aprebot.evaluate import run_campaign
     from aprebot.metrics import format_summary
 
     cfg, tree = _resolve(args)
     UsageError = _usage_error()
     if args.trials < 1:
         raise UsageError("--trials must be >= 1")
-    workers = args.workers or os.cpu_count() or 1
+    if args.seed < 0:
+        raise UsageError("--seed must be >= 0")
+    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     if workers < 1:
         raise UsageError("--workers must be >= 1")
     out = args.out or str(Path("runs") / f"eval-{args.suite}-{args.perception}-{Path(tree).stem}")
-    try:
-        summary = run_campaign(suite=args.suite, trials=args.trials, base_seed=args.seed, workers=workers,
-                               perception=args.perception, tree=tree, config=cfg, config_files=args.config,
-                               sets=args.sets, out_dir=out, keep_logs=args.keep_logs)
-    except (CampaignError, *_sim_errors()) as exc:
-        raise UsageError(str(exc)) from None
+    summary = run_campaign(suite=args.suite, trials=args.trials, base_seed=args.seed, workers=workers,
+                           perception=args.perception, tree=tree, config=cfg, config_files=args.config,
+                           sets=args.sets, out_dir=out, keep_logs=args.keep_logs)
     if args.json:
         print(json.dumps(summary))
     else:
@@ -146,10 +176,10 @@ def cmd_eval(args) -> int:
     return 0 if not summary.get("errors") else 1
 
 
+@_clear_errors
 def cmd_scenarios(args) -> int:
-    from aprebot.app import _sim
+    from sim import scenarios  # pure data: listing needs neither MuJoCo nor OpenGL
 
-    _, scenarios = _sim()
     infos = scenarios.list_scenarios()
     suites = scenarios.list_suites()
     if args.json:
@@ -166,18 +196,17 @@ def cmd_scenarios(args) -> int:
     return 0
 
 
+@_clear_errors
 def cmd_bench_sim(args) -> int:
     from aprebot.bench_sim import bench_sim, format_bench_sim
 
     cfg, tree = _resolve(argparse.Namespace(**{**vars(args), "tree": None}))
-    try:
-        res = bench_sim(cfg, tree, scenario=args.scenario, seconds=args.seconds)
-    except _sim_errors() as exc:
-        raise _usage_error()(str(exc)) from None
+    res = bench_sim(cfg, tree, scenario=args.scenario, seconds=args.seconds)
     print(json.dumps(res) if args.json else format_bench_sim(res))
     return 0
 
 
+@_clear_errors
 def cmd_bench_locomotion(args) -> int:
     from aprebot.app import _sim
 

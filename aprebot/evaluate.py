@@ -81,14 +81,11 @@ def run_campaign(*, suite: str, trials: int, base_seed: int, workers: int, perce
                  stream=None) -> dict:
     """Run (or resume) the campaign; return :func:`aprebot.metrics.summarize` of all its trials."""
     from aprebot.app import load_trial
-
-    from aprebot.perception.base import PerceptionModeError, available_modes
+    from aprebot.perception.base import check_mode
 
     stream = stream or sys.stderr
     load_trial(None, suite, base_seed, 0)  # an unknown suite fails here, before any process starts
-    if perception not in available_modes():
-        raise PerceptionModeError(f"unknown perception mode {perception!r}; "
-                                  f"available: {', '.join(sorted(available_modes()))}")
+    check_mode(perception)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     identity = {"suite": suite, "base_seed": base_seed, "perception": perception,

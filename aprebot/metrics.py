@@ -66,8 +66,10 @@ class TrialRecord:
       the robot base at that tick (the centre of a ball, a point on a person's or stick's axis);
       ``obstacle_v`` (K, M, 3) m/s its velocity; ``obstacle_radius_m`` (M,) the core radius
       around that axis; ``obstacle_dynamic`` (M,) bool (False for static clutter).
-    - ``contact`` (K, M) bool: any physical robot–obstacle contact during tick k.
-    - ``fallen`` (K,) bool: the robot is down (simulator's fall detector) at tick k.
+    - ``contact`` (K, M) bool: any physical robot–obstacle contact during control period k,
+      [t_s[k], t_s[k+1]).
+    - ``fallen`` (K,) bool: the robot is down (simulator's fall detector) by the end of control
+      period k (the fall that ends a mission is in its last row).
     - ``energy_increment_j`` (K,) J, ≥ 0: Σ|τ·q̇|·dt over the physics substeps of control period k,
       i.e. the work done over [t_s[k], t_s[k+1]) after tick k's command was applied.
     - ``behaviour`` (K,) str: the controller's dominant behaviour at tick k

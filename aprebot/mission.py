@@ -64,11 +64,16 @@ class TruthSource(Protocol):
 
 @dataclass
 class MissionLog:
-    """Everything recorded per tick, kept in memory for the metrics and the plot."""
+    """Everything recorded per tick, kept in memory for the metrics and the plot.
+
+    ``truth[k]`` is sampled at ``t_s[k]``, before tick k's command runs, so its contacts and
+    energy are those of tick k − 1; ``final_truth`` is sampled once more after the last tick
+    (its contacts, energy and a fall that ended the mission belong to the last tick)."""
 
     t_s: list = field(default_factory=list)
     decisions: list = field(default_factory=list)
     truth: list = field(default_factory=list)
+    final_truth: TruthSample | None = None
 
 
 @dataclass
@@ -120,10 +125,13 @@ def run_mission(
     on_tick: Callable[[int, float], None] | None = None,
     progress: Callable[[int, int, Decision], None] | None = None,
 ) -> MissionResult:
-    """Run ``duration_s`` of robot time. ``log_path`` gets one JSON object per tick (decision,
-    command, odometry, frames received, truth when known); ``replay_path`` the perception
-    frames in the ``aprebot tree replay`` input format, so another tree can be tried offline
-    on the same run. Both are flushed every tick: an interrupted run keeps what it recorded."""
+    """Run ``duration_s`` of robot time (s) at the robot's control period. ``truth`` (never shown
+    to the controller) is sampled every tick and once after the last (see :class:`MissionLog`).
+    ``log_path`` gets one JSON object per tick (decision, command, odometry, frames received,
+    truth when known); ``replay_path`` the perception frames in the ``aprebot tree replay``
+    input format, so another tree can be tried offline on the same run. Both are flushed every
+    tick: an interrupted run keeps what it recorded. ``on_tick(k, t_s)`` runs after tick k's
+    command is sent, before the robot advances."""
     logger = get_logger("aprebot.mission")
     n_ticks = max(1, int(round(duration_s / robot.control_period_s)))
     log = MissionLog()
@@ -131,7 +139,7 @@ def run_mission(
     warned: set[str] = set()
     logf = open(log_path, "w", encoding="utf-8") if log_path else None
     replayf = open(replay_path, "w", encoding="utf-8") if replay_path else None
-    end, k = "duration", 0
+    end = "duration"
     gc.collect()
     gc.freeze()  # start-up objects (trees, models) leave the cyclic GC's scans: no long pauses
     start = time.perf_counter()
@@ -194,6 +202,8 @@ def run_mission(
             if f:
                 f.close()
     wall = time.perf_counter() - start
+    if truth is not None:  # what the last tick did (contacts, energy, the fall that ended it)
+        log.final_truth = truth.truth()
     return MissionResult(len(log.t_s), robot.now_s() - t0, wall, end, log, counters)
 
 

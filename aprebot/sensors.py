@@ -204,17 +204,17 @@ class SensorRig:
 
 
 def rig_from_config(config) -> SensorRig:
-    """The sensor rig from the ``robot`` and ``camera`` config sections."""
-    import math as _m
-
+    """The sensor rig from the ``robot`` and ``camera`` config sections: body ← LiDAR
+    (R = Rz(yaw)·Ry(pitch, + looks down)·Rx(roll)), body ← camera optical frame, and square-pixel
+    intrinsics from the image size and horizontal field of view."""
     r, c = config.robot, config.camera
     lx, ly, lz = r.lidar_mount_xyz_m
     roll, pitch, yaw = r.lidar_mount_rpy_rad
     lidar = Transform.mount(lx, ly, lz, pitch, yaw)
     if roll:
-        cr, sr = _m.cos(roll), _m.sin(roll)
+        cr, sr = math.cos(roll), math.sin(roll)
         lidar = Transform(lidar.R @ np.array([[1.0, 0, 0], [0, cr, -sr], [0, sr, cr]]), lidar.t)
     cx, cy, cz = r.camera_mount_xyz_m
     camera = Transform.mount(cx, cy, cz, r.camera_pitch_rad, optical=True)
-    intr = CameraIntrinsics.from_hfov(c.width_px, c.height_px, _m.radians(c.hfov_deg))
+    intr = CameraIntrinsics.from_hfov(c.width_px, c.height_px, math.radians(c.hfov_deg))
     return SensorRig(lidar, camera, intr)

@@ -11,14 +11,13 @@ privileged perception mode — is here and nowhere in ``aprebot``'s perception.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
 
 from aprebot.messages import TrackSet
 from aprebot.mission import TruthSample
-from aprebot.robot import Robot, RobotHealth
+from aprebot.robot import Robot, RobotError, RobotHealth
 from aprebot.sensors import (LidarFrame, Odometry, RGBDFrame, SensorRig, Transform, VelocityCommand,
                              rig_from_config)
 from sim.go2 import Go2Params
@@ -30,7 +29,7 @@ __all__ = ["SimRobot", "VideoRecorder", "locomotion_params"]
 
 #: Seconds the robot stands under the policy (obstacles frozen) before the trial clock starts.
 SETTLE_S = 1.5  # the walking policy turns ~0.1 rad at zero command until its yaw trim settles (~1 s)
-_POLICY_CACHE: dict = {}
+_POLICY_CACHE: dict = {}  # the loaded ONNX policy, shared by every robot of the process
 
 
 def locomotion_params(config) -> LocomotionParams:
@@ -42,18 +41,18 @@ def locomotion_params(config) -> LocomotionParams:
 
 
 def _policy() -> WalkingPolicy:
-    # one ONNX session per process: trials in an eval worker reuse it (reset() clears its memory)
+    """A walking policy of its own (last action, buffers) on the process's one ONNX session:
+    trials in an eval worker load the model once, and robots alive at once stay independent."""
     if "policy" not in _POLICY_CACHE:
         _POLICY_CACHE["policy"] = WalkingPolicy()
-    return _POLICY_CACHE["policy"]
+    return _POLICY_CACHE["policy"].clone()
 
 
 class SimRobot(Robot):
     """One trial's simulated Go2. Sensors are built by :meth:`enable_sensors` (privileged runs
     need neither LiDAR nor rendering); ``chase_camera`` enables :meth:`chase_frame` for videos."""
 
-    def __init__(self, trial, config, *, perception_mode: str = "", chase_camera: bool = False,
-                 seed: int | None = None):
+    def __init__(self, trial, config, *, chase_camera: bool = False, seed: int | None = None):
         self.trial = trial
         self.config = config
         self.seed = trial.seed if seed is None else int(seed)
@@ -70,6 +69,7 @@ class SimRobot(Robot):
         self.loco.reset()
         self.world.settle(SETTLE_S, lambda: self.loco.update(self.world.data))
         sc = config.sim
+        self._fall_limits = (sc.fall_height_m, sc.fall_tilt_rad)  # (m, rad), read once: used every tick
         self._odom_model = OdometryModel(
             pos_noise_m=sc.odom_pos_noise_m, vel_noise_m_s=sc.odom_vel_noise_m_s,
             yaw_noise_rad=sc.odom_yaw_noise_rad, drift_m_per_m=sc.odom_drift_m_per_m,
@@ -158,7 +158,7 @@ class SimRobot(Robot):
             if frame is not None:
                 self._pending_rgbd = frame
         self._odom = self._measure_odometry()
-        fallen, reason = self.go2.fallen(w.data, self.config.sim.fall_height_m, self.config.sim.fall_tilt_rad)
+        fallen, reason = self.go2.fallen(w.data, *self._fall_limits)
         self._fallen = RobotHealth(bool(fallen), reason)
 
     def health(self) -> RobotHealth:
@@ -202,6 +202,7 @@ class SimRobot(Robot):
             contact=contact, fallen=self._fallen.fallen, energy_increment_j=energy)
 
     def chase_frame(self) -> np.ndarray:
+        """The chase camera's view now, (H, W, 3) uint8 RGB (needs ``chase_camera=True``)."""
         return self._chase.render(self.world.data)
 
 
@@ -209,7 +210,7 @@ class VideoRecorder:
     """An MP4 of the chase camera at ``fps``, written frame by frame (opencv's mp4v encoder)."""
 
     def __init__(self, robot: SimRobot, path: str | Path, fps: float):
-        import cv2
+        import cv2  # deferred: only videos need opencv
 
         self._robot = robot
         self._every = max(1, int(round(1.0 / (fps * robot.control_period_s))))
@@ -220,6 +221,7 @@ class VideoRecorder:
         self.frames = 0
 
     def on_tick(self, k: int, t_s: float) -> None:
+        """The mission's per-tick hook: add a frame on every ``1/(fps·period)``-th tick ``k``."""
         if k % self._every:
             return
         rgb = self._robot.chase_frame()
@@ -228,11 +230,20 @@ class VideoRecorder:
             fourcc = self._cv2.VideoWriter_fourcc(*"mp4v")
             self._writer = self._cv2.VideoWriter(str(self._path), fourcc, self._fps, (w, h))
             if not self._writer.isOpened():
-                raise RuntimeError(f"{self._path}: opencv cannot open an MP4 writer (mp4v)")
+                self._writer = None
+                raise RobotError(f"{self._path}: opencv cannot open an MP4 writer (mp4v)")
         self._writer.write(self._cv2.cvtColor(rgb, self._cv2.COLOR_RGB2BGR))
         self.frames += 1
 
     def close(self) -> None:
+        """Finish the MP4 (idempotent)."""
         if self._writer is not None:
             self._writer.release()
             self._writer = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False

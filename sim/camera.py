@@ -41,10 +41,6 @@ def gl_backend() -> str:
     return value
 
 
-def _gl_error(backend: str, reason: str) -> RobotError:
-    return opengl_error(backend, reason)
-
-
 def _context_class(backend: str):
     """The ``GLContext`` class of ``backend`` (imported on first use)."""
     module = _GL_CLASSES.get(backend)
@@ -62,7 +58,7 @@ def _open_gl_context(width: int, height: int):
             ctx = _context_class(backend)(int(width), int(height))
             ctx.make_current()
         except Exception as exc:  # any backend failure becomes one readable error
-            raise _gl_error(backend, f"{type(exc).__name__}: {exc}") from None
+            raise opengl_error(backend, f"{type(exc).__name__}: {exc}") from None
     if caught:
         ctx._aprebot_warnings = "; ".join(dict.fromkeys(str(w.message) for w in caught))
     return ctx
@@ -89,7 +85,7 @@ class _OffscreenRenderer:
         self._con = None
         backend = gl_backend()
         if backend in _MJR_FAILED:
-            raise _gl_error(backend, _MJR_FAILED[backend])
+            raise opengl_error(backend, _MJR_FAILED[backend])
         self._gl = _open_gl_context(self.width, self.height)
         # The offscreen buffer size and multisampling are read when the MjrContext is created:
         # set them for that moment only, so the shared model is left as it was.
@@ -107,7 +103,7 @@ class _OffscreenRenderer:
             reason = f"{early}; {reason}" if early else reason
             _MJR_FAILED[backend] = reason
             self._free_gl()
-            raise _gl_error(backend, reason) from None
+            raise opengl_error(backend, reason) from None
         finally:
             glob.offwidth, glob.offheight, qual.offsamples = saved
         self._con.readDepthMap = mujoco.mjtDepthMap.mjDEPTH_ZEROFAR  # reversed z: near → 1
@@ -156,7 +152,24 @@ class _OffscreenRenderer:
             pass
 
 
-class RGBDCamera:
+class _Rendered:
+    """A camera drawing through its own :class:`_OffscreenRenderer` (``self._renderer``)."""
+
+    _renderer: _OffscreenRenderer
+
+    def close(self) -> None:
+        """Release the GL resources (idempotent)."""
+        self._renderer.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+
+class RGBDCamera(_Rendered):
     """A D435-like aligned RGB-D camera rendered from the MuJoCo camera ``camera_name``.
 
     Frames come at ``rate_hz`` on the grid of the first :meth:`update` call (stamped with the
@@ -277,19 +290,8 @@ class RGBDCamera:
         self._last_index = index
         return self.render(data, t)
 
-    def close(self) -> None:
-        """Release the GL resources (idempotent)."""
-        self._renderer.close()
 
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-        return False
-
-
-class ChaseCamera:
+class ChaseCamera(_Rendered):
     """RGB frames for trial videos from a free camera that follows body ``body_name``: looks at
     the body from ``distance_m`` at ``elevation_deg`` (negative looks down), from behind the
     body (``azimuth_offset_deg`` = 0) or at an angle; the azimuth follows the body's yaw with a
@@ -334,14 +336,3 @@ class ChaseCamera:
         self._follow(data)
         rgb, _ = self._renderer.render(data, self._cam, depth=False)
         return rgb.copy()
-
-    def close(self) -> None:
-        """Release the GL resources (idempotent)."""
-        self._renderer.close()
-
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        self.close()
-        return False

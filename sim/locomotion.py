@@ -36,19 +36,23 @@ N_OBS, N_ACTIONS = 45, 12
 
 
 class WalkingPolicy:
-    """The ONNX walking policy on one CPU thread: observations in, joint targets out."""
+    """The ONNX walking policy on one CPU thread: observations in, joint targets out.
 
-    def __init__(self, path: Path | str | None = None) -> None:
-        import onnxruntime as ort  # deferred: only the simulator needs it
+    Its memory is the last action (an observation); :meth:`clone` gives a policy with its own
+    memory on the same loaded session, for robots that walk at the same time.
+    """
 
+    def __init__(self, path: Path | str | None = None, *, _session=None) -> None:
         self.path = Path(path) if path is not None else policy_path()
-        options = ort.SessionOptions()
-        options.intra_op_num_threads = 1
-        options.inter_op_num_threads = 1
-        options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
-        self._session = ort.InferenceSession(
-            str(self.path), options, providers=["CPUExecutionProvider"]
-        )
+        if _session is None:
+            import onnxruntime as ort  # deferred: only the simulator needs it
+
+            options = ort.SessionOptions()
+            options.intra_op_num_threads = 1
+            options.inter_op_num_threads = 1
+            options.graph_optimization_level = ort.GraphOptimizationLevel.ORT_ENABLE_ALL
+            _session = ort.InferenceSession(str(self.path), options, providers=["CPUExecutionProvider"])
+        self._session = _session
         inputs, outputs = self._session.get_inputs(), self._session.get_outputs()
         shape_in, shape_out = tuple(inputs[0].shape), tuple(outputs[0].shape)
         if shape_in[-1] != N_OBS or shape_out[-1] != N_ACTIONS:
@@ -65,6 +69,10 @@ class WalkingPolicy:
             buffer_ptr=self._action.ctypes.data,
         )
         self.last_action = np.zeros(N_ACTIONS)
+
+    def clone(self) -> WalkingPolicy:
+        """A fresh policy (zero last action, its own buffers) sharing this one's ONNX session."""
+        return WalkingPolicy(self.path, _session=self._session)
 
     def reset(self) -> None:
         """Forget the last action (start of an episode)."""

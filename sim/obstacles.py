@@ -413,6 +413,7 @@ class Stick(Obstacle):
         return SpeedProfile(self.profile.steps[:2]).time_at(self.path_to_aim_m)
 
     def tip(self, t_s: float) -> np.ndarray:
+        """The tip (the reference point) at ``t_s`` s, (3,) m in W."""
         s = self.profile.distance(t_s)
         return np.array([self.start_xy_m[0] + s * self._dx, self.start_xy_m[1] + s * self._dy,
                          self.height_m])

@@ -31,6 +31,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from aprebot.metrics import DIRECTIONS  # the labels of direction_label, in report order
 from aprebot.params import describe_value, did_you_mean
 from aprebot.yamlpos import YamlFileError, load_yaml_file
 from sim.obstacles import Ball, Human, Obstacle, Static, Stick
@@ -50,7 +51,6 @@ __all__ = [
 DEFAULT_SCENARIO = "rear_human"  #: a rear approach: the robot must turn to see it
 DEFAULT_SUITE = "paper"
 SUITES_FILE = "suites.yaml"
-DIRECTIONS = ("front", "left", "rear", "right")
 
 
 # --------------------------------------------------------------------------------------------
@@ -260,6 +260,8 @@ class Suite:
         return len(self.scenarios)
 
     def trial(self, index: int, base_seed: int = 0) -> Trial:
+        """Trial ``index`` (>= 0) of a campaign seeded ``base_seed``: scenario ``index mod n``
+        sampled with seed ``base_seed + index``."""
         if isinstance(index, bool) or not isinstance(index, (int, np.integer)) or index < 0:
             raise ValueError(f"trial index must be an integer >= 0, found {index!r}")
         return self.scenarios[index % len(self.scenarios)].sample(base_seed + int(index))

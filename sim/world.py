@@ -119,12 +119,17 @@ class World:
         self._mocap_ids = [mid for _, mid in self._mocap]
         # how far each obstacle's geoms reach from its reference point (a stick trails its tip)
         self._mocap_extent_m = np.array([_extent_m(obstacles[i]) for i in self._mocap_rows])
+        fixed = [ob for ob in obstacles if not ob.dynamic]
+        self._fixed_xy = np.array([ob.state(0.0)[0][:2] for ob in fixed]).reshape(-1, 2)
+        self._fixed_extent_m = np.array([_extent_m(ob) for ob in fixed])
         #: Obstacle-to-base distance (m, beyond its extent) under which substeps are resolved.
         self.near_m = 1.5
         # the Go2's actuators drive its 12 joints one to one: power = Σ|force · joint velocity|
         self._force, self._vel = self.data.actuator_force, self.data.actuator_velocity
 
     def reset(self, x_m: float, y_m: float, yaw_rad: float) -> None:
+        """A fresh episode: the Go2 standing at (x, y) m heading ``yaw_rad`` (W), the obstacles at
+        their t = 0 poses, the trial clock at 0."""
         mujoco.mj_resetData(self.model, self.data)
         self.go2.reset(self.data, x_m, y_m, yaw_rad)
         self.t_s = 0.0
@@ -150,23 +155,28 @@ class World:
         """Advance one control tick: obstacles move every substep; contacts and energy accumulate.
 
         Obstacles farther than :attr:`near_m` from the base cannot touch the robot within a tick:
-        they jump to their end-of-tick pose at once and contacts are not inspected, which keeps
-        the common far case at the cost of the physics alone.
+        moving ones jump to their end-of-tick pose at once, and contacts are inspected only while
+        some obstacle (moving or static) is near, which keeps the common far case at the cost of
+        the physics alone.
         """
         m, d = self.model, self.data
         t0, t1 = self.t_s, self.t_s + self.dt_s
-        near = False
+        base = d.xpos[self.go2.base_body_id]
+        near = False  # a moving obstacle is near: move it substep by substep
         if self._mocap:
             ids = self._mocap_ids
             p1 = np.array([self.obstacles[i].state(t1)[0] for i in self._mocap_rows])
             d.mocap_quat[ids] = [self.obstacles[i].quat(t1) for i in self._mocap_rows]
-            base = d.xpos[self.go2.base_body_id]
             reach = np.sqrt(((p1[:, :2] - base[:2]) ** 2).sum(axis=1)) - self._mocap_extent_m
             near = bool((reach < self.near_m).any())
             if near:
                 p0 = np.array([self.obstacles[i].state(t0)[0] for i in self._mocap_rows])
             else:
                 d.mocap_pos[ids] = p1
+        inspect = near
+        if not inspect and len(self._fixed_xy):
+            reach = np.sqrt(((self._fixed_xy - base[:2]) ** 2).sum(axis=1)) - self._fixed_extent_m
+            inspect = bool((reach < self.near_m).any())
         force, vel = self._force, self._vel
         energy = 0.0
         for s in range(self.substeps):
@@ -174,7 +184,7 @@ class World:
                 d.mocap_pos[ids] = p0 + (p1 - p0) * self._frac[s]
             mujoco.mj_step(m, d)
             energy += float(np.abs(force * vel).sum())
-            if near and d.ncon:
+            if inspect and d.ncon:
                 self._contacts()
         self.energy_since_j += energy * float(m.opt.timestep)
         self.t_s = t1

@@ -165,6 +165,41 @@ def test_run_trial_video_is_an_mp4(config, tmp_path):
     assert abs(frames - round(1.0 * config.mission.video_fps)) <= 1
 
 
+def test_a_run_that_fails_midway_still_leaves_a_playable_video(config, tmp_path, monkeypatch):
+    import aprebot.app
+    import cv2
+
+    def crash_after_two_frames(robot, *args, on_tick=None, **kwargs):
+        for k in range(2 * round(1.0 / (config.mission.video_fps * robot.control_period_s))):
+            on_tick(k, robot.now_s())
+            robot.wait_tick()
+        raise RuntimeError("controller crashed")
+
+    monkeypatch.setattr(aprebot.app, "run_mission", crash_after_two_frames)
+    trial = load_scenario("front_human").sample(0)
+    with pytest.raises(RuntimeError, match="controller crashed"):
+        run_trial(trial, config, TrialOptions(tree=str(TREE), out_dir=str(tmp_path), video=True, plot=False))
+    cap = cv2.VideoCapture(str(tmp_path / "video.mp4"))
+    try:
+        assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 2  # the writer was finished, not dropped
+    finally:
+        cap.release()
+
+
+def test_bench_sim_reports_both_loops():
+    # in a subprocess: the bench pins its process to one core
+    proc = subprocess.run([sys.executable, "-m", "aprebot.cli", "bench", "sim", "--seconds", "0.3", "--json"],
+                          cwd=REPO, capture_output=True, text=True, timeout=120,
+                          env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
+    assert proc.returncode == 0, proc.stderr
+    res = json.loads(proc.stdout)
+    assert res["rtf_full"] > 0 and res["rtf_fast"] > 0
+    assert res["full"]["frames"]["lidar"] >= 2 and res["full"]["frames"]["rgbd"] >= 4  # 10 Hz, 15 Hz
+    assert res["fast"]["frames"] == {"lidar": 0, "rgbd": 0}
+    for key in ("full", "fast"):
+        assert res[key]["sim_ms_per_tick"] > 0 and res[key]["controller_ms_per_tick"] > 0
+
+
 # --------------------------------------------------------------------- a robot that does not react
 
 
@@ -189,6 +224,33 @@ def test_a_robot_that_does_not_react_is_hit_by_a_thrown_ball(config):
     assert metrics["success"] is False
     assert metrics["t_trig_s"] is None  # it never reacted
     assert metrics["d_min_m"] < 0
+
+
+def test_a_fall_that_ends_the_mission_is_scored_as_a_fall():
+    # a fall height above the standing trunk (~0.3 m): the first tick ends the mission in a fall
+    config = load_config(sets=["sim.fall_height_m=0.9"])
+    trial = load_scenario("front_human").sample(0)
+    with SimRobot(trial, config) as robot:
+        perception = build_perception("privileged", config, robot.rig, oracle=robot.oracle_tracks)
+        result = run_mission(robot, perception, Frozen(), trial.duration_s, truth=robot)
+        record = trial_record(trial, robot, result, config.robot.radius_m)
+    assert result.end == "fell" and result.ticks == 1
+    assert result.log.final_truth is not None and result.log.final_truth.fallen
+    assert record.fallen.tolist() == [True]
+    assert record.energy_increment_j[-1] > 0.0  # the last tick's work is not dropped
+    metrics = compute_metrics(record)
+    assert metrics["fell"] is True and metrics["success"] is False
+
+
+def test_a_trial_is_reproducible_from_its_seed(config, tmp_path):
+    trial = dataclasses.replace(load_scenario("thrown_ball_any").sample(3), duration_s=2.0)
+    runs = []
+    for name in ("a", "b"):
+        out = tmp_path / name
+        metrics = run_trial(trial, config, TrialOptions(tree=str(TREE), out_dir=str(out), plot=False))
+        metrics.pop("rtf")
+        runs.append((metrics, (out / "log.jsonl").read_bytes(), (out / "perception.jsonl").read_bytes()))
+    assert runs[0] == runs[1]
 
 
 # -------------------------------------------------------------------------- mission fallbacks
@@ -339,6 +401,50 @@ def test_cli_run_unknown_perception_lists_the_modes(capsys, tmp_path):
     assert "Traceback" not in err
 
 
+def test_cli_run_default_folder_is_named_by_the_trial_seed(capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    rc, out, err = cli(capsys, "run", "--suite", "quick", "--index", 5, "--seed", 0, "--no-plot", "--json")
+    assert rc == 0, err
+    metrics = json.loads(out)
+    assert (metrics["scenario"], metrics["seed"]) == ("rear_human", 5)  # trial 5: scenario 5 mod 4, seed 0 + 5
+    assert (tmp_path / "runs" / "rear_human-s5" / "metrics.json").is_file()
+
+
+def test_cli_run_into_an_unwritable_folder_names_it(capsys, tmp_path):
+    blocker = tmp_path / "a_file"
+    blocker.write_text("")
+    rc, out, err = cli(capsys, "run", "--scenario", "stick_body", "--out", blocker / "out", "--no-plot")
+    assert rc == 2 and out == ""
+    assert "a_file" in err and "internal error" not in err
+
+
+def test_cli_scenarios_with_a_broken_file_names_file_line_col(capsys, tmp_path, monkeypatch):
+    home = tmp_path / "home"
+    shutil.copytree(REPO / "config", home / "config")
+    shutil.copytree(REPO / "trees", home / "trees")
+    with open(home / "config" / "scenarios" / "rear_human.yaml", "a") as f:
+        f.write("colour: red\n")
+    monkeypatch.setenv("APREBOT_HOME", str(home))
+    rc, out, err = cli(capsys, "scenarios")
+    assert rc == 2
+    assert re.search(r"rear_human\.yaml:\d+:1: .*colour", err), err
+    assert "internal error" not in err
+
+
+@pytest.mark.parametrize("argv, needle", [
+    (("eval", "--suite", "quick", "--trials", 1, "--workers", 0), "--workers"),
+    (("eval", "--suite", "quick", "--trials", 1, "--seed", -1), "--seed"),
+    (("run", "--scenario", "stick_body", "--seed", -1), "--seed"),
+    (("run", "--suite", "quick", "--index", -1), "--index"),
+    (("run", "--scenario", "stick_body", "--index", 3), "--suite"),
+])
+def test_cli_refuses_bad_numbers_before_running(capsys, tmp_path, argv, needle):
+    rc, out, err = cli(capsys, *argv, "--out", tmp_path / "out")
+    assert rc == 2 and needle in err, err
+    assert "internal error" not in err
+    assert not (tmp_path / "out").exists()
+
+
 def test_cli_scenarios_json_lists_suites_and_scenarios(capsys):
     rc, out, err = cli(capsys, "scenarios", "--json")
     assert rc == 0, err
@@ -460,3 +566,19 @@ def test_cli_run_with_a_bogus_gl_backend_says_what_to_install(tmp_path):
     assert "libegl1" in proc.stderr and "MUJOCO_GL=bogus" in proc.stderr
     assert "Traceback" not in proc.stderr
     assert "internal error" not in proc.stderr
+
+
+def test_only_an_oracle_mode_is_handed_the_ground_truth(config, monkeypatch):
+    from aprebot.perception import base
+
+    seen = {}
+
+    def factory(cfg, rig, oracle):
+        seen["oracle"] = oracle
+        return PersonBehind()
+
+    monkeypatch.setitem(base.MODES, "test_lidar", (factory, "a non-oracle mode", False))
+    truth = object()
+    build_perception("test_lidar", config, FakeRobot().rig, oracle=truth)
+    assert seen["oracle"] is None
+    assert build_perception("privileged", config, FakeRobot().rig, oracle=lambda: None).oracle

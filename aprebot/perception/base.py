@@ -10,7 +10,8 @@ import numpy as np
 from aprebot.messages import Perception, RobotState
 from aprebot.sensors import LidarFrame, Odometry, RGBDFrame, SensorRig
 
-__all__ = ["PerceptionSource", "MODES", "available_modes", "register_mode", "build_perception", "odometry_to_state", "PerceptionModeError"]
+__all__ = ["PerceptionSource", "MODES", "available_modes", "register_mode", "check_mode", "build_perception",
+           "odometry_to_state", "PerceptionModeError"]
 
 
 class PerceptionModeError(ValueError):
@@ -43,13 +44,16 @@ class PerceptionSource(abc.ABC):
         return {}
 
 
-#: name -> (factory(config, rig, oracle) -> PerceptionSource, one-line description).
-MODES: dict[str, tuple[Callable, str]] = {}
+#: name -> (factory(config, rig, oracle) -> PerceptionSource, one-line description, whether it is
+#: an oracle: only an oracle's factory is handed the backend's ground truth, the others get None).
+MODES: dict[str, tuple[Callable, str, bool]] = {}
 
 
-def register_mode(name: str, description: str):
+def register_mode(name: str, description: str, *, oracle: bool = False):
+    """Register ``factory(config, rig, oracle)`` as mode ``name``; ``oracle=True`` for a mode
+    that reads ground truth (it is then the only kind that receives it)."""
     def deco(factory):
-        MODES[name] = (factory, description)
+        MODES[name] = (factory, description, bool(oracle))
         return factory
     return deco
 
@@ -58,13 +62,20 @@ def available_modes() -> dict[str, str]:
     """{mode name: description} of every perception mode."""
     from aprebot.perception import privileged  # noqa: F401  (registers its mode)
 
-    return {name: desc for name, (_, desc) in MODES.items()}
+    return {name: desc for name, (_, desc, _) in MODES.items()}
+
+
+def check_mode(mode: str) -> None:
+    """Raise :class:`PerceptionModeError`, listing the modes, unless ``mode`` is one."""
+    modes = available_modes()
+    if mode not in modes:
+        raise PerceptionModeError(f"unknown perception mode {mode!r}; available: {', '.join(sorted(modes))}")
 
 
 def build_perception(mode: str, config, rig: SensorRig, oracle=None) -> PerceptionSource:
     """The source named ``mode``. ``oracle`` is the backend's ground-truth track callable
-    (simulator only); modes that need it refuse to start without it."""
-    if mode not in available_modes():
-        raise PerceptionModeError(f"unknown perception mode {mode!r}; available: {', '.join(sorted(MODES))}")
-    factory, _ = MODES[mode]
-    return factory(config, rig, oracle)
+    (simulator only): it reaches only a mode registered as an oracle, which refuses to start
+    without it; every other mode is built with None, so ground truth cannot leak into it."""
+    check_mode(mode)
+    factory, _, is_oracle = MODES[mode]
+    return factory(config, rig, oracle if is_oracle else None)

@@ -2,11 +2,10 @@
 
 ``--perception privileged`` reads the simulator's true obstacle positions, velocities and radii
 (the backend hands in a callable; a real robot has none, so this mode cannot run there). The
-camera list holds the obstacles whose centre projects inside the RGB-D image within its depth
-range — what an ideal detector would report — under the same ids. (The test point is the part
-of the obstacle nearest the camera, which the simulator gives: a person's pelvis can be above
-the image while their body fills it.) Robot state still comes
-from (noisy) odometry, as on the robot.
+camera list holds, under the same ids, the obstacles whose point nearest the camera (which the
+simulator gives: a person's pelvis can be above the image while their body fills it) projects
+inside the RGB-D image within its depth range — what an ideal detector would report. Robot
+state still comes from (noisy) odometry, as on the robot.
 """
 
 from __future__ import annotations
@@ -24,7 +23,8 @@ __all__ = ["PrivilegedPerception", "in_camera_view"]
 
 def in_camera_view(p_world: np.ndarray, odometry: Odometry, rig: SensorRig,
                    depth_min_m: float, depth_max_m: float) -> np.ndarray:
-    """(n,) bool: which world points (n, 3) project inside the image within the depth range."""
+    """(n,) bool: which world points (n, 3) m project inside the image, with a planar depth
+    in [``depth_min_m``, ``depth_max_m``], for the camera at the pose ``odometry`` reports."""
     if len(p_world) == 0:
         return np.zeros(0, dtype=bool)
     world_from_cam = odometry.world_from_body.compose(rig.body_from_camera)
@@ -55,7 +55,7 @@ class PrivilegedPerception(PerceptionSource):
         return Perception(t_s, odometry_to_state(odometry), tracks, tracks.select(seen))
 
 
-@register_mode("privileged", "ORACLE: ground-truth obstacle states (simulator only; upper bound)")
+@register_mode("privileged", "ORACLE: ground-truth obstacle states (simulator only; upper bound)", oracle=True)
 def _privileged(config, rig: SensorRig, oracle):
     if oracle is None:
         raise PerceptionModeError("perception mode 'privileged' is an oracle: it needs the simulator's ground "

@@ -250,6 +250,17 @@ def test_a_ball_passing_two_metres_aside_never_contacts(config):
     assert not any(contacts)
 
 
+def test_walking_into_a_wall_contacts_it_with_every_moving_obstacle_far(config):
+    far = Human(id=1, start_xy_m=(8.0, 8.0), aim_xy_m=(9.0, 8.0), speed_m_s=1.0, start_s=1e3)
+    wall = Static(id=2, center_m=(1.2, 0.0, 0.5), size_m=(0.2, 3.0, 1.0))  # its face at x = 1.1 m
+    with SimRobot(make_trial(far, wall), config) as robot:
+        robot.truth()
+        samples = tick(robot, 150, VelocityCommand(0.6, 0.0, 0.0))
+    assert samples[-1].robot_p[0] < 0.9  # the wall stopped it
+    assert not any(s.contact[0] for s in samples)
+    assert any(s.contact[1] for s in samples)
+
+
 def test_energy_is_positive_and_larger_when_walking(config):
     far = Human(id=1, start_xy_m=(8.0, 8.0), aim_xy_m=(9.0, 8.0), speed_m_s=1.0, start_s=1e3)
     with SimRobot(make_trial(far), config) as robot:
@@ -300,3 +311,25 @@ def test_oracle_tracks_without_moving_obstacles_are_empty(config):
         sample = robot.truth()
     assert len(tracks) == 0 and near_cam.shape == (0, 3)
     assert sample.obstacle_p.shape == (1, 3) and not sample.contact.any()
+
+
+# ------------------------------------------------------------------------- independent robots
+
+
+def test_robots_alive_at_once_walk_independently(config):
+    """Robots share the process's loaded walking policy but not its memory (the last action):
+    a second robot standing up and walking must not change the first one's gait."""
+
+    def walk(robot: SimRobot, n: int) -> np.ndarray:
+        tick(robot, n, VelocityCommand(0.5, 0.0, 0.3))
+        return robot.go2.base_position(robot.world.data)
+
+    trial = make_trial(standing_human())
+    with SimRobot(trial, config) as alone:
+        expected = walk(alone, 30)
+    with SimRobot(trial, config) as first:
+        walk(first, 15)
+        with SimRobot(trial, config) as second:
+            walk(second, 1)
+            got = walk(first, 15)
+    np.testing.assert_array_equal(got, expected)
