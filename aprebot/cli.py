@@ -10,7 +10,6 @@ import argparse
 import json
 import os
 import sys
-from pathlib import Path
 
 from aprebot import cli_sim
 
@@ -97,7 +96,7 @@ def _default_tree(path: str | None) -> str:
 
 def cmd_tree(args) -> int:
     from aprebot.tree.display import render_tree, render_types
-    from aprebot.tree.loader import check_tree, load_tree
+    from aprebot.tree.loader import check_tree
 
     if args.tree_command == "types":
         print(render_types())

@@ -25,7 +25,7 @@ from typing import Any, Mapping, Sequence
 import yaml
 
 from aprebot.params import Param, did_you_mean, describe_value
-from aprebot.yamlpos import Located, Mark, YamlFileError, load_yaml_file
+from aprebot.yamlpos import Located, ProblemsError, YamlFileError, load_yaml_file
 
 __all__ = [
     "SCHEMA",
@@ -217,15 +217,8 @@ CONSTRAINTS: list[tuple[str, str, str]] = [
 # Errors
 
 
-class ConfigError(Exception):
+class ConfigError(ProblemsError):
     """All problems found while loading; ``messages`` lists them, ``str()`` joins them by lines."""
-
-    def __init__(self, messages: Sequence[str]):
-        self.messages = list(messages)
-        super().__init__(self.messages)
-
-    def __str__(self) -> str:
-        return "\n".join(self.messages)
 
 
 class _UnknownKey(KeyError):

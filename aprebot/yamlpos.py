@@ -13,7 +13,7 @@ from typing import Any
 
 import yaml
 
-__all__ = ["Mark", "Located", "YamlFileError", "load_yaml_file", "load_yaml_text"]
+__all__ = ["Mark", "Located", "YamlFileError", "ProblemsError", "load_yaml_file", "load_yaml_text"]
 
 PathKey = tuple  # tuple of str (mapping keys) and int (sequence indices)
 
@@ -28,6 +28,17 @@ class Mark:
 
     def __str__(self) -> str:
         return f"{self.file}:{self.line}:{self.col}"
+
+
+class ProblemsError(Exception):
+    """Every problem found in a validated file; ``messages`` lists them, ``str()`` joins them by lines."""
+
+    def __init__(self, messages):
+        self.messages = list(messages)
+        super().__init__(self.messages)
+
+    def __str__(self) -> str:
+        return "\n".join(self.messages)
 
 
 class YamlFileError(Exception):

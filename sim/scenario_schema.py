@@ -18,7 +18,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from aprebot.params import REQUIRED, Param, describe_value, did_you_mean
-from aprebot.yamlpos import Located
+from aprebot.yamlpos import Located, ProblemsError
 
 __all__ = ["FIELDS", "CLUTTER_MIN_CLEARANCE_M", "ScenarioError", "Dist", "EntrySpec", "Parser",
            "schema_table", "display_path"]
@@ -116,15 +116,8 @@ def schema_table() -> str:
     return "\n".join(lines)
 
 
-class ScenarioError(Exception):
+class ScenarioError(ProblemsError):
     """Every problem found; ``messages`` lists them (``FILE:LINE:COL: field: message``)."""
-
-    def __init__(self, messages: Sequence[str]):
-        self.messages = list(messages)
-        super().__init__(self.messages)
-
-    def __str__(self) -> str:
-        return "\n".join(self.messages)
 
 
 # --------------------------------------------------------------------------------------------
