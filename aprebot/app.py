@@ -53,6 +53,26 @@ def _sim():
     return sim.backend, sim.scenarios
 
 
+def scenario_catalog():
+    """The scenario module (pure data: listing scenarios needs neither MuJoCo nor OpenGL)."""
+    import sim.scenarios
+
+    return sim.scenarios
+
+
+def scenario_error_type() -> type:
+    """The simulator's scenario-file error class (for the CLI's exit-2 handling)."""
+    return scenario_catalog().ScenarioError
+
+
+def locomotion_bench():
+    """``(measure_tracking, format_report)`` of the walking-policy benchmark."""
+    _sim()
+    from sim.locomotion_bench import format_report, measure_tracking
+
+    return measure_tracking, format_report
+
+
 def load_trial(scenario: str | None, suite: str | None, seed: int, index: int = 0):
     """The sampled :class:`sim.scenarios.Trial` for a scenario name/file, or a suite's trial."""
     _, scenarios = _sim()

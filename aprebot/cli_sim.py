@@ -84,11 +84,11 @@ def _resolve(args):
 
 
 def _sim_errors():
+    from aprebot.app import scenario_error_type
     from aprebot.perception.base import PerceptionModeError
     from aprebot.robot import RobotError
-    from sim.scenarios import ScenarioError
 
-    return (ScenarioError, RobotError, PerceptionModeError)
+    return (scenario_error_type(), RobotError, PerceptionModeError)
 
 
 def _os_error(exc: OSError) -> str:
@@ -178,7 +178,9 @@ def cmd_eval(args) -> int:
 
 @_clear_errors
 def cmd_scenarios(args) -> int:
-    from sim import scenarios  # pure data: listing needs neither MuJoCo nor OpenGL
+    from aprebot.app import scenario_catalog
+
+    scenarios = scenario_catalog()
 
     infos = scenarios.list_scenarios()
     suites = scenarios.list_suites()
@@ -208,11 +210,9 @@ def cmd_bench_sim(args) -> int:
 
 @_clear_errors
 def cmd_bench_locomotion(args) -> int:
-    from aprebot.app import _sim
+    from aprebot.app import locomotion_bench
 
-    _sim()
-    from sim.locomotion_bench import format_report, measure_tracking
-
+    measure_tracking, format_report = locomotion_bench()
     res = measure_tracking()
     print(json.dumps(res) if args.json else format_report(res))
     return 0
