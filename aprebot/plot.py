@@ -28,6 +28,10 @@ _OBSTACLE_COLOURS = ("#d62728", "#8c564b", "#e377c2", "#17becf", "#bcbd22")
 HEADING_PERIOD_S = 0.5
 
 
+#: Obstacle positions farther than this (m) from every robot position do not widen the plot.
+FOCUS_M = 6.0
+
+
 def plot_trajectory(path_png: str | Path, rec: TrialRecord, title: str = "") -> Path:
     """Write a top-down PNG of ``rec`` to ``path_png`` (parent folders created); returns the path.
 
@@ -65,9 +69,14 @@ def plot_trajectory(path_png: str | Path, rec: TrialRecord, title: str = "") -> 
         handles.append(Line2D([], [], color=colours[b], lw=2.5, label=f"robot: {b}"))
 
     # Extent first (so arrow length and padding scale with the scene).
+    # The window holds the robot's path and the obstacles' within FOCUS_M of it: a person who walks
+    # on for 10 m after passing would otherwise shrink the robot to a dot (their path is clipped).
     pts = [xy]
     if rec.n_obstacles:
-        pts.append(rec.obstacle_closest[:, :, :2].reshape(-1, 2))
+        obs = rec.obstacle_closest[:, :, :2].reshape(-1, 2)
+        probe = xy[:: max(1, len(xy) // 50)]
+        near = np.min(np.linalg.norm(obs[:, None, :] - probe[None, :, :], axis=2), axis=1) <= FOCUS_M
+        pts.append(obs[near])
     allp = np.concatenate(pts, axis=0)
     span = float(max(np.ptp(allp[:, 0]), np.ptp(allp[:, 1]), 1.0))
     arrow = max(0.1, 0.05 * span)
