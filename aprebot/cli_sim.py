@@ -173,7 +173,7 @@ def cmd_eval(args) -> int:
         print(format_summary(summary, f"{args.suite} x{args.trials}, perception {args.perception}, "
                                       f"tree {Path(tree).name}"))
         print(f"results: {out}/results.jsonl")
-    return 0 if not summary.get("errors") else 1
+    return 0 if not (summary.get("errors") or summary.get("not_run")) else 1
 
 
 @_clear_errors

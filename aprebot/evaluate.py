@@ -15,6 +15,8 @@ import json
 import multiprocessing
 import sys
 import traceback
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
 from aprebot.metrics import summarize
@@ -119,6 +121,7 @@ def run_campaign(*, suite: str, trials: int, base_seed: int, workers: int, perce
     errors = [r for r in rows if "error" in r]
     summary = summarize([r for r in rows if "error" not in r])
     summary["errors"] = len(errors)
+    summary["not_run"] = trials - len(rows)
     for r in errors:
         print(f"trial {r['index']}: {r['error']}", file=stream)
     return summary
@@ -151,7 +154,16 @@ def _execute(jobs, workers, config_files, sets, results_path, done, trials, stre
             return
         method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
         ctx = multiprocessing.get_context(method)
-        with ctx.Pool(workers, initializer=_init_worker, initargs=(config_files, sets, True),
-                      maxtasksperchild=25) as pool:
-            for row in pool.imap_unordered(_run_one, jobs):
-                record(row)
+        # a worker that dies (killed, out of memory) breaks the pool instead of hanging it: what
+        # finished is already on disk, and the same command resumes with the rest
+        with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
+                                 initargs=(config_files, sets, True)) as pool:
+            futures = [pool.submit(_run_one, job) for job in jobs]
+            try:
+                for fut in as_completed(futures):
+                    record(fut.result())
+            except BrokenProcessPool:
+                for fut in futures:
+                    fut.cancel()
+                print(f"a worker process died: {len(jobs) - sum(f.done() and not f.exception() for f in futures)} "
+                      f"trial(s) not run; run the same command again to resume", file=stream, flush=True)

@@ -412,6 +412,8 @@ def format_summary(summary: dict, title: str = "") -> str:
     lines += [f"{k:<{width}}  {v}" for k, v in rows]
     if summary.get("errors"):
         lines.append(f"{'errors':<{width}}  {summary['errors']} trial(s) raised an error (not counted above)")
+    if summary.get("not_run"):
+        lines.append(f"{'not run':<{width}}  {summary['not_run']} trial(s) not run yet: run the same command again")
     if summary["trials"]:
         lines.append("(d_min, TNL, E: mean ± population std over successful trials)")
     return "\n".join(lines)

@@ -582,3 +582,31 @@ def test_only_an_oracle_mode_is_handed_the_ground_truth(config, monkeypatch):
     build_perception("test_lidar", config, FakeRobot().rig, oracle=truth)
     assert seen["oracle"] is None
     assert build_perception("privileged", config, FakeRobot().rig, oracle=lambda: None).oracle
+
+
+def _dying_on_trial_1(job):  # module level: the process pool pickles it by name
+    import aprebot.evaluate as ev
+
+    if job["index"] == 1:
+        os._exit(3)
+    return ev.__dict__["_real_run_one"](job)
+
+
+def test_eval_survives_a_worker_that_dies_and_resumes_the_rest(tmp_path, monkeypatch, capsys):
+    """A worker killed mid-campaign (here: os._exit in trial 1) breaks the pool; the finished
+    trials stay on disk, the summary says how many did not run, and the same command resumes."""
+    import aprebot.evaluate as ev
+
+    real = ev._run_one
+    monkeypatch.setattr(ev, "_real_run_one", real, raising=False)
+    monkeypatch.setattr(ev, "_run_one", _dying_on_trial_1)
+    out = tmp_path / "eval"
+    args = ["eval", "--suite", "quick", "--trials", 2, "--workers", 2, "--out", out, "--json"]
+    rc, printed, err = cli(capsys, *args)
+    assert rc == 1 and "worker process died" in err
+    summary = json.loads(printed)
+    assert summary["not_run"] >= 1 and summary["trials"] + summary["not_run"] == 2
+    monkeypatch.setattr(ev, "_run_one", real)
+    rc, printed, err = cli(capsys, *args)
+    assert rc == 0 and json.loads(printed)["trials"] == 2 and json.loads(printed)["not_run"] == 0
+    assert len(read_results(out / "results.jsonl")[0]) == 2
