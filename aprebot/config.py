@@ -25,7 +25,7 @@ from typing import Any, Mapping, Sequence
 import yaml
 
 from aprebot.params import Param, did_you_mean, describe_value
-from aprebot.yamlpos import Located, ProblemsError, YamlFileError, load_yaml_file
+from aprebot.yamlpos import Located, ProblemsError, YamlFileError, display_path, load_yaml_file
 
 __all__ = [
     "SCHEMA",
@@ -380,17 +380,6 @@ class Config:
 # Loading
 
 
-def _display(path: str | Path) -> str:
-    """The path as shown in messages: relative to the working directory when inside it."""
-    p = Path(path)
-    if p.is_absolute():
-        try:
-            return str(p.relative_to(Path.cwd()))
-        except ValueError:
-            pass
-    return str(path)
-
-
 def _number_hint(param: Param, value: Any) -> str:
     """PyYAML reads ``1e-3`` (no dot) as a string; say so when a number was wanted."""
     if param.type in (int, float) and isinstance(value, str):
@@ -431,7 +420,7 @@ class _Builder:
 
     def apply_file(self, path: str | Path, base: bool) -> None:
         self.layer += 1
-        shown = _display(path)
+        shown = display_path(path)
         try:
             doc = load_yaml_file(shown)
         except YamlFileError as exc:

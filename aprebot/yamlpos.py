@@ -13,7 +13,7 @@ from typing import Any
 
 import yaml
 
-__all__ = ["Mark", "Located", "YamlFileError", "ProblemsError", "load_yaml_file", "load_yaml_text"]
+__all__ = ["Mark", "Located", "YamlFileError", "ProblemsError", "display_path", "load_yaml_file", "load_yaml_text"]
 
 PathKey = tuple  # tuple of str (mapping keys) and int (sequence indices)
 
@@ -28,6 +28,17 @@ class Mark:
 
     def __str__(self) -> str:
         return f"{self.file}:{self.line}:{self.col}"
+
+
+def display_path(path: str | Path) -> str:
+    """The path as shown in messages: relative to the working directory when inside it."""
+    p = Path(path)
+    if p.is_absolute():
+        try:
+            return str(p.relative_to(Path.cwd()))
+        except ValueError:
+            pass
+    return str(path)
 
 
 class ProblemsError(Exception):

@@ -18,7 +18,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from aprebot.params import REQUIRED, Param, describe_value, did_you_mean
-from aprebot.yamlpos import Located, ProblemsError
+from aprebot.yamlpos import Located, ProblemsError, display_path
 
 __all__ = ["FIELDS", "CLUTTER_MIN_CLEARANCE_M", "ScenarioError", "Dist", "EntrySpec", "Parser",
            "schema_table", "display_path"]
@@ -175,16 +175,6 @@ def _label(path: tuple) -> str:
     for part in path:
         out += f"[{part}]" if isinstance(part, int) else (f".{part}" if out else str(part))
     return out
-
-
-def display_path(path: str | Path) -> str:
-    p = Path(path)
-    if p.is_absolute():
-        try:
-            return str(p.relative_to(Path.cwd()))
-        except ValueError:
-            pass
-    return str(path)
 
 
 @dataclass(frozen=True)

@@ -33,11 +33,10 @@ import numpy as np
 
 from aprebot.metrics import DIRECTIONS  # the labels of direction_label, in report order
 from aprebot.params import describe_value, did_you_mean
-from aprebot.yamlpos import YamlFileError, load_yaml_file
+from aprebot.yamlpos import YamlFileError, display_path, load_yaml_file
 from sim.obstacles import Ball, Human, Obstacle, Static, Stick
 from sim.scenario_schema import (
-    CLUTTER_MIN_CLEARANCE_M, FIELDS, Dist, EntrySpec, Parser, ScenarioError, display_path,
-    schema_table,
+    CLUTTER_MIN_CLEARANCE_M, FIELDS, Dist, EntrySpec, Parser, ScenarioError, schema_table,
 )
 
 __all__ = [
