@@ -23,6 +23,8 @@ __all__ = [
     "SensorRig",
     "quat_to_matrix",
     "yaw_of_quat",
+    "yaw_to_quat",
+    "wrap_angle",
     "R_BODY_FROM_OPTICAL",
     "rig_from_config",
 ]
@@ -39,6 +41,19 @@ def quat_to_matrix(q) -> np.ndarray:
         [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
         [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
     ])
+
+
+def yaw_to_quat(yaw_rad: float) -> np.ndarray:
+    """Unit quaternion (w, x, y, z) of a rotation by ``yaw_rad`` about world z."""
+    return np.array([math.cos(yaw_rad / 2), 0.0, 0.0, math.sin(yaw_rad / 2)])
+
+
+def wrap_angle(a: float) -> float:
+    """Map an angle (rad) to (−π, π]."""
+    a = math.fmod(a + math.pi, 2.0 * math.pi)
+    if a <= 0.0:
+        a += 2.0 * math.pi
+    return a - math.pi
 
 
 def yaw_of_quat(q) -> float:

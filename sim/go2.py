@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from aprebot.sensors import yaw_of_quat, yaw_to_quat
 from sim.assets import go2_xml_path
 
 __all__ = [
@@ -203,11 +204,6 @@ def add_ground(spec: mujoco.MjSpec, floor_z_m: float = 0.0) -> None:
     )
 
 
-def yaw_quat(yaw_rad: float) -> np.ndarray:
-    """Unit quaternion (w, x, y, z) of a rotation by ``yaw_rad`` about world z."""
-    return np.array([math.cos(yaw_rad / 2), 0.0, 0.0, math.sin(yaw_rad / 2)])
-
-
 class Go2:
     """The Go2 inside a compiled model: state read-out and servo targets, in policy joint order.
 
@@ -261,7 +257,7 @@ class Go2:
         (call ``mujoco.mj_resetData`` first for a fresh episode); ends with ``mj_forward``."""
         m, q = self.model, self.base_qpos_adr
         data.qpos[q:q + 3] = (x, y, 0.5)
-        data.qpos[q + 3:q + 7] = yaw_quat(yaw)
+        data.qpos[q + 3:q + 7] = yaw_to_quat(yaw)
         data.qpos[self.qpos_adr] = DEFAULT_POSE_RAD
         data.qvel[self._robot_dofs] = 0.0
         data.qacc_warmstart[self._robot_dofs] = 0.0
@@ -287,8 +283,7 @@ class Go2:
 
     def base_yaw(self, data: mujoco.MjData) -> float:
         """Heading, rad, counter-clockwise about world z."""
-        w, x, y, z = data.qpos[self.base_qpos_adr + 3:self.base_qpos_adr + 7]
-        return math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+        return yaw_of_quat(data.qpos[self.base_qpos_adr + 3:self.base_qpos_adr + 7])
 
     def base_velocity_world(self, data: mujoco.MjData) -> np.ndarray:
         """Linear velocity of the trunk frame origin, m/s, world."""

@@ -221,10 +221,8 @@ class Locomotion:
         ``data.ctrl``; returns the targets, rad, policy order."""
         # Three-vectors as Python floats: numpy's per-call cost dominates at this size.
         p, go2 = self.params, self.go2
-        q, v = go2.base_qpos_adr, go2.base_dof_adr
-        w, x, y, z = data.qpos[q + 3:q + 7].tolist()
-        gravity = (2 * (w * y - x * z), -2 * (y * z + w * x), 2 * (x * x + y * y) - 1)
-        angvel = data.qvel[v + 3:v + 6]
+        gravity = go2.projected_gravity(data)
+        angvel = go2.base_angvel_body(data)
         applied = [0.0, 0.0, 0.0]
         for i in range(3):
             target = min(max(float(self.command[i]), p.command_min[i]), p.command_max[i])
@@ -234,13 +232,7 @@ class Locomotion:
         self.applied_command = np.array(applied)
         walk = applied
         if p.trim:
-            wx, wy, wz_body = angvel.tolist()
-            yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
-            c, s = math.cos(yaw), math.sin(yaw)
-            vx, vy = float(data.qvel[v]), float(data.qvel[v + 1])
-            # heading-frame (vx, vy) and the yaw rate about world z (= −gravity_body · ω_body)
-            measured = (c * vx + s * vy, c * vy - s * vx,
-                        -(gravity[0] * wx + gravity[1] * wy + gravity[2] * wz_body))
+            measured = go2.heading_velocity(data).tolist()
             mv, mc = self.measured_velocity, self.filtered_command
             trim, dt, gain = self.trim, p.control_dt_s, self._filter_gain
             walk = [0.0, 0.0, 0.0]

@@ -21,6 +21,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from aprebot.sensors import yaw_to_quat
+
 __all__ = [
     "G_M_S2", "GEOM_TYPES", "KINDS", "ROLES", "Geom", "SpeedProfile",
     "Obstacle", "Human", "Ball", "Stick", "Static",
@@ -34,10 +36,6 @@ ROLES = ("threat", "distractor", "clutter")
 _IDENTITY = (1.0, 0.0, 0.0, 0.0)
 _Z_TO_X = (math.sqrt(0.5), 0.0, math.sqrt(0.5), 0.0)  # rotates a geom's z axis onto body x
 _BALL_REST_VZ_M_S = 0.05  # a bounce slower than this ends the bouncing: the ball then rolls
-
-
-def _yaw_quat(yaw_rad: float) -> tuple[float, float, float, float]:
-    return (math.cos(yaw_rad / 2), 0.0, 0.0, math.sin(yaw_rad / 2))
 
 
 def _vec(values, n: int, name: str) -> tuple[float, ...]:
@@ -252,7 +250,7 @@ class Human(Obstacle):
             steps.append((float(self.accel_s), float(self.speed2_m_s - self.speed_m_s),
                           float(self.accel_ramp_s)))
         self.profile = SpeedProfile(tuple(steps))
-        self._quat = np.array(_yaw_quat(math.atan2(self._dy, self._dx)))
+        self._quat = yaw_to_quat(math.atan2(self._dy, self._dx))
         half = 0.5 * self.height_m - self.radius_m
         self.shape = (Geom("capsule", (self.radius_m, half),
                            (0.0, 0.0, 0.5 * self.height_m - self.pelvis_height_m),
@@ -403,7 +401,7 @@ class Stick(Obstacle):
             back = self.stop_s + self.hold_s
             steps += [(back, -v, tau), (back + self.travel_m / v, v, tau)]
         self.profile = SpeedProfile(tuple(steps))
-        self._quat = np.array(_yaw_quat(math.atan2(self._dy, self._dx)))
+        self._quat = yaw_to_quat(math.atan2(self._dy, self._dx))
         self.shape = (Geom("capsule", (self.radius_m, 0.5 * self.length_m),
                            (-0.5 * self.length_m, 0.0, 0.0), _Z_TO_X, self.rgba),)
 
@@ -460,7 +458,7 @@ class Static(Obstacle):
         return np.array(self.center_m), np.zeros(3)
 
     def quat(self, t_s: float) -> np.ndarray:
-        return np.array(_yaw_quat(self.yaw_rad))
+        return yaw_to_quat(self.yaw_rad)
 
     def closest_point(self, t_s: float, point) -> np.ndarray:
         dx, dy, dz = (float(point[i]) - self.center_m[i] for i in range(3))

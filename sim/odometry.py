@@ -7,16 +7,12 @@ import math
 
 import numpy as np
 
-from aprebot.sensors import Odometry, yaw_of_quat
+from aprebot.sensors import Odometry, wrap_angle, yaw_of_quat
 
 __all__ = ["OdometryModel"]
 
 #: How fast the direction of the xy drift wanders: a random walk of this many rad per √m travelled.
 DRIFT_HEADING_WANDER_RAD_PER_SQRT_M = 0.3
-
-
-def _wrap(a: float) -> float:
-    return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
 class OdometryModel:
@@ -106,7 +102,7 @@ class OdometryModel:
             h = self._drift_heading
             self._drift_xy += self.drift_m_per_m * step_m * np.array([math.cos(h), math.sin(h)])
         if self.yaw_drift_rad_per_rad > 0.0:
-            turned = abs(_wrap(yaw - self._prev_yaw))
+            turned = abs(wrap_angle(yaw - self._prev_yaw))
             self._yaw_drift += self._yaw_drift_sign * self.yaw_drift_rad_per_rad * turned
 
 

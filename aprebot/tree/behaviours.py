@@ -19,6 +19,7 @@ from aprebot.log import get_logger
 from aprebot.messages import Target, TrackSet
 from aprebot.params import Param, did_you_mean
 from aprebot.reflex import ReflexObservation, world_to_body
+from aprebot.sensors import wrap_angle
 from aprebot.threat import assess
 from aprebot.tree.registry import NodeParamError, register
 
@@ -28,12 +29,6 @@ _log = get_logger("aprebot.tree")
 __all__ = ["Ports", "Node", "wrap_angle", "fuse_target", "reorient_yaw_rate"]
 
 
-def wrap_angle(a: float) -> float:
-    """Map an angle (rad) to (−π, π]."""
-    a = math.fmod(a + math.pi, 2.0 * math.pi)
-    if a <= 0.0:
-        a += 2.0 * math.pi
-    return a - math.pi
 
 
 _STORAGE = py_trees.blackboard.Blackboard.storage
