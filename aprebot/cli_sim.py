@@ -29,34 +29,37 @@ def _perception_help() -> str:
     return "perception mode: " + "; ".join(f"{k} = {v}" for k, v in sorted(modes.items()))
 
 
-def add_commands(sub, add_config_args) -> None:
+def _add_trial_args(p, seed_help: str, out_help: str, printed: str, add_config_args) -> None:
+    """The options ``run`` and ``eval`` share: seed, tree, perception, output folder, JSON, config."""
     from aprebot.app import DEFAULT_PERCEPTION
 
+    p.add_argument("--seed", type=int, default=0, help=seed_help)
+    p.add_argument("--tree", metavar="FILE", help="tree file (default trees/aprebot.yaml)")
+    p.add_argument("--perception", default=DEFAULT_PERCEPTION, metavar="MODE", help=_perception_help())
+    p.add_argument("--out", metavar="DIR", help=out_help)
+    p.add_argument("--json", action="store_true", help=f"print {printed} as one JSON object")
+    add_config_args(p)
+
+
+def add_commands(sub, add_config_args) -> None:
     run = sub.add_parser("run", help="run one closed-loop trial in the MuJoCo simulator and score it")
     which = run.add_mutually_exclusive_group()
     which.add_argument("--scenario", metavar="NAME|FILE", help="scenario name or YAML file (default: the default scenario)")
     which.add_argument("--suite", metavar="S", help="take the trial from suite S (with --index)")
     run.add_argument("--index", type=int, default=0, help="trial index within --suite (default 0)")
-    run.add_argument("--seed", type=int, default=0, help="seed of the scenario sample and sensor noise (default 0)")
-    run.add_argument("--tree", metavar="FILE", help="tree file (default trees/aprebot.yaml)")
-    run.add_argument("--perception", default=DEFAULT_PERCEPTION, metavar="MODE", help=_perception_help())
-    run.add_argument("--out", metavar="DIR", help="output folder (default runs/<scenario>-s<trial seed>)")
+    _add_trial_args(run, "seed of the scenario sample and sensor noise (default 0)",
+                    "output folder (default runs/<scenario>-s<trial seed>)", "the metrics", add_config_args)
     run.add_argument("--video", action="store_true", help="also write a chase-camera MP4")
     run.add_argument("--no-plot", action="store_true", help="skip the trajectory PNG")
-    run.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
-    add_config_args(run)
 
     ev = sub.add_parser("eval", help="run N seeded trials of a suite in parallel (resumable) and print ASR, d_min, TNL, E")
     ev.add_argument("--suite", required=True, metavar="S")
     ev.add_argument("--trials", type=int, required=True, metavar="N")
-    ev.add_argument("--seed", type=int, default=0, help="base seed: trial i uses seed+i (default 0)")
+    _add_trial_args(ev, "base seed: trial i uses seed+i (default 0)",
+                    "campaign folder (default runs/eval-<suite>-<perception>-<tree>)", "the summary",
+                    add_config_args)
     ev.add_argument("--workers", type=int, default=None, metavar="W", help="parallel processes (default: CPU count)")
-    ev.add_argument("--perception", default=DEFAULT_PERCEPTION, metavar="MODE", help=_perception_help())
-    ev.add_argument("--tree", metavar="FILE", help="tree file (default trees/aprebot.yaml)")
-    ev.add_argument("--out", metavar="DIR", help="campaign folder (default runs/eval-<suite>-<perception>-<tree>)")
     ev.add_argument("--keep-logs", action="store_true", help="keep each trial's per-tick logs")
-    ev.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-    add_config_args(ev)
 
     sc = sub.add_parser("scenarios", help="list scenario suites and scenarios")
     sc.add_argument("--json", action="store_true")

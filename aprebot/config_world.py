@@ -9,12 +9,8 @@ limits of the simulated walking stack; ``mission`` the run and scoring settings.
 
 from __future__ import annotations
 
-from aprebot.config import register_section
+from aprebot.config import _f, register_section
 from aprebot.params import Param
-
-
-def _f(name, default, unit, description, lo=None, hi=None, lo_open=False, hi_open=False):
-    return Param(name, float, default, unit, description, lo, hi, lo_open, hi_open)
 
 
 def _v3(name, default, unit, description):
