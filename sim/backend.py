@@ -179,26 +179,24 @@ class SimRobot(Robot):
         rows = self._dynamic_rows
         if not len(rows):
             return TrackSet.empty(), np.zeros((0, 3))
-        states = [self.obstacles[i].state(t) for i in rows]
         d, g = self.world.data, self.go2
         cam = Transform.from_pose(g.base_position(d), g.base_quat(d)).apply(self._rig.body_from_camera.t)
         near_cam = np.array([self.obstacles[i].closest_point(t, cam) for i in rows])
-        tracks = TrackSet.from_arrays(self.obstacle_ids[rows], [s[0] for s in states], [s[1] for s in states],
-                                      self.obstacle_radius_m[rows], [self.obstacle_kinds[i] for i in rows])
+        tracks = TrackSet.from_arrays(self.obstacle_ids[rows], self.world.obstacle_p[rows],
+                                      self.world.obstacle_v[rows], self.obstacle_radius_m[rows],
+                                      [self.obstacle_kinds[i] for i in rows])
         return tracks, near_cam
 
     def truth(self) -> TruthSample:
         """Ground truth now, with contacts and joint energy accumulated since the last call."""
         d, g, t = self.world.data, self.go2, self.world.t_s
-        p_r = g.base_position(d).copy()
-        states = [o.state(t) for o in self.obstacles]
+        p_r = g.base_position(d)
         contact, energy = self.world.take_contacts_and_energy()
         m = len(self.obstacles)
         return TruthSample(
-            t_s=t, robot_p=p_r, robot_v=g.base_velocity_world(d).copy(), robot_yaw=g.base_yaw(d),
+            t_s=t, robot_p=p_r, robot_v=g.base_velocity_world(d), robot_yaw=g.base_yaw(d),
             obstacle_closest=np.array([o.closest_point(t, p_r) for o in self.obstacles]).reshape(m, 3),
-            obstacle_p=np.array([s[0] for s in states]).reshape(m, 3),
-            obstacle_v=np.array([s[1] for s in states]).reshape(m, 3),
+            obstacle_p=self.world.obstacle_p, obstacle_v=self.world.obstacle_v,
             contact=contact, fallen=self._fallen.fallen, energy_increment_j=energy)
 
     def chase_frame(self) -> np.ndarray:

@@ -103,6 +103,9 @@ class World:
         self.substeps = int(substeps)
         self.dt_s = self.substeps * float(model.opt.timestep)
         self.t_s = 0.0  # trial (obstacle script) time
+        #: Every obstacle's reference point (M, 3) m and velocity (M, 3) m/s in W at ``t_s``,
+        #: evaluated once per tick for the physics, the ground truth and the oracle alike.
+        self.obstacle_p, self.obstacle_v = self._states(0.0)
         self._mocap = []  # (obstacle index, mocap id)
         self._geom_owner = np.full(model.ngeom, -1, dtype=np.int64)
         for i, ob in enumerate(obstacles):
@@ -133,15 +136,18 @@ class World:
         mujoco.mj_resetData(self.model, self.data)
         self.go2.reset(self.data, x_m, y_m, yaw_rad)
         self.t_s = 0.0
-        self._place_obstacles(0.0)
+        self.obstacle_p, self.obstacle_v = self._states(0.0)
+        if self._mocap:
+            self.data.mocap_pos[self._mocap_ids] = self.obstacle_p[self._mocap_rows]
+            self.data.mocap_quat[self._mocap_ids] = [self.obstacles[i].quat(0.0) for i in self._mocap_rows]
         mujoco.mj_forward(self.model, self.data)
 
-    def _place_obstacles(self, t_s: float) -> None:
-        d = self.data
-        for i, mid in self._mocap:
-            ob = self.obstacles[i]
-            d.mocap_pos[mid] = ob.state(t_s)[0]
-            d.mocap_quat[mid] = ob.quat(t_s)
+    def _states(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Reference points (M, 3) m and velocities (M, 3) m/s of all obstacles at ``t_s``."""
+        states = [ob.state(t_s) for ob in self.obstacles]
+        m = len(states)
+        return (np.array([s[0] for s in states], dtype=float).reshape(m, 3),
+                np.array([s[1] for s in states], dtype=float).reshape(m, 3))
 
     def settle(self, seconds: float, before_tick) -> None:
         """Let the robot stand (``before_tick()`` sets the controls) with the obstacles frozen at t = 0."""
@@ -160,18 +166,17 @@ class World:
         the physics alone.
         """
         m, d = self.model, self.data
-        t0, t1 = self.t_s, self.t_s + self.dt_s
+        t1 = self.t_s + self.dt_s
         base = d.xpos[self.go2.base_body_id]
         near = False  # a moving obstacle is near: move it substep by substep
+        new_p, new_v = self._states(t1)
         if self._mocap:
-            ids = self._mocap_ids
-            p1 = np.array([self.obstacles[i].state(t1)[0] for i in self._mocap_rows])
-            d.mocap_quat[ids] = [self.obstacles[i].quat(t1) for i in self._mocap_rows]
+            ids, rows = self._mocap_ids, self._mocap_rows
+            p0, p1 = self.obstacle_p[rows], new_p[rows]
+            d.mocap_quat[ids] = [self.obstacles[i].quat(t1) for i in rows]
             reach = np.sqrt(((p1[:, :2] - base[:2]) ** 2).sum(axis=1)) - self._mocap_extent_m
             near = bool((reach < self.near_m).any())
-            if near:
-                p0 = np.array([self.obstacles[i].state(t0)[0] for i in self._mocap_rows])
-            else:
+            if not near:
                 d.mocap_pos[ids] = p1
         inspect = near
         if not inspect and len(self._fixed_xy):
@@ -188,6 +193,7 @@ class World:
                 self._contacts()
         self.energy_since_j += energy * float(m.opt.timestep)
         self.t_s = t1
+        self.obstacle_p, self.obstacle_v = new_p, new_v
 
     def _contacts(self) -> None:
         g = self.data.contact.geom[: self.data.ncon]
