@@ -225,7 +225,7 @@ class Mid360:
         if self.range_noise_m > 0.0:
             r = r + self.range_noise_m * self._rng.standard_normal(m)
             np.maximum(r, 0.0, out=r)
-        cos_inc = np.einsum("ij,ij->i", vec, nrm)[idx]
+        cos_inc = np.einsum("ij,ij->i", vec[idx], nrm[idx])  # kept returns only
         intensity = self._reflectivity[gid[idx]] * np.abs(cos_inc)
 
         need = self._f_n + m
