@@ -53,11 +53,13 @@ def read_results(path: Path) -> tuple[dict[int, dict], int]:
 _WORKER: dict = {}
 
 
-def _init_worker(config_files, sets, quiet: bool) -> None:
+def _init_worker(config_files, sets, quiet: bool, config=None) -> None:
+    """Set up a process that runs trials: its config (``config`` when in this process, else
+    reloaded from the same files and sets: a Config does not cross a process boundary)."""
     from aprebot.config import load_config
     from aprebot.log import configure_logging
 
-    cfg = load_config(config_files, sets)
+    cfg = config if config is not None else load_config(config_files, sets)
     configure_logging(level="error" if quiet else cfg.logging.level, json=cfg.logging.json)
     _WORKER["config"] = cfg
 
@@ -116,7 +118,7 @@ def run_campaign(*, suite: str, trials: int, base_seed: int, workers: int, perce
     jobs = [{"index": i, "suite": suite, "base_seed": base_seed, "perception": perception,
              "tree": str(tree), "out": str(out), "keep_logs": keep_logs} for i in todo]
     if jobs:
-        _execute(jobs, workers, list(config_files), list(sets), results_path, done, trials, stream)
+        _execute(jobs, workers, config, list(config_files), list(sets), results_path, done, trials, stream)
     rows = [done[i] for i in range(trials) if i in done]
     errors = [r for r in rows if "error" in r]
     summary = summarize([r for r in rows if "error" not in r])
@@ -127,7 +129,7 @@ def run_campaign(*, suite: str, trials: int, base_seed: int, workers: int, perce
     return summary
 
 
-def _execute(jobs, workers, config_files, sets, results_path, done, trials, stream) -> None:
+def _execute(jobs, workers, config, config_files, sets, results_path, done, trials, stream) -> None:
     workers = max(1, min(workers, len(jobs)))
     if results_path.exists() and results_path.stat().st_size:
         with open(results_path, "rb") as f:
@@ -148,7 +150,7 @@ def _execute(jobs, workers, config_files, sets, results_path, done, trials, stre
                   file=stream, flush=True)
 
         if workers == 1:
-            _init_worker(config_files, sets, quiet=True)
+            _init_worker(config_files, sets, quiet=True, config=config)
             for job in jobs:
                 record(_run_one(job))
             return
