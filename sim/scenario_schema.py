@@ -20,7 +20,7 @@ from aprebot.params import REQUIRED, Param, describe_value, did_you_mean
 from aprebot.yamlpos import Located, ProblemsError, display_path
 
 __all__ = ["FIELDS", "CLUTTER_MIN_CLEARANCE_M", "ScenarioError", "Dist", "EntrySpec", "Parser",
-           "schema_table", "display_path"]
+           "schema_table"]
 
 CLUTTER_MIN_CLEARANCE_M = 0.6  #: clutter never lies closer than this to the robot's start (m)
 
