@@ -12,6 +12,7 @@ import os
 import sys
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Callable
 
 from aprebot.controller import Controller
 from aprebot.metrics import MetricParams, TrialRecord, compute_metrics
@@ -21,13 +22,18 @@ from aprebot.perception.base import build_perception, check_mode
 
 __all__ = ["TrialOptions", "run_trial", "load_trial", "DEFAULT_PERCEPTION", "trial_record", "progress_line"]
 
-#: The default perception mode of ``aprebot run``/``eval`` until the LiDAR pipeline lands.
-DEFAULT_PERCEPTION = "privileged"
+#: The default perception mode of ``aprebot run``/``eval``: the LiDAR pipeline (Alg. 1).
+DEFAULT_PERCEPTION = "lidar"
 
 
 @dataclass(frozen=True)
 class TrialOptions:
-    """How to run one trial: tree file, perception mode, outputs (``out_dir`` None: none)."""
+    """How to run one trial: tree file, perception mode, outputs (``out_dir`` None: none).
+
+    ``perception_tap(source, robot)``, when given, returns the perception source the mission runs
+    in place of ``source`` (built for the mode, sensors enabled from it): ``aprebot
+    eval-perception`` wraps it to record its tracks beside the simulator's ground truth, which
+    only the recorder reads; the wrapper hands the controller what ``source`` returned."""
 
     tree: str
     perception: str = DEFAULT_PERCEPTION
@@ -35,6 +41,7 @@ class TrialOptions:
     video: bool = False
     plot: bool = True
     log_ticks: bool = True
+    perception_tap: Callable | None = None
 
 
 def _sim():
@@ -127,6 +134,8 @@ def run_trial(trial, config, options: TrialOptions, progress=None) -> dict:
     with backend.SimRobot(trial, config, chase_camera=video_on) as robot:
         perception = build_perception(options.perception, config, robot.rig, oracle=robot.oracle_tracks)
         robot.enable_sensors(lidar=perception.needs_lidar, camera=perception.needs_camera)
+        if options.perception_tap is not None:
+            perception = options.perception_tap(perception, robot)
         recorder = backend.VideoRecorder(robot, out / "video.mp4", config.mission.video_fps) if video_on \
             else contextlib.nullcontext()
         with recorder as video:  # an MP4 is finished even when the run fails
@@ -143,7 +152,8 @@ def run_trial(trial, config, options: TrialOptions, progress=None) -> dict:
     metrics = compute_metrics(record, params)
     metrics.update({"perception": options.perception, "tree": Path(options.tree).name,
                     "end": result.end, "ticks": result.ticks, "rtf": round(result.rtf, 2),
-                    **{k: v for k, v in result.counters.items() if v}})
+                    **{k: v for k, v in result.counters.items() if v},
+                    **{k: v for k, v in perception.stats().items() if v}})
     if out is not None:
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
         (out / "trial.json").write_text(json.dumps(trial.to_json(), indent=2) + "\n")

@@ -198,6 +198,7 @@ register_section(
 
 # The robot, sensor, simulator and mission sections register themselves on import.
 from aprebot import config_world as _config_world  # noqa: E402,F401  (needs register_section)
+from aprebot import config_perception as _config_perception  # noqa: E402,F401
 
 _OPS = {"<": operator.lt, "<=": operator.le}
 
@@ -210,6 +211,9 @@ CONSTRAINTS: list[tuple[str, str, str]] = [
     ("target.release_threat", "<=", "target.engage_threat"),
     ("ttc_rule.reflex_ttc_s", "<", "ttc_rule.retreat_ttc_s"),
     ("ttc_rule.retreat_ttc_s", "<=", "ttc_rule.engage_ttc_s"),
+    ("lidar_tracking.ground_cut_m", "<", "lidar_tracking.roi_height_m"),
+    ("lidar_tracking.radius_min_m", "<=", "lidar_tracking.radius_max_m"),
+    ("lidar_tracking.dbscan_eps_m", "<", "lidar_tracking.max_cluster_size_m"),
 ]
 
 

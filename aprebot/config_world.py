@@ -32,8 +32,9 @@ register_section(
     "lidar",
     "Livox MID-360: 360° × (−7°…52°), non-repetitive pattern",
     [
-        _f("rate_hz", 10.0, "Hz", "frame rate", 1, 50),
-        Param("points_per_frame", int, 20000, "points", "rays per frame (~200k points/s at 10 Hz)",
+        _f("rate_hz", 20.0, "Hz", "frame rate: the Livox driver's publish_freq (10, 20, 50 or 100 Hz); 20 Hz halves "
+           "the time a frame takes to fill against the default 10 Hz, for the same 200k points/s", 1, 100),
+        Param("points_per_frame", int, 10000, "points", "rays per frame (200k points/s: 20k at 10 Hz, 10k at 20 Hz)",
               100, 200000),
         _f("range_min_m", 0.1, "m", "blind zone radius: no returns closer", 0, 5),
         _f("range_max_m", 40.0, "m", "no returns farther", 1, 200),

@@ -9,112 +9,162 @@
 
 # threat level of a track, Eq. 1 with closing speed c = max(0, -v_rel·d) (design.md §2)
 threat:
-  alpha: 0.5                            # [-] weight of the closing-speed term against the proximity prior
-  gamma: 2.0                            # [-] exponent of the proximity prior
-  r_safe_m: 1.0                         # [m] proximity radius of the prior
-  epsilon_m: 0.05                       # [m] regulariser of the distance in Eq. 1
-  ttc_epsilon_m_s: 0.001                # [m/s] regulariser of the closing speed in TTC = d/(c+eps)
+  alpha: 0.5                             # [-] weight of the closing-speed term against the proximity prior
+  gamma: 2.0                             # [-] exponent of the proximity prior
+  r_safe_m: 1.0                          # [m] proximity radius of the prior
+  epsilon_m: 0.05                        # [m] regulariser of the distance in Eq. 1
+  ttc_epsilon_m_s: 0.001                 # [m/s] regulariser of the closing speed in TTC = d/(c+eps)
 
 # β = g(T): blend of navigation and reflex commands, a = (1-β)·a_nav + β·a_reflex
 beta:
-  schedule: smoothstep                  # [-] shape of g between the thresholds
-  threat_low: 0.25                      # [-] threat at which β starts to rise from 0 (tuned in the simulator: see README)
-  threat_high: 0.6                      # [-] threat at which β reaches 1
+  schedule: smoothstep                   # [-] shape of g between the thresholds
+  threat_low: 0.25                       # [-] threat at which β starts to rise from 0 (tuned in the simulator: see README)
+  threat_high: 0.6                       # [-] threat at which β reaches 1
 
 # target selection and switching hysteresis
 target:
-  engage_threat: 0.05                   # [-] lowest LiDAR threat for a track to become the target
-  release_threat: 0.03                  # [-] the target is released when its threat falls below this
-  switch_ticks: 3                       # [ticks] ticks a challenger must hold a higher threat before the target switches
-  switch_margin: 0.1                    # [-] relative margin the challenger's threat must exceed the target's by
+  engage_threat: 0.05                    # [-] lowest LiDAR threat for a track to become the target
+  release_threat: 0.03                   # [-] the target is released when its threat falls below this
+  switch_ticks: 3                        # [ticks] ticks a challenger must hold a higher threat before the target switches
+  switch_margin: 0.1                     # [-] relative margin the challenger's threat must exceed the target's by
 
 # active reorientation and camera tracking, ψ̇ = sat(k_ψ·[T^L_max − T^C]₊·wrap(φ − ψ))
 reorient:
-  k_psi: 6.0                            # [rad/s per rad] yaw-rate gain per unit threat gap
-  max_yaw_rate_rad_s: 2.0               # [rad/s] yaw-rate saturation
-  track_gain_1_s: 1.5                   # [1/s] gain keeping the target centred while the camera has it
-  track_deadband_rad: 0.05              # [rad] bearing error under which tracking does not turn
-  heading_gain_1_s: 2.0                 # [1/s] constant heading gain used when reorientation ignores threat (w/o threat ablation)
+  k_psi: 6.0                             # [rad/s per rad] yaw-rate gain per unit threat gap
+  max_yaw_rate_rad_s: 2.0                # [rad/s] yaw-rate saturation
+  track_gain_1_s: 1.5                    # [1/s] gain keeping the target centred while the camera has it
+  track_deadband_rad: 0.05               # [rad] bearing error under which tracking does not turn
+  heading_gain_1_s: 2.0                  # [1/s] constant heading gain used when reorientation ignores threat (w/o threat ablation)
 
 # navigation-based retreat, v = (k_r_min + (k_r_max − k_r_min)·g(T))·(p_R − p_O)/‖·‖
 retreat:
-  threat_on: 0.15                       # [-] fused threat at which retreat engages
-  threat_off: 0.1                       # [-] fused threat under which an engaged retreat stops
-  k_r_min_m_s: 0.3                      # [m/s] retreat speed at β = 0
-  k_r_max_m_s: 1.0                      # [m/s] retreat speed at β = 1
-  max_speed_m_s: 1.0                    # [m/s] retreat speed limit
+  threat_on: 0.15                        # [-] fused threat at which retreat engages
+  threat_off: 0.1                        # [-] fused threat under which an engaged retreat stops
+  k_r_min_m_s: 0.3                       # [m/s] retreat speed at β = 0
+  k_r_max_m_s: 1.0                       # [m/s] retreat speed at β = 1
+  max_speed_m_s: 1.0                     # [m/s] retreat speed limit
 
 # reflex evasion: the policy and its trigger
 reflex:
-  policy: analytic_sidestep             # [-] reflex policy name (checked against the reflex registry)
-  trigger_beta: 0.3                     # [-] β at which the reflex counts as triggered (behaviour 'reflex')
-  max_speed_m_s: 1.0                    # [m/s] reflex speed limit (the walking policy sidesteps at about 1 m/s)
-  away_fraction: 0.3                    # [-] share of the reflex step directed away from the obstacle rather than sideways
+  policy: analytic_sidestep              # [-] reflex policy name (checked against the reflex registry)
+  trigger_beta: 0.3                      # [-] β at which the reflex counts as triggered (behaviour 'reflex')
+  max_speed_m_s: 1.0                     # [m/s] reflex speed limit (the walking policy sidesteps at about 1 m/s)
+  away_fraction: 0.3                     # [-] share of the reflex step directed away from the obstacle rather than sideways
 
 # the fixed time-to-contact rule of the 'w/o threat' ablation
 ttc_rule:
-  engage_ttc_s: 5.0                     # [s] TTC under which a track becomes the target
-  retreat_ttc_s: 3.0                    # [s] TTC under which the robot retreats
-  retreat_off_ttc_s: 4.0                # [s] TTC over which an engaged retreat stops
-  reflex_ttc_s: 1.0                     # [s] TTC under which the reflex takes over (β = 1)
-  retreat_speed_m_s: 0.5                # [m/s] fixed retreat speed
+  engage_ttc_s: 5.0                      # [s] TTC under which a track becomes the target
+  retreat_ttc_s: 3.0                     # [s] TTC under which the robot retreats
+  retreat_off_ttc_s: 4.0                 # [s] TTC over which an engaged retreat stops
+  reflex_ttc_s: 1.0                      # [s] TTC under which the reflex takes over (β = 1)
+  retreat_speed_m_s: 0.5                 # [m/s] fixed retreat speed
 
 # sanity limits on perception inputs; bad tracks are dropped and logged
 inputs:
-  max_track_speed_m_s: 30.0             # [m/s] tracks faster than this are treated as corrupt
-  max_track_range_m: 50.0               # [m] tracks farther than this are ignored
+  max_track_speed_m_s: 30.0              # [m/s] tracks faster than this are treated as corrupt
+  max_track_range_m: 50.0                # [m] tracks farther than this are ignored
 
 # structured decision log (structlog)
 logging:
-  level: warning                        # [-] lowest level written to the decision log
-  json: false                           # [-] JSON lines instead of key=value text
+  level: warning                         # [-] lowest level written to the decision log
+  json: false                            # [-] JSON lines instead of key=value text
 
 # the platform: body size and where the sensors are mounted (body frame: x fwd, y left, z up)
 robot:
-  radius_m: 0.35                        # [m] robot safety radius R_robot used by the clearance metric
-  lidar_mount_xyz_m: [0.0, 0.0, 0.1]    # [m] MID-360 origin in the body frame
-  lidar_mount_rpy_rad: [0.0, 0.0, 0.0]  # [rad] MID-360 roll, pitch (+ looks down), yaw
-  camera_mount_xyz_m: [0.3, 0.0, 0.05]  # [m] RGB-D camera origin in the body frame
-  camera_pitch_rad: 0.0                 # [rad] RGB-D camera pitch, positive looks down
+  radius_m: 0.35                         # [m] robot safety radius R_robot used by the clearance metric
+  lidar_mount_xyz_m: [0.0, 0.0, 0.1]     # [m] MID-360 origin in the body frame
+  lidar_mount_rpy_rad: [0.0, 0.0, 0.0]   # [rad] MID-360 roll, pitch (+ looks down), yaw
+  camera_mount_xyz_m: [0.3, 0.0, 0.05]   # [m] RGB-D camera origin in the body frame
+  camera_pitch_rad: 0.0                  # [rad] RGB-D camera pitch, positive looks down
 
 # Livox MID-360: 360° × (−7°…52°), non-repetitive pattern
 lidar:
-  rate_hz: 10.0                         # [Hz] frame rate
-  points_per_frame: 20000               # [points] rays per frame (~200k points/s at 10 Hz)
-  range_min_m: 0.1                      # [m] blind zone radius: no returns closer
-  range_max_m: 40.0                     # [m] no returns farther
+  rate_hz: 20.0                          # [Hz] frame rate: the Livox driver's publish_freq (10, 20, 50 or 100 Hz); 20 Hz halves the time a frame takes to fill against the default 10 Hz, for the same 200k points/s
+  points_per_frame: 10000                # [points] rays per frame (200k points/s: 20k at 10 Hz, 10k at 20 Hz)
+  range_min_m: 0.1                       # [m] blind zone radius: no returns closer
+  range_max_m: 40.0                      # [m] no returns farther
 
 # RealSense D435-like RGB-D, depth aligned to colour
 camera:
-  width_px: 424                         # [px] image width
-  height_px: 240                        # [px] image height
-  hfov_deg: 69.0                        # [deg] horizontal field of view of the aligned image
-  rate_hz: 15.0                         # [Hz] frame rate
-  depth_min_m: 0.2                      # [m] no depth closer (hole)
-  depth_max_m: 10.0                     # [m] no depth farther (hole)
+  width_px: 424                          # [px] image width
+  height_px: 240                         # [px] image height
+  hfov_deg: 69.0                         # [deg] horizontal field of view of the aligned image
+  rate_hz: 15.0                          # [Hz] frame rate
+  depth_min_m: 0.2                       # [m] no depth closer (hole)
+  depth_max_m: 10.0                      # [m] no depth farther (hole)
 
 # simulated sensor noise and fall detection (the simulator only)
 sim:
-  lidar_range_noise_m: 0.02             # [m] Gaussian range noise σ of a LiDAR return
-  lidar_dropout: 0.02                   # [-] probability that a LiDAR return is lost
-  depth_noise_coeff_1_m: 0.002          # [1/m] depth noise σ = k·z² (m)
-  depth_hole_fraction: 0.01             # [-] share of depth pixels randomly missing
-  odom_pos_noise_m: 0.005               # [m] odometry position noise σ
-  odom_vel_noise_m_s: 0.02              # [m/s] odometry velocity noise σ
-  odom_yaw_noise_rad: 0.002             # [rad] odometry yaw noise σ
-  odom_drift_m_per_m: 0.0               # [m/m] odometry xy random-walk drift per metre travelled
-  fall_height_m: 0.15                   # [m] the robot has fallen when its base is lower than this
-  fall_tilt_rad: 1.0                    # [rad] ... or tilted more than this from upright
+  lidar_range_noise_m: 0.02              # [m] Gaussian range noise σ of a LiDAR return
+  lidar_dropout: 0.02                    # [-] probability that a LiDAR return is lost
+  depth_noise_coeff_1_m: 0.002           # [1/m] depth noise σ = k·z² (m)
+  depth_hole_fraction: 0.01              # [-] share of depth pixels randomly missing
+  odom_pos_noise_m: 0.005                # [m] odometry position noise σ
+  odom_vel_noise_m_s: 0.02               # [m/s] odometry velocity noise σ
+  odom_yaw_noise_rad: 0.002              # [rad] odometry yaw noise σ
+  odom_drift_m_per_m: 0.0                # [m/m] odometry xy random-walk drift per metre travelled
+  fall_height_m: 0.15                    # [m] the robot has fallen when its base is lower than this
+  fall_tilt_rad: 1.0                     # [rad] ... or tilted more than this from upright
 
 # the simulated walking stack's command handling (a real Go2's sport mode has its own)
 locomotion:
-  slew_per_tick: [0.05, 0.04, 0.1]      # [m/s, m/s, rad/s] most (vx, vy, ω_z) may change per 20 ms tick, as the Go2 driver limits it
-  max_command: [1.5, 1.0, 2.5]          # [m/s, m/s, rad/s] |vx| (forward), |vy|, |ω_z| limits
-  min_vx_m_s: -1.0                      # [m/s] most negative (backward) vx
+  slew_per_tick: [0.05, 0.04, 0.1]       # [m/s, m/s, rad/s] most (vx, vy, ω_z) may change per 20 ms tick, as the Go2 driver limits it
+  max_command: [1.5, 1.0, 2.5]           # [m/s, m/s, rad/s] |vx| (forward), |vy|, |ω_z| limits
+  min_vx_m_s: -1.0                       # [m/s] most negative (backward) vx
 
 # running and scoring one trial
 mission:
-  recover_speed_m_s: 0.3                # [m/s] a trial ends 'recovered' with the base slower than this
-  recover_hold_s: 0.5                   # [s] ... for this long at the end
-  stale_odometry_s: 0.1                 # [s] odometry older than this holds the robot still
-  video_fps: 25.0                       # [fps] frame rate of --video
+  recover_speed_m_s: 0.3                 # [m/s] a trial ends 'recovered' with the base slower than this
+  recover_hold_s: 0.5                    # [s] ... for this long at the end
+  stale_odometry_s: 0.1                  # [s] odometry older than this holds the robot still
+  video_fps: 25.0                        # [fps] frame rate of --video
+
+# LiDAR omnidirectional scanning (Alg. 1): registration, filtering, DBSCAN, Hungarian association, birth/death, motion-consistency filter, constant-velocity Kalman smoothing (durations in s are turned into frames at lidar.rate_hz)
+lidar_tracking:
+  deskew: true                           # [-] move each point with the pose at its own timestamp (else the frame stamp's)
+  pose_buffer_s: 1.0                     # [s] odometry history kept for deskew
+  max_frame_age_s: 0.3                   # [s] a frame whose stamp is older than this when it arrives is dropped
+  base_height_m: 0.3                     # [m] ground lies this far below the odometry base position
+  ground_band_m: 0.2                     # [m] the ground is measured from points within this of where odometry puts it (the prior when fewer than 30)
+  ground_cut_m: 0.1                      # [m] points lower than this above the ground are ground
+  roi_radius_m: 8.0                      # [m] horizontal radius of the region of interest around the robot
+  roi_height_m: 4.0                      # [m] points higher than this above the ground are dropped (a thrown ball peaks near 4 m)
+  self_box_min_m: [-0.38, -0.19, -0.45]  # [m] body-frame corner of the box whose points are the robot's own (Go2: 0.70 × 0.31 m, legs below)
+  self_box_max_m: [0.4, 0.19, 0.2]       # [m] opposite corner of that box
+  accumulate_s: 0.1                      # [s] cluster the points of the last this long (a 20 Hz frame sees part of the elevation sweep, which takes ~80 ms; 0: each frame alone)
+  voxel_m: 0.08                          # [m] voxel edge of the downsampling grid (one centroid per voxel)
+  max_voxels: 4000                       # [voxels] more voxels than this and the voxel edge grows 1.5× (up to 4×) until they fit: a bound on the clustering time in a room where every ray returns
+  static_map: true                       # [-] drop clusters lying mostly in cells occupied for longer than static_age_s
+  static_cell_m: 0.2                     # [m] cell edge of the static map
+  static_age_s: 2.5                      # [s] a cell occupied this long without a gap is background (a person walking at 0.5 m/s fills a cell for ~1.4 s)
+  static_gap_s: 5.0                      # [s] a cell unseen for longer than this starts its clock again (occlusion by the robot's own body sweeps across walls as it turns)
+  static_cluster_fraction: 0.5           # [-] a cluster with at least this share of its points in static cells is background
+  dbscan_eps_m: 0.3                      # [m] DBSCAN neighbourhood radius
+  dbscan_min_samples: 2                  # [points] DBSCAN core-point neighbour count (itself included)
+  min_cluster_points: 2                  # [points] smaller clusters are dropped
+  max_cluster_size_m: 2.5                # [m] clusters wider than this (walls) are dropped
+  radius_pad_m: 0.03                     # [m] added to half the cluster's width across the line of sight
+  radius_min_m: 0.05                     # [m] smallest effective radius reported
+  radius_max_m: 1.0                      # [m] largest effective radius reported
+  surface_offset: 0.75                   # [r] the centre lies this many radii behind the mean of the seen surface
+  elongation_ratio: 4.0                  # [-] a cluster this many times longer than wide (horizontal std) is a pole: it is reported by its end nearest the sensor
+  elongated_min_length_m: 0.6            # [m] ... if it is at least this long
+  gate_m: 1.0                            # [m] largest horizontal distance from a track's prediction to its detection
+  absorb_dt_s: 0.03                      # [s] a second cluster this much earlier or later in the same frame ...
+  absorb_gate_m: 0.4                     # [m] ... and this close to a matched track's prediction at its time is that track seen again (a fast ball smeared over one frame), not a new track
+  confirm_hits: 3                        # [frames] detections a new track needs before it is confirmed
+  tentative_coast_frames: 1              # [frames] frames an unconfirmed track survives without a detection
+  fast_confirm_speed_m_s: 2.0            # [m/s] a track this fast is confirmed at its 2nd detection (a thrown ball)
+  max_coast_s: 0.3                       # [s] how long a confirmed track survives without a detection
+  motion_window_s: 0.3                   # [s] the filter looks at the detections of a track over this long (k frames)
+  motion_min_frames: 3                   # [frames] ... once it has at least this many detections
+  motion_eps_p_m2: 0.0015                # [m²] ε_p: a track is dynamic when tr(Σ_p) of its positions exceeds this
+  motion_eps_v_m_s: 0.35                 # [m/s] ε_v: ... or the std of its speed exceeds this
+  static_release_s: 1.0                  # [s] a dynamic track becomes static again only after failing the test this long without a break
+  accel_noise_xy_m_s2: 4.0               # [m/s²] process noise: acceleration σ horizontally
+  accel_noise_z_m_s2: 0.7                # [m/s²] process noise: acceleration σ vertically, constant-velocity height model
+  accel_noise_ballistic_m_s2: 2.0        # [m/s²] ... and beside gravity in the ballistic height model
+  meas_noise_xy_m: 0.05                  # [m] measurement noise σ of a cluster centre horizontally
+  meas_noise_z_m: 0.08                   # [m] measurement noise σ of a cluster centre vertically
+  init_vel_sigma_m_s: 3.0                # [m/s] velocity σ of a new track
+  maneuver_nis: 16.0                     # [-] a squared innovation over this many predicted σ² reopens the velocity uncertainty on that axis (a throw, the start of a poke, a bounce)

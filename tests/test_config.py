@@ -334,6 +334,9 @@ VIOLATIONS = {
     "ttc_rule.retreat_ttc_s <= ttc_rule.engage_ttc_s": ("ttc_rule.engage_ttc_s", "2.9"),
     "retreat.threat_off <= retreat.threat_on": ("retreat.threat_off", "0.2"),
     "ttc_rule.retreat_ttc_s <= ttc_rule.retreat_off_ttc_s": ("ttc_rule.retreat_off_ttc_s", "2.5"),
+    "lidar_tracking.ground_cut_m < lidar_tracking.roi_height_m": ("lidar_tracking.roi_height_m", "0.1"),
+    "lidar_tracking.radius_min_m <= lidar_tracking.radius_max_m": ("lidar_tracking.radius_max_m", "0.04"),
+    "lidar_tracking.dbscan_eps_m < lidar_tracking.max_cluster_size_m": ("lidar_tracking.max_cluster_size_m", "0.25"),
 }
 
 

@@ -121,7 +121,8 @@ def test_perception_log_replays_to_the_same_decisions(stick_run, capsys):
 def test_rear_approach_reorients_until_the_camera_takes_over(config, tmp_path):
     trial = load_scenario("rear_human").sample(5)
     assert trial.direction == "rear"
-    run_trial(trial, config, TrialOptions(tree=str(TREE), out_dir=str(tmp_path), plot=False))
+    # the oracle: its camera list is what an ideal detector sees (the camera pipeline comes later)
+    run_trial(trial, config, TrialOptions(tree=str(TREE), perception="privileged", out_dir=str(tmp_path), plot=False))
     rows = read_jsonl(tmp_path / "log.jsonl")
     behaviour = [r["decision"]["behaviour"] for r in rows]
     assert "reorient" in behaviour and "track" in behaviour

@@ -125,6 +125,8 @@ def sensed(config):
     the latest LiDAR frame and RGB-D frame after 0.3 s, and the robot (still at that instant)."""
     box = Static(id=2, center_m=(0.5, 2.5, 0.3), size_m=(0.6, 0.6, 0.6))
     ball = Ball(id=3, start_m=(-3.0, -3.0, 1.0), aim_m=(0.0, 0.0, 0.3), speed_m_s=3.0, start_s=1e3)
+    # a 10 Hz frame sweeps the whole field of view (at 20 Hz a frame holds part of the elevation sweep)
+    config = config.with_sets(["lidar.rate_hz=10", "lidar.points_per_frame=20000"])
     robot = SimRobot(make_trial(standing_human(1), box, ball), config)
     robot.enable_sensors(lidar=True, camera=True)
     lidar = rgbd = None
@@ -159,7 +161,8 @@ def test_lidar_frame_hits_the_scene_never_the_robot(sensed):
 
 def test_lidar_pitched_down_sees_past_its_body_never_onto_it():
     # pitched down 0.5 rad, the MID-360's lowest rays (−7° − 29°) sweep the trunk and the legs
-    config = load_config(sets=["robot.lidar_mount_rpy_rad=[0.0, 0.5, 0.0]"])
+    config = load_config(sets=["robot.lidar_mount_rpy_rad=[0.0, 0.5, 0.0]", "lidar.rate_hz=10",
+                               "lidar.points_per_frame=20000"])  # a frame sweeps all elevations
     with SimRobot(make_trial(standing_human(1)), config) as robot:
         robot.enable_sensors(lidar=True, camera=False)
         frame = latest_lidar_frame(robot)
