@@ -1,4 +1,4 @@
-"""The simulator commands of ``aprebot``: run, eval, scenarios, bench sim, bench locomotion.
+"""The simulator commands of ``aprebot``: run, eval, eval-perception, scenarios, bench sim, bench locomotion.
 
 Kept apart from :mod:`aprebot.cli` so that the tree and config tools never touch the
 simulator; everything here reaches ``sim`` lazily, through :mod:`aprebot.app` (which loads
@@ -41,6 +41,14 @@ def _add_trial_args(p, seed_help: str, out_help: str, printed: str, add_config_a
     add_config_args(p)
 
 
+def _add_campaign_args(p, out_help: str, printed: str, add_config_args) -> None:
+    """The options ``eval`` and ``eval-perception`` share: suite, trials, workers and the trial options."""
+    p.add_argument("--suite", required=True, metavar="S", help="scenario suite (`aprebot scenarios` lists them)")
+    p.add_argument("--trials", type=int, required=True, metavar="N", help="number of trials: 0 .. N-1")
+    _add_trial_args(p, "base seed: trial i uses seed+i (default 0)", out_help, printed, add_config_args)
+    p.add_argument("--workers", type=int, default=None, metavar="W", help="parallel processes (default: CPU count)")
+
+
 def add_commands(sub, add_config_args) -> None:
     run = sub.add_parser("run", help="run one closed-loop trial in the MuJoCo simulator and score it")
     which = run.add_mutually_exclusive_group()
@@ -53,13 +61,20 @@ def add_commands(sub, add_config_args) -> None:
     run.add_argument("--no-plot", action="store_true", help="skip the trajectory PNG")
 
     ev = sub.add_parser("eval", help="run N seeded trials of a suite in parallel (resumable) and print ASR, d_min, TNL, E")
-    ev.add_argument("--suite", required=True, metavar="S")
-    ev.add_argument("--trials", type=int, required=True, metavar="N")
-    _add_trial_args(ev, "base seed: trial i uses seed+i (default 0)",
-                    "campaign folder (default runs/eval-<suite>-<perception>-<tree>)", "the summary",
-                    add_config_args)
-    ev.add_argument("--workers", type=int, default=None, metavar="W", help="parallel processes (default: CPU count)")
+    _add_campaign_args(ev, "campaign folder (default runs/eval-<suite>-<perception>-<tree>)", "the summary",
+                       add_config_args)
     ev.add_argument("--keep-logs", action="store_true", help="keep each trial's per-tick logs")
+
+    ep = sub.add_parser("eval-perception", help="run N seeded trials of a suite (resumable) and score the perception's "
+                                                "LiDAR tracks against the simulator's truth: MOTA, IDF1, RMSE, "
+                                                "false tracks, detection delay")
+    _add_campaign_args(ep, "campaign folder (default runs/evalperc-<suite>-<perception>)", "the scores",
+                       add_config_args)
+    # the defaults are aprebot.perception_eval.RANGE_M and MATCH_M (not imported here: no numpy to parse)
+    ep.add_argument("--range-m", type=float, default=8.0, metavar="R",
+                    help="score obstacles within R m (xy) of the robot (default 8.0)")
+    ep.add_argument("--match-m", type=float, default=0.5, metavar="M",
+                    help="a track matches an obstacle within M m (xy) (default 0.5)")
 
     sc = sub.add_parser("scenarios", help="list scenario suites and scenarios")
     sc.add_argument("--json", action="store_true")
@@ -73,6 +88,14 @@ def add_bench_commands(bsub, add_config_args) -> None:
     add_config_args(bs)
     bl = bsub.add_parser("locomotion", help="tracking error of vx, vy, wz steps and the fastest lateral step of the walking policy")
     bl.add_argument("--json", action="store_true")
+    bp = bsub.add_parser("perception", help="latency of the LiDAR pipeline (--perception lidar) per MID-360 frame, "
+                                            "on frames recorded in the simulator (open field, clutter, indoor room)")
+    bp.add_argument("--scenario", action="append", default=None, metavar="NAME|FILE",
+                    help="scene to record (repeatable; default: the default scenario, clutter_walk and bench_room)")
+    bp.add_argument("--frames", type=int, default=50, metavar="N", help="frames timed per scene, after the warm-up (default 50)")
+    bp.add_argument("--warmup", type=int, default=5, metavar="K", help="first K frames of each scene not timed (default 5)")
+    bp.add_argument("--json", action="store_true")
+    add_config_args(bp)
 
 
 def _resolve(args):
@@ -150,14 +173,10 @@ def cmd_run(args) -> int:
     return 0
 
 
-@_clear_errors
-def cmd_eval(args) -> int:
+def _campaign_workers(args) -> int:
+    """Check a campaign's --trials, --seed and --workers; the worker count (default: CPU count)."""
     import os
 
-    from aprebot.evaluate import run_campaign
-    from aprebot.metrics import format_summary
-
-    cfg, tree = _resolve(args)
     UsageError = _usage_error()
     if args.trials < 1:
         raise UsageError("--trials must be >= 1")
@@ -166,6 +185,16 @@ def cmd_eval(args) -> int:
     workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
     if workers < 1:
         raise UsageError("--workers must be >= 1")
+    return workers
+
+
+@_clear_errors
+def cmd_eval(args) -> int:
+    from aprebot.evaluate import run_campaign
+    from aprebot.metrics import format_summary
+
+    cfg, tree = _resolve(args)
+    workers = _campaign_workers(args)
     out = args.out or str(Path("runs") / f"eval-{args.suite}-{args.perception}-{Path(tree).stem}")
     summary = run_campaign(suite=args.suite, trials=args.trials, base_seed=args.seed, workers=workers,
                            perception=args.perception, tree=tree, config=cfg, config_files=args.config,
@@ -177,6 +206,31 @@ def cmd_eval(args) -> int:
                                       f"tree {Path(tree).name}"))
         print(f"results: {out}/results.jsonl")
     return 0 if not (summary.get("errors") or summary.get("not_run")) else 1
+
+
+@_clear_errors
+def cmd_eval_perception(args) -> int:
+    import math
+
+    from aprebot.perception_eval import format_score, run_perception_campaign
+
+    cfg, tree = _resolve(args)
+    workers = _campaign_workers(args)
+    for name, value in (("--range-m", args.range_m), ("--match-m", args.match_m)):
+        if not (math.isfinite(value) and value > 0):
+            raise _usage_error()(f"{name} must be a number > 0, found {value}")
+    out = args.out or str(Path("runs") / f"evalperc-{args.suite}-{args.perception}")
+    scores = run_perception_campaign(suite=args.suite, trials=args.trials, base_seed=args.seed, workers=workers,
+                                     perception=args.perception, tree=tree, config=cfg,
+                                     config_files=args.config, sets=args.sets, out_dir=out,
+                                     range_m=args.range_m, match_m=args.match_m)
+    if args.json:
+        print(json.dumps(scores))
+    else:
+        print(format_score(scores, f"perception {args.perception} on {args.suite} x{args.trials} "
+                                   f"(seed {args.seed}), tree {Path(tree).name}"))
+        print(f"frames: {out}/frames.jsonl")
+    return 0 if not (scores.get("errors") or scores.get("not_run")) else 1
 
 
 @_clear_errors
@@ -221,5 +275,18 @@ def cmd_bench_locomotion(args) -> int:
     return 0
 
 
-HANDLERS = {"run": cmd_run, "eval": cmd_eval, "scenarios": cmd_scenarios}
-BENCH_HANDLERS = {"sim": cmd_bench_sim, "locomotion": cmd_bench_locomotion}
+@_clear_errors
+def cmd_bench_perception(args) -> int:
+    from aprebot.bench_perception import bench_perception, format_bench_perception
+
+    if args.frames < 1 or args.warmup < 0:
+        raise _usage_error()("--frames must be >= 1 and --warmup >= 0")
+    cfg, _ = _resolve(argparse.Namespace(**{**vars(args), "tree": None}))
+    res = bench_perception(cfg, scenarios=args.scenario, frames=args.frames, warmup=args.warmup)
+    print(json.dumps(res) if args.json else format_bench_perception(res))
+    return 0
+
+
+HANDLERS = {"run": cmd_run, "eval": cmd_eval, "eval-perception": cmd_eval_perception,
+            "scenarios": cmd_scenarios}
+BENCH_HANDLERS = {"sim": cmd_bench_sim, "locomotion": cmd_bench_locomotion, "perception": cmd_bench_perception}

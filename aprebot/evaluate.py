@@ -6,6 +6,11 @@ again. ``OUT/campaign.json`` records what the campaign is (suite, seed, percepti
 config fingerprints); resuming into a folder that holds a different campaign is refused.
 A trial that crashes the simulator is recorded with its ``error`` and retried on resume; it is
 not counted as a failure of the robot.
+
+The campaign machinery (identity check, resumable JSONL file, process pool) is shared with
+``aprebot eval-perception`` (:mod:`aprebot.perception_eval`): :func:`campaign_identity`,
+:func:`open_campaign`, :func:`read_results`, :func:`pending_trials`, :func:`run_jobs` and
+:func:`worker_config`.
 """
 
 from __future__ import annotations
@@ -21,7 +26,8 @@ from pathlib import Path
 
 from aprebot.metrics import summarize
 
-__all__ = ["CampaignError", "run_campaign", "read_results"]
+__all__ = ["CampaignError", "run_campaign", "read_results", "campaign_identity", "open_campaign", "pending_trials",
+           "run_jobs", "worker_config"]
 
 
 class CampaignError(Exception):
@@ -64,6 +70,12 @@ def _init_worker(config_files, sets, quiet: bool, config=None) -> None:
     _WORKER["config"] = cfg
 
 
+def worker_config():
+    """The config of this trial-running process (set up by the pool's initializer, or by
+    :func:`run_jobs` itself with one worker)."""
+    return _WORKER["config"]
+
+
 def _run_one(job: dict) -> dict:
     from aprebot.app import TrialOptions, load_trial, run_trial
 
@@ -84,41 +96,16 @@ def run_campaign(*, suite: str, trials: int, base_seed: int, workers: int, perce
                  config, config_files=(), sets=(), out_dir: str, keep_logs: bool = False,
                  stream=None) -> dict:
     """Run (or resume) the campaign; return :func:`aprebot.metrics.summarize` of all its trials."""
-    from aprebot.app import load_trial
-    from aprebot.perception.base import check_mode
-
     stream = stream or sys.stderr
-    load_trial(None, suite, base_seed, 0)  # an unknown suite fails here, before any process starts
-    check_mode(perception)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    identity = {"suite": suite, "base_seed": base_seed, "perception": perception,
-                "tree": Path(tree).name, "tree_sha256": _fingerprint(tree),
-                "config_sha256": hashlib.sha256(json.dumps(config.to_dict(), sort_keys=True).encode())
-                .hexdigest()[:16]}
-    meta = out / "campaign.json"
-    if meta.exists():
-        try:
-            old = json.loads(meta.read_text())
-        except ValueError:
-            old = None
-        if old != identity:
-            diff = sorted(k for k in identity if not isinstance(old, dict) or old.get(k) != identity[k])
-            raise CampaignError(f"{out}: holds a different campaign (differs in {', '.join(diff)}); "
-                                f"use another --out or remove {meta}")
-    else:
-        meta.write_text(json.dumps(identity, indent=2) + "\n")
+    identity = campaign_identity(suite=suite, base_seed=base_seed, perception=perception, tree=tree,
+                                 config=config)
+    out = open_campaign(out_dir, identity)
     results_path = out / "results.jsonl"
-    done, bad = read_results(results_path)
-    if bad:
-        print(f"{results_path}: {bad} unreadable line(s) ignored; those trials run again", file=stream)
-    todo = [i for i in range(trials) if i not in done or "error" in done[i]]
-    if len(todo) < trials:
-        print(f"resuming: {trials - len(todo)} of {trials} trials already in {results_path}", file=stream)
+    done, todo = pending_trials(results_path, trials, stream)
     jobs = [{"index": i, "suite": suite, "base_seed": base_seed, "perception": perception,
              "tree": str(tree), "out": str(out), "keep_logs": keep_logs} for i in todo]
     if jobs:
-        _execute(jobs, workers, config, list(config_files), list(sets), results_path, done, trials, stream)
+        run_jobs(jobs, workers, config, config_files, sets, results_path, done, trials, stream)
     rows = [done[i] for i in range(trials) if i in done]
     errors = [r for r in rows if "error" in r]
     summary = summarize([r for r in rows if "error" not in r])
@@ -129,7 +116,69 @@ def run_campaign(*, suite: str, trials: int, base_seed: int, workers: int, perce
     return summary
 
 
-def _execute(jobs, workers, config, config_files, sets, results_path, done, trials, stream) -> None:
+def campaign_identity(*, suite: str, base_seed: int, perception: str, tree: str, config, **extra) -> dict:
+    """What a campaign is (``campaign.json``): suite, base seed, perception mode, tree and config
+    fingerprints, and any ``extra`` keys. Checks the suite and the mode first, so that a typo
+    fails before any folder is made or process started."""
+    from aprebot.app import load_trial
+    from aprebot.perception.base import check_mode
+
+    load_trial(None, suite, base_seed, 0)  # an unknown suite fails here
+    check_mode(perception)
+    return {"suite": suite, "base_seed": base_seed, "perception": perception,
+            "tree": Path(tree).name, "tree_sha256": _fingerprint(tree),
+            "config_sha256": hashlib.sha256(json.dumps(config.to_dict(), sort_keys=True).encode())
+            .hexdigest()[:16], **extra}
+
+
+def open_campaign(out_dir: str | Path, identity: dict) -> Path:
+    """The campaign folder, made if need be, with ``campaign.json`` holding ``identity``; a
+    folder that holds a different campaign is refused (:class:`CampaignError`)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    meta = out / "campaign.json"
+    if meta.exists():
+        try:
+            old = json.loads(meta.read_text())
+        except ValueError:
+            old = None
+        if old != identity:
+            keys = set(identity) | (set(old) if isinstance(old, dict) else set())
+            diff = sorted(k for k in keys if not isinstance(old, dict) or old.get(k) != identity.get(k))
+            raise CampaignError(f"{out}: holds a different campaign (differs in {', '.join(diff)}); "
+                                f"use another --out or remove {meta}")
+    else:
+        meta.write_text(json.dumps(identity, indent=2) + "\n")
+    return out
+
+
+def pending_trials(results_path: Path, trials: int, stream) -> tuple[dict[int, dict], list[int]]:
+    """The trials already in the file, and the indices still to run (missing or errored)."""
+    done, bad = read_results(results_path)
+    if bad:
+        print(f"{results_path}: {bad} unreadable line(s) ignored; those trials run again", file=stream)
+    todo = [i for i in range(trials) if i not in done or "error" in done[i]]
+    if len(todo) < trials:
+        print(f"resuming: {trials - len(todo)} of {trials} trials already in {results_path}", file=stream)
+    return done, todo
+
+
+def _eval_line(row: dict, done: dict) -> str:
+    n_ok = sum(1 for r in done.values() if r.get("success"))
+    state = "ERROR" if "error" in row else ("ok" if row.get("success") else "FAIL")
+    return (f"trial {row['index']:3d} {row.get('scenario', '?'):18s} {row.get('direction', '?'):5s} "
+            f"{state:5s}  ASR so far {n_ok}/{len(done)}")
+
+
+def run_jobs(jobs, workers, config, config_files, sets, results_path, done, trials, stream, *,
+             run=None, describe=None) -> None:
+    """Run ``jobs`` (dicts with an ``index``) with ``run(job) -> row`` (default: an ``eval``
+    trial; a module-level function, since the process pool pickles it by name) in ``workers``
+    processes, appending each row to ``results_path`` as it finishes and to ``done``, with a
+    progress line ``describe(row, done)`` on ``stream``."""
+    run = run or _run_one  # looked up now, not at import: tests replace it
+    describe = describe or _eval_line
+    config_files, sets = list(config_files), list(sets)
     workers = max(1, min(workers, len(jobs)))
     if results_path.exists() and results_path.stat().st_size:
         with open(results_path, "rb") as f:
@@ -143,16 +192,12 @@ def _execute(jobs, workers, config, config_files, sets, results_path, done, tria
             f.write(json.dumps(row) + "\n")
             f.flush()
             done[row["index"]] = row
-            n_ok = sum(1 for r in done.values() if r.get("success"))
-            state = "ERROR" if "error" in row else ("ok" if row.get("success") else "FAIL")
-            print(f"  [{len(done):3d}/{trials}] trial {row['index']:3d} {row.get('scenario', '?'):18s} "
-                  f"{row.get('direction', '?'):5s} {state:5s}  ASR so far {n_ok}/{len(done)}",
-                  file=stream, flush=True)
+            print(f"  [{len(done):3d}/{trials}] {describe(row, done)}", file=stream, flush=True)
 
         if workers == 1:
             _init_worker(config_files, sets, quiet=True, config=config)
             for job in jobs:
-                record(_run_one(job))
+                record(run(job))
             return
         method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
         ctx = multiprocessing.get_context(method)
@@ -160,7 +205,7 @@ def _execute(jobs, workers, config, config_files, sets, results_path, done, tria
         # finished is already on disk, and the same command resumes with the rest
         with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
                                  initargs=(config_files, sets, True)) as pool:
-            futures = [pool.submit(_run_one, job) for job in jobs]
+            futures = [pool.submit(run, job) for job in jobs]
             try:
                 for fut in as_completed(futures):
                     record(fut.result())

@@ -73,7 +73,7 @@ _BOX_FIELDS = [
     _n("distance_m", "m", 0.3, 50, "distance of the box centre from the robot"),
     _n("length_m", "m", 0.05, 30, "extent along its own x axis"),
     _n("width_m", "m", 0.02, 30, "extent along its own y axis"),
-    _n("height_m", "m", 0.05, 3.0, "height (it stands on the floor)"),
+    _n("height_m", "m", 0.05, 10.0, "height (it stands on the floor; walls of a hall up to 10 m)"),
     _n("yaw_deg", "deg", -360, 360, "yaw of its x axis from the robot's heading", 0.0),
 ]
 _ROBOT_FIELDS = [

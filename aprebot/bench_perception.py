@@ -1,0 +1,285 @@
+"""``aprebot bench perception``: latency of the LiDAR pipeline (``--perception lidar``) per
+MID-360 frame from the simulator, on one core.
+
+Two phases per scene, so that only the perception is timed:
+
+1. **record**: the simulator runs the scene with the MID-360 on (no camera) while the robot walks
+   at :data:`COMMAND` (forward and turning at 1 rad/s, so deskew has work to do); every control
+   tick's (time, odometry, LiDAR frame or None) is kept in memory;
+2. **replay**: a fresh :class:`~aprebot.perception.lidar.LidarPerception` is fed the recorded
+   ticks exactly as :func:`aprebot.mission.run_mission` feeds it (``update`` every tick: the
+   pose goes into ``pipeline.poses``, a frame is checked and, when usable, processed), with
+   ``time.perf_counter`` around ``pipeline.process`` and its ``last_timing_ms`` stages kept.
+   The first ``warmup`` processed frames are left out of the figures.
+
+Scenes (:data:`SCENES`): the default scenario in the open field (only ~3k of the 20k rays
+return: the rest go to the sky), ``clutter_walk`` (a wall and boxes) and ``bench_room``, an
+indoor room where nearly every ray returns (its walls are 8 m high, so that the steep rays —
+the MID-360 looks up to 52° — hit a wall instead of the sky). The headline figures (``lidar_median_ms``, ``lidar_p95_ms``,
+``stages_median_ms``) are those of ``bench_room`` when it is run (the heaviest, 20k-return
+frames), else of the scene with the largest median; ``overall`` pools every scene's frames and
+``scenes`` has one block per scene.
+
+One core: the process and every thread it already has (OpenBLAS's pool, started when numpy was
+imported) are pinned to one CPU (``sched_setaffinity`` on each thread id; threads started later
+inherit it), ``OMP_NUM_THREADS``-style variables are set to 1 for libraries loaded later, and
+BLAS/OpenMP pools are limited to one thread with ``threadpoolctl`` when it is installed (it is
+optional; without it the pools stay, but on the one core). No torch is imported.
+"""
+
+from __future__ import annotations
+
+import gc
+import os
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+__all__ = ["SCENES", "ROOM", "COMMAND", "TARGET_MEDIAN_MS", "TARGET_P95_MS",
+           "one_core", "record_scene", "replay_scene", "bench_perception", "format_bench_perception"]
+
+ROOM = "bench_room"  #: the indoor scene: nearly every ray returns
+SCENES = (None, "clutter_walk", ROOM)  #: default scenes (None: the default scenario, open field)
+COMMAND = (0.3, 0.0, 1.0)  #: (vx m/s, vy m/s, yaw rate rad/s) while recording
+TARGET_MEDIAN_MS = 10.0
+TARGET_P95_MS = 20.0
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
+
+#: The per-frame counts of ``last_timing_ms`` reported beside the stage times.
+COUNTS = ("points_in", "points_roi", "voxels", "clusters")
+
+
+def one_core() -> dict:
+    """Pin this process, every thread it has now and the ones it starts later, to one CPU core;
+    limit BLAS/OpenMP pools to one thread where possible. What was done, as a dict."""
+    for var in _THREAD_VARS:
+        os.environ[var] = "1"  # for libraries loaded from now on (numpy's OpenBLAS already is)
+    out: dict = {"core": None, "threads_pinned": 0, "threadpoolctl": False}
+    try:
+        core = min(os.sched_getaffinity(0))
+        os.sched_setaffinity(0, {core})  # this thread: those it starts inherit it
+        out["core"] = core
+        tids = os.listdir("/proc/self/task")
+        for tid in tids:  # the threads already running (OpenBLAS's pool, ...)
+            try:
+                os.sched_setaffinity(int(tid), {core})
+                out["threads_pinned"] += 1
+            except OSError:
+                pass
+    except (AttributeError, OSError):
+        pass
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        pass
+    else:
+        threadpool_limits(limits=1)  # stays in force (not used as a context manager)
+        out["threadpoolctl"] = True
+    return out
+
+
+@dataclass
+class Recording:
+    """One scene's recorded ticks: ``ticks`` [(t_s, Odometry, LidarFrame or None)] in order."""
+
+    scenario: str
+    seed: int
+    ticks: list = field(default_factory=list)
+    frames: int = 0
+    fell: bool = False
+    record_s: float = 0.0
+
+
+def record_scene(config, scenario: str | None, frames: int, seed: int = 0,
+                 command: tuple[float, float, float] = COMMAND) -> Recording:
+    """Run ``scenario`` in the simulator, LiDAR on and camera off, commanding ``command`` every
+    tick, until ``frames`` LiDAR frames have arrived (or the robot falls); keep every tick."""
+    from aprebot.app import _sim, load_trial
+    from aprebot.sensors import VelocityCommand
+
+    backend, _ = _sim()
+    trial = load_trial(scenario, None, seed)
+    rec = Recording(trial.scenario, seed)
+    cmd = VelocityCommand(*map(float, command))
+    start = time.perf_counter()
+    with backend.SimRobot(trial, config) as robot:
+        robot.enable_sensors(lidar=True, camera=False)
+        ticks_per_frame = max(1, int(round(1.0 / (config.lidar.rate_hz * robot.control_period_s))))
+        max_ticks = (frames + 2) * ticks_per_frame * 2
+        for _ in range(max_ticks):
+            t = robot.now_s()
+            odom = robot.odometry()
+            frame = robot.lidar()
+            rec.ticks.append((t, odom, frame))
+            rec.frames += frame is not None
+            if rec.frames >= frames:
+                break
+            robot.send(cmd)
+            robot.wait_tick()
+            if robot.health().fallen:
+                rec.fell = True
+                break
+    rec.record_s = time.perf_counter() - start
+    return rec
+
+
+def replay_scene(config, rec: Recording, warmup: int) -> dict:
+    """Feed ``rec`` through a fresh LiDAR perception as the mission loop would; per processed
+    frame: wall ms of ``process``, its stage ms and counts. Returns arrays (warm-up included,
+    flagged by ``warmup``) and the perception's counters."""
+    from aprebot.perception.lidar import STAGES, LidarPerception
+
+    perception = LidarPerception(config, _rig(config))
+    pipe = perception.pipeline
+    process = pipe.process
+    wall_ms: list[float] = []
+    stages: list[dict] = []
+    clock = time.perf_counter
+
+    def timed_process(frame, odom) -> None:
+        t0 = clock()
+        process(frame, odom)
+        wall_ms.append(1e3 * (clock() - t0))
+        stages.append(dict(pipe.last_timing_ms))
+
+    pipe.process = timed_process
+    gc.collect()
+    gc.freeze()  # as run_mission does: start-up objects (and the recording) leave the GC's scans
+    try:
+        for t, odom, frame in rec.ticks:
+            perception.update(t, odom, frame, None)
+    finally:
+        gc.unfreeze()
+        del pipe.process
+    keys = (*STAGES, "total", *COUNTS)
+    table = {k: np.array([s.get(k, np.nan) for s in stages], dtype=float) for k in keys}
+    return {"wall_ms": np.array(wall_ms), "table": table, "warmup": min(warmup, len(wall_ms)),
+            "stats": perception.stats()}
+
+
+def _rig(config):
+    from aprebot.sensors import rig_from_config
+
+    return rig_from_config(config)
+
+
+def _r(x: float, digits: int = 3) -> float:
+    return round(float(x), digits)
+
+
+def _block(wall_ms: np.ndarray, table: dict) -> dict:
+    """Figures of a set of timed frames: wall ms median/p95/max/mean, stage medians and p95s,
+    count medians."""
+    from aprebot.perception.lidar import STAGES
+
+    n = int(wall_ms.size)
+    if n == 0:
+        return {"frames": 0, "median_ms": None, "p95_ms": None, "max_ms": None, "mean_ms": None,
+                "stages_median_ms": {s: None for s in STAGES}, "stages_p95_ms": {s: None for s in STAGES},
+                **{f"{c}_median": None for c in COUNTS}, **{f"{c}_max": None for c in COUNTS}}
+    return {
+        "frames": n,
+        "median_ms": _r(np.median(wall_ms)), "p95_ms": _r(np.percentile(wall_ms, 95)),
+        "max_ms": _r(wall_ms.max()), "mean_ms": _r(wall_ms.mean()),
+        "stages_median_ms": {s: _r(np.median(table[s]), 4) for s in STAGES},
+        "stages_p95_ms": {s: _r(np.percentile(table[s], 95), 4) for s in STAGES},
+        **{f"{c}_median": _r(np.median(table[c]), 1) for c in COUNTS},
+        **{f"{c}_max": _r(table[c].max(), 1) for c in COUNTS},
+    }
+
+
+def bench_perception(config, scenarios=None, frames: int = 50, warmup: int = 5, seed: int = 0) -> dict:
+    """Record each scene (``scenarios``: names or files, None entries for the default scenario;
+    default :data:`SCENES`) for ``frames + warmup`` LiDAR frames, replay it through the LiDAR
+    pipeline on one core, and report ms per frame (see the module docstring)."""
+    if frames < 1 or warmup < 0:
+        raise ValueError("frames must be >= 1 and warmup >= 0")
+    threads = one_core()
+    scenes: dict[str, dict] = {}
+    pooled_wall: list[np.ndarray] = []
+    pooled_table: list[dict] = []
+    for scenario in (SCENES if scenarios is None else scenarios):
+        rec = record_scene(config, scenario, frames + warmup, seed)
+        if rec.scenario in scenes:
+            continue
+        res = replay_scene(config, rec, warmup)
+        w = res["warmup"]
+        wall, table = res["wall_ms"][w:], {k: v[w:] for k, v in res["table"].items()}
+        pooled_wall.append(wall)
+        pooled_table.append(table)
+        scenes[rec.scenario] = {
+            **_block(wall, table),
+            "frames_recorded": rec.frames, "frames_warmup": w,
+            "frames_skipped": int(res["stats"].get("lidar_frames_bad", 0)),
+            "ticks": len(rec.ticks), "fell": rec.fell, "seed": rec.seed,
+            "record_s": _r(rec.record_s, 2),
+        }
+    if not scenes:
+        raise ValueError("no scenes to run")
+    if ROOM in scenes:
+        headline = ROOM
+    else:
+        headline = max(scenes, key=lambda s: -1.0 if scenes[s]["median_ms"] is None else scenes[s]["median_ms"])
+    keys = pooled_table[0].keys()
+    overall = _block(np.concatenate(pooled_wall), {k: np.concatenate([t[k] for t in pooled_table]) for k in keys})
+    head = scenes[headline]
+    met = (head["median_ms"] is not None and head["median_ms"] <= TARGET_MEDIAN_MS
+           and head["p95_ms"] <= TARGET_P95_MS)
+    return {
+        "lidar_median_ms": head["median_ms"], "lidar_p95_ms": head["p95_ms"], "lidar_max_ms": head["max_ms"],
+        "stages_median_ms": head["stages_median_ms"],
+        "headline_scene": headline,
+        "targets": {"median_ms": TARGET_MEDIAN_MS, "p95_ms": TARGET_P95_MS}, "targets_met": met,
+        "overall": overall, "scenes": scenes,
+        "frames_per_scene": frames, "warmup_frames": warmup, "seed": seed,
+        "command": {"vx_m_s": COMMAND[0], "vy_m_s": COMMAND[1], "yaw_rate_rad_s": COMMAND[2]},
+        "lidar_points_per_frame": config.lidar.points_per_frame, "deskew": bool(config.lidar_tracking.deskew),
+        "core": threads["core"], "threads": threads,
+    }
+
+
+def _fmt(x, spec: str) -> str:
+    return "-" if x is None else format(x, spec)
+
+
+def format_bench_perception(r: dict) -> str:
+    from aprebot.perception.lidar import STAGES
+
+    c = r["command"]
+    th = r["threads"]
+    lines = [f"LiDAR pipeline (--perception lidar) per MID-360 frame ({r['lidar_points_per_frame']} rays), "
+             f"one core ({r['core']}; {th['threads_pinned']} threads pinned, threadpoolctl "
+             f"{'on' if th['threadpoolctl'] else 'not installed'}), {r['frames_per_scene']} frames per scene "
+             f"after {r['warmup_frames']} warm-up; robot walking {c['vx_m_s']:g} m/s turning "
+             f"{c['yaw_rate_rad_s']:g} rad/s, deskew {'on' if r['deskew'] else 'off'}:"]
+    lines.append(f"  {'':<14} {'':>6} {'per-frame medians':>27}  {'ms per frame':>23}  | stage medians (ms)")
+    lines.append(f"  {'scene':<14} {'frames':>6} {'pts in':>7} {'ROI':>6} {'voxels':>6} {'clust':>5}  "
+                 f"{'median':>7} {'p95':>7} {'max':>7}  | " + " ".join(f"{s:>8}" for s in STAGES))
+
+    def row(name: str, b: dict) -> str:
+        st = b["stages_median_ms"]
+        return (f"  {name:<14} {b['frames']:>6} {_fmt(b['points_in_median'], '7.0f')} "
+                f"{_fmt(b['points_roi_median'], '6.0f')} {_fmt(b['voxels_median'], '6.0f')} "
+                f"{_fmt(b['clusters_median'], '5.0f')}  {_fmt(b['median_ms'], '7.2f')} "
+                f"{_fmt(b['p95_ms'], '7.2f')} {_fmt(b['max_ms'], '7.2f')}  | "
+                + " ".join(_fmt(st[s], '8.3f') for s in STAGES))
+
+    for name, b in r["scenes"].items():
+        lines.append(row(name, b))
+    if len(r["scenes"]) > 1:
+        lines.append(row("all scenes", r["overall"]))
+    lines.append("  (ms per frame: wall time of LidarPipeline.process; ROI: points kept by the filter)")
+    notes = []
+    for name, b in r["scenes"].items():
+        if b["fell"]:
+            notes.append(f"{name}: the robot fell while recording ({b['frames_recorded']} frames)")
+        if b["frames_skipped"]:
+            notes.append(f"{name}: {b['frames_skipped']} frames refused by the pipeline's check")
+    if notes:
+        lines.append("  notes: " + "; ".join(notes))
+    verdict = "met" if r["targets_met"] else "NOT met"
+    lines.append(f"  headline ({r['headline_scene']}): median {_fmt(r['lidar_median_ms'], '.2f')} ms "
+                 f"(target <= {r['targets']['median_ms']:g}), p95 {_fmt(r['lidar_p95_ms'], '.2f')} ms "
+                 f"(target <= {r['targets']['p95_ms']:g}): {verdict}")
+    return "\n".join(lines)

@@ -1,0 +1,492 @@
+"""``aprebot eval-perception``: how well a perception mode's LiDAR tracks follow the simulator's truth.
+
+It runs the closed-loop trials of ``aprebot eval`` (same suites, seeds, trees, config and process
+pool, :mod:`aprebot.evaluate`) with the perception source wrapped in a
+:class:`RecordingPerception`. Every 5th control tick (10 Hz at the 20 ms tick, whatever the mode)
+the wrapper records the source's LiDAR tracks (the hypotheses) beside the true states of the
+dynamic obstacles and the true robot position. Ground truth goes to the recording only: the
+controller gets exactly what the wrapped source returned, and a non-oracle mode is still built
+without it (:func:`aprebot.perception.base.build_perception`).
+
+Each finished trial is one line of ``OUT/frames.jsonl`` (resumable like ``results.jsonl`` of
+``eval``), and :func:`score` computes the figures from those lines alone, so they can be
+recomputed with other thresholds without running anything.
+
+Scoring, at each recorded tick:
+
+- **ground-truth objects**: dynamic obstacles that are moving (true speed above
+  :data:`MOVING_M_S` at this recorded tick or within the :data:`LINGER_S` before it — a stick at
+  rest after its poke, a ball at rest, no longer count: the motion-consistency filter of Alg. 1
+  drops what stands still by design) and whose true centre lies within ``range_m`` (xy) of the
+  true robot position;
+- **hypotheses**: the LiDAR tracks, less the "don't care" ones, which are neither hits nor false
+  positives: a track whose nearest dynamic obstacle (xy, within ``match_m``) is not a
+  ground-truth object now (not moving yet, at rest, or out of range), and a track farther than
+  ``range_m + match_m`` (xy) from the robot. Without this an ideal tracker would be charged
+  for every obstacle it sees before the obstacle counts (the oracle reports them all);
+- **MOT** (``motmetrics``): one accumulator per trial, xy Euclidean distance, pairs farther than
+  ``match_m`` never match; MOTA, IDF1 and the CLEAR/ID counts over all trials;
+- **state errors** on the matched pairs (the accumulator's MATCH and SWITCH events): position
+  and velocity RMSE, 3-D (``sqrt(mean |p̂ − p|²)``) and xy, and the mean radius error |r̂ − r|,
+  overall and per obstacle kind;
+- **false tracks**: distinct track ids that were scored (not "don't care") at some tick of a
+  trial and never matched a ground-truth object in it, per minute of recorded time; also for
+  the trials with static clutter alone;
+- **detection delay**: per ground-truth object of a trial, from the first tick it is one to
+  the first tick it is matched; objects never matched are counted apart.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import traceback
+from collections import defaultdict
+
+import numpy as np
+
+from aprebot.messages import TrackSet
+from aprebot.perception.base import PerceptionSource
+
+__all__ = ["RecordingPerception", "run_perception_campaign", "score", "format_score", "SCORE_EVERY_TICKS",
+           "MOVING_M_S", "RANGE_M", "MATCH_M"]
+
+#: Record (and score) every this many control ticks: 10 Hz at the 20 ms control tick.
+SCORE_EVERY_TICKS = 5
+#: An obstacle counts once its true speed has exceeded this (m/s) at some tick.
+MOVING_M_S = 0.05
+#: An obstacle that has stood still this long (s) is no longer a dynamic obstacle: the LiDAR's
+#: motion-consistency filter drops static things by design (Alg. 1), and the oracle's tracks on it
+#: are not scored either (they are "don't care", like tracks on obstacles not moving yet).
+LINGER_S = 2.0
+#: Defaults of ``--range-m`` and ``--match-m`` (m).
+RANGE_M = 8.0
+MATCH_M = 0.5
+#: Version of a ``frames.jsonl`` line.
+FORMAT = 1
+#: What motmetrics computes (OVERALL row and per scenario).
+MOT_METRICS = ["mota", "idf1", "idp", "idr", "precision", "recall", "num_frames", "num_objects",
+               "num_matches", "num_switches", "num_false_positives", "num_misses", "num_unique_objects",
+               "mostly_tracked", "partially_tracked", "mostly_lost"]
+_DIGITS = 5  # recorded positions, velocities and radii: 10 µm
+
+
+# ------------------------------------------------------------------------------------ recording
+
+
+def _true_robot_p(robot) -> np.ndarray:
+    """The true base position (3,) m in W, without side effects (``SimRobot.truth()`` also
+    takes the contacts and energy accumulated for the trial's metrics, so it is not called here)."""
+    return robot.go2.base_position(robot.world.data)
+
+
+def _tracks_json(ts: TrackSet) -> dict:
+    r = lambda a: np.round(np.asarray(a, dtype=float), _DIGITS).tolist()  # noqa: E731
+    return {"ids": [int(i) for i in ts.ids], "p": r(ts.p), "v": r(ts.v), "r": r(ts.r)}
+
+
+class RecordingPerception(PerceptionSource):
+    """``source`` unchanged for the mission, recording every ``every``-th tick its LiDAR tracks
+    beside the simulator's ``robot`` ground truth (:attr:`frames`; :attr:`moving_since` holds,
+    per dynamic obstacle id, the first tick time (s) its true speed exceeded :data:`MOVING_M_S`,
+    checked at every tick). A frame: ``t`` s, tick ``k``, true ``robot`` position (3,) m, ``gt``
+    the true TrackSet of the dynamic obstacles and ``hyp`` the source's LiDAR TrackSet, each as
+    ``{ids, p, v, r}`` lists (W frame, m, m/s).
+    """
+
+    def __init__(self, source: PerceptionSource, robot, every: int = SCORE_EVERY_TICKS):
+        self._source = source
+        self._robot = robot
+        self._every = int(every)
+        self._period_s = float(robot.control_period_s)
+        self.frames: list[dict] = []
+        self.moving_since: dict[int, float] = {}
+        #: {id: kind} of the dynamic obstacles (those the ground truth holds)
+        self.kinds = {int(i): k for i, k, dyn in
+                      zip(robot.obstacle_ids, robot.obstacle_kinds, robot.obstacle_dynamic) if dyn}
+
+    # what the mission and the backend read of a source, forwarded
+    name = property(lambda self: self._source.name)
+    oracle = property(lambda self: self._source.oracle)
+    needs_lidar = property(lambda self: self._source.needs_lidar)
+    needs_camera = property(lambda self: self._source.needs_camera)
+
+    def stats(self) -> dict:
+        return self._source.stats()
+
+    def __getattr__(self, item):  # anything else a mode exposes (only reached for unknown names)
+        if item.startswith("__") or item == "_source":
+            raise AttributeError(item)
+        return getattr(self._source, item)
+
+    @property
+    def frame_period_s(self) -> float:
+        """Seconds between two recorded frames."""
+        return self._every * self._period_s
+
+    def update(self, t_s, odometry, lidar, rgbd):
+        try:
+            out = self._source.update(t_s, odometry, lidar, rgbd)
+        except Exception:
+            self._record(t_s, TrackSet.empty())  # the mission then runs this tick on no tracks
+            raise
+        self._record(t_s, out.lidar)
+        return out
+
+    def _record(self, t_s: float, hypotheses: TrackSet) -> None:
+        truth, _ = self._robot.oracle_tracks()
+        for i, s in zip(truth.ids.tolist(), np.linalg.norm(truth.v, axis=1)):
+            if s > MOVING_M_S and i not in self.moving_since:
+                self.moving_since[i] = round(float(t_s), 4)
+        k = int(round(t_s / self._period_s))
+        if k % self._every:
+            return
+        self.frames.append({"t": round(float(t_s), 4), "k": k,
+                            "robot": np.round(_true_robot_p(self._robot), _DIGITS).tolist(),
+                            "gt": _tracks_json(truth), "hyp": _tracks_json(hypotheses)})
+
+
+# ----------------------------------------------------------------------------------- the campaign
+
+
+def _run_one(job: dict) -> dict:
+    """One trial in a worker process: its ``frames.jsonl`` line (or its error)."""
+    from aprebot.app import TrialOptions, load_trial, run_trial
+    from aprebot.evaluate import worker_config
+
+    index = job["index"]
+    try:
+        trial = load_trial(None, job["suite"], job["base_seed"], index)
+        taps: list[RecordingPerception] = []
+
+        def tap(source, robot):
+            taps.append(RecordingPerception(source, robot))
+            return taps[-1]
+
+        options = TrialOptions(tree=job["tree"], perception=job["perception"], out_dir=None, plot=False,
+                               log_ticks=False, perception_tap=tap)
+        metrics = run_trial(trial, worker_config(), options)
+        rec = taps[0]
+        return {"index": index, "format": FORMAT, "scenario": trial.scenario, "seed": trial.seed,
+                "direction": trial.direction, "perception": job["perception"],
+                "clutter": any(not o.dynamic for o in trial.obstacles),
+                "end": metrics.get("end"), "success": metrics.get("success"),
+                "frame_period_s": rec.frame_period_s,
+                "kinds": {str(i): k for i, k in rec.kinds.items()},
+                "moving_since": {str(i): t for i, t in rec.moving_since.items()},
+                "frames": rec.frames}
+    except Exception as exc:  # noqa: BLE001 — recorded, reported and retried on resume
+        return {"index": index, "error": f"{type(exc).__name__}: {exc}",
+                "trace": traceback.format_exc(limit=4)}
+
+
+def _describe(row: dict, done: dict) -> str:
+    if "error" in row:
+        state = "ERROR " + row["error"]
+    else:
+        frames = row["frames"]
+        hyp = {i for f in frames for i in f["hyp"]["ids"]}
+        state = f"{len(frames):4d} frames, {len(hyp):3d} track ids, {len(row['kinds'])} dynamic obstacle(s)"
+    return f"trial {row['index']:3d} {row.get('scenario', '?'):18s} {state}"
+
+
+def run_perception_campaign(*, suite: str, trials: int, base_seed: int, workers: int, perception: str,
+                            tree: str, config, config_files=(), sets=(), out_dir: str,
+                            range_m: float = RANGE_M, match_m: float = MATCH_M, stream=None) -> dict:
+    """Run (or resume) the campaign into ``out_dir/frames.jsonl``; return :func:`score` of its
+    trials with ``errors`` (trials that raised, reported on ``stream``) and ``not_run``."""
+    from aprebot.evaluate import campaign_identity, open_campaign, pending_trials, run_jobs
+
+    stream = stream or sys.stderr
+    identity = campaign_identity(suite=suite, base_seed=base_seed, perception=perception, tree=tree,
+                                 config=config, command="eval-perception", format=FORMAT,
+                                 every_ticks=SCORE_EVERY_TICKS)
+    out = open_campaign(out_dir, identity)
+    path = out / "frames.jsonl"
+    done, todo = pending_trials(path, trials, stream)
+    jobs = [{"index": i, "suite": suite, "base_seed": base_seed, "perception": perception,
+             "tree": str(tree)} for i in todo]
+    if jobs:
+        run_jobs(jobs, workers, config, config_files, sets, path, done, trials, stream,
+                 run=_run_one, describe=_describe)
+    rows = [done[i] for i in range(trials) if i in done]
+    errors = [r for r in rows if "error" in r]
+    for r in errors:
+        print(f"trial {r['index']}: {r['error']}", file=stream)
+    summary = score([r for r in rows if "error" not in r], range_m=range_m, match_m=match_m)
+    summary["errors"] = len(errors)
+    summary["not_run"] = trials - len(rows)
+    return summary
+
+
+# --------------------------------------------------------------------------------------- scoring
+
+
+def _arrays(tracks: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    ids = np.asarray(tracks.get("ids", []), dtype=np.int64).reshape(-1)
+    n = len(ids)
+    return (ids, np.asarray(tracks.get("p", []), dtype=float).reshape(n, 3),
+            np.asarray(tracks.get("v", []), dtype=float).reshape(n, 3),
+            np.asarray(tracks.get("r", []), dtype=float).reshape(n))
+
+
+def _moving_since(row: dict) -> dict[int, float]:
+    """Per obstacle id, the time it started moving: recorded at every tick when the row has it,
+    else the first recorded frame with its speed above :data:`MOVING_M_S`."""
+    if "moving_since" in row:
+        return {int(k): float(v) for k, v in row["moving_since"].items()}
+    out: dict[int, float] = {}
+    for f in row["frames"]:
+        ids, _, v, _ = _arrays(f["gt"])
+        for i, s in zip(ids.tolist(), np.linalg.norm(v, axis=1)):
+            if s > MOVING_M_S and i not in out:
+                out[i] = float(f["t"])
+    return out
+
+
+def _last_moving(frames: list[dict]) -> list[dict[int, float]]:
+    """Per frame, {obstacle id: the latest recorded frame time (s) up to it at which the
+    obstacle's true speed exceeded :data:`MOVING_M_S`}."""
+    last: dict[int, float] = {}
+    out = []
+    for f in frames:
+        ids, _, v, _ = _arrays(f["gt"])
+        for i, s in zip(ids.tolist(), np.linalg.norm(v, axis=1)):
+            if s > MOVING_M_S:
+                last[i] = float(f["t"])
+        out.append(dict(last))
+    return out
+
+
+def _frame_sets(frame: dict, moving: dict[int, float], range_m: float, match_m: float,
+                last_moving: dict[int, float] | None = None, linger_s: float = LINGER_S):
+    """(ground-truth rows mask, scored hypothesis rows mask) and the arrays of one frame. An
+    obstacle counts once it has started moving and until it has stood still for ``linger_s``
+    (``last_moving``: when it last moved; None: it counts for ever after it started)."""
+    t = float(frame["t"])
+    robot_xy = np.asarray(frame["robot"], dtype=float)[:2]
+    g = _arrays(frame["gt"])
+    h = _arrays(frame["hyp"])
+    started = np.array([i in moving and moving[i] <= t + 1e-9
+                        and (last_moving is None or t - last_moving.get(i, moving[i]) <= linger_s + 1e-9)
+                        for i in g[0].tolist()], dtype=bool)
+    in_range = np.linalg.norm(g[1][:, :2] - robot_xy, axis=1) <= range_m
+    is_gt = started & in_range
+    keep = np.linalg.norm(h[1][:, :2] - robot_xy, axis=1) <= range_m + match_m
+    if len(h[0]) and len(g[0]):
+        d = np.linalg.norm(h[1][:, None, :2] - g[1][None, :, :2], axis=2)
+        nearest = np.argmin(d, axis=1)
+        near = d[np.arange(len(h[0])), nearest] <= match_m
+        keep &= ~(near & ~is_gt[nearest])  # on an obstacle that does not count now: don't care
+    return is_gt, keep, g, h
+
+
+def _rmse(sq: list[float]) -> float | None:
+    return math.sqrt(sum(sq) / len(sq)) if sq else None
+
+
+def _mean(xs: list[float]) -> float | None:
+    return sum(xs) / len(xs) if xs else None
+
+
+def _clean(x):
+    """JSON-safe: numpy scalars to Python, NaN and infinities to None."""
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        x = float(x)
+        return x if math.isfinite(x) else None
+    return x
+
+
+class _Errors:
+    """Squared errors of matched pairs and radius errors, and their summary."""
+
+    def __init__(self):
+        self.pos, self.pos_xy, self.vel, self.vel_xy, self.radius = [], [], [], [], []
+
+    def add(self, gp, gv, gr, hp, hv, hr) -> None:
+        dp, dv = hp - gp, hv - gv
+        self.pos.append(float(dp @ dp))
+        self.pos_xy.append(float(dp[:2] @ dp[:2]))
+        self.vel.append(float(dv @ dv))
+        self.vel_xy.append(float(dv[:2] @ dv[:2]))
+        self.radius.append(abs(float(hr - gr)))
+
+    def summary(self) -> dict:
+        return {"matches": len(self.pos), "pos_rmse_m": _rmse(self.pos), "pos_rmse_xy_m": _rmse(self.pos_xy),
+                "vel_rmse_m_s": _rmse(self.vel), "vel_rmse_xy_m_s": _rmse(self.vel_xy),
+                "radius_err_m": _mean(self.radius)}
+
+
+def _delay_stats(delays: list[float], never: int) -> dict:
+    return {"mean": _mean(delays), "median": float(np.median(delays)) if delays else None,
+            "max": max(delays) if delays else None, "detected": len(delays), "never_detected": never}
+
+
+def _score_trial(row: dict, range_m: float, match_m: float):
+    """One trial: its accumulator (None without frames), matched pairs, track ids, first ticks."""
+    import motmetrics as mm
+
+    moving = _moving_since(row)
+    frames = row["frames"]
+    acc = mm.MOTAccumulator(auto_id=False)
+    kept = []  # per frame: (gt arrays of the scored objects, hypothesis arrays kept)
+    first_gt: dict[int, float] = {}
+    scored_hyp: set[int] = set()
+    last = _last_moving(frames)
+    for fi, f in enumerate(frames):
+        is_gt, keep, g, h = _frame_sets(f, moving, range_m, match_m, last[fi])
+        g = tuple(a[is_gt] for a in g)
+        h = tuple(a[keep] for a in h)
+        for i in g[0].tolist():
+            first_gt.setdefault(i, float(f["t"]))
+        scored_hyp.update(h[0].tolist())
+        dist = mm.distances.norm2squared_matrix(g[1][:, :2], h[1][:, :2], max_d2=match_m ** 2)
+        acc.update(g[0].tolist(), h[0].tolist(), dist, frameid=fi)
+        kept.append((g, h))
+    pairs = []  # (frame index, gt row, hypothesis row, gt id, hypothesis id)
+    if frames:
+        ev = acc.mot_events
+        ev = ev[ev["Type"].isin(["MATCH", "SWITCH"])]
+        for (fi, _), oid, hid in zip(ev.index, ev["OId"].to_numpy(), ev["HId"].to_numpy()):
+            g, h = kept[int(fi)]
+            gi = int(np.flatnonzero(g[0] == int(oid))[0])
+            hi = int(np.flatnonzero(h[0] == int(hid))[0])
+            pairs.append((int(fi), gi, hi, int(oid), int(hid)))
+    first_match: dict[int, float] = {}
+    for fi, _, _, oid, _ in sorted(pairs):
+        first_match.setdefault(oid, float(frames[fi]["t"]))
+    return (acc if frames else None), kept, pairs, scored_hyp, first_gt, first_match
+
+
+def score(rows: list[dict], *, range_m: float = RANGE_M, match_m: float = MATCH_M) -> dict:
+    """The figures of recorded trials (``frames.jsonl`` lines without an error); see the module
+    docstring for the definitions. Figures with nothing to measure are None."""
+    import motmetrics as mm
+
+    rows = sorted(rows, key=lambda r: r["index"])
+    accs, names, by_scenario = [], [], defaultdict(list)
+    overall = _Errors()
+    per_kind: dict[str, _Errors] = defaultdict(_Errors)
+    kind_delays, kind_never, kind_objects = defaultdict(list), defaultdict(int), defaultdict(int)
+    delays, never = [], 0
+    false_tracks = {"all": [0, 0.0], "clutter": [0, 0.0], "no_clutter": [0, 0.0]}  # [count, scored s]
+    frames_total = 0
+    for row in rows:
+        acc, kept, pairs, scored_hyp, first_gt, first_match = _score_trial(row, range_m, match_m)
+        kinds = {int(k): v for k, v in row.get("kinds", {}).items()}
+        n_frames = len(row["frames"])
+        frames_total += n_frames
+        if acc is not None:
+            accs.append(acc)
+            names.append(f"{row['index']}")
+            by_scenario[row.get("scenario", "?")].append(len(accs) - 1)
+        for fi, gi, hi, oid, _ in pairs:
+            g, h = kept[fi]
+            args = (g[1][gi], g[2][gi], g[3][gi], h[1][hi], h[2][hi], h[3][hi])
+            overall.add(*args)
+            per_kind[kinds.get(oid, "?")].add(*args)
+        for oid, t0 in first_gt.items():
+            kind = kinds.get(oid, "?")
+            kind_objects[kind] += 1
+            if oid in first_match:
+                delays.append(first_match[oid] - t0)
+                kind_delays[kind].append(first_match[oid] - t0)
+            else:
+                never += 1
+                kind_never[kind] += 1
+        n_false = len(scored_hyp - {hid for *_, hid in pairs})
+        seconds = n_frames * float(row.get("frame_period_s", SCORE_EVERY_TICKS * 0.02))
+        for key in ("all", "clutter" if row.get("clutter") else "no_clutter"):
+            false_tracks[key][0] += n_false
+            false_tracks[key][1] += seconds
+    mot, per_scenario = {}, {}
+    if accs:
+        mh = mm.metrics.create()
+        table = mh.compute_many(accs, names=names, metrics=MOT_METRICS, generate_overall=True)
+        mot = {k: table.loc["OVERALL", k] for k in MOT_METRICS}
+        for scen, idx in sorted(by_scenario.items()):
+            if len(idx) == 1:
+                sub = table.loc[names[idx[0]]]
+            else:
+                sub = mh.compute_many([accs[i] for i in idx], names=[names[i] for i in idx],
+                                      metrics=["mota", "idf1"], generate_overall=True).loc["OVERALL"]
+            per_scenario[scen] = {"trials": len(idx), "mota": sub["mota"], "idf1": sub["idf1"]}
+    err = overall.summary()
+    per_min = lambda c: c[0] / (c[1] / 60.0) if c[1] > 0 else None  # noqa: E731
+    stats = _delay_stats(delays, never)
+    kinds_all = sorted(set(per_kind) | set(kind_objects))
+    out = {
+        "pos_rmse_m": err["pos_rmse_m"],
+        "vel_rmse_m_s": err["vel_rmse_m_s"],
+        "radius_err_m": err["radius_err_m"],
+        "mota": mot.get("mota"),
+        "idf1": mot.get("idf1"),
+        "false_tracks_per_min": per_min(false_tracks["all"]),
+        "detect_delay_s": stats["mean"],
+        "detect_delay_stats": stats,
+        "pos_rmse_xy_m": err["pos_rmse_xy_m"],
+        "vel_rmse_xy_m_s": err["vel_rmse_xy_m_s"],
+        "matches": err["matches"],
+        "false_tracks": false_tracks["all"][0],
+        "false_tracks_per_min_clutter": per_min(false_tracks["clutter"]),
+        "false_tracks_per_min_no_clutter": per_min(false_tracks["no_clutter"]),
+        "clutter_trials": sum(1 for r in rows if r.get("clutter")),
+        "gt_objects": sum(kind_objects.values()),
+        "never_detected": never,
+        "mot": mot,
+        "per_kind": {k: {**per_kind[k].summary(), "gt_objects": kind_objects[k],
+                         "detect_delay_s": _mean(kind_delays[k]), "never_detected": kind_never[k]}
+                     for k in kinds_all},
+        "per_scenario": per_scenario,
+        "trials": len(rows),
+        "frames": frames_total,
+        "scored_s": false_tracks["all"][1],
+        "range_m": range_m,
+        "match_m": match_m,
+    }
+    return _clean(out)
+
+
+# ------------------------------------------------------------------------------------ the report
+
+
+def _f(x, fmt: str = ".3f", unit: str = "") -> str:
+    return "-" if x is None else f"{x:{fmt}}{unit}"
+
+
+def format_score(s: dict, title: str) -> str:
+    """A short table of :func:`score`'s figures."""
+    d = s["detect_delay_stats"]
+    mot = s.get("mot") or {}
+    lines = [
+        f"{title}: {s['trials']} trial(s), {s['frames']} scored frames ({s['scored_s']:.1f} s), "
+        f"range {s['range_m']:g} m, match {s['match_m']:g} m"
+        + (f"; {s['errors']} error(s)" if s.get("errors") else "")
+        + (f"; {s['not_run']} not run" if s.get("not_run") else ""),
+        f"  MOTA {_f(s['mota'])}   IDF1 {_f(s['idf1'])}   matches {s['matches']}   switches "
+        f"{mot.get('num_switches', '-')}   false positives {mot.get('num_false_positives', '-')}   "
+        f"misses {mot.get('num_misses', '-')}",
+        f"  position RMSE {_f(s['pos_rmse_m'], unit=' m')} (xy {_f(s['pos_rmse_xy_m'], unit=' m')})   "
+        f"velocity RMSE {_f(s['vel_rmse_m_s'], unit=' m/s')} (xy {_f(s['vel_rmse_xy_m_s'], unit=' m/s')})   "
+        f"radius error {_f(s['radius_err_m'], unit=' m')}",
+        f"  false tracks {s['false_tracks']} = {_f(s['false_tracks_per_min'], '.2f')}/min"
+        + (f" (clutter scenes {_f(s['false_tracks_per_min_clutter'], '.2f')}/min, "
+           f"others {_f(s['false_tracks_per_min_no_clutter'], '.2f')}/min)" if s["clutter_trials"] else ""),
+        f"  detection delay mean {_f(d['mean'], '.2f', ' s')}, median {_f(d['median'], '.2f', ' s')}, "
+        f"max {_f(d['max'], '.2f', ' s')}; {d['detected']} of {s['gt_objects']} objects detected, "
+        f"{d['never_detected']} never",
+    ]
+    if s["per_kind"]:
+        lines.append(f"  {'kind':8s} {'objects':>7s} {'matches':>7s} {'pos RMSE':>9s} {'vel RMSE':>9s} "
+                     f"{'radius':>7s} {'delay':>6s} {'never':>5s}")
+        for kind, k in s["per_kind"].items():
+            lines.append(f"  {kind:8s} {k['gt_objects']:7d} {k['matches']:7d} {_f(k['pos_rmse_m']):>9s} "
+                         f"{_f(k['vel_rmse_m_s']):>9s} {_f(k['radius_err_m']):>7s} "
+                         f"{_f(k['detect_delay_s'], '.2f'):>6s} {k['never_detected']:5d}")
+    return "\n".join(lines)
