@@ -55,7 +55,7 @@ register_section(
            "cells is background", 0, 1, lo_open=True),
         # clustering and boxes
         _f("dbscan_eps_m", 0.3, "m", "DBSCAN neighbourhood radius", 0.02, 2),
-        _i("dbscan_min_samples", 2, "points", "DBSCAN core-point neighbour count (itself included)", 1, 100),
+        _i("dbscan_min_samples", 3, "points", "DBSCAN core-point neighbour count (itself included)", 1, 100),
         _i("min_cluster_points", 2, "points", "smaller clusters are dropped", 1, 1000),
         _f("max_cluster_size_m", 2.5, "m", "clusters wider than this (walls) are dropped", 0.2, 20),
         _f("radius_pad_m", 0.03, "m", "added to half the cluster's width across the line of sight", 0, 0.5),
@@ -71,16 +71,16 @@ register_section(
         _f("absorb_dt_s", 0.03, "s", "a second cluster this much earlier or later in the same frame ...", 0, 1),
         _f("absorb_gate_m", 0.4, "m", "... and this close to a matched track's prediction at its time is that "
            "track seen again (a fast ball smeared over one frame), not a new track", 0, 5),
-        _i("confirm_hits", 3, "frames", "detections a new track needs before it is confirmed", 1, 50),
+        _i("birth_min_points", 3, "points", "an unmatched cluster needs this many points to start a track (smaller ones "
+           "only update tracks: a far ball returns 2-4 points)", 1, 1000),
+        _i("confirm_hits", 4, "frames", "consistent detections a new track needs before it is confirmed (4 at 20 Hz: 0.15 s)", 1, 50),
         _i("tentative_coast_frames", 1, "frames", "frames an unconfirmed track survives without a detection", 0, 100),
-        _f("fast_confirm_speed_m_s", 2.0, "m/s", "a track this fast is confirmed at its 2nd detection (a thrown ball)",
-           lo=0, lo_open=True),
         _f("max_coast_s", 0.3, "s", "how long a confirmed track survives without a detection", 0, 10),
         # motion-consistency filter
-        _f("motion_window_s", 0.3, "s", "the filter looks at the detections of a track over this long (k frames)",
+        _f("motion_window_s", 0.5, "s", "the filter looks at the detections of a track over this long (k frames)",
            0.05, 10),
         _i("motion_min_frames", 3, "frames", "... once it has at least this many detections", 2, 100),
-        _f("motion_eps_p_m2", 0.0015, "m²", "ε_p: a track is dynamic when tr(Σ_p) of its positions exceeds this",
+        _f("motion_eps_p_m2", 0.003, "m²", "ε_p: a track is dynamic when tr(Σ_p) of its positions exceeds this",
            lo=0),
         _f("motion_eps_v_m_s", 0.35, "m/s", "ε_v: ... or the std of its speed exceeds this", lo=0),
         _f("static_release_s", 1.0, "s",
@@ -89,6 +89,8 @@ register_section(
         _f("accel_noise_xy_m_s2", 4.0, "m/s²", "process noise: acceleration σ horizontally", lo=0, lo_open=True),
         _f("accel_noise_z_m_s2", 0.7, "m/s²", "process noise: acceleration σ vertically, constant-velocity height model",
            lo=0, lo_open=True),
+        _f("accel_noise_grounded_z_m_s2", 0.1, "m/s²", "... for a track standing on the ground (a person's centre "
+           "keeps its height; the box top jitters with the scan)", lo=0, lo_open=True),
         _f("accel_noise_ballistic_m_s2", 2.0, "m/s²", "... and beside gravity in the ballistic height model",
            lo=0, lo_open=True),
         _f("meas_noise_xy_m", 0.05, "m", "measurement noise σ of a cluster centre horizontally", lo=0, lo_open=True),

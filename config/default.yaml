@@ -140,7 +140,7 @@ lidar_tracking:
   static_gap_s: 5.0                      # [s] a cell unseen for longer than this starts its clock again (occlusion by the robot's own body sweeps across walls as it turns)
   static_cluster_fraction: 0.5           # [-] a cluster with at least this share of its points in static cells is background
   dbscan_eps_m: 0.3                      # [m] DBSCAN neighbourhood radius
-  dbscan_min_samples: 2                  # [points] DBSCAN core-point neighbour count (itself included)
+  dbscan_min_samples: 3                  # [points] DBSCAN core-point neighbour count (itself included)
   min_cluster_points: 2                  # [points] smaller clusters are dropped
   max_cluster_size_m: 2.5                # [m] clusters wider than this (walls) are dropped
   radius_pad_m: 0.03                     # [m] added to half the cluster's width across the line of sight
@@ -152,17 +152,18 @@ lidar_tracking:
   gate_m: 1.0                            # [m] largest horizontal distance from a track's prediction to its detection
   absorb_dt_s: 0.03                      # [s] a second cluster this much earlier or later in the same frame ...
   absorb_gate_m: 0.4                     # [m] ... and this close to a matched track's prediction at its time is that track seen again (a fast ball smeared over one frame), not a new track
-  confirm_hits: 3                        # [frames] detections a new track needs before it is confirmed
+  birth_min_points: 3                    # [points] an unmatched cluster needs this many points to start a track (smaller ones only update tracks: a far ball returns 2-4 points)
+  confirm_hits: 4                        # [frames] consistent detections a new track needs before it is confirmed (4 at 20 Hz: 0.15 s)
   tentative_coast_frames: 1              # [frames] frames an unconfirmed track survives without a detection
-  fast_confirm_speed_m_s: 2.0            # [m/s] a track this fast is confirmed at its 2nd detection (a thrown ball)
   max_coast_s: 0.3                       # [s] how long a confirmed track survives without a detection
-  motion_window_s: 0.3                   # [s] the filter looks at the detections of a track over this long (k frames)
+  motion_window_s: 0.5                   # [s] the filter looks at the detections of a track over this long (k frames)
   motion_min_frames: 3                   # [frames] ... once it has at least this many detections
-  motion_eps_p_m2: 0.0015                # [m²] ε_p: a track is dynamic when tr(Σ_p) of its positions exceeds this
+  motion_eps_p_m2: 0.003                 # [m²] ε_p: a track is dynamic when tr(Σ_p) of its positions exceeds this
   motion_eps_v_m_s: 0.35                 # [m/s] ε_v: ... or the std of its speed exceeds this
   static_release_s: 1.0                  # [s] a dynamic track becomes static again only after failing the test this long without a break
   accel_noise_xy_m_s2: 4.0               # [m/s²] process noise: acceleration σ horizontally
   accel_noise_z_m_s2: 0.7                # [m/s²] process noise: acceleration σ vertically, constant-velocity height model
+  accel_noise_grounded_z_m_s2: 0.1       # [m/s²] ... for a track standing on the ground (a person's centre keeps its height; the box top jitters with the scan)
   accel_noise_ballistic_m_s2: 2.0        # [m/s²] ... and beside gravity in the ballistic height model
   meas_noise_xy_m: 0.05                  # [m] measurement noise σ of a cluster centre horizontally
   meas_noise_z_m: 0.08                   # [m] measurement noise σ of a cluster centre vertically

@@ -309,7 +309,11 @@ class BoxParams:
 class Clusters:
     """Detections of one frame (W): ``center`` (n, 3) m, ``radius`` (n,) m, ``box_min`` and
     ``box_max`` (n, 3) m of the axis-aligned boxes, ``t_s`` (n,) mean time of their points,
-    ``n_points`` (n,), ``airborne`` (n,) bool: compact and clear of the ground (a flying ball)."""
+    ``n_points`` (n,), ``airborne`` (n,) bool: compact and clear of the ground (a flying ball),
+    ``grounded`` (n,) bool: the box reaches down to the ground (a person, a rolling ball),
+    ``centroid`` (n, 3) m: the mean of the points (steadier than ``center`` for a pole, whose
+    ``center`` is its nearest point: the motion-consistency filter looks at this one),
+    ``elongated`` (n,) bool: a pole, reported by its nearest point."""
 
     center: np.ndarray
     radius: np.ndarray
@@ -318,10 +322,16 @@ class Clusters:
     t_s: np.ndarray
     n_points: np.ndarray
     airborne: np.ndarray | None = None
+    grounded: np.ndarray | None = None
+    centroid: np.ndarray | None = None
+    elongated: np.ndarray | None = None
 
     def __post_init__(self):
-        if self.airborne is None:
-            object.__setattr__(self, "airborne", np.zeros(self.center.shape[0], dtype=bool))
+        for name in ("airborne", "grounded", "elongated"):
+            if getattr(self, name) is None:
+                object.__setattr__(self, name, np.zeros(self.center.shape[0], dtype=bool))
+        if self.centroid is None:
+            object.__setattr__(self, "centroid", self.center)
 
     def __len__(self) -> int:
         return int(self.center.shape[0])
@@ -408,4 +418,5 @@ def cluster_boxes(points: np.ndarray, times: np.ndarray, labels: np.ndarray, sen
     box_min = np.column_stack([center[:, :2] - radius[:, None], bmin[:, 2]])
     box_max = np.column_stack([center[:, :2] + radius[:, None], bmax[:, 2]])
     airborne = compact & ~grounded & ~elong
-    return Clusters(center[ok], radius[ok], box_min[ok], box_max[ok], tmean[ok], counts[ok], airborne[ok])
+    return Clusters(center[ok], radius[ok], box_min[ok], box_max[ok], tmean[ok], counts[ok], airborne[ok],
+                    grounded[ok], mean[ok], elong[ok])

@@ -7,14 +7,14 @@
   with detection j is the paper's ``2‖Δp_xy‖ + |Δz| − IoU`` (3-D IoU of the predicted box and the
   detected one). Pairs farther apart than ``gate_m`` horizontally are forbidden; the rest are
   matched by ``scipy.optimize.linear_sum_assignment``.
-- **Birth/death.** An unmatched detection starts a tentative track; ``confirm_hits`` detections
+- **Birth/death.** An unmatched detection of ``birth_min_points`` or more starts a tentative track; ``confirm_hits`` detections
   confirm it; a tentative track missed more than ``tentative_coast_frames`` frames in a row is
-  dropped (a ball 6 m away returns 2–4 points and is missed now and then). A track moving at
-  ``fast_confirm_speed_m_s`` or more is confirmed, and judged by the motion filter, from its
-  second detection: a ball thrown from 5 m arrives in under a second. A confirmed track coasts (predicted, not
+  dropped (a ball 6 m away returns 2–4 points and is missed now and then). A tentative track
+  whose detection lands far outside its prediction (a manoeuvre, see below) starts counting its
+  hits again: clutter points pair up into clusters, but not into a steady path. A confirmed track coasts (predicted, not
   updated) for up to ``max_coast_frames`` missed frames, then dies. Ids are never reused.
 - **Motion-consistency filter.** Over the last k detections a track is dynamic if
-  tr(Σ_p) > ε_p (covariance of its detected centres) or σ_v > ε_v (std of its filtered speed).
+  tr(Σ_p) > ε_p (covariance of its detected centroids) or σ_v > ε_v (std of its filtered speed).
   Only dynamic confirmed tracks are reported; a dynamic track turns static again only after
   failing the test ``static_release_frames`` frames in a row (a person who pauses stays tracked;
   walls, boxes and the ground never pass).
@@ -55,7 +55,7 @@ class TrackerParams:
     confirm_hits: int = 3
     max_coast_frames: int = 5
     tentative_coast_frames: int = 1
-    fast_confirm_speed_m_s: float = 2.0
+    birth_min_points: int = 3
     motion_window_frames: int = 6
     motion_min_frames: int = 3
     motion_eps_p_m2: float = 0.0015
@@ -64,6 +64,7 @@ class TrackerParams:
     accel_noise_xy_m_s2: float = 4.0
     accel_noise_z_m_s2: float = 0.7
     accel_noise_ballistic_m_s2: float = 2.0
+    accel_noise_grounded_z_m_s2: float = 0.1
     meas_noise_xy_m: float = 0.05
     meas_noise_z_m: float = 0.08
     init_vel_sigma_m_s: float = 3.0
@@ -124,6 +125,8 @@ class BoxTracker:
         self.P = np.zeros((n, 4, 3))    # per filter axis: var p, cov p v, var v
         self.fit = np.ones((n, 2))      # running mean NIS of the z models (constant velocity, ballistic)
         self.airborne_prior = np.zeros(n, dtype=bool)  # born compact and clear of the ground
+        self.grounded = np.zeros(n, dtype=bool)  # its last detection reached down to the ground
+        self.pole = np.zeros(n, dtype=bool)  # its last detection was elongated (tracked by its nearest point)
         self.r = np.zeros(n)            # effective radius (m)
         self.half_h = np.zeros(n)       # half the box height (m)
         self.hits = np.zeros(n, dtype=np.int64)
@@ -136,6 +139,7 @@ class BoxTracker:
         self.counts = {"births": 0, "deaths": 0, "confirmed": 0}
         axy, az, ab = params.accel_noise_xy_m_s2, params.accel_noise_z_m_s2, params.accel_noise_ballistic_m_s2
         self._q = np.array([axy, axy, az, ab]) ** 2
+        self._q_grounded = params.accel_noise_grounded_z_m_s2 ** 2
         self._r = np.array([params.meas_noise_xy_m, params.meas_noise_xy_m, params.meas_noise_z_m,
                             params.meas_noise_z_m]) ** 2
 
@@ -147,10 +151,12 @@ class BoxTracker:
     def _fit_prior(airborne: np.ndarray) -> np.ndarray:
         """Starting fits (constant velocity, ballistic): the ballistic model leads for a track born
         airborne, the constant-velocity one otherwise."""
-        return np.where(np.asarray(airborne, dtype=bool)[:, None], [[1.5, 1.0]], [[1.0, 1.5]])
+        return np.where(np.asarray(airborne, dtype=bool)[:, None], [[1.5, 0.5]], [[1.0, 1.5]])
 
     def _ballistic(self, idx) -> np.ndarray:
-        return self.fit[idx, 1] < self.fit[idx, 0]
+        """Which tracks report the ballistic height: it must fit clearly better (its mean NIS under
+        0.7× the constant-velocity one's) and the track must not stand on the ground."""
+        return (self.fit[idx, 1] < 0.7 * self.fit[idx, 0]) & ~self.grounded[idx]
 
     def _state(self, idx: np.ndarray, dt: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Position (k, 3) m and velocity (k, 3) m/s of tracks ``idx``, each predicted ``dt`` (k,) s
@@ -195,7 +201,8 @@ class BoxTracker:
         """Advance tracks ``idx`` to times ``t_s`` (state and covariance)."""
         dt = np.maximum(np.asarray(t_s, dtype=float) - self.t_s[idx], 0.0)[:, None]
         a, b, c = self.P[idx, :, 0], self.P[idx, :, 1], self.P[idx, :, 2]
-        q = self._q[None, :]
+        q = np.repeat(self._q[None, :], len(idx), axis=0)
+        q[self.grounded[idx], 2] = self._q_grounded  # on the ground: the height hardly changes
         self.X[idx] += self.V[idx] * dt + 0.5 * self._G * dt * dt
         self.V[idx] += self._G * dt
         self._floor(idx, self.X, self.V)
@@ -204,10 +211,10 @@ class BoxTracker:
         self.P[idx, :, 2] = c + q * dt
         self.t_s[idx] = np.maximum(self.t_s[idx], t_s)
 
-    def _update(self, idx: np.ndarray, z3: np.ndarray, airborne: np.ndarray | None = None) -> None:
+    def _update(self, idx: np.ndarray, z3: np.ndarray, airborne: np.ndarray | None = None) -> np.ndarray:
         """Kalman update of tracks ``idx`` with measured centres ``z3`` (k, 3) m; ``airborne``
         (k,) says which detections are compact and clear of the ground (the ballistic height
-        model leads for them after a manoeuvre)."""
+        model leads for them after a manoeuvre). Returns (k,) bool: which jumped horizontally."""
         z = np.column_stack([z3, z3[:, 2]])
         y = z - self.X[idx]
         nis = y ** 2 / (self.P[idx, :, 0] + self._r[None, :])
@@ -237,6 +244,7 @@ class BoxTracker:
         self.P[idx, :, 0] = (1 - k0) * a
         self.P[idx, :, 1] = (1 - k0) * b
         self.P[idx, :, 2] = c - k1 * b
+        return jump[:, :2].any(axis=1)
 
     # ------------------------------------------------------------------ one frame
     def step(self, det: Clusters, frame_t_s: float, floor_z_m: float | None = None) -> None:
@@ -253,18 +261,38 @@ class BoxTracker:
             pred, _ = self._state(np.arange(n), t_mid - self.t_s)
             half = np.column_stack([self.r, self.r, self.half_h])
             cost = association_cost(pred, pred - half, pred + half, det, p.gate_m)
-            rows, cols = linear_sum_assignment(cost)
-            ok = cost[rows, cols] < _FORBIDDEN
-            matched_t, matched_d = rows[ok], cols[ok]
+            # Cascade: confirmed tracks choose first, tentative ones share what is left (a fragment
+            # born last frame must not take the cluster of a person reappearing from behind another).
+            mt, md = [], []
+            free = np.ones(m, dtype=bool)
+            for group in (np.flatnonzero(self.confirmed), np.flatnonzero(~self.confirmed)):
+                cols_free = np.flatnonzero(free)
+                if not group.size or not cols_free.size:
+                    continue
+                sub = cost[np.ix_(group, cols_free)]
+                rows, cols = linear_sum_assignment(sub)
+                ok = sub[rows, cols] < _FORBIDDEN
+                mt.append(group[rows[ok]])
+                md.append(cols_free[cols[ok]])
+                free[cols_free[cols[ok]]] = False
+            if mt:
+                matched_t, matched_d = np.concatenate(mt), np.concatenate(md)
         if matched_t.size:
+            self.grounded[matched_t] = det.grounded[matched_d]
+            self.pole[matched_t] = det.elongated[matched_d]
             self._predict(matched_t, det.t_s[matched_d])
-            self._update(matched_t, det.center[matched_d], det.airborne[matched_d])
+            jumped = self._update(matched_t, det.center[matched_d], det.airborne[matched_d])
             self.r[matched_t] = 0.7 * self.r[matched_t] + 0.3 * det.radius[matched_d]
             self.half_h[matched_t] = 0.5 * (det.box_max[matched_d, 2] - det.box_min[matched_d, 2])
             self.hits[matched_t] += 1
             self.misses[matched_t] = 0
+            # A tentative track must move consistently to be confirmed: one whose detection lands
+            # far from where its last ones predicted starts counting again (random clutter points
+            # pair up into clusters, but not into a straight, steady path).
+            restart = matched_t[jumped & ~self.confirmed[matched_t]]
+            self.hits[restart] = 1
             for ti, di in zip(matched_t.tolist(), matched_d.tolist()):
-                self._push_history(ti, det.center[di])
+                self._push_history(ti, det.centroid[di])
         absorbed = self._absorb(det, matched_t, matched_d)
         missed = np.ones(n, dtype=bool)
         missed[matched_t] = False
@@ -273,8 +301,7 @@ class BoxTracker:
         speed = np.linalg.norm(self.V[:, :2], axis=1)
         dead = (~self.confirmed & (self.misses > p.tentative_coast_frames)) | (self.misses > p.max_coast_frames) | ~np.isfinite(speed) \
             | (speed > p.max_speed_m_s) | ~np.isfinite(self.X).all(axis=1)
-        fast = speed >= p.fast_confirm_speed_m_s
-        newly = (~self.confirmed) & ((self.hits >= p.confirm_hits) | (fast & (self.hits >= 2)))
+        newly = (~self.confirmed) & (self.hits >= p.confirm_hits)
         self.counts["confirmed"] += int(np.sum(newly & ~dead))
         self.confirmed |= newly
         self._motion_filter(matched_t)
@@ -282,7 +309,7 @@ class BoxTracker:
             self.counts["deaths"] += int(dead.sum())
             self._keep(~dead)
         # Births from unmatched detections.
-        new = np.ones(m, dtype=bool)
+        new = det.n_points >= p.birth_min_points  # a pair of stray points updates a track, never starts one
         new[matched_d] = False
         new[absorbed] = False
         if new.any():
@@ -319,7 +346,8 @@ class BoxTracker:
         k = self.params.motion_window_frames
         hp, hs = self._hist_p[ti], self._hist_speed[ti]
         hp.append(center.copy())
-        hs.append(float(np.hypot(self.V[ti, 0], self.V[ti, 1])))
+        if self.hits[ti] > 3:  # the filtered speed is a start-up transient over the first hits
+            hs.append(float(np.hypot(self.V[ti, 0], self.V[ti, 1])))
         del hp[:-k], hs[:-k]
 
     def _motion_filter(self, updated: np.ndarray) -> None:
@@ -329,13 +357,14 @@ class BoxTracker:
         p = self.params
         for ti in updated.tolist():
             hp = self._hist_p[ti]
-            fast = np.hypot(self.V[ti, 0], self.V[ti, 1]) >= p.fast_confirm_speed_m_s
-            need = 2 if fast else min(p.motion_min_frames, p.motion_window_frames)
-            if len(hp) < need or len(self._hist_speed[ti]) < need - 1:
+            if len(hp) < min(p.motion_min_frames, p.motion_window_frames):
                 continue
             pts = np.asarray(hp)[:, :2]
             tr = float(np.sum(np.var(pts, axis=0, ddof=1)))
-            sv = float(np.std(self._hist_speed[ti], ddof=1)) if len(self._hist_speed[ti]) > 1 else 0.0
+            # A pole is followed at its nearest point, which jumps along the shaft: its speed says
+            # nothing, its centroids do.
+            hs = self._hist_speed[ti]
+            sv = float(np.std(hs, ddof=1)) if len(hs) >= 3 and not self.pole[ti] else 0.0
             if tr > p.motion_eps_p_m2 or sv > p.motion_eps_v_m_s:
                 self.dynamic[ti] = True
                 self.static_run[ti] = 0
@@ -344,7 +373,7 @@ class BoxTracker:
                 if self.static_run[ti] >= p.static_release_frames:
                     self.dynamic[ti] = False
 
-    _FIELDS = ("ids", "t_s", "X", "V", "P", "fit", "airborne_prior", "r", "half_h", "hits", "misses", "confirmed", "dynamic",
+    _FIELDS = ("ids", "t_s", "X", "V", "P", "fit", "airborne_prior", "grounded", "pole", "r", "half_h", "hits", "misses", "confirmed", "dynamic",
                "static_run")
 
     def _keep(self, mask: np.ndarray) -> None:
@@ -370,6 +399,8 @@ class BoxTracker:
         # Until the fits tell them apart: a compact cluster clear of the ground is falling (nothing
         # holds a thrown ball up), anything else keeps its height.
         self.airborne_prior = np.r_[self.airborne_prior, det.airborne[cols]]
+        self.grounded = np.r_[self.grounded, det.grounded[cols]]
+        self.pole = np.r_[self.pole, det.elongated[cols]]
         self.fit = np.r_[self.fit, self._fit_prior(det.airborne[cols])]
         self.r = np.r_[self.r, det.radius[cols]]
         self.half_h = np.r_[self.half_h, 0.5 * (det.box_max[cols, 2] - det.box_min[cols, 2])]
@@ -378,7 +409,7 @@ class BoxTracker:
         self.confirmed = np.r_[self.confirmed, np.full(k, p.confirm_hits <= 1)]
         self.dynamic = np.r_[self.dynamic, np.zeros(k, dtype=bool)]
         self.static_run = np.r_[self.static_run, np.zeros(k, dtype=np.int64)]
-        self._hist_p += [[c[i].copy()] for i in range(k)]
+        self._hist_p += [[det.centroid[c_].copy()] for c_ in cols.tolist()]
         self._hist_speed += [[] for _ in range(k)]  # no velocity yet: the first speed comes with the 2nd hit
         self.counts["births"] += k
 
