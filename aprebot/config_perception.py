@@ -73,6 +73,8 @@ register_section(
            "track seen again (a fast ball smeared over one frame), not a new track", 0, 5),
         _i("birth_min_points", 3, "points", "an unmatched cluster needs this many points to start a track (smaller ones "
            "only update tracks: a far ball returns 2-4 points)", 1, 1000),
+        _f("confirm_nis", 16.0, "-", "a tentative track whose detection lands over this many predicted σ² from its "
+           "prediction starts counting its hits again", lo=0, lo_open=True),
         _i("confirm_hits", 4, "frames", "consistent detections a new track needs before it is confirmed (4 at 20 Hz: 0.15 s)", 1, 50),
         _i("tentative_coast_frames", 1, "frames", "frames an unconfirmed track survives without a detection", 0, 100),
         _f("max_coast_s", 0.3, "s", "how long a confirmed track survives without a detection", 0, 10),

@@ -153,6 +153,7 @@ lidar_tracking:
   absorb_dt_s: 0.03                      # [s] a second cluster this much earlier or later in the same frame ...
   absorb_gate_m: 0.4                     # [m] ... and this close to a matched track's prediction at its time is that track seen again (a fast ball smeared over one frame), not a new track
   birth_min_points: 3                    # [points] an unmatched cluster needs this many points to start a track (smaller ones only update tracks: a far ball returns 2-4 points)
+  confirm_nis: 16.0                      # [-] a tentative track whose detection lands over this many predicted σ² from its prediction starts counting its hits again
   confirm_hits: 4                        # [frames] consistent detections a new track needs before it is confirmed (4 at 20 Hz: 0.15 s)
   tentative_coast_frames: 1              # [frames] frames an unconfirmed track survives without a detection
   max_coast_s: 0.3                       # [s] how long a confirmed track survives without a detection

@@ -56,6 +56,7 @@ class TrackerParams:
     max_coast_frames: int = 5
     tentative_coast_frames: int = 1
     birth_min_points: int = 3
+    confirm_nis: float = 16.0
     motion_window_frames: int = 6
     motion_min_frames: int = 3
     motion_eps_p_m2: float = 0.0015
@@ -214,7 +215,8 @@ class BoxTracker:
     def _update(self, idx: np.ndarray, z3: np.ndarray, airborne: np.ndarray | None = None) -> np.ndarray:
         """Kalman update of tracks ``idx`` with measured centres ``z3`` (k, 3) m; ``airborne``
         (k,) says which detections are compact and clear of the ground (the ballistic height
-        model leads for them after a manoeuvre). Returns (k,) bool: which jumped horizontally."""
+        model leads for them after a manoeuvre). Returns (k,) bool: which landed horizontally outside
+        the ``confirm_nis`` consistency gate of their prediction."""
         z = np.column_stack([z3, z3[:, 2]])
         y = z - self.X[idx]
         nis = y ** 2 / (self.P[idx, :, 0] + self._r[None, :])
@@ -244,7 +246,7 @@ class BoxTracker:
         self.P[idx, :, 0] = (1 - k0) * a
         self.P[idx, :, 1] = (1 - k0) * b
         self.P[idx, :, 2] = c - k1 * b
-        return jump[:, :2].any(axis=1)
+        return (nis[:, :2] > self.params.confirm_nis).any(axis=1)
 
     # ------------------------------------------------------------------ one frame
     def step(self, det: Clusters, frame_t_s: float, floor_z_m: float | None = None) -> None:
