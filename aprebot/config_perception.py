@@ -81,10 +81,10 @@ register_section(
         # motion-consistency filter
         _f("motion_window_s", 0.5, "s", "the filter looks at the detections of a track over this long (k frames)",
            0.05, 10),
-        _i("motion_min_frames", 3, "frames", "... once it has at least this many detections", 2, 100),
+        _i("motion_min_frames", 4, "frames", "... once it has at least this many detections", 2, 100),
         _f("motion_eps_p_m2", 0.003, "m²", "ε_p: a track is dynamic when tr(Σ_p) of its positions exceeds this",
            lo=0),
-        _f("motion_eps_v_m_s", 0.35, "m/s", "ε_v: ... or the std of its speed exceeds this", lo=0),
+        _f("motion_eps_v_m_s", 0.5, "m/s", "ε_v: ... or the spread of its speed (0.7413 × interquartile range) exceeds this", lo=0),
         _f("static_release_s", 1.0, "s",
            "a dynamic track becomes static again only after failing the test this long without a break", 0.05, 100),
         # Kalman smoothing (constant velocity, white-noise acceleration, per axis)

@@ -158,9 +158,9 @@ lidar_tracking:
   tentative_coast_frames: 1              # [frames] frames an unconfirmed track survives without a detection
   max_coast_s: 0.3                       # [s] how long a confirmed track survives without a detection
   motion_window_s: 0.5                   # [s] the filter looks at the detections of a track over this long (k frames)
-  motion_min_frames: 3                   # [frames] ... once it has at least this many detections
+  motion_min_frames: 4                   # [frames] ... once it has at least this many detections
   motion_eps_p_m2: 0.003                 # [m²] ε_p: a track is dynamic when tr(Σ_p) of its positions exceeds this
-  motion_eps_v_m_s: 0.35                 # [m/s] ε_v: ... or the std of its speed exceeds this
+  motion_eps_v_m_s: 0.5                  # [m/s] ε_v: ... or the spread of its speed (0.7413 × interquartile range) exceeds this
   static_release_s: 1.0                  # [s] a dynamic track becomes static again only after failing the test this long without a break
   accel_noise_xy_m_s2: 4.0               # [m/s²] process noise: acceleration σ horizontally
   accel_noise_z_m_s2: 0.7                # [m/s²] process noise: acceleration σ vertically, constant-velocity height model

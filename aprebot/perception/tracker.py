@@ -14,11 +14,17 @@
   hits again: clutter points pair up into clusters, but not into a steady path. A confirmed track coasts (predicted, not
   updated) for up to ``max_coast_frames`` missed frames, then dies. Ids are never reused.
 - **Motion-consistency filter.** Over the last k detections a track is dynamic if
-  tr(Σ_p) > ε_p (covariance of its detected centroids) or σ_v > ε_v (std of its filtered speed).
+  tr(Σ_p) > ε_p (horizontal covariance of its detected centroids) or σ_v > ε_v (spread of its
+  filtered speed, taken robustly as 0.7413 × its interquartile range; frames where the cluster
+  merged with or split from a neighbour are left out).
   Only dynamic confirmed tracks are reported; a dynamic track turns static again only after
   failing the test ``static_release_frames`` frames in a row (a person who pauses stays tracked;
   walls, boxes and the ground never pass).
-- **Kalman smoothing.** A constant-velocity filter per track, white-noise acceleration, batched
+- **Kalman smoothing.** The filter follows the centroid of a cluster's points, which is steady
+  from frame to frame; the reported position is that plus the smoothed offset to the object's
+  centre (:func:`~aprebot.perception.lidar_frontend.cluster_boxes` places the centre behind the
+  seen surface, from a width that varies with what each frame sees: filtered directly, that
+  width noise made a static box look like it moved at 4 m/s). A constant-velocity filter per track, white-noise acceleration, batched
   over all tracks in numpy. With a position-only measurement and diagonal noise the 6-state
   filter splits exactly into three independent (p, v) filters per track, so the covariance is
   kept as the three entries (a = var p, b = cov p v, c = var v) per axis. Height has two
@@ -58,9 +64,9 @@ class TrackerParams:
     birth_min_points: int = 3
     confirm_nis: float = 16.0
     motion_window_frames: int = 6
-    motion_min_frames: int = 3
+    motion_min_frames: int = 4
     motion_eps_p_m2: float = 0.0015
-    motion_eps_v_m_s: float = 0.35
+    motion_eps_v_m_s: float = 0.5
     static_release_frames: int = 20
     accel_noise_xy_m_s2: float = 4.0
     accel_noise_z_m_s2: float = 0.7
@@ -127,6 +133,8 @@ class BoxTracker:
         self.fit = np.ones((n, 2))      # running mean NIS of the z models (constant velocity, ballistic)
         self.airborne_prior = np.zeros(n, dtype=bool)  # born compact and clear of the ground
         self.grounded = np.zeros(n, dtype=bool)  # its last detection reached down to the ground
+        self.offset = np.zeros((n, 3))  # object centre − centroid of its points (m), smoothed
+        self.n_points = np.zeros(n, dtype=np.int64)  # points of its last detection
         self.pole = np.zeros(n, dtype=bool)  # its last detection was elongated (tracked by its nearest point)
         self.r = np.zeros(n)            # effective radius (m)
         self.half_h = np.zeros(n)       # half the box height (m)
@@ -171,7 +179,7 @@ class BoxTracker:
         b = self._ballistic(idx)
         p, v = X[:, :3].copy(), V[:, :3].copy()
         p[b, 2], v[b, 2] = X[b, 3], V[b, 3]
-        return p, v
+        return p + self.offset[idx], v
 
     def _floor(self, idx, X: np.ndarray, V: np.ndarray, r: np.ndarray | None = None) -> None:
         """A ballistic height below the ground (the ball's centre lower than its radius) stops
@@ -283,7 +291,8 @@ class BoxTracker:
             self.grounded[matched_t] = det.grounded[matched_d]
             self.pole[matched_t] = det.elongated[matched_d]
             self._predict(matched_t, det.t_s[matched_d])
-            jumped = self._update(matched_t, det.center[matched_d], det.airborne[matched_d])
+            jumped = self._update(matched_t, det.centroid[matched_d], det.airborne[matched_d])
+            self.offset[matched_t] = 0.7 * self.offset[matched_t] + 0.3 * (det.center[matched_d] - det.centroid[matched_d])
             self.r[matched_t] = 0.7 * self.r[matched_t] + 0.3 * det.radius[matched_d]
             self.half_h[matched_t] = 0.5 * (det.box_max[matched_d, 2] - det.box_min[matched_d, 2])
             self.hits[matched_t] += 1
@@ -294,7 +303,13 @@ class BoxTracker:
             restart = matched_t[jumped & ~self.confirmed[matched_t]]
             self.hits[restart] = 1
             for ti, di in zip(matched_t.tolist(), matched_d.tolist()):
-                self._push_history(ti, det.centroid[di])
+                # A cluster that suddenly has far more or fewer points has merged with a neighbour or
+                # split (two boxes, a box and a wall): its centroid jumps without anything moving,
+                # so that frame stays out of the motion test.
+                ratio = det.n_points[di] / max(self.n_points[ti], 1)
+                if 0.55 <= ratio <= 1.8:
+                    self._push_history(ti, det.centroid[di])
+                self.n_points[ti] = det.n_points[di]
         absorbed = self._absorb(det, matched_t, matched_d)
         missed = np.ones(n, dtype=bool)
         missed[matched_t] = False
@@ -341,7 +356,7 @@ class BoxTracker:
             if dt[k] > 0:
                 ti = matched_t[k:k + 1]
                 self._predict(ti, det.t_s[j:j + 1])
-                self._update(ti, det.center[j:j + 1], det.airborne[j:j + 1])
+                self._update(ti, det.centroid[j:j + 1], det.airborne[j:j + 1])
         return np.array(out, dtype=np.int64)
 
     def _push_history(self, ti: int, center: np.ndarray) -> None:
@@ -363,10 +378,25 @@ class BoxTracker:
                 continue
             pts = np.asarray(hp)[:, :2]
             tr = float(np.sum(np.var(pts, axis=0, ddof=1)))
+            # A few centroids far from the median of the others, the rest still: the cluster merged
+            # with or split from a neighbour for a frame or two (two boxes, a box and a wall) and
+            # nothing moved. Those frames are left out, and the speed (which the jump disturbed)
+            # is not judged. A mover spreads all its centroids along its path instead.
+            far = np.hypot(*(pts - np.median(pts, axis=0)).T) > 0.2
+            steps = np.hypot(*np.diff(pts[-3:], axis=0).T)
+            still_going = far[-1] and bool(np.all(steps > 0.03))  # a start from rest goes on; a jump does not
+            relabelled = 0 < far.sum() <= len(pts) // 3 and not still_going
+            if relabelled:
+                tr = float(np.sum(np.var(pts[~far], axis=0, ddof=1)))
             # A pole is followed at its nearest point, which jumps along the shaft: its speed says
             # nothing, its centroids do.
             hs = self._hist_speed[ti]
-            sv = float(np.std(hs, ddof=1)) if len(hs) >= 3 and not self.pole[ti] else 0.0
+            # σ_v robustly (0.7413 × interquartile range): one spike of the filtered speed, as a jump
+            # of the cluster leaves for a few frames, is not a change of speed.
+            sv = 0.0
+            if len(hs) >= 3 and not self.pole[ti] and not relabelled:
+                q1, q3 = np.percentile(hs, [25, 75])
+                sv = 0.7413 * float(q3 - q1)
             if tr > p.motion_eps_p_m2 or sv > p.motion_eps_v_m_s:
                 self.dynamic[ti] = True
                 self.static_run[ti] = 0
@@ -375,7 +405,7 @@ class BoxTracker:
                 if self.static_run[ti] >= p.static_release_frames:
                     self.dynamic[ti] = False
 
-    _FIELDS = ("ids", "t_s", "X", "V", "P", "fit", "airborne_prior", "grounded", "pole", "r", "half_h", "hits", "misses", "confirmed", "dynamic",
+    _FIELDS = ("ids", "t_s", "X", "V", "P", "fit", "airborne_prior", "grounded", "offset", "n_points", "pole", "r", "half_h", "hits", "misses", "confirmed", "dynamic",
                "static_run")
 
     def _keep(self, mask: np.ndarray) -> None:
@@ -391,7 +421,9 @@ class BoxTracker:
         P = np.zeros((k, 4, 3))
         P[:, :, 0] = self._r[None, :]
         P[:, :, 2] = p.init_vel_sigma_m_s ** 2
-        c = det.center[cols]
+        c = det.centroid[cols]
+        self.offset = np.r_[self.offset, det.center[cols] - c]
+        self.n_points = np.r_[self.n_points, det.n_points[cols]]
         self.ids = np.r_[self.ids, np.arange(self._next_id, self._next_id + k)]
         self._next_id += k
         self.t_s = np.r_[self.t_s, det.t_s[cols]]
@@ -411,7 +443,9 @@ class BoxTracker:
         self.confirmed = np.r_[self.confirmed, np.full(k, p.confirm_hits <= 1)]
         self.dynamic = np.r_[self.dynamic, np.zeros(k, dtype=bool)]
         self.static_run = np.r_[self.static_run, np.zeros(k, dtype=np.int64)]
-        self._hist_p += [[det.centroid[c_].copy()] for c_ in cols.tolist()]
+        # The birth detection stays out of the motion test: an object coming into view (or a
+        # first frame seeing part of the sweep) has a centroid that settles over the next frames.
+        self._hist_p += [[] for _ in range(k)]
         self._hist_speed += [[] for _ in range(k)]  # no velocity yet: the first speed comes with the 2nd hit
         self.counts["births"] += k
 
