@@ -33,6 +33,7 @@ bench: $(STAMP)
 	$(BIN)/aprebot bench tick
 	$(BIN)/aprebot bench sim
 	$(BIN)/aprebot bench locomotion
+	$(BIN)/aprebot bench perception
 
 clean:
 	rm -rf $(VENV) build *.egg-info

@@ -1,11 +1,12 @@
 """``aprebot bench sim``: real-time factor of the closed loop in the simulator, on one core.
 
-Two measurements on the same scenario and seed, each ``seconds`` of simulated time after
+Three measurements on the same scenario and seed, each ``seconds`` of simulated time after
 start-up (model build, stand-up and renderer creation are not timed):
 
 - ``rtf_full``: MID-360 ray casting and RGB-D rendering on, every frame delivered to the loop
-  (the tree still reads privileged tracks: the frames are made, not yet perceived);
-- ``rtf_fast``: privileged perception, no LiDAR and no rendering — the evaluation fast path.
+  (the tree reads privileged tracks: the frames are made, the camera's not yet perceived);
+- ``rtf_lidar``: the default mission: LiDAR perception (Alg. 1) on the MID-360 frames, no rendering;
+- ``rtf_fast``: privileged perception, no LiDAR and no rendering — the oracle's fast path.
 
 Both run the mission loop itself (:func:`aprebot.mission.run_mission`) and report its wall time
 per tick split into the robot's tick (physics, policy, sensors: ``sim_ms_per_tick``) and the
@@ -24,7 +25,7 @@ from aprebot.perception.base import build_perception
 __all__ = ["bench_sim", "format_bench_sim"]
 
 
-def _measure(trial, config, tree: str, seconds: float, sensors: bool) -> dict:
+def _measure(trial, config, tree: str, seconds: float, sensors: bool, mode: str = "privileged") -> dict:
     """One timed run of the mission loop (:func:`aprebot.mission.run_mission`, no logs, no
     truth): its wall time split between the robot's tick (physics, policy, sensors) and the rest
     (odometry checks, perception, the tree)."""
@@ -33,8 +34,8 @@ def _measure(trial, config, tree: str, seconds: float, sensors: bool) -> dict:
     backend, _ = _sim()
     controller = Controller(tree, config)
     with backend.SimRobot(trial, config) as robot:
-        perception = build_perception("privileged", config, robot.rig, oracle=robot.oracle_tracks)
-        robot.enable_sensors(lidar=sensors, camera=sensors)
+        perception = build_perception(mode, config, robot.rig, oracle=robot.oracle_tracks)
+        robot.enable_sensors(lidar=sensors or perception.needs_lidar, camera=sensors or perception.needs_camera)
         in_tick = [0.0]
         step = robot.wait_tick
 
@@ -59,8 +60,10 @@ def bench_sim(config, tree: str, scenario: str | None = None, seconds: float = 4
     core = pin_one_core()
     trial = load_trial(scenario, None, seed)
     full = _measure(trial, config, tree, seconds, sensors=True)
+    lidar = _measure(trial, config, tree, seconds, sensors=False, mode="lidar")
     fast = _measure(trial, config, tree, seconds, sensors=False)
-    return {"rtf_full": full["rtf"], "rtf_fast": fast["rtf"], "full": full, "fast": fast,
+    return {"rtf_full": full["rtf"], "rtf_lidar": lidar["rtf"], "rtf_fast": fast["rtf"], "full": full,
+            "lidar": lidar, "fast": fast,
             "scenario": trial.scenario, "seed": seed, "sim_seconds": seconds, "core": core,
             "lidar_points_per_frame": config.lidar.points_per_frame,
             "camera": f"{config.camera.width_px}x{config.camera.height_px}@{config.camera.rate_hz:g}Hz"}
@@ -70,9 +73,10 @@ def format_bench_sim(r: dict) -> str:
     lines = [f"closed loop in the simulator, scenario {r['scenario']} seed {r['seed']}, "
              f"{r['sim_seconds']:g} s simulated, one core ({r['core']}):"]
     for key, what in (("full", f"LiDAR {r['lidar_points_per_frame']} pts/frame + RGB-D {r['camera']}"),
+                      ("lidar", "LiDAR perception on the MID-360 frames, no rendering: the default mission"),
                       ("fast", "privileged perception, no LiDAR, no rendering")):
         m = r[key]
-        lines.append(f"  rtf_{key}: {m['rtf']:6.2f}x real time  ({what}; per tick: sim+sensors "
+        lines.append(f"  rtf_{key + ':':6s} {m['rtf']:6.2f}x real time  ({what}; per tick: sim+sensors "
                      f"{m['sim_ms_per_tick']:.2f} ms, controller {m['controller_ms_per_tick']:.2f} ms; "
                      f"frames lidar {m['frames']['lidar']}, rgbd {m['frames']['rgbd']})")
     lines.append("  targets: rtf_full >= 2, rtf_fast >= 15")
