@@ -467,7 +467,11 @@ def test_a_bad_frame_is_survived_counted_logged_and_the_track_coasts(config, rig
     if kind == "all_nan":
         assert stats["lidar_points_nonfinite"] > 0
     skipped = [e for e in logs if e["event"] == "lidar_frame_skipped"]
-    assert len(skipped) == 1 and reason in skipped[0]["reason"], skipped
+    if kind == "empty":  # normal in the open at 20 Hz (a part of the sweep saw only sky): no warning
+        assert all(e["log_level"] != "warning" for e in skipped), skipped
+    else:
+        assert len(skipped) == 1 and reason in skipped[0]["reason"], skipped
+        assert skipped[0]["log_level"] == "warning"
 
 
 def test_the_tracker_misses_once_per_bad_frame_and_is_updated_on_the_next_good_one(config, rig):

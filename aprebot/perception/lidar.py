@@ -189,8 +189,11 @@ class LidarPerception(PerceptionSource):
         kind = problem.split(":")[0].split(" ")[0]
         if kind not in self._warned:
             self._warned.add(kind)
-            self._log.warning("lidar_frame_skipped", t=round(t_s, 4), reason=problem,
-                              note="tracks coast on it; later frames of this kind are counted, not logged")
+            # A frame with no return at all is normal in the open at 20 Hz (that part of the sweep
+            # saw only sky): noted at info level; every other kind is a fault of the driver or clock.
+            log = self._log.info if kind == "empty" else self._log.warning
+            log("lidar_frame_skipped", t=round(t_s, 4), reason=problem,
+                note="tracks coast on it; later frames of this kind are counted, not logged")
 
     def stats(self) -> dict:
         return {**self._counts, **{f"tracks_{k}": v for k, v in self.pipeline.tracker.counts.items()}}
