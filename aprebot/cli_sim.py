@@ -155,6 +155,9 @@ def cmd_run(args) -> int:
         raise UsageError("--seed and --index must be >= 0")
     if args.index and not args.suite:
         raise UsageError("--index picks a trial of a --suite; give --suite S, or leave --index out")
+    from aprebot.perception.base import check_mode
+
+    check_mode(args.perception)  # before anything is printed or built
     trial = load_trial(args.scenario, args.suite, args.seed, args.index)
     out = args.out or str(Path("runs") / f"{trial.scenario}-s{trial.seed}")
     options = TrialOptions(tree=tree, perception=args.perception, out_dir=out, video=args.video,
