@@ -3,16 +3,18 @@
 Each MID-360 frame goes through registration (odometry pose per point timestamp), filtering
 (range, self box, ground, ROI), a sliding window (the points of the last ``accumulate_s``: at
 20 Hz a frame holds only part of the MID-360's elevation sweep, so it is clustered together with
-the previous one), voxel downsampling, background subtraction (a static map),
-DBSCAN, 3-D boxes, and the
-:class:`~aprebot.perception.tracker.BoxTracker` (Hungarian association, birth/death,
+the previous one), voxel downsampling, background subtraction (a static map), DBSCAN, 3-D boxes,
+and the :class:`~aprebot.perception.tracker.BoxTracker` (Hungarian association, birth/death,
 motion-consistency filter, Kalman smoothing). Between frames (the control loop runs at 50 Hz,
-the LiDAR at 10 Hz) the tracks are predicted to the tick's time. No camera: the camera list is
-empty (T^C = 0), so the tree reorients toward LiDAR targets but never engages camera tracking.
+the LiDAR at ``lidar.rate_hz``) the tracks are predicted to the tick's time. No camera: the
+camera list is empty (T^C = 0), so the tree reorients toward LiDAR targets but never engages
+camera tracking.
 
 Bad frames never stop the loop: a frame that is empty, all non-finite, shorter in its arrays
-than its point count says, older than ``max_frame_age_s`` or out of order is counted, logged
-once per kind, and the tracker coasts on it (tracks are predicted and age by one frame).
+than its point count says, older than ``max_frame_age_s``, out of order or stamped NaN is
+counted, logged once per kind (an empty frame at info level: in the open at 20 Hz a part of the
+sweep that saw only sky is normal), and the tracker coasts on it (tracks are predicted and age
+by one frame).
 """
 
 from __future__ import annotations

@@ -3,36 +3,40 @@
 :class:`BoxTracker` keeps obstacle tracks (W frame, m, m/s) from the per-frame detections of
 :mod:`aprebot.perception.lidar_frontend`:
 
-- **Association.** Tracks are predicted to each detection's time; the cost of pairing track i
+- **Association.** Tracks are predicted to the detections' time; the cost of pairing track i
   with detection j is the paper's ``2‖Δp_xy‖ + |Δz| − IoU`` (3-D IoU of the predicted box and the
   detected one). Pairs farther apart than ``gate_m`` horizontally are forbidden; the rest are
-  matched by ``scipy.optimize.linear_sum_assignment``.
-- **Birth/death.** An unmatched detection of ``birth_min_points`` or more starts a tentative track; ``confirm_hits`` detections
-  confirm it; a tentative track missed more than ``tentative_coast_frames`` frames in a row is
-  dropped (a ball 6 m away returns 2–4 points and is missed now and then). A tentative track
-  whose detection lands far outside its prediction (a manoeuvre, see below) starts counting its
-  hits again: clutter points pair up into clusters, but not into a steady path. A confirmed track coasts (predicted, not
-  updated) for up to ``max_coast_frames`` missed frames, then dies. Ids are never reused.
+  matched by ``scipy.optimize.linear_sum_assignment``, confirmed tracks first, tentative ones on
+  what is left. A second cluster of a matched track later in the same frame (a fast ball smeared
+  over the frame) updates that track instead of starting another.
+- **Birth/death.** An unmatched detection of ``birth_min_points`` or more starts a tentative
+  track; ``confirm_hits`` consistent detections confirm it. A tentative track whose detection
+  lands outside the ``confirm_nis`` gate of its prediction starts counting again (clutter points
+  pair up into clusters, but not into a steady path); one missed more than
+  ``tentative_coast_frames`` frames in a row is dropped (a ball 6 m away returns 2–4 points and
+  is missed now and then). A confirmed track coasts (predicted, not updated) for up to
+  ``max_coast_frames`` missed frames, then dies. Ids are never reused.
 - **Motion-consistency filter.** Over the last k detections a track is dynamic if
   tr(Σ_p) > ε_p (horizontal covariance of its detected centroids) or σ_v > ε_v (spread of its
-  filtered speed, taken robustly as 0.7413 × its interquartile range; frames where the cluster
-  merged with or split from a neighbour are left out).
-  Only dynamic confirmed tracks are reported; a dynamic track turns static again only after
-  failing the test ``static_release_frames`` frames in a row (a person who pauses stays tracked;
-  walls, boxes and the ground never pass).
+  filtered speed, taken robustly as 0.7413 × its interquartile range). The birth detection and
+  frames where the cluster merged with or split from a neighbour are left out. Only dynamic
+  confirmed tracks are reported; a dynamic track turns static again only after failing the test
+  ``static_release_frames`` frames in a row (a person who pauses stays tracked; walls, boxes and
+  the ground never pass).
 - **Kalman smoothing.** The filter follows the centroid of a cluster's points, which is steady
   from frame to frame; the reported position is that plus the smoothed offset to the object's
   centre (:func:`~aprebot.perception.lidar_frontend.cluster_boxes` places the centre behind the
   seen surface, from a width that varies with what each frame sees: filtered directly, that
-  width noise made a static box look like it moved at 4 m/s). A constant-velocity filter per track, white-noise acceleration, batched
-  over all tracks in numpy. With a position-only measurement and diagonal noise the 6-state
-  filter splits exactly into three independent (p, v) filters per track, so the covariance is
-  kept as the three entries (a = var p, b = cov p v, c = var v) per axis. Height has two
+  noise made a static box look like it moved at 4 m/s). Constant velocity with white-noise
+  acceleration, batched over all tracks in numpy: with a position-only measurement and diagonal
+  noise the 6-state filter splits exactly into three independent (p, v) filters per track, so the
+  covariance is kept as three entries (a = var p, b = cov p v, c = var v) per axis. Height has two
   models run side by side on the same measurements — constant velocity (people, rolling balls,
-  held sticks) and ballistic (constant velocity plus gravity: a thrown ball) — and each track
-  reports the one whose recent normalised innovations are smaller (a two-model filter, with the
-  model chosen by its fit rather than by a class label the LiDAR does not have). So the state
-  arrays have four axes: x, y, z (constant velocity), z (ballistic).
+  held sticks; low noise while the track stands on the ground) and ballistic (constant velocity
+  plus gravity, bouncing off the ground: a thrown ball) — and each track reports the one whose
+  recent normalised innovations are clearly smaller (a two-model filter, the model chosen by its
+  fit rather than by a class label the LiDAR does not have). So the state arrays have four axes:
+  x, y, z (constant velocity), z (ballistic).
 - **Manoeuvres.** An innovation far outside its predicted spread (a throw, the start of a poke,
   a bounce) reopens that axis's velocity uncertainty, so the filter re-learns the velocity in a
   frame or two instead of lagging.
