@@ -89,6 +89,15 @@ def _f(name, default, unit, description, lo=None, hi=None, lo_open=False, hi_ope
     return Param(name, float, default, unit, description, lo, hi, lo_open, hi_open)
 
 
+def _i(name, default, unit, description, lo=None, hi=None):
+    return Param(name, int, default, unit, description, lo, hi)
+
+
+def _v3(name, default, unit, description):
+    """A list of three floats (an x, y, z or roll, pitch, yaw triple)."""
+    return Param(name, list, list(default), unit, description, item_type=float, length=3)
+
+
 register_section(
     "threat",
     "threat level of a track, Eq. 1 with closing speed c = max(0, -v_rel·d) (design.md §2)",

@@ -8,16 +8,8 @@ in the body frame B (x forward, y left, z up).
 
 from __future__ import annotations
 
-from aprebot.config import _f, register_section
+from aprebot.config import _f, _i, _v3, register_section
 from aprebot.params import Param
-
-
-def _v3(name, default, unit, description):
-    return Param(name, list, list(default), unit, description, item_type=float, length=3)
-
-
-def _i(name, default, unit, description, lo, hi):
-    return Param(name, int, default, unit, description, lo, hi)
 
 
 register_section(

@@ -9,12 +9,8 @@ limits of the simulated walking stack; ``mission`` the run and scoring settings.
 
 from __future__ import annotations
 
-from aprebot.config import _f, register_section
+from aprebot.config import _f, _v3, register_section
 from aprebot.params import Param
-
-
-def _v3(name, default, unit, description):
-    return Param(name, list, list(default), unit, description, item_type=float, length=3)
 
 
 register_section(
