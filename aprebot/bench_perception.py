@@ -137,9 +137,9 @@ def replay_scene(config, rec: Recording, warmup: int) -> dict:
     stages: list[dict] = []
     clock = time.perf_counter
 
-    def timed_process(frame, odom) -> None:
+    def timed_process(*args) -> None:
         t0 = clock()
-        process(frame, odom)
+        process(*args)
         wall_ms.append(1e3 * (clock() - t0))
         stages.append(dict(pipe.last_timing_ms))
 

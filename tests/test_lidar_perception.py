@@ -706,10 +706,10 @@ def test_a_detection_beyond_the_gate_starts_a_new_track_instead_of_moving_the_ol
     params = TrackerParams.from_config(config)
     tracker = BoxTracker(params)
     for k in range(5):
-        tracker.step(clusters([[0.0, 3.0, 0.9]], t_s=0.1 * k), 0.1 * k)
+        tracker.step(clusters([[0.0, 3.0, 0.9]], t_s=0.1 * k))
     assert len(tracker) == 1 and tracker.confirmed.all()
     first = int(tracker.ids[0])
-    tracker.step(clusters([[params.gate_m + 0.2, 3.0, 0.9]], t_s=0.5), 0.5)
+    tracker.step(clusters([[params.gate_m + 0.2, 3.0, 0.9]], t_s=0.5))
     assert len(tracker) == 2
     old = tracker.ids.tolist().index(first)
     assert tracker.misses[old] == 1 and tracker.x_p[old][:2] == pytest.approx([0.0, 3.0], abs=0.05)
@@ -746,7 +746,7 @@ def test_kalman_converges_to_the_true_velocity_of_a_noisy_constant_velocity_targ
         for k in range(n_frames):
             t = k / rate
             z = np.array([-2.0, 3.0, 0.9]) + v_true * t + rng.normal(0.0, sigma, 3)
-            tracker.step(clusters([z], t_s=t), t)
+            tracker.step(clusters([z], t_s=t))
             assert len(tracker) == 1
             est.append(tracker.x_v[0].copy())
         return np.array(est), tracker

@@ -55,15 +55,8 @@ class LidarPipeline:
         self.max_voxels = lt.max_voxels
         self.eps_m = lt.dbscan_eps_m
         self.min_samples = lt.dbscan_min_samples
-        self.filter = FilterParams(
-            range_min_m=config.lidar.range_min_m, range_max_m=config.lidar.range_max_m,
-            roi_radius_m=lt.roi_radius_m, ground_cut_m=lt.ground_cut_m, roi_height_m=lt.roi_height_m,
-            self_box_min_m=tuple(lt.self_box_min_m), self_box_max_m=tuple(lt.self_box_max_m))
-        self._box_args = dict(min_points=lt.min_cluster_points, max_size_m=lt.max_cluster_size_m,
-                               static_fraction=lt.static_cluster_fraction, elongation_ratio=lt.elongation_ratio,
-                               elongated_min_length_m=lt.elongated_min_length_m,
-                               radius_pad_m=lt.radius_pad_m, radius_min_m=lt.radius_min_m,
-                               radius_max_m=lt.radius_max_m, surface_offset=lt.surface_offset)
+        self.filter = FilterParams.from_config(config)
+        self.boxes = BoxParams.from_config(config)
         self._touch_m = lt.ground_cut_m + 1.5 * lt.voxel_m  # a box reaching this low sits on the ground
         self.tracker = BoxTracker(TrackerParams.from_config(config))
         self.poses = PoseBuffer(lt.pose_buffer_s)
@@ -71,7 +64,6 @@ class LidarPipeline:
                                     lt.static_age_s, lt.static_gap_s) if lt.static_map else None
         self.last_timing_ms: dict[str, float] = {}
         self.last_clusters = Clusters.empty()
-        self.last_points_w = np.zeros((0, 3))  # the filtered, downsampled cloud of the last frame
         self._last_frame_t: float | None = None
 
     def check(self, frame: LidarFrame, now_s: float) -> str:
@@ -91,14 +83,33 @@ class LidarPipeline:
             return "empty frame"
         return ""
 
-    def process(self, frame: LidarFrame, odom: Odometry) -> None:
-        """Run every stage on a frame :meth:`check` accepted; times each (ms)."""
+    def step(self, frame: LidarFrame, odom: Odometry, now_s: float) -> tuple[str, int]:
+        """Process ``frame`` arriving at ``now_s`` (s), or coast the tracker over it when it cannot
+        be used. Returns why it was not used ('' when it was) and its count of non-finite points."""
+        problem = self.check(frame, now_s)
+        nonfinite = 0
+        if not problem:
+            finite, usable = finite_in_range(frame.points, self.filter)
+            nonfinite = int(finite.size - np.count_nonzero(finite))
+            if nonfinite == finite.size:
+                problem = "all points non-finite"
+        if problem:
+            # a frame that came in order moves the stamp on even when its points are unusable
+            if not problem.startswith(("out-of-order", "stale")) and np.isfinite(frame.t_s):
+                self._last_frame_t = frame.t_s
+            self.tracker.coast()
+            return problem, nonfinite
+        self.process(frame, odom, usable)
+        return "", nonfinite
+
+    def process(self, frame: LidarFrame, odom: Odometry, usable: np.ndarray) -> None:
+        """Run every stage on a frame :meth:`check` accepted, on its points flagged ``usable``
+        (finite, within range: :func:`finite_in_range`); times each stage (ms)."""
         clock = time.perf_counter
         t0 = clock()
         self._last_frame_t = frame.t_s
-        ok = finite_in_range(frame.points, self.filter)
-        pts_l = frame.points[ok]
-        t_off = frame.t_offset_s[ok].astype(np.float64)
+        pts_l = frame.points[usable]
+        t_off = frame.t_offset_s[usable].astype(np.float64)
         t_off = np.where(np.isfinite(t_off), t_off, 0.0)
         pts_w = register(pts_l, t_off, frame.t_s, self.poses, self.rig.body_from_lidar, deskew=self.deskew)
         t1 = clock()
@@ -131,13 +142,11 @@ class LidarPipeline:
         labels = dbscan(vox, self.eps_m, self.min_samples)
         t5 = clock()
         sensor_w = wfb.apply(self.rig.body_from_lidar.t)
-        boxes = BoxParams(**self._box_args, ground_touch_z_m=ground_z + self._touch_m)
-        det = cluster_boxes(vox, vt, labels, sensor_w[:2], boxes, static)
+        det = cluster_boxes(vox, vt, labels, sensor_w[:2], self.boxes, static, ground_touch_z_m=ground_z + self._touch_m)
         t6 = clock()
-        self.tracker.step(det, frame.t_s, floor_z_m=ground_z)
+        self.tracker.step(det, floor_z_m=ground_z)
         t7 = clock()
         self.last_clusters = det
-        self.last_points_w = vox
         marks = (t0, t1, t2, t3, t4, t5, t6, t7)
         self.last_timing_ms = {s: 1e3 * (marks[i + 1] - marks[i]) for i, s in enumerate(STAGES)}
         self.last_timing_ms["total"] = 1e3 * (t7 - t0)
@@ -166,23 +175,12 @@ class LidarPerception(PerceptionSource):
         pipe = self.pipeline
         pipe.poses.add(odometry)
         if lidar is not None:
-            problem = pipe.check(lidar, t_s)
+            problem, nonfinite = pipe.step(lidar, odometry, t_s)
+            self._counts["lidar_points_nonfinite"] += nonfinite
             if problem:
                 self._bad(problem, t_s)
-                if not problem.startswith(("out-of-order", "stale")):
-                    pipe._last_frame_t = lidar.t_s if np.isfinite(lidar.t_s) else pipe._last_frame_t
-                pipe.tracker.coast()
             else:
-                finite = np.isfinite(lidar.points).all(axis=1)
-                nonfinite = int(lidar.points.shape[0] - finite.sum())
-                self._counts["lidar_points_nonfinite"] += nonfinite
-                if nonfinite == lidar.points.shape[0]:
-                    self._bad("all points non-finite", t_s)
-                    pipe._last_frame_t = lidar.t_s
-                    pipe.tracker.coast()
-                else:
-                    pipe.process(lidar, odometry)
-                    self._counts["lidar_frames_used"] += 1
+                self._counts["lidar_frames_used"] += 1
         tracks = pipe.tracker.tracks(t_s)
         return Perception(t_s, odometry_to_state(odometry), tracks, TrackSet.empty())
 

@@ -74,9 +74,6 @@ class PoseBuffer:
             self._p.popleft()
             self._q.popleft()
 
-    def span(self) -> tuple[float, float] | None:
-        return (self._t[0], self._t[-1]) if self._t else None
-
     def at(self, times_s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Poses at ``times_s`` (k,): rotation matrices (k, 3, 3) and positions (k, 3) in W.
         Times outside the buffer take the nearest end pose."""
@@ -139,25 +136,34 @@ def register(points_l: np.ndarray, t_offset_s: np.ndarray, t_frame_s: float, pos
 
 @dataclass(frozen=True)
 class FilterParams:
-    """Filtering limits (m): ranges in L, the ROI around the robot in W, the self box in B."""
+    """Filtering limits (m): ranges in L, the ROI around the robot in W, the self box in B
+    (the values of ``lidar.range_*`` and ``lidar_tracking``: :meth:`from_config`)."""
 
-    range_min_m: float = 0.1
-    range_max_m: float = 40.0
-    roi_radius_m: float = 8.0
-    ground_cut_m: float = 0.10
-    roi_height_m: float = 2.2
-    self_box_min_m: tuple = (-0.38, -0.19, -0.45)
-    self_box_max_m: tuple = (0.40, 0.19, 0.20)
+    range_min_m: float
+    range_max_m: float
+    roi_radius_m: float
+    ground_cut_m: float
+    roi_height_m: float
+    self_box_min_m: tuple
+    self_box_max_m: tuple
+
+    @staticmethod
+    def from_config(config) -> "FilterParams":
+        lt = config.lidar_tracking
+        return FilterParams(config.lidar.range_min_m, config.lidar.range_max_m, lt.roi_radius_m, lt.ground_cut_m,
+                            lt.roi_height_m, tuple(lt.self_box_min_m), tuple(lt.self_box_max_m))
 
 
-def finite_in_range(points_l: np.ndarray, fp: FilterParams) -> np.ndarray:
-    """(N,) bool: points (L frame) that are finite and within the sensor's range limits."""
+def finite_in_range(points_l: np.ndarray, fp: FilterParams) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) bool twice, for points in the L frame: which are finite, and which are finite and
+    within the sensor's range limits (one pass over the points for both)."""
     pts = np.asarray(points_l)
     if pts.shape[0] == 0:
-        return np.zeros(0, dtype=bool)
+        return np.zeros(0, dtype=bool), np.zeros(0, dtype=bool)
     with np.errstate(invalid="ignore", over="ignore"):
-        r2 = np.einsum("ij,ij->i", pts, pts, dtype=np.float64)
-        return np.isfinite(r2) & (r2 >= fp.range_min_m ** 2) & (r2 <= fp.range_max_m ** 2)
+        r2 = np.einsum("ij,ij->i", pts, pts, dtype=np.float64)  # float64: no float32 coordinate overflows
+        finite = np.isfinite(r2)
+        return finite, finite & (r2 >= fp.range_min_m ** 2) & (r2 <= fp.range_max_m ** 2)
 
 
 def estimate_ground_z(points_w: np.ndarray, robot_p_w: np.ndarray, prior_z_m: float, band_m: float,
@@ -291,18 +297,25 @@ def dbscan(points: np.ndarray, eps_m: float, min_samples: int) -> np.ndarray:
 
 @dataclass(frozen=True)
 class BoxParams:
-    """Cluster acceptance and the radius/centre model (m; ``surface_offset`` in radii)."""
+    """Cluster acceptance and the radius/centre model (m; ``surface_offset`` in radii), from
+    ``lidar_tracking`` (:meth:`from_config`)."""
 
-    min_points: int = 2
-    max_size_m: float = 2.5
-    static_fraction: float = 0.5
-    elongation_ratio: float = 4.0
-    elongated_min_length_m: float = 0.6
-    ground_touch_z_m: float = -np.inf
-    radius_pad_m: float = 0.03
-    radius_min_m: float = 0.05
-    radius_max_m: float = 1.0
-    surface_offset: float = 0.75
+    min_points: int
+    max_size_m: float
+    static_fraction: float
+    elongation_ratio: float
+    elongated_min_length_m: float
+    radius_pad_m: float
+    radius_min_m: float
+    radius_max_m: float
+    surface_offset: float
+
+    @staticmethod
+    def from_config(config) -> "BoxParams":
+        lt = config.lidar_tracking
+        return BoxParams(lt.min_cluster_points, lt.max_cluster_size_m, lt.static_cluster_fraction,
+                         lt.elongation_ratio, lt.elongated_min_length_m, lt.radius_pad_m, lt.radius_min_m,
+                         lt.radius_max_m, lt.surface_offset)
 
 
 @dataclass(frozen=True)
@@ -343,7 +356,7 @@ class Clusters:
 
 
 def cluster_boxes(points: np.ndarray, times: np.ndarray, labels: np.ndarray, sensor_xy_m: np.ndarray,
-                  bp: BoxParams, static: np.ndarray | None = None) -> Clusters:
+                  bp: BoxParams, static: np.ndarray | None = None, ground_touch_z_m: float = -np.inf) -> Clusters:
     """Per cluster (label ≥ 0): box, effective radius r = half its width across the line of sight
     from ``sensor_xy_m`` + pad (clipped), and centre: across the line of sight the box middle,
     along it the mean distance of its points + ``surface_offset``·r, vertically the box middle.
@@ -390,7 +403,7 @@ def cluster_boxes(points: np.ndarray, times: np.ndarray, labels: np.ndarray, sen
     height = bmax[:, 2] - bmin[:, 2]
     zmean = mean[:, 2]
     compact = height <= 2.5 * radius
-    grounded = bmin[:, 2] <= bp.ground_touch_z_m
+    grounded = bmin[:, 2] <= ground_touch_z_m
     center[:, 2] = np.where(~compact, 0.5 * (bmin[:, 2] + bmax[:, 2]),
                             np.where(grounded, np.maximum(bmax[:, 2] - radius, bmin[:, 2]), zmean))
     # Elongation from the horizontal covariance of each cluster (closed-form 2×2 eigenvalues).

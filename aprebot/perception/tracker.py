@@ -59,30 +59,31 @@ _FORBIDDEN = 1e6
 
 @dataclass(frozen=True)
 class TrackerParams:
-    """See ``lidar_tracking`` in ``config/default.yaml`` for the meaning and units."""
+    """The ``lidar_tracking`` section (:meth:`from_config`; its meaning and units are in
+    ``config/default.yaml``), durations turned into frames, and ``inputs.max_track_speed_m_s``."""
 
-    gate_m: float = 1.0
-    confirm_hits: int = 3
-    max_coast_frames: int = 5
-    tentative_coast_frames: int = 1
-    birth_min_points: int = 3
-    confirm_nis: float = 16.0
-    motion_window_frames: int = 6
-    motion_min_frames: int = 4
-    motion_eps_p_m2: float = 0.0015
-    motion_eps_v_m_s: float = 0.5
-    static_release_frames: int = 20
-    accel_noise_xy_m_s2: float = 4.0
-    accel_noise_z_m_s2: float = 0.7
-    accel_noise_ballistic_m_s2: float = 2.0
-    accel_noise_grounded_z_m_s2: float = 0.1
-    meas_noise_xy_m: float = 0.05
-    meas_noise_z_m: float = 0.08
-    init_vel_sigma_m_s: float = 3.0
-    maneuver_nis: float = 16.0
-    absorb_dt_s: float = 0.03
-    absorb_gate_m: float = 0.4
-    max_speed_m_s: float = 30.0
+    gate_m: float
+    confirm_hits: int
+    max_coast_frames: int
+    tentative_coast_frames: int
+    birth_min_points: int
+    confirm_nis: float
+    motion_window_frames: int
+    motion_min_frames: int
+    motion_eps_p_m2: float
+    motion_eps_v_m_s: float
+    static_release_frames: int
+    accel_noise_xy_m_s2: float
+    accel_noise_z_m_s2: float
+    accel_noise_ballistic_m_s2: float
+    accel_noise_grounded_z_m_s2: float
+    meas_noise_xy_m: float
+    meas_noise_z_m: float
+    init_vel_sigma_m_s: float
+    maneuver_nis: float
+    absorb_dt_s: float
+    absorb_gate_m: float
+    max_speed_m_s: float
 
     @staticmethod
     def from_config(cfg) -> "TrackerParams":
@@ -261,7 +262,7 @@ class BoxTracker:
         return (nis[:, :2] > self.params.confirm_nis).any(axis=1)
 
     # ------------------------------------------------------------------ one frame
-    def step(self, det: Clusters, frame_t_s: float, floor_z_m: float | None = None) -> None:
+    def step(self, det: Clusters, floor_z_m: float | None = None) -> None:
         """Associate this frame's detections, update, confirm, coast, kill and filter.
         ``floor_z_m`` is the ground height (m, W): the ballistic model bounces off it."""
         if floor_z_m is not None:
@@ -455,7 +456,7 @@ class BoxTracker:
 
     def coast(self) -> None:
         """A frame with no usable points: every track misses once (and may die)."""
-        self.step(Clusters.empty(), 0.0)
+        self.step(Clusters.empty())
 
     # ------------------------------------------------------------------ output
     def tracks(self, t_s: float) -> TrackSet:
@@ -465,10 +466,3 @@ class BoxTracker:
             return TrackSet.empty()
         p, v = self._state(sel, np.maximum(t_s - self.t_s[sel], 0.0))
         return TrackSet.from_arrays(self.ids[sel], p, v, self.r[sel])
-
-    def all_tracks(self) -> dict:
-        """Every track's raw state (for debugging and tests)."""
-        p, v = self._state(np.arange(len(self)))
-        return {"ids": self.ids.copy(), "p": p, "v": v, "r": self.r.copy(), "confirmed": self.confirmed.copy(),
-                "dynamic": self.dynamic.copy(), "misses": self.misses.copy(),
-                "ballistic": self._ballistic(np.arange(len(self)))}
