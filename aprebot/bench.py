@@ -14,17 +14,44 @@ import numpy as np
 
 from aprebot.messages import Perception, RobotState, TrackSet
 
-__all__ = ["pin_one_core", "bench_tick"]
+__all__ = ["one_core", "pin_one_core", "bench_tick"]
+
+
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
+
+
+def one_core() -> dict:
+    """Pin this process, every thread it has now and the ones it starts later, to one CPU core;
+    limit BLAS/OpenMP pools to one thread where possible. What was done, as a dict."""
+    for var in _THREAD_VARS:
+        os.environ[var] = "1"  # for libraries loaded from now on (numpy's OpenBLAS already is)
+    out: dict = {"core": None, "threads_pinned": 0, "threadpoolctl": False}
+    try:
+        core = min(os.sched_getaffinity(0))
+        os.sched_setaffinity(0, {core})  # this thread: those it starts inherit it
+        out["core"] = core
+        tids = os.listdir("/proc/self/task")
+        for tid in tids:  # the threads already running (OpenBLAS's pool, ...)
+            try:
+                os.sched_setaffinity(int(tid), {core})
+                out["threads_pinned"] += 1
+            except OSError:
+                pass
+    except (AttributeError, OSError):
+        pass
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        pass
+    else:
+        threadpool_limits(limits=1)  # stays in force (not used as a context manager)
+        out["threadpoolctl"] = True
+    return out
 
 
 def pin_one_core() -> int | None:
-    """Restrict this process, with any threads it starts, to one CPU core; return the core or None."""
-    try:
-        core = min(os.sched_getaffinity(0))
-        os.sched_setaffinity(0, {core})
-        return core
-    except (AttributeError, OSError):
-        return None
+    """:func:`one_core`, returning the core it pinned to (None where the OS does not allow it)."""
+    return one_core()["core"]
 
 
 def _frames(n_tracks: int, n_frames: int, seed: int, dt: float = 0.02) -> list[Perception]:

@@ -15,68 +15,36 @@ Two phases per scene, so that only the perception is timed:
 Scenes (:data:`SCENES`): the default scenario in the open field (only ~3k of the 20k rays
 return: the rest go to the sky), ``clutter_walk`` (a wall and boxes) and ``bench_room``, an
 indoor room where nearly every ray returns (its walls are 8 m high, so that the steep rays —
-the MID-360 looks up to 52° — hit a wall instead of the sky). The headline figures (``lidar_median_ms``, ``lidar_p95_ms``,
-``stages_median_ms``) are those of ``bench_room`` when it is run (the heaviest, 20k-return
-frames), else of the scene with the largest median; ``overall`` pools every scene's frames and
-``scenes`` has one block per scene.
+the MID-360 looks up to 52° — hit a wall instead of the sky). The headline figures
+(``lidar_median_ms``, ``lidar_p95_ms``, ``stages_median_ms``) are those of ``bench_room`` when it
+is run (the heaviest frames), else of the scene with the largest median; ``overall`` pools every
+scene's frames and ``scenes`` has one block per scene.
 
-One core: the process and every thread it already has (OpenBLAS's pool, started when numpy was
-imported) are pinned to one CPU (``sched_setaffinity`` on each thread id; threads started later
-inherit it), ``OMP_NUM_THREADS``-style variables are set to 1 for libraries loaded later, and
-BLAS/OpenMP pools are limited to one thread with ``threadpoolctl`` when it is installed (it is
-optional; without it the pools stay, but on the one core). No torch is imported.
+One core: :func:`aprebot.bench.one_core` (every thread of the process, BLAS pools limited to one
+thread). No torch is imported.
 """
 
 from __future__ import annotations
 
 import gc
-import os
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from aprebot.bench import one_core
+
 __all__ = ["SCENES", "ROOM", "COMMAND", "TARGET_MEDIAN_MS", "TARGET_P95_MS",
-           "one_core", "record_scene", "replay_scene", "bench_perception", "format_bench_perception"]
+           "record_scene", "replay_scene", "bench_perception", "format_bench_perception"]
 
 ROOM = "bench_room"  #: the indoor scene: nearly every ray returns
 SCENES = (None, "clutter_walk", ROOM)  #: default scenes (None: the default scenario, open field)
 COMMAND = (0.3, 0.0, 1.0)  #: (vx m/s, vy m/s, yaw rate rad/s) while recording
 TARGET_MEDIAN_MS = 10.0
 TARGET_P95_MS = 20.0
-_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
 
 #: The per-frame counts of ``last_timing_ms`` reported beside the stage times.
 COUNTS = ("points_in", "points_roi", "voxels", "clusters")
-
-
-def one_core() -> dict:
-    """Pin this process, every thread it has now and the ones it starts later, to one CPU core;
-    limit BLAS/OpenMP pools to one thread where possible. What was done, as a dict."""
-    for var in _THREAD_VARS:
-        os.environ[var] = "1"  # for libraries loaded from now on (numpy's OpenBLAS already is)
-    out: dict = {"core": None, "threads_pinned": 0, "threadpoolctl": False}
-    try:
-        core = min(os.sched_getaffinity(0))
-        os.sched_setaffinity(0, {core})  # this thread: those it starts inherit it
-        out["core"] = core
-        tids = os.listdir("/proc/self/task")
-        for tid in tids:  # the threads already running (OpenBLAS's pool, ...)
-            try:
-                os.sched_setaffinity(int(tid), {core})
-                out["threads_pinned"] += 1
-            except OSError:
-                pass
-    except (AttributeError, OSError):
-        pass
-    try:
-        from threadpoolctl import threadpool_limits
-    except ImportError:
-        pass
-    else:
-        threadpool_limits(limits=1)  # stays in force (not used as a context manager)
-        out["threadpoolctl"] = True
-    return out
 
 
 @dataclass
