@@ -26,6 +26,7 @@ __all__ = [
     "summarize",
     "format_trial",
     "format_summary",
+    "json_safe",
 ]
 
 #: Approach directions, in the order they are reported.
@@ -310,7 +311,7 @@ def compute_metrics(rec: TrialRecord, params: MetricParams | None = None) -> dic
         "scenario": rec.scenario,
         "seed": rec.seed,
     }
-    return {k: _json_safe(v) for k, v in out.items()}
+    return json_safe(out)
 
 
 def summarize(results: list[dict]) -> dict:
@@ -467,7 +468,13 @@ def _run_start(flag: np.ndarray) -> int:
     return k
 
 
-def _json_safe(v):
+def json_safe(v):
+    """``v`` with numpy scalars made Python ones and NaN/infinities made None, recursing into
+    dicts, lists and tuples (so ``json.dumps`` writes valid JSON)."""
+    if isinstance(v, dict):
+        return {k: json_safe(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [json_safe(x) for x in v]
     if isinstance(v, (bool, np.bool_)):
         return bool(v)
     if isinstance(v, (int, np.integer)):

@@ -46,6 +46,7 @@ from collections import defaultdict
 import numpy as np
 
 from aprebot.messages import TrackSet
+from aprebot.metrics import json_safe
 from aprebot.perception.base import PerceptionSource
 
 __all__ = ["RecordingPerception", "run_perception_campaign", "score", "format_score", "SCORE_EVERY_TICKS",
@@ -289,20 +290,6 @@ def _mean(xs: list[float]) -> float | None:
     return sum(xs) / len(xs) if xs else None
 
 
-def _clean(x):
-    """JSON-safe: numpy scalars to Python, NaN and infinities to None."""
-    if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, (float, np.floating)):
-        x = float(x)
-        return x if math.isfinite(x) else None
-    return x
-
-
 class _Errors:
     """Squared errors of matched pairs and radius errors, and their summary."""
 
@@ -450,7 +437,7 @@ def score(rows: list[dict], *, range_m: float = RANGE_M, match_m: float = MATCH_
         "range_m": range_m,
         "match_m": match_m,
     }
-    return _clean(out)
+    return json_safe(out)
 
 
 # ------------------------------------------------------------------------------------ the report
