@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from aprebot.bench import one_core
+from aprebot.sensors import rig_from_config
 
 __all__ = ["SCENES", "ROOM", "COMMAND", "TARGET_MEDIAN_MS", "TARGET_P95_MS",
            "record_scene", "replay_scene", "bench_perception", "format_bench_perception"]
@@ -98,7 +99,7 @@ def replay_scene(config, rec: Recording, warmup: int) -> dict:
     flagged by ``warmup``) and the perception's counters."""
     from aprebot.perception.lidar import STAGES, LidarPerception
 
-    perception = LidarPerception(config, _rig(config))
+    perception = LidarPerception(config, rig_from_config(config))
     pipe = perception.pipeline
     process = pipe.process
     wall_ms: list[float] = []
@@ -124,12 +125,6 @@ def replay_scene(config, rec: Recording, warmup: int) -> dict:
     table = {k: np.array([s.get(k, np.nan) for s in stages], dtype=float) for k in keys}
     return {"wall_ms": np.array(wall_ms), "table": table, "warmup": min(warmup, len(wall_ms)),
             "stats": perception.stats()}
-
-
-def _rig(config):
-    from aprebot.sensors import rig_from_config
-
-    return rig_from_config(config)
 
 
 def _r(x: float, digits: int = 3) -> float:
