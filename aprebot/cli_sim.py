@@ -191,6 +191,17 @@ def _campaign_workers(args) -> int:
     return workers
 
 
+def _report_campaign(args, result: dict, text: str, where: str) -> int:
+    """Print a campaign's result (``--json``: one JSON object; else ``text`` and where the
+    per-trial lines are); exit 1 when any trial errored or did not run."""
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(text)
+        print(where)
+    return 0 if not (result.get("errors") or result.get("not_run")) else 1
+
+
 @_clear_errors
 def cmd_eval(args) -> int:
     from aprebot.evaluate import run_campaign
@@ -202,13 +213,9 @@ def cmd_eval(args) -> int:
     summary = run_campaign(suite=args.suite, trials=args.trials, base_seed=args.seed, workers=workers,
                            perception=args.perception, tree=tree, config=cfg, config_files=args.config,
                            sets=args.sets, out_dir=out, keep_logs=args.keep_logs)
-    if args.json:
-        print(json.dumps(summary))
-    else:
-        print(format_summary(summary, f"{args.suite} x{args.trials}, perception {args.perception}, "
-                                      f"tree {Path(tree).name}"))
-        print(f"results: {out}/results.jsonl")
-    return 0 if not (summary.get("errors") or summary.get("not_run")) else 1
+    return _report_campaign(args, summary, format_summary(summary, f"{args.suite} x{args.trials}, perception "
+                                                                   f"{args.perception}, tree {Path(tree).name}"),
+                            f"results: {out}/results.jsonl")
 
 
 @_clear_errors
@@ -227,13 +234,9 @@ def cmd_eval_perception(args) -> int:
                                      perception=args.perception, tree=tree, config=cfg,
                                      config_files=args.config, sets=args.sets, out_dir=out,
                                      range_m=args.range_m, match_m=args.match_m)
-    if args.json:
-        print(json.dumps(scores))
-    else:
-        print(format_score(scores, f"perception {args.perception} on {args.suite} x{args.trials} "
-                                   f"(seed {args.seed}), tree {Path(tree).name}"))
-        print(f"frames: {out}/frames.jsonl")
-    return 0 if not (scores.get("errors") or scores.get("not_run")) else 1
+    return _report_campaign(args, scores, format_score(scores, f"perception {args.perception} on {args.suite} "
+                                                                f"x{args.trials} (seed {args.seed}), tree {Path(tree).name}"),
+                            f"frames: {out}/frames.jsonl")
 
 
 @_clear_errors
