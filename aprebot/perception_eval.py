@@ -75,12 +75,6 @@ _DIGITS = 5  # recorded positions, velocities and radii: 10 µm
 # ------------------------------------------------------------------------------------ recording
 
 
-def _true_robot_p(robot) -> np.ndarray:
-    """The true base position (3,) m in W, without side effects (``SimRobot.truth()`` also
-    takes the contacts and energy accumulated for the trial's metrics, so it is not called here)."""
-    return robot.go2.base_position(robot.world.data)
-
-
 def _tracks_json(ts: TrackSet) -> dict:
     r = lambda a: np.round(np.asarray(a, dtype=float), _DIGITS).tolist()  # noqa: E731
     return {"ids": [int(i) for i in ts.ids], "p": r(ts.p), "v": r(ts.v), "r": r(ts.r)}
@@ -143,7 +137,7 @@ class RecordingPerception(PerceptionSource):
         if k % self._every:
             return
         self.frames.append({"t": round(float(t_s), 4), "k": k,
-                            "robot": np.round(_true_robot_p(self._robot), _DIGITS).tolist(),
+                            "robot": np.round(self._robot.true_base_position(), _DIGITS).tolist(),
                             "gt": _tracks_json(truth), "hyp": _tracks_json(hypotheses)})
 
 

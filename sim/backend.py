@@ -172,6 +172,11 @@ class SimRobot(Robot):
 
     # -- ground truth (metrics, oracle) -----------------------------------------------------
 
+    def true_base_position(self) -> np.ndarray:
+        """The true base position (3,) m in W now; unlike :meth:`truth` it takes nothing away
+        (``truth`` hands over the contacts and energy accumulated for the trial's metrics)."""
+        return self.go2.base_position(self.world.data)
+
     def oracle_tracks(self) -> tuple[TrackSet, np.ndarray]:
         """ORACLE (privileged perception only): true states of the moving obstacles now, and for
         each the point of its body nearest the true camera (W, m), to decide what the camera sees."""
@@ -190,7 +195,7 @@ class SimRobot(Robot):
     def truth(self) -> TruthSample:
         """Ground truth now, with contacts and joint energy accumulated since the last call."""
         d, g, t = self.world.data, self.go2, self.world.t_s
-        p_r = g.base_position(d)
+        p_r = self.true_base_position()
         contact, energy = self.world.take_contacts_and_energy()
         m = len(self.obstacles)
         return TruthSample(

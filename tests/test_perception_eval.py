@@ -181,16 +181,6 @@ def test_nothing_to_score():
 # ---------------------------------------------------------------------------------------- recording
 
 
-class _Go2:
-    def base_position(self, data):
-        return np.array([data["x"], 0.0, 0.3])
-
-
-class _World:
-    def __init__(self):
-        self.data = {"x": 0.0}
-
-
 class FakeRobot:
     """What the recorder reads of a SimRobot: the oracle, the true base position, the obstacles."""
 
@@ -200,7 +190,10 @@ class FakeRobot:
     obstacle_dynamic = np.array([True, False])
 
     def __init__(self):
-        self.go2, self.world, self.t = _Go2(), _World(), 0.0
+        self.x, self.t = 0.0, 0.0
+
+    def true_base_position(self):
+        return np.array([self.x, 0.0, 0.3])
 
     def oracle_tracks(self):
         v = 0.0 if self.t < 0.1 else 1.0
@@ -233,7 +226,7 @@ def test_the_recorder_forwards_the_source_and_records_every_fifth_tick():
     outs = []
     for k in range(25):
         robot.t = t = k * 0.02
-        robot.world.data["x"] = t
+        robot.x = t
         try:
             outs.append(rec.update(t, None, None, None))
         except RuntimeError:
