@@ -22,8 +22,8 @@ from aprebot.perception.base import build_perception, check_mode
 
 __all__ = ["TrialOptions", "run_trial", "load_trial", "DEFAULT_PERCEPTION", "trial_record", "progress_line"]
 
-#: The default perception mode of ``aprebot run``/``eval``: the LiDAR pipeline (Alg. 1).
-DEFAULT_PERCEPTION = "lidar"
+#: The default perception mode of ``aprebot run``/``eval``: LiDAR scanning + RGB-D active focusing (Alg. 1 + 2).
+DEFAULT_PERCEPTION = "lidar+camera"
 
 
 @dataclass(frozen=True)
@@ -186,3 +186,16 @@ def progress_line(stream=None):
         stream.flush()
 
     return show
+
+
+def render_detector_data(folder, images: int, *, config, seed: int, split: int, workers: int = 1,
+                         progress=None) -> dict:
+    """Render (or reuse) ``images`` labelled detector images of ``split`` (0 training, 1 held
+    out) into ``folder``, seen through the config's camera on the simulated Go2
+    (:func:`sim.detector_data.render_dataset`); what was done."""
+    _sim()
+    from aprebot.sensors import rig_from_config
+    from sim.detector_data import render_dataset
+
+    return render_dataset(folder, images, rig=rig_from_config(config), seed=seed, split=split, workers=workers,
+                          progress=progress)

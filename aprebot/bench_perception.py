@@ -20,8 +20,15 @@ the MID-360 looks up to 52° — hit a wall instead of the sky). The headline fi
 is run (the heaviest frames), else of the scene with the largest median; ``overall`` pools every
 scene's frames and ``scenes`` has one block per scene.
 
+The camera pathway (``--perception lidar+camera``) is timed the same way on ``bench_camera``
+(two people and a ball in front of the standing robot, a box): RGB-D frames are recorded at
+:data:`CAMERA_SIZE` (640×480, the D435's colour size, whatever the config's camera size), then
+each is replayed through a fresh :class:`~aprebot.perception.camera.CameraPipeline` (detector,
+ByteTrack, depth BFS segmentation, back-projection and 3-D state) with the pose odometry gave:
+``camera_median_ms`` is the median wall time of ``CameraPipeline.process``.
+
 One core: :func:`aprebot.bench.one_core` (every thread of the process, BLAS pools limited to one
-thread). No torch is imported.
+thread; onnxruntime with one intra-op thread). No torch is imported.
 """
 
 from __future__ import annotations
@@ -35,14 +42,18 @@ import numpy as np
 from aprebot.bench import one_core
 from aprebot.sensors import rig_from_config
 
-__all__ = ["SCENES", "ROOM", "COMMAND", "TARGET_MEDIAN_MS", "TARGET_P95_MS",
-           "record_scene", "replay_scene", "bench_perception", "format_bench_perception"]
+__all__ = ["SCENES", "ROOM", "COMMAND", "TARGET_MEDIAN_MS", "TARGET_P95_MS", "CAMERA_SCENE", "CAMERA_SIZE",
+           "TARGET_CAMERA_MEDIAN_MS", "record_scene", "replay_scene", "record_camera", "replay_camera",
+           "bench_camera", "bench_perception", "format_bench_perception"]
 
 ROOM = "bench_room"  #: the indoor scene: nearly every ray returns
 SCENES = (None, "clutter_walk", ROOM)  #: default scenes (None: the default scenario, open field)
 COMMAND = (0.3, 0.0, 1.0)  #: (vx m/s, vy m/s, yaw rate rad/s) while recording
 TARGET_MEDIAN_MS = 10.0
 TARGET_P95_MS = 20.0
+CAMERA_SCENE = "bench_camera"  #: the camera bench's scene
+CAMERA_SIZE = (640, 480)  #: (width, height) px of the camera bench's frames
+TARGET_CAMERA_MEDIAN_MS = 15.0
 
 #: The per-frame counts of ``last_timing_ms`` reported beside the stage times.
 COUNTS = ("points_in", "points_roi", "voxels", "clusters")
@@ -127,6 +138,85 @@ def replay_scene(config, rec: Recording, warmup: int) -> dict:
             "stats": perception.stats()}
 
 
+def record_camera(config, scenario: str, frames: int, seed: int = 0) -> Recording:
+    """Run ``scenario`` with the RGB-D camera on at :data:`CAMERA_SIZE` and the robot standing,
+    until ``frames`` camera frames have arrived; ``ticks`` holds (t_s, Odometry, RGBDFrame)."""
+    from aprebot.app import _sim, load_trial
+    from aprebot.sensors import VelocityCommand
+
+    backend, _ = _sim()
+    trial = load_trial(scenario, None, seed)
+    rec = Recording(trial.scenario, seed)
+    start = time.perf_counter()
+    with backend.SimRobot(trial, _camera_config(config)) as robot:
+        robot.enable_sensors(lidar=False, camera=True)
+        for _ in range(int(frames / (config.camera.rate_hz * robot.control_period_s)) * 2 + 10):
+            frame = robot.rgbd()
+            if frame is not None:
+                rec.ticks.append((robot.now_s(), robot.odometry(), frame))
+                rec.frames += 1
+                if rec.frames >= frames:
+                    break
+            robot.send(VelocityCommand())
+            robot.wait_tick()
+    rec.record_s = time.perf_counter() - start
+    return rec
+
+
+def _camera_config(config):
+    w, h = CAMERA_SIZE
+    return config.with_sets([f"camera.width_px={w}", f"camera.height_px={h}"])
+
+
+def replay_camera(config, rec: Recording, warmup: int) -> dict:
+    """Each recorded RGB-D frame through a fresh camera pipeline: wall ms of ``process`` and its
+    stage ms per frame (warm-up included, flagged by ``warmup``), and the pipeline's counters."""
+    from aprebot.perception.camera import CAMERA_STAGES, CameraPipeline
+
+    cfg = _camera_config(config)
+    rig = rig_from_config(cfg)
+    pipe = CameraPipeline(cfg, rig)
+    base_height = cfg.lidar_tracking.base_height_m
+    wall_ms, stages, clock = [], [], time.perf_counter
+    gc.collect()
+    gc.freeze()
+    try:
+        for _, odom, frame in rec.ticks:
+            wfc = odom.world_from_body.compose(rig.body_from_camera)
+            t0 = clock()
+            pipe.process(frame, wfc, float(odom.p[2]) - base_height)
+            wall_ms.append(1e3 * (clock() - t0))
+            stages.append(dict(pipe.last_timing_ms, tracks=float(len(pipe.tracks))))
+    finally:
+        gc.unfreeze()
+    keys = (*CAMERA_STAGES, "total", "detections", "tracks")
+    table = {k: np.array([s.get(k, np.nan) for s in stages], dtype=float) for k in keys}
+    return {"wall_ms": np.array(wall_ms), "table": table, "warmup": min(warmup, len(wall_ms)),
+            "counts": dict(pipe.counts)}
+
+
+def bench_camera(config, frames: int = 50, warmup: int = 5, seed: int = 0, scenario: str = CAMERA_SCENE) -> dict:
+    """The camera pathway's figures (see the module docstring); call inside :func:`one_core`."""
+    from aprebot.perception.camera import CAMERA_STAGES
+
+    rec = record_camera(config, scenario, frames + warmup, seed)
+    res = replay_camera(config, rec, warmup)
+    w = res["warmup"]
+    wall, table = res["wall_ms"][w:], {k: v[w:] for k, v in res["table"].items()}
+    if not wall.size:
+        raise ValueError(f"{scenario}: no camera frame recorded")
+    median = float(np.median(wall))
+    return {
+        "camera_median_ms": _r(median), "camera_p95_ms": _r(np.percentile(wall, 95)), "camera_max_ms": _r(wall.max()),
+        "stages_median_ms": {s: _r(np.median(table[s])) for s in CAMERA_STAGES},
+        "detections_median": _r(np.median(table["detections"]), 1), "tracks_median": _r(np.median(table["tracks"]), 1),
+        "frames_with_detections": int(np.count_nonzero(table["detections"] > 0)),
+        "frames": int(wall.size), "frames_warmup": w, "scene": rec.scenario, "seed": seed,
+        "image_px": list(CAMERA_SIZE), "counts": res["counts"], "record_s": _r(rec.record_s, 2),
+        "target_median_ms": TARGET_CAMERA_MEDIAN_MS, "target_met": median <= TARGET_CAMERA_MEDIAN_MS,
+    }
+
+
 def _r(x: float, digits: int = 3) -> float:
     return round(float(x), digits)
 
@@ -152,10 +242,12 @@ def _block(wall_ms: np.ndarray, table: dict) -> dict:
     }
 
 
-def bench_perception(config, scenarios=None, frames: int = 50, warmup: int = 5, seed: int = 0) -> dict:
+def bench_perception(config, scenarios=None, frames: int = 50, warmup: int = 5, seed: int = 0,
+                     camera: bool = True) -> dict:
     """Record each scene (``scenarios``: names or files, None entries for the default scenario;
     default :data:`SCENES`) for ``frames + warmup`` LiDAR frames, replay it through the LiDAR
-    pipeline on one core, and report ms per frame (see the module docstring)."""
+    pipeline on one core, and report ms per frame (see the module docstring); with ``camera``,
+    the camera pathway's figures too (``camera_median_ms`` and the ``camera`` block)."""
     if frames < 1 or warmup < 0:
         raise ValueError("frames must be >= 1 and warmup >= 0")
     threads = one_core()
@@ -187,6 +279,7 @@ def bench_perception(config, scenarios=None, frames: int = 50, warmup: int = 5, 
     keys = pooled_table[0].keys()
     overall = _block(np.concatenate(pooled_wall), {k: np.concatenate([t[k] for t in pooled_table]) for k in keys})
     head = scenes[headline]
+    cam = bench_camera(config, frames, warmup, seed) if camera else None
     met = (head["median_ms"] is not None and head["median_ms"] <= TARGET_MEDIAN_MS
            and head["p95_ms"] <= TARGET_P95_MS)
     return {
@@ -199,6 +292,7 @@ def bench_perception(config, scenarios=None, frames: int = 50, warmup: int = 5, 
         "command": {"vx_m_s": COMMAND[0], "vy_m_s": COMMAND[1], "yaw_rate_rad_s": COMMAND[2]},
         "lidar_points_per_frame": config.lidar.points_per_frame, "deskew": bool(config.lidar_tracking.deskew),
         "core": threads["core"], "threads": threads,
+        "camera_median_ms": cam["camera_median_ms"] if cam else None, "camera": cam,
     }
 
 
@@ -245,4 +339,19 @@ def format_bench_perception(r: dict) -> str:
     lines.append(f"  headline ({r['headline_scene']}): median {_fmt(r['lidar_median_ms'], '.2f')} ms "
                  f"(target <= {r['targets']['median_ms']:g}), p95 {_fmt(r['lidar_p95_ms'], '.2f')} ms "
                  f"(target <= {r['targets']['p95_ms']:g}): {verdict}")
+    cam = r.get("camera")
+    if cam:
+        from aprebot.perception.camera import CAMERA_STAGES
+
+        st = cam["stages_median_ms"]
+        w, h = cam["image_px"]
+        lines.append(f"Camera pipeline (--perception lidar+camera: detector, ByteTrack, depth BFS, back-projection) "
+                     f"per {w}x{h} RGB-D frame, {cam['scene']}, {cam['frames']} frames after {cam['frames_warmup']} "
+                     f"warm-up; median {cam['detections_median']:g} detections and {cam['tracks_median']:g} tracks "
+                     f"per frame ({cam['frames_with_detections']} frames with detections):")
+        lines.append(f"  median {cam['camera_median_ms']:.2f} ms, p95 {cam['camera_p95_ms']:.2f}, max "
+                     f"{cam['camera_max_ms']:.2f} | stage medians (ms): "
+                     + ", ".join(f"{s} {st[s]:.3f}" for s in CAMERA_STAGES))
+        lines.append(f"  camera_median_ms {cam['camera_median_ms']:.2f} (target <= {cam['target_median_ms']:g}): "
+                     f"{'met' if cam['target_met'] else 'NOT met'}")
     return "\n".join(lines)

@@ -3,9 +3,9 @@
 Three measurements on the same scenario and seed, each ``seconds`` of simulated time after
 start-up (model build, stand-up and renderer creation are not timed):
 
-- ``rtf_full``: MID-360 ray casting and RGB-D rendering on, every frame delivered to the loop
-  (the tree reads privileged tracks: the frames are made, the camera's not yet perceived);
-- ``rtf_lidar``: the default mission: LiDAR perception (Alg. 1) on the MID-360 frames, no rendering;
+- ``rtf_full``: the default mission: MID-360 ray casting and RGB-D rendering on, LiDAR and camera
+  perception (``--perception lidar+camera``: Alg. 1 and Alg. 2 with the detector) on every frame;
+- ``rtf_lidar``: LiDAR perception (Alg. 1) on the MID-360 frames, no rendering;
 - ``rtf_fast``: privileged perception, no LiDAR and no rendering — the oracle's fast path.
 
 Both run the mission loop itself (:func:`aprebot.mission.run_mission`) and report its wall time
@@ -59,7 +59,7 @@ def bench_sim(config, tree: str, scenario: str | None = None, seconds: float = 4
 
     core = pin_one_core()
     trial = load_trial(scenario, None, seed)
-    full = _measure(trial, config, tree, seconds, sensors=True)
+    full = _measure(trial, config, tree, seconds, sensors=True, mode="lidar+camera")
     lidar = _measure(trial, config, tree, seconds, sensors=False, mode="lidar")
     fast = _measure(trial, config, tree, seconds, sensors=False)
     return {"rtf_full": full["rtf"], "rtf_lidar": lidar["rtf"], "rtf_fast": fast["rtf"], "full": full,
@@ -72,8 +72,9 @@ def bench_sim(config, tree: str, scenario: str | None = None, seconds: float = 4
 def format_bench_sim(r: dict) -> str:
     lines = [f"closed loop in the simulator, scenario {r['scenario']} seed {r['seed']}, "
              f"{r['sim_seconds']:g} s simulated, one core ({r['core']}):"]
-    for key, what in (("full", f"LiDAR {r['lidar_points_per_frame']} pts/frame + RGB-D {r['camera']}"),
-                      ("lidar", "LiDAR perception on the MID-360 frames, no rendering: the default mission"),
+    for key, what in (("full", f"LiDAR {r['lidar_points_per_frame']} pts/frame + RGB-D {r['camera']}, LiDAR and "
+                               "camera perception: the default mission"),
+                      ("lidar", "LiDAR perception on the MID-360 frames, no rendering"),
                       ("fast", "privileged perception, no LiDAR, no rendering")):
         m = r[key]
         lines.append(f"  rtf_{key + ':':6s} {m['rtf']:6.2f}x real time  ({what}; per tick: sim+sensors "

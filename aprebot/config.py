@@ -208,6 +208,7 @@ register_section(
 # The robot, sensor, simulator and mission sections register themselves on import.
 from aprebot import config_world as _config_world  # noqa: E402,F401  (needs register_section)
 from aprebot import config_perception as _config_perception  # noqa: E402,F401
+from aprebot import config_camera as _config_camera  # noqa: E402,F401
 
 _OPS = {"<": operator.lt, "<=": operator.le}
 
@@ -575,12 +576,17 @@ def _scalar(value: Any) -> str:
     return text.removesuffix("\n").removesuffix("\n...").strip()
 
 
+_COMMENT_COLUMN = 41  #: where the comments of a rendered config start
+
+
 def _render(rows_by_section: list[tuple[Section, list[tuple[str, str]]]], header: list[str]) -> str:
     lines = list(header)
-    width = max((len(kv) for _, rows in rows_by_section for kv, _ in rows), default=0) + 2
+    # comments line up in one column, except after the rare key whose value is too long for it
+    width = max((len(kv) for _, rows in rows_by_section for kv, _ in rows if len(kv) <= _COMMENT_COLUMN - 2),
+                default=0) + 2
     for section, rows in rows_by_section:
         lines += ["", f"# {section.description}", f"{section.name}:"]
-        lines += [f"{kv.ljust(width)}# {comment}".rstrip() for kv, comment in rows]
+        lines += [f"{kv.ljust(width)}{'' if len(kv) < width else '  '}# {comment}".rstrip() for kv, comment in rows]
     return "\n".join(lines) + "\n"
 
 

@@ -199,8 +199,11 @@ def run_jobs(jobs, workers, config, config_files, sets, results_path, done, tria
             for job in jobs:
                 record(run(job))
             return
-        method = "fork" if "fork" in multiprocessing.get_all_start_methods() else "spawn"
-        ctx = multiprocessing.get_context(method)
+        # workers start from a clean process (forkserver), never forked from this one: a process
+        # that has rendered (an EGL context, the renderer's threads) hangs its forked children as
+        # soon as they render, which every trial with a camera does
+        methods = multiprocessing.get_all_start_methods()
+        ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
         # a worker that dies (killed, out of memory) breaks the pool instead of hanging it: what
         # finished is already on disk, and the same command resumes with the rest
         with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,

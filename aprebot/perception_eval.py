@@ -1,4 +1,4 @@
-"""``aprebot eval-perception``: how well a perception mode's LiDAR tracks follow the simulator's truth.
+"""``aprebot eval-perception``: how well a perception mode's tracks follow the simulator's truth.
 
 It runs the closed-loop trials of ``aprebot eval`` (same suites, seeds, trees, config and process
 pool, :mod:`aprebot.evaluate`) with the perception source wrapped in a
@@ -33,7 +33,13 @@ Scoring, at each recorded tick:
   trial and never matched a ground-truth object in it, per minute of recorded time; also for
   the trials with static clutter alone;
 - **detection delay**: per ground-truth object of a trial, from the first tick it is one to
-  the first tick it is matched; objects never matched are counted apart.
+  the first tick it is matched; objects never matched are counted apart;
+- **camera rows** (``camera``; a mode with a camera pathway): on the matched pairs whose LiDAR
+  track the camera has (it reports the track's id in its camera list), the position, velocity
+  and radius errors of the camera's (fused) state beside the LiDAR's state of the same pairs:
+  ``fused_pos_rmse_m``, ``fused_vel_rmse_m_s`` against ``lidar_pos_rmse_m``,
+  ``lidar_vel_rmse_m_s``, their ratio, per kind; and the fused state (the camera's where it has the
+  track, else the LiDAR's) over all matched pairs.
 """
 
 from __future__ import annotations
@@ -85,7 +91,8 @@ class RecordingPerception(PerceptionSource):
     beside the simulator's ``robot`` ground truth (:attr:`frames`; :attr:`moving_since` holds,
     per dynamic obstacle id, the first tick time (s) its true speed exceeded :data:`MOVING_M_S`,
     checked at every tick). A frame: ``t`` s, tick ``k``, true ``robot`` position (3,) m, ``gt``
-    the true TrackSet of the dynamic obstacles and ``hyp`` the source's LiDAR TrackSet, each as
+    the true TrackSet of the dynamic obstacles, ``hyp`` the source's LiDAR TrackSet and ``cam``
+    its camera TrackSet (the camera's state of the LiDAR tracks it has, under their ids), each as
     ``{ids, p, v, r}`` lists (W frame, m, m/s).
     """
 
@@ -123,12 +130,12 @@ class RecordingPerception(PerceptionSource):
         try:
             out = self._source.update(t_s, odometry, lidar, rgbd)
         except Exception:
-            self._record(t_s, TrackSet.empty())  # the mission then runs this tick on no tracks
+            self._record(t_s, TrackSet.empty(), TrackSet.empty())  # the mission then runs this tick on no tracks
             raise
-        self._record(t_s, out.lidar)
+        self._record(t_s, out.lidar, out.camera)
         return out
 
-    def _record(self, t_s: float, hypotheses: TrackSet) -> None:
+    def _record(self, t_s: float, hypotheses: TrackSet, camera: TrackSet) -> None:
         truth, _ = self._robot.oracle_tracks()
         for i, s in zip(truth.ids.tolist(), np.linalg.norm(truth.v, axis=1)):
             if s > MOVING_M_S and i not in self.moving_since:
@@ -138,7 +145,7 @@ class RecordingPerception(PerceptionSource):
             return
         self.frames.append({"t": round(float(t_s), 4), "k": k,
                             "robot": np.round(self._robot.true_base_position(), _DIGITS).tolist(),
-                            "gt": _tracks_json(truth), "hyp": _tracks_json(hypotheses)})
+                            "gt": _tracks_json(truth), "hyp": _tracks_json(hypotheses), "cam": _tracks_json(camera)})
 
 
 # ----------------------------------------------------------------------------------- the campaign
@@ -304,6 +311,51 @@ class _Errors:
                 "radius_err_m": _mean(self.radius)}
 
 
+class _CameraRows:
+    """The camera rows: on the matched pairs whose LiDAR track the camera has (its id in the
+    frame's ``cam`` list), the camera's (fused) state against the truth beside the LiDAR's state of
+    the same pairs; and the fused state (the camera's where it has the track, else the LiDAR's)
+    over all matched pairs."""
+
+    def __init__(self):
+        self.fused, self.lidar, self.fused_all = _Errors(), _Errors(), _Errors()
+        self.kind_fused: dict[str, _Errors] = defaultdict(_Errors)
+        self.kind_lidar: dict[str, _Errors] = defaultdict(_Errors)
+
+    def add(self, cam: dict | None, hyp_id: int, kind: str, args: tuple) -> None:
+        gp, gv, gr, hp, hv, hr = args
+        row = None
+        if cam and cam.get("ids"):
+            ids = np.asarray(cam["ids"], dtype=np.int64)
+            hit = np.flatnonzero(ids == hyp_id)
+            row = int(hit[0]) if hit.size else None
+        if row is None:
+            self.fused_all.add(*args)
+            return
+        c = _arrays(cam)
+        fused = (gp, gv, gr, c[1][row], c[2][row], c[3][row])
+        self.fused.add(*fused)
+        self.fused_all.add(*fused)
+        self.lidar.add(*args)
+        self.kind_fused[kind].add(*fused)
+        self.kind_lidar[kind].add(*args)
+
+    @staticmethod
+    def _pair(fused: "_Errors", lidar: "_Errors") -> dict:
+        f, l_ = fused.summary(), lidar.summary()
+        ratio = (f["pos_rmse_m"] / l_["pos_rmse_m"]) if f["pos_rmse_m"] is not None and l_["pos_rmse_m"] else None
+        return {"pairs": f["matches"], **{f"fused_{k}": v for k, v in f.items() if k != "matches"},
+                **{f"lidar_{k}": v for k, v in l_.items() if k != "matches"}, "pos_ratio": ratio}
+
+    def summary(self) -> dict:
+        out = self._pair(self.fused, self.lidar)
+        total = self.fused_all.summary()
+        out["share_of_matches"] = out["pairs"] / total["matches"] if total["matches"] else None
+        out["all_matches"] = {k: v for k, v in total.items()}
+        out["per_kind"] = {k: self._pair(self.kind_fused[k], self.kind_lidar[k]) for k in sorted(self.kind_fused)}
+        return out
+
+
 def _delay_stats(delays: list[float], never: int) -> dict:
     return {"mean": _mean(delays), "median": float(np.median(delays)) if delays else None,
             "max": max(delays) if delays else None, "detected": len(delays), "never_detected": never}
@@ -358,6 +410,7 @@ def score(rows: list[dict], *, range_m: float = RANGE_M, match_m: float = MATCH_
     delays, never = [], 0
     false_tracks = {"all": [0, 0.0], "clutter": [0, 0.0], "no_clutter": [0, 0.0]}  # [count, scored s]
     frames_total = 0
+    camera = _CameraRows()
     for row in rows:
         acc, kept, pairs, scored_hyp, first_gt, first_match = _score_trial(row, range_m, match_m)
         kinds = {int(k): v for k, v in row.get("kinds", {}).items()}
@@ -367,11 +420,12 @@ def score(rows: list[dict], *, range_m: float = RANGE_M, match_m: float = MATCH_
             accs.append(acc)
             names.append(f"{row['index']}")
             by_scenario[row.get("scenario", "?")].append(len(accs) - 1)
-        for fi, gi, hi, oid, _ in pairs:
+        for fi, gi, hi, oid, hid in pairs:
             g, h = kept[fi]
             args = (g[1][gi], g[2][gi], g[3][gi], h[1][hi], h[2][hi], h[3][hi])
             overall.add(*args)
             per_kind[kinds.get(oid, "?")].add(*args)
+            camera.add(row["frames"][fi].get("cam"), hid, kinds.get(oid, "?"), args)
         for oid, t0 in first_gt.items():
             kind = kinds.get(oid, "?")
             kind_objects[kind] += 1
@@ -402,7 +456,11 @@ def score(rows: list[dict], *, range_m: float = RANGE_M, match_m: float = MATCH_
     per_min = lambda c: c[0] / (c[1] / 60.0) if c[1] > 0 else None  # noqa: E731
     stats = _delay_stats(delays, never)
     kinds_all = sorted(set(per_kind) | set(kind_objects))
+    cam = camera.summary()
     out = {
+        "fused_pos_rmse_m": cam["fused_pos_rmse_m"],
+        "fused_vel_rmse_m_s": cam["fused_vel_rmse_m_s"],
+        "camera": cam,
         "pos_rmse_m": err["pos_rmse_m"],
         "vel_rmse_m_s": err["vel_rmse_m_s"],
         "radius_err_m": err["radius_err_m"],
@@ -463,6 +521,19 @@ def format_score(s: dict, title: str) -> str:
         f"max {_f(d['max'], '.2f', ' s')}; {d['detected']} of {s['gt_objects']} objects detected, "
         f"{d['never_detected']} never",
     ]
+    cam = s.get("camera") or {}
+    if cam.get("pairs"):
+        lines.append(
+            f"  camera has the track in {cam['pairs']} matches ({100 * cam['share_of_matches']:.0f} %): fused position "
+            f"RMSE {_f(cam['fused_pos_rmse_m'], unit=' m')} (xy {_f(cam['fused_pos_rmse_xy_m'], unit=' m')}) against "
+            f"LiDAR {_f(cam['lidar_pos_rmse_m'], unit=' m')} (xy {_f(cam['lidar_pos_rmse_xy_m'], unit=' m')}), ratio "
+            f"{_f(cam['pos_ratio'], '.2f')}; velocity {_f(cam['fused_vel_rmse_m_s'], unit=' m/s')} against "
+            f"{_f(cam['lidar_vel_rmse_m_s'], unit=' m/s')}; radius error {_f(cam['fused_radius_err_m'], unit=' m')} "
+            f"against {_f(cam['lidar_radius_err_m'], unit=' m')}")
+        for kind, k in cam["per_kind"].items():
+            lines.append(f"    {kind:8s} {k['pairs']:5d} pairs: position {_f(k['fused_pos_rmse_m'])} against "
+                         f"{_f(k['lidar_pos_rmse_m'])} m, velocity {_f(k['fused_vel_rmse_m_s'])} against "
+                         f"{_f(k['lidar_vel_rmse_m_s'])} m/s")
     if s["per_kind"]:
         lines.append(f"  {'kind':8s} {'objects':>7s} {'matches':>7s} {'pos RMSE':>9s} {'vel RMSE':>9s} "
                      f"{'radius':>7s} {'delay':>6s} {'never':>5s}")

@@ -129,6 +129,33 @@ class _OffscreenRenderer:
         rgb = self._rgb[::-1]
         return (rgb, self._depth[::-1]) if depth else (rgb, None)
 
+    def render_segmentation(self, data: mujoco.MjData, camera: mujoco.MjvCamera) -> np.ndarray:
+        """Draw once in segmentation mode: (H, W, 2) int32 [object id, object type] of the
+        object seen at each pixel (a geom: type ``mjOBJ_GEOM``), (−1, −1) for the background,
+        top row first, like ``mujoco.Renderer``'s segmentation. A new array each call."""
+        if self._con is None:
+            raise RobotError("renderer used after close()")
+        flags = self.scene.flags
+        seg, idc = mujoco.mjtRndFlag.mjRND_SEGMENT, mujoco.mjtRndFlag.mjRND_IDCOLOR
+        saved = (flags[seg], flags[idc])
+        self._gl.make_current()
+        try:
+            flags[seg] = flags[idc] = 1
+            mujoco.mjv_updateScene(self.model, data, self.option, None, camera,
+                                   mujoco.mjtCatBit.mjCAT_ALL.value, self.scene)
+            mujoco.mjr_render(self._rect, self.scene, self._con)
+            mujoco.mjr_readPixels(self._rgb, None, self._rect, self._con)
+        finally:
+            flags[seg], flags[idc] = saved
+        c = self._rgb[::-1].astype(np.int32)
+        segid = c[..., 0] | (c[..., 1] << 8) | (c[..., 2] << 16)  # 0: background, else segid + 1
+        n = self.scene.ngeom
+        lut = np.full((n + 2, 2), -1, dtype=np.int32)
+        for g in self.scene.geoms[:n]:
+            if 0 <= g.segid <= n:
+                lut[g.segid + 1] = (g.objid, g.objtype)
+        return lut[np.clip(segid, 0, n + 1)]
+
     def _free_gl(self) -> None:
         if self._gl is not None:
             try:
@@ -278,6 +305,20 @@ class RGBDCamera(_Rendered):
             invalid.reshape(-1)[self._rng.integers(0, z.size, size=n_holes)] = True
         z[invalid] = 0.0
         return RGBDFrame(float(t_s), rgb.copy(), z, self._intrinsics, frame_id="camera")
+
+    def render_rgb(self, data: mujoco.MjData) -> np.ndarray:
+        """The colour image now, (H, W, 3) uint8 RGB (a new array; no depth is read). The
+        headlight is placed at the current camera pose first (``mjv_updateScene`` places it
+        from the previous update's camera, which matters when the camera jumps)."""
+        r = self._renderer
+        mujoco.mjv_updateCamera(self.model, data, self._cam, r.scene)
+        rgb, _ = r.render(data, self._cam, depth=False)
+        return rgb.copy()
+
+    def render_segmentation(self, data: mujoco.MjData) -> np.ndarray:
+        """What each pixel sees now: (H, W, 2) int32 [object id, object type] (a geom id and
+        ``mjOBJ_GEOM`` for the obstacles and the robot; (−1, −1) for the background)."""
+        return self._renderer.render_segmentation(data, self._cam)
 
     def update(self, data: mujoco.MjData, t_s: float) -> RGBDFrame | None:
         """Call every control tick with the sim time ``t_s`` (s); a frame when one is due."""

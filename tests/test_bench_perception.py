@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+from aprebot.perception.camera import CAMERA_STAGES
 from aprebot.perception.lidar import STAGES
 
 REPO = Path(__file__).resolve().parents[1]
@@ -37,6 +38,12 @@ def test_bench_perception_json_on_a_tiny_run():
     assert scene["frames"] == 3 and scene["frames_warmup"] == 1 and scene["frames_recorded"] == 4
     assert all(v >= 0 for v in scene["stages_median_ms"].values())
     assert scene["points_in_median"] > 0 and scene["points_in_median"] >= scene["points_roi_median"] >= 0
+    # the camera pathway on bench_camera's 640x480 frames: people and a ball in view
+    cam = res["camera"]
+    assert res["camera_median_ms"] == cam["camera_median_ms"] > 0
+    assert cam["image_px"] == [640, 480] and cam["frames"] == 3 and cam["scene"] == "bench_camera"
+    assert set(cam["stages_median_ms"]) == set(CAMERA_STAGES)
+    assert cam["frames_with_detections"] == 3 and cam["detections_median"] >= 2
 
 
 def test_bench_perception_bad_frames_is_exit_2():

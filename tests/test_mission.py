@@ -586,11 +586,11 @@ def test_only_an_oracle_mode_is_handed_the_ground_truth(config, monkeypatch):
 
 
 def _dying_on_trial_1(job):  # module level: the process pool pickles it by name
-    import aprebot.evaluate as ev
+    import aprebot.evaluate as ev  # a fresh worker process: its _run_one is the real one
 
     if job["index"] == 1:
         os._exit(3)
-    return ev.__dict__["_real_run_one"](job)
+    return ev._run_one(job)
 
 
 def test_eval_survives_a_worker_that_dies_and_resumes_the_rest(tmp_path, monkeypatch, capsys):
@@ -599,7 +599,6 @@ def test_eval_survives_a_worker_that_dies_and_resumes_the_rest(tmp_path, monkeyp
     import aprebot.evaluate as ev
 
     real = ev._run_one
-    monkeypatch.setattr(ev, "_real_run_one", real, raising=False)
     monkeypatch.setattr(ev, "_run_one", _dying_on_trial_1)
     out = tmp_path / "eval"
     args = ["eval", "--suite", "quick", "--trials", 2, "--workers", 2, "--out", out, "--json"]

@@ -171,6 +171,28 @@ def test_track_ids_of_different_trials_are_kept_apart():
     assert s["mota"] == pytest.approx(1.0) and s["idf1"] == pytest.approx(1.0)
 
 
+def test_camera_rows_compare_the_fused_state_with_the_lidar_state_of_the_same_pairs():
+    gt = lambda t: [walker(1, t), walker(2, t, y=2.0, r=0.11)]
+    hyp = lambda t: [(100 + i, (p[0] + 0.10, p[1], p[2]), (v[0] + 0.3, v[1], v[2]), r) for i, p, v, r in gt(t)]
+    row = trial_row(20, gt, hyp, kinds={1: "human", 2: "ball"})
+    for k, f in enumerate(row["frames"]):  # the camera has track 101 (walker 1) in the second half only
+        g = gt(k * DT)[0]
+        cam = [(101, (g[1][0] + 0.02, g[1][1], g[1][2]), (g[2][0] + 0.1, 0.0, 0.0), g[3])] if k >= 10 else []
+        f["cam"] = tracks_json(cam)
+    s = score([row])
+    c = s["camera"]
+    assert c["pairs"] == 10 and c["share_of_matches"] == pytest.approx(10 / 40)
+    assert s["fused_pos_rmse_m"] == pytest.approx(0.02) and c["lidar_pos_rmse_m"] == pytest.approx(0.10)
+    assert s["fused_vel_rmse_m_s"] == pytest.approx(0.1) and c["lidar_vel_rmse_m_s"] == pytest.approx(0.3)
+    assert c["pos_ratio"] == pytest.approx(0.2)
+    assert list(c["per_kind"]) == ["human"]
+    # the fused state over all matches: the camera's on 10 of 40, the LiDAR's on the rest
+    assert c["all_matches"]["pos_rmse_m"] == pytest.approx(math.sqrt((10 * 0.02 ** 2 + 30 * 0.1 ** 2) / 40))
+    assert s["pos_rmse_m"] == pytest.approx(0.10)  # the LiDAR rows are unchanged
+    s0 = score([trial_row(20, gt, hyp)])  # no camera list: no camera rows
+    assert s0["fused_pos_rmse_m"] is None and s0["camera"]["pairs"] == 0
+
+
 def test_nothing_to_score():
     s = score([])
     assert s["mota"] is None and s["pos_rmse_m"] is None and s["detect_delay_s"] is None
@@ -239,6 +261,7 @@ def test_the_recorder_forwards_the_source_and_records_every_fifth_tick():
     assert f["t"] == pytest.approx(0.1) and f["robot"] == pytest.approx([0.1, 0.0, 0.3])
     assert f["gt"]["ids"] == [1] and f["hyp"] == {"ids": [9], "p": [[3.1, 0.0, 0.9]], "v": [[1.0, 0.0, 0.0]],
                                                   "r": [0.3]}
+    assert f["cam"] == {"ids": [], "p": [], "v": [], "r": []}
     assert rec.frames[4]["hyp"]["ids"] == []  # the source raised: no tracks that tick
     assert rec.moving_since == {1: pytest.approx(0.1)}
 

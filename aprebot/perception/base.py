@@ -60,7 +60,7 @@ def register_mode(name: str, description: str, *, oracle: bool = False):
 
 def available_modes() -> dict[str, str]:
     """{mode name: description} of every perception mode."""
-    from aprebot.perception import lidar, privileged  # noqa: F401  (register their modes)
+    from aprebot.perception import camera, lidar, privileged  # noqa: F401  (register their modes)
 
     return {name: desc for name, (_, desc, _) in MODES.items()}
 

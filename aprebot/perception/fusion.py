@@ -1,0 +1,127 @@
+"""Which LiDAR track a camera track is (the hand-over of Sec. IV-B, design.md §2).
+
+At every camera frame, each camera track with a 3-D measurement is paired with the LiDAR tracks
+(predicted to the frame's time) that pass two gates: the LiDAR track's position projects into
+the camera track's box, grown by ``box_margin`` of its size on each side, and the two positions
+lie within ``gate_m`` (3-D; horizontally only when the camera could not measure the height).
+The Hungarian assignment (``scipy.optimize.linear_sum_assignment``) on the distances picks the
+pairs; a pair held for ``confirm_frames`` frames binds the camera track to that LiDAR id. A bound
+camera track reports under the LiDAR id, so its state and T^C replace the LiDAR's for the tree,
+and keeps the id while it lives, also when the LiDAR loses the object; it is unbound when the
+two drift farther apart than ``release_gate_m``, or re-bound when its LiDAR track has died and
+another one pairs with it. A LiDAR id passes to a new camera track that pairs with it while the
+camera track bound to it goes unmeasured (ByteTrack lost the box and started a new track).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from aprebot.messages import TrackSet
+
+__all__ = ["FusionParams", "CameraObservation", "Fusion"]
+
+
+@dataclass(frozen=True)
+class FusionParams:
+    gate_m: float = 0.8
+    box_margin: float = 0.25
+    confirm_frames: int = 2
+    release_gate_m: float = 1.2
+
+    @staticmethod
+    def from_config(config) -> "FusionParams":
+        f = config.fusion
+        return FusionParams(f.gate_m, f.box_margin, f.confirm_frames, f.release_gate_m)
+
+
+@dataclass(frozen=True)
+class CameraObservation:
+    """A camera track measured in this frame: its box (x1, y1, x2, y2 px), its 3-D reference
+    point ``p`` (3,) m in W and whether its height was measured."""
+
+    id: int
+    xyxy: np.ndarray
+    p: np.ndarray
+    z_measured: bool = True
+
+
+class Fusion:
+    """The camera-track → LiDAR-id bindings, updated at each camera frame."""
+
+    def __init__(self, params: FusionParams):
+        self.params = params
+        self.bound: dict[int, int] = {}  # camera track id -> LiDAR track id
+        self._pending: dict[int, tuple[int, int]] = {}  # camera id -> (LiDAR id, frames held)
+        self.counts = {"binds": 0, "unbinds": 0, "rebinds": 0}
+
+    def forget(self, camera_id: int) -> None:
+        """The camera track has ended."""
+        self.bound.pop(camera_id, None)
+        self._pending.pop(camera_id, None)
+
+    def update(self, observations: list[CameraObservation], lidar: TrackSet, project) -> dict[int, int]:
+        """Update the bindings from this frame's ``observations`` and the LiDAR tracks at the frame's
+        time; ``project(p_world (n, 3)) -> (uv (n, 2) px, in_front (n,) bool)``. Returns the
+        bindings {camera id: LiDAR id}."""
+        prm = self.params
+        lidar_alive = set(lidar.ids.tolist())
+        obs_by_id = {o.id: o for o in observations}
+        for cid, lid in list(self.bound.items()):  # drifting pairs come apart
+            o, row = obs_by_id.get(cid), lidar.index_of(lid)
+            if o is not None and row is not None and _distance(o, lidar.p[row]) > prm.release_gate_m:
+                del self.bound[cid]
+                self.counts["unbinds"] += 1
+        # a LiDAR id is taken by a live binding whose camera track was measured now; one whose camera
+        # track was not (ByteTrack lost it and may have restarted it under a new id) can pass on
+        taken = {lid for cid, lid in self.bound.items() if lid in lidar_alive and cid in obs_by_id}
+        free_obs = [o for o in observations if self.bound.get(o.id) not in lidar_alive]
+        free_rows = [k for k, lid in enumerate(lidar.ids.tolist()) if lid not in taken]
+        pairs = self._assign(free_obs, lidar, free_rows, project)
+        paired = set()
+        for o, row in pairs:
+            lid = int(lidar.ids[row])
+            paired.add(o.id)
+            prev_lid, held = self._pending.get(o.id, (None, 0))
+            held = held + 1 if prev_lid == lid else 1
+            self._pending[o.id] = (lid, held)
+            if held >= prm.confirm_frames:
+                self.counts["rebinds" if o.id in self.bound else "binds"] += 1
+                for other in [c for c, b in self.bound.items() if b == lid and c != o.id]:
+                    del self.bound[other]  # the id passes to the camera track that sees the object now
+                self.bound[o.id] = lid
+                self._pending.pop(o.id, None)
+        for o in free_obs:
+            if o.id not in paired:
+                self._pending.pop(o.id, None)
+        return dict(self.bound)
+
+    def _assign(self, obs: list[CameraObservation], lidar: TrackSet, rows: list[int], project):
+        """Gated Hungarian assignment of observations to LiDAR rows: [(observation, row)]."""
+        if not obs or not rows:
+            return []
+        prm = self.params
+        p = lidar.p[rows]
+        uv, front = project(p)
+        cost = np.full((len(obs), len(rows)), np.inf)
+        for i, o in enumerate(obs):
+            x1, y1, x2, y2 = (float(c) for c in o.xyxy)
+            mx, my = prm.box_margin * (x2 - x1), prm.box_margin * (y2 - y1)
+            with np.errstate(invalid="ignore"):
+                inside = front & (uv[:, 0] >= x1 - mx) & (uv[:, 0] <= x2 + mx) & (uv[:, 1] >= y1 - my) & (uv[:, 1] <= y2 + my)
+            d = np.array([_distance(o, q) for q in p])
+            ok = inside & (d <= prm.gate_m)
+            cost[i, ok] = d[ok]
+        big = 1e6
+        finite = np.where(np.isfinite(cost), cost, big)
+        r_idx, c_idx = linear_sum_assignment(finite)
+        return [(obs[i], rows[j]) for i, j in zip(r_idx, c_idx) if finite[i, j] < big]
+
+
+def _distance(o: CameraObservation, q: np.ndarray) -> float:
+    """Camera–LiDAR distance (m): 3-D, or horizontal when the camera did not measure the height."""
+    d = np.asarray(o.p, dtype=float) - np.asarray(q, dtype=float)
+    return float(np.linalg.norm(d if o.z_measured else d[:2]))
