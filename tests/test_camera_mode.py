@@ -139,7 +139,7 @@ def test_a_missed_detection_keeps_the_camera_track(config):
     outs = run_ticks(mode, 24)
     ids = [o.camera.ids.tolist() for o in outs[3:]]
     assert all(i == [4] for i in ids)  # bound from frame 1 on, through the miss
-    assert len(mode.camera.tracks) == 1 and mode.camera.counts["camera_tracks"] == 1
+    assert len(mode.camera.tracks) == 1 and mode.camera.counts["tracks"] == 1
 
 
 def test_the_camera_track_ends_after_the_gap(config):

@@ -99,7 +99,7 @@ class CameraPipeline:
         self.tracks: dict[int, CameraTrack] = {}
         self.last_timing_ms: dict[str, float] = {}
         self.last_detections = None
-        self.counts = {"detections": 0, "camera_tracks": 0, "masks_empty": 0, "masks_fallback_seed": 0,
+        self.counts = {"detections": 0, "tracks": 0, "masks_empty": 0, "masks_fallback_seed": 0,
                        "masks_at_side": 0}
 
     def process(self, frame: RGBDFrame, world_from_camera: Transform, ground_z_m: float) -> list[CameraObservation]:
@@ -127,7 +127,7 @@ class CameraPipeline:
             tr = self.tracks.get(b.id)
             if tr is None:
                 tr = self.tracks[b.id] = CameraTrack(b.id, self.state.velocity_window_s, frame.t_s)
-                self.counts["camera_tracks"] += 1
+                self.counts["tracks"] += 1
             tr.xyxy = np.asarray(det.xyxy[b.det_index], dtype=float)
             if seg is None:
                 continue
