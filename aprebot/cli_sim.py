@@ -390,7 +390,8 @@ def _train_detector(args, cfg, workers: int) -> int:
         score = dt.evaluate_model(model, val, cfg.detector.class_map, nms_iou=cfg.detector.nms_iou)
         score["model"] = str(model)
         score["latency_one_core"] = dt.measure_latency(model, dt.latency_images(val))
-        print(json.dumps(score) if args.json else dt.format_score(score) + "\n" + dt.format_latency(score["latency_one_core"]))
+        text = dt.format_score(score) + "\n" + dt.format_latency(score["latency_one_core"])
+        print(json.dumps(score) if args.json else text)
         return 0
     train_info = render_detector_data(data / f"train-s{args.seed}", args.images, config=cfg, seed=args.seed, split=0,
                                       workers=workers, progress=say)

@@ -21,14 +21,12 @@ against SiLU with one, and cut the onnxruntime call from 5.2 to 3.8 ms and raise
 **Targets and loss** (:func:`assign_targets`, :func:`detection_loss`): YOLOv8's task-aligned
 assignment — a ground truth's candidates are the cells of the strides its size suits within its
 box or near its centre (so that boxes smaller than a cell get some), its positives the 10 whose
-current prediction scores highest on score^0.5·IoU^6. Class loss: quality focal loss (GFL);
-a positive's target is its alignment relative to its box's best anchor times that anchor's IoU
-(TAL's normalisation), so scores rank localisation and the cells that see only a fragment of a
-long stick learn low scores instead of duplicate boxes; box loss: GIoU plus L1 on the offsets
-and log sizes. Ground truths too small to learn (under 3 px or 16 px² in the input) are
-"ignore" regions: no positive, no negative loss. AdamW, linear warm-up then cosine decay,
-weight EMA, bf16 autocast where the CPU supports it; seeded
-(``torch.manual_seed``, numpy), ``torch.set_num_threads(2)``. Augmentation: horizontal flips,
+current prediction scores highest on score^0.5·IoU^6. Class loss: quality focal loss (GFL)
+with the IoU of the positive's predicted box as its target, so scores rank localisation and
+come out near that IoU; box loss: GIoU plus L1 on the offsets and log sizes. Ground truths too
+small to learn (under 3 px or 16 px² in the input) are "ignore" regions: no positive, no
+negative loss. AdamW, linear warm-up then cosine decay, weight EMA, bf16 autocast where the CPU
+supports it; seeded (``torch.manual_seed``, numpy), ``torch.set_num_threads(2)``. Augmentation: horizontal flips,
 random scale 0.65–1.5 and shift (else the runtime's plain letterbox), HSV jitter, noise, blur.
 
 **mAP@0.5** (:func:`evaluate_model`): runs the exported ONNX through ``YoloOnnxDetector`` on
@@ -56,7 +54,8 @@ import numpy as np
 
 __all__ = ["IMGSZ_WH", "STRIDES", "MIN_BOX_SIDE_PX", "MIN_BOX_AREA_PX", "IGNORE_REGION_PX", "DetectionSet",
            "load_dataset", "TinyYolo", "TrainSettings", "train_model", "export_onnx", "write_metadata",
-           "evaluate_model", "average_precision", "measure_latency", "train_detector", "model_card_path"]
+           "evaluate_model", "score_detections", "average_precision", "is_ignored", "measure_latency", "latency_images",
+           "train_detector", "model_card_path", "format_score", "format_latency"]
 
 IMGSZ_WH = (384, 224)  #: model input, width × height (px)
 STRIDES = (8, 16, 32)
@@ -323,8 +322,10 @@ def TinyYolo(*args, **kwargs):  # noqa: N802  (a class, built lazily)
 def _box_iou_xywh(a, b, giou: bool = False):
     """Element-wise IoU (and GIoU) of (…, 4) cx, cy, w, h boxes."""
     torch = _torch()
-    ax1, ay1, ax2, ay2 = a[..., 0] - a[..., 2] / 2, a[..., 1] - a[..., 3] / 2, a[..., 0] + a[..., 2] / 2, a[..., 1] + a[..., 3] / 2
-    bx1, by1, bx2, by2 = b[..., 0] - b[..., 2] / 2, b[..., 1] - b[..., 3] / 2, b[..., 0] + b[..., 2] / 2, b[..., 1] + b[..., 3] / 2
+    ax1, ay1 = a[..., 0] - a[..., 2] / 2, a[..., 1] - a[..., 3] / 2
+    ax2, ay2 = a[..., 0] + a[..., 2] / 2, a[..., 1] + a[..., 3] / 2
+    bx1, by1 = b[..., 0] - b[..., 2] / 2, b[..., 1] - b[..., 3] / 2
+    bx2, by2 = b[..., 0] + b[..., 2] / 2, b[..., 1] + b[..., 3] / 2
     iw = (torch.minimum(ax2, bx2) - torch.maximum(ax1, bx1)).clamp(min=0)
     ih = (torch.minimum(ay2, by2) - torch.maximum(ay1, by1)).clamp(min=0)
     inter = iw * ih
@@ -346,8 +347,8 @@ def assign_targets(model, raw, gt_boxes, gt_classes, gt_ignore, topk: int = TOPK
     its box or near its centre; its positives are the ``topk`` candidates with the highest
     score^0.5·IoU^6 of their current prediction; an anchor claimed twice goes to the box it
     overlaps most. Returns the index of each anchor's ground truth (B, N), the positive mask
-    (B, N), the anchors to leave out of the class loss (B, N: near an ignore region and not
-    positive) and each positive's class target (B, N; see the module docstring)."""
+    (B, N), and the anchors to leave out of the class loss (B, N: near an ignore region and not
+    positive)."""
     torch = _torch()
     ax, ay, s = model.anchor_x, model.anchor_y, model.anchor_stride  # (N,)
     B, G = gt_classes.shape
@@ -380,18 +381,11 @@ def assign_targets(model, raw, gt_boxes, gt_classes, gt_ignore, topk: int = TOPK
         claim = torch.where(chosen, iou + 1e-6, torch.zeros_like(iou))
         best, gt_index = claim.max(dim=1)  # (B, N)
         positive = best > 0
-        chosen = chosen & (torch.arange(G, device=s.device)[None, :, None] == gt_index[:, None, :])
-        # class targets (TAL): alignment relative to the box's best anchor, times its best IoU,
-        # so the anchors whose boxes are poor (fragments of a long stick) learn low scores
-        a_pos = torch.where(chosen, align.clamp(min=0), torch.zeros_like(align))
-        i_pos = torch.where(chosen, iou, torch.zeros_like(iou))
-        norm = a_pos / (a_pos.amax(dim=2, keepdim=True) + 1e-9) * i_pos.amax(dim=2, keepdim=True)
-        quality = norm.amax(dim=1)  # (B, N): nonzero only at positives
         # ignore regions (grown by half a stride): no negative loss there
         pad = 0.5 * s
         inside_ign = ((ax >= x1[..., None] - pad) & (ax <= x2[..., None] + pad) & (ay >= y1[..., None] - pad)
                       & (ay <= y2[..., None] + pad) & gt_ignore[..., None] & (w * h > 0)[..., None]).any(dim=1)
-    return gt_index, positive, inside_ign & ~positive, quality
+    return gt_index, positive, inside_ign & ~positive
 
 
 def detection_loss(model, raw, gt_boxes, gt_classes, gt_ignore, weights=(1.0, 2.0, 0.5)):
@@ -399,7 +393,7 @@ def detection_loss(model, raw, gt_boxes, gt_classes, gt_ignore, weights=(1.0, 2.
     torch = _torch()
     F = torch.nn.functional
     raw = raw.float()
-    gt_index, pos, skip, quality = assign_targets(model, raw, gt_boxes, gt_classes, gt_ignore)
+    gt_index, pos, skip = assign_targets(model, raw, gt_boxes, gt_classes, gt_ignore)
     logits = raw[..., 4:]
     target = torch.zeros_like(logits)
     n_pos = int(pos.sum())
@@ -418,13 +412,13 @@ def detection_loss(model, raw, gt_boxes, gt_classes, gt_ignore, weights=(1.0, 2.
                          torch.log(gt_xywh[:, 2] / s), torch.log(gt_xywh[:, 3] / s)], -1)
         box_loss = (1.0 - giou).mean()
         l1 = (r - t).abs().sum(-1).mean()
-        target[b_idx, a_idx, gt_classes[b_idx, g]] = quality[b_idx, a_idx]
+        target[b_idx, a_idx, gt_classes[b_idx, g]] = iou.detach().clamp(min=0.0)
     else:
         box_loss = l1 = raw.sum() * 0.0
     p = torch.sigmoid(logits)
     qfl = F.binary_cross_entropy_with_logits(logits, target, reduction="none") * (p - target).abs().pow(2)
     qfl = qfl * (~skip).unsqueeze(-1)
-    cls_loss = qfl.sum() / target.sum().clamp(min=1.0)
+    cls_loss = qfl.sum() / max(n_pos, 1)
     total = weights[0] * cls_loss + weights[1] * box_loss + weights[2] * l1
     parts.update(cls=float(cls_loss.detach()), box=float(box_loss.detach()), l1=float(l1.detach()), pos=n_pos)
     return total, parts
@@ -576,8 +570,9 @@ def train_model(data: DetectionSet, settings: TrainSettings = TrainSettings(), p
     seconds = time.perf_counter() - t0
     final = ema.model
     final.eval()
-    return final, {"epochs": settings.epochs, "iterations": total, "batch": settings.batch, "train_seconds": round(seconds, 1),
-                   "bf16": bf16, "parameters": int(sum(p.numel() for p in final.parameters()))}
+    return final, {"epochs": settings.epochs, "iterations": total, "batch": settings.batch,
+                   "train_seconds": round(seconds, 1), "bf16": bf16,
+                   "parameters": int(sum(p.numel() for p in final.parameters()))}
 
 
 # -- export ------------------------------------------------------------------------------------
@@ -869,6 +864,7 @@ def train_detector(train: DetectionSet, val: DetectionSet, out_path, *, settings
         "train_seconds": info["train_seconds"], "bf16_autocast": info["bf16"],
         "input_wh": list(settings.imgsz), "strides": list(STRIDES), "classes": list(train.class_names),
         "channels": list(settings.channels), "head_channels": list(settings.head_channels),
+        "activation": settings.act, "stride4_block": settings.stem_block,
         "parameters": info["parameters"], "file_bytes": out_path.stat().st_size,
         "map50": score["map50"], "ap50": {k: v["ap50"] for k, v in score["per_class"].items()},
         "evaluation": score, "latency_one_core": latency,

@@ -428,7 +428,9 @@ class _Draw:
                 size = np.array([w, w * rng.uniform(0.7, 1.4), rng.uniform(0.5, 2.5)])
             else:  # slab, bench
                 size = np.array([rng.uniform(0.5, 2.5), rng.uniform(0.3, 1.2), rng.uniform(0.05, 0.5)])
-            xy, _, _ = self._where(dist=rng.uniform(0.8, 12.0), bearing=rng.uniform(-self.hfov / 2 - 0.4, self.hfov / 2 + 0.4))
+            dist = rng.uniform(0.8, 12.0)  # (drawn before the bearing: the order fixes the stream)
+            bearing = rng.uniform(-self.hfov / 2 - 0.4, self.hfov / 2 + 0.4)
+            xy, _, _ = self._where(dist=dist, bearing=bearing)
             yaw = rng.uniform(-math.pi, math.pi)
             rgba = tuple(_jitter_rgba(rng, _STATIC_RGBA, 0.15) if rng.random() < 0.3 else _random_rgba(rng))
             radius = 0.5 * float(np.hypot(size[0], size[1]))

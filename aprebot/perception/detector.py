@@ -216,8 +216,8 @@ class YoloOnnxDetector(Detector):
         try:
             return np.asarray(self._session.run([self._output_name], {self._input_name: self._blob})[0])
         except Exception as exc:
-            raise DetectorError(f"{self.path}: onnxruntime failed to run the model "
-                                f"({str(exc).strip().splitlines()[0][:200] if str(exc).strip() else type(exc).__name__})") from None
+            reason = str(exc).strip().splitlines()[0][:200] if str(exc).strip() else type(exc).__name__
+            raise DetectorError(f"{self.path}: onnxruntime failed to run the model ({reason})") from None
 
     def _letterbox(self, rgb: np.ndarray) -> tuple[float, float, float]:
         """Fill the input blob from ``rgb``; the scale and the (left, top) padding."""
