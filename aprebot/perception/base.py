@@ -10,7 +10,7 @@ import numpy as np
 from aprebot.messages import Perception, RobotState
 from aprebot.sensors import LidarFrame, Odometry, RGBDFrame, SensorRig
 
-__all__ = ["PerceptionSource", "MODES", "available_modes", "register_mode", "check_mode", "build_perception",
+__all__ = ["PerceptionSource", "BadFrames", "MODES", "available_modes", "register_mode", "check_mode", "build_perception",
            "odometry_to_state", "PerceptionModeError"]
 
 
@@ -42,6 +42,26 @@ class PerceptionSource(abc.ABC):
     def stats(self) -> dict:
         """Counters for the run log (frames used, dropped, ...)."""
         return {}
+
+
+class BadFrames:
+    """Frames a mode could not use: each is counted, and the first of each kind (the problem's
+    first word: 'stale', 'empty', ...) is logged as ``event`` with its reason, at info level for
+    the kinds in ``info_kinds`` (normal in operation) and warning level for the rest."""
+
+    def __init__(self, logger, event: str, note: str, info_kinds: tuple[str, ...] = ()):
+        self._log, self._event, self._note, self._info = logger, event, note, set(info_kinds)
+        self._seen: set[str] = set()
+        self.count = 0
+
+    def note(self, problem: str, t_s: float) -> None:
+        self.count += 1
+        kind = problem.split(":")[0].split(" ")[0]
+        if kind not in self._seen:
+            self._seen.add(kind)
+            log = self._log.info if kind in self._info else self._log.warning
+            log(self._event, t=round(t_s, 4), reason=problem,
+                note=f"{self._note}; later frames of this kind are counted, not logged")
 
 
 #: name -> (factory(config, rig, oracle) -> PerceptionSource, one-line description, whether it is

@@ -28,7 +28,7 @@ import numpy as np
 
 from aprebot.log import get_logger
 from aprebot.messages import Perception, TrackSet
-from aprebot.perception.base import PerceptionModeError, PerceptionSource, register_mode
+from aprebot.perception.base import BadFrames, PerceptionModeError, PerceptionSource, register_mode
 from aprebot.perception.bytetrack import ByteTracker, ByteTrackParams
 from aprebot.perception.camera_state import G_M_S2, Measurement, StateParams, VelocityEstimator, measure
 from aprebot.perception.depth_segment import Floor, SegmentParams, segment_box
@@ -171,10 +171,10 @@ class LidarCameraPerception(PerceptionSource):
         self.rig = rig
         self.max_frame_age_s = config.lidar_tracking.max_frame_age_s
         self.base_height_m = config.lidar_tracking.base_height_m
-        self._log = get_logger("aprebot.perception.camera")
-        self._warned: set[str] = set()
+        self._bad = BadFrames(get_logger("aprebot.perception.camera"), "camera_frame_skipped",
+                              "camera tracks coast on it")
         self._last_frame_t: float | None = None
-        self._counts = {"camera_frames_used": 0, "camera_frames_bad": 0, "camera_bound_ticks": 0}
+        self._counts = {"camera_frames_used": 0, "camera_bound_ticks": 0}
 
     def check(self, frame: RGBDFrame, now_s: float) -> str:
         """Why ``frame`` cannot be used ('' when it can)."""
@@ -197,7 +197,7 @@ class LidarCameraPerception(PerceptionSource):
         if rgbd is not None:
             problem = self.check(rgbd, t_s)
             if problem:
-                self._bad(problem, t_s)
+                self._bad.note(problem, t_s)
             else:
                 self._frame(rgbd, t_s, out.lidar)
         for cid in self.camera.expire(t_s):
@@ -243,18 +243,12 @@ class LidarCameraPerception(PerceptionSource):
             return TrackSet.empty()
         return TrackSet.from_arrays(ids, ps, vs, rs, labels)
 
-    def _bad(self, problem: str, t_s: float) -> None:
-        self._counts["camera_frames_bad"] += 1
-        kind = problem.split(":")[0].split(" ")[0]
-        if kind not in self._warned:
-            self._warned.add(kind)
-            self._log.warning("camera_frame_skipped", t=round(t_s, 4), reason=problem,
-                              note="camera tracks coast on it; later frames of this kind are counted, not logged")
-
     def stats(self) -> dict:
         cam = {f"camera_{k}": v for k, v in self.camera.counts.items()}
         fus = {f"fusion_{k}": v for k, v in self.fusion.counts.items()}
-        return {**self.lidar.stats(), **self._counts, **cam, **fus,
+        c = self._counts
+        return {**self.lidar.stats(), "camera_frames_used": c["camera_frames_used"], "camera_frames_bad": self._bad.count,
+                "camera_bound_ticks": c["camera_bound_ticks"], **cam, **fus,
                 "camera_boxes_bad": self.camera.tracker.counts.get("boxes_bad", 0)}
 
 

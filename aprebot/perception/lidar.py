@@ -25,7 +25,7 @@ import numpy as np
 
 from aprebot.log import get_logger
 from aprebot.messages import Perception, TrackSet
-from aprebot.perception.base import PerceptionSource, odometry_to_state, register_mode
+from aprebot.perception.base import BadFrames, PerceptionSource, odometry_to_state, register_mode
 from aprebot.perception.lidar_frontend import (BoxParams, Clusters, FilterParams, PoseBuffer, StaticMap,
                                                cluster_boxes, dbscan, estimate_ground_z, filter_points,
                                                finite_in_range, register, voxel_downsample)
@@ -166,9 +166,11 @@ class LidarPerception(PerceptionSource):
 
     def __init__(self, config, rig: SensorRig):
         self.pipeline = LidarPipeline(config, rig)
-        self._log = get_logger("aprebot.perception.lidar")
-        self._warned: set[str] = set()
-        self._counts = {"lidar_frames_used": 0, "lidar_frames_bad": 0, "lidar_points_nonfinite": 0}
+        # A frame with no return at all is normal in the open at 20 Hz (that part of the sweep saw
+        # only sky): noted at info level; every other kind is a fault of the driver or clock.
+        self._bad = BadFrames(get_logger("aprebot.perception.lidar"), "lidar_frame_skipped", "tracks coast on it",
+                              info_kinds=("empty",))
+        self._counts = {"lidar_frames_used": 0, "lidar_points_nonfinite": 0}
 
     def update(self, t_s: float, odometry: Odometry, lidar: LidarFrame | None,
                rgbd: RGBDFrame | None) -> Perception:
@@ -178,25 +180,17 @@ class LidarPerception(PerceptionSource):
             problem, nonfinite = pipe.step(lidar, odometry, t_s)
             self._counts["lidar_points_nonfinite"] += nonfinite
             if problem:
-                self._bad(problem, t_s)
+                self._bad.note(problem, t_s)
             else:
                 self._counts["lidar_frames_used"] += 1
         tracks = pipe.tracker.tracks(t_s)
         return Perception(t_s, odometry_to_state(odometry), tracks, TrackSet.empty())
 
-    def _bad(self, problem: str, t_s: float) -> None:
-        self._counts["lidar_frames_bad"] += 1
-        kind = problem.split(":")[0].split(" ")[0]
-        if kind not in self._warned:
-            self._warned.add(kind)
-            # A frame with no return at all is normal in the open at 20 Hz (that part of the sweep
-            # saw only sky): noted at info level; every other kind is a fault of the driver or clock.
-            log = self._log.info if kind == "empty" else self._log.warning
-            log("lidar_frame_skipped", t=round(t_s, 4), reason=problem,
-                note="tracks coast on it; later frames of this kind are counted, not logged")
-
     def stats(self) -> dict:
-        return {**self._counts, **{f"tracks_{k}": v for k, v in self.pipeline.tracker.counts.items()}}
+        c = self._counts
+        return {"lidar_frames_used": c["lidar_frames_used"], "lidar_frames_bad": self._bad.count,
+                "lidar_points_nonfinite": c["lidar_points_nonfinite"],
+                **{f"tracks_{k}": v for k, v in self.pipeline.tracker.counts.items()}}
 
 
 @register_mode("lidar", "LiDAR only (Alg. 1): MID-360 clusters tracked with Hungarian + Kalman; no camera")
