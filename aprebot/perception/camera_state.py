@@ -145,24 +145,29 @@ def measure(seg: Segment, label: str, t_s: float, intrinsics: CameraIntrinsics, 
     centroid = pw.mean(axis=0)
     ray = centroid - cam
     los_xy = ray[:2] / max(float(np.linalg.norm(ray[:2])), 1e-6)
-    lateral = np.array([-los_xy[1], los_xy[0]])
-    # Radii from the spread of the points (robust to edge noise, unlike their extent): across the
-    # line of sight an upright cylinder's silhouette is uniform (σ = r/√3), a sphere's a disc (σ = r/2)
-    var_lat = float(np.var((pw[:, :2] - centroid[:2]) @ lateral))
-    var_z = float(np.var(pw[:, 2]))
+
+    # Fallback radii (no tangent fit, or a stick) from the spread of the points, robust to edge
+    # noise unlike their extent: across the line of sight an upright cylinder's silhouette is
+    # uniform (σ = r/√3), a sphere's a disc (σ = r/2)
+    def var_lat() -> float:
+        return float(np.var((pw[:, :2] - centroid[:2]) @ np.array([-los_xy[1], los_xy[0]])))
+
+    def var_z() -> float:
+        return float(np.var(pw[:, 2]))
+
     k = params.surface_offset.get(label, _DEFAULT_OFFSET)
     pad = params.radius_pad_m
     half_px = 0.5 / intrinsics.fx
     z_measured, airborne = True, False
     if label == "stick":
-        r = max(_SQRT3 * np.sqrt(var_z), 0.01) + pad  # a horizontal shaft: uniform in height
+        r = max(_SQRT3 * np.sqrt(var_z()), 0.01) + pad  # a horizontal shaft: uniform in height
         reach = np.linalg.norm(pw[:, :2] - cam[:2], axis=1)
         tip = pw[reach <= np.quantile(reach, 0.05) + 0.02]
         p = tip.mean(axis=0)
     elif label == "ball":
         fit = tangent_fit(pw - cam, half_px)
         if fit is None:
-            r = 2.0 * np.sqrt(0.5 * (var_lat + var_z)) + pad
+            r = 2.0 * np.sqrt(0.5 * (var_lat() + var_z())) + pad
             p = centroid + ray / max(float(np.linalg.norm(ray)), 1e-6) * (k * r)
         else:
             p, r = cam + fit[0], fit[1] + pad
@@ -171,7 +176,7 @@ def measure(seg: Segment, label: str, t_s: float, intrinsics: CameraIntrinsics, 
         p = centroid.copy()
         fit = tangent_fit(pw[:, :2] - cam[:2], half_px)
         if fit is None:
-            r = _SQRT3 * np.sqrt(var_lat) + pad
+            r = _SQRT3 * np.sqrt(var_lat()) + pad
             p[:2] += los_xy * (k * r)
         else:
             p[:2], r = cam[:2] + fit[0], fit[1] + pad
