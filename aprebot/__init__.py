@@ -1,0 +1,1 @@
+"""APREBot: active perception and reflexive evasion for the Unitree Go2."""

@@ -6,6 +6,7 @@
 #   aprebot ... --config mine.yaml          # a partial file with only the keys you change
 #   aprebot ... --set threat.alpha=0.4      # one key, the value read as YAML
 # Each line reads `key: value  # [unit] description`; [-] means dimensionless.
+# Generated from the schema: `python -m aprebot.config` rewrites it.
 
 # threat level of a track, Eq. 1 with closing speed c = max(0, -v_rel·d) (design.md §2)
 threat:
@@ -50,6 +51,7 @@ reflex:
   trigger_beta: 0.3                      # [-] β at which the reflex counts as triggered (behaviour 'reflex')
   max_speed_m_s: 1.0                     # [m/s] reflex speed limit (the walking policy sidesteps at about 1 m/s)
   away_fraction: 0.3                     # [-] share of the reflex step directed away from the obstacle rather than sideways
+  static_speed_m_s: 0.1                  # [m/s] an obstacle moving slower than this relative to the robot is stepped straight away from (its path has no direction)
 
 # the fixed time-to-contact rule of the 'w/o threat' ablation
 ttc_rule:
@@ -68,108 +70,6 @@ inputs:
 logging:
   level: warning                         # [-] lowest level written to the decision log
   json: false                            # [-] JSON lines instead of key=value text
-
-# the platform: body size and where the sensors are mounted (body frame: x fwd, y left, z up)
-robot:
-  radius_m: 0.35                         # [m] robot safety radius R_robot used by the clearance metric
-  lidar_mount_xyz_m: [0.0, 0.0, 0.1]     # [m] MID-360 origin in the body frame
-  lidar_mount_rpy_rad: [0.0, 0.0, 0.0]   # [rad] MID-360 roll, pitch (+ looks down), yaw
-  camera_mount_xyz_m: [0.3, 0.0, 0.05]   # [m] RGB-D camera origin in the body frame
-  camera_pitch_rad: 0.0                  # [rad] RGB-D camera pitch, positive looks down
-
-# Livox MID-360: 360° × (−7°…52°), non-repetitive pattern
-lidar:
-  rate_hz: 20.0                          # [Hz] frame rate: the Livox driver's publish_freq (10, 20, 50 or 100 Hz); 20 Hz halves the time a frame takes to fill against the default 10 Hz, for the same 200k points/s
-  points_per_frame: 10000                # [points] rays per frame (200k points/s: 20k at 10 Hz, 10k at 20 Hz)
-  range_min_m: 0.1                       # [m] blind zone radius: no returns closer
-  range_max_m: 40.0                      # [m] no returns farther
-
-# RealSense D435-like RGB-D, depth aligned to colour
-camera:
-  width_px: 424                          # [px] image width
-  height_px: 240                         # [px] image height
-  hfov_deg: 69.0                         # [deg] horizontal field of view of the aligned image
-  rate_hz: 15.0                          # [Hz] frame rate
-  depth_min_m: 0.2                       # [m] no depth closer (hole)
-  depth_max_m: 10.0                      # [m] no depth farther (hole)
-
-# simulated sensor noise and fall detection (the simulator only)
-sim:
-  lidar_range_noise_m: 0.02              # [m] Gaussian range noise σ of a LiDAR return
-  lidar_dropout: 0.02                    # [-] probability that a LiDAR return is lost
-  depth_noise_coeff_1_m: 0.002           # [1/m] depth noise σ = k·z² (m)
-  depth_hole_fraction: 0.01              # [-] share of depth pixels randomly missing
-  odom_pos_noise_m: 0.005                # [m] odometry position noise σ
-  odom_vel_noise_m_s: 0.02               # [m/s] odometry velocity noise σ
-  odom_yaw_noise_rad: 0.002              # [rad] odometry yaw noise σ
-  odom_drift_m_per_m: 0.0                # [m/m] odometry xy random-walk drift per metre travelled
-  fall_height_m: 0.15                    # [m] the robot has fallen when its base is lower than this
-  fall_tilt_rad: 1.0                     # [rad] ... or tilted more than this from upright
-
-# the simulated walking stack's command handling (a real Go2's sport mode has its own)
-locomotion:
-  slew_per_tick: [0.05, 0.04, 0.1]       # [m/s, m/s, rad/s] most (vx, vy, ω_z) may change per 20 ms tick, as the Go2 driver limits it
-  max_command: [1.5, 1.0, 2.5]           # [m/s, m/s, rad/s] |vx| (forward), |vy|, |ω_z| limits
-  min_vx_m_s: -1.0                       # [m/s] most negative (backward) vx
-
-# running and scoring one trial
-mission:
-  recover_speed_m_s: 0.3                 # [m/s] a trial ends 'recovered' with the base slower than this
-  recover_hold_s: 0.5                    # [s] ... for this long at the end
-  stale_odometry_s: 0.1                  # [s] odometry older than this holds the robot still
-  video_fps: 25.0                        # [fps] frame rate of --video
-
-# LiDAR omnidirectional scanning (Alg. 1): registration, filtering, DBSCAN, Hungarian association, birth/death, motion-consistency filter, constant-velocity Kalman smoothing (durations in s are turned into frames at lidar.rate_hz)
-lidar_tracking:
-  deskew: true                           # [-] move each point with the pose at its own timestamp (else the frame stamp's)
-  pose_buffer_s: 1.0                     # [s] odometry history kept for deskew
-  max_frame_age_s: 0.3                   # [s] a frame whose stamp is older than this when it arrives is dropped
-  base_height_m: 0.3                     # [m] ground lies this far below the odometry base position
-  ground_band_m: 0.2                     # [m] the ground is measured from points within this of where odometry puts it (the prior when fewer than 30)
-  ground_cut_m: 0.1                      # [m] points lower than this above the ground are ground
-  roi_radius_m: 8.0                      # [m] horizontal radius of the region of interest around the robot
-  roi_height_m: 4.0                      # [m] points higher than this above the ground are dropped (a thrown ball peaks near 4 m)
-  self_box_min_m: [-0.38, -0.19, -0.45]  # [m] body-frame corner of the box whose points are the robot's own (Go2: 0.70 × 0.31 m, legs below)
-  self_box_max_m: [0.4, 0.19, 0.2]       # [m] opposite corner of that box
-  accumulate_s: 0.1                      # [s] cluster the points of the last this long (a 20 Hz frame sees part of the elevation sweep, which takes ~80 ms; 0: each frame alone)
-  voxel_m: 0.08                          # [m] voxel edge of the downsampling grid (one centroid per voxel)
-  max_voxels: 4000                       # [voxels] more voxels than this and the voxel edge grows 1.5× (up to 4×) until they fit: a bound on the clustering time in a room where every ray returns
-  static_map: true                       # [-] drop clusters lying mostly in cells occupied for longer than static_age_s
-  static_cell_m: 0.2                     # [m] cell edge of the static map
-  static_age_s: 2.5                      # [s] a cell occupied this long without a gap is background (a person walking at 0.5 m/s fills a cell for ~1.4 s)
-  static_gap_s: 5.0                      # [s] a cell unseen for longer than this starts its clock again (occlusion by the robot's own body sweeps across walls as it turns)
-  static_cluster_fraction: 0.5           # [-] a cluster with at least this share of its points in static cells is background
-  dbscan_eps_m: 0.3                      # [m] DBSCAN neighbourhood radius
-  dbscan_min_samples: 3                  # [points] DBSCAN core-point neighbour count (itself included)
-  min_cluster_points: 2                  # [points] smaller clusters are dropped
-  max_cluster_size_m: 2.5                # [m] clusters wider than this (walls) are dropped
-  radius_pad_m: 0.03                     # [m] added to half the cluster's width across the line of sight
-  radius_min_m: 0.05                     # [m] smallest effective radius reported
-  radius_max_m: 1.0                      # [m] largest effective radius reported
-  surface_offset: 0.75                   # [r] the centre lies this many radii behind the mean of the seen surface
-  elongation_ratio: 4.0                  # [-] a cluster this many times longer than wide (horizontal std) is a pole: it is reported by its end nearest the sensor
-  elongated_min_length_m: 0.6            # [m] ... if it is at least this long
-  gate_m: 1.0                            # [m] largest horizontal distance from a track's prediction to its detection
-  absorb_dt_s: 0.03                      # [s] a second cluster this much earlier or later in the same frame ...
-  absorb_gate_m: 0.4                     # [m] ... and this close to a matched track's prediction at its time is that track seen again (a fast ball smeared over one frame), not a new track
-  birth_min_points: 3                    # [points] an unmatched cluster needs this many points to start a track (smaller ones only update tracks: a far ball returns 2-4 points)
-  confirm_nis: 16.0                      # [-] a tentative track whose detection lands over this many predicted σ² from its prediction starts counting its hits again
-  confirm_hits: 4                        # [frames] consistent detections a new track needs before it is confirmed (4 at 20 Hz: 0.15 s)
-  tentative_coast_frames: 1              # [frames] frames an unconfirmed track survives without a detection
-  max_coast_s: 0.3                       # [s] how long a confirmed track survives without a detection
-  motion_window_s: 0.5                   # [s] the filter looks at the detections of a track over this long (k frames)
-  motion_min_frames: 4                   # [frames] ... once it has at least this many detections
-  motion_eps_p_m2: 0.003                 # [m²] ε_p: a track is dynamic when tr(Σ_p) of its positions exceeds this
-  motion_eps_v_m_s: 0.5                  # [m/s] ε_v: ... or the spread of its speed (0.7413 × interquartile range) exceeds this
-  static_release_s: 1.0                  # [s] a dynamic track becomes static again only after failing the test this long without a break
-  accel_noise_xy_m_s2: 4.0               # [m/s²] process noise: acceleration σ horizontally
-  accel_noise_z_m_s2: 0.7                # [m/s²] process noise: acceleration σ vertically, constant-velocity height model
-  accel_noise_grounded_z_m_s2: 0.1       # [m/s²] ... for a track standing on the ground (a person's centre keeps its height; the box top jitters with the scan)
-  accel_noise_ballistic_m_s2: 2.0        # [m/s²] ... and beside gravity in the ballistic height model
-  meas_noise_xy_m: 0.05                  # [m] measurement noise σ of a cluster centre horizontally
-  meas_noise_z_m: 0.08                   # [m] measurement noise σ of a cluster centre vertically
-  init_vel_sigma_m_s: 3.0                # [m/s] velocity σ of a new track
-  maneuver_nis: 16.0                     # [-] a squared innovation over this many predicted σ² reopens the velocity uncertainty on that axis (a throw, the start of a poke, a bounce)
 
 # 2-D object detector on the RGB image: a YOLO v8/v11-layout ONNX model run by onnxruntime
 detector:
@@ -206,6 +106,7 @@ camera_state:
   human_reference_fraction: 0.53         # [-] a person's reference point (the pelvis, as the tracks report it) lies at this fraction of their height above the ground, measured when the top of their mask is in the image
   human_reference_height_m: 0.9          # [m] ... and at this height above the ground when their head is above the image (a person closer than ~4 m in front of the 0.35 m high camera: a 1.7 m adult's pelvis)
   radius_pad_m: 0.0                      # [m] added to the radius measured across the line of sight
+  radius_gain: 0.3                       # [-] weight of a new measurement in a track's running radius (exponential smoothing; 1: each frame's own)
   velocity_window_s: 0.3                 # [s] velocity: least-squares slope of the positions over this long
   hold_s: 0.15                           # [s] the camera has a target only while its newest 3-D measurement is at most this old (two frames at 15 Hz); in between the LiDAR's state stands in
   max_gap_s: 0.35                        # [s] a camera track without a 3-D measurement for this long is dropped (it keeps its binding to a LiDAR id until then)
@@ -216,3 +117,97 @@ fusion:
   box_margin: 0.25                       # [-] the LiDAR track must project inside the box grown by this fraction of its size on each side
   confirm_frames: 2                      # [frames] camera frames a pairing must hold before the camera takes over
   release_gate_m: 1.2                    # [m] a bound pair drifting farther apart than this is unbound
+
+# LiDAR omnidirectional scanning (Alg. 1): registration, filtering, DBSCAN, Hungarian association, birth/death, motion-consistency filter, constant-velocity Kalman smoothing (durations in s are turned into frames at lidar.rate_hz)
+lidar_tracking:
+  deskew: true                           # [-] move each point with the pose at its own timestamp (else the frame stamp's)
+  pose_buffer_s: 1.0                     # [s] odometry history kept for deskew
+  max_frame_age_s: 0.3                   # [s] a frame whose stamp is older than this when it arrives is dropped
+  base_height_m: 0.3                     # [m] ground lies this far below the odometry base position
+  ground_band_m: 0.2                     # [m] the ground is measured from points within this of where odometry puts it (the prior when fewer than ground_min_points)
+  ground_min_dist_m: 1.0                 # [m] ... and more than this far from the robot horizontally (nearer returns are its own legs and the ground they shade)
+  ground_min_points: 30                  # [points] fewer such points than this and the frame does not measure the ground (the last measurement, or the prior, stands)
+  ground_gain: 0.5                       # [-] weight of a frame's ground measurement in the smoothed ground height (exponential smoothing; 1: each frame's own)
+  ground_cut_m: 0.1                      # [m] points lower than this above the ground are ground
+  roi_radius_m: 8.0                      # [m] horizontal radius of the region of interest around the robot
+  roi_height_m: 4.0                      # [m] points higher than this above the ground are dropped (a thrown ball peaks near 4 m)
+  self_box_min_m: [-0.38, -0.19, -0.45]  # [m] body-frame corner of the box whose points are the robot's own (Go2: 0.70 × 0.31 m, legs below)
+  self_box_max_m: [0.4, 0.19, 0.2]       # [m] opposite corner of that box
+  accumulate_s: 0.1                      # [s] cluster the points of the last this long (a 20 Hz frame sees part of the elevation sweep, which takes ~80 ms; 0: each frame alone)
+  voxel_m: 0.08                          # [m] voxel edge of the downsampling grid (one centroid per voxel)
+  max_voxels: 4000                       # [voxels] more voxels than this and the voxel edge grows 1.5× (up to 4×) until they fit: a bound on the clustering time in a room where every ray returns
+  static_map: true                       # [-] drop clusters lying mostly in cells occupied for longer than static_age_s
+  static_cell_m: 0.2                     # [m] cell edge of the static map
+  static_age_s: 2.5                      # [s] a cell occupied this long without a gap is background (a person walking at 0.5 m/s fills a cell for ~1.4 s)
+  static_gap_s: 5.0                      # [s] a cell unseen for longer than this starts its clock again (occlusion by the robot's own body sweeps across walls as it turns)
+  static_cluster_fraction: 0.5           # [-] a cluster with at least this share of its points in static cells is background
+  dbscan_eps_m: 0.3                      # [m] DBSCAN neighbourhood radius
+  dbscan_min_samples: 3                  # [points] DBSCAN core-point neighbour count (itself included)
+  min_cluster_points: 2                  # [points] smaller clusters are dropped
+  max_cluster_size_m: 2.5                # [m] clusters wider than this (walls) are dropped
+  radius_pad_m: 0.03                     # [m] added to half the cluster's width across the line of sight
+  radius_min_m: 0.05                     # [m] smallest effective radius reported
+  radius_max_m: 1.0                      # [m] largest effective radius reported
+  surface_offset: 0.75                   # [r] the centre lies this many radii behind the mean of the seen surface
+  elongation_ratio: 4.0                  # [-] a cluster this many times longer than wide (horizontal std) is a pole: it is reported by its end nearest the sensor
+  elongated_min_length_m: 0.6            # [m] ... if it is at least this long
+  compact_height_ratio: 2.5              # [r] a cluster at most this many radii tall is compact (a ball): its centre height is the mean of its points, or its top − r when it reaches the ground; a taller one's is its box middle
+  ground_touch_voxels: 1.5               # [voxels] a box whose bottom is within ground_cut_m + this many voxel edges of the ground stands on the ground (a person, a rolling ball: not airborne)
+  gate_m: 1.0                            # [m] largest horizontal distance from a track's prediction to its detection
+  absorb_dt_s: 0.03                      # [s] a second cluster this much earlier or later in the same frame ...
+  absorb_gate_m: 0.4                     # [m] ... and this close to a matched track's prediction at its time is that track seen again (a fast ball smeared over one frame), not a new track
+  birth_min_points: 3                    # [points] an unmatched cluster needs this many points to start a track (smaller ones only update tracks: a far ball returns 2-4 points)
+  confirm_nis: 16.0                      # [-] a tentative track whose detection lands over this many predicted σ² from its prediction starts counting its hits again
+  confirm_hits: 4                        # [frames] consistent detections a new track needs before it is confirmed (4 at 20 Hz: 0.15 s)
+  tentative_coast_frames: 1              # [frames] frames an unconfirmed track survives without a detection
+  max_coast_s: 0.3                       # [s] how long a confirmed track survives without a detection
+  shape_gain: 0.3                        # [-] weight of a new detection in a track's smoothed radius and in its smoothed offset from the points' centroid to the object's centre (1: no smoothing)
+  motion_window_s: 0.5                   # [s] the filter looks at the detections of a track over this long (k frames)
+  motion_min_frames: 4                   # [frames] ... once it has at least this many detections
+  motion_eps_p_m2: 0.003                 # [m²] ε_p: a track is dynamic when tr(Σ_p) of its positions exceeds this
+  motion_eps_v_m_s: 0.5                  # [m/s] ε_v: ... or the spread of its speed (0.7413 × interquartile range) exceeds this
+  static_release_s: 1.0                  # [s] a dynamic track becomes static again only after failing the test this long without a break
+  motion_points_ratio_min: 0.55          # [-] a detection with fewer than this share of the track's previous point count (a split) stays out of the motion test
+  motion_points_ratio_max: 1.8           # [-] ... and one with more than this multiple of it (a merge with a neighbour)
+  motion_speed_after_hits: 3             # [detections] a track's filtered speed enters the σ_v test only after this many detections (before, it is the Kalman start-up transient)
+  relabel_jump_m: 0.2                    # [m] a centroid farther than this horizontally from the median of the window's is a jump; a few such (at most a third of the window), the rest still, are a merge or split with a neighbour: left out of Σ_p, and σ_v is not judged
+  relabel_start_step_m: 0.03             # [m] ... unless the newest is far and each of the last two steps between centroids exceeds this: a start from rest, which goes on
+  accel_noise_xy_m_s2: 4.0               # [m/s²] process noise: acceleration σ horizontally
+  accel_noise_z_m_s2: 0.7                # [m/s²] process noise: acceleration σ vertically, constant-velocity height model
+  accel_noise_grounded_z_m_s2: 0.1       # [m/s²] ... for a track standing on the ground (a person's centre keeps its height; the box top jitters with the scan)
+  accel_noise_ballistic_m_s2: 2.0        # [m/s²] ... and beside gravity in the ballistic height model
+  meas_noise_xy_m: 0.05                  # [m] measurement noise σ of a cluster centre horizontally
+  meas_noise_z_m: 0.08                   # [m] measurement noise σ of a cluster centre vertically
+  init_vel_sigma_m_s: 3.0                # [m/s] velocity σ of a new track
+  maneuver_nis: 16.0                     # [-] a squared innovation over this many predicted σ² reopens the velocity uncertainty on that axis (a throw, the start of a poke, a bounce)
+  ballistic_fit_ratio: 0.7               # [-] a track off the ground reports the ballistic height only while that model's running mean NIS is under this share of the constant-velocity model's
+  model_fit_decay: 0.6                   # [-] λ: weight of the previous value in each height model's running mean NIS, per detection
+  model_fit_nis_cap: 25.0                # [-] a squared innovation counts at most this many σ² in that running mean (one outlier does not decide the model)
+
+# the platform: body size and where the sensors are mounted (body frame: x fwd, y left, z up)
+robot:
+  radius_m: 0.35                         # [m] robot safety radius R_robot used by the clearance metric
+  lidar_mount_xyz_m: [0.0, 0.0, 0.1]     # [m] MID-360 origin in the body frame
+  lidar_mount_rpy_rad: [0.0, 0.0, 0.0]   # [rad] MID-360 roll, pitch (+ looks down), yaw
+  camera_mount_xyz_m: [0.3, 0.0, 0.05]   # [m] RGB-D camera origin in the body frame
+  camera_pitch_rad: 0.0                  # [rad] RGB-D camera pitch, positive looks down
+
+# Livox MID-360: 360° × (−7°…52°), non-repetitive pattern
+lidar:
+  rate_hz: 20.0                          # [Hz] frame rate: the Livox driver's publish_freq (10, 20, 50 or 100 Hz); 20 Hz halves the time a frame takes to fill against the default 10 Hz, for the same 200k points/s
+  points_per_frame: 10000                # [points] rays per frame (200k points/s: 20k at 10 Hz, 10k at 20 Hz)
+  range_min_m: 0.1                       # [m] blind zone radius: no returns closer
+  range_max_m: 40.0                      # [m] no returns farther
+
+# RealSense D435-like RGB-D, depth aligned to colour
+camera:
+  width_px: 424                          # [px] image width
+  height_px: 240                         # [px] image height
+  hfov_deg: 69.0                         # [deg] horizontal field of view of the aligned image
+  rate_hz: 15.0                          # [Hz] frame rate
+  depth_min_m: 0.2                       # [m] no depth closer (hole)
+  depth_max_m: 10.0                      # [m] no depth farther (hole)
+
+# running one mission
+mission:
+  stale_odometry_s: 0.1                  # [s] odometry older than this holds the robot still

@@ -11,7 +11,7 @@ from __future__ import annotations
 import importlib.util
 from pathlib import Path
 
-from aprebot.robot import RobotError
+from aprebot.robot.interface import RobotError
 
 __all__ = [
     "PACKAGE", "PACKAGE_VERSION", "INSTALL_HINT", "package_dir", "go2_xml_path", "policy_path",

@@ -1,4 +1,4 @@
-"""The simulated Go2 behind the :class:`aprebot.robot.Robot` interface, plus its ground truth.
+"""The simulated Go2 behind the :class:`aprebot.robot.interface.Robot` interface, plus its ground truth.
 
 ``SimRobot(trial, config)`` builds the trial's world, stands the robot up, and then, each
 :meth:`wait_tick`, runs the walking policy on the last command and steps physics one 20 ms
@@ -15,15 +15,14 @@ from pathlib import Path
 
 import numpy as np
 
-from aprebot.messages import TrackSet
-from aprebot.mission import TruthSample
-from aprebot.robot import Robot, RobotError, RobotHealth
-from aprebot.sensors import (LidarFrame, Odometry, RGBDFrame, SensorRig, Transform, VelocityCommand,
-                             rig_from_config)
-from sim.go2 import Go2Params
-from sim.locomotion import Locomotion, LocomotionParams, WalkingPolicy
-from sim.odometry import OdometryModel
-from sim.world import LIDAR_SITE, RGBD_CAMERA, World, build_world
+from aprebot.core.messages import TrackSet
+from aprebot.robot.interface import Robot, RobotError, RobotHealth, TruthSample
+from aprebot.core.frames import LidarFrame, Odometry, RGBDFrame, SensorRig, VelocityCommand, rig_from_config
+from aprebot.core.transforms import Transform
+from aprebot_sim.go2 import Go2Params
+from aprebot_sim.locomotion import Locomotion, LocomotionParams, WalkingPolicy
+from aprebot_sim.odometry import OdometryModel
+from aprebot_sim.world import LIDAR_SITE, RGBD_CAMERA, World, build_world
 
 __all__ = ["SimRobot", "VideoRecorder", "locomotion_params"]
 
@@ -91,7 +90,7 @@ class SimRobot(Robot):
         self._dynamic_rows = np.flatnonzero(self.obstacle_dynamic)
         self._fallen = RobotHealth()
         if chase_camera:
-            from sim.camera import ChaseCamera
+            from aprebot_sim.camera import ChaseCamera
 
             self._chase = ChaseCamera(model, model.body(self.go2.base_body_id).name)
 
@@ -101,14 +100,14 @@ class SimRobot(Robot):
         """Build the sensors a perception mode reads (rendering only when a camera is needed)."""
         lc, cc, sc = self.config.lidar, self.config.camera, self.config.sim
         if lidar and self._lidar is None:
-            from sim.lidar import Mid360
+            from aprebot_sim.lidar import Mid360
 
             self._lidar = Mid360(self.model, LIDAR_SITE, rate_hz=lc.rate_hz, points_per_frame=lc.points_per_frame,
                                  range_min_m=lc.range_min_m, range_max_m=lc.range_max_m,
                                  range_noise_m=sc.lidar_range_noise_m, dropout=sc.lidar_dropout,
                                  exclude_geom_ids=self.go2.robot_geom_ids, seed=self.seed * 7919 + 2)
         if camera and self._camera is None:
-            from sim.camera import RGBDCamera
+            from aprebot_sim.camera import RGBDCamera
 
             k = self._rig.intrinsics
             self._camera = RGBDCamera(self.model, RGBD_CAMERA, width=k.width, height=k.height, rate_hz=cc.rate_hz,

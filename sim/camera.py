@@ -4,7 +4,7 @@ Both render offscreen through MuJoCo's own OpenGL context (``MUJOCO_GL``: ``egl`
 on a headless Linux machine, or ``osmesa``), with shadows, reflections and multisampling off,
 which is what makes software rendering fast (facts.md: 640×480 ~67 fps instead of ~7).
 ``RGBDCamera`` renders once per frame and reads colour and depth from that one render.
-Any failure to open the context raises :class:`aprebot.robot.RobotError` naming the packages to
+Any failure to open the context raises :class:`aprebot.robot.interface.RobotError` naming the packages to
 install, never a raw traceback.
 """
 
@@ -19,8 +19,8 @@ import warnings
 import mujoco
 import numpy as np
 
-from aprebot.robot import RobotError, opengl_error
-from aprebot.sensors import CameraIntrinsics, RGBDFrame
+from aprebot.robot.interface import RobotError, opengl_error
+from aprebot.core.frames import CameraIntrinsics, RGBDFrame
 
 __all__ = ["RGBDCamera", "ChaseCamera", "gl_available", "gl_backend"]
 

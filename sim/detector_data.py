@@ -1,8 +1,8 @@
 """Labelled images for the 2-D object detector, rendered in the simulator.
 
-Each image is a random scene of the project's own world (:func:`sim.world.build_world`: the Go2
+Each image is a random scene of the project's own world (:func:`aprebot_sim.world.build_world`: the Go2
 with its ``rgbd`` camera, scripted humans, balls and sticks, static boxes) seen through the
-robot's camera (:class:`sim.camera.RGBDCamera`). One compiled world holds a pool of obstacles;
+robot's camera (:class:`aprebot_sim.camera.RGBDCamera`). One compiled world holds a pool of obstacles;
 every image re-poses them (mocap bodies, and the boxes' body poses), resizes and recolours their
 geoms, moves the robot, jitters the camera as a walking robot's and changes the light, then
 renders colour and segmentation. A label is the tight box of the **visible** pixels of one
@@ -13,7 +13,7 @@ Randomised per image: 0–4 labelled obstacles (some images have none); distance
 the camera; bearing across and slightly beyond the field of view; humans 1.5–1.9 m tall of
 radius 0.2–0.3 m (slightly tilted); balls of radius 0.06–0.15 m rolling or in the air; sticks
 of radius 0.015–0.03 m and length 1–2 m, tip at leg or body height, pointing anywhere (end-on
-included), pitched up to ±25°; the obstacles' default colours (:mod:`sim.obstacles`) jittered or
+included), pitched up to ±25°; the obstacles' default colours (:mod:`aprebot_sim.obstacles`) jittered or
 replaced by random ones; 0–5 boxes (crates, walls, poles, slabs); the floor's tint; the light's
 direction, diffuse and ambient parts and the headlight; the body's height 0.27–0.36 m, pitch
 and roll. Images are the config's camera size (424×240), every fifth shard 640×480 at the same
@@ -42,12 +42,14 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from aprebot.sensors import SensorRig, Transform
-from sim.camera import RGBDCamera
-from sim.go2 import DEFAULT_POSE_RAD, FLOOR_MATERIAL, TOP_LIGHT, Go2
-from sim.obstacles import Ball, Human, Static, Stick
-from sim.scenarios import RobotStart, Trial
-from sim.world import OBSTACLE_PREFIX, RGBD_CAMERA, build_world
+from aprebot.core.frames import SensorRig
+
+from aprebot.core.transforms import Transform
+from aprebot_sim.camera import RGBDCamera
+from aprebot_sim.go2 import DEFAULT_POSE_RAD, FLOOR_MATERIAL, TOP_LIGHT, Go2
+from aprebot_sim.obstacles import Ball, Human, Static, Stick
+from aprebot_sim.scenarios import RobotStart, Trial
+from aprebot_sim.world import OBSTACLE_PREFIX, RGBD_CAMERA, build_world
 
 __all__ = ["CLASSES", "GENERATOR_VERSION", "SHARD_IMAGES", "BIG_EVERY", "BIG_WH", "Placed", "Scene", "SceneRenderer",
            "render_dataset", "shard_ranges"]
@@ -137,7 +139,7 @@ class Placed:
     @staticmethod
     def human(xy, height_m: float = 1.7, radius_m: float = 0.25, rgba=_HUMAN_RGBA, yaw_rad: float = 0.0,
               tilt_rad: float = 0.0, distance_m: float = 0.0) -> "Placed":
-        """A standing person (a capsule on the floor), like :class:`sim.obstacles.Human`."""
+        """A standing person (a capsule on the floor), like :class:`aprebot_sim.obstacles.Human`."""
         q = _quat_mul(_axis_quat((0, 0, 1), yaw_rad), _axis_quat((1, 0, 0), tilt_rad))
         return Placed("human", (float(xy[0]), float(xy[1]), height_m / 2), tuple(q),
                       (radius_m, height_m / 2 - radius_m, 0.0), (0.0, 0.0, 0.0), tuple(rgba), distance_m)
@@ -151,7 +153,7 @@ class Placed:
     def stick(tip, heading_rad: float, pitch_rad: float = 0.0, length_m: float = 1.2, radius_m: float = 0.02,
               rgba=_STICK_RGBA, distance_m: float = 0.0) -> "Placed":
         """A pole whose tip is at ``tip`` pointing along ``heading_rad`` (yaw, W), tip lowered
-        by ``pitch_rad``; the shaft trails behind the tip, like :class:`sim.obstacles.Stick`."""
+        by ``pitch_rad``; the shaft trails behind the tip, like :class:`aprebot_sim.obstacles.Stick`."""
         q = _quat_mul(_axis_quat((0, 0, 1), heading_rad), _axis_quat((0, 1, 0), pitch_rad))
         return Placed("stick", tuple(float(v) for v in tip), tuple(q), (radius_m, length_m / 2, 0.0),
                       (-length_m / 2, 0.0, 0.0), tuple(rgba), distance_m)

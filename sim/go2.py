@@ -19,8 +19,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from aprebot.sensors import yaw_of_quat, yaw_to_quat
-from sim.assets import go2_xml_path
+from aprebot.core.transforms import yaw_of_quat, yaw_to_quat
+from aprebot_sim.assets import go2_xml_path
 
 __all__ = [
     "BASE_BODY", "IMU_SITE", "FLOOR_GEOM", "LEGS", "JOINT_PARTS", "JOINT_NAMES", "FOOT_GEOMS",
@@ -86,14 +86,14 @@ class Go2Params:
     def fast(cls, **changes) -> Go2Params:
         """About 2.5× faster physics, not the fitted contact model: 5 ms steps and pyramidal
         friction cones (tracking stays within a few % of the fitted model's; see
-        :mod:`sim.locomotion_bench`). Pair with ``LocomotionParams(physics_dt_s=0.005)``."""
+        :mod:`aprebot_sim.locomotion_bench`). Pair with ``LocomotionParams(physics_dt_s=0.005)``."""
         return cls(**{"physics_dt_s": 0.005, "elliptic_cone": False, **changes})
 
 
 def go2_spec(params: Go2Params = Go2Params()) -> mujoco.MjSpec:
     """The Go2 as an editable MjSpec (no floor: see :func:`add_ground`), ready to compile.
 
-    Raises ``aprebot.robot.RobotError`` when the model data is not installed.
+    Raises ``aprebot.robot.interface.RobotError`` when the model data is not installed.
     """
     spec = mujoco.MjSpec.from_file(str(go2_xml_path()))
     for key in list(spec.keys):  # its qpos would not fit a world with more bodies

@@ -15,7 +15,7 @@ from importlib import resources
 import mujoco
 import numpy as np
 
-from aprebot.sensors import LidarFrame
+from aprebot.core.frames import LidarFrame
 
 __all__ = ["Mid360", "load_mid360_pattern", "subtree_geom_ids"]
 

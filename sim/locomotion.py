@@ -4,7 +4,7 @@ Per 50 Hz control tick, :meth:`Locomotion.update` clips the requested body-frame
 limits, slew-limits it (as the Go2's sport-mode driver does), adds an integral trim on the
 measured heading-frame velocity (the policy alone undershoots slow and lateral commands), runs
 the walking policy once and writes the twelve servo position targets into ``data.ctrl``. The PD
-servos and their lag run inside MuJoCo (see :mod:`sim.go2`), so the caller then advances the
+servos and their lag run inside MuJoCo (see :mod:`aprebot_sim.go2`), so the caller then advances the
 physics with ``mujoco.mj_step(model, data, nstep=params.substeps)``.
 
 The policy is the open rl_sar / robot_lab Go2 velocity policy (ONNX, Apache-2.0) shipped by
@@ -22,8 +22,8 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from sim.assets import policy_path
-from sim.go2 import DEFAULT_POSE_RAD, Go2, Go2Params
+from aprebot_sim.assets import policy_path
+from aprebot_sim.go2 import DEFAULT_POSE_RAD, Go2, Go2Params
 
 __all__ = ["WalkingPolicy", "LocomotionParams", "Locomotion", "ACTION_SCALE_RAD"]
 

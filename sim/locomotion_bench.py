@@ -16,8 +16,8 @@ import time
 import mujoco
 import numpy as np
 
-from sim.go2 import Go2, Go2Params, add_ground, go2_spec
-from sim.locomotion import Locomotion, LocomotionParams, WalkingPolicy
+from aprebot_sim.go2 import Go2, Go2Params, add_ground, go2_spec
+from aprebot_sim.locomotion import Locomotion, LocomotionParams, WalkingPolicy
 
 __all__ = [
     "TRACKING_STEPS", "LATERAL_STEPS_M_S", "FAST_SLEW_PER_TICK", "measure_tracking",

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from aprebot.sensors import yaw_to_quat
+from aprebot.core.transforms import yaw_to_quat
 
 __all__ = [
     "G_M_S2", "GEOM_TYPES", "KINDS", "ROLES", "Geom", "SpeedProfile",

@@ -7,7 +7,9 @@ import math
 
 import numpy as np
 
-from aprebot.sensors import Odometry, wrap_angle, yaw_of_quat
+from aprebot.core.frames import Odometry
+
+from aprebot.core.transforms import wrap_angle, yaw_of_quat
 
 __all__ = ["OdometryModel"]
 

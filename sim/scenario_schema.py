@@ -1,10 +1,10 @@
 """The scenario file schema: keys, units, physical ranges and defaults (:data:`FIELDS`),
-value distributions (:class:`Dist`) and the validating parser behind :mod:`sim.scenarios`.
+value distributions (:class:`Dist`) and the validating parser behind :mod:`aprebot_sim.scenarios`.
 
 A value is a constant, ``{uniform: [lo, hi]}`` or ``{choice: [a, b, ...], p: [...]}`` (``p``
 optional; an option of a number field may itself be a ``{uniform: [lo, hi]}``). The parser
 collects every problem of a file as ``FILE:LINE:COL: field: message`` (positions from
-:mod:`aprebot.yamlpos`), raised together as one :class:`ScenarioError`. Pure data: no mujoco.
+:mod:`aprebot.config.yamlpos`), raised together as one :class:`ScenarioError`. Pure data: no mujoco.
 """
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from aprebot.params import REQUIRED, Param, describe_value, did_you_mean
-from aprebot.yamlpos import Located, ProblemsError, display_path
+from aprebot.config.params import REQUIRED, Param, describe_value, did_you_mean
+from aprebot.config.yamlpos import Located, ProblemsError, display_path
 
 __all__ = ["FIELDS", "CLUTTER_MIN_CLEARANCE_M", "ScenarioError", "Dist", "EntrySpec", "Parser",
            "schema_table"]

@@ -1,5 +1,5 @@
 """Trial scenarios: YAML files in ``config/scenarios/`` that describe distributions of obstacle
-scenes, sampled by seed into :class:`Trial` objects of :mod:`sim.obstacles`.
+scenes, sampled by seed into :class:`Trial` objects of :mod:`aprebot_sim.obstacles`.
 
 One scenario per file, named by its file stem and opening with a comment saying what it does::
 
@@ -13,7 +13,7 @@ One scenario per file, named by its file stem and opening with a comment saying 
     clutter: [...]                                # static boxes and walls
 
 A value is a constant, ``{uniform: [lo, hi]}`` or ``{choice: [...], p: [...]}``; every key,
-unit, physical range and default is in :data:`sim.scenario_schema.FIELDS` (``schema_table()``
+unit, physical range and default is in :data:`aprebot_sim.scenario_schema.FIELDS` (``schema_table()``
 prints it), and every problem of a file is reported at once as ``FILE:LINE:COL: field: message``
 in one :class:`ScenarioError`. Placements are relative to the robot's start pose:
 ``direction_deg`` is the bearing of the obstacle's start from the robot's heading (0 front, 90
@@ -31,11 +31,11 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from aprebot.metrics import DIRECTIONS  # the labels of direction_label, in report order
-from aprebot.params import describe_value, did_you_mean
-from aprebot.yamlpos import YamlFileError, display_path, load_yaml_file
-from sim.obstacles import Ball, Human, Obstacle, Static, Stick
-from sim.scenario_schema import (
+from aprebot.core.messages import DIRECTIONS  # the labels of direction_label, in report order
+from aprebot.config.params import describe_value, did_you_mean
+from aprebot.config.yamlpos import YamlFileError, display_path, load_yaml_file
+from aprebot_sim.obstacles import Ball, Human, Obstacle, Static, Stick
+from aprebot_sim.scenario_schema import (
     CLUTTER_MIN_CLEARANCE_M, FIELDS, Dist, EntrySpec, Parser, ScenarioError, schema_table,
 )
 

@@ -1,8 +1,8 @@
 """The MuJoCo world of one trial: the Go2, its sensor mounts, the obstacles and the clutter.
 
-:func:`build_world` compiles a scene from a sampled :class:`sim.scenarios.Trial`:
+:func:`build_world` compiles a scene from a sampled :class:`aprebot_sim.scenarios.Trial`:
 
-- the Go2 (:mod:`sim.go2`) with a ``lidar`` site and an ``rgbd`` camera on its base, placed
+- the Go2 (:mod:`aprebot_sim.go2`) with a ``lidar`` site and an ``rgbd`` camera on its base, placed
   from the config's mounts (body frame);
 - every moving obstacle as a mocap body (scripted obstacles are mocap: free thin bodies pushed
   hard go unstable), collision enabled so that a hit is a real contact;
@@ -21,8 +21,8 @@ import math
 import mujoco
 import numpy as np
 
-from aprebot.sensors import SensorRig
-from sim.go2 import BASE_BODY, Go2, Go2Params, add_ground, go2_spec
+from aprebot.core.frames import SensorRig
+from aprebot_sim.go2 import BASE_BODY, Go2, Go2Params, add_ground, go2_spec
 
 __all__ = ["World", "build_world", "LIDAR_SITE", "RGBD_CAMERA", "OBSTACLE_PREFIX"]
 

@@ -7,7 +7,9 @@ import math
 
 import numpy as np
 
-from aprebot.sensors import CameraIntrinsics, Transform
+from aprebot.core.frames import CameraIntrinsics
+
+from aprebot.core.transforms import Transform
 
 INTR = CameraIntrinsics.from_hfov(424, 240, math.radians(69.0))
 CAM_H = 0.35  # camera height above the floor (m)

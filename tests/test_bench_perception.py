@@ -9,8 +9,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-from aprebot.perception.camera import CAMERA_STAGES
-from aprebot.perception.lidar import STAGES
+from aprebot.perception.camera.pipeline import CAMERA_STAGES
+from aprebot.perception.lidar.pipeline import STAGES
 
 REPO = Path(__file__).resolve().parents[1]
 BLOCK_KEYS = ("frames", "median_ms", "p95_ms", "max_ms", "stages_median_ms", "points_in_median",
@@ -19,7 +19,7 @@ BLOCK_KEYS = ("frames", "median_ms", "p95_ms", "max_ms", "stages_median_ms", "po
 
 def test_bench_perception_json_on_a_tiny_run():
     # in a subprocess: the bench pins its process (every thread of it) to one core
-    proc = subprocess.run([sys.executable, "-m", "aprebot.cli", "bench", "perception", "--scenario", "clutter_walk",
+    proc = subprocess.run([sys.executable, "-m", "aprebot.cli.main", "bench", "perception", "--scenario", "clutter_walk",
                            "--frames", "3", "--warmup", "1", "--json"],
                           cwd=REPO, capture_output=True, text=True, timeout=120,
                           env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
@@ -47,6 +47,6 @@ def test_bench_perception_json_on_a_tiny_run():
 
 
 def test_bench_perception_bad_frames_is_exit_2():
-    proc = subprocess.run([sys.executable, "-m", "aprebot.cli", "bench", "perception", "--frames", "0"],
+    proc = subprocess.run([sys.executable, "-m", "aprebot.cli.main", "bench", "perception", "--frames", "0"],
                           cwd=REPO, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2 and "--frames" in proc.stderr

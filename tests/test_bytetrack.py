@@ -1,4 +1,4 @@
-"""Tests of aprebot.perception.bytetrack: ids over motion, gaps, low boxes, crossings, bad input."""
+"""Tests of aprebot.perception.camera.bytetrack: ids over motion, gaps, low boxes, crossings, bad input."""
 
 from __future__ import annotations
 
@@ -7,7 +7,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from aprebot.perception.bytetrack import BoxTrack, ByteTrackParams, ByteTracker, iou_xyxy
+from aprebot.core.geometry import iou_xyxy
+from aprebot.perception.camera.bytetrack import BoxTrack, ByteTrackParams, ByteTracker
 
 P = ByteTrackParams()
 

@@ -11,10 +11,11 @@ import numpy as np
 import pytest
 
 from aprebot.config import load_config
-from aprebot.messages import Perception, RobotState, TrackSet
-from aprebot.perception.camera import CameraPipeline, LidarCameraPerception
-from aprebot.perception.detector import Detections, Detector
-from aprebot.sensors import Odometry, RGBDFrame, SensorRig, Transform
+from aprebot.core.messages import Perception, RobotState, TrackSet
+from aprebot.perception.camera.pipeline import CameraPipeline, LidarCameraPerception
+from aprebot.perception.camera.detector import Detections, Detector
+from aprebot.core.frames import Odometry, RGBDFrame, SensorRig
+from aprebot.core.transforms import Transform
 from camera_scenes import CAM_H, INTR, WORLD_FROM_CAM, scene, sphere_box
 
 BALL_R = 0.11
@@ -159,7 +160,7 @@ def test_the_camera_track_ends_after_the_gap(config):
     (lambda f: RGBDFrame(math.nan, f.rgb, f.depth_m, INTR), "non-finite"),
 ])
 def test_bad_frames_are_counted_logged_once_and_skipped(config, bad, why, capsys):
-    from aprebot.log import configure_logging
+    from aprebot.core.log import configure_logging
 
     configure_logging(level="info")
     boxes = [[(sphere_box(ball_at(k * 0.06), BALL_R), 0.9, "ball")] for k in range(20)]

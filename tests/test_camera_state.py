@@ -12,9 +12,9 @@ import numpy as np
 import pytest
 
 from aprebot.config import load_config
-from aprebot.messages import TrackSet
-from aprebot.perception.camera_state import StateParams, VelocityEstimator, measure, parse_label_values
-from aprebot.perception.depth_segment import Floor, SegmentParams, choose_seed, segment_box, valid_depth
+from aprebot.core.messages import TrackSet
+from aprebot.perception.camera.state import StateParams, VelocityEstimator, measure, parse_label_values
+from aprebot.perception.camera.depth_segment import Floor, SegmentParams, choose_seed, segment_box, valid_depth
 from aprebot.perception.fusion import CameraObservation, Fusion, FusionParams
 from camera_scenes import CAM_H, INTR, WORLD_FROM_CAM, box_of, scene, sphere_box  # noqa: F401
 

@@ -11,11 +11,11 @@ from pathlib import Path
 
 import pytest
 
-import aprebot.demo  # noqa: F401  imported before any capture: demo output must still follow sys.stdout
-from aprebot.cli import main
+import aprebot.eval.demo  # noqa: F401  imported before any capture: demo output must still follow sys.stdout
+from aprebot.cli.main import main
 from aprebot.config import load_config
-from aprebot.rehearsal import SCENARIOS
-from aprebot.tree.registry import REGISTRY, node_spec
+from aprebot.eval.rehearsal import SCENARIOS
+from aprebot.decision.tree.registry import REGISTRY, node_spec
 
 REPO = Path(__file__).resolve().parents[1]
 TREES = sorted((REPO / "trees").glob("*.yaml"))
@@ -178,6 +178,9 @@ def test_tree_show_broken_tree_is_exit_2(tmp_path, capsys):
 # ------------------------------------------------------------------------------ config
 
 
+SIM_MISSION = {"mission.recover_speed_m_s", "mission.recover_hold_s", "mission.video_fps"}
+
+
 def test_config_show_prints_every_key_with_unit_and_source(capsys):
     rc, out, err = run(capsys, "config", "show")
     assert rc == 0, err
@@ -190,7 +193,9 @@ def test_config_show_prints_every_key_with_unit_and_source(capsys):
         elif m := re.match(r"^  (\w+): (.+?)\s+# \[([^\]]+)\] .+ \(from (.+)\)$", line):
             key = f"{section}.{m.group(1)}"
             assert m.group(3) == cfg.param(key).unit, key
-            assert re.search(r"default\.yaml:\d+:\d+$", m.group(4)), line
+            owner = "sim" if cfg.param(key) is not None and "sim.yaml" in cfg.source(key) else "default"
+            assert owner == ("sim" if key.startswith(("sim.", "locomotion.")) or key in SIM_MISSION else "default"), key
+            assert re.search(rf"{owner}\.yaml:\d+:\d+$", m.group(4)), line
             seen.add(key)
     assert seen == set(cfg.keys())
     assert re.search(r"^  max_yaw_rate_rad_s: 2\.0 +# \[rad/s\] ", out, re.M)

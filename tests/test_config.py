@@ -18,12 +18,16 @@ from aprebot.config import (
     render_config,
     render_defaults,
 )
-from aprebot.params import Param
+from aprebot.config.params import Param
 from aprebot.paths import default_config_path
 
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT = REPO / "config" / "default.yaml"
+SIM = REPO / "config" / "sim.yaml"
 FLAT = {f"{s.name}.{k}": p for s in SCHEMA.values() for k, p in s.params.items()}
+#: the keys each shipped defaults file owns, in schema order
+OWNED = {path: {f"{s.name}.{k}": s.params[k] for s in SCHEMA.values() for k in s.keys_in(path.name)}
+         for path in (DEFAULT, SIM)}
 KEY_LINE = re.compile(r"^  (\w+): (.+?)\s+# \[([^\]]+)\] (\S.*)$")
 
 
@@ -47,10 +51,11 @@ def shipped_base(tmp_path: Path, transform=lambda text: text) -> str:
 
 @pytest.fixture
 def restore_schema():
-    saved = dict(SCHEMA)
+    saved, constraints = dict(SCHEMA), list(CONSTRAINTS)
     yield
     SCHEMA.clear()
     SCHEMA.update(saved)
+    CONSTRAINTS[:] = constraints
 
 
 # ---------------------------------------------------------------- the shipped default.yaml
@@ -60,18 +65,30 @@ def test_default_path_is_the_shipped_file():
     assert default_config_path().resolve() == DEFAULT.resolve()
 
 
-def test_shipped_default_loads_and_covers_exactly_the_schema():
+def test_shipped_defaults_load_and_cover_exactly_the_schema():
     cfg = load_config()
-    data = yaml.safe_load(DEFAULT.read_text(encoding="utf-8"))
-    file_keys = [f"{s}.{k}" for s, body in data.items() for k in body]
-    assert file_keys == list(FLAT)  # every key, none extra, in schema order
+    for path, owned in OWNED.items():
+        data = yaml.safe_load(path.read_text(encoding="utf-8"))
+        file_keys = [f"{s}.{k}" for s, body in data.items() for k in body]
+        assert file_keys == list(owned), path  # every key it owns, none extra, in schema order
+    assert sorted(k for owned in OWNED.values() for k in owned) == sorted(FLAT)  # each key in one file
     assert cfg.keys() == list(FLAT)
     for dotted, param in FLAT.items():
         assert cfg.get(dotted) == param.coerce(param.default), dotted
 
 
-def test_every_key_line_of_default_yaml_has_unit_comment():
-    lines = DEFAULT.read_text(encoding="utf-8").splitlines()
+def test_the_simulator_owns_its_sections_and_part_of_mission():
+    sim = set(OWNED[SIM])
+    assert {k for k in sim if k.startswith("sim.")} == {k for k in FLAT if k.startswith("sim.")}
+    assert {k for k in sim if k.startswith("locomotion.")} == {k for k in FLAT if k.startswith("locomotion.")}
+    assert {"mission.recover_speed_m_s", "mission.recover_hold_s", "mission.video_fps"} <= sim
+    assert "mission.stale_odometry_s" in OWNED[DEFAULT]  # the mission loop's own limit is the runtime's
+    assert not any(k.startswith(("sim.", "locomotion.")) for k in OWNED[DEFAULT])
+
+
+@pytest.mark.parametrize("path", [DEFAULT, SIM], ids=["default.yaml", "sim.yaml"])
+def test_every_key_line_of_the_defaults_has_unit_comment(path):
+    lines = path.read_text(encoding="utf-8").splitlines()
     assert lines[0].startswith("#")
     header = "\n".join(line for line in lines[:12] if line.startswith("#"))
     assert "--config" in header and "--set" in header and "validated" in header
@@ -89,11 +106,12 @@ def test_every_key_line_of_default_yaml_has_unit_comment():
             assert m.group(3) == FLAT[dotted].unit, dotted
             assert m.group(4) == FLAT[dotted].description, dotted
             seen.append(dotted)
-    assert seen == list(FLAT)
+    assert seen == list(OWNED[path])
 
 
-def test_render_defaults_matches_shipped_file():
-    assert render_defaults() == DEFAULT.read_text(encoding="utf-8")
+@pytest.mark.parametrize("path", [DEFAULT, SIM], ids=["default.yaml", "sim.yaml"])
+def test_render_defaults_matches_shipped_file(path):
+    assert render_defaults(path.name) == path.read_text(encoding="utf-8")
 
 
 def test_default_source_points_at_the_value(monkeypatch):
@@ -430,7 +448,11 @@ def test_config_is_immutable():
 def test_to_dict_is_plain_and_matches_the_file():
     cfg = load_config()
     d = cfg.to_dict()
-    assert d == yaml.safe_load(DEFAULT.read_text(encoding="utf-8"))
+    files = {}
+    for path in (DEFAULT, SIM):  # the runtime's file, then the simulator's (which adds to `mission`)
+        for section, body in yaml.safe_load(path.read_text(encoding="utf-8")).items():
+            files.setdefault(section, {}).update(body)
+    assert d == files
     d["threat"]["alpha"] = 0.9  # a copy: the config does not change
     assert cfg.threat.alpha == 0.5
 
@@ -500,4 +522,45 @@ def test_registered_section_is_required_in_base_and_loaded(tmp_path, restore_sch
         "--set extra.spawn_m=[1]: extra.spawn_m: expected a list of 2 numbers, found a list of 1"
     ]
     assert "extra:" in render_defaults() and "# [s] simulation step" in render_defaults()
+
+
+def test_a_section_can_be_extended_from_another_defaults_file(tmp_path, restore_schema, monkeypatch):
+    """A wing adds keys to a runtime section; they live in (and are required of) its own file."""
+    register_section("threat", "the wing's part of threat", [Param("wing_gain", float, 0.5, "-", "a wing's key")],
+                     defaults="wing.yaml")
+    assert list(SCHEMA["threat"].params)[-1] == "wing_gain"
+    assert SCHEMA["threat"].keys_in("wing.yaml") == ["wing_gain"]
+    assert "wing_gain" not in render_defaults() and "wing_gain: 0.5" in render_defaults("wing.yaml")
+    assert "# the wing's part of threat" in render_defaults("wing.yaml")
+    with pytest.raises(ValueError, match="already registered"):
+        register_section("threat", "x", [Param("wing_gain", float, 0.7, "-", "changed")], defaults="wing.yaml")
+    home = tmp_path / "home"
+    (home / "config").mkdir(parents=True)
+    (home / "config" / "default.yaml").write_text(DEFAULT.read_text(encoding="utf-8"), encoding="utf-8")
+    (home / "config" / "sim.yaml").write_text(SIM.read_text(encoding="utf-8"), encoding="utf-8")
+    monkeypatch.setenv("APREBOT_HOME", str(home))
+    (msg,) = errors_of()
+    assert "wing.yaml" in msg and msg.endswith("file not found"), msg
+    (home / "config" / "wing.yaml").write_text(render_defaults("wing.yaml"), encoding="utf-8")
+    assert load_config().get("threat.wing_gain") == 0.5
+
+
+def test_dormant_keys_are_checked_but_not_loaded(tmp_path, monkeypatch):
+    """A wing whose extra is not installed: its keys may be set (and are checked), its defaults
+    file is not needed, and they are not in the effective config."""
+    from aprebot.config import schema
+
+    dormant = {k for k in FLAT if k.startswith(("sim.", "locomotion.")) or k in OWNED[SIM]}
+    monkeypatch.setattr(schema, "_DORMANT", dormant)
+    home = tmp_path / "home"
+    (home / "config").mkdir(parents=True)
+    (home / "config" / "default.yaml").write_text(DEFAULT.read_text(encoding="utf-8"), encoding="utf-8")
+    monkeypatch.setenv("APREBOT_HOME", str(home))  # no sim.yaml there
+    f = write(tmp_path, "mine.yaml", "sim:\n  fall_height_m: 0.2\nthreat:\n  gamma: 3.0\n")
+    cfg = load_config(files=[f], sets=["locomotion.min_vx_m_s=-0.5"])
+    assert cfg.threat.gamma == 3.0 and not cfg.has("sim.fall_height_m") and "sim" not in cfg.sections()
+    assert cfg.has("mission.stale_odometry_s") and not cfg.has("mission.video_fps")
+    assert errors_of(files=[f], sets=["sim.fall_height_m=7"]) == [
+        "--set sim.fall_height_m=7: sim.fall_height_m: expected a number in [0, 1], found 7"]
+    assert errors_of(sets=["sim.fall_heigth_m=0.2"])[0].endswith("(did you mean 'sim.fall_height_m'?)")
 

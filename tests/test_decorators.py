@@ -6,11 +6,11 @@ import numpy as np
 import py_trees
 import pytest
 
-from aprebot import keys
-from aprebot.messages import Target, ThreatTable, TrackSet
-from aprebot.threat import beta_schedule
-from aprebot.tree.decorators import BetaBlend, TargetHysteresis, TTCBlend, YawRateSaturation
-from aprebot.tree.registry import BuildContext
+from aprebot.core import keys
+from aprebot.core.messages import Target, ThreatTable, TrackSet
+from aprebot.decision.threat import beta_schedule
+from aprebot.decision.tree.decorators import BetaBlend, TargetHysteresis, TTCBlend, YawRateSaturation
+from aprebot.decision.tree.registry import BuildContext
 
 S = py_trees.common.Status
 _ns = itertools.count()
@@ -113,7 +113,7 @@ def test_beta_blend_without_target_or_with_a_failing_child_commands_nothing(cfg)
 
 
 def test_beta_blend_refuses_inverted_thresholds(cfg):
-    from aprebot.tree.loader import NodeParamError
+    from aprebot.decision.tree.loader import NodeParamError
 
     with pytest.raises(NodeParamError, match="must exceed"):
         BetaBlend("b", {"schedule": "linear", "threat_low": 1.0, "threat_high": 0.5}, _ctx(cfg),

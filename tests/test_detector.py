@@ -1,8 +1,8 @@
-"""The 2-D detector runtime (aprebot.perception.detector) on tiny synthetic YOLO-layout ONNX
+"""The 2-D detector runtime (aprebot.perception.camera.detector) on tiny synthetic YOLO-layout ONNX
 models exported here with torch: letterbox and mapping back to the original image, both output
 layouts, class names from metadata and the class map, NMS, score floor, box cap, and the errors
 for a missing or corrupt model, a bad class map and a bad image. Also the mAP arithmetic of
-aprebot.detector_train."""
+aprebot.train.detector."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import types
 import numpy as np
 import pytest
 
-from aprebot.perception.detector import (DetectorError, Detections, YoloOnnxDetector, build_detector,
+from aprebot.perception.camera.detector import (DetectorError, Detections, YoloOnnxDetector, build_detector,
                                          builtin_model_path, parse_class_map)
 
 torch = pytest.importorskip("torch")
@@ -223,7 +223,7 @@ def test_build_detector_from_config(models, monkeypatch, tmp_path):
     with pytest.raises(DetectorError, match="detector.model .*missing.onnx: no such file"):
         build_detector(types.SimpleNamespace(detector=types.SimpleNamespace(**section)))
     assert builtin_model_path().parts[-3:] == ("aprebot", "models", "detector.onnx")
-    from aprebot.perception import detector as mod
+    from aprebot.perception.camera import detector as mod
 
     monkeypatch.setattr(mod, "builtin_model_path", lambda: tmp_path / "models" / "detector.onnx")
     section["model"] = "builtin"
@@ -244,7 +244,7 @@ def test_build_detector_reads_the_config_section(models, cfg):
 
 
 def _set(boxes, classes):
-    from aprebot.detector_train import DetectionSet
+    from aprebot.train.detector import DetectionSet
 
     return DetectionSet([np.zeros((240, 424, 3), np.uint8)] * len(boxes),
                         [np.asarray(b, np.float32).reshape(-1, 4) for b in boxes],
@@ -252,7 +252,7 @@ def _set(boxes, classes):
 
 
 def test_average_precision_counts_matches_duplicates_and_ignore_regions():
-    from aprebot.detector_train import average_precision, score_detections
+    from aprebot.train.detector import average_precision, score_detections
 
     assert average_precision(np.array([1.0, 1.0]), np.array([0.9, 0.8]), 2) == pytest.approx(1.0)
     assert average_precision(np.array([0.0, 1.0]), np.array([0.9, 0.8]), 1) == pytest.approx(0.5)

@@ -15,10 +15,13 @@ import pytest
 from structlog.testing import capture_logs
 
 from aprebot.config import load_config
-from aprebot.perception.lidar import LidarPerception
-from aprebot.perception.lidar_frontend import Clusters, PoseBuffer, dbscan, register, voxel_downsample
-from aprebot.perception.tracker import BoxTracker, TrackerParams, association_cost, box_iou
-from aprebot.sensors import LidarFrame, Odometry, rig_from_config, yaw_to_quat
+from aprebot.perception.lidar.pipeline import LidarPerception
+from aprebot.perception.lidar.frontend import (Clusters, FilterParams, PoseBuffer, dbscan, filter_points, register,
+                                               voxel_downsample)
+from aprebot.core.geometry import box_iou
+from aprebot.perception.lidar.tracker import BoxTracker, TrackerParams, association_cost
+from aprebot.core.frames import LidarFrame, Odometry, rig_from_config
+from aprebot.core.transforms import yaw_to_quat
 
 TICK_S = 0.02          # control period of the mission loop
 BASE_Z_M = 0.30        # the base stands this high: the ground is z = 0 with the default base_height_m
@@ -670,6 +673,31 @@ def test_voxel_downsample_keeps_one_centroid_and_mean_time_per_voxel():
     assert one.shape == (1, 3) and one[0].tolist() == pytest.approx([0.03, 0.04, 0.05]) and t1.tolist() == [0.5]
     empty, te = voxel_downsample(np.zeros((0, 3)), np.zeros(0), voxel)
     assert empty.shape == (0, 3) and te.shape == (0,)
+
+
+@pytest.mark.parametrize("yaw", [0.0, 0.6, -2.4])
+def test_a_self_box_larger_than_a_metre_removes_every_point_inside_it(yaw):
+    """The self box is the configured one, however large: points inside it but more than 1 m from
+    the body horizontally are the robot's too (a ±1 m pre-filter used to keep them), and points
+    just outside it stay; with the body yawed as well."""
+    config = load_config(sets=["lidar_tracking.self_box_min_m=[-1.6, -1.3, -0.45]",
+                               "lidar_tracking.self_box_max_m=[1.8, 1.3, 0.2]"])
+    fp = FilterParams.from_config(config)
+    assert fp.self_box_min_m == (-1.6, -1.3, -0.45) and fp.self_box_max_m == (1.8, 1.3, 0.2)
+    odom = odom_at(0.0, yaw)
+    wfb = odom.world_from_body
+    inside_b = np.array([[1.7, 0.0, 0.0], [-1.5, 1.2, 0.1], [1.2, -1.25, -0.1], [0.5, 0.5, 0.0]])
+    outside_b = np.array([[1.9, 0.0, 0.0], [0.0, 1.4, 0.0], [-1.7, -1.2, 0.0], [2.5, 2.0, 0.0]])
+    pts_w = wfb.apply(np.r_[inside_b, outside_b])
+    far = np.maximum(np.abs(pts_w[:, 0] - odom.p[0]), np.abs(pts_w[:, 1] - odom.p[1])) > 1.0
+    assert far[:3].all()  # beyond what the old ±1 m pre-filter looked at
+    keep = filter_points(pts_w, np.asarray(odom.p, dtype=float), wfb, 0.0, fp)
+    assert keep.tolist() == [False] * 4 + [True] * 4
+    # the default box (0.40 m ahead of the body origin) removes a point inside it, keeps one just ahead of it
+    default = FilterParams.from_config(load_config())
+    keep = filter_points(wfb.apply(np.array([[0.3, 0.1, 0.0], [0.5, 0.0, 0.0]])), np.asarray(odom.p, dtype=float),
+                         wfb, 0.0, default)
+    assert keep.tolist() == [False, True]
 
 
 def test_box_iou_identical_disjoint_touching_and_half_overlapping():

@@ -20,20 +20,22 @@ import numpy as np
 import pytest
 from structlog.testing import capture_logs
 
-from aprebot.app import TrialOptions, run_trial, trial_record
-from aprebot.cli import main
+from aprebot.eval.trial import TrialOptions, run_trial, trial_record
+from aprebot.cli.main import main
 from aprebot.config import load_config
-from aprebot.controller import Controller
-from aprebot.evaluate import read_results
-from aprebot.messages import Decision, Perception, TrackSet
-from aprebot.metrics import DIRECTIONS, compute_metrics
-from aprebot.mission import run_mission
-from aprebot.perception.base import PerceptionSource, build_perception, odometry_to_state
-from aprebot.robot import Robot
-from aprebot.sensors import Odometry, SensorRig, Transform, CameraIntrinsics, VelocityCommand
-from sim.backend import SimRobot
-from sim.obstacles import Ball
-from sim.scenarios import RobotStart, Trial, load_scenario
+from aprebot.decision.controller import Controller
+from aprebot.eval.campaign import read_results
+from aprebot.core.messages import Decision, Perception, TrackSet
+from aprebot.eval.metrics import DIRECTIONS, compute_metrics
+from aprebot.robot.mission import run_mission
+from aprebot.perception.base import PerceptionSource, odometry_to_state
+from aprebot.perception.modes import build_perception
+from aprebot.robot.interface import Robot
+from aprebot.core.frames import Odometry, SensorRig, CameraIntrinsics, VelocityCommand
+from aprebot.core.transforms import Transform
+from aprebot_sim.backend import SimRobot
+from aprebot_sim.obstacles import Ball
+from aprebot_sim.scenarios import RobotStart, Trial, load_scenario
 
 REPO = Path(__file__).resolve().parents[1]
 TREE = REPO / "trees" / "aprebot.yaml"
@@ -77,7 +79,7 @@ def check_metric_values(m: dict) -> None:
 
 
 @pytest.fixture(scope="module")
-def stick_run(config, tmp_path_factory):
+def stick_run(gl, config, tmp_path_factory):
     out = tmp_path_factory.mktemp("stick_body")
     trial = load_scenario("stick_body").sample(1)
     metrics = run_trial(trial, config, TrialOptions(tree=str(TREE), out_dir=str(out)))
@@ -148,7 +150,7 @@ def test_rear_approach_reorients_until_the_camera_takes_over(config, tmp_path):
     assert abs(wrap_deg(yaw[-1] - bearing_at_takeover)) < 60
 
 
-def test_run_trial_video_is_an_mp4(config, tmp_path):
+def test_run_trial_video_is_an_mp4(gl, config, tmp_path):
     trial = dataclasses.replace(load_scenario("front_human").sample(0), duration_s=1.0)
     metrics = run_trial(trial, config, TrialOptions(tree=str(TREE), out_dir=str(tmp_path), video=True,
                                                     plot=False))
@@ -166,8 +168,8 @@ def test_run_trial_video_is_an_mp4(config, tmp_path):
     assert abs(frames - round(1.0 * config.mission.video_fps)) <= 1
 
 
-def test_a_run_that_fails_midway_still_leaves_a_playable_video(config, tmp_path, monkeypatch):
-    import aprebot.app
+def test_a_run_that_fails_midway_still_leaves_a_playable_video(gl, config, tmp_path, monkeypatch):
+    import aprebot.eval.trial
     import cv2
 
     def crash_after_two_frames(robot, *args, on_tick=None, **kwargs):
@@ -176,7 +178,7 @@ def test_a_run_that_fails_midway_still_leaves_a_playable_video(config, tmp_path,
             robot.wait_tick()
         raise RuntimeError("controller crashed")
 
-    monkeypatch.setattr(aprebot.app, "run_mission", crash_after_two_frames)
+    monkeypatch.setattr(aprebot.eval.trial, "run_mission", crash_after_two_frames)
     trial = load_scenario("front_human").sample(0)
     with pytest.raises(RuntimeError, match="controller crashed"):
         run_trial(trial, config, TrialOptions(tree=str(TREE), out_dir=str(tmp_path), video=True, plot=False))
@@ -189,7 +191,7 @@ def test_a_run_that_fails_midway_still_leaves_a_playable_video(config, tmp_path,
 
 def test_bench_sim_reports_both_loops():
     # in a subprocess: the bench pins its process to one core
-    proc = subprocess.run([sys.executable, "-m", "aprebot.cli", "bench", "sim", "--seconds", "0.3", "--json"],
+    proc = subprocess.run([sys.executable, "-m", "aprebot.cli.main", "bench", "sim", "--seconds", "0.3", "--json"],
                           cwd=REPO, capture_output=True, text=True, timeout=120,
                           env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl")})
     assert proc.returncode == 0, proc.stderr
@@ -208,7 +210,7 @@ class Frozen:
     """A controller that never reacts: every step is a zero scan decision."""
 
     def step(self, frame: Perception) -> Decision:
-        return Decision(frame.t, "scan", None, 0.0, 0.0, 0.0, 0.0, np.zeros(2))
+        return Decision.hold_still(frame.t)
 
 
 def test_a_robot_that_does_not_react_is_hit_by_a_thrown_ball(config):
@@ -243,7 +245,7 @@ def test_a_fall_that_ends_the_mission_is_scored_as_a_fall():
     assert metrics["fell"] is True and metrics["success"] is False
 
 
-def test_a_trial_is_reproducible_from_its_seed(config, tmp_path):
+def test_a_trial_is_reproducible_from_its_seed(gl, config, tmp_path):
     trial = dataclasses.replace(load_scenario("thrown_ball_any").sample(3), duration_s=2.0)
     runs = []
     for name in ("a", "b"):
@@ -560,7 +562,7 @@ def test_cli_eval_unknown_perception_is_refused_before_any_trial(capsys, tmp_pat
 def test_cli_run_with_a_bogus_gl_backend_says_what_to_install(tmp_path):
     env = {k: v for k, v in os.environ.items() if k != "APREBOT_DEBUG"}
     env["MUJOCO_GL"] = "bogus"
-    proc = subprocess.run([sys.executable, "-m", "aprebot.cli", "run", "--scenario", "stick_body",
+    proc = subprocess.run([sys.executable, "-m", "aprebot.cli.main", "run", "--scenario", "stick_body",
                            "--out", str(tmp_path / "out")], cwd=REPO, env=env, capture_output=True,
                           text=True, timeout=120)
     assert proc.returncode == 2, proc.stderr
@@ -586,7 +588,7 @@ def test_only_an_oracle_mode_is_handed_the_ground_truth(config, monkeypatch):
 
 
 def _dying_on_trial_1(job):  # module level: the process pool pickles it by name
-    import aprebot.evaluate as ev  # a fresh worker process: its _run_one is the real one
+    import aprebot.eval.campaign as ev  # a fresh worker process: its _run_one is the real one
 
     if job["index"] == 1:
         os._exit(3)
@@ -596,7 +598,7 @@ def _dying_on_trial_1(job):  # module level: the process pool pickles it by name
 def test_eval_survives_a_worker_that_dies_and_resumes_the_rest(tmp_path, monkeypatch, capsys):
     """A worker killed mid-campaign (here: os._exit in trial 1) breaks the pool; the finished
     trials stay on disk, the summary says how many did not run, and the same command resumes."""
-    import aprebot.evaluate as ev
+    import aprebot.eval.campaign as ev
 
     real = ev._run_one
     monkeypatch.setattr(ev, "_run_one", _dying_on_trial_1)

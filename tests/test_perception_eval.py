@@ -9,11 +9,11 @@ import math
 import numpy as np
 import pytest
 
-from aprebot.cli import main
-from aprebot.evaluate import read_results
-from aprebot.messages import Perception, RobotState, TrackSet
+from aprebot.cli.main import main
+from aprebot.eval.campaign import read_results
+from aprebot.core.messages import Perception, RobotState, TrackSet
 from aprebot.perception.base import PerceptionSource
-from aprebot.perception_eval import RecordingPerception, score
+from aprebot.eval.perception import RecordingPerception, score
 
 DT = 0.1  # s between recorded frames (every 5th 20 ms tick)
 TOP_KEYS = ("pos_rmse_m", "vel_rmse_m_s", "radius_err_m", "mota", "idf1", "false_tracks_per_min",
@@ -26,11 +26,9 @@ def cli(capsys, *argv) -> tuple[int, str, str]:
     return rc, out, err
 
 
-def tracks_json(rows) -> dict:
-    """{ids, p, v, r} from (id, p, v, r) rows."""
-    rows = list(rows)
-    return {"ids": [r[0] for r in rows], "p": [list(r[1]) for r in rows], "v": [list(r[2]) for r in rows],
-            "r": [r[3] for r in rows]}
+def tracks_json(rows) -> list:
+    """The codec's track rows from (id, p, v, r) tuples."""
+    return [{"id": r[0], "p": list(r[1]), "v": list(r[2]), "r": r[3]} for r in rows]
 
 
 def walker(i: int, t: float, y: float = 0.0, speed: float = 1.0, r: float = 0.3):
@@ -43,7 +41,7 @@ def trial_row(n_frames: int, gt, hyp, *, index: int = 0, kinds=None, moving=None
     """A ``frames.jsonl`` line: ``gt(t)`` and ``hyp(t)`` give each frame's (id, p, v, r) rows."""
     frames = [{"t": round(k * DT, 4), "k": 5 * k, "robot": list(robot),
                "gt": tracks_json(gt(k * DT)), "hyp": tracks_json(hyp(k * DT))} for k in range(n_frames)]
-    ids = sorted({i for f in frames for i in f["gt"]["ids"]})
+    ids = sorted({tr["id"] for f in frames for tr in f["gt"]})
     row = {"index": index, "scenario": scenario, "seed": index, "clutter": clutter, "frame_period_s": DT,
            "kinds": {str(i): (kinds or {}).get(i, "human") for i in ids}, "frames": frames}
     row["moving_since"] = {str(i): 0.0 for i in ids} if moving is None else {str(i): t for i, t in moving.items()}
@@ -259,10 +257,10 @@ def test_the_recorder_forwards_the_source_and_records_every_fifth_tick():
     assert outs[5].lidar.ids.tolist() == [9]  # the controller gets the source's tracks, not the truth
     f = rec.frames[1]
     assert f["t"] == pytest.approx(0.1) and f["robot"] == pytest.approx([0.1, 0.0, 0.3])
-    assert f["gt"]["ids"] == [1] and f["hyp"] == {"ids": [9], "p": [[3.1, 0.0, 0.9]], "v": [[1.0, 0.0, 0.0]],
-                                                  "r": [0.3]}
-    assert f["cam"] == {"ids": [], "p": [], "v": [], "r": []}
-    assert rec.frames[4]["hyp"]["ids"] == []  # the source raised: no tracks that tick
+    assert [tr["id"] for tr in f["gt"]] == [1]
+    assert f["hyp"] == [{"id": 9, "p": [3.1, 0.0, 0.9], "v": [1.0, 0.0, 0.0], "r": 0.3}]
+    assert f["cam"] == []
+    assert rec.frames[4]["hyp"] == []  # the source raised: no tracks that tick
     assert rec.moving_since == {1: pytest.approx(0.1)}
 
 
@@ -297,12 +295,12 @@ def test_cli_eval_perception_with_the_oracle_is_perfect(capsys, tmp_path):
 
 
 def test_cli_eval_perception_records_a_trial_that_raises(capsys, tmp_path, monkeypatch):
-    import aprebot.app
+    import aprebot.eval.trial
 
     def broken(*a, **k):
         raise RuntimeError("simulator broke")
 
-    monkeypatch.setattr(aprebot.app, "run_trial", broken)
+    monkeypatch.setattr(aprebot.eval.trial, "run_trial", broken)
     out = tmp_path / "evalperc"
     rc, printed, err = cli(capsys, "eval-perception", "--suite", "quick", "--trials", 1, "--workers", 1,
                            "--out", out, "--json")

@@ -9,8 +9,8 @@ import pytest
 
 pytest.importorskip("matplotlib")
 
-from aprebot.metrics import TrialRecord  # noqa: E402
-from aprebot.plot import plot_trajectory  # noqa: E402
+from aprebot.eval.metrics import TrialRecord  # noqa: E402
+from aprebot.eval.plot import plot_trajectory  # noqa: E402
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

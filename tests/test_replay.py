@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from aprebot.cli import main
+from aprebot.cli.main import main
 from aprebot.config import load_config
 
 REPO = Path(__file__).resolve().parents[1]

@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from aprebot.messages import RobotState
-from aprebot.threat import assess, beta_schedule, closing_speed, threat_level, time_to_contact
+from aprebot.core.messages import RobotState
+from aprebot.decision.threat import assess, beta_schedule, closing_speed, threat_level, time_to_contact
 from conftest import tracks
 
 ROBOT = RobotState.at_rest(z=0.0)

@@ -10,10 +10,10 @@ from pathlib import Path
 import py_trees
 import pytest
 
-from aprebot.params import Param
-from aprebot.tree.display import render_tree, render_types
-from aprebot.tree.loader import NodeParamError, TreeError, check_tree, load_tree
-from aprebot.tree.registry import BuildContext, register
+from aprebot.config.params import Param
+from aprebot.decision.tree.display import render_tree, render_types
+from aprebot.decision.tree.loader import NodeParamError, TreeError, check_tree, load_tree
+from aprebot.decision.tree.registry import BuildContext, register
 
 DATA = Path(__file__).parent / "data" / "trees"
 Status = py_trees.common.Status

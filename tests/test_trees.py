@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 import yaml
 
-from aprebot.cli import main
+from aprebot.cli.main import main
 from aprebot.config import load_config
-from aprebot.controller import Controller
-from aprebot.messages import BEHAVIOURS, Decision, Perception, RobotState, TrackSet
-from aprebot.tree.loader import check_tree
+from aprebot.decision.controller import Controller
+from aprebot.core.messages import BEHAVIOURS, Decision, Perception, RobotState, TrackSet
+from aprebot.decision.tree.loader import check_tree
 
 REPO = Path(__file__).resolve().parents[1]
 TREES = sorted((REPO / "trees").glob("*.yaml"))
@@ -129,7 +129,7 @@ def test_tree_show_names_every_node_and_no_ids(tree, capsys):
 
 def test_node_parameter_orderings_are_refused_at_load_time(tmp_path, cfg):
     """Orderings between a node's own parameters (literal values bypass the config's rules)."""
-    from aprebot.tree.loader import check_tree
+    from aprebot.decision.tree.loader import check_tree
 
     f = tmp_path / "t.yaml"
     f.write_text(

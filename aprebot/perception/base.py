@@ -1,4 +1,5 @@
-"""The perception-source interface and the registry of modes (``--perception``)."""
+"""The perception-source interface and the registry of modes (``--perception``); the modes
+themselves register in :mod:`aprebot.perception.modes`."""
 
 from __future__ import annotations
 
@@ -7,11 +8,10 @@ from typing import Callable
 
 import numpy as np
 
-from aprebot.messages import Perception, RobotState
-from aprebot.sensors import LidarFrame, Odometry, RGBDFrame, SensorRig
+from aprebot.core.messages import Perception, RobotState
+from aprebot.core.frames import LidarFrame, Odometry, RGBDFrame, SensorRig
 
-__all__ = ["PerceptionSource", "BadFrames", "MODES", "available_modes", "register_mode", "check_mode", "build_perception",
-           "odometry_to_state", "PerceptionModeError"]
+__all__ = ["PerceptionSource", "BadFrames", "MODES", "register_mode", "odometry_to_state", "PerceptionModeError"]
 
 
 class PerceptionModeError(ValueError):
@@ -76,26 +76,3 @@ def register_mode(name: str, description: str, *, oracle: bool = False):
         MODES[name] = (factory, description, bool(oracle))
         return factory
     return deco
-
-
-def available_modes() -> dict[str, str]:
-    """{mode name: description} of every perception mode."""
-    from aprebot.perception import camera, lidar, privileged  # noqa: F401  (register their modes)
-
-    return {name: desc for name, (_, desc, _) in MODES.items()}
-
-
-def check_mode(mode: str) -> None:
-    """Raise :class:`PerceptionModeError`, listing the modes, unless ``mode`` is one."""
-    modes = available_modes()
-    if mode not in modes:
-        raise PerceptionModeError(f"unknown perception mode {mode!r}; available: {', '.join(sorted(modes))}")
-
-
-def build_perception(mode: str, config, rig: SensorRig, oracle=None) -> PerceptionSource:
-    """The source named ``mode``. ``oracle`` is the backend's ground-truth track callable
-    (simulator only): it reaches only a mode registered as an oracle, which refuses to start
-    without it; every other mode is built with None, so ground truth cannot leak into it."""
-    check_mode(mode)
-    factory, _, is_oracle = MODES[mode]
-    return factory(config, rig, oracle if is_oracle else None)

@@ -20,7 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from aprebot.messages import TrackSet
+from aprebot.core.messages import TrackSet
 
 __all__ = ["FusionParams", "CameraObservation", "Fusion"]
 

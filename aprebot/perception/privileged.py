@@ -14,9 +14,9 @@ from typing import Callable
 
 import numpy as np
 
-from aprebot.messages import Perception, TrackSet
+from aprebot.core.messages import Perception, TrackSet
 from aprebot.perception.base import PerceptionModeError, PerceptionSource, odometry_to_state, register_mode
-from aprebot.sensors import LidarFrame, Odometry, RGBDFrame, SensorRig
+from aprebot.core.frames import LidarFrame, Odometry, RGBDFrame, SensorRig
 
 __all__ = ["PrivilegedPerception", "in_camera_view"]
 

@@ -15,17 +15,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from aprebot.app import TrialOptions, load_trial, run_trial
+from aprebot.eval.trial import TrialOptions, load_trial, run_trial
 from aprebot.config import load_config
-from aprebot.messages import RobotState, TrackSet
-from aprebot.perception.camera import CameraPipeline
+from aprebot.core.messages import RobotState, TrackSet
+from aprebot.perception.camera.pipeline import CameraPipeline
 from aprebot.perception.fusion import Fusion, FusionParams
-from aprebot.replay import read_ticks
-from aprebot.sensors import RGBDFrame, VelocityCommand, rig_from_config
-from aprebot.threat import assess
-from sim.backend import SimRobot
-from sim.obstacles import Ball, Human
-from sim.scenarios import RobotStart, Trial
+from aprebot.core.codec import read_ticks
+from aprebot.core.frames import RGBDFrame, VelocityCommand, rig_from_config
+from aprebot.decision.threat import assess
+from aprebot_sim.backend import SimRobot
+from aprebot_sim.obstacles import Ball, Human
+from aprebot_sim.scenarios import RobotStart, Trial
 
 REPO = Path(__file__).resolve().parents[2]
 TREE = REPO / "trees" / "aprebot.yaml"
@@ -73,7 +73,7 @@ def ground_z(config, wfc, rig):
 
 
 @pytest.fixture(scope="module")
-def ball_frame(config):
+def ball_frame(gl, config):
     (item,), truth = render(config, make_trial(held_ball()))
     return item, truth
 
@@ -106,7 +106,7 @@ def test_a_depth_hole_at_the_centre_pixel_does_not_break_segmentation(config, ba
     assert np.linalg.norm(o.p - BALL_XYZ) < 0.05, o.p
 
 
-def test_bytetrack_keeps_the_id_through_a_missed_detection(config):
+def test_bytetrack_keeps_the_id_through_a_missed_detection(gl, config):
     frames, _ = render(config, make_trial(walker()), n_frames=5)
     rig = rig_from_config(config)
     pipe = CameraPipeline(config, rig)
@@ -120,7 +120,7 @@ def test_bytetrack_keeps_the_id_through_a_missed_detection(config):
     assert pipe.tracks[ids[0][0]].label == "human"
 
 
-def test_fusion_attaches_each_camera_track_to_the_right_lidar_track(config):
+def test_fusion_attaches_each_camera_track_to_the_right_lidar_track(gl, config):
     trial = make_trial(held_ball(1, (2.2, -0.5, 0.6)), walker(2, start=(3.5, 0.6), aim=(3.5, 5.0), start_s=1e3))
     frames, truth = render(config, trial, n_frames=3)
     rig = rig_from_config(config)
@@ -144,7 +144,7 @@ def test_fusion_attaches_each_camera_track_to_the_right_lidar_track(config):
     assert labels == {"ball": 17, "human": 11}
 
 
-def test_rear_approach_turns_until_the_camera_takes_over_and_decides_on_t_c(config, tmp_path):
+def test_rear_approach_turns_until_the_camera_takes_over_and_decides_on_t_c(gl, config, tmp_path):
     trial = dataclasses.replace(load_trial("rear_human", None, 5, 0), duration_s=6.0)
     assert trial.direction == "rear"
     metrics = run_trial(trial, config, TrialOptions(tree=str(TREE), perception="lidar+camera", out_dir=str(tmp_path),

@@ -1,4 +1,4 @@
-"""Detector training data rendered in the simulator (sim.detector_data): labels are the boxes of
+"""Detector training data rendered in the simulator (aprebot_sim.detector_data): labels are the boxes of
 the visible pixels (projection, occlusion, truncation, out of view), sets are seeded and reused;
 `aprebot train detector` end to end on a tiny set; and the committed builtin model finds a
 rendered person and ball."""
@@ -11,19 +11,17 @@ import math
 import numpy as np
 import pytest
 
-from aprebot.sensors import Transform, rig_from_config
+from aprebot.core.frames import rig_from_config
 
-BALL = 1  # class index of 'ball' (sim.detector_data.CLASSES)
+from aprebot.core.transforms import Transform
+
+BALL = 1  # class index of 'ball' (aprebot_sim.detector_data.CLASSES)
 
 
 @pytest.fixture(scope="module")
-def renderer(cfg):
-    from sim.camera import gl_available
-    from sim.detector_data import SceneRenderer
+def renderer(cfg, gl):
+    from aprebot_sim.detector_data import SceneRenderer
 
-    ok, message = gl_available()
-    if not ok:
-        pytest.skip(message)
     r = SceneRenderer(rig_from_config(cfg), seed=0)
     yield r
     r.close()
@@ -42,7 +40,7 @@ def _projected_box(renderer, scene, center, radius):
 
 @pytest.mark.parametrize("big", [False, True])
 def test_a_ball_in_view_gets_the_box_of_its_projection(renderer, big):
-    from sim.detector_data import CLASSES, Placed, Scene
+    from aprebot_sim.detector_data import CLASSES, Placed, Scene
 
     center, radius = (3.0, 0.6, 0.5), 0.11
     scene = Scene(objects=(Placed.ball(center, radius, distance_m=2.8),), big=big)
@@ -57,7 +55,7 @@ def test_a_ball_in_view_gets_the_box_of_its_projection(renderer, big):
 
 
 def test_occluded_truncated_and_out_of_view_objects(renderer):
-    from sim.detector_data import Placed, Scene
+    from aprebot_sim.detector_data import Placed, Scene
 
     ball = Placed.ball((4.0, 0.0, 0.37), 0.15)
     _, free = renderer.render(Scene(objects=(ball,)))
@@ -85,8 +83,8 @@ def test_occluded_truncated_and_out_of_view_objects(renderer):
 
 
 def test_sets_are_seeded_sized_and_reused(renderer, tmp_path):
-    from aprebot.detector_train import load_dataset
-    from sim.detector_data import render_dataset
+    from aprebot.train.detector import load_dataset
+    from aprebot_sim.detector_data import render_dataset
 
     assert renderer.draw(3, 1, False) == renderer.draw(3, 1, False)
     assert renderer.draw(3, 1, False) != renderer.draw(3, 0, False)
@@ -107,8 +105,8 @@ def test_sets_are_seeded_sized_and_reused(renderer, tmp_path):
 
 
 def test_train_detector_end_to_end_on_a_tiny_set(tmp_path, capsys):
-    from aprebot.cli import main
-    from aprebot.perception.detector import YoloOnnxDetector
+    from aprebot.cli.main import main
+    from aprebot.perception.camera.detector import YoloOnnxDetector
 
     out = tmp_path / "tiny.onnx"
     args = ["train", "detector", "--images", "16", "--val-images", "8", "--epochs", "1", "--data",
@@ -138,9 +136,9 @@ def test_train_detector_end_to_end_on_a_tiny_set(tmp_path, capsys):
 
 
 def test_the_builtin_model_finds_a_rendered_person_and_ball(renderer, cfg):
-    from aprebot.detector_train import _iou_matrix
-    from aprebot.perception.detector import build_detector
-    from sim.detector_data import CLASSES, Placed, Scene
+    from aprebot.core.geometry import iou_xyxy
+    from aprebot.perception.camera.detector import build_detector
+    from aprebot_sim.detector_data import CLASSES, Placed, Scene
 
     det = build_detector(cfg)  # the committed aprebot/models/detector.onnx
     for big in (False, True):
@@ -152,6 +150,6 @@ def test_the_builtin_model_finds_a_rendered_person_and_ball(renderer, cfg):
             name = CLASSES[c]
             mine = np.array([lab == name for lab in found.label], dtype=bool)
             assert mine.any(), f"no {name} found ({found})"
-            iou = _iou_matrix(np.array([box]), found.xyxy[mine])[0]
+            iou = iou_xyxy(np.array([box]), found.xyxy[mine])[0]
             k = int(np.argmax(iou))
             assert iou[k] >= 0.5 and found.score[mine][k] > 0.5, (name, box, found)

@@ -14,14 +14,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from aprebot.app import TrialOptions, load_trial, run_trial
+from aprebot.eval.trial import TrialOptions, load_trial, run_trial
 from aprebot.config import load_config
-from aprebot.messages import Decision
-from aprebot.mission import run_mission
-from aprebot.perception.base import PerceptionSource, build_perception
-from sim.backend import SimRobot
-from sim.obstacles import Static
-from sim.scenarios import RobotStart, Trial
+from aprebot.core.messages import Decision
+from aprebot.robot.mission import run_mission
+from aprebot.perception.base import PerceptionSource
+from aprebot.perception.modes import build_perception
+from aprebot_sim.backend import SimRobot
+from aprebot_sim.obstacles import Static
+from aprebot_sim.scenarios import RobotStart, Trial
 
 REPO = Path(__file__).resolve().parents[2]
 TREE = REPO / "trees" / "aprebot.yaml"
@@ -134,7 +135,7 @@ class Frozen:
     """A controller that never moves the robot (so nothing but the obstacles could move)."""
 
     def step(self, frame):
-        return Decision(frame.t, "scan", None, 0.0, 0.0, 0.0, 0.0, np.zeros(2))
+        return Decision.hold_still(frame.t)
 
 
 def test_static_clutter_seen_by_the_simulated_lidar_is_never_reported():

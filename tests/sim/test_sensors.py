@@ -9,10 +9,10 @@ import mujoco
 import numpy as np
 import pytest
 
-from aprebot.robot import RobotError
-from aprebot.sensors import quat_to_matrix, yaw_of_quat
-from sim.lidar import Mid360, load_mid360_pattern, subtree_geom_ids
-from sim.odometry import OdometryModel
+from aprebot.robot.interface import RobotError
+from aprebot.core.transforms import quat_to_matrix, yaw_of_quat
+from aprebot_sim.lidar import Mid360, load_mid360_pattern, subtree_geom_ids
+from aprebot_sim.odometry import OdometryModel
 
 # ----------------------------------------------------------------------------------- LiDAR
 SPHERE_C = np.array([3.0, 0.0, 0.5])
@@ -224,12 +224,7 @@ CAMERA_XML = f"""
 
 
 @pytest.fixture(scope="module")
-def camera_scene():
-    from sim.camera import gl_available
-
-    ok, message = gl_available()
-    if not ok:
-        pytest.skip(message)
+def camera_scene(gl):
     model = mujoco.MjModel.from_xml_string(CAMERA_XML)
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
@@ -250,7 +245,7 @@ def _red(rgb):
 
 @pytest.mark.parametrize("cam_name", ["front", "sensor"])
 def test_rgbd_depth_and_projection_match_the_geometry(camera_scene, cam_name):
-    from sim.camera import RGBDCamera
+    from aprebot_sim.camera import RGBDCamera
 
     model, data = camera_scene
     with RGBDCamera(model, cam_name, hole_fraction=0.0, seed=3) as cam:
@@ -295,7 +290,7 @@ def test_rgbd_depth_and_projection_match_the_geometry(camera_scene, cam_name):
 
 
 def test_rgbd_holes_range_limits_and_rate(camera_scene):
-    from sim.camera import RGBDCamera
+    from aprebot_sim.camera import RGBDCamera
 
     model, data = camera_scene
     with RGBDCamera(model, "front", hole_fraction=0.05, depth_noise_coeff=0.0, seed=5) as cam:
@@ -317,7 +312,7 @@ def test_rgbd_holes_range_limits_and_rate(camera_scene):
 
 
 def test_chase_camera_follows_the_body(camera_scene):
-    from sim.camera import ChaseCamera
+    from aprebot_sim.camera import ChaseCamera
 
     model, _ = camera_scene
     data = mujoco.MjData(model)
@@ -338,7 +333,7 @@ def test_chase_camera_follows_the_body(camera_scene):
 
 
 def test_gl_failure_is_a_robot_error(camera_scene, monkeypatch):
-    import sim.camera as camera
+    import aprebot_sim.camera as camera
 
     model, _ = camera_scene
 

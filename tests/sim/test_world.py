@@ -1,4 +1,4 @@
-"""The Go2 world of a trial (sim.world, sim.backend.SimRobot) with real obstacles: standing up,
+"""The Go2 world of a trial (aprebot_sim.world, aprebot_sim.backend.SimRobot) with real obstacles: standing up,
 LiDAR and RGB-D geometry against the true scene, contacts, joint energy and the oracle tracks."""
 
 from __future__ import annotations
@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 
 from aprebot.config import load_config
-from aprebot.sensors import LidarFrame, RGBDFrame, Transform, VelocityCommand
-from sim.backend import SimRobot
-from sim.obstacles import Ball, Human, Static
-from sim.scenarios import RobotStart, Trial, load_scenario
+from aprebot.core.frames import LidarFrame, RGBDFrame, VelocityCommand
+from aprebot.core.transforms import Transform
+from aprebot_sim.backend import SimRobot
+from aprebot_sim.obstacles import Ball, Human, Static
+from aprebot_sim.scenarios import RobotStart, Trial, load_scenario
 
 HUMAN_XY = (3.0, 0.0)  # a person standing still 3 m in front of the robot's start
 HUMAN_R, HUMAN_H = 0.25, 1.7
@@ -120,7 +121,7 @@ def test_robot_stands_up_from_a_real_scenario(config):
 
 
 @pytest.fixture(scope="module")
-def sensed(config):
+def sensed(gl, config):
     """A standing robot with a person 3 m ahead, a box to its left and a held ball, sensors on:
     the latest LiDAR frame and RGB-D frame after 0.3 s, and the robot (still at that instant)."""
     box = Static(id=2, center_m=(0.5, 2.5, 0.3), size_m=(0.6, 0.6, 0.6))

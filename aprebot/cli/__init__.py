@@ -1,0 +1,1 @@
+"""The aprebot command: one module per command group."""

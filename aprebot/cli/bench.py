@@ -1,0 +1,103 @@
+"""``aprebot bench``: figures, never timed unit tests. ``tick`` needs the runtime only; ``sim``,
+``perception`` and ``locomotion`` record or run in the simulator (the [sim] extra)."""
+
+from __future__ import annotations
+
+import json
+
+from aprebot.cli.common import UsageError, add_config_args, clear_errors, default_tree, load_cfg, resolve, setup_logging
+
+__all__ = ["add_parser", "HANDLERS"]
+
+
+def add_parser(sub) -> None:
+    bench = sub.add_parser("bench", help="benchmarks that print figures")
+    bsub = bench.add_subparsers(dest="bench_command", required=True, metavar="BENCH")
+    bt = bsub.add_parser("tick", help="time one full tree tick with N LiDAR tracks and a camera track, on one core")
+    bt.add_argument("--tracks", type=int, default=20, help="LiDAR tracks per frame (default 20)")
+    bt.add_argument("--ticks", type=int, default=3000, help="timed ticks (default 3000)")
+    bt.add_argument("--tree", default=None, metavar="FILE", help="tree file (default trees/aprebot.yaml)")
+    bt.add_argument("--json", action="store_true", help="print one JSON object")
+    add_config_args(bt)
+    bs = bsub.add_parser("sim", help="real-time factor of the closed loop, sensors on (rtf_full) and privileged/no "
+                                     "rendering (rtf_fast)")
+    bs.add_argument("--scenario", default=None, metavar="NAME|FILE", help="scenario (default: the default scenario)")
+    bs.add_argument("--seconds", type=float, default=4.0, help="simulated seconds per measurement (default 4)")
+    bs.add_argument("--json", action="store_true")
+    add_config_args(bs)
+    bl = bsub.add_parser("locomotion", help="tracking error of vx, vy, wz steps and the fastest lateral step of the "
+                                            "walking policy")
+    bl.add_argument("--json", action="store_true")
+    bp = bsub.add_parser("perception", help="latency of the LiDAR pipeline per MID-360 frame (open field, clutter, "
+                                            "indoor room) and of the camera pipeline per 640x480 RGB-D frame, on frames "
+                                            "recorded in the simulator, one core")
+    bp.add_argument("--scenario", action="append", default=None, metavar="NAME|FILE",
+                    help="scene to record (repeatable; default: the default scenario, clutter_walk and bench_room)")
+    bp.add_argument("--frames", type=int, default=50, metavar="N", help="frames timed per scene, after the warm-up "
+                                                                        "(default 50)")
+    bp.add_argument("--warmup", type=int, default=5, metavar="K", help="first K frames of each scene not timed "
+                                                                       "(default 5)")
+    bp.add_argument("--json", action="store_true")
+    add_config_args(bp)
+
+
+def cmd_bench_tick(args) -> int:
+    from aprebot.eval.bench.tick import bench_tick
+
+    cfg = load_cfg(args)
+    setup_logging(args, cfg)
+    if args.tracks < 0 or args.ticks < 1:
+        raise UsageError("--tracks must be >= 0 and --ticks >= 1")
+    res = bench_tick(default_tree(args.tree), cfg, n_tracks=args.tracks, n_ticks=args.ticks)
+    if args.json:
+        print(json.dumps(res))
+    else:
+        print(
+            f"tree tick, {res['lidar_tracks']} LiDAR tracks + 1 camera track, {res['ticks']} ticks on core "
+            f"{res['core']}: median {res['median_ms']:.3f} ms, p95 {res['p95_ms']:.3f} ms, max {res['max_ms']:.3f} ms"
+        )
+        print("behaviours: " + ", ".join(f"{k} {v}" for k, v in sorted(res["behaviours"].items())))
+    return 0
+
+
+@clear_errors("sim")
+def cmd_bench_sim(args) -> int:
+    from aprebot.eval.bench.sim import bench_sim, format_bench_sim
+
+    cfg, tree = resolve(args, tree=False)
+    res = bench_sim(cfg, tree, scenario=args.scenario, seconds=args.seconds)
+    print(json.dumps(res) if args.json else format_bench_sim(res))
+    return 0
+
+
+@clear_errors("sim")
+def cmd_bench_locomotion(args) -> int:
+    from aprebot.eval.trial import locomotion_bench
+
+    measure_tracking, format_report = locomotion_bench()
+    res = measure_tracking()
+    print(json.dumps(res) if args.json else format_report(res))
+    return 0
+
+
+@clear_errors("sim")
+def cmd_bench_perception(args) -> int:
+    from aprebot.eval.bench.perception import bench_perception, format_bench_perception
+
+    if args.frames < 1 or args.warmup < 0:
+        raise UsageError("--frames must be >= 1 and --warmup >= 0")
+    cfg, _ = resolve(args, tree=False)
+    res = bench_perception(cfg, scenarios=args.scenario, frames=args.frames, warmup=args.warmup)
+    print(json.dumps(res) if args.json else format_bench_perception(res))
+    return 0
+
+
+_BENCHES = {"tick": cmd_bench_tick, "sim": cmd_bench_sim, "locomotion": cmd_bench_locomotion,
+            "perception": cmd_bench_perception}
+
+
+def cmd_bench(args) -> int:
+    return _BENCHES[args.bench_command](args)
+
+
+HANDLERS = {"bench": cmd_bench}

@@ -1,0 +1,132 @@
+"""What every command group shares: the exit-2 error, config and logging options, the check that
+a command's extras are installed, and the translation of user-fixable errors into one line."""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import importlib.util
+from pathlib import Path
+
+__all__ = ["UsageError", "MissingExtra", "EXTRAS", "require_extras", "add_config_args", "load_cfg",
+           "setup_logging", "default_tree", "resolve", "clear_errors"]
+
+
+class UsageError(Exception):
+    """Invalid input named by the message; exit code 2."""
+
+
+class MissingExtra(UsageError):
+    """A command needs an optional part of the package that is not installed; exit code 2."""
+
+
+#: The optional parts of the package (``pip install 'aprebot[NAME]'``) and a module each must provide.
+EXTRAS: dict[str, tuple[str, tuple[str, ...]]] = {
+    "sim": ("the MuJoCo simulator", ("mujoco", "mujoco_lidar")),
+    "eval": ("evaluation (plots, tracking metrics)", ("matplotlib", "motmetrics")),
+    "train": ("training (torch on the CPU)", ("torch", "onnx")),
+}
+
+
+def require_extras(command: str, *extras: str) -> None:
+    """Raise :class:`MissingExtra` (one line: what is missing and the pip command) unless the
+    modules of every extra in ``extras`` can be imported."""
+    missing_extras, missing_modules = [], []
+    for extra in extras:
+        _, modules = EXTRAS[extra]
+        absent = [m for m in modules if importlib.util.find_spec(m) is None]
+        if absent:
+            missing_extras.append(extra)
+            missing_modules += absent
+    if missing_extras:
+        what = " and ".join(EXTRAS[e][0] for e in missing_extras)
+        raise MissingExtra(f"aprebot {command} needs {what}, which is not installed (no {', '.join(missing_modules)}): "
+                           f"pip install 'aprebot[{','.join(missing_extras)}]'")
+
+
+def add_config_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--config", action="append", default=[], metavar="FILE",
+                   help="config overlay over config/default.yaml (repeatable, applied in order)")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="sets",
+                   help="override one config key, e.g. --set threat.alpha=0.4 (repeatable, applied last)")
+
+
+def load_cfg(args):
+    """The validated config of ``--config`` and ``--set`` (raises ConfigError with every problem)."""
+    from aprebot.config import load_config
+
+    return load_config(files=args.config, sets=args.sets)
+
+
+def setup_logging(args, cfg=None) -> None:
+    from aprebot.core.log import configure_logging
+
+    level = args.log_level or (cfg.get("logging.level") if cfg is not None else "warning")
+    as_json = args.log_json or (bool(cfg.get("logging.json")) if cfg is not None else False)
+    configure_logging(level, as_json)
+
+
+def default_tree(path: str | None) -> str:
+    from aprebot.paths import default_tree_path
+
+    return path or str(default_tree_path())
+
+
+def resolve(args, tree: bool = True):
+    """``(config, tree file)`` of a command, logging set up; the tree must exist (``tree=False``:
+    the command takes none and the default is returned unchecked)."""
+    cfg = load_cfg(args)
+    setup_logging(args, cfg)
+    path = default_tree(getattr(args, "tree", None) if tree else None)
+    if tree and not Path(path).is_file():
+        raise UsageError(f"--tree {path}: no such file")
+    return cfg, path
+
+
+def _sim_errors() -> tuple[type, ...]:
+    """The errors a user causes or can mend in a simulated run: a bad scenario, no OpenGL, an
+    unknown perception mode, a missing or broken detector model, another campaign in a folder."""
+    from aprebot.eval.campaign import CampaignError
+    from aprebot.eval.trial import scenario_error_type
+    from aprebot.perception.base import PerceptionModeError
+    from aprebot.perception.camera.detector import DetectorError
+    from aprebot.robot.interface import RobotError
+
+    return (CampaignError, scenario_error_type(), RobotError, PerceptionModeError, DetectorError)
+
+
+def _os_error(exc: OSError) -> str:
+    """A file-system error as one line: the file and what went wrong with it."""
+    what = exc.strerror or str(exc)
+    return f"{exc.filename}: {what}" if exc.filename else what
+
+
+def clear_errors(*extras: str):
+    """Decorate the handler of a command that needs ``extras``: they are checked first, and what
+    a user can cause or mend is raised as one :class:`UsageError` line instead of a traceback."""
+
+    def wrap(handler):
+        @functools.wraps(handler)
+        def run(args) -> int:
+            require_extras(_command_name(args), *extras)
+            try:
+                return handler(args)
+            except BrokenPipeError:
+                raise  # stdout closed by the reader (| head): main ends quietly
+            except UsageError:
+                raise
+            except Exception as exc:
+                if isinstance(exc, _sim_errors()):
+                    raise UsageError(str(exc)) from None
+                if isinstance(exc, OSError):
+                    raise UsageError(_os_error(exc)) from None
+                raise
+
+        return run
+
+    return wrap
+
+
+def _command_name(args) -> str:
+    parts = [args.command] + [getattr(args, a) for a in ("bench_command", "train_command") if getattr(args, a, None)]
+    return " ".join(parts)

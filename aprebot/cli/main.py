@@ -1,0 +1,65 @@
+"""The ``aprebot`` command: missions and evaluation in the simulator, tree and config tools,
+benchmarks, training. One module per command group (:mod:`aprebot.cli.tree`, ``config``,
+``demo``, ``bench``, ``missions``, ``train``); this one builds the parser and maps errors to exit
+codes.
+
+Exit codes: 0 success, 2 invalid input (tree, config, tick file, a missing extra: messages on
+stderr), 1 an unexpected internal error (set ``APREBOT_DEBUG=1`` for its traceback).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+from aprebot.cli import bench, config, demo, missions, train, tree
+from aprebot.cli.common import UsageError
+
+__all__ = ["main"]
+
+_GROUPS = (tree, config, bench, demo, missions, train)
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="aprebot", description="APREBot: active perception and reflexive evasion for "
+                                                             "the Unitree Go2.")
+    ap.add_argument("--log-level", choices=("debug", "info", "warning", "error"),
+                    help="log level (default: the config's logging.level)")
+    ap.add_argument("--log-json", action="store_true", help="log JSON lines (default: the config's logging.json)")
+    sub = ap.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for group in _GROUPS:
+        group.add_parser(sub)
+    return ap
+
+
+def main(argv: list[str] | None = None) -> int:
+    from aprebot.config import ConfigError
+    from aprebot.config.yamlpos import YamlFileError
+    from aprebot.decision.tree.loader import TreeError
+
+    args = _parser().parse_args(argv)
+    handlers = {name: h for group in _GROUPS for name, h in group.HANDLERS.items()}
+    try:
+        return handlers[args.command](args)
+    except (ConfigError, TreeError, YamlFileError, UsageError) as exc:
+        print(str(exc), file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+    except BrokenPipeError:
+        return 0
+    except Exception as exc:  # never a bare traceback for a user
+        if os.environ.get("APREBOT_DEBUG"):
+            raise
+        print(f"aprebot: internal error: {type(exc).__name__}: {exc} (set APREBOT_DEBUG=1 for the traceback)",
+              file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":
+    # run as `python -m aprebot.cli.main`, this file is __main__ and a second copy is aprebot.cli.main:
+    # use that copy's main so that the errors its commands raise are the ones caught
+    from aprebot.cli.main import main as _main
+
+    sys.exit(_main())

@@ -1,0 +1,192 @@
+"""The simulated-mission commands of ``aprebot``: run, eval, eval-perception (the [sim] and [eval]
+extras) and scenarios (scenario files only: no MuJoCo).
+
+Everything here reaches the simulator lazily, through :mod:`aprebot.eval.trial` (which loads
+MuJoCo with a clear error); each handler first checks that its extras are installed.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from aprebot.cli.common import UsageError, add_config_args, clear_errors, require_extras, resolve
+
+__all__ = ["add_parser", "HANDLERS"]
+
+
+def _perception_help() -> str:
+    from aprebot.perception.modes import available_modes
+
+    modes = available_modes()
+    return "perception mode: " + "; ".join(f"{k} = {v}" for k, v in sorted(modes.items()))
+
+
+def _add_trial_args(p, seed_help: str, out_help: str, printed: str) -> None:
+    """The options ``run`` and ``eval`` share: seed, tree, perception, output folder, JSON, config."""
+    from aprebot.eval.trial import DEFAULT_PERCEPTION
+
+    p.add_argument("--seed", type=int, default=0, help=seed_help)
+    p.add_argument("--tree", metavar="FILE", help="tree file (default trees/aprebot.yaml)")
+    p.add_argument("--perception", default=DEFAULT_PERCEPTION, metavar="MODE", help=_perception_help())
+    p.add_argument("--out", metavar="DIR", help=out_help)
+    p.add_argument("--json", action="store_true", help=f"print {printed} as one JSON object")
+    add_config_args(p)
+
+
+def _add_campaign_args(p, out_help: str, printed: str) -> None:
+    """The options ``eval`` and ``eval-perception`` share: suite, trials, workers and the trial options."""
+    p.add_argument("--suite", required=True, metavar="S", help="scenario suite (`aprebot scenarios` lists them)")
+    p.add_argument("--trials", type=int, required=True, metavar="N", help="number of trials: 0 .. N-1")
+    _add_trial_args(p, "base seed: trial i uses seed+i (default 0)", out_help, printed)
+    p.add_argument("--workers", type=int, default=None, metavar="W", help="parallel processes (default: CPU count)")
+
+
+def add_parser(sub) -> None:
+    run = sub.add_parser("run", help="run one closed-loop trial in the MuJoCo simulator and score it")
+    which = run.add_mutually_exclusive_group()
+    which.add_argument("--scenario", metavar="NAME|FILE", help="scenario name or YAML file (default: the default scenario)")
+    which.add_argument("--suite", metavar="S", help="take the trial from suite S (with --index)")
+    run.add_argument("--index", type=int, default=0, help="trial index within --suite (default 0)")
+    _add_trial_args(run, "seed of the scenario sample and sensor noise (default 0)",
+                    "output folder (default runs/<scenario>-s<trial seed>)", "the metrics")
+    run.add_argument("--video", action="store_true", help="also write a chase-camera MP4")
+    run.add_argument("--no-plot", action="store_true", help="skip the trajectory PNG")
+
+    ev = sub.add_parser("eval", help="run N seeded trials of a suite in parallel (resumable) and print ASR, d_min, TNL, E")
+    _add_campaign_args(ev, "campaign folder (default runs/eval-<suite>-<perception>-<tree>)", "the summary")
+    ev.add_argument("--keep-logs", action="store_true", help="keep each trial's per-tick logs")
+
+    ep = sub.add_parser("eval-perception", help="run N seeded trials of a suite (resumable) and score the perception's "
+                                                "LiDAR tracks against the simulator's truth: MOTA, IDF1, RMSE, "
+                                                "false tracks, detection delay")
+    _add_campaign_args(ep, "campaign folder (default runs/evalperc-<suite>-<perception>)", "the scores")
+    # the defaults are aprebot.eval.perception.RANGE_M and MATCH_M (not imported here: no numpy to parse)
+    ep.add_argument("--range-m", type=float, default=8.0, metavar="R",
+                    help="score obstacles within R m (xy) of the robot (default 8.0)")
+    ep.add_argument("--match-m", type=float, default=0.5, metavar="M",
+                    help="a track matches an obstacle within M m (xy) (default 0.5)")
+
+    sc = sub.add_parser("scenarios", help="list scenario suites and scenarios")
+    sc.add_argument("--json", action="store_true")
+
+
+@clear_errors("sim")
+def cmd_run(args) -> int:
+    from aprebot.eval.trial import TrialOptions, load_trial, progress_line, run_trial
+    from aprebot.eval.metrics import format_trial
+
+    if not args.no_plot:
+        require_extras("run (its trajectory plot; --no-plot skips it)", "eval")
+    cfg, tree = resolve(args)
+    if args.seed < 0 or args.index < 0:
+        raise UsageError("--seed and --index must be >= 0")
+    if args.index and not args.suite:
+        raise UsageError("--index picks a trial of a --suite; give --suite S, or leave --index out")
+    from aprebot.perception.modes import check_mode
+
+    check_mode(args.perception)  # before anything is printed or built
+    trial = load_trial(args.scenario, args.suite, args.seed, args.index)
+    out = args.out or str(Path("runs") / f"{trial.scenario}-s{trial.seed}")
+    options = TrialOptions(tree=tree, perception=args.perception, out_dir=out, video=args.video,
+                           plot=not args.no_plot)
+    print(f"trial: {trial.scenario} seed {trial.seed}, {trial.duration_s:.1f} s, primary threat from "
+          f"the {trial.direction}; perception {args.perception}; tree {Path(tree).name}", file=sys.stderr)
+    metrics = run_trial(trial, cfg, options, progress=progress_line())
+    if args.json:
+        print(json.dumps(metrics))
+    else:
+        print(format_trial(metrics))
+        files = ["log.jsonl", "perception.jsonl", "metrics.json", "trial.json"]
+        files += [] if args.no_plot else ["trajectory.png"]
+        files += ["video.mp4"] if args.video else []
+        print(f"wrote {out}/: " + ", ".join(f for f in files if (Path(out) / f).exists()))
+    return 0
+
+
+def _campaign_workers(args) -> int:
+    """Check a campaign's --trials, --seed and --workers; the worker count (default: CPU count)."""
+    import os
+
+    if args.trials < 1:
+        raise UsageError("--trials must be >= 1")
+    if args.seed < 0:
+        raise UsageError("--seed must be >= 0")
+    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    if workers < 1:
+        raise UsageError("--workers must be >= 1")
+    return workers
+
+
+def _report_campaign(args, result: dict, text: str, where: str) -> int:
+    """Print a campaign's result (``--json``: one JSON object; else ``text`` and where the
+    per-trial lines are); exit 1 when any trial errored or did not run."""
+    if args.json:
+        print(json.dumps(result))
+    else:
+        print(text)
+        print(where)
+    return 0 if not (result.get("errors") or result.get("not_run")) else 1
+
+
+@clear_errors("sim", "eval")
+def cmd_eval(args) -> int:
+    from aprebot.eval.campaign import run_campaign
+    from aprebot.eval.metrics import format_summary
+
+    cfg, tree = resolve(args)
+    workers = _campaign_workers(args)
+    out = args.out or str(Path("runs") / f"eval-{args.suite}-{args.perception}-{Path(tree).stem}")
+    summary = run_campaign(suite=args.suite, trials=args.trials, base_seed=args.seed, workers=workers,
+                           perception=args.perception, tree=tree, config=cfg, config_files=args.config,
+                           sets=args.sets, out_dir=out, keep_logs=args.keep_logs)
+    return _report_campaign(args, summary, format_summary(summary, f"{args.suite} x{args.trials}, perception "
+                                                                   f"{args.perception}, tree {Path(tree).name}"),
+                            f"results: {out}/results.jsonl")
+
+
+@clear_errors("sim", "eval")
+def cmd_eval_perception(args) -> int:
+    import math
+
+    from aprebot.eval.perception import format_score, run_perception_campaign
+
+    cfg, tree = resolve(args)
+    workers = _campaign_workers(args)
+    for name, value in (("--range-m", args.range_m), ("--match-m", args.match_m)):
+        if not (math.isfinite(value) and value > 0):
+            raise UsageError(f"{name} must be a number > 0, found {value}")
+    out = args.out or str(Path("runs") / f"evalperc-{args.suite}-{args.perception}")
+    scores = run_perception_campaign(suite=args.suite, trials=args.trials, base_seed=args.seed, workers=workers,
+                                     perception=args.perception, tree=tree, config=cfg,
+                                     config_files=args.config, sets=args.sets, out_dir=out,
+                                     range_m=args.range_m, match_m=args.match_m)
+    return _report_campaign(args, scores, format_score(scores, f"perception {args.perception} on {args.suite} "
+                                                                f"x{args.trials} (seed {args.seed}), tree {Path(tree).name}"),
+                            f"frames: {out}/frames.jsonl")
+
+
+@clear_errors()
+def cmd_scenarios(args) -> int:
+    from aprebot.eval.trial import scenario_catalog
+
+    scenarios = scenario_catalog()
+
+    infos = scenarios.list_scenarios()
+    suites = scenarios.list_suites()
+    if args.json:
+        print(json.dumps({"suites": suites, "scenarios": {i.name: i.description for i in infos},
+                          "default": scenarios.DEFAULT_SCENARIO}))
+        return 0
+    print("suites:")
+    for name, members in suites.items():
+        print(f"  {name:14s} {len(members)} scenarios: {', '.join(members)}")
+    print("scenarios:")
+    for i in infos:
+        star = " (default)" if i.name == scenarios.DEFAULT_SCENARIO else ""
+        print(f"  {i.name:20s} {i.description}{star}")
+    return 0
+
+
+HANDLERS = {"run": cmd_run, "eval": cmd_eval, "eval-perception": cmd_eval_perception, "scenarios": cmd_scenarios}

@@ -1,0 +1,222 @@
+"""The config schema: sections of declared parameters, registered by the packages that own them.
+
+Each package of the runtime (and each installed wing, such as the simulator) declares its
+sections in a ``settings`` module with :func:`register_section`, and names that module under the
+``aprebot.config`` entry-point group of its distribution. :func:`discover` imports them all the
+first time :mod:`aprebot.config` is imported. A wing's settings module names the extra it needs
+(``EXTRA = "sim"`` in ``aprebot_sim.settings``): while that extra is not installed the wing's parameters are
+*dormant*: an overlay may still set them (they are checked, so a typo is caught) but they are
+left out of the effective config, and their defaults file is not needed.
+
+Every parameter belongs to one defaults file in ``config/`` (``default.yaml`` for the runtime,
+``sim.yaml`` for the simulator), which must hold a value for it. A section may be spread over
+two files (``mission``: the runtime's stale-odometry limit, the simulator's scoring settings).
+"""
+
+from __future__ import annotations
+
+import importlib
+import importlib.metadata
+import operator
+import re
+from dataclasses import dataclass, field
+from typing import Sequence
+
+from aprebot.config.params import Param
+
+__all__ = [
+    "SCHEMA",
+    "CONSTRAINTS",
+    "DEFAULTS_FILE",
+    "Section",
+    "register_section",
+    "register_constraints",
+    "float_param",
+    "int_param",
+    "vec3_param",
+    "discover",
+    "dormant_keys",
+    "defaults_files",
+    "flat_schema",
+]
+
+#: The runtime's defaults file (in ``config/``).
+DEFAULTS_FILE = "default.yaml"
+
+#: Entry-point group naming the modules that declare config sections.
+ENTRY_POINT_GROUP = "aprebot.config"
+
+
+@dataclass(frozen=True)
+class Section:
+    """A named group of parameters; ``params`` maps key name to :class:`Param` in file order,
+    ``files`` each key to the defaults file that holds its value, ``notes`` the description of
+    the part of the section each defaults file holds (when a section spans two files)."""
+
+    name: str
+    description: str
+    params: dict[str, Param]
+    files: dict[str, str] = field(default_factory=dict)
+    notes: dict[str, str] = field(default_factory=dict)
+
+    def keys_in(self, defaults: str) -> list[str]:
+        """The keys whose default value lives in the file ``defaults``."""
+        return [k for k in self.params if self.files.get(k, DEFAULTS_FILE) == defaults]
+
+
+SCHEMA: dict[str, Section] = {}
+
+_OPS = {"<": operator.lt, "<=": operator.le}
+
+#: Cross-field constraints ``(a, op, b)`` meaning ``a op b``, checked after all layers (a
+#: constraint on a key that is not in the schema, or is dormant, is skipped).
+CONSTRAINTS: list[tuple[str, str, str]] = []
+
+_RESERVED = {"get", "has", "param", "source", "keys", "sections", "to_dict", "with_sets"}
+
+_DORMANT: set[str] = set()
+
+
+def register_section(name: str, description: str, params: Sequence[Param], *,
+                     defaults: str = DEFAULTS_FILE) -> None:
+    """Add a section to :data:`SCHEMA`, its default values held by ``config/<defaults>``.
+
+    Re-registering identical parameters is a no-op; registering new keys under an existing name
+    extends that section (``description`` then describes the added part); redeclaring a key
+    differently raises ``ValueError``. Names must be identifiers and not clash with
+    :class:`aprebot.config.Config` methods; every parameter needs a valid default (it is what
+    ``render_defaults`` writes).
+    """
+    if not name.isidentifier() or name.startswith("_") or name in _RESERVED:
+        raise ValueError(f"section name {name!r} must be an identifier not in {sorted(_RESERVED)}")
+    if not re.fullmatch(r"[\w.-]+\.yaml", defaults):
+        raise ValueError(f"section {name!r}: defaults file {defaults!r} must be a plain NAME.yaml")
+    table: dict[str, Param] = {}
+    for p in params:
+        if not p.name.isidentifier() or p.name.startswith("_"):
+            raise ValueError(f"{name}.{p.name}: key names must be identifiers")
+        if p.name in table:
+            raise ValueError(f"{name}.{p.name}: declared twice")
+        problem = p.check(p.default)
+        if problem:
+            raise ValueError(f"{name}.{p.name}: default {problem}")
+        table[p.name] = p
+    old = SCHEMA.get(name)
+    if old is None:
+        SCHEMA[name] = Section(name, description, table, {k: defaults for k in table}, {defaults: description})
+        return
+    same = [k for k in table if k in old.params]
+    if same:
+        if len(same) == len(table) and old.notes.get(defaults) == description and all(
+                old.params[k] == table[k] and old.files.get(k) == defaults for k in same):
+            return
+        raise ValueError(f"section '{name}' is already registered with different parameters")
+    notes = dict(old.notes)
+    notes.setdefault(defaults, description)
+    SCHEMA[name] = Section(name, old.description, {**old.params, **table},
+                           {**old.files, **{k: defaults for k in table}}, notes)
+
+
+def register_constraints(*constraints: tuple[str, str, str]) -> None:
+    """Add cross-field constraints ``(a, "<" | "<=", b)`` between dotted keys."""
+    for a, op, b in constraints:
+        if op not in _OPS:
+            raise ValueError(f"constraint {a} {op} {b}: the operator must be '<' or '<='")
+        if (a, op, b) not in CONSTRAINTS:
+            CONSTRAINTS.append((a, op, b))
+
+
+def float_param(name, default, unit, description, lo=None, hi=None, lo_open=False, hi_open=False) -> Param:
+    """A float parameter in ``[lo, hi]`` (either bound open or absent)."""
+    return Param(name, float, default, unit, description, lo, hi, lo_open, hi_open)
+
+
+def int_param(name, default, unit, description, lo=None, hi=None) -> Param:
+    """An int parameter in ``[lo, hi]``."""
+    return Param(name, int, default, unit, description, lo, hi)
+
+
+def vec3_param(name, default, unit, description) -> Param:
+    """A list of three floats (an x, y, z or roll, pitch, yaw triple)."""
+    return Param(name, list, list(default), unit, description, item_type=float, length=3)
+
+
+def flat_schema() -> dict[str, Param]:
+    """Every declared parameter by dotted key, in schema order."""
+    return {f"{s.name}.{k}": p for s in SCHEMA.values() for k, p in s.params.items()}
+
+
+def dormant_keys() -> frozenset[str]:
+    """Dotted keys declared by a wing whose extra is not installed (accepted, not loaded)."""
+    return frozenset(_DORMANT)
+
+
+def defaults_files(active_only: bool = True) -> list[str]:
+    """The defaults files the schema's parameters live in, ``default.yaml`` first."""
+    out = [DEFAULTS_FILE]
+    for s in SCHEMA.values():
+        for k, f in s.files.items():
+            if f not in out and (not active_only or f"{s.name}.{k}" not in _DORMANT):
+                out.append(f)
+    return out
+
+
+def _requirement_name(text: str) -> str:
+    m = re.match(r"\s*([A-Za-z0-9][A-Za-z0-9._-]*)", text)
+    return m.group(1) if m else text
+
+
+def _extra_installed(dist: importlib.metadata.Distribution | None, extra: str, seen=None) -> bool:
+    """Whether every requirement of ``dist``'s ``extra`` is installed (nested extras followed)."""
+    if dist is None:
+        return False
+    seen = set() if seen is None else seen
+    if extra in seen:
+        return True
+    seen.add(extra)
+    marker = re.compile(r"""extra\s*==\s*["']""" + re.escape(extra) + r"""["']""")
+    for req in dist.requires or ():
+        body, _, env = req.partition(";")
+        if not marker.search(env):
+            continue
+        name = _requirement_name(body)
+        inner = re.search(r"\[([^\]]+)\]", body)
+        if name.lower().replace("_", "-") == (dist.metadata["Name"] or "").lower().replace("_", "-") and inner:
+            if not all(_extra_installed(dist, e.strip(), seen) for e in inner.group(1).split(",")):
+                return False
+            continue
+        try:
+            importlib.metadata.distribution(name)
+        except importlib.metadata.PackageNotFoundError:
+            return False
+    return True
+
+
+_DISCOVERED = False
+
+
+def discover() -> None:
+    """Import every installed ``aprebot.config`` entry point once, in the order its distribution
+    lists them, registering their sections; a wing whose extra is missing registers dormant keys.
+
+    Raises ``RuntimeError`` when no entry point is installed at all (the package was not
+    installed: ``pip install -e .``).
+    """
+    global _DISCOVERED
+    if _DISCOVERED:
+        return
+    eps = [ep for ep in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)]
+    if not eps:
+        raise RuntimeError("no config sections are installed (entry points 'aprebot.config'): install the "
+                           "package with `pip install -e .` (or `make install`)")
+    _DISCOVERED = True
+    seen = set()
+    for ep in eps:
+        if ep.value in seen:
+            continue  # the same distribution visible twice on sys.path
+        seen.add(ep.value)
+        before = set(flat_schema())
+        module = importlib.import_module(ep.value.partition(":")[0].strip())
+        extra = getattr(module, "EXTRA", None)
+        if extra and not _extra_installed(ep.dist, extra):
+            _DORMANT.update(set(flat_schema()) - before)

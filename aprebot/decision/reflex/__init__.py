@@ -1,0 +1,24 @@
+"""Reflex policies behind one interface, and the analytic sidestep used until a learned one exists.
+
+A reflex policy maps the robot state, the engaged target and β = g(T) to a fast evasive
+command (body-frame planar velocity, m/s; heading stays with the tree's yaw branch, so the
+camera keeps the target). The tree's ``ReflexEvade``
+leaf takes any policy registered in :data:`REFLEX_POLICIES` by name.
+"""
+
+from __future__ import annotations
+
+from typing import Callable
+
+from aprebot.decision.reflex.analytic import AnalyticSidestepReflex
+from aprebot.decision.reflex.base import ReflexAction, ReflexObservation, ReflexPolicy
+
+__all__ = ["ReflexObservation", "ReflexAction", "ReflexPolicy", "AnalyticSidestepReflex", "REFLEX_POLICIES"]
+
+
+#: Reflex policies by the name a tree or config gives: factories taking the validated Config.
+REFLEX_POLICIES: dict[str, Callable[[object], ReflexPolicy]] = {
+    "analytic_sidestep": lambda cfg: AnalyticSidestepReflex(
+        cfg.get("reflex.max_speed_m_s"), cfg.get("reflex.away_fraction"), cfg.get("reflex.static_speed_m_s")
+    ),
+}

@@ -1,0 +1,118 @@
+"""Config sections of the decision layer: threat (Eq. 1), β = g(T), target switching,
+reorientation, retreat, the reflex, the fixed-TTC rule of the "w/o threat" ablation and the
+sanity limits on perception inputs (``config/default.yaml``)."""
+
+from __future__ import annotations
+
+from aprebot.config.params import Param
+from aprebot.config.schema import float_param, register_constraints, register_section
+
+register_section(
+    "threat",
+    "threat level of a track, Eq. 1 with closing speed c = max(0, -v_rel·d) (design.md §2)",
+    [
+        float_param("alpha", 0.5, "-", "weight of the closing-speed term against the proximity prior", 0, 1),
+        float_param("gamma", 2.0, "-", "exponent of the proximity prior", lo=1),
+        float_param("r_safe_m", 1.0, "m", "proximity radius of the prior", lo=0, lo_open=True),
+        float_param("epsilon_m", 0.05, "m", "regulariser of the distance in Eq. 1", lo=0, lo_open=True),
+        float_param("ttc_epsilon_m_s", 0.001, "m/s",
+           "regulariser of the closing speed in TTC = d/(c+eps)", lo=0, lo_open=True),
+    ],
+)
+register_section(
+    "beta",
+    "β = g(T): blend of navigation and reflex commands, a = (1-β)·a_nav + β·a_reflex",
+    [
+        Param("schedule", str, "smoothstep", "-", "shape of g between the thresholds",
+              choices=("smoothstep", "linear")),
+        float_param("threat_low", 0.25, "-", "threat at which β starts to rise from 0 (tuned in the simulator: see README)", lo=0),
+        float_param("threat_high", 0.6, "-", "threat at which β reaches 1", lo=0, lo_open=True),
+    ],
+)
+register_section(
+    "target",
+    "target selection and switching hysteresis",
+    [
+        float_param("engage_threat", 0.05, "-", "lowest LiDAR threat for a track to become the target", lo=0),
+        float_param("release_threat", 0.03, "-",
+           "the target is released when its threat falls below this", lo=0),
+        Param("switch_ticks", int, 3, "ticks",
+              "ticks a challenger must hold a higher threat before the target switches", 1, 1000),
+        float_param("switch_margin", 0.1, "-",
+           "relative margin the challenger's threat must exceed the target's by", lo=0),
+    ],
+)
+register_section(
+    "reorient",
+    "active reorientation and camera tracking, ψ̇ = sat(k_ψ·[T^L_max − T^C]₊·wrap(φ − ψ))",
+    [
+        float_param("k_psi", 6.0, "rad/s per rad", "yaw-rate gain per unit threat gap", lo=0, lo_open=True),
+        float_param("max_yaw_rate_rad_s", 2.0, "rad/s", "yaw-rate saturation", 0, 6, lo_open=True),
+        float_param("track_gain_1_s", 1.5, "1/s",
+           "gain keeping the target centred while the camera has it", lo=0),
+        float_param("track_deadband_rad", 0.05, "rad",
+           "bearing error under which tracking does not turn", lo=0),
+        float_param("heading_gain_1_s", 2.0, "1/s", "constant heading gain used when reorientation ignores "
+           "threat (w/o threat ablation)", lo=0, lo_open=True),
+    ],
+)
+register_section(
+    "retreat",
+    "navigation-based retreat, v = (k_r_min + (k_r_max − k_r_min)·g(T))·(p_R − p_O)/‖·‖",
+    [
+        float_param("threat_on", 0.15, "-", "fused threat at which retreat engages", lo=0),
+        float_param("threat_off", 0.10, "-", "fused threat under which an engaged retreat stops", lo=0),
+        float_param("k_r_min_m_s", 0.3, "m/s", "retreat speed at β = 0", lo=0),
+        float_param("k_r_max_m_s", 1.0, "m/s", "retreat speed at β = 1", lo=0),
+        float_param("max_speed_m_s", 1.0, "m/s", "retreat speed limit", 0, 3, lo_open=True),
+    ],
+)
+register_section(
+    "reflex",
+    "reflex evasion: the policy and its trigger",
+    [
+        Param("policy", str, "analytic_sidestep", "-",
+              "reflex policy name (checked against the reflex registry)"),
+        float_param("trigger_beta", 0.3, "-",
+           "β at which the reflex counts as triggered (behaviour 'reflex')", 0, 1),
+        float_param("max_speed_m_s", 1.0, "m/s",
+           "reflex speed limit (the walking policy sidesteps at about 1 m/s)", 0, 3, lo_open=True),
+        float_param("away_fraction", 0.3, "-", "share of the reflex step directed away from the obstacle "
+           "rather than sideways", 0, 1),
+        float_param("static_speed_m_s", 0.1, "m/s", "an obstacle moving slower than this relative to the robot is "
+                    "stepped straight away from (its path has no direction)", 0, 5),
+    ],
+)
+register_section(
+    "ttc_rule",
+    "the fixed time-to-contact rule of the 'w/o threat' ablation",
+    [
+        float_param("engage_ttc_s", 5.0, "s", "TTC under which a track becomes the target", lo=0, lo_open=True),
+        float_param("retreat_ttc_s", 3.0, "s", "TTC under which the robot retreats", lo=0, lo_open=True),
+        float_param("retreat_off_ttc_s", 4.0, "s", "TTC over which an engaged retreat stops",
+           lo=0, lo_open=True),
+        float_param("reflex_ttc_s", 1.0, "s", "TTC under which the reflex takes over (β = 1)",
+           lo=0, lo_open=True),
+        float_param("retreat_speed_m_s", 0.5, "m/s", "fixed retreat speed", lo=0, lo_open=True),
+    ],
+)
+register_section(
+    "inputs",
+    "sanity limits on perception inputs; bad tracks are dropped and logged",
+    [
+        float_param("max_track_speed_m_s", 30.0, "m/s", "tracks faster than this are treated as corrupt",
+           lo=0, lo_open=True),
+        float_param("max_track_range_m", 50.0, "m", "tracks farther than this are ignored",
+           lo=0, lo_open=True),
+    ],
+)
+
+register_constraints(
+    ("beta.threat_low", "<", "beta.threat_high"),
+    ("retreat.k_r_min_m_s", "<=", "retreat.k_r_max_m_s"),
+    ("retreat.threat_off", "<=", "retreat.threat_on"),
+    ("ttc_rule.retreat_ttc_s", "<=", "ttc_rule.retreat_off_ttc_s"),
+    ("target.release_threat", "<=", "target.engage_threat"),
+    ("ttc_rule.reflex_ttc_s", "<", "ttc_rule.retreat_ttc_s"),
+    ("ttc_rule.retreat_ttc_s", "<=", "ttc_rule.engage_ttc_s"),
+)

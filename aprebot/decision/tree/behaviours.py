@@ -1,0 +1,436 @@
+"""APREBot's leaves: the perception adapter, threat assessment and the five behaviours.
+
+Leaves read the blackboard keys they declare in ``READS`` and write those in ``WRITES``
+(:mod:`aprebot.core.keys`); ``__init__`` takes configuration only. The five behaviours — scan,
+reorient, track, navigate-retreat and reflex-evade — carry a ``LABEL`` and set ``engaged``
+when they shape this tick's command, which is how the controller names the dominant one.
+"""
+
+from __future__ import annotations
+
+import math
+from types import SimpleNamespace
+
+import numpy as np
+import py_trees
+
+from aprebot.core import keys
+from aprebot.core.log import get_logger
+from aprebot.core.messages import Target, TrackSet
+from aprebot.config.params import Param, did_you_mean
+from aprebot.decision.reflex import ReflexObservation
+from aprebot.core.transforms import world_to_body
+from aprebot.core.transforms import wrap_angle
+from aprebot.decision.threat import assess
+from aprebot.decision.tree.ports import Ports
+from aprebot.decision.tree.registry import NodeParamError, register
+
+Status = py_trees.common.Status
+_log = get_logger("aprebot.decision.tree")
+
+__all__ = ["Node", "wrap_angle", "fuse_target", "reorient_yaw_rate"]
+
+
+
+
+class Node(Ports, py_trees.behaviour.Behaviour):
+    """Base of APREBot's leaves: declared ports, a namespaced blackboard client, resolved params."""
+
+    KIND = "leaf"
+
+    def __init__(self, name, params, ctx, children=()):
+        super().__init__(name=name)
+        self.attach_ports(params, ctx)
+
+
+# ---------------------------------------------------------------- perception adapter
+
+
+@register
+class ReadPerception(Node):
+    """Write this tick's perception (robot state, LiDAR and camera tracks) to the blackboard.
+
+    Tracks with NaN/inf values, impossible speeds or beyond range are dropped and logged; a
+    missing or non-finite robot state fails the tick (the controller then holds still).
+    """
+
+    PARAMS = (
+        Param("max_track_speed_m_s", float, unit="m/s", lo=0.0, lo_open=True,
+              config="inputs.max_track_speed_m_s", description="faster tracks are treated as corrupt"),
+        Param("max_track_range_m", float, unit="m", lo=0.0, lo_open=True,
+              config="inputs.max_track_range_m", description="farther tracks are ignored"),
+    )
+    WRITES = (keys.TIME, keys.ROBOT, keys.LIDAR_TRACKS, keys.CAMERA_TRACKS)
+
+    def __init__(self, name, params, ctx, children=()):
+        super().__init__(name, params, ctx, children)
+        self._dropping: dict[str, int] = {}
+        self._max_speed2 = params["max_track_speed_m_s"] ** 2
+        self._max_range2 = params["max_track_range_m"] ** 2
+
+    def update(self) -> Status:
+        frame = self.ctx.perception() if self.ctx.perception else None
+        if frame is None:
+            self.feedback_message = "no perception frame"
+            return Status.FAILURE
+        robot = frame.robot
+        # a sum is finite only when every term is (NaN and inf propagate)
+        if not math.isfinite(sum(robot.p.tolist()) + sum(robot.v.tolist()) + robot.yaw):
+            self.feedback_message = "robot state is not finite"
+            _log.warning("robot_state_invalid", t=frame.t, p=robot.p.tolist(), yaw=robot.yaw)
+            return Status.FAILURE
+        self.write(keys.TIME, float(frame.t))
+        self.write(keys.ROBOT, robot)
+        self.write(keys.LIDAR_TRACKS, self._sane(frame.lidar, robot, "lidar", frame.t))
+        self.write(keys.CAMERA_TRACKS, self._sane(frame.camera, robot, "camera", frame.t))
+        self.feedback_message = f"{len(frame.lidar)} lidar, {len(frame.camera)} camera tracks"
+        return Status.SUCCESS
+
+    def _sane(self, tracks: TrackSet, robot, source: str, t: float) -> TrackSet:
+        if len(tracks) == 0:
+            self._dropping[source] = 0
+            return tracks
+        dp = tracks.p - robot.p
+        speed2 = np.einsum("ij,ij->i", tracks.v, tracks.v)
+        dist2 = np.einsum("ij,ij->i", dp, dp)
+        # NaN compares false, so non-finite tracks fail these tests too
+        ok = (speed2 <= self._max_speed2) & (dist2 <= self._max_range2) & np.isfinite(tracks.r)
+        dropped = len(tracks) - int(np.count_nonzero(ok))
+        if dropped != self._dropping.get(source, 0):  # log changes, not every tick
+            if dropped:
+                _log.warning(
+                    "tracks_dropped", t=t, source=source, ids=tracks.ids[~ok].tolist(),
+                    reason="non-finite, too fast or out of range",
+                )
+            self._dropping[source] = dropped
+        return tracks if dropped == 0 else tracks.select(ok)
+
+
+# ---------------------------------------------------------------- assessment
+
+
+@register
+class ThreatAssessment(Node):
+    """Compute T^L and TTC of every LiDAR track and T^C of every camera track (Eq. 1)."""
+
+    READS = (keys.ROBOT, keys.LIDAR_TRACKS, keys.CAMERA_TRACKS)
+    WRITES = (keys.THREATS,)
+
+    def __init__(self, name, params, ctx, children=()):
+        super().__init__(name, params, ctx, children)
+        # plain attributes: read every tick, faster than the config's section view
+        th = ctx.config.threat
+        self._threat_cfg = SimpleNamespace(
+            alpha=th.alpha, gamma=th.gamma, r_safe_m=th.r_safe_m, epsilon_m=th.epsilon_m,
+            ttc_epsilon_m_s=th.ttc_epsilon_m_s,
+        )
+
+    def update(self) -> Status:
+        table = assess(
+            self.read(keys.ROBOT), self.read(keys.LIDAR_TRACKS), self.read(keys.CAMERA_TRACKS), self._threat_cfg
+        )
+        self.write(keys.THREATS, table)
+        self.feedback_message = f"T^L_max = {table.lidar_max:.3f}"
+        return Status.SUCCESS
+
+
+@register
+class SelectMostThreatening(Node):
+    """Propose the LiDAR track with the highest threat (or the shortest TTC) as target candidate.
+
+    Fails with no candidate when nothing reaches the engage threshold.
+    """
+
+    PARAMS = (
+        Param("rank_by", str, "threat", choices=("threat", "ttc"),
+              description="rank tracks by threat level T^L or by time to contact"),
+        Param("engage_threat", float, unit="-", lo=0.0, config="target.engage_threat",
+              description="lowest T^L that makes a candidate (rank_by: threat)"),
+        Param("engage_ttc_s", float, unit="s", lo=0.0, lo_open=True, config="ttc_rule.engage_ttc_s",
+              description="longest TTC that makes a candidate (rank_by: ttc)"),
+    )
+    READS = (keys.THREATS,)
+    WRITES = (keys.TARGET_CANDIDATE,)
+
+    def update(self) -> Status:
+        table = self.read(keys.THREATS)
+        candidate = None
+        if table.lidar_ids.size:
+            if self.params["rank_by"] == "threat":
+                i = int(np.argmax(table.lidar_threat))
+                if table.lidar_threat[i] >= self.params["engage_threat"]:
+                    candidate = int(table.lidar_ids[i])
+            else:
+                i = int(np.argmin(table.lidar_ttc_s))
+                if table.lidar_ttc_s[i] <= self.params["engage_ttc_s"]:
+                    candidate = int(table.lidar_ids[i])
+        self.write(keys.TARGET_CANDIDATE, candidate)
+        self.feedback_message = f"candidate {candidate}"
+        return Status.FAILURE if candidate is None else Status.SUCCESS
+
+
+@register
+class FuseTarget(Node):
+    """Build the engaged target's state: the camera's (and T^C) while it sees it, else the LiDAR's."""
+
+    READS = (keys.TARGET_ID, keys.ROBOT, keys.LIDAR_TRACKS, keys.CAMERA_TRACKS, keys.THREATS)
+    WRITES = (keys.TARGET,)
+
+    def update(self) -> Status:
+        target_id = self.read(keys.TARGET_ID)
+        target = None
+        if target_id is not None:
+            target = fuse_target(
+                target_id, self.read(keys.ROBOT), self.read(keys.LIDAR_TRACKS),
+                self.read(keys.CAMERA_TRACKS), self.read(keys.THREATS),
+            )
+        self.write(keys.TARGET, target)
+        self.feedback_message = "no target" if target is None else (
+            f"target {target.id} via {'camera' if target.in_camera else 'lidar'}, T = {target.threat:.3f}"
+        )
+        return Status.SUCCESS
+
+
+def fuse_target(target_id, robot, lidar: TrackSet, camera: TrackSet, table) -> Target | None:
+    """The fused :class:`Target` for ``target_id`` (None when neither source reports it)."""
+    ci, li = camera.index_of(target_id), lidar.index_of(target_id)
+    if ci is None and li is None:
+        return None
+    t_lidar = float(table.lidar_threat[li]) if li is not None else 0.0
+    if ci is not None:
+        src, i, threat, ttc = camera, ci, float(table.camera_threat[ci]), float(table.camera_ttc_s[ci])
+    else:
+        src, i, threat, ttc = lidar, li, t_lidar, float(table.lidar_ttc_s[li])
+    p = src.p[i]
+    dx, dy, dz = (p - robot.p).tolist()
+    return Target(
+        id=int(target_id), p=p, v=src.v[i], r=float(src.r[i]),
+        label=src.labels[i] if src.labels else "", in_camera=ci is not None,
+        threat=threat, threat_lidar=t_lidar, threat_camera=threat if ci is not None else 0.0,
+        ttc_s=ttc, bearing_rad=math.atan2(dy, dx), distance_m=math.sqrt(dx * dx + dy * dy + dz * dz),
+    )
+
+
+# ---------------------------------------------------------------- heading behaviours
+
+
+def reorient_yaw_rate(k_psi: float, t_lidar_max: float, t_camera: float, bearing: float, yaw: float) -> float:
+    """ψ̇_ref = k_ψ·[T^L_max − T^C]₊·wrap(φ − ψ) in rad/s, before saturation (design.md §2)."""
+    return k_psi * max(0.0, t_lidar_max - t_camera) * wrap_angle(bearing - yaw)
+
+
+_HEADING_READS = (keys.TARGET, keys.THREATS, keys.ROBOT)
+_USE_GAP = Param("use_threat_gap", bool, True,
+                 description="scale the turn by the threat gap (false: constant heading gain)")
+_K_PSI = Param("k_psi", float, unit="rad/s per rad", lo=0.0, lo_open=True, config="reorient.k_psi",
+               description="yaw-rate gain per unit threat gap")
+
+
+@register
+class Reorient(Node):
+    """Turn the camera toward a target it does not see yet; fails when it sees it or there is none.
+
+    ψ̇ = k_ψ·[T^L_max − T^C]₊·wrap(φ − ψ) with T^C = 0 (or, when ``use_threat_gap`` is false, a
+    constant heading gain), the short way round.
+    """
+
+    LABEL = "reorient"
+    PARAMS = (
+        _K_PSI,
+        _USE_GAP,
+        Param("heading_gain_1_s", float, unit="1/s", lo=0.0, lo_open=True, config="reorient.heading_gain_1_s",
+              description="heading gain when the threat gap is not used"),
+    )
+    READS = _HEADING_READS
+    WRITES = (keys.YAW_REQUEST,)
+
+    def update(self) -> Status:
+        target = self.read(keys.TARGET)
+        if target is None or target.in_camera:
+            self.feedback_message = "no target" if target is None else "camera has the target"
+            return Status.FAILURE
+        yaw = self.read(keys.ROBOT).yaw
+        if self.params["use_threat_gap"]:
+            rate = reorient_yaw_rate(
+                self.params["k_psi"], self.read(keys.THREATS).lidar_max, 0.0, target.bearing_rad, yaw
+            )
+        else:
+            rate = self.params["heading_gain_1_s"] * wrap_angle(target.bearing_rad - yaw)
+        self.write(keys.YAW_REQUEST, rate)
+        self.engaged = True
+        self.feedback_message = f"turning {rate:+.2f} rad/s toward target {target.id}"
+        return Status.RUNNING
+
+
+@register
+class Track(Node):
+    """Keep a target the camera sees centred; fails when the camera does not have the target.
+
+    ψ̇ = k_ψ·[T^L_max − T^C]₊·wrap(φ − ψ) + k_c·wrap(φ − ψ) (k_c zero inside the dead band):
+    the reorientation term fades once T^C ≥ T^L_max (it is left out when ``use_threat_gap`` is false).
+    """
+
+    LABEL = "track"
+    PARAMS = (
+        _K_PSI,
+        _USE_GAP,
+        Param("center_gain_1_s", float, unit="1/s", lo=0.0, config="reorient.track_gain_1_s",
+              description="gain keeping the target centred in the camera"),
+        Param("deadband_rad", float, unit="rad", lo=0.0, config="reorient.track_deadband_rad",
+              description="bearing error under which tracking does not turn"),
+    )
+    READS = _HEADING_READS
+    WRITES = (keys.YAW_REQUEST,)
+
+    def update(self) -> Status:
+        target = self.read(keys.TARGET)
+        if target is None or not target.in_camera:
+            self.feedback_message = "no target" if target is None else "camera does not have the target"
+            return Status.FAILURE
+        yaw = self.read(keys.ROBOT).yaw
+        err = wrap_angle(target.bearing_rad - yaw)
+        rate = 0.0
+        if self.params["use_threat_gap"]:
+            rate = reorient_yaw_rate(
+                self.params["k_psi"], self.read(keys.THREATS).lidar_max, target.threat_camera, target.bearing_rad, yaw
+            )
+        if abs(err) > self.params["deadband_rad"]:
+            rate += self.params["center_gain_1_s"] * err
+        self.write(keys.YAW_REQUEST, rate)
+        self.engaged = True
+        self.feedback_message = f"camera tracking target {target.id}, bearing error {err:+.2f} rad"
+        return Status.RUNNING
+
+
+@register
+class Scan(Node):
+    """Omnidirectional scanning: hold heading (zero yaw request) while the LiDAR watches all round."""
+
+    LABEL = "scan"
+    WRITES = (keys.YAW_REQUEST,)
+
+    def update(self) -> Status:
+        self.write(keys.YAW_REQUEST, 0.0)
+        self.engaged = True
+        self.feedback_message = "scanning"
+        return Status.SUCCESS
+
+
+# ---------------------------------------------------------------- translation behaviours
+
+
+@register
+class NavigateRetreat(Node):
+    """Walk straight away from the target: v = (k_r_min + (k_r_max − k_r_min)·β)·(p_R − p_O)/‖·‖.
+
+    Engages at fused threat ≥ ``threat_on`` and stops under ``threat_off`` (mode 'threat', β = g(T)
+    from the blend above), or at TTC ≤ ``retreat_ttc_s`` until TTC > ``retreat_off_ttc_s`` with a
+    fixed speed (mode 'ttc'); the hysteresis keeps a retreat that lowers the threat from
+    chattering. Writes a body-frame command (m/s), zero when not engaged; fails without a target.
+    """
+
+    LABEL = "retreat"
+    PARAMS = (
+        Param("mode", str, "threat", choices=("threat", "ttc"),
+              description="engage on the fused threat, or on the fixed TTC rule"),
+        Param("threat_on", float, unit="-", lo=0.0, config="retreat.threat_on",
+              description="fused threat at which retreat engages"),
+        Param("threat_off", float, unit="-", lo=0.0, config="retreat.threat_off",
+              description="fused threat under which an engaged retreat stops"),
+        Param("k_r_min_m_s", float, unit="m/s", lo=0.0, config="retreat.k_r_min_m_s",
+              description="retreat speed at beta = 0"),
+        Param("k_r_max_m_s", float, unit="m/s", lo=0.0, config="retreat.k_r_max_m_s",
+              description="retreat speed at beta = 1"),
+        Param("max_speed_m_s", float, unit="m/s", lo=0.0, lo_open=True, config="retreat.max_speed_m_s",
+              description="retreat speed limit"),
+        Param("retreat_ttc_s", float, unit="s", lo=0.0, lo_open=True, config="ttc_rule.retreat_ttc_s",
+              description="TTC under which the robot retreats (mode: ttc)"),
+        Param("retreat_off_ttc_s", float, unit="s", lo=0.0, lo_open=True, config="ttc_rule.retreat_off_ttc_s",
+              description="TTC over which an engaged retreat stops (mode: ttc)"),
+        Param("ttc_speed_m_s", float, unit="m/s", lo=0.0, lo_open=True, config="ttc_rule.retreat_speed_m_s",
+              description="fixed retreat speed (mode: ttc)"),
+    )
+    ORDER = (("threat_off", "<=", "threat_on"), ("retreat_ttc_s", "<=", "retreat_off_ttc_s"))
+    READS = (keys.TARGET, keys.ROBOT, keys.BETA)
+    WRITES = (keys.NAV_CMD,)
+
+    def __init__(self, name, params, ctx, children=()):
+        super().__init__(name, params, ctx, children)
+        self._retreating: int | None = None  # id of the target being retreated from
+
+    def update(self) -> Status:
+        target = self.read(keys.TARGET)
+        if target is None:
+            self.write(keys.NAV_CMD, np.zeros(2))
+            self._retreating = None
+            self.feedback_message = "no target"
+            return Status.FAILURE
+        p = self.params
+        holding = self._retreating == target.id
+        if p["mode"] == "threat":
+            on = target.threat >= (p["threat_off"] if holding else p["threat_on"])
+            speed = p["k_r_min_m_s"] + (p["k_r_max_m_s"] - p["k_r_min_m_s"]) * self.read(keys.BETA)
+        else:
+            on = target.ttc_s <= (p["retreat_off_ttc_s"] if holding else p["retreat_ttc_s"])
+            speed = p["ttc_speed_m_s"]
+        self._retreating = target.id if on else None
+        robot = self.read(keys.ROBOT)
+        away = (robot.p - target.p)[:2]
+        norm = float(np.hypot(away[0], away[1]))
+        if not on or norm < 1e-6:
+            self.write(keys.NAV_CMD, np.zeros(2))
+            self.feedback_message = "threat below the retreat threshold"
+            return Status.SUCCESS
+        speed = min(speed, p["max_speed_m_s"])
+        self.write(keys.NAV_CMD, world_to_body(away / norm * speed, robot.yaw))
+        self.engaged = True
+        self.feedback_message = f"retreating at {speed:.2f} m/s from target {target.id}"
+        return Status.SUCCESS
+
+
+@register
+class ReflexEvade(Node):
+    """Ask the reflex policy for an evasive command; counts as triggered once β ≥ ``trigger_beta``.
+
+    The policy is looked up by name among the registered reflex policies (until a learned one
+    exists: ``analytic_sidestep``). Writes a body-frame command (m/s); fails without a target.
+    """
+
+    LABEL = "reflex"
+    PARAMS = (
+        Param("policy", str, config="reflex.policy", description="registered reflex policy name"),
+        Param("trigger_beta", float, unit="-", lo=0.0, hi=1.0, config="reflex.trigger_beta",
+              description="beta at which the reflex counts as triggered"),
+    )
+    READS = (keys.TARGET, keys.ROBOT, keys.BETA, keys.TIME)
+    WRITES = (keys.REFLEX_CMD,)
+
+    def __init__(self, name, params, ctx, children=()):
+        super().__init__(name, params, ctx, children)
+        factories = ctx.reflex_policies or {}
+        if params["policy"] not in factories:
+            known = ", ".join(sorted(factories)) or "none registered"
+            raise NodeParamError(
+                "policy",
+                f"unknown reflex policy '{params['policy']}'{did_you_mean(params['policy'], list(factories))}"
+                f" (known: {known})",
+            )
+        self.policy = factories[params["policy"]](ctx.config)
+        self._last_target = None
+
+    def update(self) -> Status:
+        target = self.read(keys.TARGET)
+        if target is None:
+            self.write(keys.REFLEX_CMD, np.zeros(2))
+            self._last_target = None
+            self.feedback_message = "no target"
+            return Status.FAILURE
+        if target.id != self._last_target:
+            self.policy.reset()
+            self._last_target = target.id
+        beta = self.read(keys.BETA)
+        action = self.policy.act(ReflexObservation(self.read(keys.TIME), self.read(keys.ROBOT), target, beta))
+        self.write(keys.REFLEX_CMD, np.asarray(action.v_body, dtype=float))
+        self.engaged = beta >= self.params["trigger_beta"]
+        self.feedback_message = f"{self.policy.name}: beta {beta:.2f}"
+        return Status.SUCCESS

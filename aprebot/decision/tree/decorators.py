@@ -1,0 +1,201 @@
+"""APREBot's decorators: target-switching hysteresis, yaw-rate saturation and β blending.
+
+Each wraps one child, reads what the child wrote to the blackboard and writes the filtered
+result, so it can be tested alone with a scripted child.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import py_trees
+
+from aprebot.core import keys
+from aprebot.config.params import Param
+from aprebot.decision.threat import beta_schedule
+from aprebot.decision.tree.ports import Ports
+from aprebot.decision.tree.registry import register
+
+Status = py_trees.common.Status
+
+__all__ = ["DecoratorNode", "TargetHysteresis", "YawRateSaturation", "BetaBlend", "TTCBlend"]
+
+
+class DecoratorNode(Ports, py_trees.decorators.Decorator):
+    """Base of APREBot's decorators: declared ports like :class:`aprebot.decision.tree.behaviours.Node`.
+
+    ``before_child()`` runs before the child is ticked (to publish what the child needs);
+    ``update()`` runs after it, reading ``self.decorated.status``.
+    """
+
+    KIND = "decorator"
+
+    def __init__(self, name, params, ctx, children):
+        super().__init__(name=name, child=children[0])
+        self.attach_ports(params, ctx)
+
+    def before_child(self) -> None:
+        pass
+
+    def tick(self):
+        self.before_child()
+        yield from super().tick()
+
+
+@register
+class TargetHysteresis(DecoratorNode):
+    """Target-switching hysteresis over the child's target candidate.
+
+    Keeps the engaged target until another track has held a threat higher by ``switch_margin``
+    (relative) for ``switch_ticks`` consecutive ticks; switches at once when the target's track
+    dies; releases it when its threat falls below ``release_threat`` and nothing else qualifies.
+    """
+
+    PARAMS = (
+        Param("switch_ticks", int, unit="ticks", lo=1, hi=1000, config="target.switch_ticks",
+              description="consecutive ticks a challenger must lead before the target switches"),
+        Param("switch_margin", float, unit="-", lo=0.0, config="target.switch_margin",
+              description="relative threat margin the challenger must lead by"),
+        Param("release_threat", float, unit="-", lo=0.0, config="target.release_threat",
+              description="threat below which the target is released (rank_by: threat)"),
+        Param("rank_by", str, "threat", choices=("threat", "ttc"),
+              description="compare tracks by threat T^L, or by urgency 1/TTC (released as soon as no track qualifies)"),
+    )
+    READS = (keys.TARGET_CANDIDATE, keys.THREATS)
+    WRITES = (keys.TARGET_ID,)
+
+    def __init__(self, name, params, ctx, children):
+        super().__init__(name, params, ctx, children)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the engaged target and any challenger."""
+        self.target: int | None = None
+        self.challenger: int | None = None
+        self.count = 0
+
+    def update(self) -> Status:
+        table = self.read(keys.THREATS)
+        candidate = self.read(keys.TARGET_CANDIDATE) if self.decorated.status == Status.SUCCESS else None
+        why = self._decide(candidate, table)
+        self.write(keys.TARGET_ID, self.target)
+        self.feedback_message = f"target {self.target} ({why})"
+        return Status.SUCCESS
+
+    def _decide(self, candidate: int | None, table) -> str:
+        if self.target is not None and not table.alive(self.target):
+            self.target, why = candidate, "target lost: switched at once"
+            self._clear_challenger()
+            return why
+        if self.target is None:
+            self.target = candidate
+            self._clear_challenger()
+            return "engaged" if candidate is not None else "none"
+        by_ttc = self.params["rank_by"] == "ttc"
+        current = self._score(table, self.target, by_ttc)
+        if candidate is None or candidate == self.target:
+            self._clear_challenger()
+            if candidate is None and (by_ttc or current < self.params["release_threat"]):
+                self.target = None
+                return "released"
+            return "kept"
+        if self._score(table, candidate, by_ttc) > current * (1.0 + self.params["switch_margin"]):
+            if candidate == self.challenger:
+                self.count += 1
+            else:
+                self.challenger, self.count = candidate, 1
+            if self.count >= self.params["switch_ticks"]:
+                self.target = candidate
+                self._clear_challenger()
+                return "switched"
+            return f"challenger {candidate} leads {self.count}/{self.params['switch_ticks']}"
+        self._clear_challenger()
+        return "kept"
+
+    @staticmethod
+    def _score(table, track_id: int, by_ttc: bool) -> float:
+        if not by_ttc:
+            return table.threat_of(track_id)
+        ttc = table.ttc_of(track_id)
+        return 0.0 if ttc is None else 1.0 / max(ttc, 1e-6)
+
+    def _clear_challenger(self) -> None:
+        self.challenger, self.count = None, 0
+
+
+@register
+class YawRateSaturation(DecoratorNode):
+    """Saturate the child's yaw-rate request: ψ̇ = clip(request, −max, +max) (rad/s)."""
+
+    PARAMS = (
+        Param("max_rate_rad_s", float, unit="rad/s", lo=0.0, lo_open=True, config="reorient.max_yaw_rate_rad_s",
+              description="yaw-rate limit"),
+    )
+    READS = (keys.YAW_REQUEST,)
+    WRITES = (keys.YAW_RATE,)
+
+    def update(self) -> Status:
+        status = self.decorated.status
+        limit = self.params["max_rate_rad_s"]
+        rate = 0.0 if status == Status.FAILURE else min(max(float(self.read(keys.YAW_REQUEST)), -limit), limit)
+        self.write(keys.YAW_RATE, rate)
+        self.feedback_message = f"yaw rate {rate:+.2f} rad/s (limit {limit:.2f})"
+        return status
+
+
+class _Blend(DecoratorNode):
+    """Publish β before the child ticks, then blend: v = (1 − β)·v_nav + β·v_reflex (body, m/s)."""
+
+    READS = (keys.TARGET, keys.NAV_CMD, keys.REFLEX_CMD)
+    WRITES = (keys.BETA, keys.V_CMD)
+
+    def beta(self, target) -> float:
+        raise NotImplementedError
+
+    def before_child(self) -> None:
+        target = self.read(keys.TARGET)
+        self._beta = 0.0 if target is None else self.beta(target)
+        self.write(keys.BETA, self._beta)
+
+    def update(self) -> Status:
+        status = self.decorated.status
+        b = self._beta
+        if status == Status.FAILURE:
+            v = np.zeros(2)
+        else:
+            v = (1.0 - b) * np.asarray(self.read(keys.NAV_CMD)) + b * np.asarray(self.read(keys.REFLEX_CMD))
+        self.write(keys.V_CMD, v)
+        self.feedback_message = f"beta {b:.2f}, v_cmd ({v[0]:+.2f}, {v[1]:+.2f}) m/s"
+        return status
+
+
+@register
+class BetaBlend(_Blend):
+    """β = g(T) of the fused threat; blend navigation and reflex commands a = (1 − β)·a_nav + β·a_reflex."""
+
+    PARAMS = (
+        Param("schedule", str, choices=("smoothstep", "linear"), config="beta.schedule",
+              description="shape of g between the thresholds"),
+        Param("threat_low", float, unit="-", lo=0.0, config="beta.threat_low",
+              description="threat at which beta starts to rise from 0"),
+        Param("threat_high", float, unit="-", lo=0.0, lo_open=True, config="beta.threat_high",
+              description="threat at which beta reaches 1"),
+    )
+
+    ORDER = (("threat_low", "<", "threat_high"),)
+
+    def beta(self, target) -> float:
+        p = self.params
+        return beta_schedule(target.threat, p["threat_low"], p["threat_high"], p["schedule"])
+
+
+@register
+class TTCBlend(_Blend):
+    """Fixed TTC rule (the 'w/o threat' ablation): β = 1 when the target's TTC ≤ ``reflex_ttc_s``, else 0."""
+
+    PARAMS = (
+        Param("reflex_ttc_s", float, unit="s", lo=0.0, lo_open=True, config="ttc_rule.reflex_ttc_s",
+              description="TTC under which the reflex takes over"),
+    )
+
+    def beta(self, target) -> float:
+        return 1.0 if target.ttc_s <= self.params["reflex_ttc_s"] else 0.0

@@ -1,0 +1,539 @@
+"""Load a behaviour tree from a YAML file, refusing a broken one with every problem it has.
+
+A tree file names registered node types (:mod:`aprebot.decision.tree.registry`) and gives their
+parameters; ``$dotted.key`` strings take the value of a config key and ``{type: Subtree, tree:
+NAME}`` reuses an entry of ``subtrees``. Loading runs in two passes: the file is validated as a
+whole (every problem collected as ``FILE:LINE:COL: message``), then the py_trees nodes are built
+(a constructor may raise :class:`NodeParamError`, reported at that parameter). Any problem raises
+:class:`TreeError`, so a broken tree never runs. A string starting ``$$`` is the literal ``$...``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import py_trees
+
+from aprebot.config.params import REQUIRED, Param, describe_value, did_you_mean
+from aprebot.decision.reflex import REFLEX_POLICIES
+from aprebot.decision.tree.nodes import REGISTRY
+from aprebot.decision.tree.registry import BuildContext, NodeParamError, NodeSpec, node_spec
+from aprebot.config.yamlpos import Located, Mark, YamlFileError, load_yaml_file
+
+__all__ = [
+    "TreeError",
+    "NodeParamError",
+    "TreeNodeInfo",
+    "LoadedTree",
+    "load_tree",
+    "check_tree",
+    "SUBTREE",
+]
+
+SUBTREE = "Subtree"
+TOP_KEYS = ("description", "root", "subtrees")
+RESERVED = ("type", "name", "child", "children")
+SUBTREE_KEYS = ("type", "name", "tree")
+
+
+class TreeError(Exception):
+    """A tree file that cannot be loaded; ``messages`` holds every ``FILE:LINE:COL: message``."""
+
+    def __init__(self, messages: list[str]):
+        self.messages = list(messages)
+        super().__init__("\n".join(self.messages))
+
+
+@dataclass
+class TreeNodeInfo:
+    """The validated description of one node: ``params`` maps name -> (value, source text)."""
+
+    type_name: str
+    name: str
+    mark: Mark
+    params: dict[str, tuple[Any, str]] = field(default_factory=dict)
+    children: list[TreeNodeInfo] = field(default_factory=list)
+
+
+@dataclass
+class LoadedTree:
+    """A built tree: ``root`` is ready to tick, ``info`` describes it for display."""
+
+    path: str
+    description: str
+    root: py_trees.behaviour.Behaviour
+    info: TreeNodeInfo
+
+
+@dataclass
+class _Plan:
+    """One validated (or partly validated) node, before it is built."""
+
+    info: TreeNodeInfo
+    path: tuple
+    label: str
+    spec: NodeSpec | None = None
+    ok: bool = True  # its own type, child count and parameters are fine
+    values: dict[str, Any] = field(default_factory=dict)
+    marks: dict[str, Mark] = field(default_factory=dict)
+    children: list[_Plan] = field(default_factory=list)
+    subtree: str | None = None  # for a Subtree reference: the name it refers to
+    rename: bool = False  # a Subtree reference with its own `name`
+
+
+def load_tree(path: str | Path, ctx: BuildContext) -> LoadedTree:
+    """Validate and build the tree in ``path``; raises :class:`TreeError` listing every problem."""
+    loaded, messages = _load(path, ctx)
+    if messages:
+        raise TreeError(messages)
+    return loaded
+
+
+def check_tree(path: str | Path, config: Any) -> list[str]:
+    """Every problem of the tree file (empty when valid); builds the nodes to run their checks."""
+    ctx = BuildContext(config=config, reflex_policies=dict(REFLEX_POLICIES))
+    return _load(path, ctx)[1]
+
+
+def _load(path: str | Path, ctx: BuildContext) -> tuple[LoadedTree | None, list[str]]:
+    try:
+        loc = load_yaml_file(path)
+    except YamlFileError as exc:
+        return None, [str(exc)]
+    loader = _Loader(loc, ctx)
+    loaded = loader.run()
+    messages = list(dict.fromkeys(loader.errors))  # a subtree used twice reports once
+    if loaded is not None and not loaded.description:
+        loaded.description = _leading_comment(Path(path))
+    return (None if messages else loaded), messages
+
+
+def _leading_comment(path: Path) -> str:
+    """The file's first comment lines, joined (the description when none is given)."""
+    lines = []
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError):
+        return ""
+    for line in text.splitlines():
+        s = line.strip()
+        if not s.startswith("#"):
+            break
+        s = s.lstrip("#").strip()
+        if s:
+            lines.append(s)
+    return " ".join(lines)
+
+
+def _param_hint(p: Param) -> str:
+    parts = []
+    if p.unit and p.unit != "-":
+        parts.append(f"[{p.unit}]")
+    parts.append(p.description or p.expected())
+    return " ".join(parts)
+
+
+class _Loader:
+    """One load: walks the file, collects problems, then builds the nodes."""
+
+    def __init__(self, loc: Located, ctx: BuildContext):
+        self.loc = loc
+        self.ctx = ctx
+        self.config = ctx.config
+        self.errors: list[str] = []
+        self.subtree_names: list[str] = []
+        self.subplans: dict[str, _Plan | None] = {}
+        self.refs: dict[str | None, list[tuple[str, Mark]]] = {}
+        self.current: str | None = None  # subtree being walked; None for root
+        self.unknown_types = False
+
+    def err(self, mark: Mark, message: str) -> None:
+        self.errors.append(f"{mark}: {message}")
+
+    # ------------------------------------------------------------------ walking
+
+    def run(self) -> LoadedTree | None:
+        data, loc = self.loc.data, self.loc
+        if not isinstance(data, dict):
+            found = "an empty file" if data is None else describe_value(data)
+            self.err(
+                loc.mark(()),
+                f"a tree file must be a mapping with a 'root' node, found {found}",
+            )
+            return None
+        for key in data:
+            if key not in TOP_KEYS:
+                self.err(
+                    loc.key_mark((key,)),
+                    f"unknown top-level key '{key}'{did_you_mean(str(key), TOP_KEYS)}"
+                    f" (allowed: {', '.join(TOP_KEYS)})",
+                )
+        description = data.get("description", "")
+        if not isinstance(description, str):
+            self.err(
+                loc.mark(("description",)),
+                f"'description' must be a string, found {describe_value(description)}",
+            )
+            description = ""
+        subtrees = data.get("subtrees", {})
+        if subtrees is None:
+            subtrees = {}
+        if not isinstance(subtrees, dict):
+            self.err(
+                loc.mark(("subtrees",)),
+                f"'subtrees' must be a mapping of name -> node, found {describe_value(subtrees)}",
+            )
+            subtrees = {}
+        self.subtree_names = [str(k) for k in subtrees]
+        for name in subtrees:
+            if not isinstance(name, str):
+                self.err(
+                    loc.key_mark(("subtrees", name)),
+                    f"subtree name must be a string, found {describe_value(name)}",
+                )
+        root_plan = None
+        if "root" not in data:
+            self.err(loc.mark(()), "missing 'root' (the tree's top node)")
+        else:
+            root_plan = self.node(("root",))
+        for name in subtrees:
+            self.current = str(name)
+            self.subplans[str(name)] = self.node(("subtrees", name))
+        self.current = None
+        self.check_cycles()
+        if root_plan is None:
+            return None
+        self.link_info(root_plan, ())
+        self.check_wiring(root_plan)
+        root = self.build(root_plan, ())
+        if root is None:
+            return None
+        return LoadedTree(str(self.loc.file), description.strip(), root, root_plan.info)
+
+    def node(self, path: tuple) -> _Plan | None:
+        """Validate the node at ``path`` and its children; ``None`` if it is not a mapping."""
+        loc = self.loc
+        data = _get(loc.data, path)
+        mark = loc.mark(path)
+        if not isinstance(data, dict):
+            self.err(
+                mark,
+                f"expected a node (a mapping with a 'type'), found {describe_value(data)}",
+            )
+            return None
+        ok = True
+        type_name = data.get("type")
+        name = data.get("name")
+        if "name" in data and (not isinstance(name, str) or not name.strip()):
+            self.err(
+                loc.mark(path + ("name",)),
+                f"node ({type_name if isinstance(type_name, str) else '?'}): "
+                f"'name' must be a non-empty string, found {describe_value(name)}",
+            )
+            name = None
+        shown = f"node '{name}'" if name else "node"
+        if "type" not in data:
+            self.err(
+                mark,
+                f"{shown}: missing 'type' (a registered node type or '{SUBTREE}';"
+                " see `aprebot tree types`)",
+            )
+            type_name, ok = None, False
+        elif not isinstance(type_name, str):
+            self.err(
+                loc.mark(path + ("type",)),
+                f"{shown}: 'type' must be a string, found {describe_value(type_name)}",
+            )
+            type_name, ok = None, False
+        display = name or type_name or "?"
+        label = f"node '{display}' ({type_name or '?'})"
+        if type_name == SUBTREE:
+            return self.subtree_ref(path, data, name, mark)
+        info = TreeNodeInfo(type_name or "?", display, mark)
+        plan = _Plan(info, path, label, ok=ok)
+        child_paths = self.child_paths(path, data, label)
+        if type_name is not None:
+            self.own_checks(plan, data, type_name, len(child_paths))
+        else:
+            self.unknown_types = True
+        plan.children = [c for c in (self.node(p) for p in child_paths) if c is not None]
+        if len(plan.children) != len(child_paths):
+            plan.ok = False
+        info.children = [c.info for c in plan.children]
+        return plan
+
+    def own_checks(self, plan: _Plan, data: dict, type_name: str, n_children: int) -> None:
+        """Type, child count and parameters of one node (not its children)."""
+        loc, path, label, mark = self.loc, plan.path, plan.label, plan.info.mark
+        spec = node_spec(type_name)
+        if spec is None:
+            options = sorted(set(REGISTRY) | {SUBTREE})
+            self.err(
+                loc.mark(path + ("type",)),
+                f"unknown node type '{type_name}'{did_you_mean(type_name, options)}",
+            )
+            plan.ok = False
+            self.unknown_types = True
+            return
+        plan.spec = spec
+        if not spec.accepts_children(n_children):
+            self.err(mark, f"{label} takes {spec.child_count_text}, found {n_children}")
+            plan.ok = False
+        for key in data:
+            if key in RESERVED or spec.param(key) is not None:
+                continue
+            hint = did_you_mean(str(key), spec.param_names) or (
+                "" if spec.params else " (it takes no parameters)"
+            )
+            self.err(loc.key_mark(path + (key,)), f"{label}: unknown parameter '{key}'{hint}")
+            plan.ok = False
+        for p in spec.params:
+            if not self.param(plan, p, data):
+                plan.ok = False
+
+    def child_paths(self, path: tuple, data: dict, label: str) -> list[tuple]:
+        loc, out = self.loc, []
+        if "child" in data and "children" in data:
+            self.err(
+                loc.key_mark(path + ("children",)),
+                f"{label}: give 'child' (one node) or 'children' (a list), not both",
+            )
+        if "children" in data:
+            kids = data["children"]
+            if isinstance(kids, list):
+                out += [path + ("children", i) for i in range(len(kids))]
+            else:
+                self.err(
+                    loc.mark(path + ("children",)),
+                    f"{label}: 'children' must be a list of nodes, found {describe_value(kids)}",
+                )
+        if "child" in data:
+            if isinstance(data["child"], list):
+                self.err(
+                    loc.mark(path + ("child",)),
+                    f"{label}: 'child' must be one node (a mapping); use 'children' for a list",
+                )
+            else:
+                out.append(path + ("child",))
+        return out
+
+    def subtree_ref(self, path: tuple, data: dict, name: str | None, mark: Mark) -> _Plan:
+        """Validate ``{type: Subtree, tree: NAME}``; the subtree itself is walked separately."""
+        loc = self.loc
+        target = data.get("tree")
+        display = name or (target if isinstance(target, str) else SUBTREE)
+        label = f"node '{display}' ({SUBTREE})"
+        info = TreeNodeInfo(SUBTREE, display, mark)
+        plan = _Plan(info, path, label, rename=bool(name))
+        n_children = len(self.child_paths(path, data, label))
+        if n_children:
+            self.err(
+                mark,
+                f"{label} takes no children, found {n_children} (its nodes come from 'subtrees')",
+            )
+            plan.ok = False
+        for key in data:
+            if key not in SUBTREE_KEYS and key not in ("child", "children"):
+                self.err(
+                    loc.key_mark(path + (key,)),
+                    f"{label}: unknown key '{key}'{did_you_mean(str(key), SUBTREE_KEYS)}"
+                    f" (a {SUBTREE} takes 'tree' and 'name')",
+                )
+                plan.ok = False
+        if "tree" not in data:
+            self.err(mark, f"{label}: missing 'tree' (the name of an entry under 'subtrees')")
+            plan.ok = False
+        elif not isinstance(target, str):
+            self.err(
+                loc.mark(path + ("tree",)),
+                f"{label}: 'tree' must be a string, found {describe_value(target)}",
+            )
+            plan.ok = False
+        elif target not in self.subtree_names:
+            hint = did_you_mean(target, self.subtree_names) or (
+                "" if self.subtree_names else " (this file has no 'subtrees')"
+            )
+            self.err(loc.mark(path + ("tree",)), f"unknown subtree '{target}'{hint}")
+            plan.ok = False
+        else:
+            plan.subtree = target
+            info.params["tree"] = (target, f"literal at {loc.mark(path + ('tree',))}")
+            self.refs.setdefault(self.current, []).append((target, loc.mark(path + ("tree",))))
+        return plan
+
+    def param(self, plan: _Plan, p: Param, data: dict) -> bool:
+        """Resolve one declared parameter into ``plan.values``; False (reported) on a problem."""
+        label, loc = plan.label, self.loc
+        where = f"{label}: parameter '{p.name}'"
+        if p.name in data:
+            raw = data[p.name]
+            vmark = loc.mark(plan.path + (p.name,))
+            plan.marks[p.name] = vmark
+            if isinstance(raw, str) and raw.startswith("$") and not raw.startswith("$$"):
+                key = raw[1:]
+                if not key or not self.has(key):
+                    hint = did_you_mean(key, self.config_keys()) if key else ""
+                    self.err(vmark, f"{where}: unknown config key '{key}'{hint}")
+                    return False
+                return self.take(
+                    plan,
+                    p,
+                    self.config.get(key),
+                    f"config ${key}{self.source(key)}",
+                    vmark,
+                    f"{where}: config key '{key}'",
+                )
+            if isinstance(raw, str) and raw.startswith("$$"):
+                raw = raw[1:]  # '$$text' is the literal string '$text'
+            return self.take(plan, p, raw, f"literal at {vmark}", vmark, where)
+        if p.config is not None:
+            if self.has(p.config):
+                value = self.config.get(p.config)
+                return self.take(
+                    plan,
+                    p,
+                    value,
+                    f"config {p.config}{self.source(p.config)}",
+                    plan.info.mark,
+                    f"{where} (from config key '{p.config}')",
+                )
+            if p.default is REQUIRED:
+                self.err(
+                    plan.info.mark,
+                    f"{label}: missing parameter '{p.name}' ({_param_hint(p)});"
+                    f" config key '{p.config}' is not set",
+                )
+                return False
+        elif p.default is REQUIRED:
+            self.err(plan.info.mark, f"{label}: missing parameter '{p.name}' ({_param_hint(p)})")
+            return False
+        try:
+            value = p.coerce(p.default)
+        except ValueError:
+            value = p.default  # e.g. an optional parameter defaulting to None
+        plan.values[p.name] = value
+        plan.info.params[p.name] = (value, "default")
+        return True
+
+    def take(self, plan: _Plan, p: Param, value: Any, source: str, mark: Mark, where: str) -> bool:
+        problem = p.check(value)
+        if problem:
+            self.err(mark, f"{where}: {problem}")
+            return False
+        value = p.coerce(value)
+        plan.values[p.name] = value
+        plan.info.params[p.name] = (value, source)
+        return True
+
+    # ------------------------------------------------------------------ config access
+
+    def has(self, key: str) -> bool:
+        return self.config is not None and bool(self.config.has(key))
+
+    def config_keys(self) -> list[str]:
+        return list(self.config.keys()) if self.config is not None else []
+
+    def source(self, key: str) -> str:
+        where = self.config.source(key)
+        return f", from {where}" if where else ""
+
+    # ------------------------------------------------------------------ whole-tree checks
+
+    def check_cycles(self) -> None:
+        """Report every subtree that (through others) includes itself, naming the chain."""
+        seen: set[frozenset] = set()
+
+        def visit(name: str, chain: tuple[str, ...]) -> None:
+            for target, mark in self.refs.get(name, []):
+                if target in chain:
+                    cycle = chain[chain.index(target):] + (target,)
+                    key = frozenset(cycle)
+                    if key not in seen:
+                        seen.add(key)
+                        text = " -> ".join(cycle)
+                        self.err(mark, f"subtree '{target}' includes itself: {text}")
+                elif len(chain) < 100:
+                    visit(target, chain + (target,))
+
+        for name in self.subtree_names:
+            visit(name, (name,))
+
+    def link_info(self, plan: _Plan, stack: tuple[str, ...]) -> None:
+        """Give each Subtree reference's info the subtree's root info as its one child."""
+        for child in plan.children:
+            self.link_info(child, stack)
+        target = plan.subtree
+        if target is not None and target not in stack:
+            sub = self.subplans.get(target)
+            if sub is not None:
+                self.link_info(sub, stack + (target,))
+                plan.info.children = [sub.info]
+
+    def reachable(self, root: _Plan) -> list[_Plan]:
+        """Every node definition the root uses, each subtree's nodes once."""
+        out: list[_Plan] = []
+        used: set[str] = set()
+
+        def walk(plan: _Plan) -> None:
+            out.append(plan)
+            for c in plan.children:
+                walk(c)
+            t = plan.subtree
+            if t is not None and t not in used and self.subplans.get(t) is not None:
+                used.add(t)
+                walk(self.subplans[t])
+
+        walk(root)
+        return out
+
+    def check_wiring(self, root: _Plan) -> None:
+        """Every blackboard key a node reads must be written by some node of the tree."""
+        if self.unknown_types:
+            return  # an unknown node's writes are unknown: its typo is reported instead
+        plans = self.reachable(root)
+        written = {k for p in plans if p.spec for k in p.spec.writes}
+        for p in plans:
+            for key in p.spec.reads if p.spec else ():
+                if key not in written:
+                    self.err(
+                        p.info.mark,
+                        f"{p.label} reads '{key}' but no node in this tree writes it",
+                    )
+
+    # ------------------------------------------------------------------ building
+
+    def build(self, plan: _Plan, stack: tuple[str, ...]) -> py_trees.behaviour.Behaviour | None:
+        """Construct the py_trees node (fresh per use of a subtree); None where it cannot be."""
+        if plan.info.type_name == SUBTREE:
+            target = plan.subtree
+            sub = self.subplans.get(target) if target else None
+            if sub is None or target in stack:
+                return None
+            node = self.build(sub, stack + (target,))
+            if node is not None and plan.rename:
+                node.name = plan.info.name
+            return node
+        kids = [self.build(c, stack) for c in plan.children]
+        if not plan.ok or plan.spec is None or any(k is None for k in kids):
+            return None
+        try:
+            return plan.spec.cls(
+                name=plan.info.name,
+                params=dict(plan.values),
+                ctx=self.ctx,
+                children=kids,
+            )
+        except NodeParamError as exc:
+            mark = plan.marks.get(exc.param, plan.info.mark)
+            self.err(mark, f"{plan.label}: parameter '{exc.param}': {exc.message}")
+        except Exception as exc:  # a constructor's refusal becomes a load error, not a crash
+            self.err(plan.info.mark, f"{plan.label}: cannot build: {type(exc).__name__}: {exc}")
+        return None
+
+
+def _get(data: Any, path: tuple) -> Any:
+    for key in path:
+        data = data[key]
+    return data

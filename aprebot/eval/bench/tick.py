@@ -1,0 +1,115 @@
+"""Benchmarks that print figures (never timed unit tests).
+
+``aprebot bench tick``: median and p95 wall time of one full tree tick (``Controller.step``)
+with N LiDAR tracks and one camera track on the target, pinned to one core.
+"""
+
+from __future__ import annotations
+
+import gc
+import os
+import time
+
+import numpy as np
+
+from aprebot.core.messages import Perception, RobotState, TrackSet
+
+__all__ = ["one_core", "pin_one_core", "bench_tick"]
+
+
+_THREAD_VARS = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMEXPR_NUM_THREADS")
+
+
+def one_core() -> dict:
+    """Pin this process, every thread it has now and the ones it starts later, to one CPU core;
+    limit BLAS/OpenMP pools to one thread where possible. What was done, as a dict."""
+    for var in _THREAD_VARS:
+        os.environ[var] = "1"  # for libraries loaded from now on (numpy's OpenBLAS already is)
+    out: dict = {"core": None, "threads_pinned": 0, "threadpoolctl": False}
+    try:
+        core = min(os.sched_getaffinity(0))
+        os.sched_setaffinity(0, {core})  # this thread: those it starts inherit it
+        out["core"] = core
+        tids = os.listdir("/proc/self/task")
+        for tid in tids:  # the threads already running (OpenBLAS's pool, ...)
+            try:
+                os.sched_setaffinity(int(tid), {core})
+                out["threads_pinned"] += 1
+            except OSError:
+                pass
+    except (AttributeError, OSError):
+        pass
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        pass
+    else:
+        threadpool_limits(limits=1)  # stays in force (not used as a context manager)
+        out["threadpoolctl"] = True
+    return out
+
+
+def pin_one_core() -> int | None:
+    """:func:`one_core`, returning the core it pinned to (None where the OS does not allow it)."""
+    return one_core()["core"]
+
+
+def _frames(n_tracks: int, n_frames: int, seed: int, dt: float = 0.02) -> list[Perception]:
+    """Seeded frames: N tracks around the robot moving at 0–3 m/s, the camera on the nearest one."""
+    rng = np.random.default_rng(seed)
+    bearing = rng.uniform(-np.pi, np.pi, n_tracks)
+    dist = rng.uniform(1.5, 9.0, n_tracks)
+    p0 = np.stack([dist * np.cos(bearing), dist * np.sin(bearing), rng.uniform(0.2, 1.5, n_tracks)], axis=1)
+    v = np.zeros((n_tracks, 3))
+    v[:, :2] = rng.normal(0.0, 1.5, (n_tracks, 2))
+    r = rng.uniform(0.1, 0.4, n_tracks)
+    ids = np.arange(1, n_tracks + 1)
+    frames = []
+    for k in range(n_frames):
+        t = k * dt
+        phase = (k % 200) * dt  # keep tracks in range: replay a 4 s window
+        p = p0 + v * phase
+        robot = RobotState(np.array([0.0, 0.0, 0.3]), np.zeros(3), 0.01 * k)
+        lidar = TrackSet.from_arrays(ids, p, v, r)
+        camera = TrackSet.empty()
+        if n_tracks:
+            near = int(np.argmin(np.linalg.norm(p[:, :2], axis=1)))
+            sl = slice(near, near + 1)
+            camera = TrackSet.from_arrays(ids[sl], p[sl] + 0.02, v[sl], r[sl])
+        frames.append(Perception(t, robot, lidar, camera))
+    return frames
+
+
+def bench_tick(tree, config, n_tracks: int = 20, n_ticks: int = 3000, warmup: int = 200, seed: int = 0) -> dict:
+    """Time ``Controller.step`` over seeded frames; figures in ms."""
+    from aprebot.decision.controller import Controller
+
+    core = pin_one_core()
+    ctrl = Controller(tree, config)
+    frames = _frames(n_tracks, n_ticks + warmup, seed)
+    for f in frames[:warmup]:
+        ctrl.step(f)
+    # a long-running controller keeps its start-up objects (the tree, the config) for good: move
+    # them, and the pre-built frames, out of the cyclic collector's way as such a process would
+    gc.collect()
+    gc.freeze()
+    times = np.empty(n_ticks)
+    behaviours: dict[str, int] = {}
+    clock = time.perf_counter
+    for i, f in enumerate(frames[warmup:]):
+        t0 = clock()
+        d = ctrl.step(f)
+        times[i] = clock() - t0
+        behaviours[d.behaviour] = behaviours.get(d.behaviour, 0) + 1
+    gc.unfreeze()
+    ms = times * 1e3
+    return {
+        "median_ms": round(float(np.median(ms)), 4),
+        "p95_ms": round(float(np.percentile(ms, 95)), 4),
+        "max_ms": round(float(ms.max()), 4),
+        "ticks": n_ticks,
+        "lidar_tracks": n_tracks,
+        "camera_tracks": 1 if n_tracks else 0,
+        "core": core,
+        "behaviours": behaviours,
+    }

@@ -1,0 +1,219 @@
+"""``aprebot eval``: N seeded trials of a suite in parallel processes, resumable.
+
+Each finished trial is appended to ``OUT/results.jsonl`` at once (one JSON object per line), so
+a campaign that is interrupted resumes where it stopped: trials already in the file are not run
+again. ``OUT/campaign.json`` records what the campaign is (suite, seed, perception, tree and
+config fingerprints); resuming into a folder that holds a different campaign is refused.
+A trial that crashes the simulator is recorded with its ``error`` and retried on resume; it is
+not counted as a failure of the robot.
+
+The campaign machinery (identity check, resumable JSONL file, process pool) is shared with
+``aprebot eval-perception`` (:mod:`aprebot.eval.perception`): :func:`campaign_identity`,
+:func:`open_campaign`, :func:`read_results`, :func:`pending_trials`, :func:`run_jobs` and
+:func:`worker_config`.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import multiprocessing
+import sys
+import traceback
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures.process import BrokenProcessPool
+from pathlib import Path
+
+from aprebot.eval.metrics import summarize
+
+__all__ = ["CampaignError", "run_campaign", "read_results", "campaign_identity", "open_campaign", "pending_trials",
+           "run_jobs", "worker_config"]
+
+
+class CampaignError(Exception):
+    """The campaign cannot start (unknown suite, a different campaign in the folder, ...)."""
+
+
+def _fingerprint(path: str) -> str:
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
+
+
+def read_results(path: Path) -> tuple[dict[int, dict], int]:
+    """{trial index: result} from a results file (later lines win), and the count of bad lines."""
+    done: dict[int, dict] = {}
+    bad = 0
+    if not path.exists():
+        return done, bad
+    for line in path.read_text(encoding="utf-8", errors="replace").splitlines():
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+            done[int(row["index"])] = row
+        except (ValueError, KeyError, TypeError):
+            bad += 1  # a line cut short by an interrupted write: that trial runs again
+    return done, bad
+
+
+# Worker state: built once per process (controller trees leak py_trees blackboard clients).
+_WORKER: dict = {}
+
+
+def _init_worker(config_files, sets, quiet: bool, config=None) -> None:
+    """Set up a process that runs trials: its config (``config`` when in this process, else
+    reloaded from the same files and sets: a Config does not cross a process boundary)."""
+    from aprebot.config import load_config
+    from aprebot.core.log import configure_logging
+
+    cfg = config if config is not None else load_config(config_files, sets)
+    configure_logging(level="error" if quiet else cfg.logging.level, json=cfg.logging.json)
+    _WORKER["config"] = cfg
+
+
+def worker_config():
+    """The config of this trial-running process (set up by the pool's initializer, or by
+    :func:`run_jobs` itself with one worker)."""
+    return _WORKER["config"]
+
+
+def _run_one(job: dict) -> dict:
+    from aprebot.eval.trial import TrialOptions, load_trial, run_trial
+
+    index = job["index"]
+    try:
+        trial = load_trial(None, job["suite"], job["base_seed"], index)
+        out = Path(job["out"]) / "trials" / f"{index:04d}"
+        options = TrialOptions(tree=job["tree"], perception=job["perception"], out_dir=str(out),
+                               plot=False, log_ticks=job["keep_logs"])
+        metrics = run_trial(trial, _WORKER["config"], options)
+        return {"index": index, **metrics}
+    except Exception as exc:  # noqa: BLE001 — recorded, reported and retried on resume
+        return {"index": index, "error": f"{type(exc).__name__}: {exc}",
+                "trace": traceback.format_exc(limit=4)}
+
+
+def run_campaign(*, suite: str, trials: int, base_seed: int, workers: int, perception: str, tree: str,
+                 config, config_files=(), sets=(), out_dir: str, keep_logs: bool = False,
+                 stream=None) -> dict:
+    """Run (or resume) the campaign; return :func:`aprebot.eval.metrics.summarize` of all its trials."""
+    stream = stream or sys.stderr
+    identity = campaign_identity(suite=suite, base_seed=base_seed, perception=perception, tree=tree,
+                                 config=config)
+    out = open_campaign(out_dir, identity)
+    results_path = out / "results.jsonl"
+    done, todo = pending_trials(results_path, trials, stream)
+    jobs = [{"index": i, "suite": suite, "base_seed": base_seed, "perception": perception,
+             "tree": str(tree), "out": str(out), "keep_logs": keep_logs} for i in todo]
+    if jobs:
+        run_jobs(jobs, workers, config, config_files, sets, results_path, done, trials, stream)
+    rows = [done[i] for i in range(trials) if i in done]
+    errors = [r for r in rows if "error" in r]
+    summary = summarize([r for r in rows if "error" not in r])
+    summary["errors"] = len(errors)
+    summary["not_run"] = trials - len(rows)
+    for r in errors:
+        print(f"trial {r['index']}: {r['error']}", file=stream)
+    return summary
+
+
+def campaign_identity(*, suite: str, base_seed: int, perception: str, tree: str, config, **extra) -> dict:
+    """What a campaign is (``campaign.json``): suite, base seed, perception mode, tree and config
+    fingerprints, and any ``extra`` keys. Checks the suite and the mode first, so that a typo
+    fails before any folder is made or process started."""
+    from aprebot.eval.trial import load_trial
+    from aprebot.perception.modes import check_mode
+
+    load_trial(None, suite, base_seed, 0)  # an unknown suite fails here
+    check_mode(perception)
+    return {"suite": suite, "base_seed": base_seed, "perception": perception,
+            "tree": Path(tree).name, "tree_sha256": _fingerprint(tree),
+            "config_sha256": hashlib.sha256(json.dumps(config.to_dict(), sort_keys=True).encode())
+            .hexdigest()[:16], **extra}
+
+
+def open_campaign(out_dir: str | Path, identity: dict) -> Path:
+    """The campaign folder, made if need be, with ``campaign.json`` holding ``identity``; a
+    folder that holds a different campaign is refused (:class:`CampaignError`)."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    meta = out / "campaign.json"
+    if meta.exists():
+        try:
+            old = json.loads(meta.read_text())
+        except ValueError:
+            old = None
+        if old != identity:
+            keys = set(identity) | (set(old) if isinstance(old, dict) else set())
+            diff = sorted(k for k in keys if not isinstance(old, dict) or old.get(k) != identity.get(k))
+            raise CampaignError(f"{out}: holds a different campaign (differs in {', '.join(diff)}); "
+                                f"use another --out or remove {meta}")
+    else:
+        meta.write_text(json.dumps(identity, indent=2) + "\n")
+    return out
+
+
+def pending_trials(results_path: Path, trials: int, stream) -> tuple[dict[int, dict], list[int]]:
+    """The trials already in the file, and the indices still to run (missing or errored)."""
+    done, bad = read_results(results_path)
+    if bad:
+        print(f"{results_path}: {bad} unreadable line(s) ignored; those trials run again", file=stream)
+    todo = [i for i in range(trials) if i not in done or "error" in done[i]]
+    if len(todo) < trials:
+        print(f"resuming: {trials - len(todo)} of {trials} trials already in {results_path}", file=stream)
+    return done, todo
+
+
+def _eval_line(row: dict, done: dict) -> str:
+    n_ok = sum(1 for r in done.values() if r.get("success"))
+    state = "ERROR" if "error" in row else ("ok" if row.get("success") else "FAIL")
+    return (f"trial {row['index']:3d} {row.get('scenario', '?'):18s} {row.get('direction', '?'):5s} "
+            f"{state:5s}  ASR so far {n_ok}/{len(done)}")
+
+
+def run_jobs(jobs, workers, config, config_files, sets, results_path, done, trials, stream, *,
+             run=None, describe=None) -> None:
+    """Run ``jobs`` (dicts with an ``index``) with ``run(job) -> row`` (default: an ``eval``
+    trial; a module-level function, since the process pool pickles it by name) in ``workers``
+    processes, appending each row to ``results_path`` as it finishes and to ``done``, with a
+    progress line ``describe(row, done)`` on ``stream``."""
+    run = run or _run_one  # looked up now, not at import: tests replace it
+    describe = describe or _eval_line
+    config_files, sets = list(config_files), list(sets)
+    workers = max(1, min(workers, len(jobs)))
+    if results_path.exists() and results_path.stat().st_size:
+        with open(results_path, "rb") as f:
+            f.seek(-1, 2)
+            cut_short = f.read(1) != b"\n"
+        if cut_short:  # an interrupted write left half a line: end it, so the next line is whole
+            with open(results_path, "a", encoding="utf-8") as f:
+                f.write("\n")
+    with open(results_path, "a", encoding="utf-8") as f:
+        def record(row: dict) -> None:
+            f.write(json.dumps(row) + "\n")
+            f.flush()
+            done[row["index"]] = row
+            print(f"  [{len(done):3d}/{trials}] {describe(row, done)}", file=stream, flush=True)
+
+        if workers == 1:
+            _init_worker(config_files, sets, quiet=True, config=config)
+            for job in jobs:
+                record(run(job))
+            return
+        # workers start from a clean process (forkserver), never forked from this one: a process
+        # that has rendered (an EGL context, the renderer's threads) hangs its forked children as
+        # soon as they render, which every trial with a camera does
+        methods = multiprocessing.get_all_start_methods()
+        ctx = multiprocessing.get_context("forkserver" if "forkserver" in methods else "spawn")
+        # a worker that dies (killed, out of memory) breaks the pool instead of hanging it: what
+        # finished is already on disk, and the same command resumes with the rest
+        with ProcessPoolExecutor(workers, mp_context=ctx, initializer=_init_worker,
+                                 initargs=(config_files, sets, True)) as pool:
+            futures = [pool.submit(run, job) for job in jobs]
+            try:
+                for fut in as_completed(futures):
+                    record(fut.result())
+            except BrokenProcessPool:
+                for fut in futures:
+                    fut.cancel()
+                print(f"a worker process died: {len(jobs) - sum(f.done() and not f.exception() for f in futures)} "
+                      f"trial(s) not run; run the same command again to resume", file=stream, flush=True)

@@ -1,0 +1,484 @@
+"""The paper's evaluation metrics (Sec. V-A, design.md §5) on ground truth, in pure numpy.
+
+One trial is a :class:`TrialRecord` (arrays per control tick, world frame W, SI units) that the
+simulator or a real-robot logger fills. :func:`compute_metrics` turns it into a JSON-safe dict
+(success, collision, fall, d_min, TNL, E, ...); :func:`summarize` aggregates a campaign (ASR,
+mean ± std over successful trials, ASR per approach direction) and :func:`format_summary`
+prints it as a small table.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import numpy as np
+
+__all__ = [
+    "TrialRecord",
+    "MetricParams",
+    "METRIC_KEYS",
+    "DIRECTIONS",
+    "clearance_m",
+    "closest_approach",
+    "compute_metrics",
+    "summarize",
+    "format_trial",
+    "format_summary",
+    "json_safe",
+]
+
+#: Approach directions, in the order they are reported.
+from aprebot.core.messages import DIRECTIONS  # noqa: E402  (re-exported: the report order)
+
+#: The keys of :func:`compute_metrics`, in order.
+METRIC_KEYS = (
+    "success",
+    "collision",
+    "fell",
+    "recovered",
+    "d_min_m",
+    "tnl",
+    "energy_j",
+    "t_trig_s",
+    "t_closest_s",
+    "t_recover_s",
+    "ttc_trig_s",
+    "direction",
+    "scenario",
+    "seed",
+)
+
+_TOL_S = 1e-9  # slack on time comparisons (ticks at 0.1·k s are not exact in floating point)
+
+
+@dataclass
+class TrialRecord:
+    """Ground truth of one trial, one row per control tick k = 0..K−1 (W frame, z up).
+
+    Arrays (coerced to numpy and validated on construction; a wrong shape, a non-finite value or
+    a non-increasing clock raises ValueError naming the field):
+
+    - ``t_s`` (K,) s, strictly increasing; tick k's state is sampled at ``t_s[k]``.
+    - ``robot_p`` (K, 3) m and ``robot_v`` (K, 3) m/s: base position and velocity; ``robot_yaw``
+      (K,) rad, counter-clockwise positive.
+    - ``obstacle_closest`` (K, M, 3) m: for each obstacle, the point of its core axis nearest to
+      the robot base at that tick (the centre of a ball, a point on a person's or stick's axis);
+      ``obstacle_v`` (K, M, 3) m/s its velocity; ``obstacle_radius_m`` (M,) the core radius
+      around that axis; ``obstacle_dynamic`` (M,) bool (False for static clutter).
+    - ``contact`` (K, M) bool: any physical robot–obstacle contact during control period k,
+      [t_s[k], t_s[k+1]).
+    - ``fallen`` (K,) bool: the robot is down (simulator's fall detector) by the end of control
+      period k (the fall that ends a mission is in its last row).
+    - ``energy_increment_j`` (K,) J, ≥ 0: Σ|τ·q̇|·dt over the physics substeps of control period k,
+      i.e. the work done over [t_s[k], t_s[k+1]) after tick k's command was applied.
+    - ``behaviour`` (K,) str: the controller's dominant behaviour at tick k
+      (scan / track / retreat / reorient / reflex, see ``aprebot.core.messages.BEHAVIOURS``).
+
+    Scalars: ``robot_radius_m`` (m, the robot's safety radius R_robot), ``primary`` (index of the
+    main threat obstacle, or None when the trial has none), ``direction`` (approach direction
+    label, e.g. 'front'), ``scenario`` (name) and ``seed`` (int or None).
+    """
+
+    t_s: np.ndarray
+    robot_p: np.ndarray
+    robot_v: np.ndarray
+    robot_yaw: np.ndarray
+    obstacle_closest: np.ndarray
+    obstacle_v: np.ndarray
+    obstacle_radius_m: np.ndarray
+    obstacle_dynamic: np.ndarray
+    contact: np.ndarray
+    fallen: np.ndarray
+    energy_increment_j: np.ndarray
+    behaviour: list[str]
+    robot_radius_m: float
+    primary: int | None
+    direction: str
+    scenario: str
+    seed: int | None
+
+    def __post_init__(self) -> None:
+        t = _floats("t_s", self.t_s, 1)
+        k = t.shape[0]
+        if k < 1:
+            raise ValueError("t_s: a trial needs at least one tick, found 0")
+        if k > 1 and not np.all(np.diff(t) > 0.0):
+            bad = int(np.argmax(np.diff(t) <= 0.0)) + 1
+            raise ValueError(f"t_s: must be strictly increasing, t_s[{bad}] = {t[bad]} after {t[bad - 1]}")
+        self.t_s = t
+        self.robot_p = _floats("robot_p", self.robot_p, 2, (k, 3))
+        self.robot_v = _floats("robot_v", self.robot_v, 2, (k, 3))
+        self.robot_yaw = _floats("robot_yaw", self.robot_yaw, 1, (k,))
+        self.obstacle_radius_m = _floats("obstacle_radius_m", self.obstacle_radius_m, 1)
+        m = self.obstacle_radius_m.shape[0]
+        if np.any(self.obstacle_radius_m < 0.0):
+            raise ValueError("obstacle_radius_m: radii must be >= 0 m")
+        self.obstacle_closest = _floats("obstacle_closest", self.obstacle_closest, 3, (k, m, 3))
+        self.obstacle_v = _floats("obstacle_v", self.obstacle_v, 3, (k, m, 3))
+        self.obstacle_dynamic = _bools("obstacle_dynamic", self.obstacle_dynamic, (m,))
+        self.contact = _bools("contact", self.contact, (k, m))
+        self.fallen = _bools("fallen", self.fallen, (k,))
+        self.energy_increment_j = _floats("energy_increment_j", self.energy_increment_j, 1, (k,))
+        if np.any(self.energy_increment_j < 0.0):
+            raise ValueError("energy_increment_j: increments are sums of |τ·q̇|·dt and must be >= 0 J")
+        beh = list(self.behaviour)
+        if len(beh) != k:
+            raise ValueError(f"behaviour: expected {k} labels (one per tick), found {len(beh)}")
+        if not all(isinstance(b, str) for b in beh):
+            raise ValueError("behaviour: every label must be a str")
+        self.behaviour = beh
+        r = float(self.robot_radius_m)
+        if not math.isfinite(r) or r < 0.0:
+            raise ValueError(f"robot_radius_m: expected a finite radius >= 0 m, found {self.robot_radius_m!r}")
+        self.robot_radius_m = r
+        if self.primary is not None:
+            if isinstance(self.primary, (bool, np.bool_)) or int(self.primary) != self.primary:
+                raise ValueError(f"primary: expected an obstacle index or None, found {self.primary!r}")
+            if not 0 <= int(self.primary) < m:
+                raise ValueError(f"primary: index {self.primary} out of range for {m} obstacles")
+            self.primary = int(self.primary)
+        if not isinstance(self.direction, str) or not isinstance(self.scenario, str):
+            raise ValueError("direction and scenario must be str")
+        if self.seed is not None:
+            if isinstance(self.seed, (bool, np.bool_)) or int(self.seed) != self.seed:
+                raise ValueError(f"seed: expected an int or None, found {self.seed!r}")
+            self.seed = int(self.seed)
+
+    @property
+    def n_ticks(self) -> int:
+        return int(self.t_s.shape[0])
+
+    @property
+    def n_obstacles(self) -> int:
+        return int(self.obstacle_radius_m.shape[0])
+
+    def save_npz(self, path: str | Path) -> Path:
+        """Write the record to a compressed ``.npz`` (read back with :meth:`load_npz`)."""
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        data = {f.name: getattr(self, f.name) for f in fields(self)}
+        data["behaviour"] = np.asarray(self.behaviour, dtype=str)
+        for name in ("primary", "seed"):
+            data[name] = np.asarray(-1 if data[name] is None else data[name], dtype=np.int64)
+        data["has_primary"], data["has_seed"] = self.primary is not None, self.seed is not None
+        np.savez_compressed(path, **data)
+        return path
+
+    @classmethod
+    def load_npz(cls, path: str | Path) -> "TrialRecord":
+        with np.load(Path(path), allow_pickle=False) as z:
+            kw = {f.name: z[f.name] for f in fields(cls)}
+            kw["behaviour"] = [str(b) for b in kw["behaviour"].tolist()]
+            kw["primary"] = int(kw["primary"]) if bool(z["has_primary"]) else None
+            kw["seed"] = int(kw["seed"]) if bool(z["has_seed"]) else None
+            kw["robot_radius_m"] = float(kw["robot_radius_m"])
+            for name in ("direction", "scenario"):
+                kw[name] = str(kw[name])
+        return cls(**kw)
+
+
+@dataclass(frozen=True)
+class MetricParams:
+    """Thresholds of the metrics.
+
+    - ``recover_speed_m_s``: base speed ‖v‖ (3-D, m/s) under which the robot counts as settled.
+    - ``recover_hold_s``: how long (s) it must stay settled (and upright) to count as recovered.
+    - ``min_closing_speed_m_s``: at t_trig, a closing speed at or below this (m/s) means the
+      primary obstacle is not approaching; TTC is then undefined and TNL is None.
+    - ``trigger_behaviours``: the behaviours whose first tick is the trigger t_trig.
+    """
+
+    recover_speed_m_s: float = 0.3
+    recover_hold_s: float = 0.5
+    min_closing_speed_m_s: float = 1e-3
+    trigger_behaviours: tuple[str, ...] = ("reorient", "retreat", "reflex")
+
+    def __post_init__(self) -> None:
+        for name in ("recover_speed_m_s", "recover_hold_s", "min_closing_speed_m_s"):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise ValueError(f"MetricParams.{name}: expected a finite number >= 0, found {v!r}")
+        tb = self.trigger_behaviours
+        if isinstance(tb, str) or not all(isinstance(b, str) for b in tb):
+            raise ValueError(f"MetricParams.trigger_behaviours: expected a sequence of str, found {tb!r}")
+        object.__setattr__(self, "trigger_behaviours", tuple(tb))
+
+
+def clearance_m(rec: TrialRecord) -> np.ndarray:
+    """(K, M) clearance ‖p_o − p_r‖ − (r_o + R_robot) in m, from each obstacle's closest core point."""
+    dist = np.linalg.norm(rec.obstacle_closest - rec.robot_p[:, None, :], axis=2)
+    return dist - (rec.obstacle_radius_m[None, :] + rec.robot_radius_m)
+
+
+def closest_approach(rec: TrialRecord) -> tuple[int, int, float] | None:
+    """(tick, obstacle, clearance m) of the minimum clearance over DYNAMIC obstacles, or None.
+
+    The first tick wins a tie.
+    """
+    dyn = np.flatnonzero(rec.obstacle_dynamic)
+    if dyn.size == 0:
+        return None
+    c = clearance_m(rec)[:, dyn]
+    k, j = np.unravel_index(int(np.argmin(c)), c.shape)
+    return int(k), int(dyn[j]), float(c[k, j])
+
+
+def compute_metrics(rec: TrialRecord, params: MetricParams | None = None) -> dict:
+    """The metrics of one trial as a JSON-safe dict with keys :data:`METRIC_KEYS`.
+
+    Definitions (design.md §5; the choices where it is silent are marked *):
+
+    - ``collision``: any contact with any obstacle (static clutter included). ``fell``: any
+      fallen tick.
+    - ``recovered``: the trial ENDS settled: every tick of the last ``recover_hold_s`` (a run of
+      ticks from some t to the last tick with t_end − t ≥ hold) is upright with ‖v‖ <
+      ``recover_speed_m_s``. *A trial shorter than the hold never counts as recovered.*
+    - ``success`` = not collision and not fell and recovered.
+    - ``d_min_m``: min over ticks and dynamic obstacles of the clearance (see :func:`clearance_m`);
+      None when there is no dynamic obstacle. It can be negative (overlap).
+    - ``t_closest_s``: time of the minimum clearance to the PRIMARY obstacle (first on a tie);
+      None without a primary.
+    - ``t_trig_s``: time of the first tick whose behaviour is in ``trigger_behaviours``; None when
+      the controller never reacts. *It may come after t_closest (a late reaction: TNL < 0).*
+    - ``ttc_trig_s``: ground-truth TTC of the primary at t_trig, ‖Δp‖/c with Δp = p_o − p_r (its
+      closest core point, centre distance, as in the paper) and c = max(0, −v_rel·d̂), v_rel =
+      v_o − v_r. *None when c ≤ ``min_closing_speed_m_s`` (receding or static: the paper's ε
+      would make TTC huge and TNL ≈ 0, which says nothing) or ‖Δp‖ = 0.*
+    - ``tnl`` = (t_closest − t_trig)/TTC(t_trig); None when any of the three is None.
+    - ``t_recover_s``: the first tick k ≥ max(k_closest, k_trig) (*the trigger tick too, so the
+      window cannot end before it starts; tick 0 when neither exists*) from which the robot stays
+      upright with ‖v‖ < ``recover_speed_m_s`` for at least ``recover_hold_s``; None if never.
+    - ``energy_j`` = Σ energy_increment_j[k] for k_trig ≤ k < k_recover (the work over
+      [t_trig, t_recover)); *to the end of the trial (last increment included) when the robot
+      never recovers*; None without a trigger.
+    """
+    p = params or MetricParams()
+    t = rec.t_s
+    k_total = rec.n_ticks
+    collision = bool(np.any(rec.contact))
+    fell = bool(np.any(rec.fallen))
+
+    settled = (np.linalg.norm(rec.robot_v, axis=1) < p.recover_speed_m_s) & ~rec.fallen
+    run_end = _run_ends(settled)
+    held = settled & (t[np.maximum(run_end, 0)] - t >= p.recover_hold_s - _TOL_S)
+    recovered = bool(settled[-1] and held[_run_start(settled)])
+
+    clear = clearance_m(rec)
+    ca = closest_approach(rec)
+    d_min = None if ca is None else ca[2]
+
+    k_closest = None if rec.primary is None else int(np.argmin(clear[:, rec.primary]))
+    triggers = set(p.trigger_behaviours)
+    k_trig = next((k for k, b in enumerate(rec.behaviour) if b in triggers), None)
+
+    ttc = None
+    if k_trig is not None and rec.primary is not None:
+        dp = rec.obstacle_closest[k_trig, rec.primary] - rec.robot_p[k_trig]
+        dist = float(np.linalg.norm(dp))
+        if dist > 0.0:
+            v_rel = rec.obstacle_v[k_trig, rec.primary] - rec.robot_v[k_trig]
+            c = max(0.0, -float(v_rel @ dp) / dist)
+            if c > p.min_closing_speed_m_s:
+                ttc = dist / c
+    tnl = None
+    if ttc is not None and k_closest is not None:
+        tnl = (float(t[k_closest]) - float(t[k_trig])) / ttc
+
+    start = max(k for k in (k_closest, k_trig, 0) if k is not None)
+    cand = np.flatnonzero(held[start:])
+    k_rec = int(cand[0]) + start if cand.size else None
+
+    energy = None
+    if k_trig is not None:
+        stop = k_total if k_rec is None else k_rec
+        energy = float(np.sum(rec.energy_increment_j[k_trig:stop]))
+
+    out = {
+        "success": (not collision) and (not fell) and recovered,
+        "collision": collision,
+        "fell": fell,
+        "recovered": recovered,
+        "d_min_m": d_min,
+        "tnl": tnl,
+        "energy_j": energy,
+        "t_trig_s": None if k_trig is None else float(t[k_trig]),
+        "t_closest_s": None if k_closest is None else float(t[k_closest]),
+        "t_recover_s": None if k_rec is None else float(t[k_rec]),
+        "ttc_trig_s": ttc,
+        "direction": rec.direction,
+        "scenario": rec.scenario,
+        "seed": rec.seed,
+    }
+    return json_safe(out)
+
+
+def summarize(results: list[dict]) -> dict:
+    """Aggregate :func:`compute_metrics` dicts of one campaign (JSON-safe).
+
+    Returns ``{"asr", "d_min_m", "tnl", "energy_j", "asr_by_direction", "trials_by_direction",
+    "trials", "successes", "collisions", "falls"}``. ``asr`` = successes/trials (None for no
+    trials). Each of ``d_min_m``, ``tnl``, ``energy_j`` is ``{"mean", "std", "n"}`` over the
+    SUCCESSFUL trials whose value is not None; ``std`` is the POPULATION standard deviation
+    (ddof = 0; 0.0 for a single value); mean and std are None when n = 0. ``asr_by_direction``
+    maps each direction present to its ASR: front, left, right, rear first, then any other
+    label alphabetically.
+    """
+    results = list(results)
+    n = len(results)
+    ok = [r for r in results if r["success"]]
+
+    def stat(key: str) -> dict:
+        vals = np.asarray([float(r[key]) for r in ok if r.get(key) is not None], dtype=float)
+        if vals.size == 0:
+            return {"mean": None, "std": None, "n": 0}
+        return {"mean": float(np.mean(vals)), "std": float(np.std(vals)), "n": int(vals.size)}
+
+    present = {r["direction"] for r in results}
+    order = [d for d in DIRECTIONS if d in present] + sorted(present - set(DIRECTIONS))
+    by_dir, n_dir = {}, {}
+    for d in order:
+        rows = [r for r in results if r["direction"] == d]
+        n_dir[d] = len(rows)
+        by_dir[d] = sum(bool(r["success"]) for r in rows) / len(rows)
+    return {
+        "asr": len(ok) / n if n else None,
+        "d_min_m": stat("d_min_m"),
+        "tnl": stat("tnl"),
+        "energy_j": stat("energy_j"),
+        "asr_by_direction": by_dir,
+        "trials_by_direction": n_dir,
+        "trials": n,
+        "successes": len(ok),
+        "collisions": sum(bool(r["collision"]) for r in results),
+        "falls": sum(bool(r["fell"]) for r in results),
+    }
+
+
+def format_trial(metrics: dict) -> str:
+    """A few plain-text lines for one :func:`compute_metrics` dict (extra keys are ignored)."""
+
+    def num(x, fmt: str, unit: str = "") -> str:
+        return "—" if x is None else f"{x:{fmt}}{unit}"
+
+    if metrics["success"]:
+        verdict = "SUCCESS"
+    else:
+        why = [w for w, bad in (("collision", metrics["collision"]), ("fell", metrics["fell"]),
+                                ("not recovered", not metrics["recovered"])) if bad]
+        verdict = "FAILED (" + ", ".join(why) + ")"
+    head = f"{metrics.get('scenario') or 'trial'}"
+    head += f" seed {metrics['seed']}" if metrics.get("seed") is not None else ""
+    head += f", from the {metrics['direction']}" if metrics.get("direction") else ""
+    rec = metrics.get("t_recover_s")
+    rows = [
+        ("result", verdict),
+        ("d_min", f"{num(metrics['d_min_m'], '.3f', ' m')}  (closest to the primary at "
+                  f"t = {num(metrics['t_closest_s'], '.2f', ' s')})"),
+        ("trigger", "none" if metrics["t_trig_s"] is None else
+                    f"t = {metrics['t_trig_s']:.2f} s, TTC = {num(metrics['ttc_trig_s'], '.2f', ' s')}"),
+        ("TNL", num(metrics["tnl"], ".3f")),
+        ("E", num(metrics["energy_j"], ".1f", " J") + ("" if metrics["energy_j"] is None else
+              f"  (trigger to {'recovery at t = %.2f s' % rec if rec is not None else 'the end'})")),
+    ]
+    width = max(len(k) for k, _ in rows)
+    return "\n".join([head] + [f"  {k:<{width}}  {v}" for k, v in rows])
+
+
+def format_summary(summary: dict, title: str = "") -> str:
+    """A plain-text table of a :func:`summarize` result (ASR %, d_min, TNL, E, ASR per direction, N)."""
+
+    def pct(x):
+        return "—" if x is None else f"{100.0 * x:5.1f} %"
+
+    def pm(s: dict, unit: str, digits: int) -> str:
+        if s["mean"] is None:
+            return "—"
+        txt = f"{s['mean']:.{digits}f} ± {s['std']:.{digits}f}{unit}"
+        return f"{txt}  (n={s['n']})"
+
+    rows = [
+        ("trials", f"{summary['trials']}  (successes {summary['successes']}, collisions "
+                   f"{summary['collisions']}, falls {summary['falls']})"),
+        ("ASR", pct(summary["asr"])),
+        ("d_min", pm(summary["d_min_m"], " m", 3)),
+        ("TNL", pm(summary["tnl"], "", 3)),
+        ("E", pm(summary["energy_j"], " J", 1)),
+    ]
+    for d, a in summary["asr_by_direction"].items():
+        rows.append((f"ASR {d}", f"{pct(a)}  (n={summary['trials_by_direction'][d]})"))
+    width = max(len(k) for k, _ in rows)
+    lines = [title, "-" * max(len(title), 32)] if title else []
+    lines += [f"{k:<{width}}  {v}" for k, v in rows]
+    if summary.get("errors"):
+        lines.append(f"{'errors':<{width}}  {summary['errors']} trial(s) raised an error (not counted above)")
+    if summary.get("not_run"):
+        lines.append(f"{'not run':<{width}}  {summary['not_run']} trial(s) not run yet: run the same command again")
+    if summary["trials"]:
+        lines.append("(d_min, TNL, E: mean ± population std over successful trials)")
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------- helpers
+
+
+def _floats(name: str, value, ndim: int, shape: tuple | None = None) -> np.ndarray:
+    try:
+        a = np.array(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name}: expected numbers, {exc}") from None
+    if a.ndim != ndim or (shape is not None and a.shape != shape):
+        want = shape if shape is not None else f"{ndim}-D"
+        raise ValueError(f"{name}: expected shape {want}, found {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name}: contains NaN or inf")
+    return a
+
+
+def _bools(name: str, value, shape: tuple) -> np.ndarray:
+    a = np.asarray(value)
+    if a.shape != shape:
+        raise ValueError(f"{name}: expected shape {shape}, found {a.shape}")
+    if a.dtype != bool:
+        if not (np.issubdtype(a.dtype, np.number) and np.all((a == 0) | (a == 1))):
+            raise ValueError(f"{name}: expected booleans (or 0/1)")
+        a = a.astype(bool)
+    return a.copy()
+
+
+def _run_ends(flag: np.ndarray) -> np.ndarray:
+    """For each tick, the last index of the run of True starting there (−1 where False)."""
+    out = np.full(flag.shape[0], -1, dtype=np.int64)
+    end = -1
+    for k in range(flag.shape[0] - 1, -1, -1):
+        if flag[k]:
+            end = k if end < 0 else end
+            out[k] = end
+        else:
+            end = -1
+    return out
+
+
+def _run_start(flag: np.ndarray) -> int:
+    """First index of the final run of True (len(flag)−1 when the last tick is False)."""
+    k = flag.shape[0] - 1
+    while k > 0 and flag[k] and flag[k - 1]:
+        k -= 1
+    return k
+
+
+def json_safe(v):
+    """``v`` with numpy scalars made Python ones and NaN/infinities made None, recursing into
+    dicts, lists and tuples (so ``json.dumps`` writes valid JSON)."""
+    if isinstance(v, dict):
+        return {k: json_safe(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [json_safe(x) for x in v]
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    if isinstance(v, (int, np.integer)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        return float(v) if math.isfinite(v) else None
+    return v

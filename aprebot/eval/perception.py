@@ -1,0 +1,539 @@
+"""``aprebot eval-perception``: how well a perception mode's tracks follow the simulator's truth.
+
+It runs the closed-loop trials of ``aprebot eval`` (same suites, seeds, trees, config and process
+pool, :mod:`aprebot.eval.campaign`) with the perception source wrapped in a
+:class:`RecordingPerception`. Every 5th control tick (10 Hz at the 20 ms tick, whatever the mode)
+the wrapper records the source's LiDAR tracks (the hypotheses) beside the true states of the
+dynamic obstacles and the true robot position. Ground truth goes to the recording only: the
+controller gets exactly what the wrapped source returned, and a non-oracle mode is still built
+without it (:func:`aprebot.perception.base.build_perception`).
+
+Each finished trial is one line of ``OUT/frames.jsonl`` (resumable like ``results.jsonl`` of
+``eval``), and :func:`score` computes the figures from those lines alone, so they can be
+recomputed with other thresholds without running anything.
+
+Scoring, at each recorded tick:
+
+- **ground-truth objects**: dynamic obstacles that are moving (true speed above
+  :data:`MOVING_M_S` at this recorded tick or within the :data:`LINGER_S` before it — a stick at
+  rest after its poke, a ball at rest, no longer count: the motion-consistency filter of Alg. 1
+  drops what stands still by design) and whose true centre lies within ``range_m`` (xy) of the
+  true robot position;
+- **hypotheses**: the LiDAR tracks, less the "don't care" ones, which are neither hits nor false
+  positives: a track whose nearest dynamic obstacle (xy, within ``match_m``) is not a
+  ground-truth object now (not moving yet, at rest, or out of range), and a track farther than
+  ``range_m + match_m`` (xy) from the robot. Without this an ideal tracker would be charged
+  for every obstacle it sees before the obstacle counts (the oracle reports them all);
+- **MOT** (``motmetrics``): one accumulator per trial, xy Euclidean distance, pairs farther than
+  ``match_m`` never match; MOTA, IDF1 and the CLEAR/ID counts over all trials;
+- **state errors** on the matched pairs (the accumulator's MATCH and SWITCH events): position
+  and velocity RMSE, 3-D (``sqrt(mean |p̂ − p|²)``) and xy, and the mean radius error |r̂ − r|,
+  overall and per obstacle kind;
+- **false tracks**: distinct track ids that were scored (not "don't care") at some tick of a
+  trial and never matched a ground-truth object in it, per minute of recorded time; also for
+  the trials with static clutter alone;
+- **detection delay**: per ground-truth object of a trial, from the first tick it is one to
+  the first tick it is matched; objects never matched are counted apart;
+- **camera rows** (``camera``; a mode with a camera pathway): on the matched pairs whose LiDAR
+  track the camera has (it reports the track's id in its camera list), the position, velocity
+  and radius errors of the camera's (fused) state beside the LiDAR's state of the same pairs:
+  ``fused_pos_rmse_m``, ``fused_vel_rmse_m_s`` against ``lidar_pos_rmse_m``,
+  ``lidar_vel_rmse_m_s``, their ratio, per kind; and the fused state (the camera's where it has the
+  track, else the LiDAR's) over all matched pairs.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+import traceback
+from collections import defaultdict
+
+import numpy as np
+
+from aprebot.core.codec import tracks_from_json, tracks_to_json
+from aprebot.core.messages import TrackSet
+from aprebot.eval.metrics import json_safe
+from aprebot.perception.base import PerceptionSource
+
+__all__ = ["RecordingPerception", "run_perception_campaign", "score", "format_score", "SCORE_EVERY_TICKS",
+           "MOVING_M_S", "RANGE_M", "MATCH_M"]
+
+#: Record (and score) every this many control ticks: 10 Hz at the 20 ms control tick.
+SCORE_EVERY_TICKS = 5
+#: An obstacle counts once its true speed has exceeded this (m/s) at some tick.
+MOVING_M_S = 0.05
+#: An obstacle that has stood still this long (s) is no longer a dynamic obstacle: the LiDAR's
+#: motion-consistency filter drops static things by design (Alg. 1), and the oracle's tracks on it
+#: are not scored either (they are "don't care", like tracks on obstacles not moving yet).
+LINGER_S = 2.0
+#: Defaults of ``--range-m`` and ``--match-m`` (m).
+RANGE_M = 8.0
+MATCH_M = 0.5
+#: Version of a ``frames.jsonl`` line.
+FORMAT = 2  # 2: tracks as the codec's rows (1 had columns)
+#: What motmetrics computes (OVERALL row and per scenario).
+MOT_METRICS = ["mota", "idf1", "idp", "idr", "precision", "recall", "num_frames", "num_objects",
+               "num_matches", "num_switches", "num_false_positives", "num_misses", "num_unique_objects",
+               "mostly_tracked", "partially_tracked", "mostly_lost"]
+_DIGITS = 5  # recorded positions, velocities and radii: 10 µm
+
+
+# ------------------------------------------------------------------------------------ recording
+
+
+class RecordingPerception(PerceptionSource):
+    """``source`` unchanged for the mission, recording every ``every``-th tick its LiDAR tracks
+    beside the simulator's ``robot`` ground truth (:attr:`frames`; :attr:`moving_since` holds,
+    per dynamic obstacle id, the first tick time (s) its true speed exceeded :data:`MOVING_M_S`,
+    checked at every tick). A frame: ``t`` s, tick ``k``, true ``robot`` position (3,) m, ``gt``
+    the true TrackSet of the dynamic obstacles, ``hyp`` the source's LiDAR TrackSet and ``cam``
+    its camera TrackSet (the camera's state of the LiDAR tracks it has, under their ids), each as
+    ``{ids, p, v, r}`` lists (W frame, m, m/s).
+    """
+
+    def __init__(self, source: PerceptionSource, robot, every: int = SCORE_EVERY_TICKS):
+        self._source = source
+        self._robot = robot
+        self._every = int(every)
+        self._period_s = float(robot.control_period_s)
+        self.frames: list[dict] = []
+        self.moving_since: dict[int, float] = {}
+        #: {id: kind} of the dynamic obstacles (those the ground truth holds)
+        self.kinds = {int(i): k for i, k, dyn in
+                      zip(robot.obstacle_ids, robot.obstacle_kinds, robot.obstacle_dynamic) if dyn}
+
+    # what the mission and the backend read of a source, forwarded
+    name = property(lambda self: self._source.name)
+    oracle = property(lambda self: self._source.oracle)
+    needs_lidar = property(lambda self: self._source.needs_lidar)
+    needs_camera = property(lambda self: self._source.needs_camera)
+
+    def stats(self) -> dict:
+        return self._source.stats()
+
+    def __getattr__(self, item):  # anything else a mode exposes (only reached for unknown names)
+        if item.startswith("__") or item == "_source":
+            raise AttributeError(item)
+        return getattr(self._source, item)
+
+    @property
+    def frame_period_s(self) -> float:
+        """Seconds between two recorded frames."""
+        return self._every * self._period_s
+
+    def update(self, t_s, odometry, lidar, rgbd):
+        try:
+            out = self._source.update(t_s, odometry, lidar, rgbd)
+        except Exception:
+            self._record(t_s, TrackSet.empty(), TrackSet.empty())  # the mission then runs this tick on no tracks
+            raise
+        self._record(t_s, out.lidar, out.camera)
+        return out
+
+    def _record(self, t_s: float, hypotheses: TrackSet, camera: TrackSet) -> None:
+        truth, _ = self._robot.oracle_tracks()
+        for i, s in zip(truth.ids.tolist(), np.linalg.norm(truth.v, axis=1)):
+            if s > MOVING_M_S and i not in self.moving_since:
+                self.moving_since[i] = round(float(t_s), 4)
+        k = int(round(t_s / self._period_s))
+        if k % self._every:
+            return
+        self.frames.append({"t": round(float(t_s), 4), "k": k,
+                            "robot": np.round(self._robot.true_base_position(), _DIGITS).tolist(),
+                            "gt": tracks_to_json(truth, _DIGITS), "hyp": tracks_to_json(hypotheses, _DIGITS),
+                            "cam": tracks_to_json(camera, _DIGITS)})
+
+
+# ----------------------------------------------------------------------------------- the campaign
+
+
+def _run_one(job: dict) -> dict:
+    """One trial in a worker process: its ``frames.jsonl`` line (or its error)."""
+    from aprebot.eval.trial import TrialOptions, load_trial, run_trial
+    from aprebot.eval.campaign import worker_config
+
+    index = job["index"]
+    try:
+        trial = load_trial(None, job["suite"], job["base_seed"], index)
+        taps: list[RecordingPerception] = []
+
+        def tap(source, robot):
+            taps.append(RecordingPerception(source, robot))
+            return taps[-1]
+
+        options = TrialOptions(tree=job["tree"], perception=job["perception"], out_dir=None, plot=False,
+                               log_ticks=False, perception_tap=tap)
+        metrics = run_trial(trial, worker_config(), options)
+        rec = taps[0]
+        return {"index": index, "format": FORMAT, "scenario": trial.scenario, "seed": trial.seed,
+                "direction": trial.direction, "perception": job["perception"],
+                "clutter": any(not o.dynamic for o in trial.obstacles),
+                "end": metrics.get("end"), "success": metrics.get("success"),
+                "frame_period_s": rec.frame_period_s,
+                "kinds": {str(i): k for i, k in rec.kinds.items()},
+                "moving_since": {str(i): t for i, t in rec.moving_since.items()},
+                "frames": rec.frames}
+    except Exception as exc:  # noqa: BLE001 — recorded, reported and retried on resume
+        return {"index": index, "error": f"{type(exc).__name__}: {exc}",
+                "trace": traceback.format_exc(limit=4)}
+
+
+def _describe(row: dict, done: dict) -> str:
+    if "error" in row:
+        state = "ERROR " + row["error"]
+    else:
+        frames = row["frames"]
+        hyp = {tr["id"] for f in frames for tr in f["hyp"]}
+        state = f"{len(frames):4d} frames, {len(hyp):3d} track ids, {len(row['kinds'])} dynamic obstacle(s)"
+    return f"trial {row['index']:3d} {row.get('scenario', '?'):18s} {state}"
+
+
+def run_perception_campaign(*, suite: str, trials: int, base_seed: int, workers: int, perception: str,
+                            tree: str, config, config_files=(), sets=(), out_dir: str,
+                            range_m: float = RANGE_M, match_m: float = MATCH_M, stream=None) -> dict:
+    """Run (or resume) the campaign into ``out_dir/frames.jsonl``; return :func:`score` of its
+    trials with ``errors`` (trials that raised, reported on ``stream``) and ``not_run``."""
+    from aprebot.eval.campaign import campaign_identity, open_campaign, pending_trials, run_jobs
+
+    stream = stream or sys.stderr
+    identity = campaign_identity(suite=suite, base_seed=base_seed, perception=perception, tree=tree,
+                                 config=config, command="eval-perception", format=FORMAT,
+                                 every_ticks=SCORE_EVERY_TICKS)
+    out = open_campaign(out_dir, identity)
+    path = out / "frames.jsonl"
+    done, todo = pending_trials(path, trials, stream)
+    jobs = [{"index": i, "suite": suite, "base_seed": base_seed, "perception": perception,
+             "tree": str(tree)} for i in todo]
+    if jobs:
+        run_jobs(jobs, workers, config, config_files, sets, path, done, trials, stream,
+                 run=_run_one, describe=_describe)
+    rows = [done[i] for i in range(trials) if i in done]
+    errors = [r for r in rows if "error" in r]
+    for r in errors:
+        print(f"trial {r['index']}: {r['error']}", file=stream)
+    summary = score([r for r in rows if "error" not in r], range_m=range_m, match_m=match_m)
+    summary["errors"] = len(errors)
+    summary["not_run"] = trials - len(rows)
+    return summary
+
+
+# --------------------------------------------------------------------------------------- scoring
+
+
+def _arrays(rows: list) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """ids, p (N, 3) m, v (N, 3) m/s, r (N,) m of recorded track rows (:mod:`aprebot.core.codec`)."""
+    ts = tracks_from_json(rows, "tracks")
+    return ts.ids, ts.p, ts.v, ts.r
+
+
+def _moving_since(row: dict) -> dict[int, float]:
+    """Per obstacle id, the time it started moving: recorded at every tick when the row has it,
+    else the first recorded frame with its speed above :data:`MOVING_M_S`."""
+    if "moving_since" in row:
+        return {int(k): float(v) for k, v in row["moving_since"].items()}
+    out: dict[int, float] = {}
+    for f in row["frames"]:
+        ids, _, v, _ = _arrays(f["gt"])
+        for i, s in zip(ids.tolist(), np.linalg.norm(v, axis=1)):
+            if s > MOVING_M_S and i not in out:
+                out[i] = float(f["t"])
+    return out
+
+
+def _last_moving(frames: list[dict]) -> list[dict[int, float]]:
+    """Per frame, {obstacle id: the latest recorded frame time (s) up to it at which the
+    obstacle's true speed exceeded :data:`MOVING_M_S`}."""
+    last: dict[int, float] = {}
+    out = []
+    for f in frames:
+        ids, _, v, _ = _arrays(f["gt"])
+        for i, s in zip(ids.tolist(), np.linalg.norm(v, axis=1)):
+            if s > MOVING_M_S:
+                last[i] = float(f["t"])
+        out.append(dict(last))
+    return out
+
+
+def _frame_sets(frame: dict, moving: dict[int, float], range_m: float, match_m: float,
+                last_moving: dict[int, float] | None = None, linger_s: float = LINGER_S):
+    """(ground-truth rows mask, scored hypothesis rows mask) and the arrays of one frame. An
+    obstacle counts once it has started moving and until it has stood still for ``linger_s``
+    (``last_moving``: when it last moved; None: it counts for ever after it started)."""
+    t = float(frame["t"])
+    robot_xy = np.asarray(frame["robot"], dtype=float)[:2]
+    g = _arrays(frame["gt"])
+    h = _arrays(frame["hyp"])
+    started = np.array([i in moving and moving[i] <= t + 1e-9
+                        and (last_moving is None or t - last_moving.get(i, moving[i]) <= linger_s + 1e-9)
+                        for i in g[0].tolist()], dtype=bool)
+    in_range = np.linalg.norm(g[1][:, :2] - robot_xy, axis=1) <= range_m
+    is_gt = started & in_range
+    keep = np.linalg.norm(h[1][:, :2] - robot_xy, axis=1) <= range_m + match_m
+    if len(h[0]) and len(g[0]):
+        d = np.linalg.norm(h[1][:, None, :2] - g[1][None, :, :2], axis=2)
+        nearest = np.argmin(d, axis=1)
+        near = d[np.arange(len(h[0])), nearest] <= match_m
+        keep &= ~(near & ~is_gt[nearest])  # on an obstacle that does not count now: don't care
+    return is_gt, keep, g, h
+
+
+def _rmse(sq: list[float]) -> float | None:
+    return math.sqrt(sum(sq) / len(sq)) if sq else None
+
+
+def _mean(xs: list[float]) -> float | None:
+    return sum(xs) / len(xs) if xs else None
+
+
+class _Errors:
+    """Squared errors of matched pairs and radius errors, and their summary."""
+
+    def __init__(self):
+        self.pos, self.pos_xy, self.vel, self.vel_xy, self.radius = [], [], [], [], []
+
+    def add(self, gp, gv, gr, hp, hv, hr) -> None:
+        dp, dv = hp - gp, hv - gv
+        self.pos.append(float(dp @ dp))
+        self.pos_xy.append(float(dp[:2] @ dp[:2]))
+        self.vel.append(float(dv @ dv))
+        self.vel_xy.append(float(dv[:2] @ dv[:2]))
+        self.radius.append(abs(float(hr - gr)))
+
+    def summary(self) -> dict:
+        return {"matches": len(self.pos), "pos_rmse_m": _rmse(self.pos), "pos_rmse_xy_m": _rmse(self.pos_xy),
+                "vel_rmse_m_s": _rmse(self.vel), "vel_rmse_xy_m_s": _rmse(self.vel_xy),
+                "radius_err_m": _mean(self.radius)}
+
+
+class _CameraRows:
+    """The camera rows: on the matched pairs whose LiDAR track the camera has (its id in the
+    frame's ``cam`` list), the camera's (fused) state against the truth beside the LiDAR's state of
+    the same pairs; and the fused state (the camera's where it has the track, else the LiDAR's)
+    over all matched pairs."""
+
+    def __init__(self):
+        self.fused, self.lidar, self.fused_all = _Errors(), _Errors(), _Errors()
+        self.kind_fused: dict[str, _Errors] = defaultdict(_Errors)
+        self.kind_lidar: dict[str, _Errors] = defaultdict(_Errors)
+
+    def add(self, cam: dict | None, hyp_id: int, kind: str, args: tuple) -> None:
+        gp, gv, gr, hp, hv, hr = args
+        row = None
+        if cam:
+            ids = np.asarray([tr["id"] for tr in cam], dtype=np.int64)
+            hit = np.flatnonzero(ids == hyp_id)
+            row = int(hit[0]) if hit.size else None
+        if row is None:
+            self.fused_all.add(*args)
+            return
+        c = _arrays(cam)
+        fused = (gp, gv, gr, c[1][row], c[2][row], c[3][row])
+        self.fused.add(*fused)
+        self.fused_all.add(*fused)
+        self.lidar.add(*args)
+        self.kind_fused[kind].add(*fused)
+        self.kind_lidar[kind].add(*args)
+
+    @staticmethod
+    def _pair(fused: "_Errors", lidar: "_Errors") -> dict:
+        f, l_ = fused.summary(), lidar.summary()
+        ratio = (f["pos_rmse_m"] / l_["pos_rmse_m"]) if f["pos_rmse_m"] is not None and l_["pos_rmse_m"] else None
+        return {"pairs": f["matches"], **{f"fused_{k}": v for k, v in f.items() if k != "matches"},
+                **{f"lidar_{k}": v for k, v in l_.items() if k != "matches"}, "pos_ratio": ratio}
+
+    def summary(self) -> dict:
+        out = self._pair(self.fused, self.lidar)
+        total = self.fused_all.summary()
+        out["share_of_matches"] = out["pairs"] / total["matches"] if total["matches"] else None
+        out["all_matches"] = {k: v for k, v in total.items()}
+        out["per_kind"] = {k: self._pair(self.kind_fused[k], self.kind_lidar[k]) for k in sorted(self.kind_fused)}
+        return out
+
+
+def _delay_stats(delays: list[float], never: int) -> dict:
+    return {"mean": _mean(delays), "median": float(np.median(delays)) if delays else None,
+            "max": max(delays) if delays else None, "detected": len(delays), "never_detected": never}
+
+
+def _score_trial(row: dict, range_m: float, match_m: float):
+    """One trial: its accumulator (None without frames), matched pairs, track ids, first ticks."""
+    import motmetrics as mm
+
+    moving = _moving_since(row)
+    frames = row["frames"]
+    acc = mm.MOTAccumulator(auto_id=False)
+    kept = []  # per frame: (gt arrays of the scored objects, hypothesis arrays kept)
+    first_gt: dict[int, float] = {}
+    scored_hyp: set[int] = set()
+    last = _last_moving(frames)
+    for fi, f in enumerate(frames):
+        is_gt, keep, g, h = _frame_sets(f, moving, range_m, match_m, last[fi])
+        g = tuple(a[is_gt] for a in g)
+        h = tuple(a[keep] for a in h)
+        for i in g[0].tolist():
+            first_gt.setdefault(i, float(f["t"]))
+        scored_hyp.update(h[0].tolist())
+        dist = mm.distances.norm2squared_matrix(g[1][:, :2], h[1][:, :2], max_d2=match_m ** 2)
+        acc.update(g[0].tolist(), h[0].tolist(), dist, frameid=fi)
+        kept.append((g, h))
+    pairs = []  # (frame index, gt row, hypothesis row, gt id, hypothesis id)
+    if frames:
+        ev = acc.mot_events
+        ev = ev[ev["Type"].isin(["MATCH", "SWITCH"])]
+        for (fi, _), oid, hid in zip(ev.index, ev["OId"].to_numpy(), ev["HId"].to_numpy()):
+            g, h = kept[int(fi)]
+            gi = int(np.flatnonzero(g[0] == int(oid))[0])
+            hi = int(np.flatnonzero(h[0] == int(hid))[0])
+            pairs.append((int(fi), gi, hi, int(oid), int(hid)))
+    first_match: dict[int, float] = {}
+    for fi, _, _, oid, _ in sorted(pairs):
+        first_match.setdefault(oid, float(frames[fi]["t"]))
+    return (acc if frames else None), kept, pairs, scored_hyp, first_gt, first_match
+
+
+def score(rows: list[dict], *, range_m: float = RANGE_M, match_m: float = MATCH_M) -> dict:
+    """The figures of recorded trials (``frames.jsonl`` lines without an error); see the module
+    docstring for the definitions. Figures with nothing to measure are None."""
+    import motmetrics as mm
+
+    rows = sorted(rows, key=lambda r: r["index"])
+    accs, names, by_scenario = [], [], defaultdict(list)
+    overall = _Errors()
+    per_kind: dict[str, _Errors] = defaultdict(_Errors)
+    kind_delays, kind_never, kind_objects = defaultdict(list), defaultdict(int), defaultdict(int)
+    delays, never = [], 0
+    false_tracks = {"all": [0, 0.0], "clutter": [0, 0.0], "no_clutter": [0, 0.0]}  # [count, scored s]
+    frames_total = 0
+    camera = _CameraRows()
+    for row in rows:
+        acc, kept, pairs, scored_hyp, first_gt, first_match = _score_trial(row, range_m, match_m)
+        kinds = {int(k): v for k, v in row.get("kinds", {}).items()}
+        n_frames = len(row["frames"])
+        frames_total += n_frames
+        if acc is not None:
+            accs.append(acc)
+            names.append(f"{row['index']}")
+            by_scenario[row.get("scenario", "?")].append(len(accs) - 1)
+        for fi, gi, hi, oid, hid in pairs:
+            g, h = kept[fi]
+            args = (g[1][gi], g[2][gi], g[3][gi], h[1][hi], h[2][hi], h[3][hi])
+            overall.add(*args)
+            per_kind[kinds.get(oid, "?")].add(*args)
+            camera.add(row["frames"][fi].get("cam"), hid, kinds.get(oid, "?"), args)
+        for oid, t0 in first_gt.items():
+            kind = kinds.get(oid, "?")
+            kind_objects[kind] += 1
+            if oid in first_match:
+                delays.append(first_match[oid] - t0)
+                kind_delays[kind].append(first_match[oid] - t0)
+            else:
+                never += 1
+                kind_never[kind] += 1
+        n_false = len(scored_hyp - {hid for *_, hid in pairs})
+        seconds = n_frames * float(row.get("frame_period_s", SCORE_EVERY_TICKS * 0.02))
+        for key in ("all", "clutter" if row.get("clutter") else "no_clutter"):
+            false_tracks[key][0] += n_false
+            false_tracks[key][1] += seconds
+    mot, per_scenario = {}, {}
+    if accs:
+        mh = mm.metrics.create()
+        table = mh.compute_many(accs, names=names, metrics=MOT_METRICS, generate_overall=True)
+        mot = {k: table.loc["OVERALL", k] for k in MOT_METRICS}
+        for scen, idx in sorted(by_scenario.items()):
+            if len(idx) == 1:
+                sub = table.loc[names[idx[0]]]
+            else:
+                sub = mh.compute_many([accs[i] for i in idx], names=[names[i] for i in idx],
+                                      metrics=["mota", "idf1"], generate_overall=True).loc["OVERALL"]
+            per_scenario[scen] = {"trials": len(idx), "mota": sub["mota"], "idf1": sub["idf1"]}
+    err = overall.summary()
+    per_min = lambda c: c[0] / (c[1] / 60.0) if c[1] > 0 else None  # noqa: E731
+    stats = _delay_stats(delays, never)
+    kinds_all = sorted(set(per_kind) | set(kind_objects))
+    cam = camera.summary()
+    out = {
+        "fused_pos_rmse_m": cam["fused_pos_rmse_m"],
+        "fused_vel_rmse_m_s": cam["fused_vel_rmse_m_s"],
+        "camera": cam,
+        "pos_rmse_m": err["pos_rmse_m"],
+        "vel_rmse_m_s": err["vel_rmse_m_s"],
+        "radius_err_m": err["radius_err_m"],
+        "mota": mot.get("mota"),
+        "idf1": mot.get("idf1"),
+        "false_tracks_per_min": per_min(false_tracks["all"]),
+        "detect_delay_s": stats["mean"],
+        "detect_delay_stats": stats,
+        "pos_rmse_xy_m": err["pos_rmse_xy_m"],
+        "vel_rmse_xy_m_s": err["vel_rmse_xy_m_s"],
+        "matches": err["matches"],
+        "false_tracks": false_tracks["all"][0],
+        "false_tracks_per_min_clutter": per_min(false_tracks["clutter"]),
+        "false_tracks_per_min_no_clutter": per_min(false_tracks["no_clutter"]),
+        "clutter_trials": sum(1 for r in rows if r.get("clutter")),
+        "gt_objects": sum(kind_objects.values()),
+        "never_detected": never,
+        "mot": mot,
+        "per_kind": {k: {**per_kind[k].summary(), "gt_objects": kind_objects[k],
+                         "detect_delay_s": _mean(kind_delays[k]), "never_detected": kind_never[k]}
+                     for k in kinds_all},
+        "per_scenario": per_scenario,
+        "trials": len(rows),
+        "frames": frames_total,
+        "scored_s": false_tracks["all"][1],
+        "range_m": range_m,
+        "match_m": match_m,
+    }
+    return json_safe(out)
+
+
+# ------------------------------------------------------------------------------------ the report
+
+
+def _f(x, fmt: str = ".3f", unit: str = "") -> str:
+    return "-" if x is None else f"{x:{fmt}}{unit}"
+
+
+def format_score(s: dict, title: str) -> str:
+    """A short table of :func:`score`'s figures."""
+    d = s["detect_delay_stats"]
+    mot = s.get("mot") or {}
+    lines = [
+        f"{title}: {s['trials']} trial(s), {s['frames']} scored frames ({s['scored_s']:.1f} s), "
+        f"range {s['range_m']:g} m, match {s['match_m']:g} m"
+        + (f"; {s['errors']} error(s)" if s.get("errors") else "")
+        + (f"; {s['not_run']} not run" if s.get("not_run") else ""),
+        f"  MOTA {_f(s['mota'])}   IDF1 {_f(s['idf1'])}   matches {s['matches']}   switches "
+        f"{mot.get('num_switches', '-')}   false positives {mot.get('num_false_positives', '-')}   "
+        f"misses {mot.get('num_misses', '-')}",
+        f"  position RMSE {_f(s['pos_rmse_m'], unit=' m')} (xy {_f(s['pos_rmse_xy_m'], unit=' m')})   "
+        f"velocity RMSE {_f(s['vel_rmse_m_s'], unit=' m/s')} (xy {_f(s['vel_rmse_xy_m_s'], unit=' m/s')})   "
+        f"radius error {_f(s['radius_err_m'], unit=' m')}",
+        f"  false tracks {s['false_tracks']} = {_f(s['false_tracks_per_min'], '.2f')}/min"
+        + (f" (clutter scenes {_f(s['false_tracks_per_min_clutter'], '.2f')}/min, "
+           f"others {_f(s['false_tracks_per_min_no_clutter'], '.2f')}/min)" if s["clutter_trials"] else ""),
+        f"  detection delay mean {_f(d['mean'], '.2f', ' s')}, median {_f(d['median'], '.2f', ' s')}, "
+        f"max {_f(d['max'], '.2f', ' s')}; {d['detected']} of {s['gt_objects']} objects detected, "
+        f"{d['never_detected']} never",
+    ]
+    cam = s.get("camera") or {}
+    if cam.get("pairs"):
+        lines.append(
+            f"  camera has the track in {cam['pairs']} matches ({100 * cam['share_of_matches']:.0f} %): fused position "
+            f"RMSE {_f(cam['fused_pos_rmse_m'], unit=' m')} (xy {_f(cam['fused_pos_rmse_xy_m'], unit=' m')}) against "
+            f"LiDAR {_f(cam['lidar_pos_rmse_m'], unit=' m')} (xy {_f(cam['lidar_pos_rmse_xy_m'], unit=' m')}), ratio "
+            f"{_f(cam['pos_ratio'], '.2f')}; velocity {_f(cam['fused_vel_rmse_m_s'], unit=' m/s')} against "
+            f"{_f(cam['lidar_vel_rmse_m_s'], unit=' m/s')}; radius error {_f(cam['fused_radius_err_m'], unit=' m')} "
+            f"against {_f(cam['lidar_radius_err_m'], unit=' m')}")
+        for kind, k in cam["per_kind"].items():
+            lines.append(f"    {kind:8s} {k['pairs']:5d} pairs: position {_f(k['fused_pos_rmse_m'])} against "
+                         f"{_f(k['lidar_pos_rmse_m'])} m, velocity {_f(k['fused_vel_rmse_m_s'])} against "
+                         f"{_f(k['lidar_vel_rmse_m_s'])} m/s")
+    if s["per_kind"]:
+        lines.append(f"  {'kind':8s} {'objects':>7s} {'matches':>7s} {'pos RMSE':>9s} {'vel RMSE':>9s} "
+                     f"{'radius':>7s} {'delay':>6s} {'never':>5s}")
+        for kind, k in s["per_kind"].items():
+            lines.append(f"  {kind:8s} {k['gt_objects']:7d} {k['matches']:7d} {_f(k['pos_rmse_m']):>9s} "
+                         f"{_f(k['vel_rmse_m_s']):>9s} {_f(k['radius_err_m']):>7s} "
+                         f"{_f(k['detect_delay_s'], '.2f'):>6s} {k['never_detected']:5d}")
+    return "\n".join(lines)

@@ -1,0 +1,202 @@
+"""One closed-loop trial in the simulator: a scenario's trial → SimRobot + controller +
+perception → the mission loop → metrics and output files (``aprebot run``, ``eval``, ``bench sim``).
+
+The simulator (``aprebot_sim``) is loaded lazily by :func:`_sim`, with a clear error when MuJoCo
+or OpenGL is missing; the runtime itself never imports it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+from aprebot.decision.controller import Controller
+from aprebot.eval.metrics import MetricParams, TrialRecord, compute_metrics
+from aprebot.robot.mission import MissionResult, run_mission
+from aprebot.robot.interface import RobotError, opengl_error
+from aprebot.perception.modes import build_perception, check_mode
+
+__all__ = ["TrialOptions", "run_trial", "load_trial", "DEFAULT_PERCEPTION", "trial_record", "progress_line"]
+
+#: The default perception mode of ``aprebot run``/``eval``: LiDAR scanning + RGB-D active focusing (Alg. 1 + 2).
+DEFAULT_PERCEPTION = "lidar+camera"
+
+
+@dataclass(frozen=True)
+class TrialOptions:
+    """How to run one trial: tree file, perception mode, outputs (``out_dir`` None: none).
+
+    ``perception_tap(source, robot)``, when given, returns the perception source the mission runs
+    in place of ``source`` (built for the mode, sensors enabled from it): ``aprebot
+    eval-perception`` wraps it to record its tracks beside the simulator's ground truth, which
+    only the recorder reads; the wrapper hands the controller what ``source`` returned."""
+
+    tree: str
+    perception: str = DEFAULT_PERCEPTION
+    out_dir: str | None = None
+    video: bool = False
+    plot: bool = True
+    log_ticks: bool = True
+    perception_tap: Callable | None = None
+
+
+def _sim():
+    """The simulator modules (imported on first use). MuJoCo loads its OpenGL backend on import,
+    so a bad ``MUJOCO_GL`` or missing GL libraries fail here, as a :class:`RobotError`."""
+    os.environ.setdefault("MUJOCO_GL", "egl")
+    try:
+        import mujoco  # noqa: F401
+    except ImportError as exc:
+        raise RobotError(f"MuJoCo is not installed ({exc}): pip install 'aprebot[sim]' (or `make install`)") from None
+    except (RuntimeError, AttributeError, OSError) as exc:
+        raise opengl_error(os.environ.get("MUJOCO_GL", ""), f"{type(exc).__name__}: {exc}") from None
+    import aprebot_sim.backend
+    import aprebot_sim.scenarios
+
+    return aprebot_sim.backend, aprebot_sim.scenarios
+
+
+def scenario_catalog():
+    """The scenario module (pure data: listing scenarios needs neither MuJoCo nor OpenGL)."""
+    import aprebot_sim.scenarios
+
+    return aprebot_sim.scenarios
+
+
+def scenario_error_type() -> type:
+    """The simulator's scenario-file error class (for the CLI's exit-2 handling)."""
+    return scenario_catalog().ScenarioError
+
+
+def locomotion_bench():
+    """``(measure_tracking, format_report)`` of the walking-policy benchmark."""
+    _sim()
+    from aprebot_sim.locomotion_bench import format_report, measure_tracking
+
+    return measure_tracking, format_report
+
+
+def load_trial(scenario: str | None, suite: str | None, seed: int, index: int = 0):
+    """The sampled :class:`aprebot_sim.scenarios.Trial` for a scenario name/file, or a suite's trial."""
+    _, scenarios = _sim()
+    if suite:
+        return scenarios.load_suite(suite).trial(index, seed)
+    return scenarios.load_scenario(scenario or scenarios.DEFAULT_SCENARIO).sample(seed)
+
+
+def trial_record(trial, robot, result: MissionResult, radius_m: float) -> TrialRecord:
+    """The metrics input of a finished mission (ground truth from the simulator's samples);
+    ``radius_m`` is the robot's safety radius R_robot, m."""
+    import numpy as np
+
+    samples = result.log.truth
+    n = len(samples)
+    # A sample holds the contacts and work since the previous one, and whether the robot is down
+    # now; the record wants, at tick k, what happened over [t_k, t_k+1) after tick k's command:
+    # the next sample's (the last tick's is in the sample taken after the loop).
+    if result.log.final_truth is None:
+        raise ValueError("trial_record needs a mission run with its truth source (run_mission(truth=...))")
+    after = samples[1:] + [result.log.final_truth]
+    return TrialRecord(
+        t_s=np.array(result.log.t_s),
+        robot_p=np.array([s.robot_p for s in samples]).reshape(-1, 3),
+        robot_v=np.array([s.robot_v for s in samples]).reshape(-1, 3),
+        robot_yaw=np.array([s.robot_yaw for s in samples]),
+        obstacle_closest=np.array([s.obstacle_closest for s in samples]).reshape(n, -1, 3),
+        obstacle_v=np.array([s.obstacle_v for s in samples]).reshape(n, -1, 3),
+        obstacle_radius_m=np.asarray(robot.obstacle_radius_m, dtype=float),
+        obstacle_dynamic=np.asarray(robot.obstacle_dynamic, dtype=bool),
+        contact=np.array([s.contact for s in after], dtype=bool).reshape(n, -1),
+        fallen=np.array([s.fallen for s in after], dtype=bool),
+        energy_increment_j=np.array([s.energy_increment_j for s in after], dtype=float),
+        behaviour=[d.behaviour for d in result.log.decisions],
+        robot_radius_m=radius_m,
+        primary=robot.primary_index,
+        direction=trial.direction,
+        scenario=trial.scenario,
+        seed=trial.seed,
+    )
+
+
+def run_trial(trial, config, options: TrialOptions, progress=None) -> dict:
+    """Run one closed-loop trial in the simulator; return its metrics (and write the outputs)."""
+    backend, _ = _sim()
+    check_mode(options.perception)  # before the world is built
+    out = Path(options.out_dir) if options.out_dir else None
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+    controller = Controller(options.tree, config)
+    video_on = options.video and out is not None
+    with backend.SimRobot(trial, config, chase_camera=video_on) as robot:
+        perception = build_perception(options.perception, config, robot.rig, oracle=robot.oracle_tracks)
+        robot.enable_sensors(lidar=perception.needs_lidar, camera=perception.needs_camera)
+        if options.perception_tap is not None:
+            perception = options.perception_tap(perception, robot)
+        recorder = backend.VideoRecorder(robot, out / "video.mp4", config.mission.video_fps) if video_on \
+            else contextlib.nullcontext()
+        with recorder as video:  # an MP4 is finished even when the run fails
+            result = run_mission(
+                robot, perception, controller, trial.duration_s,
+                stale_odometry_s=config.mission.stale_odometry_s, truth=robot,
+                log_path=out / "log.jsonl" if out and options.log_ticks else None,
+                replay_path=out / "perception.jsonl" if out and options.log_ticks else None,
+                on_tick=video.on_tick if video else None, progress=progress,
+            )
+        record = trial_record(trial, robot, result, config.robot.radius_m)
+    params = MetricParams(recover_speed_m_s=config.mission.recover_speed_m_s,
+                          recover_hold_s=config.mission.recover_hold_s)
+    metrics = compute_metrics(record, params)
+    metrics.update({"perception": options.perception, "tree": Path(options.tree).name,
+                    "end": result.end, "ticks": result.ticks, "rtf": round(result.rtf, 2),
+                    **{k: v for k, v in result.counters.items() if v},
+                    **{k: v for k, v in perception.stats().items() if v}})
+    if out is not None:
+        (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+        (out / "trial.json").write_text(json.dumps(trial.to_json(), indent=2) + "\n")
+        if options.plot:
+            from aprebot.eval.plot import plot_trajectory
+
+            plot_trajectory(out / "trajectory.png", record,
+                            title=f"{trial.scenario} seed {trial.seed} ({options.perception})")
+    return metrics
+
+
+def progress_line(stream=None):
+    """A progress callback on stderr: one line rewritten in place on a terminal, else a line at
+    every quarter of the trial (logs stay short)."""
+    stream = stream or sys.stderr
+    tty = stream.isatty()
+
+    def show(k: int, n: int, decision) -> None:
+        last = k == n - 1
+        if tty and k % 10 and not last:
+            return
+        if not tty and not last and (k + 1) % max(1, n // 4):
+            return
+        tgt = "-" if decision.target_id is None else decision.target_id
+        text = (f"  t={decision.t:5.2f}s {100 * (k + 1) // n:3d}%  {decision.behaviour:8s} "
+                f"target {tgt}  T={decision.threat:5.2f}  beta={decision.beta:4.2f}")
+        stream.write(f"\r{text}   " if tty else text + "\n")
+        if tty and last:
+            stream.write("\n")
+        stream.flush()
+
+    return show
+
+
+def render_detector_data(folder, images: int, *, config, seed: int, split: int, workers: int = 1,
+                         progress=None) -> dict:
+    """Render (or reuse) ``images`` labelled detector images of ``split`` (0 training, 1 held
+    out) into ``folder``, seen through the config's camera on the simulated Go2
+    (:func:`aprebot_sim.detector_data.render_dataset`); what was done."""
+    _sim()
+    from aprebot.core.frames import rig_from_config
+    from aprebot_sim.detector_data import render_dataset
+
+    return render_dataset(folder, images, rig=rig_from_config(config), seed=seed, split=split, workers=workers,
+                          progress=progress)

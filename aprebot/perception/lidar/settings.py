@@ -1,0 +1,131 @@
+"""Config section of the LiDAR perception pipeline (Alg. 1): ``lidar_tracking``.
+
+Registered into :data:`aprebot.config.SCHEMA` through the ``aprebot.config`` entry point. Heights are above the ground estimate (the odometry base height minus
+``base_height_m``); the region of interest is a cylinder around the robot; box extents are
+in the body frame B (x forward, y left, z up).
+"""
+
+from __future__ import annotations
+
+from aprebot.config.schema import float_param, int_param, register_constraints, register_section, vec3_param
+from aprebot.config.params import Param
+
+
+register_section(
+    "lidar_tracking",
+    "LiDAR omnidirectional scanning (Alg. 1): registration, filtering, DBSCAN, Hungarian "
+    "association, birth/death, motion-consistency filter, constant-velocity Kalman smoothing "
+    "(durations in s are turned into frames at lidar.rate_hz)",
+    [
+        # registration and frame checks
+        Param("deskew", bool, True, "-", "move each point with the pose at its own timestamp (else the frame stamp's)"),
+        float_param("pose_buffer_s", 1.0, "s", "odometry history kept for deskew", 0.1, 10),
+        float_param("max_frame_age_s", 0.3, "s", "a frame whose stamp is older than this when it arrives is dropped", 0.05, 5),
+        # filtering
+        float_param("base_height_m", 0.30, "m", "ground lies this far below the odometry base position", 0, 2),
+        float_param("ground_band_m", 0.2, "m", "the ground is measured from points within this of where odometry puts it "
+           "(the prior when fewer than ground_min_points)", 0.02, 2),
+        float_param("ground_min_dist_m", 1.0, "m", "... and more than this far from the robot horizontally (nearer "
+           "returns are its own legs and the ground they shade)", 0, 5),
+        int_param("ground_min_points", 30, "points", "fewer such points than this and the frame does not measure the "
+           "ground (the last measurement, or the prior, stands)", 1, 100000),
+        float_param("ground_gain", 0.5, "-", "weight of a frame's ground measurement in the smoothed ground height "
+           "(exponential smoothing; 1: each frame's own)", 0, 1, lo_open=True),
+        float_param("ground_cut_m", 0.10, "m", "points lower than this above the ground are ground", 0, 1),
+        float_param("roi_radius_m", 8.0, "m", "horizontal radius of the region of interest around the robot", 0.5, 50),
+        float_param("roi_height_m", 4.0, "m", "points higher than this above the ground are dropped (a thrown ball peaks near 4 m)", 0.1, 10),
+        vec3_param("self_box_min_m", (-0.38, -0.19, -0.45), "m", "body-frame corner of the box whose points are the robot's own (Go2: 0.70 × 0.31 m, legs below)"),
+        vec3_param("self_box_max_m", (0.40, 0.19, 0.20), "m", "opposite corner of that box"),
+        float_param("accumulate_s", 0.1, "s", "cluster the points of the last this long (a 20 Hz frame sees part of the "
+           "elevation sweep, which takes ~80 ms; 0: each frame alone)", 0, 1),
+        float_param("voxel_m", 0.08, "m", "voxel edge of the downsampling grid (one centroid per voxel)", 0.01, 1),
+        Param("max_voxels", int, 4000, "voxels", "more voxels than this and the voxel edge grows 1.5× (up to 4×) "
+              "until they fit: a bound on the clustering time in a room where every ray returns", 100, 1000000),
+        # background subtraction
+        Param("static_map", bool, True, "-", "drop clusters lying mostly in cells occupied for longer than static_age_s"),
+        float_param("static_cell_m", 0.2, "m", "cell edge of the static map", 0.05, 2),
+        float_param("static_age_s", 2.5, "s", "a cell occupied this long without a gap is background (a person walking at "
+           "0.5 m/s fills a cell for ~1.4 s)", 0.2, 60),
+        float_param("static_gap_s", 5.0, "s", "a cell unseen for longer than this starts its clock again (occlusion by "
+           "the robot's own body sweeps across walls as it turns)", 0.1, 60),
+        float_param("static_cluster_fraction", 0.5, "-", "a cluster with at least this share of its points in static "
+           "cells is background", 0, 1, lo_open=True),
+        # clustering and boxes
+        float_param("dbscan_eps_m", 0.3, "m", "DBSCAN neighbourhood radius", 0.02, 2),
+        int_param("dbscan_min_samples", 3, "points", "DBSCAN core-point neighbour count (itself included)", 1, 100),
+        int_param("min_cluster_points", 2, "points", "smaller clusters are dropped", 1, 1000),
+        float_param("max_cluster_size_m", 2.5, "m", "clusters wider than this (walls) are dropped", 0.2, 20),
+        float_param("radius_pad_m", 0.03, "m", "added to half the cluster's width across the line of sight", 0, 0.5),
+        float_param("radius_min_m", 0.05, "m", "smallest effective radius reported", 0, 1),
+        float_param("radius_max_m", 1.0, "m", "largest effective radius reported", 0.01, 5),
+        float_param("surface_offset", 0.75, "r", "the centre lies this many radii behind the mean of the seen surface",
+           0, 1.5),
+        float_param("elongation_ratio", 4.0, "-", "a cluster this many times longer than wide (horizontal std) is a "
+           "pole: it is reported by its end nearest the sensor", lo=1),
+        float_param("elongated_min_length_m", 0.6, "m", "... if it is at least this long", 0, 10),
+        float_param("compact_height_ratio", 2.5, "r", "a cluster at most this many radii tall is compact (a ball): "
+           "its centre height is the mean of its points, or its top − r when it reaches the ground; a taller one's "
+           "is its box middle", lo=0),
+        float_param("ground_touch_voxels", 1.5, "voxels", "a box whose bottom is within ground_cut_m + this many voxel "
+           "edges of the ground stands on the ground (a person, a rolling ball: not airborne)", 0, 20),
+        # association and life cycle
+        float_param("gate_m", 1.0, "m", "largest horizontal distance from a track's prediction to its detection", 0.05, 10),
+        float_param("absorb_dt_s", 0.03, "s", "a second cluster this much earlier or later in the same frame ...", 0, 1),
+        float_param("absorb_gate_m", 0.4, "m", "... and this close to a matched track's prediction at its time is that "
+           "track seen again (a fast ball smeared over one frame), not a new track", 0, 5),
+        int_param("birth_min_points", 3, "points", "an unmatched cluster needs this many points to start a track (smaller ones "
+           "only update tracks: a far ball returns 2-4 points)", 1, 1000),
+        float_param("confirm_nis", 16.0, "-", "a tentative track whose detection lands over this many predicted σ² from its "
+           "prediction starts counting its hits again", lo=0, lo_open=True),
+        int_param("confirm_hits", 4, "frames", "consistent detections a new track needs before it is confirmed (4 at 20 Hz: 0.15 s)", 1, 50),
+        int_param("tentative_coast_frames", 1, "frames", "frames an unconfirmed track survives without a detection", 0, 100),
+        float_param("max_coast_s", 0.3, "s", "how long a confirmed track survives without a detection", 0, 10),
+        float_param("shape_gain", 0.3, "-", "weight of a new detection in a track's smoothed radius and in its "
+           "smoothed offset from the points' centroid to the object's centre (1: no smoothing)", 0, 1, lo_open=True),
+        # motion-consistency filter
+        float_param("motion_window_s", 0.5, "s", "the filter looks at the detections of a track over this long (k frames)",
+           0.05, 10),
+        int_param("motion_min_frames", 4, "frames", "... once it has at least this many detections", 2, 100),
+        float_param("motion_eps_p_m2", 0.003, "m²", "ε_p: a track is dynamic when tr(Σ_p) of its positions exceeds this",
+           lo=0),
+        float_param("motion_eps_v_m_s", 0.5, "m/s", "ε_v: ... or the spread of its speed (0.7413 × interquartile range) exceeds this", lo=0),
+        float_param("static_release_s", 1.0, "s",
+           "a dynamic track becomes static again only after failing the test this long without a break", 0.05, 100),
+        float_param("motion_points_ratio_min", 0.55, "-", "a detection with fewer than this share of the track's "
+           "previous point count (a split) stays out of the motion test", 0, 1),
+        float_param("motion_points_ratio_max", 1.8, "-", "... and one with more than this multiple of it (a merge "
+           "with a neighbour)", lo=1),
+        int_param("motion_speed_after_hits", 3, "detections", "a track's filtered speed enters the σ_v test only "
+           "after this many detections (before, it is the Kalman start-up transient)", 0, 100),
+        float_param("relabel_jump_m", 0.2, "m", "a centroid farther than this horizontally from the median of the "
+           "window's is a jump; a few such (at most a third of the window), the rest still, are a merge or split "
+           "with a neighbour: left out of Σ_p, and σ_v is not judged", lo=0, lo_open=True),
+        float_param("relabel_start_step_m", 0.03, "m", "... unless the newest is far and each of the last two steps "
+           "between centroids exceeds this: a start from rest, which goes on", lo=0),
+        # Kalman smoothing (constant velocity, white-noise acceleration, per axis)
+        float_param("accel_noise_xy_m_s2", 4.0, "m/s²", "process noise: acceleration σ horizontally", lo=0, lo_open=True),
+        float_param("accel_noise_z_m_s2", 0.7, "m/s²", "process noise: acceleration σ vertically, constant-velocity height model",
+           lo=0, lo_open=True),
+        float_param("accel_noise_grounded_z_m_s2", 0.1, "m/s²", "... for a track standing on the ground (a person's centre "
+           "keeps its height; the box top jitters with the scan)", lo=0, lo_open=True),
+        float_param("accel_noise_ballistic_m_s2", 2.0, "m/s²", "... and beside gravity in the ballistic height model",
+           lo=0, lo_open=True),
+        float_param("meas_noise_xy_m", 0.05, "m", "measurement noise σ of a cluster centre horizontally", lo=0, lo_open=True),
+        float_param("meas_noise_z_m", 0.08, "m", "measurement noise σ of a cluster centre vertically", lo=0, lo_open=True),
+        float_param("init_vel_sigma_m_s", 3.0, "m/s", "velocity σ of a new track", lo=0, lo_open=True),
+        float_param("maneuver_nis", 16.0, "-", "a squared innovation over this many predicted σ² reopens the velocity "
+           "uncertainty on that axis (a throw, the start of a poke, a bounce)", lo=0, lo_open=True),
+        float_param("ballistic_fit_ratio", 0.7, "-", "a track off the ground reports the ballistic height only while "
+           "that model's running mean NIS is under this share of the constant-velocity model's", 0, 1, lo_open=True),
+        float_param("model_fit_decay", 0.6, "-", "λ: weight of the previous value in each height model's running "
+           "mean NIS, per detection", 0, 1, hi_open=True),
+        float_param("model_fit_nis_cap", 25.0, "-", "a squared innovation counts at most this many σ² in that "
+           "running mean (one outlier does not decide the model)", lo=0, lo_open=True),
+    ],
+)
+
+register_constraints(
+    ("lidar_tracking.ground_cut_m", "<", "lidar_tracking.roi_height_m"),
+    ("lidar_tracking.radius_min_m", "<=", "lidar_tracking.radius_max_m"),
+    ("lidar_tracking.dbscan_eps_m", "<", "lidar_tracking.max_cluster_size_m"),
+)

@@ -1,0 +1,473 @@
+"""Alg. 1, lines 5–14: Hungarian association, birth/death, motion-consistency filter, Kalman smoothing.
+
+:class:`BoxTracker` keeps obstacle tracks (W frame, m, m/s) from the per-frame detections of
+:mod:`aprebot.perception.lidar.frontend`:
+
+- **Association.** Tracks are predicted to the detections' time; the cost of pairing track i
+  with detection j is the paper's ``2‖Δp_xy‖ + |Δz| − IoU`` (3-D IoU of the predicted box and the
+  detected one). Pairs farther apart than ``gate_m`` horizontally are forbidden; the rest are
+  matched by ``scipy.optimize.linear_sum_assignment``, confirmed tracks first, tentative ones on
+  what is left. A second cluster of a matched track later in the same frame (a fast ball smeared
+  over the frame) updates that track instead of starting another.
+- **Birth/death.** An unmatched detection of ``birth_min_points`` or more starts a tentative
+  track; ``confirm_hits`` consistent detections confirm it. A tentative track whose detection
+  lands outside the ``confirm_nis`` gate of its prediction starts counting again (clutter points
+  pair up into clusters, but not into a steady path); one missed more than
+  ``tentative_coast_frames`` frames in a row is dropped (a ball 6 m away returns 2–4 points and
+  is missed now and then). A confirmed track coasts (predicted, not updated) for up to
+  ``max_coast_frames`` missed frames, then dies. Ids are never reused.
+- **Motion-consistency filter.** Over the last k detections a track is dynamic if
+  tr(Σ_p) > ε_p (horizontal covariance of its detected centroids) or σ_v > ε_v (spread of its
+  filtered speed, taken robustly as 0.7413 × its interquartile range). The birth detection and
+  frames where the cluster merged with or split from a neighbour are left out. Only dynamic
+  confirmed tracks are reported; a dynamic track turns static again only after failing the test
+  ``static_release_frames`` frames in a row (a person who pauses stays tracked; walls, boxes and
+  the ground never pass).
+- **Kalman smoothing.** The filter follows the centroid of a cluster's points, which is steady
+  from frame to frame; the reported position is that plus the smoothed offset to the object's
+  centre (:func:`~aprebot.perception.lidar.frontend.cluster_boxes` places the centre behind the
+  seen surface, from a width that varies with what each frame sees: filtered directly, that
+  noise made a static box look like it moved at 4 m/s). Constant velocity with white-noise
+  acceleration, batched over all tracks in numpy: with a position-only measurement and diagonal
+  noise the 6-state filter splits exactly into three independent (p, v) filters per track, so the
+  covariance is kept as three entries (a = var p, b = cov p v, c = var v) per axis. Height has two
+  models run side by side on the same measurements — constant velocity (people, rolling balls,
+  held sticks; low noise while the track stands on the ground) and ballistic (constant velocity
+  plus gravity, bouncing off the ground: a thrown ball) — and each track reports the one whose
+  recent normalised innovations are clearly smaller (a two-model filter, the model chosen by its
+  fit rather than by a class label the LiDAR does not have). So the state arrays have four axes:
+  x, y, z (constant velocity), z (ballistic).
+- **Manoeuvres.** An innovation far outside its predicted spread (a throw, the start of a poke,
+  a bounce) reopens that axis's velocity uncertainty, so the filter re-learns the velocity in a
+  frame or two instead of lagging.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from aprebot.core.geometry import box_iou
+from aprebot.core.messages import TrackSet
+from aprebot.perception.lidar.frontend import Clusters
+
+__all__ = ["TrackerParams", "BoxTracker", "association_cost"]
+
+_FORBIDDEN = 1e6
+
+
+@dataclass(frozen=True)
+class TrackerParams:
+    """The ``lidar_tracking`` section (:meth:`from_config`; its meaning and units are in
+    ``config/default.yaml``), durations turned into frames, and ``inputs.max_track_speed_m_s``."""
+
+    gate_m: float
+    confirm_hits: int
+    max_coast_frames: int
+    tentative_coast_frames: int
+    birth_min_points: int
+    confirm_nis: float
+    motion_window_frames: int
+    motion_min_frames: int
+    motion_eps_p_m2: float
+    motion_eps_v_m_s: float
+    static_release_frames: int
+    accel_noise_xy_m_s2: float
+    accel_noise_z_m_s2: float
+    accel_noise_ballistic_m_s2: float
+    accel_noise_grounded_z_m_s2: float
+    meas_noise_xy_m: float
+    meas_noise_z_m: float
+    init_vel_sigma_m_s: float
+    maneuver_nis: float
+    absorb_dt_s: float
+    absorb_gate_m: float
+    max_speed_m_s: float
+    # later keys, defaulted to their config defaults so direct constructions keep working
+    ballistic_fit_ratio: float = 0.7
+    model_fit_decay: float = 0.6
+    model_fit_nis_cap: float = 25.0
+    shape_gain: float = 0.3
+    motion_points_ratio_min: float = 0.55
+    motion_points_ratio_max: float = 1.8
+    motion_speed_after_hits: int = 3
+    relabel_jump_m: float = 0.2
+    relabel_start_step_m: float = 0.03
+
+    @staticmethod
+    def from_config(cfg) -> "TrackerParams":
+        """From the ``lidar_tracking`` section; its durations (s) become frames at ``lidar.rate_hz``."""
+        lt = cfg.lidar_tracking
+        rate = cfg.lidar.rate_hz
+        frames = {"max_coast_frames": max(0, round(lt.max_coast_s * rate)),
+                  "motion_window_frames": max(2, round(lt.motion_window_s * rate)),
+                  "static_release_frames": max(1, round(lt.static_release_s * rate))}
+        names = [f for f in TrackerParams.__dataclass_fields__ if f != "max_speed_m_s" and f not in frames]
+        return TrackerParams(**{f: getattr(lt, f) for f in names}, **frames,
+                             max_speed_m_s=cfg.inputs.max_track_speed_m_s)
+
+
+def association_cost(pred_p: np.ndarray, pred_min: np.ndarray, pred_max: np.ndarray,
+                     det: Clusters, gate_m: float) -> np.ndarray:
+    """(n, m) cost 2‖Δp_xy‖ + |Δz| − IoU of tracks (predicted centres (n, 3), boxes) against
+    detections; pairs over ``gate_m`` apart horizontally cost :data:`_FORBIDDEN`."""
+    d = pred_p[:, None, :] - det.center[None, :, :]
+    dxy = np.hypot(d[..., 0], d[..., 1])
+    cost = 2.0 * dxy + np.abs(d[..., 2]) - box_iou(pred_min, pred_max, det.box_min, det.box_max)
+    cost[dxy > gate_m] = _FORBIDDEN
+    return cost
+
+
+class BoxTracker:
+    """Multi-object tracker over LiDAR cluster boxes; :meth:`step` once per frame."""
+
+    _G = np.array([0.0, 0.0, 0.0, -9.81])  # gravity per filter axis (m/s²): only the ballistic z
+
+    def __init__(self, params: TrackerParams):
+        self.params = params
+        self._next_id = 1
+        self.floor_z_m: float | None = None  # ground height (m, W)
+        n = 0
+        self.ids = np.zeros(n, dtype=np.int64)
+        self.t_s = np.zeros(n)          # time of each track's state (s)
+        self.X = np.zeros((n, 4))       # position per filter axis (m, W): x, y, z, z ballistic
+        self.V = np.zeros((n, 4))       # velocity per filter axis (m/s, W)
+        self.P = np.zeros((n, 4, 3))    # per filter axis: var p, cov p v, var v
+        self.fit = np.ones((n, 2))      # running mean NIS of the z models (constant velocity, ballistic)
+        self.airborne_prior = np.zeros(n, dtype=bool)  # born compact and clear of the ground
+        self.grounded = np.zeros(n, dtype=bool)  # its last detection reached down to the ground
+        self.offset = np.zeros((n, 3))  # object centre − centroid of its points (m), smoothed
+        self.n_points = np.zeros(n, dtype=np.int64)  # points of its last detection
+        self.pole = np.zeros(n, dtype=bool)  # its last detection was elongated (tracked by its nearest point)
+        self.r = np.zeros(n)            # effective radius (m)
+        self.half_h = np.zeros(n)       # half the box height (m)
+        self.hits = np.zeros(n, dtype=np.int64)
+        self.misses = np.zeros(n, dtype=np.int64)
+        self.confirmed = np.zeros(n, dtype=bool)
+        self.dynamic = np.zeros(n, dtype=bool)
+        self.static_run = np.zeros(n, dtype=np.int64)
+        self._hist_p: list[list[np.ndarray]] = []
+        self._hist_speed: list[list[float]] = []
+        self.counts = {"births": 0, "deaths": 0, "confirmed": 0}
+        axy, az, ab = params.accel_noise_xy_m_s2, params.accel_noise_z_m_s2, params.accel_noise_ballistic_m_s2
+        self._q = np.array([axy, axy, az, ab]) ** 2
+        self._q_grounded = params.accel_noise_grounded_z_m_s2 ** 2
+        self._r = np.array([params.meas_noise_xy_m, params.meas_noise_xy_m, params.meas_noise_z_m,
+                            params.meas_noise_z_m]) ** 2
+
+    def __len__(self) -> int:
+        return int(self.ids.size)
+
+    # ------------------------------------------------------------------ state views
+    @staticmethod
+    def _fit_prior(airborne: np.ndarray) -> np.ndarray:
+        """Starting fits (constant velocity, ballistic): the ballistic model leads for a track born
+        airborne, the constant-velocity one otherwise."""
+        return np.where(np.asarray(airborne, dtype=bool)[:, None], [[1.5, 0.5]], [[1.0, 1.5]])
+
+    def _ballistic(self, idx) -> np.ndarray:
+        """Which tracks report the ballistic height: it must fit clearly better (its mean NIS under
+        ``ballistic_fit_ratio`` × the constant-velocity one's) and the track must not stand on the
+        ground."""
+        return (self.fit[idx, 1] < self.params.ballistic_fit_ratio * self.fit[idx, 0]) & ~self.grounded[idx]
+
+    def _state(self, idx: np.ndarray, dt: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Position (k, 3) m and velocity (k, 3) m/s of tracks ``idx``, each predicted ``dt`` (k,) s
+        ahead (none when None), with z from the better-fitting height model."""
+        X, V = self.X[idx], self.V[idx]
+        if dt is not None:
+            d = np.asarray(dt, dtype=float)[:, None]
+            X = X + V * d + 0.5 * self._G * d * d
+            V = V + self._G * d
+            self._floor(None, X, V, self.r[idx])
+        b = self._ballistic(idx)
+        p, v = X[:, :3].copy(), V[:, :3].copy()
+        p[b, 2], v[b, 2] = X[b, 3], V[b, 3]
+        return p + self.offset[idx], v
+
+    def _floor(self, idx, X: np.ndarray, V: np.ndarray, r: np.ndarray | None = None) -> None:
+        """A ballistic height below the ground (the ball's centre lower than its radius) stops
+        there, falling no further: the ball has bounced or rolls (in place, on rows ``idx`` of
+        ``X``/``V``, or on all rows with radii ``r`` when ``idx`` is None)."""
+        if self.floor_z_m is None:
+            return
+        rows = slice(None) if idx is None else idx
+        rad = self.r[idx] if idx is not None else r
+        low = self.floor_z_m + rad
+        under = X[rows, 3] < low
+        if np.any(under):
+            z, vz = X[rows, 3], V[rows, 3]
+            z[under] = low[under]
+            vz[under] = np.maximum(vz[under], 0.0)
+            X[rows, 3], V[rows, 3] = z, vz
+
+    @property
+    def x_p(self) -> np.ndarray:
+        return self._state(np.arange(len(self)))[0]
+
+    @property
+    def x_v(self) -> np.ndarray:
+        return self._state(np.arange(len(self)))[1]
+
+    # ------------------------------------------------------------------ Kalman
+    def _predict(self, idx: np.ndarray, t_s: np.ndarray) -> None:
+        """Advance tracks ``idx`` to times ``t_s`` (state and covariance)."""
+        dt = np.maximum(np.asarray(t_s, dtype=float) - self.t_s[idx], 0.0)[:, None]
+        a, b, c = self.P[idx, :, 0], self.P[idx, :, 1], self.P[idx, :, 2]
+        q = np.repeat(self._q[None, :], len(idx), axis=0)
+        q[self.grounded[idx], 2] = self._q_grounded  # on the ground: the height hardly changes
+        self.X[idx] += self.V[idx] * dt + 0.5 * self._G * dt * dt
+        self.V[idx] += self._G * dt
+        self._floor(idx, self.X, self.V)
+        self.P[idx, :, 0] = a + 2 * dt * b + dt * dt * c + q * dt ** 3 / 3
+        self.P[idx, :, 1] = b + dt * c + q * dt ** 2 / 2
+        self.P[idx, :, 2] = c + q * dt
+        self.t_s[idx] = np.maximum(self.t_s[idx], t_s)
+
+    def _update(self, idx: np.ndarray, z3: np.ndarray, airborne: np.ndarray | None = None) -> np.ndarray:
+        """Kalman update of tracks ``idx`` with measured centres ``z3`` (k, 3) m; ``airborne``
+        (k,) says which detections are compact and clear of the ground (the ballistic height
+        model leads for them after a manoeuvre). Returns (k,) bool: which landed horizontally outside
+        the ``confirm_nis`` consistency gate of their prediction."""
+        z = np.column_stack([z3, z3[:, 2]])
+        y = z - self.X[idx]
+        nis = y ** 2 / (self.P[idx, :, 0] + self._r[None, :])
+        lam = self.params.model_fit_decay
+        self.fit[idx] = lam * self.fit[idx] + (1 - lam) * np.minimum(nis[:, 2:], self.params.model_fit_nis_cap)
+        # Manoeuvre: an innovation beyond the gate (a ball thrown, a stick starting its poke) means
+        # the constant-velocity model broke; reopen the velocity uncertainty on that axis so the
+        # filter re-learns the velocity from the next measurements instead of lagging for seconds.
+        # (Restarting the axis from the last two positions instead was tried: on the jumps of a
+        # cluster's shape it gave wild velocities — MOTA 0.857 → 0.825 on paper x18.)
+        jump = nis > self.params.maneuver_nis
+        jump[:, 2:] = jump[:, 2:].any(axis=1, keepdims=True)  # z: both models re-learn together
+        if jump.any():
+            reset = idx[jump[:, 2]]  # after a manoeuvre the height models start again from the prior
+            now_airborne = np.zeros(idx.size, dtype=bool) if airborne is None else np.asarray(airborne, dtype=bool)
+            self.fit[reset] = self._fit_prior(self.airborne_prior[reset] | now_airborne[jump[:, 2]])
+            ti, ax = np.nonzero(jump)
+            rows = idx[ti]
+            self.P[rows, ax, 2] = np.maximum(self.P[rows, ax, 2], self.params.init_vel_sigma_m_s ** 2)
+            self.P[rows, ax, 1] = 0.0
+            self.P[rows, ax, 0] = np.maximum(self.P[rows, ax, 0], self._r[ax])
+        a, b, c = self.P[idx, :, 0], self.P[idx, :, 1], self.P[idx, :, 2]
+        s = a + self._r[None, :]
+        k0, k1 = a / s, b / s
+        self.X[idx] += k0 * y
+        self.V[idx] += k1 * y
+        self.P[idx, :, 0] = (1 - k0) * a
+        self.P[idx, :, 1] = (1 - k0) * b
+        self.P[idx, :, 2] = c - k1 * b
+        return (nis[:, :2] > self.params.confirm_nis).any(axis=1)
+
+    # ------------------------------------------------------------------ one frame
+    def step(self, det: Clusters, floor_z_m: float | None = None) -> None:
+        """Associate this frame's detections, update, confirm, coast, kill and filter.
+        ``floor_z_m`` is the ground height (m, W): the ballistic model bounces off it."""
+        if floor_z_m is not None:
+            self.floor_z_m = float(floor_z_m)
+        n, m = len(self), len(det)
+        p = self.params
+        matched_t = np.zeros(0, dtype=np.int64)
+        matched_d = np.zeros(0, dtype=np.int64)
+        if n and m:
+            t_mid = float(np.mean(det.t_s))
+            pred, _ = self._state(np.arange(n), t_mid - self.t_s)
+            half = np.column_stack([self.r, self.r, self.half_h])
+            cost = association_cost(pred, pred - half, pred + half, det, p.gate_m)
+            # Cascade: confirmed tracks choose first, tentative ones share what is left (a fragment
+            # born last frame must not take the cluster of a person reappearing from behind another).
+            mt, md = [], []
+            free = np.ones(m, dtype=bool)
+            for group in (np.flatnonzero(self.confirmed), np.flatnonzero(~self.confirmed)):
+                cols_free = np.flatnonzero(free)
+                if not group.size or not cols_free.size:
+                    continue
+                sub = cost[np.ix_(group, cols_free)]
+                rows, cols = linear_sum_assignment(sub)
+                ok = sub[rows, cols] < _FORBIDDEN
+                mt.append(group[rows[ok]])
+                md.append(cols_free[cols[ok]])
+                free[cols_free[cols[ok]]] = False
+            if mt:
+                matched_t, matched_d = np.concatenate(mt), np.concatenate(md)
+        if matched_t.size:
+            self.grounded[matched_t] = det.grounded[matched_d]
+            self.pole[matched_t] = det.elongated[matched_d]
+            self._predict(matched_t, det.t_s[matched_d])
+            jumped = self._update(matched_t, det.centroid[matched_d], det.airborne[matched_d])
+            g = p.shape_gain
+            self.offset[matched_t] = (1 - g) * self.offset[matched_t] \
+                + g * (det.center[matched_d] - det.centroid[matched_d])
+            self.r[matched_t] = (1 - g) * self.r[matched_t] + g * det.radius[matched_d]
+            self.half_h[matched_t] = 0.5 * (det.box_max[matched_d, 2] - det.box_min[matched_d, 2])
+            self.hits[matched_t] += 1
+            self.misses[matched_t] = 0
+            # A tentative track must move consistently to be confirmed: one whose detection lands
+            # far from where its last ones predicted starts counting again (random clutter points
+            # pair up into clusters, but not into a straight, steady path).
+            restart = matched_t[jumped & ~self.confirmed[matched_t]]
+            self.hits[restart] = 1
+            for ti, di in zip(matched_t.tolist(), matched_d.tolist()):
+                # A cluster that suddenly has far more or fewer points has merged with a neighbour or
+                # split (two boxes, a box and a wall): its centroid jumps without anything moving,
+                # so that frame stays out of the motion test.
+                ratio = det.n_points[di] / max(self.n_points[ti], 1)
+                if p.motion_points_ratio_min <= ratio <= p.motion_points_ratio_max:
+                    self._push_history(ti, det.centroid[di])
+                self.n_points[ti] = det.n_points[di]
+        absorbed = self._absorb(det, matched_t, matched_d)
+        missed = np.ones(n, dtype=bool)
+        missed[matched_t] = False
+        self.misses[missed] += 1
+        # Deaths: tentative tracks missed once, confirmed ones past coasting, diverged ones.
+        speed = np.linalg.norm(self.V[:, :2], axis=1)
+        dead = (~self.confirmed & (self.misses > p.tentative_coast_frames)) | (self.misses > p.max_coast_frames) | ~np.isfinite(speed) \
+            | (speed > p.max_speed_m_s) | ~np.isfinite(self.X).all(axis=1)
+        newly = (~self.confirmed) & (self.hits >= p.confirm_hits)
+        self.counts["confirmed"] += int(np.sum(newly & ~dead))
+        self.confirmed |= newly
+        self._motion_filter(matched_t)
+        if dead.any():
+            self.counts["deaths"] += int(dead.sum())
+            self._keep(~dead)
+        # Births from unmatched detections.
+        new = det.n_points >= p.birth_min_points  # a pair of stray points updates a track, never starts one
+        new[matched_d] = False
+        new[absorbed] = False
+        if new.any():
+            self._birth(det, np.flatnonzero(new))
+
+    def _absorb(self, det: Clusters, matched_t: np.ndarray, matched_d: np.ndarray) -> np.ndarray:
+        """Indices of unmatched detections that are a matched track seen again at another time of
+        the same frame (a ball at 8 m/s crosses 0.8 m during one 100 ms frame and can come out as
+        two clusters). Such a detection — ``absorb_dt_s`` or more from the track's own detection
+        and within ``absorb_gate_m`` of the track's prediction at its time — updates the track when
+        it is later, and in any case starts no new track."""
+        p = self.params
+        free = np.ones(len(det), dtype=bool)
+        free[matched_d] = False
+        if not free.any() or not matched_t.size:
+            return np.zeros(0, dtype=np.int64)
+        out = []
+        for j in np.flatnonzero(free).tolist():
+            dt = det.t_s[j] - self.t_s[matched_t]
+            pred, _ = self._state(matched_t, dt)
+            dist = np.hypot(pred[:, 0] - det.center[j, 0], pred[:, 1] - det.center[j, 1])
+            ok = (np.abs(dt) >= p.absorb_dt_s) & (dist <= p.absorb_gate_m)
+            if not ok.any():
+                continue
+            k = int(np.flatnonzero(ok)[np.argmin(dist[ok])])
+            out.append(j)
+            if dt[k] > 0:
+                ti = matched_t[k:k + 1]
+                self._predict(ti, det.t_s[j:j + 1])
+                self._update(ti, det.centroid[j:j + 1], det.airborne[j:j + 1])
+        return np.array(out, dtype=np.int64)
+
+    def _push_history(self, ti: int, center: np.ndarray) -> None:
+        k = self.params.motion_window_frames
+        hp, hs = self._hist_p[ti], self._hist_speed[ti]
+        hp.append(center.copy())
+        # the filtered speed is a start-up transient over the first hits
+        if self.hits[ti] > self.params.motion_speed_after_hits:
+            hs.append(float(np.hypot(self.V[ti, 0], self.V[ti, 1])))
+        del hp[:-k], hs[:-k]
+
+    def _motion_filter(self, updated: np.ndarray) -> None:
+        """tr(Σ_p) > ε_p or σ_v > ε_v over the last k detections (for the tracks just updated).
+        Σ_p is the horizontal covariance: box heights jitter with the scan pattern's elevation
+        bands, and the obstacles that matter move horizontally."""
+        p = self.params
+        for ti in updated.tolist():
+            hp = self._hist_p[ti]
+            if len(hp) < min(p.motion_min_frames, p.motion_window_frames):
+                continue
+            pts = np.asarray(hp)[:, :2]
+            tr = float(np.sum(np.var(pts, axis=0, ddof=1)))
+            # A few centroids far from the median of the others, the rest still: the cluster merged
+            # with or split from a neighbour for a frame or two (two boxes, a box and a wall) and
+            # nothing moved. Those frames are left out, and the speed (which the jump disturbed)
+            # is not judged. A mover spreads all its centroids along its path instead.
+            far = np.hypot(*(pts - np.median(pts, axis=0)).T) > p.relabel_jump_m
+            steps = np.hypot(*np.diff(pts[-3:], axis=0).T)
+            # a start from rest goes on; a jump does not
+            still_going = far[-1] and bool(np.all(steps > p.relabel_start_step_m))
+            relabelled = 0 < far.sum() <= len(pts) // 3 and not still_going
+            if relabelled:
+                tr = float(np.sum(np.var(pts[~far], axis=0, ddof=1)))
+            # A pole is followed at its nearest point, which jumps along the shaft: its speed says
+            # nothing, its centroids do.
+            hs = self._hist_speed[ti]
+            # σ_v robustly (0.7413 × interquartile range): one spike of the filtered speed, as a jump
+            # of the cluster leaves for a few frames, is not a change of speed.
+            sv = 0.0
+            if len(hs) >= 3 and not self.pole[ti] and not relabelled:
+                q1, q3 = np.percentile(hs, [25, 75])
+                sv = 0.7413 * float(q3 - q1)
+            if tr > p.motion_eps_p_m2 or sv > p.motion_eps_v_m_s:
+                self.dynamic[ti] = True
+                self.static_run[ti] = 0
+            else:
+                self.static_run[ti] += 1
+                if self.static_run[ti] >= p.static_release_frames:
+                    self.dynamic[ti] = False
+
+    _FIELDS = ("ids", "t_s", "X", "V", "P", "fit", "airborne_prior", "grounded", "offset", "n_points", "pole", "r", "half_h", "hits", "misses", "confirmed", "dynamic",
+               "static_run")
+
+    def _keep(self, mask: np.ndarray) -> None:
+        for name in self._FIELDS:
+            setattr(self, name, getattr(self, name)[mask])
+        keep = np.flatnonzero(mask).tolist()
+        self._hist_p = [self._hist_p[i] for i in keep]
+        self._hist_speed = [self._hist_speed[i] for i in keep]
+
+    def _birth(self, det: Clusters, cols: np.ndarray) -> None:
+        k = cols.size
+        p = self.params
+        P = np.zeros((k, 4, 3))
+        P[:, :, 0] = self._r[None, :]
+        P[:, :, 2] = p.init_vel_sigma_m_s ** 2
+        c = det.centroid[cols]
+        self.offset = np.r_[self.offset, det.center[cols] - c]
+        self.n_points = np.r_[self.n_points, det.n_points[cols]]
+        self.ids = np.r_[self.ids, np.arange(self._next_id, self._next_id + k)]
+        self._next_id += k
+        self.t_s = np.r_[self.t_s, det.t_s[cols]]
+        self.X = np.r_[self.X, np.column_stack([c, c[:, 2]])]
+        self.V = np.r_[self.V, np.zeros((k, 4))]
+        self.P = np.r_[self.P, P]
+        # Until the fits tell them apart: a compact cluster clear of the ground is falling (nothing
+        # holds a thrown ball up), anything else keeps its height.
+        self.airborne_prior = np.r_[self.airborne_prior, det.airborne[cols]]
+        self.grounded = np.r_[self.grounded, det.grounded[cols]]
+        self.pole = np.r_[self.pole, det.elongated[cols]]
+        self.fit = np.r_[self.fit, self._fit_prior(det.airborne[cols])]
+        self.r = np.r_[self.r, det.radius[cols]]
+        self.half_h = np.r_[self.half_h, 0.5 * (det.box_max[cols, 2] - det.box_min[cols, 2])]
+        self.hits = np.r_[self.hits, np.ones(k, dtype=np.int64)]
+        self.misses = np.r_[self.misses, np.zeros(k, dtype=np.int64)]
+        self.confirmed = np.r_[self.confirmed, np.full(k, p.confirm_hits <= 1)]
+        self.dynamic = np.r_[self.dynamic, np.zeros(k, dtype=bool)]
+        self.static_run = np.r_[self.static_run, np.zeros(k, dtype=np.int64)]
+        # The birth detection stays out of the motion test: an object coming into view (or a
+        # first frame seeing part of the sweep) has a centroid that settles over the next frames.
+        self._hist_p += [[] for _ in range(k)]
+        self._hist_speed += [[] for _ in range(k)]  # no velocity yet: the first speed comes with the 2nd hit
+        self.counts["births"] += k
+
+    def coast(self) -> None:
+        """A frame with no usable points: every track misses once (and may die)."""
+        self.step(Clusters.empty())
+
+    # ------------------------------------------------------------------ output
+    def tracks(self, t_s: float) -> TrackSet:
+        """Confirmed dynamic tracks, predicted to time ``t_s`` (s)."""
+        sel = np.flatnonzero(self.confirmed & self.dynamic)
+        if not sel.size:
+            return TrackSet.empty()
+        p, v = self._state(sel, np.maximum(t_s - self.t_s[sel], 0.0))
+        return TrackSet.from_arrays(self.ids[sel], p, v, self.r[sel])

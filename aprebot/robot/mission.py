@@ -1,0 +1,191 @@
+"""The mission loop: robot → perception → behaviour tree → command → robot, once per control tick.
+
+It is the same loop on the simulator and on a real Go2: it only uses the
+:class:`aprebot.robot.interface.Robot` interface. Where the backend also has ground truth (the simulator),
+a :class:`TruthSource` is sampled each tick for the metrics — never for the controller.
+
+Safe fallbacks, each logged once per episode (structlog) and counted in the result:
+stale or non-finite odometry holds the robot still; a perception failure holds it still for
+that tick; a fall ends the mission.
+"""
+
+from __future__ import annotations
+
+import gc
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable, Protocol
+
+import numpy as np
+
+from aprebot.core.log import get_logger
+from aprebot.core.messages import Decision, Perception, TrackSet
+from aprebot.perception.base import PerceptionSource, odometry_to_state
+from aprebot.core.codec import frame_to_json
+from aprebot.robot.interface import Robot, TruthSample, TruthSource
+from aprebot.core.frames import Odometry, VelocityCommand
+
+__all__ = ["MissionLog", "MissionResult", "run_mission"]
+
+
+@dataclass
+class MissionLog:
+    """Everything recorded per tick, kept in memory for the metrics and the plot.
+
+    ``truth[k]`` is sampled at ``t_s[k]``, before tick k's command runs, so its contacts and
+    energy are those of tick k − 1; ``final_truth`` is sampled once more after the last tick
+    (its contacts, energy and a fall that ended the mission belong to the last tick)."""
+
+    t_s: list = field(default_factory=list)
+    decisions: list = field(default_factory=list)
+    truth: list = field(default_factory=list)
+    final_truth: TruthSample | None = None
+
+
+@dataclass
+class MissionResult:
+    """How the mission ended and what it cost: ``ticks`` run, ``sim_s`` robot-clock seconds,
+    ``wall_s``, ``end`` ('duration', 'fell' or 'stopped'), fallback ``counters``."""
+
+    ticks: int
+    sim_s: float
+    wall_s: float
+    end: str
+    log: MissionLog
+    counters: dict
+
+    @property
+    def rtf(self) -> float:
+        """Real-time factor: robot seconds per wall-clock second."""
+        return self.sim_s / self.wall_s if self.wall_s > 0 else math.inf
+
+
+def _odometry_ok(odom: Odometry | None, now_s: float, stale_s: float) -> str:
+    if odom is None:
+        return "no odometry yet"
+    if not (np.all(np.isfinite(odom.p)) and np.all(np.isfinite(odom.v)) and np.all(np.isfinite(odom.q))):
+        return "non-finite odometry"
+    if now_s - odom.t_s > stale_s:
+        return f"odometry {now_s - odom.t_s:.3f} s old (limit {stale_s} s)"
+    return ""
+
+
+def _vec(a, digits=4) -> list:
+    return [round(float(x), digits) for x in a]
+
+
+def run_mission(
+    robot: Robot,
+    perception: PerceptionSource,
+    controller,
+    duration_s: float,
+    *,
+    stale_odometry_s: float = 0.1,
+    truth: TruthSource | None = None,
+    log_path: str | Path | None = None,
+    replay_path: str | Path | None = None,
+    on_tick: Callable[[int, float], None] | None = None,
+    progress: Callable[[int, int, Decision], None] | None = None,
+) -> MissionResult:
+    """Run ``duration_s`` of robot time (s) at the robot's control period. ``truth`` (never shown
+    to the controller) is sampled every tick and once after the last (see :class:`MissionLog`).
+    ``log_path`` gets one JSON object per tick (decision, command, odometry, frames received,
+    truth when known); ``replay_path`` the perception frames in the ``aprebot tree replay``
+    input format, so another tree can be tried offline on the same run. Both are flushed every
+    tick: an interrupted run keeps what it recorded. ``on_tick(k, t_s)`` runs after tick k's
+    command is sent, before the robot advances."""
+    logger = get_logger("aprebot.robot.mission")
+    n_ticks = max(1, int(round(duration_s / robot.control_period_s)))
+    log = MissionLog()
+    counters = {"lidar_frames": 0, "rgbd_frames": 0, "held_odometry": 0, "perception_errors": 0}
+    warned: set[str] = set()
+    logf = open(log_path, "w", encoding="utf-8") if log_path else None
+    replayf = open(replay_path, "w", encoding="utf-8") if replay_path else None
+    end = "duration"
+    gc.collect()
+    gc.freeze()  # start-up objects (trees, models) leave the cyclic GC's scans: no long pauses
+    start = time.perf_counter()
+    t0 = robot.now_s()
+    try:
+        for k in range(n_ticks):
+            t = robot.now_s()
+            odom = robot.odometry()
+            lidar, rgbd = robot.lidar(), robot.rgbd()
+            counters["lidar_frames"] += lidar is not None
+            counters["rgbd_frames"] += rgbd is not None
+            problem = _odometry_ok(odom, t, stale_odometry_s)
+            frame = None
+            if problem:
+                counters["held_odometry"] += 1
+                if "odom" not in warned:
+                    logger.warning("holding_still", t=round(t, 4), reason=problem)
+                    warned.add("odom")
+                decision = Decision.hold_still(t)
+            else:
+                try:
+                    frame = perception.update(t, odom, lidar, rgbd)
+                except Exception as exc:  # noqa: BLE001 — a perception bug must not run the robot blind
+                    counters["perception_errors"] += 1
+                    if "perception" not in warned:
+                        logger.error("perception_failed", t=round(t, 4), mode=perception.name,
+                                     error=f"{type(exc).__name__}: {exc}")
+                        warned.add("perception")
+                    frame = Perception(t, odometry_to_state(odom), TrackSet.empty(), TrackSet.empty())
+                    decision = Decision.hold_still(t)
+                else:
+                    decision = controller.step(frame)
+            command = VelocityCommand(float(decision.v_cmd[0]), float(decision.v_cmd[1]), float(decision.yaw_rate))
+            robot.send(command)
+            sample = truth.truth() if truth is not None else None
+            log.t_s.append(t)
+            log.decisions.append(decision)
+            log.truth.append(sample)
+            if logf:
+                logf.write(json.dumps(_tick_json(t, odom, decision, frame, lidar, rgbd, sample)) + "\n")
+                logf.flush()
+            if replayf and frame is not None:
+                replayf.write(json.dumps(frame_to_json(frame)) + "\n")
+                replayf.flush()
+            if on_tick:
+                on_tick(k, t)
+            if progress:
+                progress(k, n_ticks, decision)
+            robot.wait_tick()
+            health = robot.health()
+            if health.fallen:
+                logger.warning("fell", t=round(robot.now_s(), 4), reason=health.reason)
+                end = "fell"
+                break
+    except KeyboardInterrupt:
+        end = "stopped"
+    finally:
+        gc.unfreeze()
+        for f in (logf, replayf):
+            if f:
+                f.close()
+    wall = time.perf_counter() - start
+    if truth is not None:  # what the last tick did (contacts, energy, the fall that ended it)
+        log.final_truth = truth.truth()
+    return MissionResult(len(log.t_s), robot.now_s() - t0, wall, end, log, counters)
+
+
+def _tick_json(t, odom, decision: Decision, frame, lidar, rgbd, sample: TruthSample | None) -> dict:
+    out = {
+        "t": round(float(t), 4),
+        "decision": decision.to_json(4),
+        "odom": None if odom is None else {"p": _vec(odom.p), "v": _vec(odom.v), "yaw": round(odom.yaw, 4)},
+        "tracks": None if frame is None else {
+            "lidar": [int(i) for i in frame.lidar.ids], "camera": [int(i) for i in frame.camera.ids]},
+        "frames": {"lidar": None if lidar is None else len(lidar), "rgbd": rgbd is not None},
+    }
+    if sample is not None:
+        out["truth"] = {
+            "robot_p": _vec(sample.robot_p), "robot_yaw": round(sample.robot_yaw, 4),
+            "obstacle_p": [_vec(p, 3) for p in sample.obstacle_p],
+            "contact": [bool(c) for c in sample.contact], "fallen": bool(sample.fallen),
+            "energy_j": round(sample.energy_increment_j, 5),
+        }
+    return out

@@ -1,0 +1,1 @@
+"""Training (needs the [train] extra): the detector; the predictor and reflex of later stages."""

@@ -1,0 +1,56 @@
+"""Config sections the simulator owns (``config/sim.yaml``): sensor noise and fall detection
+(``sim``), the simulated walking stack's command handling (``locomotion``) and the scoring and
+video settings of a simulated trial (the simulator's part of ``mission``).
+
+Registered through the ``aprebot.config`` entry point; ``EXTRA`` names the extra it needs: with the
+``[sim]`` extra installed they are validated and loaded like the runtime's; without it they are
+dormant (accepted in an overlay, not loaded).
+"""
+
+from __future__ import annotations
+
+from aprebot.config.schema import float_param, register_section, vec3_param
+
+SIM_DEFAULTS = "sim.yaml"
+
+#: The extra that makes these sections active (aprebot.config.schema.discover).
+EXTRA = "sim"
+
+register_section(
+    "sim",
+    "simulated sensor noise and fall detection (the simulator only)",
+    [
+        float_param("lidar_range_noise_m", 0.02, "m", "Gaussian range noise σ of a LiDAR return", 0, 1),
+        float_param("lidar_dropout", 0.02, "-", "probability that a LiDAR return is lost", 0, 1, hi_open=True),
+        float_param("depth_noise_coeff_1_m", 0.002, "1/m", "depth noise σ = k·z² (m)", 0, 1),
+        float_param("depth_hole_fraction", 0.01, "-", "share of depth pixels randomly missing", 0, 1, hi_open=True),
+        float_param("odom_pos_noise_m", 0.005, "m", "odometry position noise σ", 0, 1),
+        float_param("odom_vel_noise_m_s", 0.02, "m/s", "odometry velocity noise σ", 0, 5),
+        float_param("odom_yaw_noise_rad", 0.002, "rad", "odometry yaw noise σ", 0, 1),
+        float_param("odom_drift_m_per_m", 0.0, "m/m", "odometry xy random-walk drift per metre travelled", 0, 1),
+        float_param("fall_height_m", 0.15, "m", "the robot has fallen when its base is lower than this", 0, 1),
+        float_param("fall_tilt_rad", 1.0, "rad", "... or tilted more than this from upright", 0.1, 3.14),
+    ],
+    defaults=SIM_DEFAULTS,
+)
+register_section(
+    "locomotion",
+    "the simulated walking stack's command handling (a real Go2's sport mode has its own)",
+    [
+        vec3_param("slew_per_tick", (0.05, 0.04, 0.10), "m/s, m/s, rad/s",
+            "most (vx, vy, ω_z) may change per 20 ms tick, as the Go2 driver limits it"),
+        vec3_param("max_command", (1.5, 1.0, 2.5), "m/s, m/s, rad/s", "|vx| (forward), |vy|, |ω_z| limits"),
+        float_param("min_vx_m_s", -1.0, "m/s", "most negative (backward) vx", -3, 0),
+    ],
+    defaults=SIM_DEFAULTS,
+)
+register_section(
+    "mission",
+    "scoring one simulated trial, and its video",
+    [
+        float_param("recover_speed_m_s", 0.3, "m/s", "a trial ends 'recovered' with the base slower than this", 0, 5),
+        float_param("recover_hold_s", 0.5, "s", "... for this long at the end", 0, 10),
+        float_param("video_fps", 25.0, "fps", "frame rate of --video", 1, 60),
+    ],
+    defaults=SIM_DEFAULTS,
+)
