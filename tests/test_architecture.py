@@ -171,7 +171,7 @@ def test_the_runtime_alone_runs_the_tree_tools_and_names_the_missing_extras(tmp_
     assert "\nsim:" not in shown and "video_fps" not in shown  # dormant: the simulator is not installed
     assert "stale_odometry_s" in shown  # the runtime's part of `mission`
     assert res["bad_sim_key"]["rc"] == 2 and "did you mean 'sim.fall_height_m'" in res["bad_sim_key"]["err"]
-    for cmd, extra in (("run", "aprebot[sim]"), ("train", "aprebot[sim]")):
+    for cmd, extra in (("run", "aprebot[sim]"), ("train", "aprebot[sim,train]")):
         err = res[cmd]["err"].strip()
         assert res[cmd]["rc"] == 2 and "\n" not in err and extra in err and "Traceback" not in err, (cmd, err)
 

@@ -22,8 +22,6 @@ TREES = sorted((REPO / "trees").glob("*.yaml"))
 SCRIPT = Path(sys.executable).parent / "aprebot"
 
 
-
-
 def run(capsys, *argv) -> tuple[int, str, str]:
     rc = main([str(a) for a in argv])
     out, err = capsys.readouterr()
@@ -412,3 +410,41 @@ def test_console_script_validates_and_reports_broken_tree(tmp_path):
     ln, col = line_col(bad, "ReadPerceptionn")
     assert f"broken.yaml:{ln}:{col}: unknown node type 'ReadPerceptionn'" in res.stderr
     assert "Traceback" not in res.stderr
+
+
+# ---------------------------------------------------------------- commands that need an extra
+
+
+@pytest.fixture
+def without(monkeypatch):
+    """Make modules look uninstalled to the extras check."""
+    import importlib.util
+
+    real = importlib.util.find_spec
+
+    def hide(*names):
+        monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a, **k: None if name in names else real(name, *a, **k))
+
+    return hide
+
+
+@pytest.mark.parametrize("argv, hidden, needs", [
+    (["run", "--no-plot"], ("mujoco",), "aprebot[sim]"),
+    (["run"], ("matplotlib",), "aprebot[eval]"),
+    (["eval", "--suite", "quick", "--trials", "1"], ("motmetrics",), "aprebot[eval]"),
+    (["eval-perception", "--suite", "quick", "--trials", "1"], ("mujoco", "motmetrics"), "aprebot[sim,eval]"),
+    (["bench", "sim"], ("mujoco_lidar",), "aprebot[sim]"),
+    (["train", "detector"], ("torch",), "aprebot[train]"),
+    (["train", "detector", "--eval-only"], ("mujoco",), "aprebot[sim]"),
+])
+def test_a_command_whose_extra_is_missing_says_which_in_one_line(capsys, without, argv, hidden, needs):
+    without(*hidden)
+    rc, out, err = run(capsys, *argv)
+    assert rc == 2 and out == "" and err.count("\n") == 1, err
+    assert f"pip install '{needs}'" in err and "not installed" in err and hidden[0] in err
+
+
+def test_train_eval_only_does_not_need_torch(capsys, without, tmp_path):
+    without("torch", "onnx")
+    rc, out, err = run(capsys, "train", "detector", "--eval-only", "--model", tmp_path / "none.onnx")
+    assert rc == 2 and "aprebot[" not in err and "none.onnx" in err, err

@@ -564,3 +564,27 @@ def test_dormant_keys_are_checked_but_not_loaded(tmp_path, monkeypatch):
         "--set sim.fall_height_m=7: sim.fall_height_m: expected a number in [0, 1], found 7"]
     assert errors_of(sets=["sim.fall_heigth_m=0.2"])[0].endswith("(did you mean 'sim.fall_height_m'?)")
 
+
+
+def test_a_settings_module_that_cannot_be_imported_is_named(monkeypatch):
+    """A stale install (an entry point naming a module that is gone) says what and how to fix it."""
+    import importlib.metadata
+
+    from aprebot.config import schema
+
+    ep = importlib.metadata.EntryPoint("gone", "aprebot.no_such_settings", schema.ENTRY_POINT_GROUP)
+    monkeypatch.setattr(importlib.metadata, "entry_points", lambda group: [ep])
+    monkeypatch.setattr(schema, "_DISCOVERED", False)
+    with pytest.raises(RuntimeError, match=r"'gone' \(aprebot\.no_such_settings.*cannot be imported.*reinstall"):
+        schema.discover()
+
+
+def test_no_installed_sections_at_all_is_a_clear_error(monkeypatch):
+    import importlib.metadata
+
+    from aprebot.config import schema
+
+    monkeypatch.setattr(importlib.metadata, "entry_points", lambda group: [])
+    monkeypatch.setattr(schema, "_DISCOVERED", False)
+    with pytest.raises(RuntimeError, match="pip install -e"):
+        schema.discover()

@@ -40,7 +40,8 @@ def require_extras(command: str, *extras: str) -> None:
             missing_modules += absent
     if missing_extras:
         what = " and ".join(EXTRAS[e][0] for e in missing_extras)
-        raise MissingExtra(f"aprebot {command} needs {what}, which is not installed (no {', '.join(missing_modules)}): "
+        verb = "is" if len(missing_extras) == 1 else "are"
+        raise MissingExtra(f"aprebot {command} needs {what}, which {verb} not installed (no {', '.join(missing_modules)}): "
                            f"pip install 'aprebot[{','.join(missing_extras)}]'")
 
 

@@ -50,12 +50,14 @@ def _detector_command(args) -> str:
     return " ".join(parts)
 
 
-@clear_errors("sim")
+@clear_errors()
 def cmd_train(args) -> int:
     import os
 
     from aprebot.perception.camera.detector import DetectorError
 
+    # rendering needs the simulator; training (not --eval-only) torch as well
+    require_extras("train detector", "sim", *(() if args.eval_only else ("train",)))
     cfg, _ = resolve(args, tree=False)
     for name, value, low in (("--images", args.images, 1), ("--val-images", args.val_images, 1),
                              ("--epochs", args.epochs, 1), ("--seed", args.seed, 0)):
@@ -88,8 +90,6 @@ def _train_detector(args, cfg, workers: int) -> int:
         if not model.is_file():
             hint = f"; `{'aprebot train detector'}` makes it" if model == builtin_model_path() else ""
             raise DetectorError(f"{model}: no such detector model file{hint}")
-    else:
-        require_extras("train detector", "train")
     val_info = render_detector_data(data / f"val-s{args.seed}", args.val_images, config=cfg, seed=args.seed, split=1,
                                     workers=workers, progress=say)
     try:

@@ -216,7 +216,14 @@ def discover() -> None:
             continue  # the same distribution visible twice on sys.path
         seen.add(ep.value)
         before = set(flat_schema())
-        module = importlib.import_module(ep.value.partition(":")[0].strip())
+        name = ep.value.partition(":")[0].strip()
+        try:
+            module = importlib.import_module(name)
+        except ImportError as exc:
+            dist = ep.dist.metadata["Name"] if ep.dist is not None else "?"
+            raise RuntimeError(f"the config sections of '{ep.name}' ({name}, declared by the installed {dist}) cannot "
+                               f"be imported: {exc}; if the code changed since it was installed, reinstall it "
+                               f"(`make install` or `pip install -e .`)") from exc
         extra = getattr(module, "EXTRA", None)
         if extra and not _extra_installed(ep.dist, extra):
             _DORMANT.update(set(flat_schema()) - before)
