@@ -53,9 +53,6 @@ def make_controller():
 # camera path untested. A test that meets the simulator's "no OpenGL context" error without the
 # fixture gets the same treatment (pytest_runtest_makereport below).
 
-GL_ERROR = "could not open an OpenGL context"
-
-
 def on_ci() -> bool:
     return os.environ.get("CI", "").strip().lower() in ("1", "true", "yes")
 
@@ -84,7 +81,9 @@ def pytest_runtest_makereport(item, call):
     rep = outcome.get_result()
     if call.excinfo is None or rep.outcome != "failed" or on_ci():
         return
+    from aprebot.robot.interface import RobotError
+
     exc = call.excinfo.value
-    if type(exc).__name__ == "RobotError" and GL_ERROR in str(exc):
+    if isinstance(exc, RobotError) and "could not open an OpenGL context" in str(exc):  # opengl_error's text
         rep.outcome = "skipped"
         rep.longrepr = (str(item.path), item.location[1] or 0, f"Skipped: no OpenGL rendering: {exc}")

@@ -30,11 +30,10 @@ def test_a_gl_error_without_the_fixture_gets_the_same_rule(pytester, monkeypatch
 
     pytester.makeconftest(open(conftest.__file__, encoding="utf-8").read())
     pytester.makepyfile(test_gl="""
-class RobotError(RuntimeError):
-    pass
+from aprebot.robot.interface import opengl_error
 
 def test_renders():
-    raise RobotError("MuJoCo could not open an OpenGL context with MUJOCO_GL=egl (no display)")
+    raise opengl_error("egl", "no display")  # what the simulator raises when it cannot render
 """)
     monkeypatch.delenv("CI", raising=False)
     pytester.runpytest("-p", "no:cacheprovider").assert_outcomes(skipped=1)

@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from aprebot.core.messages import DIRECTIONS  # re-exported: approach directions in report order
+
 __all__ = [
     "TrialRecord",
     "MetricParams",
@@ -28,9 +30,6 @@ __all__ = [
     "format_summary",
     "json_safe",
 ]
-
-#: Approach directions, in the order they are reported.
-from aprebot.core.messages import DIRECTIONS  # noqa: E402  (re-exported: the report order)
 
 #: The keys of :func:`compute_metrics`, in order.
 METRIC_KEYS = (

@@ -46,9 +46,9 @@ CAMERA_STAGES = ("detect", "track", "segment", "state")
 class CameraTrack:
     """One ByteTrack track lifted to 3-D: its latest measurement, velocity and class votes;
     ``radius_gain`` is the weight of a new measurement in its running radius
-    (``camera_state.radius_gain``, whose default it has)."""
+    (``camera_state.radius_gain``)."""
 
-    def __init__(self, track_id: int, window_s: float, t_s: float, radius_gain: float = 0.3):
+    def __init__(self, track_id: int, window_s: float, t_s: float, radius_gain: float):
         self.id = track_id
         self.radius_gain = float(radius_gain)
         self.seen_s = float(t_s)  # time of the newest measurement (s), or of the track's start

@@ -176,11 +176,11 @@ def finite_in_range(points_l: np.ndarray, fp: FilterParams) -> tuple[np.ndarray,
 
 
 def estimate_ground_z(points_w: np.ndarray, robot_p_w: np.ndarray, prior_z_m: float, band_m: float,
-                      min_points: int = 30, min_dist_m: float = 1.0) -> float | None:
+                      min_points: int, min_dist_m: float) -> float | None:
     """Height (m, W) of the ground around the robot: the median height of the points within
     ``band_m`` of ``prior_z_m`` (where the odometry says the ground is) and more than ``min_dist_m``
-    away horizontally; None when fewer than ``min_points`` such points exist (nothing to measure).
-    The defaults are those of ``lidar_tracking.ground_min_points`` and ``ground_min_dist_m``."""
+    away horizontally; None when fewer than ``min_points`` such points exist (nothing to measure)
+    (``lidar_tracking.ground_min_points``, ``ground_min_dist_m``)."""
     p = np.asarray(points_w)
     if p.shape[0] == 0:
         return None
@@ -324,7 +324,7 @@ class BoxParams:
     radius_min_m: float
     radius_max_m: float
     surface_offset: float
-    compact_height_ratio: float = 2.5  # the default of lidar_tracking.compact_height_ratio
+    compact_height_ratio: float
 
     @staticmethod
     def from_config(config) -> "BoxParams":

@@ -85,16 +85,15 @@ class TrackerParams:
     absorb_dt_s: float
     absorb_gate_m: float
     max_speed_m_s: float
-    # later keys, defaulted to their config defaults so direct constructions keep working
-    ballistic_fit_ratio: float = 0.7
-    model_fit_decay: float = 0.6
-    model_fit_nis_cap: float = 25.0
-    shape_gain: float = 0.3
-    motion_points_ratio_min: float = 0.55
-    motion_points_ratio_max: float = 1.8
-    motion_speed_after_hits: int = 3
-    relabel_jump_m: float = 0.2
-    relabel_start_step_m: float = 0.03
+    ballistic_fit_ratio: float
+    model_fit_decay: float
+    model_fit_nis_cap: float
+    shape_gain: float
+    motion_points_ratio_min: float
+    motion_points_ratio_max: float
+    motion_speed_after_hits: int
+    relabel_jump_m: float
+    relabel_start_step_m: float
 
     @staticmethod
     def from_config(cfg) -> "TrackerParams":
