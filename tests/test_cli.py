@@ -417,13 +417,18 @@ def test_console_script_validates_and_reports_broken_tree(tmp_path):
 
 @pytest.fixture
 def without(monkeypatch):
-    """Make modules look uninstalled to the extras check."""
-    import importlib.util
+    """Make distributions look uninstalled to the extras check."""
+    import importlib.metadata
 
-    real = importlib.util.find_spec
+    real = importlib.metadata.distribution
 
     def hide(*names):
-        monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a, **k: None if name in names else real(name, *a, **k))
+        def distribution(name):
+            if name in names:
+                raise importlib.metadata.PackageNotFoundError(name)
+            return real(name)
+
+        monkeypatch.setattr(importlib.metadata, "distribution", distribution)
 
     return hide
 
@@ -433,7 +438,7 @@ def without(monkeypatch):
     (["run"], ("matplotlib",), "aprebot[eval]"),
     (["eval", "--suite", "quick", "--trials", "1"], ("motmetrics",), "aprebot[eval]"),
     (["eval-perception", "--suite", "quick", "--trials", "1"], ("mujoco", "motmetrics"), "aprebot[sim,eval]"),
-    (["bench", "sim"], ("mujoco_lidar",), "aprebot[sim]"),
+    (["bench", "sim"], ("mujoco-lidar",), "aprebot[sim]"),
     (["train", "detector"], ("torch",), "aprebot[train]"),
     (["train", "detector", "--eval-only"], ("mujoco",), "aprebot[sim]"),
 ])

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import argparse
 import functools
-import importlib.util
 from pathlib import Path
 
 __all__ = ["UsageError", "MissingExtra", "EXTRAS", "require_extras", "add_config_args", "load_cfg",
@@ -20,29 +19,28 @@ class MissingExtra(UsageError):
     """A command needs an optional part of the package that is not installed; exit code 2."""
 
 
-#: The optional parts of the package (``pip install 'aprebot[NAME]'``) and a module each must provide.
-EXTRAS: dict[str, tuple[str, tuple[str, ...]]] = {
-    "sim": ("the MuJoCo simulator", ("mujoco", "mujoco_lidar")),
-    "eval": ("evaluation (plots, tracking metrics)", ("matplotlib", "motmetrics")),
-    "train": ("training (torch on the CPU)", ("torch", "onnx")),
+#: What each optional part of the package (``pip install 'aprebot[NAME]'``, its requirements in
+#: pyproject.toml) is, in words.
+EXTRAS: dict[str, str] = {
+    "sim": "the MuJoCo simulator",
+    "eval": "evaluation (plots, tracking metrics)",
+    "train": "training (torch on the CPU)",
 }
 
 
 def require_extras(command: str, *extras: str) -> None:
-    """Raise :class:`MissingExtra` (one line: what is missing and the pip command) unless the
-    modules of every extra in ``extras`` can be imported."""
-    missing_extras, missing_modules = [], []
-    for extra in extras:
-        _, modules = EXTRAS[extra]
-        absent = [m for m in modules if importlib.util.find_spec(m) is None]
-        if absent:
-            missing_extras.append(extra)
-            missing_modules += absent
-    if missing_extras:
-        what = " and ".join(EXTRAS[e][0] for e in missing_extras)
-        verb = "is" if len(missing_extras) == 1 else "are"
-        raise MissingExtra(f"aprebot {command} needs {what}, which {verb} not installed (no {', '.join(missing_modules)}): "
-                           f"pip install 'aprebot[{','.join(missing_extras)}]'")
+    """Raise :class:`MissingExtra` (one line: what is missing and the pip command) unless every
+    requirement of every extra in ``extras`` is installed."""
+    from aprebot.config.extras import missing_requirements
+
+    missing = {extra: missing_requirements(extra) for extra in extras}
+    missing = {extra: names for extra, names in missing.items() if names}
+    if missing:
+        what = " and ".join(EXTRAS[e] for e in missing)
+        verb = "is" if len(missing) == 1 else "are"
+        names = ", ".join(n for ns in missing.values() for n in ns)
+        raise MissingExtra(f"aprebot {command} needs {what}, which {verb} not installed (no {names}): "
+                           f"pip install 'aprebot[{','.join(missing)}]'")
 
 
 def add_config_args(p: argparse.ArgumentParser) -> None:

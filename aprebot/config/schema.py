@@ -22,6 +22,7 @@ import re
 from dataclasses import dataclass, field
 from typing import Sequence
 
+from aprebot.config.extras import missing_requirements
 from aprebot.config.params import Param
 
 __all__ = [
@@ -151,45 +152,14 @@ def dormant_keys() -> frozenset[str]:
     return frozenset(_DORMANT)
 
 
-def defaults_files(active_only: bool = True) -> list[str]:
-    """The defaults files the schema's parameters live in, ``default.yaml`` first."""
+def defaults_files() -> list[str]:
+    """The defaults files the active parameters live in, ``default.yaml`` first."""
     out = [DEFAULTS_FILE]
     for s in SCHEMA.values():
         for k, f in s.files.items():
-            if f not in out and (not active_only or f"{s.name}.{k}" not in _DORMANT):
+            if f not in out and f"{s.name}.{k}" not in _DORMANT:
                 out.append(f)
     return out
-
-
-def _requirement_name(text: str) -> str:
-    m = re.match(r"\s*([A-Za-z0-9][A-Za-z0-9._-]*)", text)
-    return m.group(1) if m else text
-
-
-def _extra_installed(dist: importlib.metadata.Distribution | None, extra: str, seen=None) -> bool:
-    """Whether every requirement of ``dist``'s ``extra`` is installed (nested extras followed)."""
-    if dist is None:
-        return False
-    seen = set() if seen is None else seen
-    if extra in seen:
-        return True
-    seen.add(extra)
-    marker = re.compile(r"""extra\s*==\s*["']""" + re.escape(extra) + r"""["']""")
-    for req in dist.requires or ():
-        body, _, env = req.partition(";")
-        if not marker.search(env):
-            continue
-        name = _requirement_name(body)
-        inner = re.search(r"\[([^\]]+)\]", body)
-        if name.lower().replace("_", "-") == (dist.metadata["Name"] or "").lower().replace("_", "-") and inner:
-            if not all(_extra_installed(dist, e.strip(), seen) for e in inner.group(1).split(",")):
-                return False
-            continue
-        try:
-            importlib.metadata.distribution(name)
-        except importlib.metadata.PackageNotFoundError:
-            return False
-    return True
 
 
 _DISCOVERED = False
@@ -225,5 +195,5 @@ def discover() -> None:
                                f"be imported: {exc}; if the code changed since it was installed, reinstall it "
                                f"(`make install` or `pip install -e .`)") from exc
         extra = getattr(module, "EXTRA", None)
-        if extra and not _extra_installed(ep.dist, extra):
+        if extra and (ep.dist is None or missing_requirements(extra, ep.dist)):
             _DORMANT.update(set(flat_schema()) - before)
