@@ -7,7 +7,8 @@ perception scoring), validating every field. A frame line (world frame, SI units
     {"t": 0.1, "robot": {"p": [x, y, z], "v": [vx, vy, vz], "yaw": 0.0},
      "lidar_tracks": [{"id": 3, "p": [...], "v": [...], "r": 0.3}], "camera_tracks": [...]}
 
-``camera_tracks`` carry the id of the LiDAR track they refine and may add a ``"label"``.
+``camera_tracks`` carry the id of the LiDAR track they refine and may add a ``"label"``; an
+optional ``"static_xy": [[x, y], ...]`` lists the static map's occupied cells (m, W).
 Malformed lines are reported as ``FILE:LINE: message`` and skipped; blank lines are ignored.
 """
 
@@ -85,6 +86,7 @@ def frame_to_json(frame: Perception) -> dict:
         "robot": {"p": frame.robot.p.tolist(), "v": frame.robot.v.tolist(), "yaw": frame.robot.yaw},
         "lidar_tracks": tracks_to_json(frame.lidar),
         "camera_tracks": tracks_to_json(frame.camera),
+        **({"static_xy": np.round(frame.static_xy, 3).tolist()} if len(frame.static_xy) else {}),
     }
 
 
@@ -133,9 +135,10 @@ def parse_tick(obj) -> Perception:
     """Validate one decoded input line and build the :class:`Perception` it describes."""
     if not isinstance(obj, dict):
         raise TickLineError(f"a tick must be a JSON object, found {_show(obj)}")
-    unknown = set(obj) - {"t", "robot", "lidar_tracks", "camera_tracks"}
+    unknown = set(obj) - {"t", "robot", "lidar_tracks", "camera_tracks", "static_xy"}
     if unknown:
-        raise TickLineError(f"unknown field(s) {sorted(unknown)} (expected t, robot, lidar_tracks, camera_tracks)")
+        raise TickLineError(f"unknown field(s) {sorted(unknown)} (expected t, robot, lidar_tracks, camera_tracks,"
+                            " static_xy)")
     for f in ("t", "robot"):
         if f not in obj:
             raise TickLineError(f"missing '{f}'")
@@ -155,7 +158,18 @@ def parse_tick(obj) -> Perception:
         robot=RobotState(p, v, yaw),
         lidar=tracks_from_json(obj.get("lidar_tracks"), "lidar_tracks"),
         camera=tracks_from_json(obj.get("camera_tracks"), "camera_tracks"),
+        static_xy=_cells(obj.get("static_xy")),
     )
+
+
+def _cells(obj) -> np.ndarray:
+    """The ``static_xy`` field: a list of [x, y] pairs (m, W); absent or null is none."""
+    if obj is None:
+        return np.zeros((0, 2))
+    if not isinstance(obj, list) or not all(
+            isinstance(c, list) and len(c) == 2 and all(_is_num(x) and x is not None for x in c) for c in obj):
+        raise TickLineError(f"'static_xy' must be a list of [x, y] pairs of numbers, found {_show(obj)}")
+    return np.asarray(obj, dtype=float).reshape(-1, 2)
 
 
 def read_ticks(stream: IO[str] | IO[bytes]) -> Iterator[tuple[int, Perception | ReplayProblem]]:

@@ -10,6 +10,7 @@ TIME = "perception/t"  # float, s: the injected clock at this tick
 ROBOT = "perception/robot"  # RobotState: p, v (world, m, m/s), yaw (rad)
 LIDAR_TRACKS = "perception/lidar_tracks"  # TrackSet from the LiDAR pipeline (world)
 CAMERA_TRACKS = "perception/camera_tracks"  # TrackSet from the camera, ids of the LiDAR tracks they refine
+STATIC_XY = "perception/static_xy"  # ndarray (m, 2), m, world: static occupied cells near the robot
 
 THREATS = "assessment/threats"  # ThreatTable: T^L, TTC per LiDAR track; T^C per camera track
 TARGET_CANDIDATE = "assessment/target_candidate"  # int | None: most threatening track this tick

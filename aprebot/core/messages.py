@@ -86,12 +86,18 @@ class TrackSet:
 
 @dataclass(frozen=True)
 class Perception:
-    """Everything the decision layer sees at one tick (time ``t`` in s)."""
+    """Everything the decision layer sees at one tick (time ``t`` in s).
+
+    ``static_xy`` (m, 2) m in W: centres of the cells the LiDAR's static map holds as background
+    (walls, furniture) near the robot — the occupancy picture an escape direction must keep clear
+    of; empty when the source has none.
+    """
 
     t: float
     robot: RobotState
     lidar: TrackSet = field(default_factory=TrackSet.empty)
     camera: TrackSet = field(default_factory=TrackSet.empty)
+    static_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
 
 
 @dataclass(frozen=True)

@@ -25,6 +25,8 @@ __all__ = ["Controller"]
 
 _namespaces = itertools.count()
 _PRIORITY = {name: i for i, name in enumerate(BEHAVIOURS)}
+_NO_CELLS = np.zeros((0, 2))
+_NO_CELLS.flags.writeable = False
 
 
 def _defaults() -> dict:
@@ -41,6 +43,7 @@ def _defaults() -> dict:
         keys.ROBOT: None,
         keys.LIDAR_TRACKS: empty,
         keys.CAMERA_TRACKS: empty,
+        keys.STATIC_XY: _NO_CELLS,
         keys.THREATS: None,
         keys.TARGET_CANDIDATE: None,
         keys.TARGET_ID: None,

@@ -60,7 +60,7 @@ class ReadPerception(Node):
         Param("max_track_range_m", float, unit="m", lo=0.0, lo_open=True,
               config="inputs.max_track_range_m", description="farther tracks are ignored"),
     )
-    WRITES = (keys.TIME, keys.ROBOT, keys.LIDAR_TRACKS, keys.CAMERA_TRACKS)
+    WRITES = (keys.TIME, keys.ROBOT, keys.LIDAR_TRACKS, keys.CAMERA_TRACKS, keys.STATIC_XY)
 
     def __init__(self, name, params, ctx, children=()):
         super().__init__(name, params, ctx, children)
@@ -83,6 +83,10 @@ class ReadPerception(Node):
         self.write(keys.ROBOT, robot)
         self.write(keys.LIDAR_TRACKS, self._sane(frame.lidar, robot, "lidar", frame.t))
         self.write(keys.CAMERA_TRACKS, self._sane(frame.camera, robot, "camera", frame.t))
+        cells = frame.static_xy
+        if len(cells) and not np.all(np.isfinite(cells)):
+            cells = cells[np.all(np.isfinite(cells), axis=1)]
+        self.write(keys.STATIC_XY, cells)
         self.feedback_message = f"{len(frame.lidar)} lidar, {len(frame.camera)} camera tracks"
         return Status.SUCCESS
 
