@@ -56,6 +56,12 @@ def cmd_bench_tick(args) -> int:
             f"tree tick, {res['lidar_tracks']} LiDAR tracks + 1 camera track, {res['ticks']} ticks on core "
             f"{res['core']}: median {res['median_ms']:.3f} ms, p95 {res['p95_ms']:.3f} ms, max {res['max_ms']:.3f} ms"
         )
+        print(f"floor (bare py_trees tree of {res['nodes']} nodes, SUCCESS leaves): median {res['floor_median_ms']:.3f} "
+              f"ms; tree/floor {res['ratio_to_floor']:.2f}x")
+        if res.get("prediction"):
+            print(f"predictor (outside the tick), per perception frame of {res['lidar_tracks']} + 1 tracks: median "
+                  f"{res['predict_median_ms']:.3f} ms, p95 {res['predict_p95_ms']:.3f} ms "
+                  f"({'LSTM' if res['predict_model'] else 'constant velocity: no model'})")
         print("behaviours: " + ", ".join(f"{k} {v}" for k, v in sorted(res["behaviours"].items())))
     return 0
 

@@ -13,12 +13,12 @@ import argparse
 import os
 import sys
 
-from aprebot.cli import bench, config, demo, missions, train, tree
+from aprebot.cli import bench, config, demo, missions, predictor, train, tree
 from aprebot.cli.common import UsageError
 
 __all__ = ["main"]
 
-_GROUPS = (tree, config, bench, demo, missions, train)
+_GROUPS = (tree, config, bench, demo, missions, predictor, train)
 
 
 def _parser() -> argparse.ArgumentParser:

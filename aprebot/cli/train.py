@@ -14,10 +14,13 @@ __all__ = ["add_parser", "HANDLERS"]
 #: ``aprebot train detector`` defaults: about 23 minutes on a 2-core machine
 DETECTOR_TRAIN_IMAGES, DETECTOR_VAL_IMAGES, DETECTOR_EPOCHS = 10000, 1000, 11
 DETECTOR_DATA_DIR = "runs/detector-data"
+PREDICTOR_DATA_DIR = "runs/predictor-data"
+PREDICTOR_QUICK_DIR = "runs/predictor-quick"
 
 
 def add_parser(sub) -> None:
-    tr = sub.add_parser("train", help="train the project's learned parts on simulator renders (the 2-D detector)")
+    tr = sub.add_parser("train", help="train the project's learned parts in the simulator (the 2-D detector, the "
+                                      "short-horizon predictor)")
     tsub = tr.add_subparsers(dest="train_command", required=True, metavar="WHAT")
     td = tsub.add_parser("detector", help="render a labelled data set in the simulator, train the 2-D detector on the "
                                           "CPU, export it as ONNX and report mAP@0.5 on held-out renders")
@@ -40,6 +43,19 @@ def add_parser(sub) -> None:
                     help="rendering processes (default: CPU count)")
     td.add_argument("--json", action="store_true", help="print the model card (or the scores) as one JSON object")
     add_config_args(td)
+    tp = tsub.add_parser("predictor", help="record trajectories in the simulator as the LiDAR pipeline reports them, "
+                                           "train the short-horizon LSTM predictor, export it as ONNX with its model "
+                                           "card and score it on held-out trajectories (resumes when run again)")
+    tp.add_argument("--quick", action="store_true", help="a smoke run (~1 min: 2 trials, 1 epoch, no scoring) into "
+                                                         f"{PREDICTOR_QUICK_DIR}/ unless --out")
+    tp.add_argument("--out", metavar="PATH", help="model file to write (default: the builtin model "
+                                                  "aprebot/models/predictor.onnx); predictor.json and .md go beside it")
+    tp.add_argument("--seed", type=int, default=0, help="seed of the training trials and of the training (default 0)")
+    tp.add_argument("--data", metavar="DIR", help=f"where the recorded trials go, reused (default "
+                                                  f"{PREDICTOR_DATA_DIR}/train-s<seed>)")
+    tp.add_argument("--workers", type=int, default=None, metavar="W", help="recording processes (default: CPU count)")
+    tp.add_argument("--json", action="store_true", help="print the model card as one JSON object")
+    add_config_args(tp)
 
 
 def _detector_command(args) -> str:
@@ -52,6 +68,49 @@ def _detector_command(args) -> str:
 
 @clear_errors()
 def cmd_train(args) -> int:
+    if args.train_command == "predictor":
+        return _cmd_predictor(args)
+    return _cmd_detector(args)
+
+
+def _cmd_predictor(args) -> int:
+    import os
+
+    from aprebot.perception.predict.model import builtin_model_path
+
+    require_extras("train predictor", "sim", "eval", "train")
+    cfg, tree = resolve(args, tree=False)
+    if args.seed < 0:
+        raise UsageError(f"--seed must be >= 0, found {args.seed}")
+    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
+    if workers < 1:
+        raise UsageError("--workers must be >= 1")
+    from aprebot.eval.predictor import EVAL_DIR
+    from aprebot.train.predictor import run as tp
+
+    settings = tp.QUICK if args.quick else tp.FULL
+    if args.quick:
+        out = Path(args.out) if args.out else Path(PREDICTOR_QUICK_DIR) / "predictor.onnx"
+        data = Path(args.data) if args.data else Path(PREDICTOR_QUICK_DIR) / f"data-s{args.seed}"
+    else:
+        out = Path(args.out) if args.out else builtin_model_path()
+        data = Path(args.data) if args.data else Path(PREDICTOR_DATA_DIR) / f"train-s{args.seed}"
+    parts = ["aprebot", "train", "predictor", *(["--quick"] if args.quick else []), "--seed", str(args.seed)]
+    parts += [x for f in args.config for x in ("--config", f)] + [x for kv in args.sets for x in ("--set", kv)]
+    say = lambda text: print(text, file=sys.stderr, flush=True)  # noqa: E731
+    card = tp.train_predictor(out=out, data_dir=data, eval_dir=EVAL_DIR, run=settings, seed=args.seed, config=cfg,
+                              config_files=args.config, sets=args.sets, tree=tree, workers=workers,
+                              command=" ".join(parts), progress=say)
+    if args.json:
+        print(json.dumps(card))
+    else:
+        j, md = tp.card_paths(out)
+        print(f"wrote {out} ({card['parameters']} parameters), {j} and {md}; {card['data']['samples']} samples, "
+              f"trained {card['train_seconds'] / 60:.1f} min, {card['wall_seconds'] / 60:.1f} min in all")
+    return 0
+
+
+def _cmd_detector(args) -> int:
     import os
 
     from aprebot.perception.camera.detector import DetectorError

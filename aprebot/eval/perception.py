@@ -128,7 +128,9 @@ class RecordingPerception(PerceptionSource):
         except Exception:
             self._record(t_s, TrackSet.empty(), TrackSet.empty())  # the mission then runs this tick on no tracks
             raise
-        self._record(t_s, out.lidar, out.camera)
+        # score what perception measured, not the predictor's forecast of it `latency_s` ahead
+        raw = getattr(self._source, "last_raw", None) or out
+        self._record(t_s, raw.lidar, raw.camera)
         return out
 
     def _record(self, t_s: float, hypotheses: TrackSet, camera: TrackSet) -> None:

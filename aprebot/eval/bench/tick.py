@@ -1,7 +1,12 @@
 """Benchmarks that print figures (never timed unit tests).
 
 ``aprebot bench tick``: median and p95 wall time of one full tree tick (``Controller.step``)
-with N LiDAR tracks and one camera track on the target, pinned to one core.
+with N LiDAR tracks and one camera track on the target, pinned to one core; beside it, in the
+same run, the floor: a bare py_trees tree of the same node count whose leaves only return
+SUCCESS (``floor_*``, and the ratio). With ``prediction.enabled`` the frames the tree reads are
+the predictor's (:class:`~aprebot.perception.predict.source.PredictingSource`: states forward by
+the latency), and the predictor's own cost per perception frame, which runs outside the tick, is
+timed too (``predict_*``).
 """
 
 from __future__ import annotations
@@ -80,13 +85,67 @@ def _frames(n_tracks: int, n_frames: int, seed: int, dt: float = 0.02) -> list[P
     return frames
 
 
+class _Replay:
+    """A perception source replaying pre-built frames (the bench's 'sensor')."""
+
+    name, oracle, needs_lidar, needs_camera = "replay", False, True, False
+
+    def __init__(self, frames):
+        self._frames = iter(frames)
+
+    def update(self, t_s, odometry, lidar, rgbd):
+        return next(self._frames)
+
+    def stats(self):
+        return {}
+
+
+def _predicted(frames: list[Perception], config, frame_every: int = 2) -> tuple[list[Perception], dict]:
+    """``frames`` as the predictor hands them to the tree (a new perception frame every
+    ``frame_every`` ticks), and the predictor's wall time per frame (ms)."""
+    from aprebot.perception.predict.source import PredictingSource, PredictParams, load_predictor
+
+    pc = config.prediction
+    src = PredictingSource(_Replay(frames), load_predictor(pc.model, pc.threads), PredictParams.from_config(config))
+    out, ms = [], []
+    for k, f in enumerate(frames):
+        new = k % frame_every == 0
+        out.append(src.update(f.t, None, object() if new else None, None))
+        if new:
+            ms.append(src.last_ms)
+    ms = np.array(ms[10:]) if len(ms) > 20 else np.array(ms)
+    return out, {"predict_median_ms": round(float(np.median(ms)), 4), "predict_p95_ms": round(float(np.percentile(ms, 95)), 4),
+                 "predict_frames": int(ms.size), "predict_lstm": src.counts["predict_lstm"],
+                 "predict_cv": src.counts["predict_cv"], "predict_model": src.predictor is not None}
+
+
+def _floor(n_nodes: int, n_ticks: int, warmup: int) -> np.ndarray:
+    """Tick times (s) of a bare py_trees tree of ``n_nodes`` nodes: a Sequence of SUCCESS leaves."""
+    import py_trees
+
+    root = py_trees.composites.Sequence("floor", memory=False,
+                                        children=[py_trees.behaviours.Success(f"leaf{i}") for i in range(max(0, n_nodes - 1))])
+    for _ in range(warmup):
+        root.tick_once()
+    times = np.empty(n_ticks)
+    clock = time.perf_counter
+    for i in range(n_ticks):
+        t0 = clock()
+        root.tick_once()
+        times[i] = clock() - t0
+    return times
+
+
 def bench_tick(tree, config, n_tracks: int = 20, n_ticks: int = 3000, warmup: int = 200, seed: int = 0) -> dict:
-    """Time ``Controller.step`` over seeded frames; figures in ms."""
+    """Time ``Controller.step`` over seeded frames, and the floor; figures in ms."""
     from aprebot.decision.controller import Controller
 
     core = pin_one_core()
     ctrl = Controller(tree, config)
     frames = _frames(n_tracks, n_ticks + warmup, seed)
+    predict = {}
+    if config.prediction.enabled:
+        frames, predict = _predicted(frames, config)
     for f in frames[:warmup]:
         ctrl.step(f)
     # a long-running controller keeps its start-up objects (the tree, the config) for good: move
@@ -101,9 +160,17 @@ def bench_tick(tree, config, n_tracks: int = 20, n_ticks: int = 3000, warmup: in
         d = ctrl.step(f)
         times[i] = clock() - t0
         behaviours[d.behaviour] = behaviours.get(d.behaviour, 0) + 1
+    n_nodes = sum(1 for _ in ctrl.root.iterate())
+    floor = _floor(n_nodes, n_ticks, warmup) * 1e3
     gc.unfreeze()
     ms = times * 1e3
     return {
+        "floor_median_ms": round(float(np.median(floor)), 4),
+        "floor_p95_ms": round(float(np.percentile(floor, 95)), 4),
+        "ratio_to_floor": round(float(np.median(ms) / max(np.median(floor), 1e-9)), 2),
+        "nodes": n_nodes,
+        "prediction": bool(config.prediction.enabled),
+        **predict,
         "median_ms": round(float(np.median(ms)), 4),
         "p95_ms": round(float(np.percentile(ms, 95)), 4),
         "max_ms": round(float(ms.max()), 4),

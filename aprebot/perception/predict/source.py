@@ -1,0 +1,207 @@
+"""``PredictingSource``: any perception mode, its tracks predicted forward by the latency.
+
+Once per new perception frame (a LiDAR or RGB-D frame arrived this tick; every tick for a source
+that reads no sensor, the oracle) the reported LiDAR and camera tracks enter their
+:class:`~aprebot.perception.predict.history.TrackHistory`, and every track is rolled out in one
+batch: by the LSTM when its history has at least ``min_history_steps`` steps, else at constant
+velocity (its own velocity estimate). The rollout covers ``latency + hold_s``; at each tick the
+tree gets, for every track the source reports, the rolled-out state at ``t + latency``
+(interpolated; at constant velocity from the rollout's end beyond it, and from the reported state
+for a track the rollout does not hold). Ids, radii, labels and the static map pass through
+unchanged. A LiDAR track takes the class of the camera track with its id when it has none.
+
+A missing or unusable model file is logged once and every track is predicted at constant velocity.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from aprebot.core.log import get_logger
+from aprebot.core.messages import Perception, TrackSet
+from aprebot.perception.base import PerceptionSource
+from aprebot.perception.predict.features import STEP_S, class_onehot
+from aprebot.perception.predict.history import TrackHistory
+from aprebot.perception.predict.model import LstmPredictor, PredictorModelError, builtin_model_path, constant_velocity
+
+__all__ = ["PredictParams", "PredictingSource", "load_predictor", "Rollout"]
+
+
+@dataclass(frozen=True)
+class PredictParams:
+    """The ``prediction`` section (see :mod:`aprebot.perception.predict.settings`)."""
+
+    latency_s: float = 0.37
+    oracle_latency_s: float = 0.37
+    history_steps: int = 8
+    min_history_steps: int = 3
+    max_gap_s: float = 0.3
+    hold_s: float = 0.1
+    max_step_m: float = 1.0
+    base_height_m: float = 0.30
+
+    @classmethod
+    def from_config(cls, config) -> "PredictParams":
+        c = config.prediction
+        return cls(c.latency_s, c.oracle_latency_s, c.history_steps, c.min_history_steps, c.max_gap_s, c.hold_s,
+                   c.max_step_m, config.lidar_tracking.base_height_m)
+
+
+def load_predictor(model: str, threads: int = 1, logger=None) -> LstmPredictor | None:
+    """The LSTM of ``model`` ('builtin' or a path), or None — logged once as a warning — when the
+    file is missing or unusable (the caller then predicts at constant velocity)."""
+    path = builtin_model_path() if model == "builtin" else Path(model)
+    try:
+        return LstmPredictor(path, threads)
+    except PredictorModelError as exc:
+        (logger or get_logger("aprebot.perception.predict")).warning(
+            "predictor_model_unusable", reason=str(exc), note="every track is predicted at constant velocity")
+        return None
+
+
+class Rollout:
+    """Predicted states of a batch of tracks after a frame at ``t0_s``: ``p``, ``v`` (n, K+1, 3) W
+    at ``t0_s + k·step`` (k = 0: the reported state), rows by id."""
+
+    def __init__(self, t0_s: float, ids: np.ndarray, p: np.ndarray, v: np.ndarray, step_s: float):
+        self.t0_s, self.step_s = float(t0_s), float(step_s)
+        self.rows = {int(i): k for k, i in enumerate(ids.tolist())}
+        self.p, self.v = p, v
+
+    def at(self, rows: np.ndarray, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """States (len(rows), 3) of ``rows`` at ``t_s`` (linear between steps; constant velocity past the end)."""
+        K = self.p.shape[1] - 1
+        x = (t_s - self.t0_s) / self.step_s
+        if x >= K:
+            return self.p[rows, K] + self.v[rows, K] * ((x - K) * self.step_s), self.v[rows, K]
+        x = max(x, 0.0)
+        k = int(math.floor(x))
+        w = x - k
+        return ((1 - w) * self.p[rows, k] + w * self.p[rows, k + 1],
+                (1 - w) * self.v[rows, k] + w * self.v[rows, k + 1])
+
+
+class PredictingSource(PerceptionSource):
+    """``source`` with its LiDAR and camera tracks predicted forward by ``params.latency_s``
+    (``oracle_latency_s`` for an oracle); ``predictor`` None predicts at constant velocity."""
+
+    def __init__(self, source: PerceptionSource, predictor: LstmPredictor | None, params: PredictParams):
+        self._source = source
+        self.predictor = predictor
+        self.params = params
+        self.latency_s = params.oracle_latency_s if source.oracle else params.latency_s
+        self.step_s = predictor.step_s if predictor is not None else STEP_S
+        keep = params.history_steps * self.step_s + params.max_gap_s
+        self.history = {"lidar": TrackHistory(keep, params.max_gap_s), "camera": TrackHistory(keep, params.max_gap_s)}
+        self._rollout: dict[str, Rollout | None] = {"lidar": None, "camera": None}
+        self.horizon_steps = max(1, int(math.ceil((self.latency_s + params.hold_s) / self.step_s - 1e-9)))
+        self.counts = {"predict_frames": 0, "predict_lstm": 0, "predict_cv": 0, "predict_model_missing":
+                       int(predictor is None), "predict_nonfinite": 0}
+        self.last_ms = 0.0  # wall time of the latest frame's prediction, ms
+        #: the wrapped source's own (unpredicted) output of the latest tick: what a scorer of the
+        #: perception against the truth at the tick's time should read
+        self.last_raw: Perception | None = None
+
+    # what the mission and the backend read of a source, forwarded
+    name = property(lambda self: self._source.name)
+    oracle = property(lambda self: self._source.oracle)
+    needs_lidar = property(lambda self: self._source.needs_lidar)
+    needs_camera = property(lambda self: self._source.needs_camera)
+
+    @property
+    def source(self) -> PerceptionSource:
+        """The wrapped source (its own, unpredicted states)."""
+        return self._source
+
+    def __getattr__(self, item):  # anything else a mode exposes (only reached for unknown names)
+        if item.startswith("__") or item == "_source":
+            raise AttributeError(item)
+        return getattr(self._source, item)
+
+    def stats(self) -> dict:
+        return {**self._source.stats(), **self.counts}
+
+    def update(self, t_s, odometry, lidar, rgbd) -> Perception:
+        out = self._source.update(t_s, odometry, lidar, rgbd)
+        self.last_raw = out
+        new = lidar is not None or rgbd is not None or not (self.needs_lidar or self.needs_camera)
+        if new:
+            self.predict_frame(out)
+        return Perception(out.t, out.robot, self._forward("lidar", out.lidar, out.t),
+                          self._forward("camera", out.camera, out.t), out.static_xy)
+
+    def predict_frame(self, frame: Perception) -> None:
+        """Add ``frame``'s tracks to the histories and roll every track out (one batch)."""
+        start = time.perf_counter()
+        t = float(frame.t)
+        cam_labels = {int(i): lb for i, lb in zip(frame.camera.ids.tolist(), frame.camera.labels) if lb}
+        lists = {"lidar": frame.lidar, "camera": frame.camera}
+        ids_all, p0, v0, labels, which = [], [], [], [], []
+        for key, tracks in lists.items():
+            self.history[key].add(t, tracks)
+            for row, tid in enumerate(tracks.ids.tolist()):
+                lb = tracks.labels[row] if tracks.labels else ""
+                labels.append(lb or cam_labels.get(tid, ""))
+                ids_all.append(tid)
+                which.append(key)
+            p0.append(tracks.p)
+            v0.append(tracks.v)
+        n = len(ids_all)
+        self.counts["predict_frames"] += 1
+        if n == 0:
+            self._rollout = {"lidar": None, "camera": None}
+            self.last_ms = 1e3 * (time.perf_counter() - start)
+            return
+        p0 = np.concatenate(p0).astype(np.float64)
+        v0 = np.concatenate(v0).astype(np.float64)
+        K, H = self.horizon_steps, self.params.history_steps
+        pk, vk = constant_velocity(p0, v0, K, self.step_s)
+        use = np.zeros(n, dtype=bool)
+        if self.predictor is not None:
+            hp, hv, hvalid = np.zeros((n, H, 3)), np.zeros((n, H, 3)), np.zeros((n, H), dtype=bool)
+            for key in lists:
+                rows = [k for k in range(n) if which[k] == key]
+                if rows:
+                    a, b, c = self.history[key].grid([ids_all[k] for k in rows], t, H, self.step_s)
+                    hp[rows], hv[rows], hvalid[rows] = a, b, c
+            use = (hvalid.sum(axis=1) >= self.params.min_history_steps) & hvalid[:, -1]
+            if use.any():
+                robot = np.asarray(frame.robot.p, dtype=float)
+                ground = float(robot[2]) - self.params.base_height_m
+                lp, lv = self.predictor.rollout(hp[use], hv[use], hvalid[use], class_onehot([labels[k] for k in
+                                                np.flatnonzero(use)]), robot[:2], ground, K, self.params.max_step_m)
+                ok = np.all(np.isfinite(lp), axis=(1, 2))
+                self.counts["predict_nonfinite"] += int((~ok).sum())
+                idx = np.flatnonzero(use)
+                pk[idx[ok]], vk[idx[ok]] = lp[ok], lv[ok]
+                use[idx[~ok]] = False
+        self.counts["predict_lstm"] += int(use.sum())
+        self.counts["predict_cv"] += int(n - use.sum())
+        p_all = np.concatenate([p0[:, None], pk], axis=1)
+        v_all = np.concatenate([v0[:, None], vk], axis=1)
+        ids_arr = np.asarray(ids_all, dtype=np.int64)
+        for key in lists:
+            sel = np.array([w == key for w in which])
+            self._rollout[key] = Rollout(t, ids_arr[sel], p_all[sel], v_all[sel], self.step_s) if sel.any() else None
+        self.last_ms = 1e3 * (time.perf_counter() - start)
+
+    def _forward(self, key: str, tracks: TrackSet, t_s: float) -> TrackSet:
+        """``tracks`` with each state replaced by its prediction at ``t_s + latency``."""
+        if not len(tracks):
+            return tracks
+        lat = self.latency_s
+        p = tracks.p + tracks.v * lat
+        v = tracks.v.copy()
+        roll = self._rollout[key]
+        if roll is not None:
+            pairs = [(k, roll.rows[i]) for k, i in enumerate(tracks.ids.tolist()) if i in roll.rows]
+            if pairs:
+                mine = np.array([a for a, _ in pairs])
+                rows = np.array([b for _, b in pairs])
+                p[mine], v[mine] = roll.at(rows, t_s + lat)
+        return TrackSet(tracks.ids, p, v, tracks.r, tracks.labels)

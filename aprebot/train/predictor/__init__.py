@@ -1,0 +1,1 @@
+"""Training of the short-horizon LSTM predictor (`aprebot train predictor`)."""
