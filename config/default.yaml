@@ -36,14 +36,25 @@ reorient:
   track_gain_1_s: 1.5                    # [1/s] gain keeping the target centred while the camera has it
   track_deadband_rad: 0.05               # [rad] bearing error under which tracking does not turn
   heading_gain_1_s: 2.0                  # [1/s] constant heading gain used when reorientation ignores threat (w/o threat ablation)
+  turn_latch_rad: 0.3                    # [rad] turn-direction latch near ±π: while |wrap(φ − ψ)| > π − this, a turn keeps the direction it took (0 turns off the latch)
 
-# navigation-based retreat, v = (k_r_min + (k_r_max − k_r_min)·g(T))·(p_R − p_O)/‖·‖
+# navigation-based retreat at speed k_r_min + (k_r_max − k_r_min)·g(T): radially, v ∝ (p_R − p_O)/‖·‖ (the paper's), or escaping the obstacle's path clear of static obstacles; a still obstacle only to a stand-off
 retreat:
   threat_on: 0.15                        # [-] fused threat at which retreat engages
   threat_off: 0.1                        # [-] fused threat under which an engaged retreat stops
   k_r_min_m_s: 0.3                       # [m/s] retreat speed at β = 0
   k_r_max_m_s: 1.0                       # [m/s] retreat speed at β = 1
   max_speed_m_s: 1.0                     # [m/s] retreat speed limit
+  direction: escape                      # [-] radial: straight away from the obstacle (the paper's); escape: out of the obstacle's path to the side needing the least motion, blended with away as it slows, clear of static obstacles (aprebot/decision/escape.py)
+  standoff_m: 1.5                        # [m] a still obstacle is backed off from only to this horizontal distance (robot to obstacle reference point), then the robot holds still (with the default Eq. 1 and β band a still obstacle at 1.5 m has T ≈ 0.21 < beta.threat_low, so the reflex is idle there too)
+  standoff_hysteresis_m: 0.15            # [m] a robot holding at the stand-off retreats again only when the still obstacle comes this much nearer than standoff_m
+  still_speed_m_s: 0.15                  # [m/s] an obstacle slower than this (planar, W) is still: stand-off, and escaped straight away from
+  moving_speed_m_s: 0.6                  # [m/s] an obstacle faster than this is escaped from sideways only; in between, the side step is blended with away (smoothstep)
+  horizon_s: 1.0                         # [s] an escape direction is checked for static obstacles over horizon_s × the retreat speed
+  robot_radius_m: 0.35                   # [m] radius of the robot's footprint in the static check
+  clearance_m: 0.15                      # [m] kept between the robot's footprint and a static occupied cell
+  candidate_step_rad: 0.2618             # [rad] spacing of the escape directions tried around the preferred one (15°)
+  max_deviation_rad: 1.5708              # [rad] farthest an escape direction turns from the preferred one (90°), on each side of the obstacle's path
 
 # reflex evasion: the policy and its trigger
 reflex:
@@ -117,6 +128,8 @@ fusion:
   box_margin: 0.25                       # [-] the LiDAR track must project inside the box grown by this fraction of its size on each side
   confirm_frames: 2                      # [frames] camera frames a pairing must hold before the camera takes over
   release_gate_m: 1.2                    # [m] a bound pair drifting farther apart than this is unbound
+  camera_only: true                      # [-] report a camera track with no LiDAR partner (an object the LiDAR misses) under its own id, −(camera track id), which no LiDAR id (≥ 1) can take; its threat is T^C
+  camera_only_min_frames: 3              # [frames] 3-D measurements a camera track needs before it is reported without a LiDAR partner
 
 # LiDAR omnidirectional scanning (Alg. 1): registration, filtering, DBSCAN, Hungarian association, birth/death, motion-consistency filter, constant-velocity Kalman smoothing (durations in s are turned into frames at lidar.rate_hz)
 lidar_tracking:
@@ -130,7 +143,7 @@ lidar_tracking:
   ground_gain: 0.5                       # [-] weight of a frame's ground measurement in the smoothed ground height (exponential smoothing; 1: each frame's own)
   ground_cut_m: 0.1                      # [m] points lower than this above the ground are ground
   roi_radius_m: 8.0                      # [m] horizontal radius of the region of interest around the robot
-  roi_height_m: 4.0                      # [m] points higher than this above the ground are dropped (a thrown ball peaks near 4 m)
+  roi_height_m: 7.0                      # [m] points higher than this above the ground are dropped (a ball lobbed from 7 m at 3 m/s peaks near 6 m; at 4 m such lobs went unseen for 2 s)
   self_box_min_m: [-0.38, -0.19, -0.45]  # [m] body-frame corner of the box whose points are the robot's own (Go2: 0.70 × 0.31 m, legs below)
   self_box_max_m: [0.4, 0.19, 0.2]       # [m] opposite corner of that box
   accumulate_s: 0.1                      # [s] cluster the points of the last this long (a 20 Hz frame sees part of the elevation sweep, which takes ~80 ms; 0: each frame alone)
@@ -141,6 +154,8 @@ lidar_tracking:
   static_age_s: 2.5                      # [s] a cell occupied this long without a gap is background (a person walking at 0.5 m/s fills a cell for ~1.4 s)
   static_gap_s: 5.0                      # [s] a cell unseen for longer than this starts its clock again (occlusion by the robot's own body sweeps across walls as it turns)
   static_cluster_fraction: 0.5           # [-] a cluster with at least this share of its points in static cells is background
+  static_export_radius_m: 3.0            # [m] the static cells within this (horizontal) of the robot are passed on (Perception.static_xy: the walls and furniture an escape keeps clear of; 0: none)
+  static_export_max_height_m: 0.5        # [m] ... those reaching lower than this above the ground (higher ones, a table top, the robot walks under)
   dbscan_eps_m: 0.3                      # [m] DBSCAN neighbourhood radius
   dbscan_min_samples: 3                  # [points] DBSCAN core-point neighbour count (itself included)
   min_cluster_points: 2                  # [points] smaller clusters are dropped
@@ -159,6 +174,10 @@ lidar_tracking:
   birth_min_points: 3                    # [points] an unmatched cluster needs this many points to start a track (smaller ones only update tracks: a far ball returns 2-4 points)
   confirm_nis: 16.0                      # [-] a tentative track whose detection lands over this many predicted σ² from its prediction starts counting its hits again
   confirm_hits: 4                        # [frames] consistent detections a new track needs before it is confirmed (4 at 20 Hz: 0.15 s)
+  repeat_cost_m: 0.5                     # [m] added to the association cost of a cluster with no point newer than its track has had (the sliding window holds a fast ball where it was and where it is: the newer cluster wins)
+  fast_confirm_frames: 2                 # [detections] a track whose last this many detections were compact, off the ground, on its predicted path (a thrown ball: never static clutter) ...
+  fast_nis: 4.0                          # [-] ... (on its path: within confirm_nis predicted σ² of its prediction horizontally, and within this many for a track not yet confirmed: clutter points can pair into a path) ...
+  fast_speed_m_s: 2.0                    # [m/s] ... at a filtered 3-D speed of at least this is confirmed and dynamic at once
   tentative_coast_frames: 1              # [frames] frames an unconfirmed track survives without a detection
   max_coast_s: 0.3                       # [s] how long a confirmed track survives without a detection
   shape_gain: 0.3                        # [-] weight of a new detection in a track's smoothed radius and in its smoothed offset from the points' centroid to the object's centre (1: no smoothing)
@@ -167,6 +186,10 @@ lidar_tracking:
   motion_eps_p_m2: 0.003                 # [m²] ε_p: a track is dynamic when tr(Σ_p) of its positions exceeds this
   motion_eps_v_m_s: 0.5                  # [m/s] ε_v: ... or the spread of its speed (0.7413 × interquartile range) exceeds this
   static_release_s: 1.0                  # [s] a dynamic track becomes static again only after failing the test this long without a break
+  keep_still_radius_m: 3.5               # [m] a confirmed dynamic track within this (horizontal) of the robot that stops is kept: the motion filter does not release it and the static map does not absorb it (a person who pauses before a lunge; 3 m plus what the robot may have retreated meanwhile; 0: nobody is kept)
+  keep_still_min_travel_m: 0.5           # [m] ... if it has moved at least this far from where it was born (a person who walked in, not clutter that flickered)
+  keep_still_max_s: 15.0                 # [s] ... for up to this long standing still
+  keep_still_margin_m: 0.15              # [m] the static map's cells within the kept track's radius + this of its centre do not age
   motion_points_ratio_min: 0.55          # [-] a detection with fewer than this share of the track's previous point count (a split) stays out of the motion test
   motion_points_ratio_max: 1.8           # [-] ... and one with more than this multiple of it (a merge with a neighbour)
   motion_speed_after_hits: 3             # [detections] a track's filtered speed enters the σ_v test only after this many detections (before, it is the Kalman start-up transient)
@@ -180,17 +203,32 @@ lidar_tracking:
   meas_noise_z_m: 0.08                   # [m] measurement noise σ of a cluster centre vertically
   init_vel_sigma_m_s: 3.0                # [m/s] velocity σ of a new track
   maneuver_nis: 16.0                     # [-] a squared innovation over this many predicted σ² reopens the velocity uncertainty on that axis (a throw, the start of a poke, a bounce)
+  bounce_restitution: 0.6                # [-] the ballistic height model bounces off the ground with its vertical velocity reversed and scaled by this (a ball's coefficient of restitution; 0: it stops)
   ballistic_fit_ratio: 0.7               # [-] a track off the ground reports the ballistic height only while that model's running mean NIS is under this share of the constant-velocity model's
   model_fit_decay: 0.6                   # [-] λ: weight of the previous value in each height model's running mean NIS, per detection
   model_fit_nis_cap: 25.0                # [-] a squared innovation counts at most this many σ² in that running mean (one outlier does not decide the model)
 
+# short-horizon prediction (Sec. IV-B): each perception frame, every LiDAR and camera track is predicted forward by latency_s with the LSTM one-step model rolled out at its step (0.05 s), or at constant velocity while its history is short; the threat, TTC and reflex see the predicted states
+prediction:
+  enabled: true                          # [-] predict the tracks forward (false: the tree sees the perception's own states; the paper's 'w/o Prediction' ablation, config/ablations/no_prediction.yaml)
+  model: builtin                         # [-] ONNX one-step model ('builtin': aprebot/models/predictor.onnx, made by `aprebot train predictor`; relative paths are from the working directory); a missing or unusable file is logged once and every track is predicted at constant velocity
+  latency_s: 0.37                        # [s] how far ahead of the tick the tree's states are predicted: perception latency + actuation latency, measured by `aprebot eval-predictor --latency`. Perception: 0.06 s from the LiDAR points' stamps (accumulation window included) to the tick, which the tracker's own prediction to the tick removes (its states lag the truth by 0.00 s, best-fit shift), so 0.00 s counts; actuation: 0.37 s from a ±0.5 m/s vy command step to 63 % of the body's response (slew limits and walking policy)
+  oracle_latency_s: 0.37                 # [s] ... for an oracle source (ground truth now: no sensing delay): the actuation latency alone
+  history_steps: 8                       # [steps] history the model reads, at its step (8 × 0.05 s = 0.4 s)
+  min_history_steps: 3                   # [steps] a track with fewer history steps than this is predicted at constant velocity (its own velocity estimate)
+  max_gap_s: 0.3                         # [s] a track unseen for longer than this starts its history again
+  hold_s: 0.1                            # [s] the rollout made at a frame covers the ticks up to this long after it (later ones go on at the rollout's last velocity)
+  max_step_m: 1.0                        # [m] a predicted step longer than this (a model gone wrong) is clipped
+  threads: 1                             # [threads] onnxruntime intra-op threads
+
 # the platform: body size and where the sensors are mounted (body frame: x fwd, y left, z up)
 robot:
-  radius_m: 0.35                         # [m] robot safety radius R_robot used by the clearance metric
+  radius_m: 0.35                         # [m] robot safety radius R_robot of d_min (R_s = r_o + R_robot; the real-size body gives clearance_m)
   lidar_mount_xyz_m: [0.0, 0.0, 0.1]     # [m] MID-360 origin in the body frame
   lidar_mount_rpy_rad: [0.0, 0.0, 0.0]   # [rad] MID-360 roll, pitch (+ looks down), yaw
   camera_mount_xyz_m: [0.3, 0.0, 0.05]   # [m] RGB-D camera origin in the body frame
   camera_pitch_rad: 0.0                  # [rad] RGB-D camera pitch, positive looks down
+  command_timeout_s: 0.25                # [s] command watchdog: with no new velocity command for this long the backend stops the robot (zero twist)
 
 # Livox MID-360: 360° × (−7°…52°), non-repetitive pattern
 lidar:

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from aprebot.core.messages import TrackSet
-from aprebot.robot.interface import Robot, RobotError, RobotHealth, TruthSample
+from aprebot.robot.interface import CommandWatchdog, Robot, RobotError, RobotHealth, TruthSample
 from aprebot.core.frames import LidarFrame, Odometry, RGBDFrame, SensorRig, VelocityCommand, rig_from_config
 from aprebot.core.transforms import Transform
 from aprebot_sim.go2 import Go2Params
@@ -24,7 +24,7 @@ from aprebot_sim.locomotion import Locomotion, LocomotionParams, WalkingPolicy
 from aprebot_sim.odometry import OdometryModel
 from aprebot_sim.world import LIDAR_SITE, RGBD_CAMERA, World, build_world
 
-__all__ = ["SimRobot", "VideoRecorder", "locomotion_params"]
+__all__ = ["SimRobot", "Oracle", "VideoRecorder", "locomotion_params"]
 
 #: Seconds the robot stands under the policy (obstacles frozen) before the trial clock starts.
 SETTLE_S = 1.5  # the walking policy turns ~0.1 rad at zero command until its yaw trim settles (~1 s)
@@ -69,6 +69,7 @@ class SimRobot(Robot):
         self.world.settle(SETTLE_S, lambda: self.loco.update(self.world.data))
         sc = config.sim
         self._fall_limits = (sc.fall_height_m, sc.fall_tilt_rad)  # (m, rad), read once: used every tick
+        self.watchdog = CommandWatchdog(config.robot.command_timeout_s, name="sim")
         self._odom_model = OdometryModel(
             pos_noise_m=sc.odom_pos_noise_m, vel_noise_m_s=sc.odom_vel_noise_m_s,
             yaw_noise_rad=sc.odom_yaw_noise_rad, drift_m_per_m=sc.odom_drift_m_per_m,
@@ -88,6 +89,7 @@ class SimRobot(Robot):
         ids = list(self.obstacle_ids)
         self.primary_index = ids.index(trial.primary_id) if trial.primary_id in ids else 0
         self._dynamic_rows = np.flatnonzero(self.obstacle_dynamic)
+        self._oracle = Oracle(self._oracle_now, [o for o in obstacles if not o.dynamic])
         self._fallen = RobotHealth()
         if chase_camera:
             from aprebot_sim.camera import ChaseCamera
@@ -141,10 +143,13 @@ class SimRobot(Robot):
         return f
 
     def send(self, command: VelocityCommand) -> None:
+        self.watchdog.feed(self.world.t_s)
         self.loco.set_command(command.vx, command.vy, command.yaw_rate)
 
     def wait_tick(self) -> None:
         w = self.world
+        if self.watchdog.expired(w.t_s):  # no command for robot.command_timeout_s: stop
+            self.loco.set_command(0.0, 0.0, 0.0)
         self.loco.update(w.data)
         w.step_tick()
         t = w.t_s
@@ -176,9 +181,15 @@ class SimRobot(Robot):
         (``truth`` hands over the contacts and energy accumulated for the trial's metrics)."""
         return self.go2.base_position(self.world.data)
 
-    def oracle_tracks(self) -> tuple[TrackSet, np.ndarray]:
-        """ORACLE (privileged perception only): true states of the moving obstacles now, and for
-        each the point of its body nearest the true camera (W, m), to decide what the camera sees."""
+    @property
+    def oracle_tracks(self) -> "Oracle":
+        """ORACLE (privileged perception only): ``robot.oracle_tracks()`` gives the true states of
+        the moving obstacles now and, for each, the point of its body nearest the true camera (W,
+        m); ``robot.oracle_tracks.static_xy(...)`` the static clutter's cells (:class:`Oracle`).
+        ``oracle=robot.oracle_tracks`` is what the privileged mode is built with."""
+        return self._oracle
+
+    def _oracle_now(self) -> tuple[TrackSet, np.ndarray]:
         t = self.world.t_s
         rows = self._dynamic_rows
         if not len(rows):
@@ -192,7 +203,8 @@ class SimRobot(Robot):
         return tracks, near_cam
 
     def truth(self) -> TruthSample:
-        """Ground truth now, with contacts and joint energy accumulated since the last call."""
+        """Ground truth now, with contacts and joint energy accumulated since the last call, the
+        base orientation and each obstacle's clearance to the real-size body (body hulls)."""
         d, g, t = self.world.data, self.go2, self.world.t_s
         p_r = self.true_base_position()
         contact, energy = self.world.take_contacts_and_energy()
@@ -201,11 +213,46 @@ class SimRobot(Robot):
             t_s=t, robot_p=p_r, robot_v=g.base_velocity_world(d), robot_yaw=g.base_yaw(d),
             obstacle_closest=np.array([o.closest_point(t, p_r) for o in self.obstacles]).reshape(m, 3),
             obstacle_p=self.world.obstacle_p, obstacle_v=self.world.obstacle_v,
-            contact=contact, fallen=self._fallen.fallen, energy_increment_j=energy)
+            contact=contact, fallen=self._fallen.fallen, energy_increment_j=energy,
+            robot_quat=g.base_quat(d), body_clearance_m=self.world.body_clearance_m())
 
     def chase_frame(self) -> np.ndarray:
         """The chase camera's view now, (H, W, 3) uint8 RGB (needs ``chase_camera=True``)."""
         return self._chase.render(self.world.data)
+
+
+class Oracle:
+    """The privileged mode's view of the simulator's ground truth (never handed to a real mode).
+
+    Calling it returns ``(tracks, near_camera)``: the moving obstacles' true states (TrackSet, W)
+    and per track the point of its body nearest the true camera (n, 3) m. :meth:`static_xy` gives
+    the static clutter (walls, boxes) as occupied cells of a world grid, what the LiDAR's static
+    map reports as ``Perception.static_xy``.
+    """
+
+    def __init__(self, now, clutter: list):
+        self._now = now
+        self._clutter = clutter
+        self._cells: dict[float, np.ndarray] = {}
+
+    def __call__(self) -> tuple[TrackSet, np.ndarray]:
+        return self._now()
+
+    def static_xy(self, center_xy_m, radius_m: float, cell_m: float) -> np.ndarray:
+        """(n, 2) m, W: centres of the ``cell_m`` grid cells (cell (i, j) centred at (i + ½, j + ½)
+        · cell, as the LiDAR's static map) covered by a static box's footprint, with the centre
+        within ``radius_m`` (horizontal) of ``center_xy_m``; sorted by x, then y. Every box
+        stands on the floor, so every one reaches the low heights the decision layer keeps clear."""
+        if radius_m <= 0 or not self._clutter:
+            return np.zeros((0, 2))
+        key = float(cell_m)
+        if key not in self._cells:  # the clutter never moves: its cells once per grid
+            cells = np.concatenate([b.cells_xy(key) for b in self._clutter])
+            self._cells[key] = np.unique(cells, axis=0)
+        cells = self._cells[key]
+        c = np.asarray(center_xy_m, dtype=float)
+        near = np.hypot(cells[:, 0] - c[0], cells[:, 1] - c[1]) <= radius_m
+        return cells[near]
 
 
 class VideoRecorder:

@@ -7,6 +7,15 @@ motors into position servos (τ = kp·(q* − q) − kd·q̇, clipped to the mot
 passed through a first-order lag), so a 50 Hz control tick is one ``mj_step(m, d, nstep=8)``.
 :class:`Go2` reads and writes the robot's state in a compiled model, in policy joint order.
 
+The collision primitives are made for walking, not for being hit (the trunk box is 0.094 m
+wide where the real trunk is 0.194 m). So each of the 13 bodies also carries its **body hull**
+(``hull_<body>``): the convex hull of that body's visual meshes, in geom group
+:data:`HULL_GEOM_GROUP` (not drawn, not cast by the LiDAR) and a contact group that meets only
+geoms with the :data:`OBSTACLE_CONTACT_BIT` in their ``contype`` — the obstacles — never the
+floor nor the robot itself. The bodies' masses and inertias are the MJCF's explicit ones, so
+the hulls change no dynamics; the walking touches only the primitives, as before. The hulls are
+computed once per process (~1.5 s: the OBJ files are read once) and cached.
+
 Frames: world W (z up), body B (x forward, y left, z up, origin at the trunk frame). Joint
 order everywhere in this package is the policy's: legs FR, FL, RR, RL, each hip, thigh, calf.
 """
@@ -24,7 +33,8 @@ from aprebot_sim.assets import go2_xml_path
 
 __all__ = [
     "BASE_BODY", "IMU_SITE", "FLOOR_GEOM", "LEGS", "JOINT_PARTS", "JOINT_NAMES", "FOOT_GEOMS",
-    "DEFAULT_POSE_RAD", "ROBOT_GEOM_GROUP", "Go2Params", "go2_spec", "add_ground", "Go2",
+    "DEFAULT_POSE_RAD", "ROBOT_GEOM_GROUP", "HULL_GEOM_GROUP", "HULL_PREFIX", "OBSTACLE_CONTACT_BIT",
+    "Go2Params", "go2_spec", "add_ground", "body_hull_vertices", "Go2",
 ]
 
 #: The trunk body (carries the free joint); sensors and cameras mount under it.
@@ -47,6 +57,17 @@ FOOT_GEOMS = LEGS
 DEFAULT_POSE_RAD = np.array([0.0, 0.8, -1.5] * 4)
 #: Visual group of the robot's (collision) geoms, shown by MuJoCo's default scene options.
 ROBOT_GEOM_GROUP = 1
+#: Geom group of the body hulls: MuJoCo's default scene options draw groups 0-2 only, and the
+#: simulated LiDAR casts against every group but this one.
+HULL_GEOM_GROUP = 4
+#: Name prefix of the body hull geoms and meshes (``hull_base``, ``hull_FL_calf``, ...).
+HULL_PREFIX = "hull_"
+#: The contype bit that obstacle geoms carry and the body hulls' conaffinity answers: a hull
+#: (contype 0) meets a geom only through this bit, and the floor and the robot's primitives
+#: (contype 1) lack it.
+OBSTACLE_CONTACT_BIT = 2
+_HULL_RGBA = (0.9, 0.3, 0.3, 0.25)
+_HULL_CACHE: dict = {}
 
 _TRUNK_RGBA = (0.15, 0.15, 0.17, 1.0)
 _LEG_RGBA = (0.75, 0.77, 0.80, 1.0)
@@ -63,6 +84,7 @@ class Go2Params:
     ``torque_limit_scale``. The servo lag is a first-order filter on the position target.
     Physics: Euler integrator, ``physics_dt_s`` steps, elliptic friction cones (pyramidal when
     ``elliptic_cone`` is false) with ``impratio``; the fit used 2.5 ms, elliptic, 100.
+    ``body_hulls``: add the real-size body hulls that obstacles hit (see the module's doc).
     """
 
     joint_armature_kgm2: float = 0.00712
@@ -81,6 +103,7 @@ class Go2Params:
     elliptic_cone: bool = True
     impratio: float = 100.0
     torque_limit_scale: float = 1.0
+    body_hulls: bool = True
 
     @classmethod
     def fast(cls, **changes) -> Go2Params:
@@ -99,6 +122,8 @@ def go2_spec(params: Go2Params = Go2Params()) -> mujoco.MjSpec:
     for key in list(spec.keys):  # its qpos would not fit a world with more bodies
         spec.delete(key)
     _drop_visual_meshes(spec)
+    if params.body_hulls:
+        _add_body_hulls(spec)
     _apply_fit(spec, params)
     _make_servos(spec, params)
     opt = spec.option
@@ -128,6 +153,42 @@ def _drop_visual_meshes(spec: mujoco.MjSpec) -> None:
             geom.rgba = _TRUNK_RGBA
         else:
             geom.rgba = _LEG_RGBA
+
+
+def body_hull_vertices() -> dict[str, np.ndarray]:
+    """Body name → the vertices (n, 3) m, body frame, of the convex hull of that body's visual
+    meshes, from the installed MJCF (computed once per process, then cached)."""
+    path = str(go2_xml_path())
+    if path not in _HULL_CACHE:
+        from scipy.spatial import ConvexHull
+
+        spec = mujoco.MjSpec.from_file(path)
+        for key in list(spec.keys):
+            spec.delete(key)
+        model = spec.compile()
+        per_body: dict[str, list[np.ndarray]] = {}
+        rot = np.zeros(9)
+        for g in np.flatnonzero(model.geom_type == mujoco.mjtGeom.mjGEOM_MESH):
+            mesh = int(model.geom_dataid[g])
+            a, n = int(model.mesh_vertadr[mesh]), int(model.mesh_vertnum[mesh])
+            mujoco.mju_quat2Mat(rot, model.geom_quat[g])
+            verts = model.mesh_vert[a:a + n].astype(float) @ rot.reshape(3, 3).T + model.geom_pos[g]
+            per_body.setdefault(model.body(int(model.geom_bodyid[g])).name, []).append(verts)
+        hulls = {}
+        for body, parts in per_body.items():
+            pts = np.concatenate(parts)
+            hulls[body] = np.ascontiguousarray(pts[ConvexHull(pts).vertices])
+        _HULL_CACHE[path] = hulls
+    return _HULL_CACHE[path]
+
+
+def _add_body_hulls(spec: mujoco.MjSpec) -> None:
+    for body, verts in body_hull_vertices().items():
+        name = HULL_PREFIX + body
+        spec.add_mesh(name=name, uservert=verts.reshape(-1).tolist())
+        spec.body(body).add_geom(
+            name=name, type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name, group=HULL_GEOM_GROUP,
+            contype=0, conaffinity=OBSTACLE_CONTACT_BIT, rgba=list(_HULL_RGBA), margin=0.0, gap=0.0)
 
 
 def _apply_fit(spec: mujoco.MjSpec, p: Go2Params) -> None:

@@ -16,6 +16,7 @@ import mujoco
 import numpy as np
 
 from aprebot.core.frames import LidarFrame
+from aprebot_sim.go2 import HULL_GEOM_GROUP
 
 __all__ = ["Mid360", "load_mid360_pattern", "subtree_geom_ids"]
 
@@ -23,6 +24,9 @@ __all__ = ["Mid360", "load_mid360_pattern", "subtree_geom_ids"]
 MID360_ELEVATION_DEG = (-7.0, 52.0)
 
 _PATTERN_CACHE: np.ndarray | None = None
+#: Geom groups the rays test: all but the Go2's body hulls (the sensor sits inside the trunk's
+#: hull; the real body's self-occlusion is that of the collision primitives, as before).
+_RAY_GROUPS = np.array([0 if g == HULL_GEOM_GROUP else 1 for g in range(mujoco.mjNGROUP)], dtype=np.uint8)
 _DIRECTIONS_CACHE: np.ndarray | None = None
 
 
@@ -210,7 +214,7 @@ class Mid360:
         np.matmul(dirs, R.T, out=vec)
         mujoco.mj_multiRay(
             m=self.model, d=data, pnt=data.site_xpos[self.site_id].astype(np.float64),
-            vec=vec.reshape(-1), geomgroup=None, flg_static=1, bodyexclude=-1,
+            vec=vec.reshape(-1), geomgroup=_RAY_GROUPS, flg_static=1, bodyexclude=-1,
             geomid=gid, dist=dist, normal=nrm.reshape(-1), nray=n, cutoff=self.range_max_m)
 
         keep = (gid >= 0) & (dist >= self.range_min_m) & (dist <= self.range_max_m)

@@ -209,6 +209,13 @@ class Human(Obstacle):
     through ``aim_xy_m`` and on, reaching ``speed_m_s`` over ``ramp_s``; when ``accel_s`` is set
     it speeds up to ``speed2_m_s`` over ``accel_ramp_s`` (smooth raised-cosine ramps). The
     reference point is on its axis at ``pelvis_height_m``; the body x axis faces the walk.
+
+    A pause (``pause_s`` > 0): it slows down over ``ramp_s`` so as to stand still exactly
+    ``pause_at_m`` along its path from the start, stands there ``pause_s``, then walks on at
+    ``resume_speed_m_s`` (default ``speed_m_s``; faster is a lunge) reached over
+    ``resume_ramp_s`` (default ``ramp_s``). A pause excludes ``accel_s`` (the walk-on is the
+    change of speed), and ``pause_at_m`` must leave room to reach full speed first
+    (≥ ``speed_m_s``·``ramp_s``). :attr:`pause_window_s` is when it stands.
     """
 
     start_xy_m: tuple[float, float]
@@ -222,6 +229,10 @@ class Human(Obstacle):
     pelvis_height_m: float = 0.9
     ramp_s: float = 0.4
     accel_ramp_s: float = 0.3
+    pause_at_m: float | None = None
+    pause_s: float = 0.0
+    resume_speed_m_s: float | None = None
+    resume_ramp_s: float | None = None
     rgba: tuple[float, float, float, float] = (0.25, 0.35, 0.75, 1.0)
 
     def __post_init__(self):
@@ -249,12 +260,40 @@ class Human(Obstacle):
                 raise ValueError(f"human accel_s {self.accel_s} is before start_s {self.start_s}")
             steps.append((float(self.accel_s), float(self.speed2_m_s - self.speed_m_s),
                           float(self.accel_ramp_s)))
+        self.pause_window_s: tuple[float, float] | None = None
+        steps += self._pause_steps(steps[0])
         self.profile = SpeedProfile(tuple(steps))
         self._quat = yaw_to_quat(math.atan2(self._dy, self._dx))
         half = 0.5 * self.height_m - self.radius_m
         self.shape = (Geom("capsule", (self.radius_m, half),
                            (0.0, 0.0, 0.5 * self.height_m - self.pelvis_height_m),
                            rgba=self.rgba),)
+
+    def _pause_steps(self, walk: tuple[float, float, float]) -> list[tuple[float, float, float]]:
+        """The speed steps of the pause (stop, walk on); none without one. Sets pause_window_s."""
+        _positive(self.pause_s, "human pause_s", allow_zero=True)
+        if self.pause_s == 0:
+            return []
+        if self.accel_s is not None:
+            raise ValueError("human: a pause and accel_s exclude each other (the walk-on after the "
+                             "pause takes resume_speed_m_s)")
+        if self.pause_at_m is None:
+            raise ValueError("human: pause_s > 0 needs pause_at_m (where along the path it stops)")
+        v, tau = float(self.speed_m_s), float(self.ramp_s)
+        at = float(self.pause_at_m)
+        if not math.isfinite(at) or at < v * tau:
+            raise ValueError(f"human pause_at_m {self.pause_at_m!r}: must be >= speed_m_s * ramp_s = "
+                             f"{v * tau:.3f} m (full speed is reached before it slows down)")
+        v2 = v if self.resume_speed_m_s is None else float(self.resume_speed_m_s)
+        tau2 = tau if self.resume_ramp_s is None else float(self.resume_ramp_s)
+        _positive(v2, "human resume_speed_m_s")
+        _positive(tau2, "human resume_ramp_s", allow_zero=True)
+        # a raised-cosine stop from v over tau covers v*tau/2: start slowing that far before it
+        t_slow = SpeedProfile((walk,)).time_at(at - 0.5 * v * tau)
+        t_stop = t_slow + tau
+        t_go = t_stop + float(self.pause_s)
+        self.pause_window_s = (t_stop, t_go)
+        return [(t_slow, -v, tau), (t_go, v2, tau2)]
 
     @property
     def aim_time_s(self) -> float:
@@ -459,6 +498,22 @@ class Static(Obstacle):
 
     def quat(self, t_s: float) -> np.ndarray:
         return yaw_to_quat(self.yaw_rad)
+
+    def cells_xy(self, cell_m: float) -> np.ndarray:
+        """(n, 2) centres (m, W) of the cells of a world-fixed grid of ``cell_m`` (cell (i, j)
+        spans [i·cell, (i+1)·cell) × [j·cell, (j+1)·cell), its centre at (i + ½, j + ½)·cell,
+        as the LiDAR's static map) that the box's footprint covers, sorted by x, then y.
+
+        The footprint is sampled on a lattice of at most cell/4 (its edges included), so a cell
+        it only grazes by less than that may be left out; a thin wall covers its whole length."""
+        _positive(cell_m, "cells_xy cell_m")
+        step = 0.25 * cell_m
+        axes = [np.linspace(-0.5 * s, 0.5 * s, max(2, int(math.ceil(s / step)) + 1)) for s in self.size_m[:2]]
+        lx, ly = (a.reshape(-1) for a in np.meshgrid(*axes, indexing="ij"))
+        x = self.center_m[0] + self._c * lx - self._s * ly
+        y = self.center_m[1] + self._s * lx + self._c * ly
+        ij = np.unique(np.floor(np.column_stack([x, y]) / cell_m).astype(np.int64), axis=0)
+        return (ij + 0.5) * cell_m
 
     def closest_point(self, t_s: float, point) -> np.ndarray:
         dx, dy, dz = (float(point[i]) - self.center_m[i] for i in range(3))

@@ -18,6 +18,7 @@ import numpy as np
 
 from aprebot.config.params import REQUIRED, Param, describe_value, did_you_mean
 from aprebot.config.yamlpos import Located, ProblemsError, display_path
+from aprebot_sim.obstacles import Human
 
 __all__ = ["FIELDS", "CLUTTER_MIN_CLEARANCE_M", "ScenarioError", "Dist", "EntrySpec", "Parser",
            "schema_table"]
@@ -46,7 +47,12 @@ _KIND_FIELDS = {
         _n("speed_m_s", "m/s", 0, 3, "walking speed", lo_open=True),
         _b("accelerate", "speeds up suddenly (over 0.3 s) on the way"),
         _n("speed_gain_m_s", "m/s", 0, 3, "speed added by the acceleration", 1.0, lo_open=True),
-        _n("accel_distance_m", "m", 0, 20, "distance before the aim point where it speeds up", 2.5),
+        _n("accel_distance_m", "m", 0, 20, "distance before the aim point where it speeds up "
+           "(without a pause)", 2.5),
+        _n("pause_s", "s", 0, 30, "how long it stands still pause_distance_m before the aim point (0: no "
+           "pause); then it walks on, with accelerate at speed_m_s + speed_gain_m_s (a lunge)", 0.0),
+        _n("pause_distance_m", "m", 0, 20, "distance before the aim point where it stops (with pause_s > 0)",
+           2.0),
         _n("height_m", "m", 1.0, 2.2, "height", 1.7),
         _n("radius_m", "m", 0.1, 0.45, "radius of the body capsule", 0.25),
     ],
@@ -330,6 +336,8 @@ class Parser:
                 key = "miss_m" if e.role == "distractor" else "aim_offset_m"
                 self.err(path + (key,), f"must stay below distance_m (smallest {f['distance_m'][0]:g} m),"
                                         f" found up to {off:g} m")
+        if e.kind == "human" and f["pause_s"][1] > 0:
+            self._check_pause(e, f, path)
         if e.kind == "ball":
             for key in ("launch_height_m", "aim_height_m"):
                 if f[key][0] < f["radius_m"][1]:
@@ -340,6 +348,22 @@ class Parser:
             if clear < CLUTTER_MIN_CLEARANCE_M:
                 self.err(path, f"the box can come within {max(clear, 0):.2f} m of the robot's start "
                                f"(needs >= {CLUTTER_MIN_CLEARANCE_M} m); move it out or shrink it")
+
+    def _check_pause(self, e: EntrySpec, f: dict[str, tuple[float, float]], path: tuple) -> None:
+        """The stop must lie on the way in, after the person has reached full speed: its path to
+        the aim point, less pause_distance_m, must cover the walk's ramp-up and the slow-down
+        (speed_m_s · ramp_s between them, ramp_s of :class:`aprebot_sim.obstacles.Human`)."""
+        d_lo = f["distance_m"][0]
+        off = f["miss_m"][1] if e.role == "distractor" else max(map(abs, f["aim_offset_m"]))
+        if off >= d_lo:
+            return  # reported above
+        room = math.sqrt(d_lo * d_lo - off * off) - f["pause_distance_m"][1]
+        need = f["speed_m_s"][1] * _HUMAN_RAMP_S
+        if room < need:
+            self.err(path + ("pause_distance_m",),
+                     f"leaves {room:.2f} m of path before the stop (distance_m from {d_lo:g} m); walking at up to "
+                     f"{f['speed_m_s'][1]:g} m/s needs {need:.2f} m to speed up and slow down: start farther "
+                     f"out or stop closer to the aim point")
 
     def run(self, stem: str) -> tuple | None:
         """(name, description, file, duration_s, robot fields, entries), or None on error."""
@@ -389,6 +413,7 @@ class Parser:
             return None
         return name, desc.strip(), self.loc.file, float(duration), robot, tuple(entries)
 
+_HUMAN_RAMP_S = Human.ramp_s  # s: a walk's speed-up and slow-down (each covers speed·ramp/2)
 _TO_DISTRACTORS = " (miss_m and side are for distractors; a threat takes aim_offset_m)"
 _ROLE_HINTS = {("threat", "miss_m"): _TO_DISTRACTORS, ("threat", "side"): _TO_DISTRACTORS,
                ("distractor", "aim_offset_m"): " (a distractor passes at miss_m on a side; "

@@ -167,6 +167,12 @@ def _build(e: EntrySpec, v: dict[str, Any], oid: int, robot: RobotStart) -> Obst
     if e.kind == "human":
         h = Human(**common, start_xy_m=(sx, sy), aim_xy_m=aim, speed_m_s=v["speed_m_s"],
                   height_m=v["height_m"])
+        if v["pause_s"] > 0:  # stop pause_distance_m short of the aim, then walk on (a lunge)
+            lunge = dict(resume_speed_m_s=v["speed_m_s"] + v["speed_gain_m_s"],
+                         resume_ramp_s=h.accel_ramp_s) if v["accelerate"] else {}
+            return Human(**common, start_xy_m=(sx, sy), aim_xy_m=aim, speed_m_s=v["speed_m_s"],
+                         height_m=v["height_m"], pause_s=v["pause_s"],
+                         pause_at_m=h.path_to_aim_m - v["pause_distance_m"], **lunge)
         if not v["accelerate"]:
             return h
         t_acc = h.profile.time_at(max(h.path_to_aim_m - v["accel_distance_m"], 0.0))

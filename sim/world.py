@@ -8,10 +8,15 @@
   hard go unstable), collision enabled so that a hit is a real contact;
 - static clutter as world geoms.
 
+Obstacle geoms carry contype :data:`aprebot_sim.go2.OBSTACLE_CONTACT_BIT` (they meet the Go2's
+real-size body hulls) and conaffinity 1 (they meet its collision primitives too, which lie
+almost wholly inside the hulls).
+
 :class:`World` advances it one 20 ms control tick at a time, moving the mocap obstacles every
 physics substep (interpolated between their analytic states at the tick's ends), and
 accumulates, over the substeps, the contacts between robot and obstacles and the mechanical
-energy Σ|τ·q̇|·dt of the joints.
+energy Σ|τ·q̇|·dt of the joints. :meth:`World.body_clearance_m` measures how far each obstacle
+is from the robot's real-size body.
 """
 
 from __future__ import annotations
@@ -22,17 +27,21 @@ import mujoco
 import numpy as np
 
 from aprebot.core.frames import SensorRig
-from aprebot_sim.go2 import BASE_BODY, Go2, Go2Params, add_ground, go2_spec
+from aprebot_sim.go2 import BASE_BODY, HULL_PREFIX, OBSTACLE_CONTACT_BIT, Go2, Go2Params, add_ground, go2_spec
 
-__all__ = ["World", "build_world", "LIDAR_SITE", "RGBD_CAMERA", "OBSTACLE_PREFIX"]
+__all__ = ["World", "build_world", "LIDAR_SITE", "RGBD_CAMERA", "OBSTACLE_PREFIX", "CLEARANCE_RANGE_M"]
 
 LIDAR_SITE = "lidar"
 RGBD_CAMERA = "rgbd"
 OBSTACLE_PREFIX = "obstacle_"
 _GEOM_TYPES = {"sphere": mujoco.mjtGeom.mjGEOM_SPHERE, "capsule": mujoco.mjtGeom.mjGEOM_CAPSULE,
                "box": mujoco.mjtGeom.mjGEOM_BOX, "cylinder": mujoco.mjtGeom.mjGEOM_CYLINDER}
-#: Obstacle geoms collide with the robot (contype 1 / conaffinity 1 of the Go2's geoms) only.
-_OBSTACLE_CONTYPE, _OBSTACLE_CONAFFINITY = 2, 1
+#: Obstacle geoms collide with the robot only: its body hulls (conaffinity OBSTACLE_CONTACT_BIT)
+#: and its primitives (contype 1); the floor and the world's static bodies are never tested
+#: against mocap or static bodies.
+_OBSTACLE_CONTYPE, _OBSTACLE_CONAFFINITY = OBSTACLE_CONTACT_BIT, 1
+#: :meth:`World.body_clearance_m` measures distances up to this (m); farther reads as this.
+CLEARANCE_RANGE_M = 2.0
 
 
 def _mat_to_quat(R: np.ndarray) -> np.ndarray:
@@ -92,6 +101,22 @@ def _extent_m(obstacle) -> float:
     return reach
 
 
+def _point_geom_distance(m: mujoco.MjModel, d: mujoco.MjData, g: int, points: np.ndarray) -> np.ndarray:
+    """(n,) m: distance from each point (n, 3) (W) to geom ``g``'s solid (0 inside): exact for a
+    sphere, capsule or box (the obstacles' types), its bounding sphere's for any other type."""
+    q = (points - d.geom_xpos[g]) @ d.geom_xmat[g].reshape(3, 3)  # in the geom's frame
+    size, kind = m.geom_size[g], int(m.geom_type[g])
+    if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
+        return np.maximum(np.sqrt((q ** 2).sum(axis=1)) - size[0], 0.0)
+    if kind == mujoco.mjtGeom.mjGEOM_CAPSULE:
+        q = q.copy()
+        q[:, 2] -= np.clip(q[:, 2], -size[1], size[1])
+        return np.maximum(np.sqrt((q ** 2).sum(axis=1)) - size[0], 0.0)
+    if kind == mujoco.mjtGeom.mjGEOM_BOX:
+        return np.sqrt((np.maximum(np.abs(q) - size, 0.0) ** 2).sum(axis=1))
+    return np.maximum(np.sqrt((q ** 2).sum(axis=1)) - m.geom_rbound[g], 0.0)
+
+
 class World:
     """A compiled trial world stepped in control ticks of ``substeps`` × ``model.opt.timestep`` s."""
 
@@ -115,6 +140,19 @@ class World:
             self._geom_owner[model.body_geomadr[body.id]:model.body_geomadr[body.id] + model.body_geomnum[body.id]] = i
         self._robot_geom = np.zeros(model.ngeom, dtype=bool)
         self._robot_geom[list(self.go2.robot_geom_ids)] = True
+        # the body the clearance is measured to: what obstacles collide with, the real-size hulls
+        # and the collision primitives (a foot sphere or the chin sphere pokes out of its hull)
+        robot = sorted(self.go2.robot_geom_ids)
+        self._body_geoms = np.array([g for g in robot if model.geom_contype[g] or model.geom_conaffinity[g]],
+                                    dtype=np.int64)
+        self._body_rbound = model.geom_rbound[self._body_geoms].copy()
+        self._obstacle_geoms = [np.flatnonzero(self._geom_owner == i) for i in range(len(obstacles))]
+        # the hulls take part in collision detection only while an obstacle is near (they can meet
+        # nothing else): the far case keeps the cost of the physics without them
+        self._hulls = np.array([g for g in robot if model.geom(g).name.startswith(HULL_PREFIX)], dtype=np.int64)
+        self._hull_affinity = model.geom_conaffinity[self._hulls].copy()
+        self._hulls_on = True
+        self._hulls_enable(False)
         self.contact_since = np.zeros(len(obstacles), dtype=bool)
         self.energy_since_j = 0.0
         self._frac = (np.arange(1, self.substeps + 1) / self.substeps)[:, None]
@@ -161,9 +199,9 @@ class World:
         """Advance one control tick: obstacles move every substep; contacts and energy accumulate.
 
         Obstacles farther than :attr:`near_m` from the base cannot touch the robot within a tick:
-        moving ones jump to their end-of-tick pose at once, and contacts are inspected only while
-        some obstacle (moving or static) is near, which keeps the common far case at the cost of
-        the physics alone.
+        moving ones jump to their end-of-tick pose at once, and contacts are inspected (and the
+        body hulls collide) only while some obstacle (moving or static) is near, which keeps the
+        common far case at the cost of the walking physics alone.
         """
         m, d = self.model, self.data
         t1 = self.t_s + self.dt_s
@@ -182,6 +220,7 @@ class World:
         if not inspect and len(self._fixed_xy):
             reach = np.sqrt(((self._fixed_xy - base[:2]) ** 2).sum(axis=1)) - self._fixed_extent_m
             inspect = bool((reach < self.near_m).any())
+        self._hulls_enable(inspect)
         force, vel = self._force, self._vel
         energy = 0.0
         for s in range(self.substeps):
@@ -195,6 +234,11 @@ class World:
         self.t_s = t1
         self.obstacle_p, self.obstacle_v = new_p, new_v
 
+    def _hulls_enable(self, on: bool) -> None:
+        if on != self._hulls_on and len(self._hulls):
+            self.model.geom_conaffinity[self._hulls] = self._hull_affinity if on else 0
+        self._hulls_on = on
+
     def _contacts(self) -> None:
         g = self.data.contact.geom[: self.data.ncon]
         a, b = g[:, 0], g[:, 1]
@@ -203,6 +247,35 @@ class World:
         if hit.any():
             owners = np.where(owner_a[hit] >= 0, owner_a[hit], owner_b[hit])
             self.contact_since[owners] = True
+
+    def body_clearance_m(self, range_m: float = CLEARANCE_RANGE_M) -> np.ndarray:
+        """(M,) m: per obstacle, the smallest distance from its geoms to the robot's real-size body
+        (the body hulls and the collision primitives: every robot geom an obstacle can touch) now,
+        0 when they touch or overlap, ``range_m`` when farther than that.
+
+        Exact (``mj_geomDistance``) for the pairs whose lower bound (the obstacle geom's distance
+        to the body geom's centre less that geom's bounding radius) comes within the best
+        distance found so far, nearest first; the others cannot be nearer, and an obstacle whose
+        surface is farther from the base than the body reaches plus ``range_m`` is skipped.
+        Positions are those of the last physics substep's collision pass (the contacts' own state).
+        """
+        m, d = self.model, self.data
+        out = np.full(len(self.obstacles), float(range_m))
+        body_c = d.geom_xpos[self._body_geoms]
+        base = d.xpos[self.go2.base_body_id]
+        reach = float(np.max(np.sqrt(((body_c - base) ** 2).sum(axis=1)) + self._body_rbound))
+        for i, geoms in enumerate(self._obstacle_geoms):
+            if self.obstacles[i].surface_distance_m(self.t_s, base) - reach >= range_m:
+                continue  # the whole body lies within `reach` of the base: out of range
+            best = float(range_m)
+            for g in geoms:
+                lower = _point_geom_distance(m, d, int(g), body_c) - self._body_rbound
+                for j in np.argsort(lower):
+                    if lower[j] >= best:
+                        break
+                    best = min(best, mujoco.mj_geomDistance(m, d, int(g), int(self._body_geoms[j]), best, None))
+            out[i] = max(best, 0.0)
+        return out
 
     def take_contacts_and_energy(self) -> tuple[np.ndarray, float]:
         """Contacts (M,) and energy (J) accumulated since the last call; resets both."""

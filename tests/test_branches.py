@@ -38,7 +38,8 @@ def test_obstacle_outside_the_camera_view_reorients_the_short_way_round(bearing_
 
 def test_rear_approach_closed_loop_turns_within_the_limit_and_fades_once_the_camera_has_it():
     walker = ScriptedObstacle(1, (-3.5, 0.3, 0.9), (0.6, 0.0, 0.0), 0.3)
-    steps = Rehearsal([walker]).run(controller(), 4.0)
+    # a radial retreat keeps the walker's bearing: the turn alone is measured (an escape steps aside)
+    steps = Rehearsal([walker]).run(controller(sets=["retreat.direction=radial"]), 4.0)
     rates = np.array([s.decision.yaw_rate for s in steps])
     seen = np.array([len(s.frame.camera) > 0 for s in steps])
     assert np.all(np.abs(rates) <= YAW_LIMIT + 1e-12)
@@ -69,7 +70,7 @@ def test_turning_fades_as_the_camera_threat_catches_up_with_the_lidar_threat(mak
 
 def test_slow_approach_retreats_and_the_distance_grows():
     walker = ScriptedObstacle(1, (1.5, 0.0, 0.9), (-0.2, 0.0, 0.0), 0.3)  # ahead, 0.2 m/s
-    steps = Rehearsal([walker]).run(controller(), 4.0)
+    steps = Rehearsal([walker]).run(controller(sets=["retreat.direction=radial"]), 4.0)
     behaviours = [s.decision.behaviour for s in steps]
     assert behaviours[0] == "retreat" and set(behaviours) <= {"retreat", "track"}
     assert max(s.decision.beta for s in steps) < 0.2  # a slow approach never calls for the reflex
@@ -173,7 +174,8 @@ def test_without_threat_the_fixed_ttc_rule_schedules_retreat_and_reflex():
     ball = (1, [4.0, 0, 0.8], [-2.0, 0, 0], 0.3)
     d = c.step(frame(t=0.02, lidar=[ball], camera=[ball]))
     assert d.behaviour == "retreat" and d.beta == 0.0
-    assert d.v_cmd[0] == pytest.approx(-0.5)  # ttc_rule.retreat_speed_m_s, straight back
+    assert np.linalg.norm(d.v_cmd) == pytest.approx(0.5)  # ttc_rule.retreat_speed_m_s
+    assert abs(d.v_cmd[1]) == pytest.approx(0.5)  # escaping a fast mover: out of its path, sideways
     # TTC = 0.5 s: the reflex takes over completely
     d = c.step(frame(t=0.04, lidar=[(1, [2.0, 0, 0.8], [-4.0, 0, 0], 0.3)]))
     assert d.behaviour == "reflex" and d.beta == 1.0

@@ -184,3 +184,53 @@ def test_an_out_of_order_frame_and_nan_depth(config):
     s = mode.stats()
     assert s["camera_frames_bad"] == 1 and s["camera_frames_used"] == 2
     assert out.camera.ids.tolist() == [4]
+
+
+def far_track_only(t):
+    """Only LiDAR track 8, 1 m to the ball's left: the LiDAR misses the ball itself."""
+    b = ball_at(t)
+    return TrackSet.from_arrays([8], [b + (0.0, 1.0, 0.0)], [(0.0, 0.0, 0.0)], [0.3])
+
+
+def test_a_camera_track_the_lidar_misses_is_reported_under_its_own_id(config):
+    from aprebot.perception.fusion import camera_only_id, is_camera_only_id
+
+    boxes = [[(sphere_box(ball_at(k * 0.06), BALL_R), 0.9, "ball")] for k in range(20)]
+    mode = mode_with(config, boxes, far_track_only)
+    outs = run_ticks(mode, 30)
+    need = config.fusion.camera_only_min_frames  # 3-D measurements before it is reported
+    first = next(k for k, o in enumerate(outs) if len(o.camera))
+    assert first == 3 * (need - 1)  # a frame every 3 ticks: reported at its need-th measurement
+    (cid,) = mode.camera.tracks
+    for o in outs[first:]:
+        assert o.camera.ids.tolist() == [camera_only_id(cid)] == [-cid]
+        assert is_camera_only_id(o.camera.ids[0]) and o.camera.ids[0] not in o.lidar.ids  # a range of its own
+        assert o.lidar.ids.tolist() == [8]
+    last = outs[-1]
+    assert last.camera.labels == ("ball",) and np.linalg.norm(last.camera.p[0] - ball_at(last.t)) < 0.03
+    s = mode.stats()
+    assert s["camera_only_ticks"] == len(outs) - first and s["fusion_binds"] == 0
+
+
+def test_a_camera_track_with_a_lidar_partner_is_not_reported_twice(config):
+    boxes = [[(sphere_box(ball_at(k * 0.06), BALL_R), 0.9, "ball")] for k in range(20)]
+    mode = mode_with(config, boxes, two_tracks)
+    outs = run_ticks(mode, 30)
+    assert all(np.all(o.camera.ids > 0) for o in outs)  # pairing, then bound: never under a camera-only id
+    assert mode.stats()["camera_only_ticks"] == 0
+
+
+def test_camera_only_tracks_can_be_switched_off():
+    config = load_config(sets=["fusion.camera_only=false"])
+    boxes = [[(sphere_box(ball_at(k * 0.06), BALL_R), 0.9, "ball")] for k in range(20)]
+    outs = run_ticks(mode_with(config, boxes, far_track_only), 30)
+    assert all(len(o.camera) == 0 for o in outs)
+
+
+def test_a_camera_only_track_becomes_the_lidar_id_once_the_lidar_finds_it(config):
+    boxes = [[(sphere_box(ball_at(k * 0.06), BALL_R), 0.9, "ball")] for k in range(20)]
+    mode = mode_with(config, boxes, lambda t: far_track_only(t) if t < 0.25 else two_tracks(t))
+    outs = run_ticks(mode, 30)
+    ids = [o.camera.ids.tolist() for o in outs]
+    assert ids[10][0] < 0 and ids[-1] == [4]  # camera-only, then bound to the LiDAR's track 4
+    assert all(len(i) <= 1 for i in ids)  # never both at once

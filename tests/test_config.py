@@ -351,6 +351,8 @@ VIOLATIONS = {
     "ttc_rule.reflex_ttc_s < ttc_rule.retreat_ttc_s": ("ttc_rule.reflex_ttc_s", "3.0"),
     "ttc_rule.retreat_ttc_s <= ttc_rule.engage_ttc_s": ("ttc_rule.engage_ttc_s", "2.9"),
     "retreat.threat_off <= retreat.threat_on": ("retreat.threat_off", "0.2"),
+    "retreat.still_speed_m_s < retreat.moving_speed_m_s": ("retreat.still_speed_m_s", "0.7"),
+    "retreat.standoff_hysteresis_m <= retreat.standoff_m": ("retreat.standoff_hysteresis_m", "1.6"),
     "ttc_rule.retreat_ttc_s <= ttc_rule.retreat_off_ttc_s": ("ttc_rule.retreat_off_ttc_s", "2.5"),
     "lidar_tracking.ground_cut_m < lidar_tracking.roi_height_m": ("lidar_tracking.roi_height_m", "0.1"),
     "lidar_tracking.radius_min_m <= lidar_tracking.radius_max_m": ("lidar_tracking.radius_max_m", "0.04"),

@@ -101,15 +101,56 @@ def test_beta_blend_publishes_beta_before_the_child_and_blends_after(cfg, threat
     np.testing.assert_allclose(_get(ctx, keys.V_CMD), (1 - beta) * nav + beta * reflex)
 
 
-def test_beta_blend_without_target_or_with_a_failing_child_commands_nothing(cfg):
+def test_beta_blend_without_target_is_idle_success_with_a_zero_command(cfg):
+    """Nothing to evade is the normal case: the leaves below fail without a target, the blend
+    commands nothing and succeeds (so the root succeeds on an empty scene)."""
     ctx = _ctx(cfg)
     _put(ctx, keys.TARGET, None)
     child = Scripted(ctx.namespace, [S.FAILURE], [{keys.NAV_CMD: np.ones(2), keys.REFLEX_CMD: np.ones(2)}])
     node = BetaBlend("Beta blend", _blend_params(cfg), ctx, [child])
     node.tick_once()
+    assert child.k == 1  # the child still ticked (its leaves reset their engagement)
     assert _get(ctx, keys.BETA) == 0.0
     np.testing.assert_array_equal(_get(ctx, keys.V_CMD), [0.0, 0.0])
+    assert node.status == S.SUCCESS
+
+
+def test_beta_blend_with_a_target_and_a_failing_child_commands_nothing_and_fails(cfg):
+    ctx = _ctx(cfg)
+    _put(ctx, keys.TARGET, _target(1.0))
+    child = Scripted(ctx.namespace, [S.FAILURE], [{keys.NAV_CMD: np.ones(2), keys.REFLEX_CMD: np.ones(2)}])
+    node = BetaBlend("Beta blend", _blend_params(cfg), ctx, [child])
+    node.tick_once()
+    assert _get(ctx, keys.BETA) == 1.0
+    np.testing.assert_array_equal(_get(ctx, keys.V_CMD), [0.0, 0.0])
     assert node.status == S.FAILURE
+
+
+@pytest.mark.parametrize("threat", [0.3, 0.45, 0.55])
+def test_beta_blend_weighs_the_reflex_policys_own_command_by_beta_once(cfg, threat):
+    """a = (1 − β)·a_nav + β·a_reflex with a_reflex the policy's full command: the reflex's share
+    of the command is β, not β² (the analytic policy does not pre-multiply by β)."""
+    from aprebot.core.messages import RobotState
+    from aprebot.decision.reflex import AnalyticSidestepReflex, ReflexObservation
+
+    beta = beta_schedule(threat, cfg.beta.threat_low, cfg.beta.threat_high)
+    assert 0.0 < beta < 1.0
+    target = _target(threat)
+    policy = AnalyticSidestepReflex(max_speed_m_s=1.0, away_fraction=0.3)
+    action = policy.act(ReflexObservation(0.0, RobotState.at_rest(), target, beta))
+    assert action.intensity == 1.0
+    assert np.linalg.norm(action.v_body) == pytest.approx(1.0)  # its own speed, whatever β is
+    ctx = _ctx(cfg)
+    _put(ctx, keys.TARGET, target)
+    nav = np.array([-0.5, 0.0])
+    child = Scripted(ctx.namespace, [S.SUCCESS], [{keys.NAV_CMD: nav, keys.REFLEX_CMD: action.v_body}])
+    node = BetaBlend("Beta blend", _blend_params(cfg), ctx, [child])
+    node.tick_once()
+    v = _get(ctx, keys.V_CMD)
+    np.testing.assert_allclose(v, (1 - beta) * nav + beta * action.v_body)
+    # the reflex's lateral share is β·|v_reflex,y| (β² would be visibly smaller at these β)
+    assert abs(v[1]) == pytest.approx(beta * abs(action.v_body[1]))
+    assert abs(v[1]) > beta * beta * abs(action.v_body[1]) + 1e-3
 
 
 def test_beta_blend_refuses_inverted_thresholds(cfg):

@@ -112,18 +112,20 @@ class Sphere:
 
 @dataclass
 class Box:
-    """An axis-aligned box standing on the ground: centre xy ``c``, sizes ``size`` (m), still."""
+    """An axis-aligned box, still: centre xy ``c``, sizes ``size`` (m), its bottom ``z0`` m above
+    the ground (0: standing on it)."""
 
     c: tuple
     size: tuple
     n: int = 400
+    z0: float = 0.0
 
     def center(self, t: float) -> np.ndarray:
-        return np.array([self.c[0], self.c[1], 0.5 * self.size[2]])
+        return np.array([self.c[0], self.c[1], self.z0 + 0.5 * self.size[2]])
 
     def sample(self, sensor: np.ndarray, times: np.ndarray, rng) -> np.ndarray:
-        lo = np.array([self.c[0] - self.size[0] / 2, self.c[1] - self.size[1] / 2, 0.0])
-        hi = np.array([self.c[0] + self.size[0] / 2, self.c[1] + self.size[1] / 2, self.size[2]])
+        lo = np.array([self.c[0] - self.size[0] / 2, self.c[1] - self.size[1] / 2, self.z0])
+        hi = np.array([self.c[0] + self.size[0] / 2, self.c[1] + self.size[1] / 2, self.z0 + self.size[2]])
         faces = []  # (axis, value, area) of every face whose outside the sensor is on
         for ax in range(3):
             for val, side in ((lo[ax], -1), (hi[ax], 1)):
@@ -388,6 +390,193 @@ def test_random_clutter_points_leave_the_person_as_the_only_track(config, rig):
             assert np.hypot(*(out.lidar.p[0, :2] - person.center(t)[:2])) < 0.3  # stray points joining its cluster shift it (up to 0.26 m seen)
             ids.add(int(out.lidar.ids[0]))
     assert len(ids) == 1
+
+
+# ------------------------------------------------------------------------ a person who stops
+
+
+@dataclass
+class Pauser(Cylinder):
+    """A person-sized cylinder walking at ``v`` from ``p0``, standing still from ``t_stop`` to
+    ``t_go`` (s), then walking on at the same velocity."""
+
+    t_stop: float = 2.5
+    t_go: float = 6.5
+
+    def center(self, t: float) -> np.ndarray:
+        walked = min(t, self.t_stop) + max(0.0, t - self.t_go)
+        return np.array([self.p0[0] + self.v[0] * walked, self.p0[1] + self.v[1] * walked, self.z0 + 0.5 * self.h])
+
+
+def pause_scene() -> list:
+    """A person walks in along y = 1.5 m, stops 1.6 m from the robot for 4 s and walks on; a box
+    stands still 1.4 m from the robot all along."""
+    return [Pauser(p0=(-3.0, 1.5), v=(1.0, 0.0), r=0.25, h=1.7, t_stop=2.5, t_go=6.5),
+            Box(c=(1.0, -1.0), size=(0.5, 0.5, 0.5), n=150)]
+
+
+def run_pause(config, rig, t_end_s: float = 9.0):
+    objects = pause_scene()
+    perception = LidarPerception(config, rig)
+    rows = [(t, out) for t, out, _ in run_scene(perception, Scene(config, objects, seed=4), t_end_s)]
+    return objects, rows
+
+
+def test_a_person_who_stops_near_the_robot_keeps_one_id_and_is_reported_all_along(config, rig):
+    objects, rows = run_pause(config, rig)
+    person = objects[0]
+    assert np.hypot(*person.center(4.0)[:2]) < 2.0  # the pause is within 2 m of the robot
+    first = next(t for t, out in rows if len(out.lidar))
+    assert first < 1.0
+    ids = set()
+    for t, out in rows:
+        if t < first:
+            continue
+        # only the person, every tick, through the 4 s standing still and after
+        assert len(out.lidar) == 1, f"t={t:.2f}: {len(out.lidar)} tracks"
+        ids.add(int(out.lidar.ids[0]))
+        assert np.hypot(*(out.lidar.p[0, :2] - person.center(t)[:2])) < 0.35, f"t={t:.2f}"
+        if 3.5 <= t <= 6.4:  # standing: its velocity settles to rest
+            assert np.hypot(*out.lidar.v[0, :2]) < 0.5, f"t={t:.2f}: {out.lidar.v[0]}"
+    assert len(ids) == 1, f"the person changed id: {sorted(ids)}"
+    # and walking again it is reported moving on
+    t, out = rows[-1]
+    assert out.lidar.v[0, 0] > 0.5
+
+
+def test_the_pause_scene_would_catch_a_tracker_that_drops_a_still_person(rig):
+    """Without the keep (the behaviour before it) the person is lost while standing and comes back
+    under a new id: the scene tests the keep, not luck."""
+    _, rows = run_pause(load_config(sets=["lidar_tracking.keep_still_radius_m=0"]), rig)
+    standing = [len(out.lidar) for t, out in rows if 4.5 <= t <= 6.4]
+    assert sum(n == 0 for n in standing) > len(standing) // 2
+    assert len({int(i) for _, out in rows for i in out.lidar.ids}) >= 2
+
+
+def test_a_person_who_stops_far_from_the_robot_is_let_go(config, rig):
+    """The keep is for what stands near the robot: a person who stops 5 m away is dropped (as
+    static as a box once it stands) and is reported again only when it walks on."""
+    person = Pauser(p0=(-3.0, 5.0), v=(1.0, 0.0), r=0.25, h=1.7, t_stop=2.5, t_go=7.5)
+    perception = LidarPerception(config, rig)
+    seen = {round(t, 2): len(out.lidar) for t, out, _ in run_scene(perception, Scene(config, [person], seed=2), 8.5)}
+    assert seen[2.0] == 1 and seen[7.0] == 0
+
+
+def test_a_track_that_never_moved_far_is_not_kept(config):
+    """Clutter that flickered into a track (confirmed and dynamic, but it never went anywhere) is no
+    person who walked in: the keep needs keep_still_min_travel_m of travel from where it was born."""
+    params = TrackerParams.from_config(config)
+    tracker = BoxTracker(params)
+    rng = np.random.default_rng(3)
+    for k in range(12):  # jitters in place by ±0.1 m
+        tracker.step(clusters([[1.0 + rng.uniform(-0.1, 0.1), 1.0, 0.9]], t_s=0.05 * k), robot_xy_m=[0.0, 0.0])
+    tracker.confirmed[:], tracker.dynamic[:] = True, True
+    assert not tracker.kept_still().any()
+    walked = BoxTracker(params)
+    for k in range(12):  # walks 1.1 m toward the robot at 2 m/s
+        walked.step(clusters([[3.0 - 0.1 * k, 1.0, 0.9]], t_s=0.05 * k), robot_xy_m=[0.0, 0.0])
+    assert walked.confirmed.all() and walked.dynamic.all() and walked.kept_still().all()
+    far = BoxTracker(params)
+    for k in range(12):
+        far.step(clusters([[5.0 - 0.1 * k, 3.0, 0.9]], t_s=0.05 * k), robot_xy_m=[0.0, 0.0])
+    assert far.dynamic.all() and not far.kept_still().any()  # 4.6 m away: beyond keep_still_radius_m
+
+
+# ------------------------------------------------------------------------ the static map, exported
+
+
+def test_the_static_map_exports_low_background_near_the_robot(config, rig):
+    near = Box(c=(1.5, 0.0), size=(0.4, 0.4, 0.5), n=200)
+    far = Box(c=(-5.0, 0.0), size=(0.6, 0.6, 0.6), n=200)       # beyond static_export_radius_m
+    shelf = Box(c=(0.0, -1.8), size=(0.6, 0.4, 0.2), n=150, z0=1.0)  # above static_export_max_height_m
+    person = walker(y=2.0)                                         # walks past: never background
+    lt = config.lidar_tracking
+    assert np.hypot(*far.c) > lt.static_export_radius_m and shelf.z0 > lt.static_export_max_height_m
+    perception = LidarPerception(config, rig)
+    out_at = {}
+    for t, out, _ in run_scene(perception, Scene(config, [near, far, shelf, person], seed=1), 4.0):
+        out_at[round(t, 2)] = out
+    assert len(out_at[1.0].static_xy) == 0  # nothing has stood long enough yet
+    cells = out_at[3.98].static_xy
+    assert cells.ndim == 2 and cells.shape[1] == 2 and len(cells)
+    half = 0.2 + lt.static_cell_m  # the box's half width and one cell (cells straddle its faces)
+    on_near = (np.abs(cells[:, 0] - near.c[0]) <= half) & (np.abs(cells[:, 1] - near.c[1]) <= half)
+    assert on_near.all(), f"cells off the near box: {cells[~on_near].tolist()}"
+    assert on_near.sum() >= 2
+    assert np.all(np.hypot(cells[:, 0], cells[:, 1]) <= lt.static_export_radius_m)
+    assert len(np.unique(cells, axis=0)) == len(cells)  # each column once
+
+
+def test_the_static_map_export_follows_its_radius_and_height(rig):
+    near = Box(c=(1.5, 0.0), size=(0.4, 0.4, 0.5), n=200)
+    shelf = Box(c=(0.0, -1.8), size=(0.6, 0.4, 0.2), n=150, z0=1.0)
+    config = load_config(sets=["lidar_tracking.static_export_radius_m=1.0", "lidar_tracking.static_export_max_height_m=1.5"])
+    perception = LidarPerception(config, rig)
+    out = None
+    for _, out, _ in run_scene(perception, Scene(config, [near, shelf], seed=1), 4.0):
+        pass
+    cells = out.static_xy  # the near box is now out of radius, the shelf (1.8 m) too
+    assert len(cells) == 0
+    config = load_config(sets=["lidar_tracking.static_export_max_height_m=1.5"])
+    perception = LidarPerception(config, rig)
+    for _, out, _ in run_scene(perception, Scene(config, [near, shelf], seed=1), 4.0):
+        pass
+    cells = out.static_xy  # now the shelf counts
+    assert np.any(np.hypot(cells[:, 0] - shelf.c[0], cells[:, 1] - shelf.c[1]) < 0.5)
+    assert np.any(np.hypot(cells[:, 0] - near.c[0], cells[:, 1] - near.c[1]) < 0.5)
+
+
+# ------------------------------------------------------------------------ fast movers
+
+
+def test_a_fast_ball_is_reported_within_a_tenth_of_a_second_of_its_first_frame(config, rig):
+    """A ball flying at 6 m/s 1.2 m up: three detections on one path, off the ground and quick,
+    confirm it and make it dynamic (the person's way — four hits, then the motion test over
+    four more — takes 0.3 s)."""
+    def first_report(cfg) -> tuple[float, float]:
+        ball = Sphere(p0=(-4.0, 3.0, 1.2), v=(6.0, -1.0, 0.0), r=0.12, n=80)
+        perception = LidarPerception(cfg, rig)
+        for t, out, _ in run_scene(perception, Scene(cfg, [ball], seed=5), 1.2):
+            if len(out.lidar):
+                return t, float(np.linalg.norm(out.lidar.v[0] - np.asarray(ball.v)))
+        return math.inf, math.inf
+
+    period = 1.0 / config.lidar.rate_hz
+    first_frame = period  # the first frame comes on the first tick after its scan
+    t, err = first_report(config)
+    assert t <= first_frame + 2 * period + 0.03, t
+    assert err < 2.0  # its velocity is already about right
+    slow, _ = first_report(load_config(sets=["lidar_tracking.fast_confirm_frames=50"]))
+    assert slow > t + 0.1  # without the fast rule it waits for the motion test
+
+
+def test_the_ballistic_height_follows_a_bounce(config):
+    """A ball dropping from 1.5 m with 4 m/s forward, bouncing with restitution 0.6, seen at 20 Hz
+    (noise-free centres): the reported vertical velocity follows it through the bounce."""
+    e, g, r = config.lidar_tracking.bounce_restitution, 9.81, 0.12
+
+    def truth(t: float) -> tuple[float, float]:
+        t_hit = math.sqrt(2 * (1.5 - r) / g)
+        if t < t_hit:
+            return 1.5 - 0.5 * g * t * t, -g * t
+        vo = e * g * t_hit
+        s = t - t_hit
+        return r + vo * s - 0.5 * g * s * s, vo - g * s
+
+    tracker = BoxTracker(TrackerParams.from_config(config))
+    errs = []
+    for k in range(14):
+        t = 0.05 * k
+        z, vz = truth(t)
+        c = np.array([[4.0 * t, 3.0, z]])
+        half = np.array([[r, r, r]])
+        det = Clusters(c, np.array([r]), c - half, c + half, np.array([t]), np.array([20]),
+                       airborne=np.array([z - r > 0.15]), grounded=np.array([z - r <= 0.15]), compact=np.array([True]))
+        tracker.step(det, floor_z_m=0.0)
+        if k >= 4:
+            errs.append(abs(float(tracker.x_v[0][2]) - vz))
+    assert len(tracker) == 1
+    assert max(errs) < 1.5, np.round(errs, 2)
 
 
 # ------------------------------------------------------------------------ bad frames

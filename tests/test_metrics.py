@@ -12,10 +12,10 @@ from aprebot.eval.metrics import (
     METRIC_KEYS,
     MetricParams,
     TrialRecord,
-    clearance_m,
     compute_metrics,
     format_summary,
     format_trial,
+    safety_gap_m,
     summarize,
 )
 
@@ -23,6 +23,11 @@ DT = 0.1
 K = 61  # t = 0.0 .. 6.0 s
 T = np.arange(K) * DT
 Z = 0.3  # robot base and obstacle axis at the same height, so 3-D distance = planar distance
+EPS = MetricParams().ttc_epsilon_m_s  # the paper's ε in TTC = ‖Δp‖/(max(0, c) + ε), m/s
+
+
+def ttc(dist, closing):
+    return dist / (closing + EPS)
 
 
 def record(obs_p=None, obs_v=None, radius=(0.2,), dynamic=(True,), robot_p=None, robot_v=None,
@@ -47,6 +52,7 @@ def record(obs_p=None, obs_v=None, radius=(0.2,), dynamic=(True,), robot_p=None,
         direction=kw.pop("direction", "front"),
         scenario=kw.pop("scenario", "constructed"),
         seed=kw.pop("seed", 7),
+        body_clearance_m=kw.pop("body_clearance_m", None),
     )
 
 
@@ -77,7 +83,7 @@ def test_d_min_uses_dynamic_obstacles_only_and_3d_distance():
     rec = record(np.concatenate([p, clutter], 1), np.concatenate([v, np.zeros((K, 1, 3))], 1),
                  radius=(0.2, 0.1), dynamic=(True, False))
     assert compute_metrics(rec)["d_min_m"] == pytest.approx(0.5, abs=1e-12)
-    assert clearance_m(rec)[0, 1] == pytest.approx(0.1, abs=1e-12)
+    assert safety_gap_m(rec)[0, 1] == pytest.approx(0.1, abs=1e-12)
     # 0.6 m above and 0.8 m beside the base: a 1.0 m distance.
     high, hv = linear([-3.0, 0.8, Z + 0.6], [1.0, 0.0, 0.0])
     assert compute_metrics(record(high, hv))["d_min_m"] == pytest.approx(0.5, abs=1e-12)
@@ -100,20 +106,21 @@ def test_tnl_head_on_obstacle_that_stops():
     v = np.zeros((K, 1, 3))
     v[x > 1.0, 0, 0] = -1.0
     m = compute_metrics(record(p, v, behaviour=triggered_at(10)))
-    # At t_trig = 1 s: ‖Δp‖ = 4 m, c = 1 m/s, TTC = 4 s; t_closest = 4 s; TNL = 3/4.
+    # At t_trig = 1 s: ‖Δp‖ = 4 m, c = 1 m/s, TTC = 4/(1 + ε) s; t_closest = 4 s; TNL = 3/TTC.
     assert m["t_trig_s"] == pytest.approx(1.0)
-    assert m["ttc_trig_s"] == pytest.approx(4.0)
+    assert m["ttc_trig_s"] == pytest.approx(ttc(4.0, 1.0)) and m["ttc_trig_s"] == pytest.approx(4.0, rel=2e-3)
     assert m["t_closest_s"] == pytest.approx(4.0)
-    assert m["tnl"] == pytest.approx(0.75)
+    assert m["tnl"] == pytest.approx(3.0 / ttc(4.0, 1.0)) and m["late_trigger"] is False
 
 
 def test_tnl_oblique_pass():
     # From (5, 0.8) at −1 m/s in x. At t = 1 s: Δp = (4, 0.8), c = 4/‖Δp‖, TTC = ‖Δp‖²/4 = 4.16 s.
     p, v = linear([5.0, 0.8, Z], [-1.0, 0.0, 0.0])
     m = compute_metrics(record(p, v, behaviour=triggered_at(10, "retreat")))
-    assert m["ttc_trig_s"] == pytest.approx(16.64 / 4.0)
+    d = math.sqrt(16.64)
+    assert m["ttc_trig_s"] == pytest.approx(ttc(d, 4.0 / d))
     assert m["t_closest_s"] == pytest.approx(5.0)
-    assert m["tnl"] == pytest.approx(4.0 / 4.16)
+    assert m["tnl"] == pytest.approx(4.0 / ttc(d, 4.0 / d))
 
 
 def test_ttc_uses_the_relative_velocity():
@@ -125,31 +132,54 @@ def test_ttc_uses_the_relative_velocity():
     rv = np.zeros((K, 3))
     rv[:, 0] = -0.5
     m = compute_metrics(record(p, v, robot_v=rv, behaviour=triggered_at(10, "reflex")))
-    assert m["ttc_trig_s"] == pytest.approx(8.0)
-    assert m["tnl"] == pytest.approx((4.0 - 1.0) / 8.0)
+    assert m["ttc_trig_s"] == pytest.approx(ttc(4.0, 0.5))
+    assert m["tnl"] == pytest.approx((4.0 - 1.0) / ttc(4.0, 0.5))
 
 
-def test_receding_obstacle_at_trigger_has_no_tnl():
-    p, v = linear([1.0, 0.0, Z], [1.0, 0.0, 0.0])  # moving away from the robot
+def test_a_receding_obstacle_at_trigger_has_the_papers_regularised_ttc():
+    # Moving away from the robot from the start: closest at t = 0, trigger at t = 1 s, 2 m away.
+    p, v = linear([1.0, 0.0, Z], [1.0, 0.0, 0.0])
     m = compute_metrics(record(p, v, behaviour=triggered_at(10)))
-    assert m["t_trig_s"] == pytest.approx(1.0)
-    assert m["ttc_trig_s"] is None and m["tnl"] is None
-    assert m["energy_j"] is not None
+    assert m["t_trig_s"] == pytest.approx(1.0) and m["t_closest_s"] == 0.0
+    assert m["ttc_trig_s"] == pytest.approx(2.0 / EPS)  # c = 0: TTC = ‖Δp‖/ε
+    assert m["tnl"] == pytest.approx(-1.0 * EPS / 2.0) and m["tnl"] < 0.0
+    assert m["late_trigger"] is True and m["energy_j"] is not None
 
 
-def test_late_trigger_gives_negative_tnl():
+def test_trigger_shortly_before_the_closest_approach():
     p, v = linear([-3.0, 1.0, Z], [1.0, 0.0, 0.0])  # closest at t = 3 s
-    # Trigger at t = 2.5 s is before; approaching still: Δp = (−0.5, 1), c = 0.5/√1.25, TTC = 2.5 s.
-    assert compute_metrics(record(p, v, behaviour=triggered_at(25)))["tnl"] == pytest.approx(0.5 / 2.5)
-    # A trigger after the closest approach sees a receding obstacle: no TTC. Track is no trigger.
+    # Trigger at t = 2.5 s, still approaching: Δp = (−0.5, 1), c = 0.5/√1.25, TTC ≈ 2.5 s.
+    m = compute_metrics(record(p, v, behaviour=triggered_at(25)))
+    d = math.sqrt(1.25)
+    assert m["tnl"] == pytest.approx(0.5 / ttc(d, 0.5 / d)) and m["tnl"] == pytest.approx(0.2, rel=1e-2)
+    assert m["late_trigger"] is False
+
+
+def test_late_trigger_gives_a_defined_tnl_at_most_zero():
+    p, v = linear([-3.0, 1.0, Z], [1.0, 0.0, 0.0])  # closest at t = 3 s, then receding
+    # Track is no trigger; the reflex at t = 4 s comes a second after the closest approach, the
+    # obstacle receding (Δp = (1, 1), c = 0): TTC = √2/ε, TNL = −1 s/TTC ≤ 0, and it is counted.
     late = compute_metrics(record(p, v, behaviour=["track"] * 20 + ["scan"] * 20 + ["reflex"] * 21))
-    assert late["t_trig_s"] == pytest.approx(4.0) and late["tnl"] is None
+    assert late["t_trig_s"] == pytest.approx(4.0) and late["late_trigger"] is True
+    assert late["ttc_trig_s"] == pytest.approx(math.sqrt(2.0) / EPS)
+    assert late["tnl"] == pytest.approx(-1.0 / (math.sqrt(2.0) / EPS)) and late["tnl"] <= 0.0
+    # reacting exactly at the closest approach is late too, with TNL = 0
+    at = compute_metrics(record(p, v, behaviour=triggered_at(30)))
+    assert at["late_trigger"] is True and at["tnl"] == 0.0
+    # a late trial stays in the TNL mean, counted
+    on_time = compute_metrics(record(p, v, behaviour=triggered_at(10)))
+    s = summarize([late, on_time])
+    assert s["tnl"]["n"] == 2 and s["tnl"]["late"] == 1
+    assert s["tnl"]["mean"] == pytest.approx(0.5 * (late["tnl"] + on_time["tnl"]))
+    assert "1 late (TNL <= 0)" in format_summary(s)
+    assert "late: at or after the closest approach" in format_trial(late)
 
 
 def test_no_trigger_means_no_tnl_and_no_energy():
     p, v = linear([-3.0, 1.0, Z], [1.0, 0.0, 0.0])
     m = compute_metrics(record(p, v, behaviour=["scan"] * 30 + ["track"] * 31))
     assert m["t_trig_s"] is None and m["tnl"] is None and m["energy_j"] is None
+    assert m["late_trigger"] is None
     assert m["success"]  # reacting is not required to succeed
 
 
@@ -282,14 +312,18 @@ def test_bad_params_are_refused():
         MetricParams(recover_hold_s=-1.0)
     with pytest.raises(ValueError, match="trigger_behaviours"):
         MetricParams(trigger_behaviours="reflex")
+    with pytest.raises(ValueError, match="ttc_epsilon_m_s"):
+        MetricParams(ttc_epsilon_m_s=0.0)
 
 
 # ----------------------------------------------------------------------------- campaign
 
 
-def trial(success, direction, d, tnl, e, collision=False):
-    return {"success": success, "collision": collision, "fell": False, "recovered": True,
-            "d_min_m": d, "tnl": tnl, "energy_j": e, "direction": direction}
+def trial(success, direction, d, tnl, e, collision=False, scenario=None, clearance=None, late=False):
+    row = {"success": success, "collision": collision, "fell": False, "recovered": True,
+           "d_min_m": d, "clearance_m": clearance, "tnl": tnl, "late_trigger": late, "energy_j": e,
+           "direction": direction}
+    return row if scenario is None else {**row, "scenario": scenario}
 
 
 def test_summarize_averages_successful_trials_only():
@@ -305,7 +339,7 @@ def test_summarize_averages_successful_trials_only():
     assert s["d_min_m"]["mean"] == pytest.approx(0.3)
     assert s["d_min_m"]["std"] == pytest.approx(math.sqrt(0.08 / 3))  # population std
     assert s["d_min_m"]["n"] == 3
-    assert s["tnl"] == {"mean": pytest.approx(0.75), "std": pytest.approx(0.25), "n": 2}
+    assert s["tnl"] == {"mean": pytest.approx(0.75), "std": pytest.approx(0.25), "n": 2, "late": 0, "no_trigger": 1}
     assert s["energy_j"] == {"mean": pytest.approx(15.0), "std": pytest.approx(5.0), "n": 2}
     assert list(s["asr_by_direction"]) == ["front", "left", "rear"]  # 'right' absent
     assert s["asr_by_direction"] == {"front": 1.0, "left": 1.0, "rear": 0.0}
@@ -313,13 +347,15 @@ def test_summarize_averages_successful_trials_only():
     json.dumps(s, allow_nan=False)
     text = format_summary(s, "APREBot, sim")
     assert text.startswith("APREBot, sim")
-    for piece in ("75.0 %", "0.300 ± 0.163 m", "0.750 ± 0.250", "15.0 ± 5.0 J", "ASR rear", "  0.0 %", "4"):
+    for piece in ("75.0 %", "0.300 ± 0.163 m", "0.750 ± 0.250", "15.0 ± 5.0 J", "ASR rear", "  0.0 %", "4",
+                  "1 success(es) without a trigger"):
         assert piece in text
 
 
 def test_summarize_with_nothing_to_average():
     s = summarize([trial(False, "right", 0.2, 0.4, 5.0)])
     assert s["asr"] == 0.0 and s["d_min_m"] == {"mean": None, "std": None, "n": 0}
+    assert s["clearance_m"] == {"mean": None, "std": None, "n": 0, "min": None}
     assert s["asr_by_direction"] == {"right": 0.0}
     json.dumps(s, allow_nan=False)
     empty = summarize([])
@@ -345,7 +381,8 @@ def test_format_trial():
     m["perception"] = "oracle"  # extra keys (added by the app) are ignored
     text = format_trial(m)
     assert text.splitlines()[0] == "rear_ball seed 7, from the rear"
-    assert "SUCCESS" in text and "t = 1.00 s, TTC = 4.16 s" in text and f"{4.0 / 4.16:.3f}" in text
+    d = math.sqrt(16.64)
+    assert "SUCCESS" in text and "t = 1.00 s, TTC = 4.16 s" in text and f"{4.0 / ttc(d, 4.0 / d):.3f}" in text
     contact = np.zeros((K, 1), bool)
     contact[50] = True
     text = format_trial(compute_metrics(record(p, v, contact=contact, robot_v=moving_until(K))))
@@ -356,3 +393,54 @@ def test_format_summary_reports_errors():
     s = summarize([trial(True, "front", 0.5, 1.0, 10.0)])
     s["errors"] = 2
     assert "2 trial(s) raised an error" in format_summary(s)
+
+
+# ----------------------------------------------------------------------------- body clearance, per scenario
+
+
+def test_clearance_is_the_smallest_distance_to_the_real_body_over_moving_obstacles():
+    p, v = linear([-3.0, 1.0, Z], [1.0, 0.0, 0.0])
+    clutter = np.tile([0.5, 0.0, Z], (K, 1))[:, None, :]
+    body = np.full((K, 2), 1.0)
+    body[30, 0] = 0.07  # the passing obstacle's closest approach to the body
+    body[:, 1] = 0.02  # clutter nearer still: not a moving obstacle, as for d_min
+    rec = record(np.concatenate([p, clutter], 1), np.concatenate([v, np.zeros((K, 1, 3))], 1),
+                 radius=(0.2, 0.1), dynamic=(True, False), body_clearance_m=body)
+    m = compute_metrics(rec)
+    assert m["clearance_m"] == pytest.approx(0.07) and m["d_min_m"] == pytest.approx(0.5)
+    assert "0.070 m  (to the real-size body)" in format_trial(m)
+    assert compute_metrics(record(p, v))["clearance_m"] is None  # not measured
+    with pytest.raises(ValueError, match="body_clearance_m"):
+        record(p, v, body_clearance_m=-np.ones((K, 1)))
+    with pytest.raises(ValueError, match="body_clearance_m"):
+        record(p, v, body_clearance_m=np.ones((K, 2)))
+
+
+def test_clearance_round_trips_and_is_summarised_with_its_minimum(tmp_path):
+    p, v = linear([-3.0, 1.0, Z], [1.0, 0.0, 0.0])
+    rec = record(p, v, body_clearance_m=np.linspace(1.0, 0.1, K)[:, None])
+    back = TrialRecord.load_npz(rec.save_npz(tmp_path / "trial.npz"))
+    assert np.array_equal(back.body_clearance_m, rec.body_clearance_m)
+    assert compute_metrics(back) == compute_metrics(rec)
+    s = summarize([trial(True, "front", 0.5, 1.0, 10.0, clearance=0.3),
+                   trial(True, "front", 0.5, 1.0, 10.0, clearance=0.1),
+                   trial(False, "front", 0.5, 1.0, 10.0, clearance=0.0, collision=True)])
+    assert s["clearance_m"] == {"mean": pytest.approx(0.2), "std": pytest.approx(0.1), "n": 2,
+                                "min": pytest.approx(0.1)}
+    assert "0.200 ± 0.100 m  (n=2), min 0.100 m" in format_summary(s)
+
+
+def test_asr_by_scenario_in_suite_order():
+    results = [trial(True, "front", 0.5, 1.0, 10.0, scenario="rear_human"),
+               trial(False, "rear", 0.5, 1.0, 10.0, scenario="rear_ball"),
+               trial(True, "front", 0.5, 1.0, 10.0, scenario="rear_human"),
+               trial(True, "left", 0.5, 1.0, 10.0, scenario="rear_ball"),
+               trial(False, "left", 0.5, 1.0, 10.0, scenario="rear_ball")]
+    s = summarize(results)
+    assert list(s["asr_by_scenario"]) == ["rear_human", "rear_ball"]
+    assert s["asr_by_scenario"] == {"rear_human": 1.0, "rear_ball": pytest.approx(1 / 3)}
+    assert s["trials_by_scenario"] == {"rear_human": 2, "rear_ball": 3}
+    json.dumps(s, allow_nan=False)
+    text = format_summary(s)
+    assert "ASR rear_human  100.0 %  (n=2)" in text and "ASR rear_ball    33.3 %  (n=3)" in text
+    assert summarize([])["asr_by_scenario"] == {}

@@ -27,10 +27,10 @@ from aprebot.decision.controller import Controller
 from aprebot.eval.campaign import read_results
 from aprebot.core.messages import Decision, Perception, TrackSet
 from aprebot.eval.metrics import DIRECTIONS, compute_metrics
-from aprebot.robot.mission import run_mission
+from aprebot.robot.mission import MissionTerminated, run_mission
 from aprebot.perception.base import PerceptionSource, odometry_to_state
 from aprebot.perception.modes import build_perception
-from aprebot.robot.interface import Robot
+from aprebot.robot.interface import CommandWatchdog, Robot
 from aprebot.core.frames import Odometry, SensorRig, CameraIntrinsics, VelocityCommand
 from aprebot.core.transforms import Transform
 from aprebot_sim.backend import SimRobot
@@ -123,7 +123,10 @@ def test_perception_log_replays_to_the_same_decisions(stick_run, capsys):
 def test_rear_approach_reorients_until_the_camera_takes_over(config, tmp_path):
     trial = load_scenario("rear_human").sample(5)
     assert trial.direction == "rear"
-    # the oracle: its camera list is what an ideal detector sees (the camera pipeline comes later)
+    # the turn is what is tested: the paper's radial retreat keeps the person behind-then-in-front
+    # (the default escape steps aside and lets them walk past, which ends the engagement early)
+    config = config.with_sets(["retreat.direction=radial"])
+    # the oracle: its camera list is what an ideal detector sees
     run_trial(trial, config, TrialOptions(tree=str(TREE), perception="privileged", out_dir=str(tmp_path), plot=False))
     rows = read_jsonl(tmp_path / "log.jsonl")
     behaviour = [r["decision"]["behaviour"] for r in rows]
@@ -354,11 +357,245 @@ def test_a_failing_perception_source_holds_still_and_the_loop_goes_on(config, tm
     assert result.end == "duration" and result.ticks == 50
     assert result.counters["perception_errors"] == 5
     assert result.counters["held_odometry"] == 0
-    for k, c in enumerate(robot.sent):
+    assert len(robot.sent) == 51 and not moving(robot.sent[-1])  # the stop sent on the way out
+    for k, c in enumerate(robot.sent[:-1]):
         assert moving(c) == (k not in fail_at), k
     errors = [e for e in logs if e["event"] == "perception_failed"]
     assert len(errors) == 1 and "detector crashed" in errors[0]["error"]
     assert len((tmp_path / "log.jsonl").read_text().splitlines()) == 50
+
+
+class FailingController:
+    """The shipped tree, but ``step`` raises on the ticks in ``fail_at`` (a decision bug)."""
+
+    def __init__(self, config, fail_at):
+        self.inner = Controller(str(TREE), config)
+        self.fail_at, self.calls = set(fail_at), 0
+
+    def step(self, frame):
+        k, self.calls = self.calls, self.calls + 1
+        if k in self.fail_at:
+            raise ZeroDivisionError("tree bug")
+        return self.inner.step(frame)
+
+
+def test_a_controller_exception_holds_still_that_tick_and_the_loop_goes_on(config):
+    robot = FakeRobot()
+    fail_at = range(10, 15)
+    with capture_logs() as logs:
+        result = run_mission(robot, PersonBehind(), FailingController(config, fail_at), 1.0)
+    assert result.end == "duration" and result.ticks == 50
+    assert result.counters["controller_errors"] == 5 and result.counters["perception_errors"] == 0
+    for k, c in enumerate(robot.sent[:-1]):
+        assert moving(c) == (k not in fail_at), k
+    held = [d for k, d in enumerate(result.log.decisions) if k in fail_at]
+    assert all(d.behaviour == "scan" and d.target_id is None for d in held)
+    errors = [e for e in logs if e["event"] == "controller_failed"]
+    assert len(errors) == 1 and "ZeroDivisionError: tree bug" in errors[0]["error"]  # logged once
+
+
+def _last_is_stop(robot) -> bool:
+    return len(robot.sent) > 0 and not moving(robot.sent[-1])
+
+
+def test_the_mission_ends_with_a_zero_command(config):
+    robot = FakeRobot()
+    result = run_mission(robot, PersonBehind(), Controller(str(TREE), config), 0.4)
+    assert result.end == "duration" and result.ticks == 20
+    assert len(robot.sent) == 21 and moving(robot.sent[-2])  # it was turning at the end ...
+    assert _last_is_stop(robot)  # ... and was told to stop
+
+
+class FallingRobot(FakeRobot):
+    """Falls after tick ``at``."""
+
+    def __init__(self, at):
+        super().__init__()
+        self.at = at
+
+    def health(self):
+        from aprebot.robot.interface import RobotHealth
+
+        return RobotHealth(self.k > self.at, "test fall")
+
+
+class BrokenRobot(FakeRobot):
+    """``wait_tick`` raises at tick ``at`` (a lost connection); ``send`` too when ``send_fails``."""
+
+    def __init__(self, at, send_fails=False):
+        super().__init__()
+        self.at, self.send_fails = at, send_fails
+
+    def wait_tick(self):
+        if self.k == self.at:
+            raise ConnectionError("bridge lost")
+        super().wait_tick()
+
+    def send(self, command):
+        super().send(command)
+        if self.send_fails and self.k == self.at:
+            raise ConnectionError("cannot send")
+
+
+def test_a_fall_ends_with_a_zero_command(config):
+    robot = FallingRobot(at=5)
+    result = run_mission(robot, PersonBehind(), Controller(str(TREE), config), 1.0)
+    assert result.end == "fell" and result.ticks == 6
+    assert moving(robot.sent[-2]) and _last_is_stop(robot)
+
+
+def test_an_exception_propagates_after_a_zero_command(config):
+    robot = BrokenRobot(at=5)
+    with pytest.raises(ConnectionError, match="bridge lost"):
+        run_mission(robot, PersonBehind(), Controller(str(TREE), config), 1.0)
+    assert len(robot.sent) == 7 and moving(robot.sent[-2]) and _last_is_stop(robot)
+
+
+def test_a_robot_that_cannot_take_the_stop_does_not_hide_the_first_error(config):
+    robot = BrokenRobot(at=5, send_fails=True)
+    with capture_logs() as logs, pytest.raises(ConnectionError, match="cannot send"):
+        run_mission(robot, PersonBehind(), Controller(str(TREE), config), 1.0)
+    assert _last_is_stop(robot)  # it was tried
+    assert [e["error"] for e in logs if e["event"] == "stop_not_sent"] == ["ConnectionError: cannot send"]
+
+
+def test_ctrl_c_stops_with_a_zero_command_and_returns_what_ran(config):
+    def interrupt(k, t):
+        if k == 5:
+            raise KeyboardInterrupt
+
+    robot = FakeRobot()
+    result = run_mission(robot, PersonBehind(), Controller(str(TREE), config), 1.0, on_tick=interrupt)
+    assert result.end == "stopped" and result.ticks == 6
+    assert len(robot.sent) == 7 and _last_is_stop(robot)
+
+
+def test_sigterm_is_a_clean_stop_and_the_old_handler_comes_back(config, tmp_path):
+    import signal
+
+    def previous(signum, frame):  # the process's handler before the mission
+        raise AssertionError("the mission's own handler should have taken this SIGTERM")
+
+    def terminate(k, t):
+        if k == 5:
+            os.kill(os.getpid(), signal.SIGTERM)
+
+    robot = FakeRobot()
+    old = signal.signal(signal.SIGTERM, previous)
+    try:
+        with pytest.raises(MissionTerminated) as info:
+            run_mission(robot, PersonBehind(), Controller(str(TREE), config), 1.0, on_tick=terminate,
+                        log_path=tmp_path / "log.jsonl")
+        assert signal.getsignal(signal.SIGTERM) is previous  # restored
+    finally:
+        signal.signal(signal.SIGTERM, old)
+    result = info.value.result
+    assert result.end == "terminated" and result.ticks == 6  # stopped after the tick it came in
+    assert len(robot.sent) == 7 and moving(robot.sent[-2]) and _last_is_stop(robot)
+    assert len((tmp_path / "log.jsonl").read_text().splitlines()) == 6  # the log is complete and closed
+    assert isinstance(info.value, KeyboardInterrupt)  # the CLI ends as interrupted (exit status 130)
+
+
+def test_sigterm_outside_a_mission_keeps_the_default_handling(config):
+    import signal
+
+    before = signal.getsignal(signal.SIGTERM)
+    run_mission(FakeRobot(), PersonBehind(), Controller(str(TREE), config), 0.1)
+    assert signal.getsignal(signal.SIGTERM) is before
+
+
+def test_a_mission_in_another_thread_runs_without_touching_signals(config):
+    import signal
+    import threading
+
+    before = signal.getsignal(signal.SIGTERM)
+    out = {}
+    robot = FakeRobot()
+    th = threading.Thread(target=lambda: out.update(
+        r=run_mission(robot, PersonBehind(), Controller(str(TREE), config), 0.2)))
+    th.start()
+    th.join(60)
+    assert out["r"].end == "duration" and _last_is_stop(robot)
+    assert signal.getsignal(signal.SIGTERM) is before
+
+
+# ------------------------------------------------------------------------- the command watchdog
+
+
+class WatchdogRobot(FakeRobot):
+    """A fake backend with a watchdog, as a real bridge has: ``active`` is the twist the
+    locomotion stack tracks (the last command, or zero once the watchdog expires)."""
+
+    def __init__(self, timeout_s):
+        super().__init__()
+        self.watchdog = CommandWatchdog(timeout_s, name="fake")
+        self.active = VelocityCommand()
+        self.history: list[VelocityCommand] = []
+
+    def send(self, command):
+        super().send(command)
+        self.watchdog.feed(self.now_s())
+        self.active = command
+
+    def wait_tick(self):
+        if self.watchdog.expired(self.now_s()):
+            self.active = VelocityCommand()
+        self.history.append(self.active)
+        super().wait_tick()
+
+
+def test_the_watchdog_stops_a_robot_that_hears_nothing():
+    robot = WatchdogRobot(timeout_s=0.1)
+    for _ in range(3):
+        robot.wait_tick()  # never commanded: nothing to stop, nothing logged
+    assert robot.watchdog.trips == 0
+    robot.send(VelocityCommand(0.5, 0.0, 1.0))
+    with capture_logs() as logs:
+        for _ in range(10):  # 0.2 s of silence
+            robot.wait_tick()
+    # the command ran for 0.1 s (ticks at 0.06 ... 0.16 s: 0.10 s after the send at 0.06 s still runs)
+    assert [moving(c) for c in robot.history[3:]] == [True] * 6 + [False] * 4
+    assert robot.watchdog.trips == 1
+    assert [e["event"] for e in logs] == ["command_watchdog"]  # logged once
+    robot.send(VelocityCommand(0.2, 0.0, 0.0))  # a new command runs again
+    robot.wait_tick()
+    assert moving(robot.history[-1])
+
+
+def test_the_watchdog_refuses_a_bad_timeout_naming_the_key():
+    for bad in (0.0, -1.0, math.nan, math.inf):
+        with pytest.raises(ValueError, match="robot.command_timeout_s"):
+            CommandWatchdog(bad)
+
+
+def test_a_mission_feeds_the_watchdog_every_tick(config):
+    robot = WatchdogRobot(timeout_s=config.robot.command_timeout_s)
+    run_mission(robot, PersonBehind(), Controller(str(TREE), config), 1.0)
+    assert robot.watchdog.trips == 0
+    assert sum(moving(c) for c in robot.history) == 50  # it was never stopped by the watchdog
+
+
+def test_the_simulated_go2_stops_when_commands_stop(config):
+    trial = load_scenario("front_human").sample(0)
+    timeout = config.robot.command_timeout_s
+    with SimRobot(trial, config) as robot:
+        robot.send(VelocityCommand(0.4, 0.0, 0.5))
+        sent_at = robot.now_s()
+        commands = []
+        while robot.now_s() - sent_at < timeout + 0.1:
+            robot.wait_tick()
+            commands.append((robot.now_s(), robot.loco.command.copy()))
+        assert robot.watchdog.trips == 1
+    ran = stopped = 0
+    for t, cmd in commands:
+        age = t - robot.control_period_s - sent_at  # the command's age when that tick began
+        if age <= timeout - 1e-9:
+            np.testing.assert_allclose(cmd, [0.4, 0.0, 0.5])
+            ran += 1
+        elif age > timeout + 1e-9:
+            np.testing.assert_array_equal(cmd, [0.0, 0.0, 0.0])
+            stopped += 1
+    assert ran >= round(timeout / robot.control_period_s) - 1 and stopped >= 4
 
 
 # ----------------------------------------------------------------------------------- the CLI

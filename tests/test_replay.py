@@ -308,7 +308,11 @@ def test_track_behind_3m_reorients_within_the_yaw_limit(capsys):
     for d in out:
         assert d["target_id"] == 7
         assert 0.0 < abs(d["yaw_rate"]) <= limit
-        # T = 0.21 > retreat.threat_on: it also walks forward, away from the walker
+        # T = 0.21 > retreat.threat_on: it also steps out of the walker's path (retreat.direction escape)
+        assert abs(d["v_cmd"][0]) < 1e-9 and abs(d["v_cmd"][1]) > 0.0
+    rc, out, err = replay(capsys, f, "--set", "retreat.direction=radial")
+    assert rc == 0, err
+    for d in out:  # the paper's radial retreat walks forward, away from the walker
         assert d["v_cmd"][0] > 0.0 and abs(d["v_cmd"][1]) < 1e-9
     rc, out, err = replay(capsys, f, "--set", "reorient.max_yaw_rate_rad_s=0.5")
     assert rc == 0, err

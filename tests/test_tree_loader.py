@@ -120,7 +120,7 @@ def write(tmp_path, text, name="x.yaml"):
 
 def problems(path, config=CONFIG):
     with pytest.raises(TreeError) as info:
-        load_tree(path, ctx(config))
+        load_tree(path, ctx(config), outputs=())
     assert str(info.value) == "\n".join(info.value.messages)
     return info.value.messages
 
@@ -218,7 +218,7 @@ def test_decorator_accepts_one_element_children_list(tmp_path):
           max_rate_rad_s: 1
           children: [{type: TestLeaf}]
         """)
-    tree = load_tree(p, ctx())
+    tree = load_tree(p, ctx(), outputs=())
     assert [c.name for c in tree.root.children] == ["TestLeaf"]
 
 
@@ -233,7 +233,7 @@ def test_node_constructor_param_error(tmp_path):
     assert problems(p) == [
         f"{p}:4:45: node 'Picky' (TestFussy): parameter 'limit': must be below 10 for this test node"
     ]
-    assert check_tree(p, CONFIG) == problems(p)
+    assert check_tree(p, CONFIG, outputs=()) == problems(p)
 
 
 # ----------------------------------------------------------------------------- subtrees
@@ -275,7 +275,7 @@ def test_subtree_cycle(tmp_path):
 
 def test_subtree_used_twice_builds_and_ticks():
     path = str(DATA / "subtree_twice.yaml")
-    tree = load_tree(path, ctx())
+    tree = load_tree(path, ctx(), outputs=())
     assert tree.description == "Two guarded copies of one subtree"
     root = tree.root
     assert root.name == "Main"
@@ -290,7 +290,7 @@ def test_subtree_used_twice_builds_and_ticks():
     assert [c.ticks for c in counts] == [3, 3]
     assert counts[0].params["gain"] == 2.0 and isinstance(counts[0].params["gain"], float)
     assert first.params["max_rate_rad_s"] == 1.5
-    assert check_tree(path, CONFIG) == []
+    assert check_tree(path, CONFIG, outputs=()) == []
 
 
 # ----------------------------------------------------------------------------- config references
@@ -306,7 +306,7 @@ def test_config_references_and_sources(tmp_path):
             - {type: TestLeaf, gain: 0.5}
             - {type: TestLeaf, name: Plain}
         """)
-    info = load_tree(p, ctx()).info
+    info = load_tree(p, ctx(), outputs=()).info
     yaw, leaf, plain = info.children[1], info.children[2], info.children[3]
     assert yaw.params["max_rate_rad_s"] == (1.5, "config $limits.yaw_rate, from config/test.yaml:3:5")
     assert yaw.children[0].params["threshold"] == (0.3, "config beta.threshold, from config/test.yaml:3:5")
@@ -400,12 +400,152 @@ def test_blackboard_wiring(tmp_path):
           type: Sequence
           children: [{type: TestReader}, {type: TestWriter}]
         """, "ok.yaml")
-    assert check_tree(ok, CONFIG) == []
+    assert check_tree(ok, CONFIG, outputs=()) == []
+
+
+# ------------------------------------------------------------ writers that can run in one tick
+
+
+class _Filter(py_trees.decorators.Decorator):
+    """Rewrites test/target after its child wrote it (a filter, not a second writer)."""
+
+    KIND = "decorator"
+    PARAMS = ()
+    READS = ("test/target",)
+    WRITES = ("test/target",)
+
+    def __init__(self, name, params, ctx, children):
+        super().__init__(name=name, child=children[0])
+
+    def update(self):
+        return self.decorated.status
+
+
+register(_Filter, type_name="TestFilter")
+
+
+def _real_config():
+    from aprebot.config import load_config
+
+    return load_config()
+
+
+def _mark(path: Path, needle: str, nth: int = 0) -> str:
+    """``FILE:LINE:COL`` of the ``nth`` node of type ``needle`` (block ``- type:`` or flow ``{type:``)."""
+    hits = []
+    for i, line in enumerate(path.read_text().splitlines(), 1):
+        for m in re.finditer(rf"(?:- |\{{)type: {needle}\b", line):
+            hits.append(f"{path}:{i}:{m.start() + (3 if m.group().startswith('- ') else 1)}")
+    return hits[nth]
+
+
+def test_heading_leaves_under_a_parallel_are_refused_naming_both_nodes_and_the_key():
+    p = DATA / "parallel_heading.yaml"
+    track, reorient, scan = (_mark(p, t) for t in ("Track", "Reorient", "Scan"))
+    tail = ("both write 'command/yaw_request' and can run in the same tick under node 'Heading' (Parallel)"
+            " (only alternatives under a Selector may write the same key)")
+    assert check_tree(p, _real_config()) == [
+        f"{reorient}: node 'Reorient' (Reorient) and node 'Track' (Track) at {track} {tail}",
+        f"{scan}: node 'Scan' (Scan) and node 'Track' (Track) at {track} {tail}",
+    ]
+    with pytest.raises(TreeError):
+        load_tree(p, BuildContext(config=_real_config(), reflex_policies={}))
+
+
+def test_writers_in_different_parallel_branches_are_refused_at_any_depth():
+    p = DATA / "two_yaw_limits.yaml"
+    messages = check_tree(p, _real_config())
+    assert len(messages) == 2, messages
+    first, second = _mark(p, "YawRateSaturation", 0), _mark(p, "YawRateSaturation", 1)
+    assert messages[0].startswith(
+        f"{second}: node 'Reorient limit' (YawRateSaturation) and node 'Heading limit' (YawRateSaturation)"
+        f" at {first} both write 'command/yaw_rate' and can run in the same tick under node 'Act' (Parallel)")
+    # Reorient sits under its own branch; Track under a Selector in another branch of the Parallel
+    assert messages[1].startswith(f"{_mark(p, 'Reorient')}: node 'Reorient' (Reorient) and node 'Track'")
+    assert "'command/yaw_request'" in messages[1]
+
+
+def test_a_sequence_whose_children_overwrite_each_other_is_refused():
+    p = DATA / "sequence_overwrites.yaml"
+    (msg,) = check_tree(p, _real_config())
+    assert msg.startswith(f"{_mark(p, 'Scan')}: node 'Scan' (Scan) and node 'Reorient' (Reorient) at "
+                          f"{_mark(p, 'Reorient')} both write 'command/yaw_request'")
+    assert "under node 'Turn then scan' (Sequence)" in msg
+
+
+def test_a_subtree_used_twice_under_a_parallel_writes_every_key_twice():
+    p = DATA / "evade_twice.yaml"
+    messages = check_tree(p, _real_config())
+    written_twice = sorted(re.search(r"writes '([^']+)' twice", m).group(1) for m in messages)
+    assert written_twice == ["command/beta", "command/nav", "command/reflex", "command/v_cmd"]
+    assert all("subtree used twice under node 'Act' (Parallel)" in m for m in messages)
+
+
+def test_a_tree_that_writes_no_velocity_command_is_refused():
+    p = DATA / "no_velocity_command.yaml"
+    assert check_tree(p, _real_config()) == [
+        f"{p}:4:3: node 'Turn only' (Sequence): no node in this tree writes 'command/v_cmd',"
+        " the planar velocity command (body, m/s) the robot reads"
+    ]
+
+
+def test_the_required_outputs_are_each_reported(tmp_path):
+    p = write(tmp_path, """
+        root:
+          type: Sequence
+          children: [{type: TestWriter}, {type: TestLeaf}]
+        """)
+    assert check_tree(p, CONFIG, outputs={"test/target": "target", "test/other": "other thing"}) == [
+        f"{p}:2:3: node 'Sequence' (Sequence): no node in this tree writes 'test/other',"
+        " the other thing the robot reads"
+    ]
+    # by default a tree must write the robot's command (velocity and yaw rate)
+    assert [m.split(": ", 1)[1] for m in check_tree(p, CONFIG)] == [
+        "node 'Sequence' (Sequence): no node in this tree writes 'command/v_cmd',"
+        " the planar velocity command (body, m/s) the robot reads",
+        "node 'Sequence' (Sequence): no node in this tree writes 'command/yaw_rate',"
+        " the yaw-rate command (rad/s) the robot reads",
+    ]
+
+
+def test_alternatives_under_a_selector_and_a_filtering_decorator_may_share_a_key(tmp_path):
+    p = write(tmp_path, """
+        root:
+          type: Parallel
+          children:
+            - type: Selector
+              children:
+                - type: Sequence
+                  children: [{type: TestWriter}, {type: TestReader}]
+                - type: TestWriter
+            - type: Inverter
+              child: {type: TestLeaf}
+        """)
+    assert check_tree(p, CONFIG, outputs=()) == []
+    q = write(tmp_path, """
+        root:
+          type: Sequence
+          children:
+            - type: TestFilter
+              child: {type: TestFilter, child: {type: TestWriter}}
+            - type: TestReader
+        """, "filter.yaml")
+    assert check_tree(q, CONFIG, outputs=()) == []
+    r = write(tmp_path, """
+        root:
+          type: Parallel
+          children:
+            - type: TestWriter
+            - type: Selector
+              children: [{type: TestWriter}, {type: TestLeaf}]
+        """, "nested.yaml")
+    (msg,) = check_tree(r, CONFIG, outputs=())
+    assert f"{r}:6:18: node 'TestWriter' (TestWriter) and node 'TestWriter' (TestWriter) at {r}:4:7" in msg
 
 
 def test_many_problems_all_reported():
     p = str(DATA / "many_problems.yaml")
-    assert check_tree(p, CONFIG) == [
+    assert check_tree(p, CONFIG, outputs=()) == [
         f"{p}:2:1: unknown top-level key 'descripton' (did you mean 'description'?)"
         " (allowed: description, root, subtrees)",
         f"{p}:6:13: unknown node type 'TestLef' (did you mean 'TestLeaf'?)",
@@ -439,7 +579,7 @@ def test_unsafe_tag_refused_and_runs_nothing(tmp_path, monkeypatch):
     assert msg.startswith(f"{p}:4:9: YAML error:")
     assert "python/object/apply:os.system" in msg
     assert not os.path.exists(tmp_path / "UNSAFE_TAG_RAN")
-    assert check_tree(p, CONFIG) == [msg]
+    assert check_tree(p, CONFIG, outputs=()) == [msg]
 
 
 def test_unsafe_tag_on_a_list_runs_nothing(tmp_path, monkeypatch):
@@ -459,7 +599,7 @@ UUID = re.compile(r"[0-9a-f]{8}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{4}-[0-9a-f]{12}
 
 def test_render_tree_readable():
     path = str(DATA / "subtree_twice.yaml")
-    text = render_tree(load_tree(path, ctx()))
+    text = render_tree(load_tree(path, ctx(), outputs=()))
     lines = text.splitlines()
     assert lines[0] == path and lines[1] == "Two guarded copies of one subtree"
     assert lines[3] == "Main [Sequence]"
@@ -486,7 +626,7 @@ def test_description_falls_back_to_leading_comment(tmp_path):
         # counting.
         root: {type: TestLeaf}
         """)
-    tree = load_tree(p, ctx())
+    tree = load_tree(p, ctx(), outputs=())
     assert tree.description == "Just one leaf, counting."
     assert render_tree(tree).splitlines()[1] == "Just one leaf, counting."
 

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import py_trees
 import pytest
 import yaml
 
@@ -108,6 +109,23 @@ def test_tree_keeps_ticking_over_changing_frames(tree, cfg):
     last = decisions[-1]
     assert last.behaviour == "scan" and last.target_id is None
     assert last.yaw_rate == 0.0 and np.all(np.asarray(last.v_cmd) == 0.0)
+
+
+@pytest.mark.parametrize("tree", TREES, ids=lambda p: p.name)
+def test_with_nothing_around_the_root_succeeds(tree, cfg):
+    """Idle is normal, not a failure: on an empty scene every tree's root returns SUCCESS (the
+    evade leaves fail without a target, and the blend above them reports idle as success)."""
+    ctrl = Controller(tree, cfg)
+    for k in range(3):
+        ctrl.step(_at(FRAMES["empty"](), 0.02 * k))
+        assert ctrl.root.status == py_trees.common.Status.SUCCESS, k
+    ctrl.step(_at(FRAMES["approaching"](), 0.06))  # engaged: turning (RUNNING) or evading, not failing
+    assert ctrl.root.status in (py_trees.common.Status.RUNNING, py_trees.common.Status.SUCCESS)
+    ctrl.step(_at(FRAMES["empty"](), 0.08))
+    assert ctrl.root.status == py_trees.common.Status.SUCCESS
+    bad = Perception(0.1, RobotState(np.array([np.nan, 0.0, 0.3]), np.zeros(3), 0.0))
+    ctrl.step(bad)  # a real failure still fails (and the controller holds still)
+    assert ctrl.root.status == py_trees.common.Status.FAILURE
 
 
 def _at(frame: Perception, t: float) -> Perception:

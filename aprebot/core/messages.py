@@ -102,7 +102,10 @@ class Perception:
 
 @dataclass(frozen=True)
 class ThreatTable:
-    """Threat (Eq. 1) and TTC (s) of every LiDAR and camera track, row-aligned with the TrackSets."""
+    """Threat (Eq. 1) and TTC (s) of every LiDAR and camera track, row-aligned with the TrackSets.
+
+    A camera track carries the id of the LiDAR track it refines; one whose id is in no LiDAR
+    track is camera-only (:attr:`camera_only`) and is ranked by its T^C."""
 
     lidar: TrackSet
     lidar_threat: np.ndarray
@@ -118,6 +121,16 @@ class ThreatTable:
     @property
     def camera_ids(self) -> np.ndarray:
         return self.camera.ids
+
+    @cached_property
+    def camera_only(self) -> np.ndarray:
+        """(n_camera,) bool: the camera tracks whose id is in no LiDAR track (camera-only tracks:
+        objects the LiDAR misses; their threat is T^C)."""
+        if not len(self.camera):
+            return np.zeros(0, dtype=bool)
+        if not len(self.lidar):
+            return np.ones(len(self.camera), dtype=bool)
+        return ~np.isin(self.camera.ids, self.lidar.ids)
 
     @cached_property
     def lidar_max(self) -> float:
@@ -156,7 +169,8 @@ def _value(tracks: TrackSet, values: np.ndarray, track_id: int | None) -> float 
 class Target:
     """The engaged target: fused state (camera's while it has the target, else LiDAR's).
 
-    ``threat`` is the fused T (T^C while ``in_camera``, else T^L); ``bearing_rad`` is the world
+    ``threat`` is the fused T (T^C while ``in_camera``, else T^L; a camera-only target — an id in
+    no LiDAR track — is always ``in_camera``, with ``threat_lidar`` 0); ``bearing_rad`` is the world
     bearing φ of the target seen from the robot; ``ttc_s`` its time to contact.
     """
 

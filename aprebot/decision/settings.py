@@ -54,17 +54,40 @@ register_section(
            "bearing error under which tracking does not turn", lo=0),
         float_param("heading_gain_1_s", 2.0, "1/s", "constant heading gain used when reorientation ignores "
            "threat (w/o threat ablation)", lo=0, lo_open=True),
+        float_param("turn_latch_rad", 0.3, "rad", "turn-direction latch near ±π: while |wrap(φ − ψ)| > π − this, "
+           "a turn keeps the direction it took (0 turns off the latch)", 0, 1.5),
     ],
 )
 register_section(
     "retreat",
-    "navigation-based retreat, v = (k_r_min + (k_r_max − k_r_min)·g(T))·(p_R − p_O)/‖·‖",
+    "navigation-based retreat at speed k_r_min + (k_r_max − k_r_min)·g(T): radially, v ∝ (p_R − p_O)/‖·‖ (the "
+    "paper's), or escaping the obstacle's path clear of static obstacles; a still obstacle only to a stand-off",
     [
         float_param("threat_on", 0.15, "-", "fused threat at which retreat engages", lo=0),
         float_param("threat_off", 0.10, "-", "fused threat under which an engaged retreat stops", lo=0),
         float_param("k_r_min_m_s", 0.3, "m/s", "retreat speed at β = 0", lo=0),
         float_param("k_r_max_m_s", 1.0, "m/s", "retreat speed at β = 1", lo=0),
         float_param("max_speed_m_s", 1.0, "m/s", "retreat speed limit", 0, 3, lo_open=True),
+        Param("direction", str, "escape", "-", "radial: straight away from the obstacle (the paper's); escape: out of "
+              "the obstacle's path to the side needing the least motion, blended with away as it slows, clear of "
+              "static obstacles (aprebot/decision/escape.py)", choices=("radial", "escape")),
+        float_param("standoff_m", 1.5, "m", "a still obstacle is backed off from only to this horizontal distance "
+           "(robot to obstacle reference point), then the robot holds still (with the default Eq. 1 and β band a "
+           "still obstacle at 1.5 m has T ≈ 0.21 < beta.threat_low, so the reflex is idle there too)", lo=0),
+        float_param("standoff_hysteresis_m", 0.15, "m", "a robot holding at the stand-off retreats again only when the "
+           "still obstacle comes this much nearer than standoff_m", lo=0),
+        float_param("still_speed_m_s", 0.15, "m/s", "an obstacle slower than this (planar, W) is still: stand-off, "
+           "and escaped straight away from", lo=0),
+        float_param("moving_speed_m_s", 0.6, "m/s", "an obstacle faster than this is escaped from sideways only; in "
+           "between, the side step is blended with away (smoothstep)", lo=0, lo_open=True),
+        float_param("horizon_s", 1.0, "s", "an escape direction is checked for static obstacles over horizon_s × "
+           "the retreat speed", lo=0, lo_open=True),
+        float_param("robot_radius_m", 0.35, "m", "radius of the robot's footprint in the static check", lo=0),
+        float_param("clearance_m", 0.15, "m", "kept between the robot's footprint and a static occupied cell", lo=0),
+        float_param("candidate_step_rad", 0.2618, "rad", "spacing of the escape directions tried around the preferred "
+           "one (15°)", 0.01, 3.1416),
+        float_param("max_deviation_rad", 1.5708, "rad", "farthest an escape direction turns from the preferred one "
+           "(90°), on each side of the obstacle's path", 0, 3.1416),
     ],
 )
 register_section(
@@ -111,6 +134,8 @@ register_constraints(
     ("beta.threat_low", "<", "beta.threat_high"),
     ("retreat.k_r_min_m_s", "<=", "retreat.k_r_max_m_s"),
     ("retreat.threat_off", "<=", "retreat.threat_on"),
+    ("retreat.still_speed_m_s", "<", "retreat.moving_speed_m_s"),
+    ("retreat.standoff_hysteresis_m", "<=", "retreat.standoff_m"),
     ("ttc_rule.retreat_ttc_s", "<=", "ttc_rule.retreat_off_ttc_s"),
     ("target.release_threat", "<=", "target.engage_threat"),
     ("ttc_rule.reflex_ttc_s", "<", "ttc_rule.retreat_ttc_s"),

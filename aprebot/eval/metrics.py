@@ -2,9 +2,15 @@
 
 One trial is a :class:`TrialRecord` (arrays per control tick, world frame W, SI units) that the
 simulator or a real-robot logger fills. :func:`compute_metrics` turns it into a JSON-safe dict
-(success, collision, fall, d_min, TNL, E, ...); :func:`summarize` aggregates a campaign (ASR,
-mean ± std over successful trials, ASR per approach direction) and :func:`format_summary`
-prints it as a small table.
+(success, collision, fall, d_min, body clearance, TNL, E, ...); :func:`summarize` aggregates a
+campaign (ASR, mean ± std over successful trials, ASR per approach direction and per scenario)
+and :func:`format_summary` prints it as a small table.
+
+Two distances: ``d_min_m`` is the paper's min_t(‖p_o − p_r‖ − R_s), centre distances less the
+combined safety radius R_s = r_o + R_robot (R_robot = ``robot.radius_m``, a circle around the
+base; it can be negative while nothing touches), and ``clearance_m`` the smallest distance from
+an obstacle's surface to the robot's real-size body (the simulator's convex hulls of the Go2's
+visual meshes), ≥ 0 on every trial without contact.
 """
 
 from __future__ import annotations
@@ -22,7 +28,7 @@ __all__ = [
     "MetricParams",
     "METRIC_KEYS",
     "DIRECTIONS",
-    "clearance_m",
+    "safety_gap_m",
     "closest_approach",
     "compute_metrics",
     "summarize",
@@ -38,7 +44,9 @@ METRIC_KEYS = (
     "fell",
     "recovered",
     "d_min_m",
+    "clearance_m",
     "tnl",
+    "late_trigger",
     "energy_j",
     "t_trig_s",
     "t_closest_s",
@@ -74,6 +82,10 @@ class TrialRecord:
       i.e. the work done over [t_s[k], t_s[k+1]) after tick k's command was applied.
     - ``behaviour`` (K,) str: the controller's dominant behaviour at tick k
       (scan / track / retreat / reorient / reflex, see ``aprebot.core.messages.BEHAVIOURS``).
+    - ``body_clearance_m`` (K, M) m, optional (None: not measured): the smallest distance from
+      each obstacle's surface to the robot's real-size body at tick k (0 when they touch),
+      clipped at whatever range the recorder measures up to (the simulator: 2 m,
+      ``aprebot_sim.world.CLEARANCE_RANGE_M``).
 
     Scalars: ``robot_radius_m`` (m, the robot's safety radius R_robot), ``primary`` (index of the
     main threat obstacle, or None when the trial has none), ``direction`` (approach direction
@@ -97,6 +109,7 @@ class TrialRecord:
     direction: str
     scenario: str
     seed: int | None
+    body_clearance_m: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         t = _floats("t_s", self.t_s, 1)
@@ -120,6 +133,10 @@ class TrialRecord:
         self.contact = _bools("contact", self.contact, (k, m))
         self.fallen = _bools("fallen", self.fallen, (k,))
         self.energy_increment_j = _floats("energy_increment_j", self.energy_increment_j, 1, (k,))
+        if self.body_clearance_m is not None:
+            self.body_clearance_m = _floats("body_clearance_m", self.body_clearance_m, 2, (k, m))
+            if np.any(self.body_clearance_m < 0.0):
+                raise ValueError("body_clearance_m: distances must be >= 0 m (0 is touching)")
         if np.any(self.energy_increment_j < 0.0):
             raise ValueError("energy_increment_j: increments are sums of |τ·q̇|·dt and must be >= 0 J")
         beh = list(self.behaviour)
@@ -162,13 +179,15 @@ class TrialRecord:
         for name in ("primary", "seed"):
             data[name] = np.asarray(-1 if data[name] is None else data[name], dtype=np.int64)
         data["has_primary"], data["has_seed"] = self.primary is not None, self.seed is not None
+        if self.body_clearance_m is None:
+            del data["body_clearance_m"]
         np.savez_compressed(path, **data)
         return path
 
     @classmethod
     def load_npz(cls, path: str | Path) -> "TrialRecord":
         with np.load(Path(path), allow_pickle=False) as z:
-            kw = {f.name: z[f.name] for f in fields(cls)}
+            kw = {f.name: z[f.name] for f in fields(cls) if f.name in z.files}
             kw["behaviour"] = [str(b) for b in kw["behaviour"].tolist()]
             kw["primary"] = int(kw["primary"]) if bool(z["has_primary"]) else None
             kw["seed"] = int(kw["seed"]) if bool(z["has_seed"]) else None
@@ -184,42 +203,46 @@ class MetricParams:
 
     - ``recover_speed_m_s``: base speed ‖v‖ (3-D, m/s) under which the robot counts as settled.
     - ``recover_hold_s``: how long (s) it must stay settled (and upright) to count as recovered.
-    - ``min_closing_speed_m_s``: at t_trig, a closing speed at or below this (m/s) means the
-      primary obstacle is not approaching; TTC is then undefined and TNL is None.
+    - ``ttc_epsilon_m_s``: the paper's ε in TTC = ‖Δp‖/(max(0, c) + ε), m/s (the decision
+      layer's ``threat.ttc_epsilon_m_s`` default): TTC stays finite for an obstacle that is not
+      closing in, so every triggered trial has a TNL.
     - ``trigger_behaviours``: the behaviours whose first tick is the trigger t_trig.
     """
 
     recover_speed_m_s: float = 0.3
     recover_hold_s: float = 0.5
-    min_closing_speed_m_s: float = 1e-3
+    ttc_epsilon_m_s: float = 1e-3
     trigger_behaviours: tuple[str, ...] = ("reorient", "retreat", "reflex")
 
     def __post_init__(self) -> None:
-        for name in ("recover_speed_m_s", "recover_hold_s", "min_closing_speed_m_s"):
+        for name in ("recover_speed_m_s", "recover_hold_s", "ttc_epsilon_m_s"):
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise ValueError(f"MetricParams.{name}: expected a finite number >= 0, found {v!r}")
+        if self.ttc_epsilon_m_s == 0:
+            raise ValueError("MetricParams.ttc_epsilon_m_s: must be > 0 (TTC of an obstacle that does not close in)")
         tb = self.trigger_behaviours
         if isinstance(tb, str) or not all(isinstance(b, str) for b in tb):
             raise ValueError(f"MetricParams.trigger_behaviours: expected a sequence of str, found {tb!r}")
         object.__setattr__(self, "trigger_behaviours", tuple(tb))
 
 
-def clearance_m(rec: TrialRecord) -> np.ndarray:
-    """(K, M) clearance ‖p_o − p_r‖ − (r_o + R_robot) in m, from each obstacle's closest core point."""
+def safety_gap_m(rec: TrialRecord) -> np.ndarray:
+    """(K, M) the paper's ‖p_o − p_r‖ − R_s in m, R_s = r_o + R_robot, from each obstacle's
+    closest core point (d_min is its minimum over ticks and moving obstacles)."""
     dist = np.linalg.norm(rec.obstacle_closest - rec.robot_p[:, None, :], axis=2)
     return dist - (rec.obstacle_radius_m[None, :] + rec.robot_radius_m)
 
 
 def closest_approach(rec: TrialRecord) -> tuple[int, int, float] | None:
-    """(tick, obstacle, clearance m) of the minimum clearance over DYNAMIC obstacles, or None.
+    """(tick, obstacle, gap m) of the minimum :func:`safety_gap_m` over DYNAMIC obstacles, or None.
 
     The first tick wins a tie.
     """
     dyn = np.flatnonzero(rec.obstacle_dynamic)
     if dyn.size == 0:
         return None
-    c = clearance_m(rec)[:, dyn]
+    c = safety_gap_m(rec)[:, dyn]
     k, j = np.unravel_index(int(np.argmin(c)), c.shape)
     return int(k), int(dyn[j]), float(c[k, j])
 
@@ -235,17 +258,24 @@ def compute_metrics(rec: TrialRecord, params: MetricParams | None = None) -> dic
       ticks from some t to the last tick with t_end − t ≥ hold) is upright with ‖v‖ <
       ``recover_speed_m_s``. *A trial shorter than the hold never counts as recovered.*
     - ``success`` = not collision and not fell and recovered.
-    - ``d_min_m``: min over ticks and dynamic obstacles of the clearance (see :func:`clearance_m`);
-      None when there is no dynamic obstacle. It can be negative (overlap).
-    - ``t_closest_s``: time of the minimum clearance to the PRIMARY obstacle (first on a tie);
+    - ``d_min_m``: min over ticks and dynamic obstacles of the paper's ‖p_o − p_r‖ − R_s (see
+      :func:`safety_gap_m`); None when there is no dynamic obstacle. It can be negative (the
+      safety circles overlap) on a success.
+    - ``clearance_m``: min over ticks and dynamic obstacles of ``body_clearance_m`` (the real-size
+      body); None when not measured or no dynamic obstacle. 0 means touching.
+    - ``t_closest_s``: time of the minimum gap to the PRIMARY obstacle (first on a tie);
       None without a primary.
     - ``t_trig_s``: time of the first tick whose behaviour is in ``trigger_behaviours``; None when
-      the controller never reacts. *It may come after t_closest (a late reaction: TNL < 0).*
-    - ``ttc_trig_s``: ground-truth TTC of the primary at t_trig, ‖Δp‖/c with Δp = p_o − p_r (its
-      closest core point, centre distance, as in the paper) and c = max(0, −v_rel·d̂), v_rel =
-      v_o − v_r. *None when c ≤ ``min_closing_speed_m_s`` (receding or static: the paper's ε
-      would make TTC huge and TNL ≈ 0, which says nothing) or ‖Δp‖ = 0.*
-    - ``tnl`` = (t_closest − t_trig)/TTC(t_trig); None when any of the three is None.
+      the controller never reacts. *It may come at or after t_closest (a late reaction).*
+    - ``ttc_trig_s``: ground-truth TTC of the primary at t_trig as the paper computes it,
+      ‖Δp‖/(max(0, c) + ε) with Δp = p_o − p_r (its closest core point, centre distance),
+      c = −v_rel·d̂ the closing speed, v_rel = v_o − v_r, ε = ``ttc_epsilon_m_s``. An obstacle
+      that is receding or still at t_trig gets the large ‖Δp‖/ε. *None when ‖Δp‖ = 0.*
+    - ``tnl`` = (t_closest − t_trig)/TTC(t_trig); None without a trigger or a primary. Defined
+      for every triggered trial: a late trigger (at or after the closest approach, the obstacle
+      then receding) gives TNL ≤ 0 — ≈ 0 when it recedes, as the paper's ε makes TTC huge.
+    - ``late_trigger``: t_trig ≥ t_closest (the reaction came at or after the closest approach);
+      None without a trigger or a primary. :func:`summarize` counts them inside the TNL mean.
     - ``t_recover_s``: the first tick k ≥ max(k_closest, k_trig) (*the trigger tick too, so the
       window cannot end before it starts; tick 0 when neither exists*) from which the robot stays
       upright with ‖v‖ < ``recover_speed_m_s`` for at least ``recover_hold_s``; None if never.
@@ -264,9 +294,13 @@ def compute_metrics(rec: TrialRecord, params: MetricParams | None = None) -> dic
     held = settled & (t[np.maximum(run_end, 0)] - t >= p.recover_hold_s - _TOL_S)
     recovered = bool(settled[-1] and held[_run_start(settled)])
 
-    clear = clearance_m(rec)
+    clear = safety_gap_m(rec)
     ca = closest_approach(rec)
     d_min = None if ca is None else ca[2]
+    dyn = np.flatnonzero(rec.obstacle_dynamic)
+    body = None
+    if rec.body_clearance_m is not None and dyn.size:
+        body = float(np.min(rec.body_clearance_m[:, dyn]))
 
     k_closest = None if rec.primary is None else int(np.argmin(clear[:, rec.primary]))
     triggers = set(p.trigger_behaviours)
@@ -279,11 +313,12 @@ def compute_metrics(rec: TrialRecord, params: MetricParams | None = None) -> dic
         if dist > 0.0:
             v_rel = rec.obstacle_v[k_trig, rec.primary] - rec.robot_v[k_trig]
             c = max(0.0, -float(v_rel @ dp) / dist)
-            if c > p.min_closing_speed_m_s:
-                ttc = dist / c
-    tnl = None
-    if ttc is not None and k_closest is not None:
-        tnl = (float(t[k_closest]) - float(t[k_trig])) / ttc
+            ttc = dist / (c + p.ttc_epsilon_m_s)
+    tnl = late = None
+    if k_trig is not None and k_closest is not None:
+        late = k_trig >= k_closest
+        if ttc is not None:
+            tnl = (float(t[k_closest]) - float(t[k_trig])) / ttc
 
     start = max(k for k in (k_closest, k_trig, 0) if k is not None)
     cand = np.flatnonzero(held[start:])
@@ -300,7 +335,9 @@ def compute_metrics(rec: TrialRecord, params: MetricParams | None = None) -> dic
         "fell": fell,
         "recovered": recovered,
         "d_min_m": d_min,
+        "clearance_m": body,
         "tnl": tnl,
+        "late_trigger": late,
         "energy_j": energy,
         "t_trig_s": None if k_trig is None else float(t[k_trig]),
         "t_closest_s": None if k_closest is None else float(t[k_closest]),
@@ -316,13 +353,17 @@ def compute_metrics(rec: TrialRecord, params: MetricParams | None = None) -> dic
 def summarize(results: list[dict]) -> dict:
     """Aggregate :func:`compute_metrics` dicts of one campaign (JSON-safe).
 
-    Returns ``{"asr", "d_min_m", "tnl", "energy_j", "asr_by_direction", "trials_by_direction",
-    "trials", "successes", "collisions", "falls"}``. ``asr`` = successes/trials (None for no
-    trials). Each of ``d_min_m``, ``tnl``, ``energy_j`` is ``{"mean", "std", "n"}`` over the
+    Returns ``{"asr", "d_min_m", "clearance_m", "tnl", "energy_j", "asr_by_direction",
+    "trials_by_direction", "asr_by_scenario", "trials_by_scenario", "trials", "successes",
+    "collisions", "falls"}``. ``asr`` = successes/trials (None for no trials). Each of
+    ``d_min_m``, ``clearance_m``, ``tnl``, ``energy_j`` is ``{"mean", "std", "n"}`` over the
     SUCCESSFUL trials whose value is not None; ``std`` is the POPULATION standard deviation
-    (ddof = 0; 0.0 for a single value); mean and std are None when n = 0. ``asr_by_direction``
-    maps each direction present to its ASR: front, left, right, rear first, then any other
-    label alphabetically.
+    (ddof = 0; 0.0 for a single value); mean and std are None when n = 0. ``clearance_m`` adds
+    ``min`` (≥ 0 whenever no success touched anything); ``tnl`` adds ``late``, how many of its n
+    trials triggered at or after the closest approach (TNL ≤ 0), and ``no_trigger``, the
+    successes without a TNL (the controller never reacted), so no trial leaves the mean unseen. ``asr_by_direction`` maps each direction present to its ASR: front, left, right,
+    rear first, then any other label alphabetically; ``asr_by_scenario`` each scenario name to
+    its ASR, in the order the scenarios first appear (a suite's order).
     """
     results = list(results)
     n = len(results)
@@ -334,6 +375,13 @@ def summarize(results: list[dict]) -> dict:
             return {"mean": None, "std": None, "n": 0}
         return {"mean": float(np.mean(vals)), "std": float(np.std(vals)), "n": int(vals.size)}
 
+    clearance = stat("clearance_m")
+    clearance["min"] = min((float(r["clearance_m"]) for r in ok if r.get("clearance_m") is not None),
+                           default=None)
+    tnl = stat("tnl")
+    tnl["late"] = sum(1 for r in ok if r.get("tnl") is not None and r.get("late_trigger"))
+    tnl["no_trigger"] = sum(1 for r in ok if r.get("tnl") is None)
+
     present = {r["direction"] for r in results}
     order = [d for d in DIRECTIONS if d in present] + sorted(present - set(DIRECTIONS))
     by_dir, n_dir = {}, {}
@@ -341,13 +389,21 @@ def summarize(results: list[dict]) -> dict:
         rows = [r for r in results if r["direction"] == d]
         n_dir[d] = len(rows)
         by_dir[d] = sum(bool(r["success"]) for r in rows) / len(rows)
+    by_scn, n_scn = {}, {}
+    for name in dict.fromkeys(r["scenario"] for r in results if r.get("scenario") is not None):
+        rows = [r for r in results if r.get("scenario") == name]
+        n_scn[name] = len(rows)
+        by_scn[name] = sum(bool(r["success"]) for r in rows) / len(rows)
     return {
         "asr": len(ok) / n if n else None,
         "d_min_m": stat("d_min_m"),
-        "tnl": stat("tnl"),
+        "clearance_m": clearance,
+        "tnl": tnl,
         "energy_j": stat("energy_j"),
         "asr_by_direction": by_dir,
         "trials_by_direction": n_dir,
+        "asr_by_scenario": by_scn,
+        "trials_by_scenario": n_scn,
         "trials": n,
         "successes": len(ok),
         "collisions": sum(bool(r["collision"]) for r in results),
@@ -375,9 +431,11 @@ def format_trial(metrics: dict) -> str:
         ("result", verdict),
         ("d_min", f"{num(metrics['d_min_m'], '.3f', ' m')}  (closest to the primary at "
                   f"t = {num(metrics['t_closest_s'], '.2f', ' s')})"),
+        ("clearance", f"{num(metrics.get('clearance_m'), '.3f', ' m')}  (to the real-size body)"),
         ("trigger", "none" if metrics["t_trig_s"] is None else
                     f"t = {metrics['t_trig_s']:.2f} s, TTC = {num(metrics['ttc_trig_s'], '.2f', ' s')}"),
-        ("TNL", num(metrics["tnl"], ".3f")),
+        ("TNL", num(metrics["tnl"], ".3f") + ("  (late: at or after the closest approach)"
+                                              if metrics.get("late_trigger") else "")),
         ("E", num(metrics["energy_j"], ".1f", " J") + ("" if metrics["energy_j"] is None else
               f"  (trigger to {'recovery at t = %.2f s' % rec if rec is not None else 'the end'})")),
     ]
@@ -397,16 +455,22 @@ def format_summary(summary: dict, title: str = "") -> str:
         txt = f"{s['mean']:.{digits}f} ± {s['std']:.{digits}f}{unit}"
         return f"{txt}  (n={s['n']})"
 
+    clear = summary.get("clearance_m") or {"mean": None}
+    tnl = summary["tnl"]
     rows = [
         ("trials", f"{summary['trials']}  (successes {summary['successes']}, collisions "
                    f"{summary['collisions']}, falls {summary['falls']})"),
         ("ASR", pct(summary["asr"])),
         ("d_min", pm(summary["d_min_m"], " m", 3)),
-        ("TNL", pm(summary["tnl"], "", 3)),
+        ("clearance", pm(clear, " m", 3) + ("" if clear.get("min") is None else f", min {clear['min']:.3f} m")),
+        ("TNL", pm(tnl, "", 3) + (f", {tnl['late']} late (TNL <= 0)" if tnl.get("late") else "")
+                + (f", {tnl['no_trigger']} success(es) without a trigger" if tnl.get("no_trigger") else "")),
         ("E", pm(summary["energy_j"], " J", 1)),
     ]
     for d, a in summary["asr_by_direction"].items():
         rows.append((f"ASR {d}", f"{pct(a)}  (n={summary['trials_by_direction'][d]})"))
+    for name, a in summary.get("asr_by_scenario", {}).items():
+        rows.append((f"ASR {name}", f"{pct(a)}  (n={summary['trials_by_scenario'][name]})"))
     width = max(len(k) for k, _ in rows)
     lines = [title, "-" * max(len(title), 32)] if title else []
     lines += [f"{k:<{width}}  {v}" for k, v in rows]
@@ -415,7 +479,7 @@ def format_summary(summary: dict, title: str = "") -> str:
     if summary.get("not_run"):
         lines.append(f"{'not run':<{width}}  {summary['not_run']} trial(s) not run yet: run the same command again")
     if summary["trials"]:
-        lines.append("(d_min, TNL, E: mean ± population std over successful trials)")
+        lines.append("(d_min, clearance, TNL, E: mean ± population std over successful trials)")
     return "\n".join(lines)
 
 

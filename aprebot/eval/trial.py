@@ -120,6 +120,8 @@ def trial_record(trial, robot, result: MissionResult, radius_m: float) -> TrialR
         direction=trial.direction,
         scenario=trial.scenario,
         seed=trial.seed,
+        body_clearance_m=None if any(s.body_clearance_m is None for s in samples)
+        else np.array([s.body_clearance_m for s in samples], dtype=float).reshape(n, -1),
     )
 
 

@@ -11,6 +11,11 @@ and keeps the id while it lives, also when the LiDAR loses the object; it is unb
 two drift farther apart than ``release_gate_m``, or re-bound when its LiDAR track has died and
 another one pairs with it. A LiDAR id passes to a new camera track that pairs with it while the
 camera track bound to it goes unmeasured (ByteTrack lost the box and started a new track).
+
+A camera track with no LiDAR partner — not bound, not pairing, no LiDAR track within
+``gate_m`` — is an object the LiDAR misses (a thin stick, something under the LiDAR's −7° edge
+close in front). It is reported under :func:`camera_only_id`, −(camera track id): LiDAR ids
+count up from 1, so the two ranges can never meet; the tree ranks such a track by its T^C.
 """
 
 from __future__ import annotations
@@ -22,7 +27,20 @@ from scipy.optimize import linear_sum_assignment
 
 from aprebot.core.messages import TrackSet
 
-__all__ = ["FusionParams", "CameraObservation", "Fusion"]
+__all__ = ["FusionParams", "CameraObservation", "Fusion", "camera_only_id", "is_camera_only_id"]
+
+
+def camera_only_id(camera_id: int) -> int:
+    """The id a camera track with no LiDAR partner is reported under: −``camera_id`` (ByteTrack
+    ids and LiDAR ids both count up from 1, so this range is the camera's alone)."""
+    if camera_id < 1:
+        raise ValueError(f"camera track id must be >= 1, found {camera_id}")
+    return -int(camera_id)
+
+
+def is_camera_only_id(track_id: int) -> bool:
+    """Whether ``track_id`` is in the camera-only range (:func:`camera_only_id`)."""
+    return int(track_id) < 0
 
 
 @dataclass(frozen=True)
@@ -31,11 +49,14 @@ class FusionParams:
     box_margin: float = 0.25
     confirm_frames: int = 2
     release_gate_m: float = 1.2
+    camera_only: bool = True
+    camera_only_min_frames: int = 3
 
     @staticmethod
     def from_config(config) -> "FusionParams":
         f = config.fusion
-        return FusionParams(f.gate_m, f.box_margin, f.confirm_frames, f.release_gate_m)
+        return FusionParams(f.gate_m, f.box_margin, f.confirm_frames, f.release_gate_m, f.camera_only,
+                            f.camera_only_min_frames)
 
 
 @dataclass(frozen=True)
@@ -98,6 +119,23 @@ class Fusion:
             if o.id not in paired:
                 self._pending.pop(o.id, None)
         return dict(self.bound)
+
+    def pairing(self, camera_id: int) -> bool:
+        """Whether the camera track is pairing with a LiDAR track (held, not yet bound)."""
+        return camera_id in self._pending
+
+    def has_partner(self, camera_id: int, p: np.ndarray, z_measured: bool, lidar: TrackSet) -> bool:
+        """Whether the camera track at ``p`` (3,) m, W has a LiDAR partner: it is bound, pairing,
+        or a LiDAR track lies within ``gate_m`` of it (horizontally when its height is not
+        measured)."""
+        if camera_id in self.bound or camera_id in self._pending:
+            return True
+        if not len(lidar):
+            return False
+        d = lidar.p - np.asarray(p, dtype=float)
+        if not z_measured:
+            d = d[:, :2]
+        return bool(np.einsum("ij,ij->i", d, d).min() <= self.params.gate_m ** 2)
 
     def _assign(self, obs: list[CameraObservation], lidar: TrackSet, rows: list[int], project):
         """Gated Hungarian assignment of observations to LiDAR rows: [(observation, row)]."""

@@ -9,14 +9,16 @@ methods. The controller never sees which one it runs on. Time is the robot's own
 from __future__ import annotations
 
 import abc
+import math
 from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
 
+from aprebot.core.log import get_logger
 from aprebot.core.frames import LidarFrame, Odometry, RGBDFrame, SensorRig, VelocityCommand
 
-__all__ = ["Robot", "RobotHealth", "RobotError", "opengl_error", "TruthSample", "TruthSource"]
+__all__ = ["Robot", "RobotHealth", "RobotError", "opengl_error", "CommandWatchdog", "TruthSample", "TruthSource"]
 
 
 class RobotError(RuntimeError):
@@ -32,6 +34,42 @@ def opengl_error(backend: str, reason: str) -> RobotError:
         "`apt install libosmesa6` and use MUJOCO_GL=osmesa.")
 
 
+class CommandWatchdog:
+    """Stop a robot that hears nothing: no new command for ``timeout_s`` (the robot's clock, s).
+
+    A backend calls :meth:`feed` in :meth:`Robot.send` and :meth:`expired` before it moves the
+    robot on (:meth:`Robot.wait_tick`, or its own control thread on a real Go2); while it is
+    expired the backend commands zero twist. It arms at the first command (a robot never sent
+    one stands still anyway), and logs each trip once. ``trips`` counts them.
+    """
+
+    def __init__(self, timeout_s: float, *, name: str = "robot"):
+        if not (timeout_s > 0.0 and math.isfinite(timeout_s)):
+            raise ValueError(f"robot.command_timeout_s must be a positive number of seconds, got {timeout_s!r}")
+        self.timeout_s = float(timeout_s)
+        self.name = name
+        self.last_s: float | None = None
+        self.trips = 0
+        self._tripped = False
+
+    def feed(self, now_s: float) -> None:
+        """A new command arrived at ``now_s``."""
+        self.last_s = float(now_s)
+        self._tripped = False
+
+    def expired(self, now_s: float) -> bool:
+        """Whether the last command is more than ``timeout_s`` old at ``now_s`` (False before the first)."""
+        if self.last_s is None or now_s - self.last_s <= self.timeout_s + 1e-9:
+            return False
+        if not self._tripped:
+            self._tripped = True
+            self.trips += 1
+            get_logger("aprebot.robot").warning(
+                "command_watchdog", backend=self.name, t=round(float(now_s), 4),
+                last_command_s=round(self.last_s, 4), timeout_s=self.timeout_s, action="stopping (zero twist)")
+        return True
+
+
 @dataclass(frozen=True)
 class RobotHealth:
     """Whether the robot is still able to act: ``fallen`` (base low or tilted), with a reason."""
@@ -41,7 +79,10 @@ class RobotHealth:
 
 
 class Robot(abc.ABC):
-    """One robot, driven at a fixed control period by :meth:`wait_tick`."""
+    """One robot, driven at a fixed control period by :meth:`wait_tick`.
+
+    A backend must stop the robot (zero twist) when no command has come for
+    ``robot.command_timeout_s``: a :class:`CommandWatchdog` fed by :meth:`send` does it."""
 
     #: Control period of the mission loop, s (the walking policy runs at 50 Hz).
     control_period_s: float = 0.02
@@ -96,7 +137,11 @@ class TruthSample:
     m/s in W and ``robot_yaw`` rad; per obstacle the point of its core nearest the robot
     ``obstacle_closest`` (M, 3) m, its centre ``obstacle_p`` (M, 3) m and velocity
     ``obstacle_v`` (M, 3) m/s; ``contact`` (M,) whether it touched the robot since the last
-    sample; ``fallen``; ``energy_increment_j`` Σ|τ·q̇|·dt since the last sample (J)."""
+    sample; ``fallen``; ``energy_increment_j`` Σ|τ·q̇|·dt since the last sample (J).
+    Optional (None when the source does not measure them): ``robot_quat`` (4,) the base
+    orientation (w, x, y, z), body → W; ``body_clearance_m`` (M,) m per obstacle, the smallest
+    distance from its surface to the robot's real-size body (0 when touching; the simulator
+    measures up to 2 m, farther reads 2 m)."""
 
     t_s: float
     robot_p: np.ndarray
@@ -108,6 +153,8 @@ class TruthSample:
     contact: np.ndarray
     fallen: bool
     energy_increment_j: float
+    robot_quat: np.ndarray | None = None
+    body_clearance_m: np.ndarray | None = None
 
 
 class TruthSource(Protocol):

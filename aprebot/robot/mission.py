@@ -5,8 +5,9 @@ It is the same loop on the simulator and on a real Go2: it only uses the
 a :class:`TruthSource` is sampled each tick for the metrics — never for the controller.
 
 Safe fallbacks, each logged once per episode (structlog) and counted in the result:
-stale or non-finite odometry holds the robot still; a perception failure holds it still for
-that tick; a fall ends the mission.
+stale or non-finite odometry holds the robot still; a perception failure or a controller
+exception holds it still for that tick; a fall ends the mission. Every way out of the loop —
+the end of the mission, a fall, an exception, Ctrl-C, SIGTERM — sends a zero command last.
 """
 
 from __future__ import annotations
@@ -14,6 +15,8 @@ from __future__ import annotations
 import gc
 import json
 import math
+import signal
+import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -28,7 +31,20 @@ from aprebot.core.codec import frame_to_json
 from aprebot.robot.interface import Robot, TruthSample, TruthSource
 from aprebot.core.frames import Odometry, VelocityCommand
 
-__all__ = ["MissionLog", "MissionResult", "run_mission"]
+__all__ = ["MissionLog", "MissionResult", "MissionTerminated", "run_mission"]
+
+#: The command sent on every way out of the mission loop.
+STOP = VelocityCommand(0.0, 0.0, 0.0)
+
+
+class MissionTerminated(KeyboardInterrupt):
+    """SIGTERM stopped the mission. Raised by :func:`run_mission` after the clean stop (zero
+    command sent, logs closed, the previous SIGTERM handler back), so the process still ends as
+    a terminated one should; ``result`` is the :class:`MissionResult` so far (``end`` 'terminated')."""
+
+    def __init__(self, result: "MissionResult"):
+        super().__init__("mission terminated by SIGTERM")
+        self.result = result
 
 
 @dataclass
@@ -48,7 +64,8 @@ class MissionLog:
 @dataclass
 class MissionResult:
     """How the mission ended and what it cost: ``ticks`` run, ``sim_s`` robot-clock seconds,
-    ``wall_s``, ``end`` ('duration', 'fell' or 'stopped'), fallback ``counters``."""
+    ``wall_s``, ``end`` ('duration', 'fell', 'stopped' by Ctrl-C or 'terminated' by SIGTERM),
+    fallback ``counters``."""
 
     ticks: int
     sim_s: float
@@ -96,20 +113,29 @@ def run_mission(
     truth when known); ``replay_path`` the perception frames in the ``aprebot tree replay``
     input format, so another tree can be tried offline on the same run. Both are flushed every
     tick: an interrupted run keeps what it recorded. ``on_tick(k, t_s)`` runs after tick k's
-    command is sent, before the robot advances."""
+    command is sent, before the robot advances.
+
+    On every way out a zero command is sent last. Ctrl-C ends the mission (``end`` 'stopped')
+    and returns; SIGTERM (handled for the run, in the main thread, the previous handler restored
+    after) stops it after the current tick and raises :class:`MissionTerminated`; any other
+    exception propagates after the stop. A controller exception does not end the mission: that
+    tick holds still (logged once, counted in ``controller_errors``)."""
     logger = get_logger("aprebot.robot.mission")
     n_ticks = max(1, int(round(duration_s / robot.control_period_s)))
     log = MissionLog()
-    counters = {"lidar_frames": 0, "rgbd_frames": 0, "held_odometry": 0, "perception_errors": 0}
+    counters = {"lidar_frames": 0, "rgbd_frames": 0, "held_odometry": 0, "perception_errors": 0,
+                "controller_errors": 0}
     warned: set[str] = set()
     logf = open(log_path, "w", encoding="utf-8") if log_path else None
     replayf = open(replay_path, "w", encoding="utf-8") if replay_path else None
     end = "duration"
+    terminate = _SigtermStop()
     gc.collect()
     gc.freeze()  # start-up objects (trees, models) leave the cyclic GC's scans: no long pauses
     start = time.perf_counter()
     t0 = robot.now_s()
     try:
+        terminate.install()
         for k in range(n_ticks):
             t = robot.now_s()
             odom = robot.odometry()
@@ -136,7 +162,15 @@ def run_mission(
                     frame = Perception(t, odometry_to_state(odom), TrackSet.empty(), TrackSet.empty())
                     decision = Decision.hold_still(t)
                 else:
-                    decision = controller.step(frame)
+                    try:
+                        decision = controller.step(frame)
+                    except Exception as exc:  # noqa: BLE001 — a decision bug holds still, as a perception one does
+                        counters["controller_errors"] += 1
+                        if "controller" not in warned:
+                            logger.error("controller_failed", t=round(t, 4),
+                                         error=f"{type(exc).__name__}: {exc}")
+                            warned.add("controller")
+                        decision = Decision.hold_still(t)
             command = VelocityCommand(float(decision.v_cmd[0]), float(decision.v_cmd[1]), float(decision.yaw_rate))
             robot.send(command)
             sample = truth.truth() if truth is not None else None
@@ -153,15 +187,23 @@ def run_mission(
                 on_tick(k, t)
             if progress:
                 progress(k, n_ticks, decision)
+            if terminate.requested:
+                end = "terminated"
+                break
             robot.wait_tick()
             health = robot.health()
             if health.fallen:
                 logger.warning("fell", t=round(robot.now_s(), 4), reason=health.reason)
                 end = "fell"
                 break
+            if terminate.requested:
+                end = "terminated"
+                break
     except KeyboardInterrupt:
-        end = "stopped"
+        end = "terminated" if terminate.requested else "stopped"
     finally:
+        _send_stop(robot, logger)
+        terminate.restore()
         gc.unfreeze()
         for f in (logf, replayf):
             if f:
@@ -169,7 +211,46 @@ def run_mission(
     wall = time.perf_counter() - start
     if truth is not None:  # what the last tick did (contacts, energy, the fall that ended it)
         log.final_truth = truth.truth()
-    return MissionResult(len(log.t_s), robot.now_s() - t0, wall, end, log, counters)
+    result = MissionResult(len(log.t_s), robot.now_s() - t0, wall, end, log, counters)
+    if end == "terminated":
+        logger.warning("terminated", t=round(robot.now_s(), 4), reason="SIGTERM: stopped the robot")
+        raise MissionTerminated(result)
+    return result
+
+
+def _send_stop(robot: Robot, logger) -> None:
+    """Send the zero command; a robot that cannot take it is logged, never masks the way out."""
+    try:
+        robot.send(STOP)
+    except Exception as exc:  # noqa: BLE001 — already on the way out (maybe because the robot failed)
+        logger.error("stop_not_sent", error=f"{type(exc).__name__}: {exc}")
+
+
+class _SigtermStop:
+    """For one mission: SIGTERM asks the loop to stop after the current tick (``requested``);
+    a second SIGTERM interrupts at once. Only the main thread can install signal handlers: in
+    any other thread this does nothing (the caller's own handling applies)."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._old = None
+        self._installed = False
+
+    def install(self) -> None:
+        if threading.current_thread() is not threading.main_thread():
+            return
+        self._old = signal.signal(signal.SIGTERM, self._handle)
+        self._installed = True
+
+    def _handle(self, signum, frame) -> None:
+        if self.requested:  # asked twice: the loop did not get round to it
+            raise KeyboardInterrupt("second SIGTERM")
+        self.requested = True
+
+    def restore(self) -> None:
+        if self._installed:
+            signal.signal(signal.SIGTERM, self._old if self._old is not None else signal.SIG_DFL)
+            self._installed = False
 
 
 def _tick_json(t, odom, decision: Decision, frame, lidar, rgbd, sample: TruthSample | None) -> dict:
@@ -184,7 +265,9 @@ def _tick_json(t, odom, decision: Decision, frame, lidar, rgbd, sample: TruthSam
     if sample is not None:
         out["truth"] = {
             "robot_p": _vec(sample.robot_p), "robot_yaw": round(sample.robot_yaw, 4),
+            **({} if sample.robot_quat is None else {"robot_quat": _vec(sample.robot_quat, 5)}),
             "obstacle_p": [_vec(p, 3) for p in sample.obstacle_p],
+            **({} if sample.body_clearance_m is None else {"clearance_m": _vec(sample.body_clearance_m)}),
             "contact": [bool(c) for c in sample.contact], "fallen": bool(sample.fallen),
             "energy_j": round(sample.energy_increment_j, 5),
         }

@@ -14,11 +14,13 @@ register_section(
     "robot",
     "the platform: body size and where the sensors are mounted (body frame: x fwd, y left, z up)",
     [
-        float_param("radius_m", 0.35, "m", "robot safety radius R_robot used by the clearance metric", 0.05, 2),
+        float_param("radius_m", 0.35, "m", "robot safety radius R_robot of d_min (R_s = r_o + R_robot; the real-size body gives clearance_m)", 0.05, 2),
         vec3_param("lidar_mount_xyz_m", (0.0, 0.0, 0.10), "m", "MID-360 origin in the body frame"),
         vec3_param("lidar_mount_rpy_rad", (0.0, 0.0, 0.0), "rad", "MID-360 roll, pitch (+ looks down), yaw"),
         vec3_param("camera_mount_xyz_m", (0.30, 0.0, 0.05), "m", "RGB-D camera origin in the body frame"),
         float_param("camera_pitch_rad", 0.0, "rad", "RGB-D camera pitch, positive looks down", -1.0, 1.0),
+        float_param("command_timeout_s", 0.25, "s", "command watchdog: with no new velocity command for this long "
+           "the backend stops the robot (zero twist)", 0.02, 5),
     ],
 )
 register_section(

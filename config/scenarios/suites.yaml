@@ -14,6 +14,6 @@ multi:
   description: multi-obstacle scenes - two threats with a distractor, and static clutter
   scenarios: [crowd, clutter_walk]
 full:
-  description: everything - the paper suite plus the multi-obstacle scenes
+  description: everything - the paper suite plus the multi-obstacle scenes and a person who pauses, then lunges
   scenarios: [front_human, rear_human, lateral_human, accelerating_human, thrown_ball_any,
-              rear_ball, lateral_ball, stick_leg, stick_body, crowd, clutter_walk]
+              rear_ball, lateral_ball, stick_leg, stick_body, crowd, clutter_walk, pause_and_lunge]

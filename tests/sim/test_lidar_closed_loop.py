@@ -50,7 +50,9 @@ class Recorder(PerceptionSource):
 
 @pytest.fixture(scope="module")
 def rear_run(tmp_path_factory):
-    config = load_config()
+    # the LiDAR mode's own states: with the short-horizon predictor on (the default) the tap would
+    # see every track predicted ahead by prediction.latency_s (0.5 m at the person's 1.3 m/s)
+    config = load_config(sets=["prediction.enabled=false"])
     trial = dataclasses.replace(load_trial("rear_human", None, 0, 0), duration_s=DURATION_S)
     assert trial.direction == "rear"
     out = tmp_path_factory.mktemp("rear_human_lidar")

@@ -14,7 +14,8 @@ import pytest
 import aprebot_sim.assets
 from aprebot.robot.interface import RobotError
 from aprebot_sim.go2 import (
-    DEFAULT_POSE_RAD, FLOOR_GEOM, FOOT_GEOMS, JOINT_NAMES, Go2, Go2Params, add_ground, go2_spec,
+    DEFAULT_POSE_RAD, FLOOR_GEOM, FOOT_GEOMS, HULL_GEOM_GROUP, HULL_PREFIX, JOINT_NAMES, OBSTACLE_CONTACT_BIT, Go2,
+    Go2Params, add_ground, body_hull_vertices, go2_spec,
 )
 from aprebot_sim.locomotion import Locomotion, LocomotionParams, WalkingPolicy
 from aprebot_sim.locomotion_bench import format_report, measure_tracking
@@ -59,14 +60,15 @@ def run(loco, data, seconds):
 
 
 def test_model_is_collision_only_and_fitted(model):
-    assert model.nmesh == 0
+    hulls = [g for g in range(model.ngeom) if model.geom(g).name.startswith(HULL_PREFIX)]
+    assert model.nmesh == len(hulls) == 13  # the visual meshes are gone; one hull per body is left
     assert model.opt.timestep == pytest.approx(0.0025)
     assert model.opt.integrator == mujoco.mjtIntegrator.mjINT_EULER
     assert model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
     assert model.opt.impratio == pytest.approx(100.0)
     go2 = Go2(model)
     p = Go2Params()
-    robot = sorted(go2.robot_geom_ids)
+    robot = sorted(go2.robot_geom_ids - set(hulls))
     assert (model.geom_rgba[robot, 3] > 0).all() and (model.geom_group[robot] <= 2).all()
     assert (model.geom_contype[robot] > 0).all()  # still colliding
     assert np.allclose(model.dof_armature[go2.dof_adr], p.joint_armature_kgm2)
@@ -114,6 +116,54 @@ def test_joint_index_maps_agree_with_joint_names(model):
     assert floor not in go2.robot_geom_ids
     assert {model.geom(f).id for f in FOOT_GEOMS} <= go2.robot_geom_ids
     assert len(go2.robot_geom_ids) == model.ngeom - 1
+
+
+def test_body_hulls_are_real_size_and_meet_only_obstacles(model):
+    hulls = [g for g in range(model.ngeom) if model.geom(g).name.startswith(HULL_PREFIX)]
+    assert (model.geom_type[hulls] == mujoco.mjtGeom.mjGEOM_MESH).all()
+    assert (model.geom_group[hulls] == HULL_GEOM_GROUP).all() and HULL_GEOM_GROUP > 2  # not drawn
+    # contype 0 and conaffinity = the obstacle bit: never the floor or the robot's primitives (contype 1)
+    assert (model.geom_contype[hulls] == 0).all() and (model.geom_conaffinity[hulls] == OBSTACLE_CONTACT_BIT).all()
+    floor = model.geom(FLOOR_GEOM).id
+    assert not (model.geom_contype[floor] & OBSTACLE_CONTACT_BIT)
+    prims = [g for g in range(model.ngeom) if g not in hulls and g != floor]
+    assert not (model.geom_contype[prims] & OBSTACLE_CONTACT_BIT).any()
+    # the trunk: 0.194 m wide and 0.186 m tall (its collision box: 0.094 x 0.114)
+    trunk = body_hull_vertices()["base"]
+    width, height = np.ptp(trunk[:, 1]), np.ptp(trunk[:, 2])
+    assert width == pytest.approx(0.194, abs=0.003) and height == pytest.approx(0.186, abs=0.003)
+    box = model.geom_size[[g for g in prims if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX
+                           and model.geom_bodyid[g] == Go2(model).base_body_id][0]]
+    assert 2 * box[1] == pytest.approx(0.094, abs=1e-3) and 2 * box[2] == pytest.approx(0.114, abs=1e-3)
+    assert width > 2 * (2 * box[1]) and height > 1.6 * (2 * box[2])
+    # a hull adds no mass: the bodies keep the MJCF's explicit inertia
+    bare = go2_spec(Go2Params(body_hulls=False))
+    add_ground(bare)
+    bare = bare.compile()
+    assert bare.nmesh == 0 and bare.ngeom == model.ngeom - 13
+    np.testing.assert_array_equal(bare.body_mass, model.body_mass)
+    np.testing.assert_array_equal(bare.body_inertia, model.body_inertia)
+
+
+def test_body_hulls_leave_the_walk_unchanged(model, policy):
+    """The same command sequence from the same start walks the same base trajectory with and
+    without the hulls (nothing touches them; they carry no mass)."""
+    bare = go2_spec(Go2Params(body_hulls=False))
+    add_ground(bare)
+    paths = []
+    for m in (model, bare.compile()):
+        data, go2 = mujoco.MjData(m), Go2(m)
+        loco = Locomotion(m, go2, LocomotionParams(), policy.clone())
+        go2.reset(data)
+        loco.reset()
+        path = []
+        for k in range(100):  # 2 s: forward, sideways and turning
+            loco.set_command(0.5, 0.3 if k > 40 else 0.0, 0.8 if k > 70 else 0.0)
+            loco.step(data)
+            path.append(go2.base_position(data))
+        paths.append(np.array(path))
+    assert np.linalg.norm(paths[0][-1] - paths[0][0]) > 0.4  # it did walk
+    np.testing.assert_allclose(paths[0], paths[1], atol=1e-6)
 
 
 def test_missing_assets_name_the_install_command(monkeypatch, tmp_path):

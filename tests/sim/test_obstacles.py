@@ -125,6 +125,51 @@ def test_human_refuses_bad_parameters():
         Human(id=0, start_xy_m=(1, 1), aim_xy_m=(0, 0), speed_m_s=1.0)
 
 
+def test_human_pauses_where_and_as_long_as_told_then_lunges():
+    # From x = −5 m at 1 m/s (from t = 0.5 s), standing 3 m along the path (x = −2 m) for 2.5 s,
+    # then on at 2 m/s (ramp 0.3 s).
+    h = Human(id=1, start_xy_m=(-5.0, 0.0), aim_xy_m=(0.0, 0.0), speed_m_s=1.0, start_s=0.5,
+              pause_at_m=3.0, pause_s=2.5, resume_speed_m_s=2.0, resume_ramp_s=0.3)
+    t_stop, t_go = h.pause_window_s
+    assert t_go - t_stop == pytest.approx(2.5)
+    # it walks at full speed until it slows down, 0.4 s (ramp_s) before it stands
+    assert np.linalg.norm(h.state(t_stop - h.ramp_s - 0.01)[1]) == pytest.approx(1.0)
+    assert np.linalg.norm(h.state(t_stop - h.ramp_s / 2)[1]) == pytest.approx(0.5)
+    for t in np.linspace(t_stop, t_go, 11):
+        p, v = h.state(t)
+        assert p[:2] == pytest.approx([-2.0, 0.0], abs=1e-9)
+        assert np.linalg.norm(v) == pytest.approx(0.0, abs=1e-12)
+    assert np.linalg.norm(h.state(t_stop - 0.05)[1]) > 0.0 and np.linalg.norm(h.state(t_go + 0.05)[1]) > 0.0
+    ts = np.arange(0.0, t_go + 2.0, 1e-3)
+    speed = np.array([np.linalg.norm(h.state(t)[1]) for t in ts])
+    assert np.max(np.abs(np.diff(speed))) < 0.03  # continuous through the stop and the lunge
+    assert np.linalg.norm(h.state(t_go + 0.3)[1]) == pytest.approx(2.0)
+    for t in (t_stop - 0.2, t_go + 0.1, t_go + 1.0):
+        assert np.allclose(h.state(t)[1], fd_velocity(h, t), atol=1e-5)
+    # 2 m from the stop to the aim point, 0.3 m of it in the 0.3 s ramp: 0.3 + 1.7/2 s; and the
+    # stop itself: at 3.5 s it starts slowing (0.5 s start, 0.2 s lost in the ramp, 2.8 m at 1 m/s)
+    assert (t_stop, t_go) == pytest.approx((3.9, 6.4))
+    assert h.aim_time_s == pytest.approx(t_go + 0.3 + 1.7 / 2.0)
+    assert h.state(h.aim_time_s)[0][:2] == pytest.approx([0.0, 0.0], abs=1e-9)
+    plain = Human(id=1, start_xy_m=(-5.0, 0.0), aim_xy_m=(0.0, 0.0), speed_m_s=1.0)
+    assert plain.pause_window_s is None
+    # walking on at its own speed by default
+    calm = Human(id=1, start_xy_m=(-5.0, 0.0), aim_xy_m=(0.0, 0.0), speed_m_s=1.0, pause_at_m=2.0, pause_s=1.0)
+    assert np.linalg.norm(calm.state(calm.pause_window_s[1] + 1.0)[1]) == pytest.approx(1.0)
+
+
+def test_human_refuses_a_bad_pause():
+    kw = dict(id=1, start_xy_m=(-5.0, 0.0), aim_xy_m=(0.0, 0.0), speed_m_s=1.0)
+    with pytest.raises(ValueError, match="needs pause_at_m"):
+        Human(**kw, pause_s=1.0)
+    with pytest.raises(ValueError, match="exclude each other"):
+        Human(**kw, pause_s=1.0, pause_at_m=2.0, accel_s=1.0, speed2_m_s=2.0)
+    with pytest.raises(ValueError, match="pause_at_m 0.2: must be >= speed_m_s"):
+        Human(**kw, pause_s=1.0, pause_at_m=0.2)
+    with pytest.raises(ValueError, match="pause_s"):
+        Human(**kw, pause_s=-1.0, pause_at_m=2.0)
+
+
 # ------------------------------------------------------------------------------------ stick
 
 

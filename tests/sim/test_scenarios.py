@@ -33,7 +33,8 @@ def _path_miss(o, robot_xy) -> float:
 def test_the_shipped_folder_has_the_expected_scenarios():
     names = {i.name for i in list_scenarios()}
     assert {"front_human", "rear_human", "lateral_human", "accelerating_human", "thrown_ball_any",
-            "rear_ball", "lateral_ball", "stick_leg", "stick_body", "crowd", "clutter_walk"} <= names
+            "rear_ball", "lateral_ball", "stick_leg", "stick_body", "crowd", "clutter_walk",
+            "pause_and_lunge"} <= names
     assert len(SCENARIO_FILES) == len(names)
     for path in SCENARIO_FILES:
         assert path.read_text().startswith("#"), f"{path.name} must open with a comment"
@@ -104,6 +105,43 @@ def test_accelerating_humans_speed_up_before_reaching_the_robot():
     assert 0.22 < share < 0.38  # p = 0.3
 
 
+def test_pause_and_lunge_stops_short_of_the_robot_then_lunges():
+    spec = load_scenario("pause_and_lunge")
+    for seed in SEEDS:
+        trial = spec.sample(seed)
+        h, values = trial.primary, trial.sampled[1]
+        assert isinstance(h, Human) and h.pause_window_s is not None and h.accel_s is None
+        t_stop, t_go = h.pause_window_s
+        assert 2.0 <= t_go - t_stop <= 4.0 and t_go - t_stop == pytest.approx(values["pause_s"])
+        rx, ry, _ = trial.robot_start
+        stand = h.state(0.5 * (t_stop + t_go))[0]
+        assert h.state(t_stop)[0] == pytest.approx(stand) and h.state(t_go)[0] == pytest.approx(stand)
+        assert np.linalg.norm(h.state(0.5 * (t_stop + t_go))[1]) == 0.0
+        to_aim = math.hypot(h.aim_xy_m[0] - stand[0], h.aim_xy_m[1] - stand[1])
+        assert to_aim == pytest.approx(values["pause_distance_m"], abs=1e-6)
+        assert 1.4 <= math.hypot(stand[0] - rx, stand[1] - ry) <= 2.6  # ~1.5-2.5 m from the robot
+        lunge = np.linalg.norm(h.state(t_go + 0.5)[1])
+        assert 1.8 <= lunge <= 2.2 and lunge == pytest.approx(values["speed_m_s"] + values["speed_gain_m_s"])
+        assert np.linalg.norm(h.state(t_stop - 1.0)[1]) == pytest.approx(values["speed_m_s"])
+    suites = list_suites()
+    assert "pause_and_lunge" in suites["full"] and "pause_and_lunge" not in suites["paper"]
+
+
+def test_pause_keys_are_checked(tmp_path):
+    text = GOOD + "    pause_s: 2.0\n    pause_distance_m: 3.8\n"
+    path = _write(tmp_path, text)
+    (error,) = _errors(path)
+    assert error == (f"{path}:{_at(text, '3.8')}: obstacles[0].pause_distance_m: leaves 0.20 m of path "
+                     "before the stop (distance_m from 4 m); walking at up to 1 m/s needs 0.40 m to speed up "
+                     "and slow down: start farther out or stop closer to the aim point")
+    text = GOOD + "    pause_s: {uniform: [-1.0, 2.0]}\n"
+    path = _write(tmp_path, text)
+    (error,) = _errors(path)
+    assert error == f"{path}:{_at(text, '-1.0')}: obstacles[0].pause_s.uniform[0]: expected a number in [0, 30], found -1.0"
+    # no pause by default: the distance alone is fine
+    assert load_scenario(_write(tmp_path, GOOD + "    pause_distance_m: 3.8\n")).sample(0).primary.pause_window_s is None
+
+
 def test_robot_start_pose_turns_the_placements():
     spec = load_scenario("accelerating_human")
     yaws = {round(spec.sample(s).robot_start.yaw_rad, 6) for s in SEEDS}
@@ -160,7 +198,8 @@ def test_unknown_names_list_what_exists():
 
 def test_schema_table_documents_every_key():
     table = schema_table()
-    for key in ("speed_m_s", "aim_offset_m", "miss_m", "launch_height_m", "stroke_m", "yaw_deg"):
+    for key in ("speed_m_s", "aim_offset_m", "miss_m", "launch_height_m", "stroke_m", "yaw_deg", "pause_s",
+                "pause_distance_m"):
         assert key in table
     assert "(0, 3]" in table  # human speed range
 

@@ -12,9 +12,12 @@ import pytest
 from aprebot.config import load_config
 from aprebot.core.frames import LidarFrame, RGBDFrame, VelocityCommand
 from aprebot.core.transforms import Transform
+import aprebot_sim.backend
 from aprebot_sim.backend import SimRobot
-from aprebot_sim.obstacles import Ball, Human, Static
+from aprebot_sim.go2 import HULL_GEOM_GROUP, Go2Params
+from aprebot_sim.obstacles import Ball, Human, Static, Stick
 from aprebot_sim.scenarios import RobotStart, Trial, load_scenario
+from aprebot_sim.world import CLEARANCE_RANGE_M
 
 HUMAN_XY = (3.0, 0.0)  # a person standing still 3 m in front of the robot's start
 HUMAN_R, HUMAN_H = 0.25, 1.7
@@ -58,10 +61,13 @@ def segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.nda
 
 
 def robot_surface_distance(robot: SimRobot, points: np.ndarray) -> np.ndarray:
-    """Signed distance (m, < 0 inside) from world points to the nearest geom of the robot."""
+    """Signed distance (m, < 0 inside) from world points to the nearest collision primitive of the
+    robot (the LiDAR's rays never test the body hulls)."""
     m, d = robot.model, robot.world.data
     out = np.full(len(points), np.inf)
     for g in robot.go2.robot_geom_ids:
+        if m.geom_group[g] == HULL_GEOM_GROUP:
+            continue
         q = (points - d.geom_xpos[g]) @ d.geom_xmat[g].reshape(3, 3)  # in the geom's frame
         size, kind = m.geom_size[g], m.geom_type[g]
         if kind == mujoco.mjtGeom.mjGEOM_SPHERE:
@@ -265,6 +271,53 @@ def test_walking_into_a_wall_contacts_it_with_every_moving_obstacle_far(config):
     assert any(s.contact[1] for s in samples)
 
 
+def _stick_at_the_waist(config, monkeypatch, hulls: bool) -> list:
+    """A stick poked at the side of the standing robot's waist (x = −0.07 m, between the hips, at
+    trunk height), stopping with its rounded end 0.08 m from the centre line: inside the real
+    trunk (0.097 m half-width), 0.033 m outside the trunk's collision box (0.047 m)."""
+    monkeypatch.setattr(aprebot_sim.backend, "Go2Params", lambda: Go2Params(body_hulls=hulls))
+    with SimRobot(make_trial(standing_human()), config) as probe:
+        z = float(probe.go2.base_position(probe.world.data)[2])  # the standing trunk's height
+    stick = Stick(id=1, start_xy_m=(-0.07, 1.2), aim_xy_m=(-0.07, 0.6), height_m=z, speed_m_s=1.0,
+                  stroke_m=0.5, start_s=0.1)  # the tip stops at y = 0.1, its cap reaching 0.08
+    with SimRobot(make_trial(stick), config) as robot:
+        robot.truth()
+        return tick(robot, 100)
+
+
+def test_obstacles_hit_the_real_size_body_not_just_the_collision_primitives(config, monkeypatch):
+    real = _stick_at_the_waist(config, monkeypatch, hulls=True)
+    assert any(s.contact[0] for s in real)
+    assert min(s.body_clearance_m[0] for s in real) == 0.0
+    bare = _stick_at_the_waist(config, monkeypatch, hulls=False)  # what the walking model alone has
+    assert not any(s.contact[0] for s in bare)
+    assert 0.02 < min(s.body_clearance_m[0] for s in bare) < 0.045
+
+
+def test_clearance_to_the_body_and_the_base_orientation_are_sampled(config):
+    # a person walking past 1.0 m from the robot's centre line, and a box 3 m behind it
+    walker = Human(id=1, start_xy_m=(3.5, 1.0), aim_xy_m=(0.0, 1.0), speed_m_s=1.5, start_s=0.0)
+    box = Static(id=2, center_m=(-3.0, 0.0, 0.25), size_m=(0.5, 0.5, 0.5))
+    with SimRobot(make_trial(walker, box), config) as robot:
+        robot.truth()
+        samples = tick(robot, 250)
+    clear = np.array([s.body_clearance_m for s in samples])
+    assert clear.shape == (250, 2) and (clear >= 0.0).all() and (clear <= CLEARANCE_RANGE_M).all()
+    assert not any(s.contact.any() for s in samples)
+    # walking past: farther than the range at first, nearest as it passes, then farther again
+    assert clear[0, 0] == CLEARANCE_RANGE_M and clear[-1, 0] == CLEARANCE_RANGE_M
+    nearest = clear[:, 0].min()
+    # its surface passes 1.0 − 0.25 m from the centre line; the body reaches ~0.15-0.2 m to the side
+    assert 0.75 - 0.25 < nearest < 0.75 - 0.13
+    # the box: its face 2.75 m from the base, beyond the range all along
+    assert (clear[:, 1] == CLEARANCE_RANGE_M).all()
+    for s in samples:
+        q = np.asarray(s.robot_quat)
+        assert q.shape == (4,) and np.linalg.norm(q) == pytest.approx(1.0)
+        yaw = math.atan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] ** 2 + q[3] ** 2))
+        assert math.remainder(yaw - s.robot_yaw, 2 * math.pi) == pytest.approx(0.0, abs=1e-9)
+
+
 def test_energy_is_positive_and_larger_when_walking(config):
     far = Human(id=1, start_xy_m=(8.0, 8.0), aim_xy_m=(9.0, 8.0), speed_m_s=1.0, start_s=1e3)
     with SimRobot(make_trial(far), config) as robot:
@@ -337,3 +390,46 @@ def test_robots_alive_at_once_walk_independently(config):
             walk(second, 1)
             got = walk(first, 15)
     np.testing.assert_array_equal(got, expected)
+
+
+def test_privileged_static_occupancy_is_the_clutter_around_the_robot(config):
+    """The oracle's Perception.static_xy on clutter_walk: cells of the static map's grid that the
+    wall and the boxes cover, within the export radius of the robot; no cell elsewhere."""
+    from aprebot.perception.modes import build_perception
+
+    lt = config.lidar_tracking
+    cell, radius = lt.static_cell_m, lt.static_export_radius_m
+    assert radius > 0
+    trial = load_scenario("clutter_walk").sample(0)
+    boxes = [o for o in trial.obstacles if isinstance(o, Static)]
+    with SimRobot(trial, config) as robot:
+        perception = build_perception("privileged", config, robot.rig, oracle=robot.oracle_tracks)
+        frame = perception.update(robot.now_s(), robot.odometry(), None, None)
+        odom = robot.odometry()
+        far = robot.oracle_tracks.static_xy(odom.p[:2], 50.0, cell)  # every clutter cell
+        nothing = robot.oracle_tracks.static_xy(odom.p[:2], 0.0, cell)
+    cells = frame.static_xy
+    assert cells.shape[1] == 2 and len(cells) > 20
+    assert nothing.shape == (0, 2)
+    np.testing.assert_allclose(cells / cell - 0.5, np.round(cells / cell - 0.5), atol=1e-9)  # on the grid
+    assert (np.hypot(*(cells - odom.p[:2]).T) <= radius + 1e-9).all()
+    assert len(np.unique(cells, axis=0)) == len(cells)
+    # every cell overlaps a box's footprint (its centre within half a cell's diagonal of it) ...
+    def gap(xy, box):
+        return math.hypot(*(np.asarray(box.closest_point(0.0, (*xy, box.center_m[2])))[:2] - xy))
+    for xy in far:
+        assert min(gap(xy, b) for b in boxes) <= cell * math.sqrt(0.5) + 1e-9
+    # ... and every grid cell whose centre lies inside a box is there: none is missed
+    lo, hi = far.min(axis=0) - 1.0, far.max(axis=0) + 1.0
+    gx, gy = np.meshgrid(np.arange(np.floor(lo[0] / cell), np.ceil(hi[0] / cell)) * cell + cell / 2,
+                         np.arange(np.floor(lo[1] / cell), np.ceil(hi[1] / cell)) * cell + cell / 2, indexing="ij")
+    have = {tuple(np.round(c / cell - 0.5).astype(int)) for c in far}
+    for xy in np.column_stack([gx.ravel(), gy.ravel()]):
+        if min(gap(xy, b) for b in boxes) == 0.0:
+            assert tuple(np.round(xy / cell - 0.5).astype(int)) in have
+    # the wall on the robot's left is in view; the moving person is not clutter
+    wall = boxes[0]
+    assert any(gap(xy, wall) == 0.0 for xy in cells)
+    assert frame.lidar.ids.tolist() == [1] and 1 not in [b.id for b in boxes]
+    person = trial.primary.state(0.0)[0][:2]
+    assert np.hypot(*(far - person).T).min() > trial.primary.radius_m

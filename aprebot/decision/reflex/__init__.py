@@ -2,8 +2,9 @@
 
 A reflex policy maps the robot state, the engaged target and β = g(T) to a fast evasive
 command (body-frame planar velocity, m/s; heading stays with the tree's yaw branch, so the
-camera keeps the target). The tree's ``ReflexEvade``
-leaf takes any policy registered in :data:`REFLEX_POLICIES` by name.
+camera keeps the target) at an intensity of its own choosing; the ``BetaBlend`` decorator
+weighs it by β once (:mod:`aprebot.decision.reflex.base`). The tree's ``ReflexEvade`` leaf
+takes any policy registered in :data:`REFLEX_POLICIES` by name.
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The analytic reflex (not learned): a sidestep off the obstacle's path, at ``max_speed_m_s``·β."""
+"""The analytic reflex (not learned): a sidestep off the obstacle's path at ``max_speed_m_s``."""
 
 from __future__ import annotations
 
@@ -11,12 +11,14 @@ __all__ = ["AnalyticSidestepReflex"]
 
 
 class AnalyticSidestepReflex:
-    """Analytic reflex (not learned): a fast sidestep off the obstacle's path, scaled by g(T).
+    """Analytic reflex (not learned): a fast sidestep off the obstacle's path.
 
     The step is perpendicular to the obstacle's relative velocity, to the side the robot
     already stands on (left of the path when it is dead ahead), with a share ``away_fraction``
-    directed straight away from the obstacle; its speed is ``max_speed_m_s·β``. A slow or static
-    obstacle (relative speed under ``static_speed_m_s``, default 0.1 m/s) is stepped away from directly.
+    directed straight away from the obstacle; its speed is ``max_speed_m_s`` (intensity 1: a
+    reflex step is a full step). β = g(T) weighs it in the blend, once; it does not scale it here.
+    A slow or static obstacle (relative speed under ``static_speed_m_s``, default 0.1 m/s) is
+    stepped away from directly.
     """
 
     name = "analytic_sidestep"
@@ -52,5 +54,5 @@ class AnalyticSidestepReflex:
             ux, uy = (1.0 - a) * sx + a * ax, (1.0 - a) * sy + a * ay
             n = max(math.hypot(ux, uy), 1e-9)
             ux, uy = ux / n, uy / n
-        speed = self.max_speed_m_s * min(max(float(obs.beta), 0.0), 1.0)
-        return ReflexAction(world_to_body((ux * speed, uy * speed), robot.yaw))
+        speed = self.max_speed_m_s
+        return ReflexAction(world_to_body((ux * speed, uy * speed), robot.yaw), 1.0)

@@ -18,10 +18,12 @@ from aprebot.core import keys
 from aprebot.core.log import get_logger
 from aprebot.core.messages import Target, TrackSet
 from aprebot.config.params import Param, did_you_mean
+from aprebot.decision.escape import EscapeParams, escape_direction, radial_direction
 from aprebot.decision.reflex import ReflexObservation
 from aprebot.core.transforms import world_to_body
 from aprebot.core.transforms import wrap_angle
 from aprebot.decision.threat import assess
+from aprebot.decision.turn import TURN_LATCH, TurnLatch
 from aprebot.decision.tree.ports import Ports
 from aprebot.decision.tree.registry import NodeParamError, register
 
@@ -140,16 +142,18 @@ class ThreatAssessment(Node):
 
 @register
 class SelectMostThreatening(Node):
-    """Propose the LiDAR track with the highest threat (or the shortest TTC) as target candidate.
+    """Propose the most threatening track as target candidate: LiDAR tracks ranked by T^L, and
+    camera-only tracks (a camera track whose id no LiDAR track has: an object the LiDAR misses)
+    by T^C — or all of them by the shortest TTC.
 
     Fails with no candidate when nothing reaches the engage threshold.
     """
 
     PARAMS = (
         Param("rank_by", str, "threat", choices=("threat", "ttc"),
-              description="rank tracks by threat level T^L or by time to contact"),
+              description="rank tracks by threat level (T^L, T^C for camera-only tracks) or by time to contact"),
         Param("engage_threat", float, unit="-", lo=0.0, config="target.engage_threat",
-              description="lowest T^L that makes a candidate (rank_by: threat)"),
+              description="lowest threat that makes a candidate (rank_by: threat)"),
         Param("engage_ttc_s", float, unit="s", lo=0.0, lo_open=True, config="ttc_rule.engage_ttc_s",
               description="longest TTC that makes a candidate (rank_by: ttc)"),
     )
@@ -158,16 +162,22 @@ class SelectMostThreatening(Node):
 
     def update(self) -> Status:
         table = self.read(keys.THREATS)
+        ids, threat, ttc = table.lidar_ids, table.lidar_threat, table.lidar_ttc_s
+        only = table.camera_only
+        if only.any():
+            ids = np.concatenate((ids, table.camera_ids[only]))
+            threat = np.concatenate((threat, table.camera_threat[only]))
+            ttc = np.concatenate((ttc, table.camera_ttc_s[only]))
         candidate = None
-        if table.lidar_ids.size:
+        if ids.size:
             if self.params["rank_by"] == "threat":
-                i = int(np.argmax(table.lidar_threat))
-                if table.lidar_threat[i] >= self.params["engage_threat"]:
-                    candidate = int(table.lidar_ids[i])
+                i = int(np.argmax(threat))
+                if threat[i] >= self.params["engage_threat"]:
+                    candidate = int(ids[i])
             else:
-                i = int(np.argmin(table.lidar_ttc_s))
-                if table.lidar_ttc_s[i] <= self.params["engage_ttc_s"]:
-                    candidate = int(table.lidar_ids[i])
+                i = int(np.argmin(ttc))
+                if ttc[i] <= self.params["engage_ttc_s"]:
+                    candidate = int(ids[i])
         self.write(keys.TARGET_CANDIDATE, candidate)
         self.feedback_message = f"candidate {candidate}"
         return Status.FAILURE if candidate is None else Status.SUCCESS
@@ -175,7 +185,8 @@ class SelectMostThreatening(Node):
 
 @register
 class FuseTarget(Node):
-    """Build the engaged target's state: the camera's (and T^C) while it sees it, else the LiDAR's."""
+    """Build the engaged target's state: the camera's (and T^C) while it sees it, else the LiDAR's
+    (a camera-only target, whose id no LiDAR track has, is the camera's with T^C throughout)."""
 
     READS = (keys.TARGET_ID, keys.ROBOT, keys.LIDAR_TRACKS, keys.CAMERA_TRACKS, keys.THREATS)
     WRITES = (keys.TARGET,)
@@ -235,7 +246,9 @@ class Reorient(Node):
     """Turn the camera toward a target it does not see yet; fails when it sees it or there is none.
 
     ψ̇ = k_ψ·[T^L_max − T^C]₊·wrap(φ − ψ) with T^C = 0 (or, when ``use_threat_gap`` is false, a
-    constant heading gain), the short way round.
+    constant heading gain), the short way round; near ±π the direction once taken is kept
+    (:class:`aprebot.decision.turn.TurnLatch`, ``turn_latch_rad``) until the target changes, is
+    lost, or its bearing error is clearly on the other side.
     """
 
     LABEL = "reorient"
@@ -244,22 +257,29 @@ class Reorient(Node):
         _USE_GAP,
         Param("heading_gain_1_s", float, unit="1/s", lo=0.0, lo_open=True, config="reorient.heading_gain_1_s",
               description="heading gain when the threat gap is not used"),
+        TURN_LATCH,
     )
     READS = _HEADING_READS
     WRITES = (keys.YAW_REQUEST,)
 
+    def __init__(self, name, params, ctx, children=()):
+        super().__init__(name, params, ctx, children)
+        self.latch = TurnLatch(params["turn_latch_rad"])
+
+    def initialise(self) -> None:
+        self.latch.reset()  # a new activation: the last one's direction no longer applies
+
     def update(self) -> Status:
         target = self.read(keys.TARGET)
         if target is None or target.in_camera:
+            self.latch.reset()
             self.feedback_message = "no target" if target is None else "camera has the target"
             return Status.FAILURE
-        yaw = self.read(keys.ROBOT).yaw
+        err = self.latch.error(target.id, wrap_angle(target.bearing_rad - self.read(keys.ROBOT).yaw))
         if self.params["use_threat_gap"]:
-            rate = reorient_yaw_rate(
-                self.params["k_psi"], self.read(keys.THREATS).lidar_max, 0.0, target.bearing_rad, yaw
-            )
+            rate = self.params["k_psi"] * self.read(keys.THREATS).lidar_max * err
         else:
-            rate = self.params["heading_gain_1_s"] * wrap_angle(target.bearing_rad - yaw)
+            rate = self.params["heading_gain_1_s"] * err
         self.write(keys.YAW_REQUEST, rate)
         self.engaged = True
         self.feedback_message = f"turning {rate:+.2f} rad/s toward target {target.id}"
@@ -272,6 +292,7 @@ class Track(Node):
 
     ψ̇ = k_ψ·[T^L_max − T^C]₊·wrap(φ − ψ) + k_c·wrap(φ − ψ) (k_c zero inside the dead band):
     the reorientation term fades once T^C ≥ T^L_max (it is left out when ``use_threat_gap`` is false).
+    Near ±π the turn keeps the direction once taken, as in :class:`Reorient`.
     """
 
     LABEL = "track"
@@ -282,22 +303,28 @@ class Track(Node):
               description="gain keeping the target centred in the camera"),
         Param("deadband_rad", float, unit="rad", lo=0.0, config="reorient.track_deadband_rad",
               description="bearing error under which tracking does not turn"),
+        TURN_LATCH,
     )
     READS = _HEADING_READS
     WRITES = (keys.YAW_REQUEST,)
 
+    def __init__(self, name, params, ctx, children=()):
+        super().__init__(name, params, ctx, children)
+        self.latch = TurnLatch(params["turn_latch_rad"])
+
+    def initialise(self) -> None:
+        self.latch.reset()
+
     def update(self) -> Status:
         target = self.read(keys.TARGET)
         if target is None or not target.in_camera:
+            self.latch.reset()
             self.feedback_message = "no target" if target is None else "camera does not have the target"
             return Status.FAILURE
-        yaw = self.read(keys.ROBOT).yaw
-        err = wrap_angle(target.bearing_rad - yaw)
+        err = self.latch.error(target.id, wrap_angle(target.bearing_rad - self.read(keys.ROBOT).yaw))
         rate = 0.0
         if self.params["use_threat_gap"]:
-            rate = reorient_yaw_rate(
-                self.params["k_psi"], self.read(keys.THREATS).lidar_max, target.threat_camera, target.bearing_rad, yaw
-            )
+            rate = self.params["k_psi"] * max(0.0, self.read(keys.THREATS).lidar_max - target.threat_camera) * err
         if abs(err) > self.params["deadband_rad"]:
             rate += self.params["center_gain_1_s"] * err
         self.write(keys.YAW_REQUEST, rate)
@@ -325,18 +352,28 @@ class Scan(Node):
 
 @register
 class NavigateRetreat(Node):
-    """Walk straight away from the target: v = (k_r_min + (k_r_max − k_r_min)·β)·(p_R − p_O)/‖·‖.
+    """Retreat from the target at v = k_r_min + (k_r_max − k_r_min)·β along a chosen direction.
 
-    Engages at fused threat ≥ ``threat_on`` and stops under ``threat_off`` (mode 'threat', β = g(T)
-    from the blend above), or at TTC ≤ ``retreat_ttc_s`` until TTC > ``retreat_off_ttc_s`` with a
-    fixed speed (mode 'ttc'); the hysteresis keeps a retreat that lowers the threat from
-    chattering. Writes a body-frame command (m/s), zero when not engaged; fails without a target.
+    ``direction: radial`` walks straight away, (p_R − p_O)/‖·‖ (the paper's); ``escape`` leaves
+    the obstacle's path to the side that needs the least motion, blended with "away" as the
+    obstacle slows, and avoids directions that run into the static occupied cells within the
+    retreat horizon (:mod:`aprebot.decision.escape`; a blocked escape is logged once). Engages at
+    fused threat ≥ ``threat_on`` and stops under ``threat_off`` (mode 'threat', β = g(T) from the
+    blend above), or at TTC ≤ ``retreat_ttc_s`` until TTC > ``retreat_off_ttc_s`` with a fixed
+    speed (mode 'ttc'). A still target (planar speed in W under ``retreat.still_speed_m_s``) is
+    backed off from only to ``standoff_m`` (horizontal distance); there the robot holds (zero
+    command, not engaged) until the target comes ``retreat.standoff_hysteresis_m`` nearer or
+    moves. Writes a body-frame command (m/s), zero when not engaged; fails without a target.
     """
 
     LABEL = "retreat"
     PARAMS = (
         Param("mode", str, "threat", choices=("threat", "ttc"),
               description="engage on the fused threat, or on the fixed TTC rule"),
+        Param("direction", str, choices=("radial", "escape"), config="retreat.direction",
+              description="radial: straight away (the paper's); escape: out of the obstacle's path, clear of static obstacles"),
+        Param("standoff_m", float, unit="m", lo=0.0, config="retreat.standoff_m",
+              description="horizontal distance a still target is backed off to before the robot holds"),
         Param("threat_on", float, unit="-", lo=0.0, config="retreat.threat_on",
               description="fused threat at which retreat engages"),
         Param("threat_off", float, unit="-", lo=0.0, config="retreat.threat_off",
@@ -355,18 +392,23 @@ class NavigateRetreat(Node):
               description="fixed retreat speed (mode: ttc)"),
     )
     ORDER = (("threat_off", "<=", "threat_on"), ("retreat_ttc_s", "<=", "retreat_off_ttc_s"))
-    READS = (keys.TARGET, keys.ROBOT, keys.BETA)
+    READS = (keys.TARGET, keys.ROBOT, keys.BETA, keys.STATIC_XY, keys.TIME)
     WRITES = (keys.NAV_CMD,)
 
     def __init__(self, name, params, ctx, children=()):
         super().__init__(name, params, ctx, children)
         self._retreating: int | None = None  # id of the target being retreated from
+        self._holding: int | None = None  # id of the still target held at the stand-off
+        self._blocked = False  # the last escape found no free direction (logged on the change)
+        self._escape = EscapeParams.from_config(ctx.config)
+        self._still2 = ctx.config.retreat.still_speed_m_s ** 2
+        self._hysteresis_m = ctx.config.retreat.standoff_hysteresis_m
 
     def update(self) -> Status:
         target = self.read(keys.TARGET)
         if target is None:
             self.write(keys.NAV_CMD, np.zeros(2))
-            self._retreating = None
+            self._retreating = self._holding = None
             self.feedback_message = "no target"
             return Status.FAILURE
         p = self.params
@@ -379,16 +421,42 @@ class NavigateRetreat(Node):
             speed = p["ttc_speed_m_s"]
         self._retreating = target.id if on else None
         robot = self.read(keys.ROBOT)
-        away = (robot.p - target.p)[:2]
-        norm = float(np.hypot(away[0], away[1]))
-        if not on or norm < 1e-6:
+        dx, dy = float(robot.p[0] - target.p[0]), float(robot.p[1] - target.p[1])
+        vx, vy = float(target.v[0]), float(target.v[1])
+        if on and vx * vx + vy * vy < self._still2:
+            limit = p["standoff_m"] - (self._hysteresis_m if self._holding == target.id else 0.0)
+            if dx * dx + dy * dy >= limit * limit:
+                self._holding = target.id
+                self.write(keys.NAV_CMD, np.zeros(2))
+                self.feedback_message = f"holding at the stand-off from still target {target.id}"
+                return Status.SUCCESS
+        self._holding = None
+        if not on:
             self.write(keys.NAV_CMD, np.zeros(2))
             self.feedback_message = "threat below the retreat threshold"
             return Status.SUCCESS
         speed = min(speed, p["max_speed_m_s"])
-        self.write(keys.NAV_CMD, world_to_body(away / norm * speed, robot.yaw))
+        if p["direction"] == "radial":
+            if dx * dx + dy * dy < 1e-12:
+                self.write(keys.NAV_CMD, np.zeros(2))
+                self.feedback_message = "on the target: no radial direction"
+                return Status.SUCCESS
+            u = radial_direction(robot.p, target.p, robot.yaw)
+            how = "radially"
+        else:
+            esc = escape_direction(robot.p, robot.yaw, target.p, target.v, target.r, self.read(keys.STATIC_XY),
+                                   speed, self._escape)
+            if esc.blocked and not self._blocked:
+                _log.warning("escape_blocked", t=self.read(keys.TIME), target=target.id,
+                             intrusion_m=round(esc.intrusion_m, 3),
+                             reason="every escape direction runs into static obstacles: took the least bad")
+            self._blocked = esc.blocked
+            u = esc.u
+            how = f"escaping ({math.degrees(esc.deviation_rad):.0f}° off the preferred direction"
+            how += ", blocked)" if esc.blocked else ")"
+        self.write(keys.NAV_CMD, world_to_body(u * speed, robot.yaw))
         self.engaged = True
-        self.feedback_message = f"retreating at {speed:.2f} m/s from target {target.id}"
+        self.feedback_message = f"retreating at {speed:.2f} m/s from target {target.id}, {how}"
         return Status.SUCCESS
 
 

@@ -143,7 +143,14 @@ class YawRateSaturation(DecoratorNode):
 
 
 class _Blend(DecoratorNode):
-    """Publish β before the child ticks, then blend: v = (1 − β)·v_nav + β·v_reflex (body, m/s)."""
+    """Publish β before the child ticks, then blend: v = (1 − β)·v_nav + β·v_reflex (body, m/s).
+
+    β is applied here and only here: the reflex command is the policy's own full command
+    (:mod:`aprebot.decision.reflex.base`), not one already scaled by β. With no target there is
+    nothing to evade: the command is zero and the blend SUCCEEDS whatever the child returned
+    (its leaves fail without a target; idle is normal, not a failure). With a target, a failing
+    child gives a zero command and the failure passes up.
+    """
 
     READS = (keys.TARGET, keys.NAV_CMD, keys.REFLEX_CMD)
     WRITES = (keys.BETA, keys.V_CMD)
@@ -153,19 +160,28 @@ class _Blend(DecoratorNode):
 
     def before_child(self) -> None:
         target = self.read(keys.TARGET)
+        self._idle = target is None
         self._beta = 0.0 if target is None else self.beta(target)
         self.write(keys.BETA, self._beta)
 
     def update(self) -> Status:
         status = self.decorated.status
         b = self._beta
+        if self._idle:
+            self.write(keys.V_CMD, _ZERO2)
+            self.feedback_message = "no target: idle, v_cmd 0"
+            return Status.SUCCESS
         if status == Status.FAILURE:
-            v = np.zeros(2)
+            v = _ZERO2
         else:
             v = (1.0 - b) * np.asarray(self.read(keys.NAV_CMD)) + b * np.asarray(self.read(keys.REFLEX_CMD))
         self.write(keys.V_CMD, v)
         self.feedback_message = f"beta {b:.2f}, v_cmd ({v[0]:+.2f}, {v[1]:+.2f}) m/s"
         return status
+
+
+_ZERO2 = np.zeros(2)
+_ZERO2.flags.writeable = False  # shared: nodes replace the command, never write into it
 
 
 @register

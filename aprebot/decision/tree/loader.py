@@ -6,6 +6,11 @@ NAME}`` reuses an entry of ``subtrees``. Loading runs in two passes: the file is
 whole (every problem collected as ``FILE:LINE:COL: message``), then the py_trees nodes are built
 (a constructor may raise :class:`NodeParamError`, reported at that parameter). Any problem raises
 :class:`TreeError`, so a broken tree never runs. A string starting ``$$`` is the literal ``$...``.
+
+Whole-tree checks on the nodes' declared ``READS``/``WRITES``: every key read is written by some
+node; no two nodes that can run in the same tick write the same key (only alternatives under a
+Selector, or a decorator and a node below it, may share one); and the keys the robot's command
+is read from (``outputs``, by default :data:`ROBOT_COMMAND`) are written.
 """
 
 from __future__ import annotations
@@ -16,6 +21,7 @@ from typing import Any
 
 import py_trees
 
+from aprebot.core import keys
 from aprebot.config.params import REQUIRED, Param, describe_value, did_you_mean
 from aprebot.decision.reflex import REFLEX_POLICIES
 from aprebot.decision.tree.nodes import REGISTRY
@@ -30,12 +36,19 @@ __all__ = [
     "load_tree",
     "check_tree",
     "SUBTREE",
+    "ROBOT_COMMAND",
 ]
 
 SUBTREE = "Subtree"
 TOP_KEYS = ("description", "root", "subtrees")
 RESERVED = ("type", "name", "child", "children")
 SUBTREE_KEYS = ("type", "name", "tree")
+
+#: The blackboard keys the controller sends to the robot, with what they are: a tree must write both.
+ROBOT_COMMAND = {
+    keys.V_CMD: "planar velocity command (body, m/s)",
+    keys.YAW_RATE: "yaw-rate command (rad/s)",
+}
 
 
 class TreeError(Exception):
@@ -83,26 +96,29 @@ class _Plan:
     rename: bool = False  # a Subtree reference with its own `name`
 
 
-def load_tree(path: str | Path, ctx: BuildContext) -> LoadedTree:
-    """Validate and build the tree in ``path``; raises :class:`TreeError` listing every problem."""
-    loaded, messages = _load(path, ctx)
+def load_tree(path: str | Path, ctx: BuildContext, *, outputs=ROBOT_COMMAND) -> LoadedTree:
+    """Validate and build the tree in ``path``; raises :class:`TreeError` listing every problem.
+
+    ``outputs``: the blackboard keys the tree's user reads (default: the robot's command); a
+    tree in which no node writes one of them is refused. ``()`` for trees that drive nothing."""
+    loaded, messages = _load(path, ctx, outputs)
     if messages:
         raise TreeError(messages)
     return loaded
 
 
-def check_tree(path: str | Path, config: Any) -> list[str]:
+def check_tree(path: str | Path, config: Any, *, outputs=ROBOT_COMMAND) -> list[str]:
     """Every problem of the tree file (empty when valid); builds the nodes to run their checks."""
     ctx = BuildContext(config=config, reflex_policies=dict(REFLEX_POLICIES))
-    return _load(path, ctx)[1]
+    return _load(path, ctx, outputs)[1]
 
 
-def _load(path: str | Path, ctx: BuildContext) -> tuple[LoadedTree | None, list[str]]:
+def _load(path: str | Path, ctx: BuildContext, outputs=ROBOT_COMMAND) -> tuple[LoadedTree | None, list[str]]:
     try:
         loc = load_yaml_file(path)
     except YamlFileError as exc:
         return None, [str(exc)]
-    loader = _Loader(loc, ctx)
+    loader = _Loader(loc, ctx, outputs)
     loaded = loader.run()
     messages = list(dict.fromkeys(loader.errors))  # a subtree used twice reports once
     if loaded is not None and not loaded.description:
@@ -138,9 +154,10 @@ def _param_hint(p: Param) -> str:
 class _Loader:
     """One load: walks the file, collects problems, then builds the nodes."""
 
-    def __init__(self, loc: Located, ctx: BuildContext):
+    def __init__(self, loc: Located, ctx: BuildContext, outputs=ROBOT_COMMAND):
         self.loc = loc
         self.ctx = ctx
+        self.outputs = outputs  # keys -> what they are (or a plain sequence of keys)
         self.config = ctx.config
         self.errors: list[str] = []
         self.subtree_names: list[str] = []
@@ -501,6 +518,67 @@ class _Loader:
                         p.info.mark,
                         f"{p.label} reads '{key}' but no node in this tree writes it",
                     )
+        for key in self.outputs:
+            if key not in written:
+                what = self.outputs[key] if isinstance(self.outputs, dict) else "command"
+                self.err(
+                    root.info.mark,
+                    f"{root.label}: no node in this tree writes '{key}', the {what} the robot reads",
+                )
+        self.check_concurrent_writes(root)
+
+    def instances(self, root: _Plan) -> list[tuple[_Plan, tuple]]:
+        """Every node as it runs (a subtree's nodes once per use), each with its ancestry: the
+        ``(node, index of the child taken)`` pairs from the root down."""
+        out: list[tuple[_Plan, tuple]] = []
+
+        def walk(plan: _Plan, chain: tuple, stack: tuple[str, ...]) -> None:
+            if plan.subtree is not None:
+                sub = self.subplans.get(plan.subtree)
+                if sub is not None and plan.subtree not in stack:
+                    walk(sub, chain + ((plan, 0),), stack + (plan.subtree,))
+                return
+            out.append((plan, chain))
+            for i, child in enumerate(plan.children):
+                walk(child, chain + ((plan, i),), stack)
+
+        walk(root, (), ())
+        return out
+
+    def check_concurrent_writes(self, root: _Plan) -> None:
+        """Refuse two writers of one key that can run in the same tick.
+
+        Two nodes can both run in one tick unless their lowest common ancestor is a Selector
+        (they are then alternatives: the first that succeeds or runs wins, and its write is the
+        last). Under a Parallel or a Sequence both run and one silently overwrites the other. A
+        decorator that rewrites what a node below it wrote is a filter, not a second writer.
+        """
+        writers: dict[str, list[tuple[_Plan, tuple]]] = {}
+        for plan, chain in self.instances(root):
+            for key in plan.spec.writes if plan.spec else ():
+                writers.setdefault(key, []).append((plan, chain))
+        for key, found in writers.items():
+            for j in range(1, len(found)):
+                b, chain_b = found[j]
+                for a, chain_a in found[:j]:
+                    lca = _diverging_ancestor(chain_a, chain_b)
+                    if lca is None or (lca.spec and issubclass(lca.spec.cls, py_trees.composites.Selector)):
+                        continue
+                    if a is b:
+                        self.err(
+                            b.info.mark,
+                            f"{b.label} writes '{key}' twice in one tick: it is in a subtree used twice"
+                            f" under {lca.label}, whose children all run (only alternatives under a"
+                            " Selector may write the same key)",
+                        )
+                    else:
+                        self.err(
+                            b.info.mark,
+                            f"{b.label} and {a.label} at {a.info.mark} both write '{key}' and can run"
+                            f" in the same tick under {lca.label} (only alternatives under a Selector"
+                            " may write the same key)",
+                        )
+                    break  # one report per writer and key
 
     # ------------------------------------------------------------------ building
 
@@ -531,6 +609,17 @@ class _Loader:
         except Exception as exc:  # a constructor's refusal becomes a load error, not a crash
             self.err(plan.info.mark, f"{plan.label}: cannot build: {type(exc).__name__}: {exc}")
         return None
+
+
+def _diverging_ancestor(chain_a: tuple, chain_b: tuple) -> _Plan | None:
+    """The node under which two ancestries part (their lowest common ancestor), or None when one
+    node is an ancestor of the other."""
+    for (pa, ia), (pb, ib) in zip(chain_a, chain_b):
+        if pa is not pb:
+            return None  # cannot happen for two chains from one root
+        if ia != ib:
+            return pa
+    return None
 
 
 def _get(data: Any, path: tuple) -> Any:

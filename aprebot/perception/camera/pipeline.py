@@ -9,8 +9,12 @@ frame's time, and a reference point, radius and velocity per camera track
 (:mod:`aprebot.perception.camera.state`). :class:`~aprebot.perception.fusion.Fusion` binds
 camera tracks to LiDAR tracks; a bound camera track is reported in the camera list under the
 LiDAR id, so that while the camera has the target its state and T^C replace the LiDAR's in the
-tree (design.md §2). Unbound camera tracks are not reported: the LiDAR covers the scene, the
-camera refines what it has found. A person's vertical velocity is 0. A mask cut off by the left or right side of
+tree (design.md §2). A camera track with no LiDAR partner (not bound, not pairing, no LiDAR track
+within ``fusion.gate_m``: a thin stick the LiDAR misses, an object under its −7° edge close in
+front) is reported once it has ``fusion.camera_only_min_frames`` 3-D measurements, under its own id
+−(camera track id) (:func:`~aprebot.perception.fusion.camera_only_id`), which no LiDAR id can
+take; the tree ranks it by its T^C (``fusion.camera_only: false`` leaves such tracks out, as the
+LiDAR-covers-all design did). A person's vertical velocity is 0. A mask cut off by the left or right side of
 the image gives no 3-D measurement (its centroid would be off towards the seen part).
 
 Bad RGB-D frames (an image of the wrong shape or type, a depth image not matching it, a stale,
@@ -32,7 +36,7 @@ from aprebot.perception.base import BadFrames, PerceptionModeError, PerceptionSo
 from aprebot.perception.camera.bytetrack import ByteTracker, ByteTrackParams
 from aprebot.perception.camera.state import G_M_S2, Measurement, StateParams, VelocityEstimator, measure
 from aprebot.perception.camera.depth_segment import Floor, SegmentParams, segment_box
-from aprebot.perception.fusion import CameraObservation, Fusion, FusionParams
+from aprebot.perception.fusion import CameraObservation, Fusion, FusionParams, camera_only_id
 from aprebot.perception.lidar.pipeline import LidarPerception
 from aprebot.core.frames import LidarFrame, Odometry, RGBDFrame, SensorRig
 from aprebot.core.transforms import Transform
@@ -52,6 +56,7 @@ class CameraTrack:
         self.id = track_id
         self.radius_gain = float(radius_gain)
         self.seen_s = float(t_s)  # time of the newest measurement (s), or of the track's start
+        self.measured = 0  # 3-D measurements so far
         self.velocity = VelocityEstimator(window_s)
         self.last: Measurement | None = None
         self.r_m = 0.0
@@ -70,6 +75,7 @@ class CameraTrack:
         self.r_m = m.r if self.last is None else (1 - g) * self.r_m + g * m.r
         self.last = m
         self.seen_s = m.t_s
+        self.measured += 1
 
     def state(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """Position (3,) m and velocity (3,) m/s in W at ``t_s``, extrapolated from the newest
@@ -179,7 +185,7 @@ class LidarCameraPerception(PerceptionSource):
         self._bad = BadFrames(get_logger("aprebot.perception.camera.pipeline"), "camera_frame_skipped",
                               "camera tracks coast on it")
         self._last_frame_t: float | None = None
-        self._counts = {"camera_frames_used": 0, "camera_bound_ticks": 0}
+        self._counts = {"camera_frames_used": 0, "camera_bound_ticks": 0, "camera_only_ticks": 0}
 
     def check(self, frame: RGBDFrame, now_s: float) -> str:
         """Why ``frame`` cannot be used ('' when it can)."""
@@ -209,8 +215,10 @@ class LidarCameraPerception(PerceptionSource):
             self.fusion.forget(cid)
         camera = self._camera_tracks(t_s, out.lidar)
         if len(camera):
-            self._counts["camera_bound_ticks"] += 1
-        return Perception(t_s, out.robot, out.lidar, camera)
+            only = camera.ids < 0
+            self._counts["camera_bound_ticks"] += int(not only.all())
+            self._counts["camera_only_ticks"] += int(only.any())
+        return Perception(t_s, out.robot, out.lidar, camera, out.static_xy)
 
     def _frame(self, frame: RGBDFrame, t_s: float, lidar_now: TrackSet) -> None:
         self._last_frame_t = frame.t_s
@@ -231,19 +239,36 @@ class LidarCameraPerception(PerceptionSource):
         self._counts["camera_frames_used"] += 1
 
     def _camera_tracks(self, t_s: float, lidar: TrackSet) -> TrackSet:
-        """The bound camera tracks measured within ``camera_state.hold_s`` of ``t_s``, under their
-        LiDAR ids, extrapolated to ``t_s``."""
+        """The camera tracks measured within ``camera_state.hold_s`` of ``t_s``, extrapolated to
+        ``t_s``: the bound ones under their LiDAR ids, then those with no LiDAR partner under
+        :func:`camera_only_id` (when ``fusion.camera_only``)."""
         ids, ps, vs, rs, labels = [], [], [], [], []
-        for cid, lid in sorted(self.fusion.bound.items(), key=lambda kv: kv[1]):
-            tr = self.camera.tracks.get(cid)
-            if tr is None or tr.last is None or lid in ids or t_s - tr.last.t_s > self.camera.hold_s:
-                continue
+        hold = self.camera.hold_s
+
+        def add(track_id, tr):
             p, v = tr.state(t_s)
-            ids.append(lid)
+            ids.append(track_id)
             ps.append(p)
             vs.append(v)
             rs.append(tr.r_m)
             labels.append(tr.label)
+
+        bound = self.fusion.bound
+        for cid, lid in sorted(bound.items(), key=lambda kv: kv[1]):
+            tr = self.camera.tracks.get(cid)
+            if tr is None or tr.last is None or lid in ids or t_s - tr.last.t_s > hold:
+                continue
+            add(lid, tr)
+        prm = self.fusion.params
+        if prm.camera_only:
+            for cid in sorted(self.camera.tracks):
+                tr = self.camera.tracks[cid]
+                if (cid in bound or tr.last is None or tr.measured < prm.camera_only_min_frames
+                        or t_s - tr.last.t_s > hold):
+                    continue
+                p, _ = tr.state(t_s)
+                if not self.fusion.has_partner(cid, p, tr.last.z_measured, lidar):
+                    add(camera_only_id(cid), tr)
         if not ids:
             return TrackSet.empty()
         return TrackSet.from_arrays(ids, ps, vs, rs, labels)
@@ -253,7 +278,7 @@ class LidarCameraPerception(PerceptionSource):
         fus = {f"fusion_{k}": v for k, v in self.fusion.counts.items()}
         c = self._counts
         return {**self.lidar.stats(), "camera_frames_used": c["camera_frames_used"], "camera_frames_bad": self._bad.count,
-                "camera_bound_ticks": c["camera_bound_ticks"], **cam, **fus,
+                "camera_bound_ticks": c["camera_bound_ticks"], "camera_only_ticks": c["camera_only_ticks"], **cam, **fus,
                 "camera_boxes_bad": self.camera.tracker.counts.get("boxes_bad", 0)}
 
 

@@ -105,5 +105,9 @@ register_section(
            "its size on each side", 0, 5),
         int_param("confirm_frames", 2, "frames", "camera frames a pairing must hold before the camera takes over", 1, 30),
         float_param("release_gate_m", 1.2, "m", "a bound pair drifting farther apart than this is unbound", 0.05, 10),
+        Param("camera_only", bool, True, "-", "report a camera track with no LiDAR partner (an object the LiDAR misses) "
+              "under its own id, −(camera track id), which no LiDAR id (≥ 1) can take; its threat is T^C"),
+        int_param("camera_only_min_frames", 3, "frames", "3-D measurements a camera track needs before it is reported "
+           "without a LiDAR partner", 1, 30),
     ],
 )

@@ -19,7 +19,9 @@ Pure numpy/scipy stages, each a function of arrays, so each can be tested and ti
   it, a wall or box whose visible part changes as the robot moves (occlusion by its own body or
   by others, a new face) has a centre that slides and would pass the motion filter. Whole
   clusters are judged, not points: removing points cell by cell would cut a box into pieces
-  whose centres jump.
+  whose centres jump. Cells under a tracked person who stops are held (they do not age), and
+  the static cells low enough to block the robot are exported (:meth:`StaticMap.static_cells_xy`)
+  as the local occupancy picture an escape direction keeps clear of.
 - :func:`dbscan` is DBSCAN with a k-d tree: core points are those with at least ``min_samples``
   neighbours within ``eps`` (themselves included); clusters are the connected components of
   core points, and a border point joins the cluster of one of its core neighbours.
@@ -259,25 +261,51 @@ class StaticMap:
         self._first = np.zeros(n)
         self._last = np.full(n, -np.inf)
 
-    def update(self, points_w: np.ndarray, t_s: float) -> np.ndarray:
+    def update(self, points_w: np.ndarray, t_s: float, hold: np.ndarray | None = None) -> np.ndarray:
         """Record this frame's occupied cells at time ``t_s`` (s); return (N,) bool: which points
         lie in static cells (occupied since at least ``age_s`` before this frame, with no gap
-        longer than ``gap_s``)."""
+        longer than ``gap_s``). A cell holding a point flagged in ``hold`` (N,) bool (the footprint
+        of a tracked person who stands still) does not age: its clock starts again now."""
         p = np.asarray(points_w, dtype=np.float64)
         if p.shape[0] == 0:
             return np.zeros(0, dtype=bool)
         ijk = np.floor(p / self.cell_m).astype(np.int64)
         key = ((ijk[:, 0] + self._BIAS) << 42) | ((ijk[:, 1] + self._BIAS) << 21) | (ijk[:, 2] + self._BIAS)
         ukey, first_row, inv = np.unique(key, return_index=True, return_inverse=True)
+        inv = inv.reshape(-1)
         c = ijk[first_row]
         slot = (np.mod(c[:, 0], self.n_xy) * self.n_xy + np.mod(c[:, 1], self.n_xy)) * self.n_z \
             + np.mod(c[:, 2], self.n_z)
         fresh = (self._key[slot] != ukey) | (t_s - self._last[slot] > self.gap_s)
+        if hold is not None and np.any(hold):
+            fresh[np.unique(inv[np.asarray(hold, dtype=bool)])] = True
         self._key[slot] = ukey
         self._first[slot[fresh]] = t_s
         self._last[slot] = t_s
         static = (t_s - self._first[slot]) >= self.age_s
-        return static[inv.reshape(-1)]
+        return static[inv]
+
+    def static_cells_xy(self, t_s: float, center_xy: np.ndarray, radius_m: float, z_lo_m: float,
+                        z_hi_m: float) -> np.ndarray:
+        """(m, 2) centres (m, W) of the columns holding a static cell at time ``t_s`` (s): occupied
+        for ``age_s`` or longer and seen within ``gap_s``, overlapping the heights [``z_lo_m``,
+        ``z_hi_m``] (m, W), with its centre within ``radius_m`` (horizontal) of ``center_xy``.
+        Each column once, however many of its cells are static; sorted by x, then y."""
+        used = self._key >= 0
+        static = used & (t_s - self._last <= self.gap_s) & (self._last - self._first >= self.age_s)
+        key = self._key[static]
+        if key.size == 0:
+            return np.zeros((0, 2))
+        mask = (1 << 21) - 1
+        i = ((key >> 42) & mask) - self._BIAS
+        j = ((key >> 21) & mask) - self._BIAS
+        k = (key & mask) - self._BIAS
+        cm = self.cell_m
+        zsel = ((k + 1) * cm > z_lo_m) & (k * cm < z_hi_m)
+        ij = np.unique(np.column_stack([i[zsel], j[zsel]]), axis=0)
+        xy = (ij + 0.5) * cm
+        near = np.hypot(xy[:, 0] - center_xy[0], xy[:, 1] - center_xy[1]) <= radius_m
+        return xy[near]
 
 
 def dbscan(points: np.ndarray, eps_m: float, min_samples: int) -> np.ndarray:
@@ -342,7 +370,9 @@ class Clusters:
     ``grounded`` (n,) bool: the box reaches down to the ground (a person, a rolling ball),
     ``centroid`` (n, 3) m: the mean of the points (steadier than ``center`` for a pole, whose
     ``center`` is its nearest point: the motion-consistency filter looks at this one),
-    ``elongated`` (n,) bool: a pole, reported by its nearest point."""
+    ``elongated`` (n,) bool: a pole, reported by its nearest point, ``t_max_s`` (n,) time of its
+    newest point (s; the sliding window can hand a track the same points twice), ``compact`` (n,)
+    bool: at most ``compact_height_ratio`` radii tall (a ball, in the air or on the ground)."""
 
     center: np.ndarray
     radius: np.ndarray
@@ -354,13 +384,17 @@ class Clusters:
     grounded: np.ndarray | None = None
     centroid: np.ndarray | None = None
     elongated: np.ndarray | None = None
+    t_max_s: np.ndarray | None = None
+    compact: np.ndarray | None = None
 
     def __post_init__(self):
-        for name in ("airborne", "grounded", "elongated"):
+        for name in ("airborne", "grounded", "elongated", "compact"):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, np.zeros(self.center.shape[0], dtype=bool))
         if self.centroid is None:
             object.__setattr__(self, "centroid", self.center)
+        if self.t_max_s is None:
+            object.__setattr__(self, "t_max_s", self.t_s)
 
     def __len__(self) -> int:
         return int(self.center.shape[0])
@@ -400,6 +434,7 @@ def cluster_boxes(points: np.ndarray, times: np.ndarray, labels: np.ndarray, sen
     bmax = np.maximum.reduceat(p, starts, axis=0)
     mean = np.add.reduceat(p, starts, axis=0) / counts[:, None]
     tmean = np.add.reduceat(t, starts) / counts
+    tmax = np.maximum.reduceat(t, starts)
     # Line of sight from the sensor to each cluster's mean, and the axis across it.
     los = mean[:, :2] - np.asarray(sensor_xy_m, dtype=float)[:2]
     dist = np.linalg.norm(los, axis=1)
@@ -449,4 +484,4 @@ def cluster_boxes(points: np.ndarray, times: np.ndarray, labels: np.ndarray, sen
     box_max = np.column_stack([center[:, :2] + radius[:, None], bmax[:, 2]])
     airborne = compact & ~grounded & ~elong
     return Clusters(center[ok], radius[ok], box_min[ok], box_max[ok], tmean[ok], counts[ok], airborne[ok],
-                    grounded[ok], mean[ok], elong[ok])
+                    grounded[ok], mean[ok], elong[ok], tmax[ok], (compact & ~elong)[ok])

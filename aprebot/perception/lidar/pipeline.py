@@ -3,7 +3,9 @@
 Each MID-360 frame goes through registration (odometry pose per point timestamp), filtering
 (range, self box, ground, ROI), a sliding window (the points of the last ``accumulate_s``: at
 20 Hz a frame holds only part of the MID-360's elevation sweep, so it is clustered together with
-the previous one), voxel downsampling, background subtraction (a static map), DBSCAN, 3-D boxes,
+the previous one), voxel downsampling, background subtraction (a static map, whose cells under a person standing
+near the robot do not age, and whose background cells near the robot, low enough to block it,
+are passed on as ``Perception.static_xy``), DBSCAN, 3-D boxes,
 and the :class:`~aprebot.perception.lidar.tracker.BoxTracker` (Hungarian association, birth/death,
 motion-consistency filter, Kalman smoothing). Between frames (the control loop runs at 50 Hz,
 the LiDAR at ``lidar.rate_hz``) the tracks are predicted to the tick's time. No camera: the
@@ -66,6 +68,12 @@ class LidarPipeline:
         self.poses = PoseBuffer(lt.pose_buffer_s)
         self.static_map = StaticMap(lt.static_cell_m, 2 * lt.roi_radius_m + 1.0, lt.roi_height_m + 1.0,
                                     lt.static_age_s, lt.static_gap_s) if lt.static_map else None
+        self.keep_margin_m = lt.keep_still_margin_m
+        self.export_radius_m = lt.static_export_radius_m
+        self.export_height_m = lt.static_export_max_height_m
+        #: (m, 2) m, W: the static map's background cells near the robot, low enough to block it
+        #: (as of the last frame used; :meth:`process`)
+        self.static_xy = np.zeros((0, 2))
         self.last_timing_ms: dict[str, float] = {}
         self.last_clusters = Clusters.empty()
         self._last_frame_t: float | None = None
@@ -143,14 +151,20 @@ class LidarPipeline:
             size *= 1.5  # coarser voxels over the finer ones' centroids (cheaper than the raw points)
             vox, vt = voxel_downsample(vox, vt, size)
         t3 = clock()
-        static = self.static_map.update(vox, frame.t_s) if self.static_map is not None else None
+        static = None
+        if self.static_map is not None:
+            static = self.static_map.update(vox, frame.t_s, self._held(vox, frame.t_s))
+            self.static_xy = self.static_map.static_cells_xy(frame.t_s, odom.p, self.export_radius_m,
+                                                             ground_z + self.filter.ground_cut_m,
+                                                             ground_z + self.export_height_m) \
+                if self.export_radius_m > 0 else np.zeros((0, 2))
         t4 = clock()
         labels = dbscan(vox, self.eps_m, self.min_samples)
         t5 = clock()
         sensor_w = wfb.apply(self.rig.body_from_lidar.t)
         det = cluster_boxes(vox, vt, labels, sensor_w[:2], self.boxes, static, ground_touch_z_m=ground_z + self._touch_m)
         t6 = clock()
-        self.tracker.step(det, floor_z_m=ground_z)
+        self.tracker.step(det, floor_z_m=ground_z, robot_xy_m=odom.p[:2])
         t7 = clock()
         self.last_clusters = det
         marks = (t0, t1, t2, t3, t4, t5, t6, t7)
@@ -162,6 +176,16 @@ class LidarPipeline:
         self.last_timing_ms["voxel_m"] = size
         self.last_timing_ms["voxels_static"] = float(0 if static is None else static.sum())
         self.last_timing_ms["clusters"] = float(len(det))
+
+    def _held(self, vox: np.ndarray, t_s: float) -> np.ndarray | None:
+        """(N,) bool: the voxels within ``keep_still_margin_m`` of the footprint of a track the
+        tracker keeps when it stops (:meth:`BoxTracker.kept_still`), predicted to ``t_s`` (s): the
+        static map does not age their cells (a person standing near the robot is not background)."""
+        centres, radii = self.tracker.footprints(t_s)
+        if not radii.size or not vox.shape[0]:
+            return None
+        d2 = (vox[:, None, 0] - centres[None, :, 0]) ** 2 + (vox[:, None, 1] - centres[None, :, 1]) ** 2
+        return np.any(d2 <= (radii[None, :] + self.keep_margin_m) ** 2, axis=1)
 
 
 class LidarPerception(PerceptionSource):
@@ -190,7 +214,7 @@ class LidarPerception(PerceptionSource):
             else:
                 self._counts["lidar_frames_used"] += 1
         tracks = pipe.tracker.tracks(t_s)
-        return Perception(t_s, odometry_to_state(odometry), tracks, TrackSet.empty())
+        return Perception(t_s, odometry_to_state(odometry), tracks, TrackSet.empty(), static_xy=pipe.static_xy)
 
     def stats(self) -> dict:
         c = self._counts

@@ -33,7 +33,8 @@ register_section(
            "(exponential smoothing; 1: each frame's own)", 0, 1, lo_open=True),
         float_param("ground_cut_m", 0.10, "m", "points lower than this above the ground are ground", 0, 1),
         float_param("roi_radius_m", 8.0, "m", "horizontal radius of the region of interest around the robot", 0.5, 50),
-        float_param("roi_height_m", 4.0, "m", "points higher than this above the ground are dropped (a thrown ball peaks near 4 m)", 0.1, 10),
+        float_param("roi_height_m", 7.0, "m", "points higher than this above the ground are dropped (a ball lobbed from "
+           "7 m at 3 m/s peaks near 6 m; at 4 m such lobs went unseen for 2 s)", 0.1, 10),
         vec3_param("self_box_min_m", (-0.38, -0.19, -0.45), "m", "body-frame corner of the box whose points are the robot's own (Go2: 0.70 × 0.31 m, legs below)"),
         vec3_param("self_box_max_m", (0.40, 0.19, 0.20), "m", "opposite corner of that box"),
         float_param("accumulate_s", 0.1, "s", "cluster the points of the last this long (a 20 Hz frame sees part of the "
@@ -50,6 +51,10 @@ register_section(
            "the robot's own body sweeps across walls as it turns)", 0.1, 60),
         float_param("static_cluster_fraction", 0.5, "-", "a cluster with at least this share of its points in static "
            "cells is background", 0, 1, lo_open=True),
+        float_param("static_export_radius_m", 3.0, "m", "the static cells within this (horizontal) of the robot are "
+           "passed on (Perception.static_xy: the walls and furniture an escape keeps clear of; 0: none)", 0, 20),
+        float_param("static_export_max_height_m", 0.5, "m", "... those reaching lower than this above the ground "
+           "(higher ones, a table top, the robot walks under)", 0, 10, lo_open=True),
         # clustering and boxes
         float_param("dbscan_eps_m", 0.3, "m", "DBSCAN neighbourhood radius", 0.02, 2),
         int_param("dbscan_min_samples", 3, "points", "DBSCAN core-point neighbour count (itself included)", 1, 100),
@@ -78,6 +83,16 @@ register_section(
         float_param("confirm_nis", 16.0, "-", "a tentative track whose detection lands over this many predicted σ² from its "
            "prediction starts counting its hits again", lo=0, lo_open=True),
         int_param("confirm_hits", 4, "frames", "consistent detections a new track needs before it is confirmed (4 at 20 Hz: 0.15 s)", 1, 50),
+        float_param("repeat_cost_m", 0.5, "m", "added to the association cost of a cluster with no point newer than "
+           "its track has had (the sliding window holds a fast ball where it was and where it is: the newer "
+           "cluster wins)", lo=0),
+        int_param("fast_confirm_frames", 2, "detections", "a track whose last this many detections were compact, off "
+           "the ground, on its predicted path (a thrown ball: never static clutter) ...", 1, 50),
+        float_param("fast_nis", 4.0, "-", "... (on its path: within confirm_nis predicted σ² of its prediction "
+           "horizontally, and within this many for a track not yet confirmed: clutter points can pair into a path) ...",
+           lo=0, lo_open=True),
+        float_param("fast_speed_m_s", 2.0, "m/s", "... at a filtered 3-D speed of at least this is confirmed and dynamic "
+           "at once", lo=0),
         int_param("tentative_coast_frames", 1, "frames", "frames an unconfirmed track survives without a detection", 0, 100),
         float_param("max_coast_s", 0.3, "s", "how long a confirmed track survives without a detection", 0, 10),
         float_param("shape_gain", 0.3, "-", "weight of a new detection in a track's smoothed radius and in its "
@@ -91,6 +106,15 @@ register_section(
         float_param("motion_eps_v_m_s", 0.5, "m/s", "ε_v: ... or the spread of its speed (0.7413 × interquartile range) exceeds this", lo=0),
         float_param("static_release_s", 1.0, "s",
            "a dynamic track becomes static again only after failing the test this long without a break", 0.05, 100),
+        float_param("keep_still_radius_m", 3.5, "m", "a confirmed dynamic track within this (horizontal) of the robot "
+           "that stops is kept: the motion filter does not release it and the static map does not absorb it "
+           "(a person who pauses before a lunge; 3 m plus what the robot may have retreated meanwhile; "
+           "0: nobody is kept)", 0, 20),
+        float_param("keep_still_min_travel_m", 0.5, "m", "... if it has moved at least this far from where it was "
+           "born (a person who walked in, not clutter that flickered)", lo=0),
+        float_param("keep_still_max_s", 15.0, "s", "... for up to this long standing still", 0, 600),
+        float_param("keep_still_margin_m", 0.15, "m", "the static map's cells within the kept track's radius + this "
+           "of its centre do not age", 0, 2),
         float_param("motion_points_ratio_min", 0.55, "-", "a detection with fewer than this share of the track's "
            "previous point count (a split) stays out of the motion test", 0, 1),
         float_param("motion_points_ratio_max", 1.8, "-", "... and one with more than this multiple of it (a merge "
@@ -115,6 +139,8 @@ register_section(
         float_param("init_vel_sigma_m_s", 3.0, "m/s", "velocity σ of a new track", lo=0, lo_open=True),
         float_param("maneuver_nis", 16.0, "-", "a squared innovation over this many predicted σ² reopens the velocity "
            "uncertainty on that axis (a throw, the start of a poke, a bounce)", lo=0, lo_open=True),
+        float_param("bounce_restitution", 0.6, "-", "the ballistic height model bounces off the ground with its vertical "
+           "velocity reversed and scaled by this (a ball's coefficient of restitution; 0: it stops)", 0, 1, hi_open=True),
         float_param("ballistic_fit_ratio", 0.7, "-", "a track off the ground reports the ballistic height only while "
            "that model's running mean NIS is under this share of the constant-velocity model's", 0, 1, lo_open=True),
         float_param("model_fit_decay", 0.6, "-", "λ: weight of the previous value in each height model's running "

@@ -7,8 +7,14 @@
   with detection j is the paper's ``2‖Δp_xy‖ + |Δz| − IoU`` (3-D IoU of the predicted box and the
   detected one). Pairs farther apart than ``gate_m`` horizontally are forbidden; the rest are
   matched by ``scipy.optimize.linear_sum_assignment``, confirmed tracks first, tentative ones on
-  what is left. A second cluster of a matched track later in the same frame (a fast ball smeared
-  over the frame) updates that track instead of starting another.
+  what is left. Each pair's distance is taken from the track predicted to that detection's own
+  time. A second cluster of a matched track later in the same frame (a fast ball smeared over the
+  frame) updates that track instead of starting another. A cluster with no point newer than its
+  track has had (the sliding window holds the points of the last ``accumulate_s``; a far ball
+  returns points only now and then) is a *repeat*: it loses to a newer cluster of the same track.
+  (Leaving repeats out of the filter update as well — they are points it already has — made the
+  ball velocities better, 1.41 → 1.22 m/s RMSE on recorded paper trials, but slowed the sticks'
+  confirmation, 0.42 → 0.64 s: a thin stick returns few points, and half its clusters are repeats.)
 - **Birth/death.** An unmatched detection of ``birth_min_points`` or more starts a tentative
   track; ``confirm_hits`` consistent detections confirm it. A tentative track whose detection
   lands outside the ``confirm_nis`` gate of its prediction starts counting again (clutter points
@@ -21,8 +27,16 @@
   filtered speed, taken robustly as 0.7413 × its interquartile range). The birth detection and
   frames where the cluster merged with or split from a neighbour are left out. Only dynamic
   confirmed tracks are reported; a dynamic track turns static again only after failing the test
-  ``static_release_frames`` frames in a row (a person who pauses stays tracked; walls, boxes and
-  the ground never pass).
+  ``static_release_frames`` frames in a row (walls, boxes and the ground never pass).
+- **People who stop.** A confirmed dynamic track within ``keep_still_radius_m`` of the robot that
+  has moved ``keep_still_min_travel_m`` from where it was born (:meth:`BoxTracker.kept_still`)
+  is not released while it stands still (for up to ``keep_still_frames``), and the pipeline's
+  static map does not age the cells under it (:meth:`BoxTracker.footprints`): a person who pauses
+  before a lunge keeps its id and is reported throughout.
+- **Fast movers.** A track whose last ``fast_confirm_frames`` detections were compact, off the
+  ground, on its predicted path (within ``fast_nis``, or ``confirm_nis`` once confirmed) and at
+  ``fast_speed_m_s`` or more is confirmed and dynamic at once (a thrown ball is never static
+  clutter; a ball held still, then thrown, too).
 - **Kalman smoothing.** The filter follows the centroid of a cluster's points, which is steady
   from frame to frame; the reported position is that plus the smoothed offset to the object's
   centre (:func:`~aprebot.perception.lidar.frontend.cluster_boxes` places the centre behind the
@@ -33,7 +47,8 @@
   covariance is kept as three entries (a = var p, b = cov p v, c = var v) per axis. Height has two
   models run side by side on the same measurements — constant velocity (people, rolling balls,
   held sticks; low noise while the track stands on the ground) and ballistic (constant velocity
-  plus gravity, bouncing off the ground: a thrown ball) — and each track reports the one whose
+  plus gravity, bouncing off the ground with ``bounce_restitution``: a thrown ball) — and each
+  track reports the one whose
   recent normalised innovations are clearly smaller (a two-model filter, the model chosen by its
   fit rather than by a class label the LiDAR does not have). So the state arrays have four axes:
   x, y, z (constant velocity), z (ballistic).
@@ -56,6 +71,7 @@ from aprebot.perception.lidar.frontend import Clusters
 __all__ = ["TrackerParams", "BoxTracker", "association_cost"]
 
 _FORBIDDEN = 1e6
+_SAME_S = 1e-6  # a cluster whose newest point is no newer than this past a track's newest has no new point
 
 
 @dataclass(frozen=True)
@@ -94,6 +110,14 @@ class TrackerParams:
     motion_speed_after_hits: int
     relabel_jump_m: float
     relabel_start_step_m: float
+    keep_still_radius_m: float
+    fast_confirm_frames: int
+    fast_nis: float
+    fast_speed_m_s: float
+    bounce_restitution: float
+    repeat_cost_m: float
+    keep_still_min_travel_m: float
+    keep_still_frames: int
 
     @staticmethod
     def from_config(cfg) -> "TrackerParams":
@@ -102,7 +126,8 @@ class TrackerParams:
         rate = cfg.lidar.rate_hz
         frames = {"max_coast_frames": max(0, round(lt.max_coast_s * rate)),
                   "motion_window_frames": max(2, round(lt.motion_window_s * rate)),
-                  "static_release_frames": max(1, round(lt.static_release_s * rate))}
+                  "static_release_frames": max(1, round(lt.static_release_s * rate)),
+                  "keep_still_frames": max(0, round(lt.keep_still_max_s * rate))}
         names = [f for f in TrackerParams.__dataclass_fields__ if f != "max_speed_m_s" and f not in frames]
         return TrackerParams(**{f: getattr(lt, f) for f in names}, **frames,
                              max_speed_m_s=cfg.inputs.max_track_speed_m_s)
@@ -110,9 +135,10 @@ class TrackerParams:
 
 def association_cost(pred_p: np.ndarray, pred_min: np.ndarray, pred_max: np.ndarray,
                      det: Clusters, gate_m: float) -> np.ndarray:
-    """(n, m) cost 2‖Δp_xy‖ + |Δz| − IoU of tracks (predicted centres (n, 3), boxes) against
-    detections; pairs over ``gate_m`` apart horizontally cost :data:`_FORBIDDEN`."""
-    d = pred_p[:, None, :] - det.center[None, :, :]
+    """(n, m) cost 2‖Δp_xy‖ + |Δz| − IoU of tracks (predicted centres (n, 3), or (n, m, 3): each
+    predicted to each detection's time; boxes (n, 3)) against detections; pairs over ``gate_m``
+    apart horizontally cost :data:`_FORBIDDEN`."""
+    d = (pred_p if pred_p.ndim == 3 else pred_p[:, None, :]) - det.center[None, :, :]
     dxy = np.hypot(d[..., 0], d[..., 1])
     cost = 2.0 * dxy + np.abs(d[..., 2]) - box_iou(pred_min, pred_max, det.box_min, det.box_max)
     cost[dxy > gate_m] = _FORBIDDEN
@@ -131,11 +157,13 @@ class BoxTracker:
         n = 0
         self.ids = np.zeros(n, dtype=np.int64)
         self.t_s = np.zeros(n)          # time of each track's state (s)
+        self.t_seen = np.zeros(n)       # time of the newest point its detections have had (s)
         self.X = np.zeros((n, 4))       # position per filter axis (m, W): x, y, z, z ballistic
         self.V = np.zeros((n, 4))       # velocity per filter axis (m/s, W)
         self.P = np.zeros((n, 4, 3))    # per filter axis: var p, cov p v, var v
         self.fit = np.ones((n, 2))      # running mean NIS of the z models (constant velocity, ballistic)
         self.airborne_prior = np.zeros(n, dtype=bool)  # born compact and clear of the ground
+        self.compact = np.zeros(n, dtype=bool)  # its last detection was compact (ball-shaped)
         self.grounded = np.zeros(n, dtype=bool)  # its last detection reached down to the ground
         self.offset = np.zeros((n, 3))  # object centre − centroid of its points (m), smoothed
         self.n_points = np.zeros(n, dtype=np.int64)  # points of its last detection
@@ -147,6 +175,10 @@ class BoxTracker:
         self.confirmed = np.zeros(n, dtype=bool)
         self.dynamic = np.zeros(n, dtype=bool)
         self.static_run = np.zeros(n, dtype=np.int64)
+        self.fast_run = np.zeros(n, dtype=np.int64)  # its last detections in a row that were fast movers off the ground
+        self.travel = np.zeros(n)       # farthest horizontal distance of its filtered position from its birth (m)
+        self.birth_xy = np.zeros((n, 2))  # where it was born (m, W)
+        self.robot_xy: np.ndarray | None = None  # the robot's position at the last step (m, W)
         self._hist_p: list[list[np.ndarray]] = []
         self._hist_speed: list[list[float]] = []
         self.counts = {"births": 0, "deaths": 0, "confirmed": 0}
@@ -169,38 +201,50 @@ class BoxTracker:
     def _ballistic(self, idx) -> np.ndarray:
         """Which tracks report the ballistic height: it must fit clearly better (its mean NIS under
         ``ballistic_fit_ratio`` × the constant-velocity one's) and the track must not stand on the
-        ground."""
-        return (self.fit[idx, 1] < self.params.ballistic_fit_ratio * self.fit[idx, 0]) & ~self.grounded[idx]
+        ground, unless its cluster is compact (a ball touching the ground at a bounce, not a person);
+        or it is a fast mover born off the ground and the ballistic model fits at least as well."""
+        fit = self.fit[idx]
+        clearly = (fit[:, 1] < self.params.ballistic_fit_ratio * fit[:, 0]) & (~self.grounded[idx] | self.compact[idx])
+        # a fast mover that was born off the ground is falling unless its height says otherwise
+        return clearly | ((self.fast_run[idx] > 0) & self.airborne_prior[idx] & (fit[:, 1] <= fit[:, 0]))
 
     def _state(self, idx: np.ndarray, dt: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Position (k, 3) m and velocity (k, 3) m/s of tracks ``idx``, each predicted ``dt`` (k,) s
         ahead (none when None), with z from the better-fitting height model."""
-        X, V = self.X[idx], self.V[idx]
+        X, V = self.X[idx].copy(), self.V[idx].copy()
         if dt is not None:
-            d = np.asarray(dt, dtype=float)[:, None]
-            X = X + V * d + 0.5 * self._G * d * d
-            V = V + self._G * d
-            self._floor(None, X, V, self.r[idx])
+            d = np.asarray(dt, dtype=float)  # negative: back in time (a cluster earlier in the frame)
+            X[:, :3] += V[:, :3] * d[:, None]
+            X[:, 3], V[:, 3] = self._fall(X[:, 3], V[:, 3], d, self.r[idx])
         b = self._ballistic(idx)
         p, v = X[:, :3].copy(), V[:, :3].copy()
         p[b, 2], v[b, 2] = X[b, 3], V[b, 3]
         return p + self.offset[idx], v
 
-    def _floor(self, idx, X: np.ndarray, V: np.ndarray, r: np.ndarray | None = None) -> None:
-        """A ballistic height below the ground (the ball's centre lower than its radius) stops
-        there, falling no further: the ball has bounced or rolls (in place, on rows ``idx`` of
-        ``X``/``V``, or on all rows with radii ``r`` when ``idx`` is None)."""
+    def _fall(self, z: np.ndarray, vz: np.ndarray, dt: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The ballistic height model over ``dt`` (k,) s from heights ``z`` (k,) m and vertical
+        velocities ``vz`` (k,) m/s: free fall under gravity, and a ball whose centre comes down to
+        the ground + its radius ``r`` (k,) m bounces once, its vertical velocity reversed and scaled
+        by ``bounce_restitution``; one that is still at or below the ground after that rolls (stays
+        there, falling no further). No ground known, or back in time (``dt`` < 0): free fall only."""
+        g = -self._G[3]
+        z1 = z + vz * dt - 0.5 * g * dt * dt
+        v1 = vz - g * dt
         if self.floor_z_m is None:
-            return
-        rows = slice(None) if idx is None else idx
-        rad = self.r[idx] if idx is not None else r
-        low = self.floor_z_m + rad
-        under = X[rows, 3] < low
+            return z1, v1
+        low = self.floor_z_m + r
+        under = (z1 < low) & (dt > 0)
         if np.any(under):
-            z, vz = X[rows, 3], V[rows, 3]
-            z[under] = low[under]
-            vz[under] = np.maximum(vz[under], 0.0)
-            X[rows, 3], V[rows, 3] = z, vz
+            z0, v0, d, lo = np.maximum(z[under], low[under]), vz[under], dt[under], low[under]
+            tau = np.clip((v0 + np.sqrt(np.maximum(v0 * v0 + 2 * g * (z0 - lo), 0.0))) / g, 0.0, d)
+            vo = -self.params.bounce_restitution * np.minimum(v0 - g * tau, 0.0)
+            rem = d - tau
+            zb, vb = lo + vo * rem - 0.5 * g * rem * rem, vo - g * rem
+            roll = zb < lo
+            zb[roll], vb[roll] = lo[roll], np.maximum(vb[roll], 0.0)
+            z1, v1 = z1.copy(), v1.copy()
+            z1[under], v1[under] = zb, vb
+        return z1, v1
 
     @property
     def x_p(self) -> np.ndarray:
@@ -217,9 +261,9 @@ class BoxTracker:
         a, b, c = self.P[idx, :, 0], self.P[idx, :, 1], self.P[idx, :, 2]
         q = np.repeat(self._q[None, :], len(idx), axis=0)
         q[self.grounded[idx], 2] = self._q_grounded  # on the ground: the height hardly changes
-        self.X[idx] += self.V[idx] * dt + 0.5 * self._G * dt * dt
-        self.V[idx] += self._G * dt
-        self._floor(idx, self.X, self.V)
+        zb, vb = self._fall(self.X[idx, 3], self.V[idx, 3], dt[:, 0], self.r[idx])
+        self.X[idx, :3] += self.V[idx, :3] * dt
+        self.X[idx, 3], self.V[idx, 3] = zb, vb
         self.P[idx, :, 0] = a + 2 * dt * b + dt * dt * c + q * dt ** 3 / 3
         self.P[idx, :, 1] = b + dt * c + q * dt ** 2 / 2
         self.P[idx, :, 2] = c + q * dt
@@ -228,8 +272,8 @@ class BoxTracker:
     def _update(self, idx: np.ndarray, z3: np.ndarray, airborne: np.ndarray | None = None) -> np.ndarray:
         """Kalman update of tracks ``idx`` with measured centres ``z3`` (k, 3) m; ``airborne``
         (k,) says which detections are compact and clear of the ground (the ballistic height
-        model leads for them after a manoeuvre). Returns (k,) bool: which landed horizontally outside
-        the ``confirm_nis`` consistency gate of their prediction."""
+        model leads for them after a manoeuvre). Returns (k,): the larger horizontal normalised
+        innovation (x or y) of each, against its prediction (before any manoeuvre reopening)."""
         z = np.column_stack([z3, z3[:, 2]])
         y = z - self.X[idx]
         nis = y ** 2 / (self.P[idx, :, 0] + self._r[None, :])
@@ -259,14 +303,18 @@ class BoxTracker:
         self.P[idx, :, 0] = (1 - k0) * a
         self.P[idx, :, 1] = (1 - k0) * b
         self.P[idx, :, 2] = c - k1 * b
-        return (nis[:, :2] > self.params.confirm_nis).any(axis=1)
+        return nis[:, :2].max(axis=1)
 
     # ------------------------------------------------------------------ one frame
-    def step(self, det: Clusters, floor_z_m: float | None = None) -> None:
+    def step(self, det: Clusters, floor_z_m: float | None = None, robot_xy_m: np.ndarray | None = None) -> None:
         """Associate this frame's detections, update, confirm, coast, kill and filter.
-        ``floor_z_m`` is the ground height (m, W): the ballistic model bounces off it."""
+        ``floor_z_m`` is the ground height (m, W): the ballistic model bounces off it.
+        ``robot_xy_m`` is the robot's position (m, W): a person who stops near it stays a track
+        (:meth:`kept_still`); without it (and before the first one) nobody is kept."""
         if floor_z_m is not None:
             self.floor_z_m = float(floor_z_m)
+        if robot_xy_m is not None:
+            self.robot_xy = np.asarray(robot_xy_m, dtype=float)[:2].copy()
         n, m = len(self), len(det)
         p = self.params
         matched_t = np.zeros(0, dtype=np.int64)
@@ -275,7 +323,13 @@ class BoxTracker:
             t_mid = float(np.mean(det.t_s))
             pred, _ = self._state(np.arange(n), t_mid - self.t_s)
             half = np.column_stack([self.r, self.r, self.half_h])
-            cost = association_cost(pred, pred - half, pred + half, det, p.gate_m)
+            # each pair's distance from the track predicted to that detection's own time (a fast
+            # ball is 0.5 m further on in a cluster 60 ms newer); the boxes' IoU at the frame's mean time
+            at_det = np.stack([self._state(np.arange(n), tj - self.t_s)[0] for tj in det.t_s.tolist()], axis=1)
+            cost = association_cost(at_det, pred - half, pred + half, det, p.gate_m)
+            # a cluster of points the track has already had loses to a newer one (a fast ball's
+            # window holds it twice: where it was and where it is)
+            cost[det.t_max_s[None, :] <= self.t_seen[:, None] + _SAME_S] += p.repeat_cost_m
             # Cascade: confirmed tracks choose first, tentative ones share what is left (a fragment
             # born last frame must not take the cluster of a person reappearing from behind another).
             mt, md = [], []
@@ -294,9 +348,11 @@ class BoxTracker:
                 matched_t, matched_d = np.concatenate(mt), np.concatenate(md)
         if matched_t.size:
             self.grounded[matched_t] = det.grounded[matched_d]
+            self.compact[matched_t] = det.compact[matched_d]
             self.pole[matched_t] = det.elongated[matched_d]
             self._predict(matched_t, det.t_s[matched_d])
-            jumped = self._update(matched_t, det.centroid[matched_d], det.airborne[matched_d])
+            nis_xy = self._update(matched_t, det.centroid[matched_d], det.airborne[matched_d])
+            jumped = nis_xy > p.confirm_nis
             g = p.shape_gain
             self.offset[matched_t] = (1 - g) * self.offset[matched_t] \
                 + g * (det.center[matched_d] - det.centroid[matched_d])
@@ -304,11 +360,20 @@ class BoxTracker:
             self.half_h[matched_t] = 0.5 * (det.box_max[matched_d, 2] - det.box_min[matched_d, 2])
             self.hits[matched_t] += 1
             self.misses[matched_t] = 0
+            self.t_seen[matched_t] = np.maximum(self.t_seen[matched_t], det.t_max_s[matched_d])
+            moved = np.hypot(*(self.X[matched_t, :2] - self.birth_xy[matched_t]).T)
+            self.travel[matched_t] = np.maximum(self.travel[matched_t], moved)
             # A tentative track must move consistently to be confirmed: one whose detection lands
             # far from where its last ones predicted starts counting again (random clutter points
             # pair up into clusters, but not into a straight, steady path).
             restart = matched_t[jumped & ~self.confirmed[matched_t]]
             self.hits[restart] = 1
+            # a fast mover off the ground: compact, airborne, on its predicted path, quick
+            # (a new track must keep to a tight gate: random clutter points can pair into a path;
+            # a confirmed one, a real object, to the usual one — a held ball thrown)
+            gate = np.where(self.confirmed[matched_t], p.confirm_nis, p.fast_nis)
+            going = det.airborne[matched_d] & (nis_xy <= gate) & (self._speed3(matched_t) >= p.fast_speed_m_s)
+            self.fast_run[matched_t] = np.where(going, self.fast_run[matched_t] + 1, 0)
             for ti, di in zip(matched_t.tolist(), matched_d.tolist()):
                 # A cluster that suddenly has far more or fewer points has merged with a neighbour or
                 # split (two boxes, a box and a wall): its centroid jumps without anything moving,
@@ -325,9 +390,15 @@ class BoxTracker:
         speed = np.linalg.norm(self.V[:, :2], axis=1)
         dead = (~self.confirmed & (self.misses > p.tentative_coast_frames)) | (self.misses > p.max_coast_frames) | ~np.isfinite(speed) \
             | (speed > p.max_speed_m_s) | ~np.isfinite(self.X).all(axis=1)
-        newly = (~self.confirmed) & (self.hits >= p.confirm_hits)
+        # A fast mover off the ground (a thrown ball: compact, airborne, on a consistent path at
+        # fast_speed_m_s or more for fast_confirm_frames detections in a row) is never static
+        # clutter: confirmed and dynamic at once, also when it was a still track before (a ball
+        # held in the hand, then thrown).
+        fast = self.fast_run >= p.fast_confirm_frames
+        newly = (~self.confirmed) & ((self.hits >= p.confirm_hits) | fast)
         self.counts["confirmed"] += int(np.sum(newly & ~dead))
         self.confirmed |= newly
+        self.dynamic |= fast
         self._motion_filter(matched_t)
         if dead.any():
             self.counts["deaths"] += int(dead.sum())
@@ -338,6 +409,10 @@ class BoxTracker:
         new[absorbed] = False
         if new.any():
             self._birth(det, np.flatnonzero(new))
+
+    def _speed3(self, idx: np.ndarray) -> np.ndarray:
+        """(k,) filtered 3-D speeds (m/s) of tracks ``idx``, height from the better-fitting model."""
+        return np.linalg.norm(self._state(idx)[1], axis=1)
 
     def _absorb(self, det: Clusters, matched_t: np.ndarray, matched_d: np.ndarray) -> np.ndarray:
         """Indices of unmatched detections that are a matched track seen again at another time of
@@ -364,6 +439,7 @@ class BoxTracker:
                 ti = matched_t[k:k + 1]
                 self._predict(ti, det.t_s[j:j + 1])
                 self._update(ti, det.centroid[j:j + 1], det.airborne[j:j + 1])
+                self.t_seen[ti] = np.maximum(self.t_seen[ti], det.t_max_s[j])
         return np.array(out, dtype=np.int64)
 
     def _push_history(self, ti: int, center: np.ndarray) -> None:
@@ -380,6 +456,7 @@ class BoxTracker:
         Σ_p is the horizontal covariance: box heights jitter with the scan pattern's elevation
         bands, and the obstacles that matter move horizontally."""
         p = self.params
+        kept = self.kept_still()
         for ti in updated.tolist():
             hp = self._hist_p[ti]
             if len(hp) < min(p.motion_min_frames, p.motion_window_frames):
@@ -411,11 +488,36 @@ class BoxTracker:
                 self.static_run[ti] = 0
             else:
                 self.static_run[ti] += 1
-                if self.static_run[ti] >= p.static_release_frames:
+                # a person who walked up to the robot and stopped is still there: kept (for up to
+                # keep_still_frames of standing) while near it
+                held = kept[ti] and self.static_run[ti] < p.keep_still_frames
+                if self.static_run[ti] >= p.static_release_frames and not held:
                     self.dynamic[ti] = False
 
-    _FIELDS = ("ids", "t_s", "X", "V", "P", "fit", "airborne_prior", "grounded", "offset", "n_points", "pole", "r", "half_h", "hits", "misses", "confirmed", "dynamic",
-               "static_run")
+    def kept_still(self) -> np.ndarray:
+        """(n,) bool: the tracks a stop does not drop — confirmed, dynamic, moved at least
+        ``keep_still_min_travel_m`` from where they were born (a person who walked in, not clutter
+        that flickered), and within ``keep_still_radius_m`` (horizontal) of the robot's last
+        known position. Their static-map cells do not age (:meth:`footprints`) and the motion
+        filter keeps them while they stand still (for up to ``keep_still_frames`` frames)."""
+        p = self.params
+        if self.robot_xy is None or not len(self) or p.keep_still_radius_m <= 0:
+            return np.zeros(len(self), dtype=bool)
+        xy = self.X[:, :2] + self.offset[:, :2]
+        near = np.hypot(xy[:, 0] - self.robot_xy[0], xy[:, 1] - self.robot_xy[1]) <= p.keep_still_radius_m
+        return self.confirmed & self.dynamic & (self.travel >= p.keep_still_min_travel_m) & near
+
+    def footprints(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        """Centres (k, 2) m (W, predicted to ``t_s`` s) and radii (k,) m of the :meth:`kept_still`
+        tracks: the static map holds the cells under them."""
+        sel = np.flatnonzero(self.kept_still())
+        if not sel.size:
+            return np.zeros((0, 2)), np.zeros(0)
+        p, _ = self._state(sel, np.maximum(t_s - self.t_s[sel], 0.0))
+        return p[:, :2], self.r[sel].copy()
+
+    _FIELDS = ("ids", "t_s", "t_seen", "X", "V", "P", "fit", "airborne_prior", "grounded", "compact", "offset", "n_points", "pole", "r", "half_h", "hits", "misses", "confirmed", "dynamic",
+               "static_run", "travel", "birth_xy", "fast_run")
 
     def _keep(self, mask: np.ndarray) -> None:
         for name in self._FIELDS:
@@ -436,6 +538,7 @@ class BoxTracker:
         self.ids = np.r_[self.ids, np.arange(self._next_id, self._next_id + k)]
         self._next_id += k
         self.t_s = np.r_[self.t_s, det.t_s[cols]]
+        self.t_seen = np.r_[self.t_seen, det.t_max_s[cols]]
         self.X = np.r_[self.X, np.column_stack([c, c[:, 2]])]
         self.V = np.r_[self.V, np.zeros((k, 4))]
         self.P = np.r_[self.P, P]
@@ -443,6 +546,7 @@ class BoxTracker:
         # holds a thrown ball up), anything else keeps its height.
         self.airborne_prior = np.r_[self.airborne_prior, det.airborne[cols]]
         self.grounded = np.r_[self.grounded, det.grounded[cols]]
+        self.compact = np.r_[self.compact, det.compact[cols]]
         self.pole = np.r_[self.pole, det.elongated[cols]]
         self.fit = np.r_[self.fit, self._fit_prior(det.airborne[cols])]
         self.r = np.r_[self.r, det.radius[cols]]
@@ -452,6 +556,9 @@ class BoxTracker:
         self.confirmed = np.r_[self.confirmed, np.full(k, p.confirm_hits <= 1)]
         self.dynamic = np.r_[self.dynamic, np.zeros(k, dtype=bool)]
         self.static_run = np.r_[self.static_run, np.zeros(k, dtype=np.int64)]
+        self.travel = np.r_[self.travel, np.zeros(k)]
+        self.fast_run = np.r_[self.fast_run, np.zeros(k, dtype=np.int64)]
+        self.birth_xy = np.r_[self.birth_xy, c[:, :2]]
         # The birth detection stays out of the motion test: an object coming into view (or a
         # first frame seeing part of the sweep) has a centroid that settles over the next frames.
         self._hist_p += [[] for _ in range(k)]
