@@ -345,3 +345,42 @@ def test_train_predictor_quick_end_to_end(tmp_path):
     assert card["parameters"] > 10_000 and card["data"]["samples"] > 0
     assert out.with_suffix(".md").read_text().startswith("# p.onnx")
     assert LstmPredictor(out).card["seed"] == 0
+
+
+class _Incoming(PerceptionSource):
+    """A ball-like track 1.5 m in front of a robot at rest, coming straight at it at 6 m/s, and a
+    person 3 m to its side, 1 m behind, walking past it at 1 m/s."""
+
+    name = "incoming"
+    needs_lidar = True
+
+    def update(self, t_s, odometry, lidar, rgbd):
+        lid = _tracks([1, 2], [[1.5 - 6.0 * t_s, 0.0, 0.3], [-1.0 + 1.0 * t_s, 3.0, 0.9]], [[-6.0, 0, 0], [1.0, 0, 0]],
+                      r=np.array([0.11, 0.25]))
+        return Perception(t_s, RobotState.at_rest(z=0.3), lid)
+
+
+def test_a_prediction_stops_at_the_closest_approach_never_past_the_robot():
+    # 0.37 s at 6 m/s is 2.2 m: the ball would be predicted 0.7 m behind the robot, leaving
+    src = PredictingSource(_Incoming(), None, PredictParams(latency_s=0.37))
+    out = src.update(0.0, None, object(), None)
+    ball, person = out.lidar.p
+    assert np.linalg.norm(ball - [0.0, 0.0, 0.3]) < 0.02  # at the robot, where it will hit
+    np.testing.assert_allclose(out.lidar.v[0], [-6.0, 0, 0])
+    np.testing.assert_allclose(person, [-0.63, 3.0, 0.9], atol=1e-9)  # closest in 1 s: forwarded
+    # the rollout held at the closest approach is not extrapolated on between frames
+    later = src.update(0.1, None, None, None)
+    assert np.linalg.norm(later.lidar.p[0] - [0.0, 0.0, 0.3]) < 0.02
+
+
+@pytest.mark.skipif(not builtin_model_path().is_file(), reason="no builtin predictor model")
+def test_the_lstm_rollout_also_stops_at_the_closest_approach():
+    src = PredictingSource(_Incoming(), LstmPredictor(builtin_model_path()), PredictParams(latency_s=0.37))
+    for k in range(6):
+        out = src.update(0.05 * k - 0.25, None, object(), None)
+    assert src.counts["predict_lstm"] > 0
+    d_now = np.linalg.norm(_Incoming().update(out.t, None, None, None).lidar.p[0, :2])
+    d_pred = np.linalg.norm(out.lidar.p[0, :2])
+    assert d_pred < 0.3 and d_pred < d_now  # nearer than now, yet not predicted far past the robot
+    # the predicted ball is not receding from the robot (Eq. 1 would then give it no closing speed)
+    assert np.dot(out.lidar.p[0, :2], out.lidar.v[0, :2]) <= 0.05 or d_pred < 0.15

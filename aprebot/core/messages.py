@@ -130,7 +130,8 @@ class ThreatTable:
             return np.zeros(0, dtype=bool)
         if not len(self.lidar):
             return np.ones(len(self.camera), dtype=bool)
-        return ~np.isin(self.camera.ids, self.lidar.ids)
+        rows = self.lidar._rows  # {id: row}: a dict lookup per camera track beats np.isin at these sizes
+        return np.array([i not in rows for i in self.camera.ids.tolist()], dtype=bool)
 
     @cached_property
     def lidar_max(self) -> float:

@@ -7,7 +7,10 @@ batch: by the LSTM when its history has at least ``min_history_steps`` steps, el
 velocity (its own velocity estimate). The rollout covers ``latency + hold_s``; at each tick the
 tree gets, for every track the source reports, the rolled-out state at ``t + latency``
 (interpolated; at constant velocity from the rollout's end beyond it, and from the reported state
-for a track the rollout does not hold). Ids, radii, labels and the static map pass through
+for a track the rollout does not hold) — but never past the track's closest approach to the
+robot: a prediction stops where the predicted obstacle is nearest the robot (the robot moving on
+at its own velocity). A ball 2 m away at 6 m/s is predicted at the robot, not 0.2 m past it and
+receding, which would make Eq. 1 see it leaving just before it hits. Ids, radii, labels and the static map pass through
 unchanged. A LiDAR track takes the class of the camera track with its id when it has none.
 
 A missing or unusable model file is logged once and every track is predicted at constant velocity.
@@ -29,7 +32,40 @@ from aprebot.perception.predict.features import STEP_S, class_onehot
 from aprebot.perception.predict.history import TrackHistory
 from aprebot.perception.predict.model import LstmPredictor, PredictorModelError, builtin_model_path, constant_velocity
 
-__all__ = ["PredictParams", "PredictingSource", "load_predictor", "Rollout"]
+__all__ = ["PredictParams", "PredictingSource", "load_predictor", "Rollout", "stop_at_closest_approach",
+           "closest_approach_s"]
+
+
+def stop_at_closest_approach(p: np.ndarray, v: np.ndarray, robot, step_s: float):
+    """Rollouts ``p``, ``v`` (n, K+1, 3) W at steps of ``step_s`` from now, each held at its step
+    nearest the robot (which moves on at its own velocity) from there on; also (n,) bool: the rows
+    that were held (their closest approach lies inside the rollout)."""
+    k = np.arange(p.shape[1])
+    rp = np.asarray(robot.p, dtype=float)[None, None, :] + np.asarray(robot.v, dtype=float)[None, None, :] * (
+        k[None, :, None] * step_s)
+    d2 = np.einsum("nkc,nkc->nk", p - rp, p - rp)
+    kstar = np.argmin(d2, axis=1)
+    frozen = kstar < p.shape[1] - 1
+    if not frozen.any():
+        return p, v, frozen
+    after = k[None, :] > kstar[:, None]
+    rows = np.arange(p.shape[0])
+    p = np.where(after[..., None], p[rows, kstar][:, None, :], p)
+    v = np.where(after[..., None], v[rows, kstar][:, None, :], v)
+    return p, v, frozen
+
+
+def closest_approach_s(p: np.ndarray, v: np.ndarray, robot, horizon_s: float) -> np.ndarray:
+    """(n,) s: when, within [0, ``horizon_s``], constant-velocity tracks ``p``, ``v`` (n, 3) W come
+    nearest the robot (moving at its own velocity)."""
+    if robot is None:
+        return np.full(len(p), horizon_s)
+    dp = p - np.asarray(robot.p, dtype=float)
+    dv = v - np.asarray(robot.v, dtype=float)
+    dv2 = np.einsum("ij,ij->i", dv, dv)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(dv2 > 1e-12, -np.einsum("ij,ij->i", dp, dv) / dv2, horizon_s)
+    return np.clip(t, 0.0, horizon_s)
 
 
 @dataclass(frozen=True)
@@ -68,17 +104,21 @@ class Rollout:
     """Predicted states of a batch of tracks after a frame at ``t0_s``: ``p``, ``v`` (n, K+1, 3) W
     at ``t0_s + k·step`` (k = 0: the reported state), rows by id."""
 
-    def __init__(self, t0_s: float, ids: np.ndarray, p: np.ndarray, v: np.ndarray, step_s: float):
+    def __init__(self, t0_s: float, ids: np.ndarray, p: np.ndarray, v: np.ndarray, step_s: float,
+                 frozen: np.ndarray | None = None):
         self.t0_s, self.step_s = float(t0_s), float(step_s)
         self.rows = {int(i): k for k, i in enumerate(ids.tolist())}
         self.p, self.v = p, v
+        #: (n,) bool: rows whose rollout stopped at the closest approach (not extrapolated on)
+        self.frozen = np.zeros(len(ids), dtype=bool) if frozen is None else frozen
 
     def at(self, rows: np.ndarray, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """States (len(rows), 3) of ``rows`` at ``t_s`` (linear between steps; constant velocity past the end)."""
         K = self.p.shape[1] - 1
         x = (t_s - self.t0_s) / self.step_s
         if x >= K:
-            return self.p[rows, K] + self.v[rows, K] * ((x - K) * self.step_s), self.v[rows, K]
+            go = (~self.frozen[rows])[:, None]
+            return self.p[rows, K] + go * self.v[rows, K] * ((x - K) * self.step_s), self.v[rows, K]
         x = max(x, 0.0)
         k = int(math.floor(x))
         w = x - k
@@ -106,6 +146,7 @@ class PredictingSource(PerceptionSource):
         #: the wrapped source's own (unpredicted) output of the latest tick: what a scorer of the
         #: perception against the truth at the tick's time should read
         self.last_raw: Perception | None = None
+        self._robot = None  # the latest frame's robot state (the closest approach is measured to it)
 
     # what the mission and the backend read of a source, forwarded
     name = property(lambda self: self._source.name)
@@ -132,6 +173,7 @@ class PredictingSource(PerceptionSource):
         new = lidar is not None or rgbd is not None or not (self.needs_lidar or self.needs_camera)
         if new:
             self.predict_frame(out)
+        self._robot = out.robot
         return Perception(out.t, out.robot, self._forward("lidar", out.lidar, out.t),
                           self._forward("camera", out.camera, out.t), out.static_xy)
 
@@ -184,10 +226,12 @@ class PredictingSource(PerceptionSource):
         self.counts["predict_cv"] += int(n - use.sum())
         p_all = np.concatenate([p0[:, None], pk], axis=1)
         v_all = np.concatenate([v0[:, None], vk], axis=1)
+        p_all, v_all, frozen = stop_at_closest_approach(p_all, v_all, frame.robot, self.step_s)
         ids_arr = np.asarray(ids_all, dtype=np.int64)
         for key in lists:
             sel = np.array([w == key for w in which])
-            self._rollout[key] = Rollout(t, ids_arr[sel], p_all[sel], v_all[sel], self.step_s) if sel.any() else None
+            self._rollout[key] = (Rollout(t, ids_arr[sel], p_all[sel], v_all[sel], self.step_s, frozen[sel])
+                                  if sel.any() else None)
         self.last_ms = 1e3 * (time.perf_counter() - start)
 
     def _forward(self, key: str, tracks: TrackSet, t_s: float) -> TrackSet:
@@ -195,7 +239,7 @@ class PredictingSource(PerceptionSource):
         if not len(tracks):
             return tracks
         lat = self.latency_s
-        p = tracks.p + tracks.v * lat
+        p = tracks.p + tracks.v * closest_approach_s(tracks.p, tracks.v, self._robot, lat)[:, None]
         v = tracks.v.copy()
         roll = self._rollout[key]
         if roll is not None:
