@@ -453,3 +453,18 @@ def test_train_eval_only_does_not_need_torch(capsys, without, tmp_path):
     without("torch", "onnx")
     rc, out, err = run(capsys, "train", "detector", "--eval-only", "--model", tmp_path / "none.onnx")
     assert rc == 2 and "aprebot[" not in err and "none.onnx" in err, err
+
+
+def test_sigterm_and_ctrl_c_exit_codes(monkeypatch):
+    """A mission stopped by SIGTERM exits 143 (128 + 15), one stopped by Ctrl-C 130."""
+    import aprebot.cli.main as cli_main
+    from aprebot.robot.mission import MissionTerminated
+
+    def handler(exc):
+        def run(args):
+            raise exc
+        return run
+
+    for exc, rc in ((MissionTerminated(None), 143), (KeyboardInterrupt(), 130)):
+        monkeypatch.setattr(cli_main.missions, "HANDLERS", {**cli_main.missions.HANDLERS, "run": handler(exc)})
+        assert cli_main.main(["run"]) == rc

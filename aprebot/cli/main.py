@@ -4,7 +4,8 @@ benchmarks, training. One module per command group (:mod:`aprebot.cli.tree`, ``c
 codes.
 
 Exit codes: 0 success, 2 invalid input (tree, config, tick file, a missing extra: messages on
-stderr), 1 an unexpected internal error (set ``APREBOT_DEBUG=1`` for its traceback).
+stderr), 1 an unexpected internal error (set ``APREBOT_DEBUG=1`` for its traceback), 130 Ctrl-C,
+143 SIGTERM (128 + the signal number, as a shell reports a terminated process).
 """
 
 from __future__ import annotations
@@ -45,8 +46,10 @@ def main(argv: list[str] | None = None) -> int:
     except (ConfigError, TreeError, YamlFileError, UsageError) as exc:
         print(str(exc), file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        return 130
+    except KeyboardInterrupt as exc:  # the mission loop has already sent the robot a zero command
+        from aprebot.robot.mission import MissionTerminated
+
+        return 143 if isinstance(exc, MissionTerminated) else 130
     except BrokenPipeError:
         return 0
     except Exception as exc:  # never a bare traceback for a user
