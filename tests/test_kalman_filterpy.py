@@ -71,19 +71,27 @@ def params() -> TrackerParams:
     return dataclasses.replace(TrackerParams.from_config(load_config()), maneuver_nis=1e12)
 
 
-@pytest.mark.parametrize("seed", [0, 1, 2])
-def test_the_constant_velocity_filter_matches_filterpy(params, seed):
-    t, z = measurements(40, seed)
-    tracker = BoxTracker(params)
-    q = np.array([params.accel_noise_xy_m_s2, params.accel_noise_xy_m_s2, params.accel_noise_z_m_s2]) ** 2
-    r = np.array([params.meas_noise_xy_m, params.meas_noise_xy_m, params.meas_noise_z_m]) ** 2
-    kf = filterpy_cv(q, r, z[0], params.init_vel_sigma_m_s)
+def lockstep_cv(tracker_params: TrackerParams, filter_params: TrackerParams, t, z):
+    """Run a tracker with ``tracker_params`` and filterpy's constant-velocity filter with
+    ``filter_params``'s noises on the same measurements; yield (k, tracker, kf) after each update."""
+    tracker = BoxTracker(tracker_params)
+    fp = filter_params
+    q = np.array([fp.accel_noise_xy_m_s2, fp.accel_noise_xy_m_s2, fp.accel_noise_z_m_s2]) ** 2
+    r = np.array([fp.meas_noise_xy_m, fp.meas_noise_xy_m, fp.meas_noise_z_m]) ** 2
+    kf = filterpy_cv(q, r, z[0], fp.init_vel_sigma_m_s)
     tracker.step(detection(z[0], t[0]))
     for k in range(1, len(t)):
         F, Q = cv_matrices(t[k] - t[k - 1], q)
         kf.predict(F=F, Q=Q)
         kf.update(z[k])
         tracker.step(detection(z[k], t[k]))
+        yield k, tracker, kf
+
+
+@pytest.mark.parametrize("seed", [0, 1, 2])
+def test_the_constant_velocity_filter_matches_filterpy(params, seed):
+    t, z = measurements(40, seed)
+    for k, tracker, kf in lockstep_cv(params, params, t, z):
         assert len(tracker) == 1 and not tracker.grounded[0]
         assert tracker.X[0, :3] == pytest.approx(kf.x[[0, 2, 4]], abs=1e-9, rel=1e-9), k
         assert tracker.V[0, :3] == pytest.approx(kf.x[[1, 3, 5]], abs=1e-9, rel=1e-9), k
@@ -132,15 +140,7 @@ def test_the_comparison_would_catch_a_wrong_process_noise(params):
     compares something that can differ."""
     t, z = measurements(20, 0)
     noisy = dataclasses.replace(params, accel_noise_xy_m_s2=2 * params.accel_noise_xy_m_s2)
-    tracker = BoxTracker(noisy)
-    q = np.array([params.accel_noise_xy_m_s2, params.accel_noise_xy_m_s2, params.accel_noise_z_m_s2]) ** 2
-    r = np.array([params.meas_noise_xy_m, params.meas_noise_xy_m, params.meas_noise_z_m]) ** 2
-    kf = filterpy_cv(q, r, z[0], params.init_vel_sigma_m_s)
-    tracker.step(detection(z[0], t[0]))
-    for k in range(1, len(t)):
-        F, Q = cv_matrices(t[k] - t[k - 1], q)
-        kf.predict(F=F, Q=Q)
-        kf.update(z[k])
-        tracker.step(detection(z[k], t[k]))
+    for k, tracker, kf in lockstep_cv(noisy, params, t, z):
+        pass
     assert abs(tracker.P[0, 0, 2] - kf.P[1, 1]) > 0.05 * kf.P[1, 1]
     assert np.abs(tracker.V[0, :2] - kf.x[[1, 3]]).max() > 1e-4

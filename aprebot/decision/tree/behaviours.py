@@ -229,9 +229,10 @@ def fuse_target(target_id, robot, lidar: TrackSet, camera: TrackSet, table) -> T
 # ---------------------------------------------------------------- heading behaviours
 
 
-def reorient_yaw_rate(k_psi: float, t_lidar_max: float, t_camera: float, bearing: float, yaw: float) -> float:
-    """ψ̇_ref = k_ψ·[T^L_max − T^C]₊·wrap(φ − ψ) in rad/s, before saturation (design.md §2)."""
-    return k_psi * max(0.0, t_lidar_max - t_camera) * wrap_angle(bearing - yaw)
+def reorient_yaw_rate(k_psi: float, t_lidar_max: float, t_camera: float, err_rad: float) -> float:
+    """ψ̇_ref = k_ψ·[T^L_max − T^C]₊·e in rad/s, before saturation (design.md §2), for the bearing
+    error e = wrap(φ − ψ) (as the turn latch gives it)."""
+    return k_psi * max(0.0, t_lidar_max - t_camera) * err_rad
 
 
 _HEADING_READS = (keys.TARGET, keys.THREATS, keys.ROBOT)
@@ -241,8 +242,27 @@ _K_PSI = Param("k_psi", float, unit="rad/s per rad", lo=0.0, lo_open=True, confi
                description="yaw-rate gain per unit threat gap")
 
 
+class _Heading(Node):
+    """Base of the turning leaves: the target's bearing error through a :class:`TurnLatch`, reset
+    on each activation and when the leaf has no target of its kind."""
+
+    READS = _HEADING_READS
+    WRITES = (keys.YAW_REQUEST,)
+
+    def __init__(self, name, params, ctx, children=()):
+        super().__init__(name, params, ctx, children)
+        self.latch = TurnLatch(params["turn_latch_rad"])
+
+    def initialise(self) -> None:
+        self.latch.reset()  # a new activation: the last one's direction no longer applies
+
+    def bearing_error(self, target) -> float:
+        """wrap(φ − ψ) of ``target`` in rad, latched near ±π."""
+        return self.latch.error(target.id, wrap_angle(target.bearing_rad - self.read(keys.ROBOT).yaw))
+
+
 @register
-class Reorient(Node):
+class Reorient(_Heading):
     """Turn the camera toward a target it does not see yet; fails when it sees it or there is none.
 
     ψ̇ = k_ψ·[T^L_max − T^C]₊·wrap(φ − ψ) with T^C = 0 (or, when ``use_threat_gap`` is false, a
@@ -259,15 +279,6 @@ class Reorient(Node):
               description="heading gain when the threat gap is not used"),
         TURN_LATCH,
     )
-    READS = _HEADING_READS
-    WRITES = (keys.YAW_REQUEST,)
-
-    def __init__(self, name, params, ctx, children=()):
-        super().__init__(name, params, ctx, children)
-        self.latch = TurnLatch(params["turn_latch_rad"])
-
-    def initialise(self) -> None:
-        self.latch.reset()  # a new activation: the last one's direction no longer applies
 
     def update(self) -> Status:
         target = self.read(keys.TARGET)
@@ -275,9 +286,9 @@ class Reorient(Node):
             self.latch.reset()
             self.feedback_message = "no target" if target is None else "camera has the target"
             return Status.FAILURE
-        err = self.latch.error(target.id, wrap_angle(target.bearing_rad - self.read(keys.ROBOT).yaw))
+        err = self.bearing_error(target)
         if self.params["use_threat_gap"]:
-            rate = self.params["k_psi"] * self.read(keys.THREATS).lidar_max * err
+            rate = reorient_yaw_rate(self.params["k_psi"], self.read(keys.THREATS).lidar_max, 0.0, err)
         else:
             rate = self.params["heading_gain_1_s"] * err
         self.write(keys.YAW_REQUEST, rate)
@@ -287,7 +298,7 @@ class Reorient(Node):
 
 
 @register
-class Track(Node):
+class Track(_Heading):
     """Keep a target the camera sees centred; fails when the camera does not have the target.
 
     ψ̇ = k_ψ·[T^L_max − T^C]₊·wrap(φ − ψ) + k_c·wrap(φ − ψ) (k_c zero inside the dead band):
@@ -305,15 +316,6 @@ class Track(Node):
               description="bearing error under which tracking does not turn"),
         TURN_LATCH,
     )
-    READS = _HEADING_READS
-    WRITES = (keys.YAW_REQUEST,)
-
-    def __init__(self, name, params, ctx, children=()):
-        super().__init__(name, params, ctx, children)
-        self.latch = TurnLatch(params["turn_latch_rad"])
-
-    def initialise(self) -> None:
-        self.latch.reset()
 
     def update(self) -> Status:
         target = self.read(keys.TARGET)
@@ -321,10 +323,10 @@ class Track(Node):
             self.latch.reset()
             self.feedback_message = "no target" if target is None else "camera does not have the target"
             return Status.FAILURE
-        err = self.latch.error(target.id, wrap_angle(target.bearing_rad - self.read(keys.ROBOT).yaw))
+        err = self.bearing_error(target)
         rate = 0.0
         if self.params["use_threat_gap"]:
-            rate = self.params["k_psi"] * max(0.0, self.read(keys.THREATS).lidar_max - target.threat_camera) * err
+            rate = reorient_yaw_rate(self.params["k_psi"], self.read(keys.THREATS).lidar_max, target.threat_camera, err)
         if abs(err) > self.params["deadband_rad"]:
             rate += self.params["center_gain_1_s"] * err
         self.write(keys.YAW_REQUEST, rate)
