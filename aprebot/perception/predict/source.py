@@ -239,13 +239,15 @@ class PredictingSource(PerceptionSource):
         if not len(tracks):
             return tracks
         lat = self.latency_s
-        p = tracks.p + tracks.v * closest_approach_s(tracks.p, tracks.v, self._robot, lat)[:, None]
-        v = tracks.v.copy()
+        p, v = tracks.p.copy(), tracks.v.copy()
         roll = self._rollout[key]
-        if roll is not None:
-            pairs = [(k, roll.rows[i]) for k, i in enumerate(tracks.ids.tolist()) if i in roll.rows]
-            if pairs:
-                mine = np.array([a for a, _ in pairs])
-                rows = np.array([b for _, b in pairs])
-                p[mine], v[mine] = roll.at(rows, t_s + lat)
+        held = roll.rows if roll is not None else {}
+        rest = np.ones(len(tracks), dtype=bool)
+        pairs = [(k, held[i]) for k, i in enumerate(tracks.ids.tolist()) if i in held]
+        if pairs:
+            mine = np.array([a for a, _ in pairs])
+            p[mine], v[mine] = roll.at(np.array([b for _, b in pairs]), t_s + lat)
+            rest[mine] = False
+        if rest.any():  # tracks the latest rollout does not hold: constant velocity, to the closest approach
+            p[rest] += v[rest] * closest_approach_s(p[rest], v[rest], self._robot, lat)[:, None]
         return TrackSet(tracks.ids, p, v, tracks.r, tracks.labels)
