@@ -85,6 +85,16 @@ class Go2Params:
     Physics: Euler integrator, ``physics_dt_s`` steps, elliptic friction cones (pyramidal when
     ``elliptic_cone`` is false) with ``impratio``; the fit used 2.5 ms, elliptic, 100.
     ``body_hulls``: add the real-size body hulls that obstacles hit (see the module's doc).
+
+    ``motor_speed_limit``: the motors' torque–speed limit (Unitree's figures: 23.7 N·m stall and
+    30.1 rad/s no-load for hip and thigh, 45.43 N·m and 15.7 rad/s for the knee; the MJCF has the
+    torques only). A motor at full voltage gives τ = τ_s − k·ω with k = τ_s / ω_0 (back-EMF), so
+    what it can deliver at speed ω is the band [−τ_s − k·ω, τ_s − k·ω]. In MuJoCo: the servo's
+    force is clip(kp·(q* − q) − (kd − k)·q̇, ±τ_s) and the joint carries an extra passive
+    damping k, so inside the band the torque is the PD law unchanged and at the band's edge it
+    falls linearly to zero at ω_0 (no Python per step; :meth:`Go2.joint_torque` subtracts k·q̇
+    to report the motor's torque). Without it a PD jump leaves the ground far faster than a
+    real Go2 can.
     """
 
     joint_armature_kgm2: float = 0.00712
@@ -104,6 +114,8 @@ class Go2Params:
     impratio: float = 100.0
     torque_limit_scale: float = 1.0
     body_hulls: bool = True
+    motor_speed_limit: bool = True
+    no_load_speed_rad_s: tuple[float, float, float] = (30.1, 30.1, 15.7)
 
     @classmethod
     def fast(cls, **changes) -> Go2Params:
@@ -213,14 +225,34 @@ def _apply_fit(spec: mujoco.MjSpec, p: Go2Params) -> None:
         foot.friction = [p.foot_friction, p.foot_torsional_friction_m, rolling]
 
 
+def back_emf_nms_rad(params: Go2Params, joint_name: str, stall_torque_nm: float) -> float:
+    """k = τ_stall / ω_no-load (N·m·s/rad) of the joint's motor, 0 without the speed limit."""
+    if not params.motor_speed_limit:
+        return 0.0
+    part = next(i for i, name in enumerate(JOINT_PARTS) if f"_{name}_" in joint_name)
+    return stall_torque_nm / params.no_load_speed_rad_s[part]
+
+
 def _make_servos(spec: mujoco.MjSpec, p: Go2Params) -> None:
-    """Torque motors → PD position servos with a first-order lag on the joint target."""
+    """Torque motors → PD position servos with a first-order lag on the joint target and the
+    motors' torque–speed limit (see :class:`Go2Params`). Each actuator's k (N·m·s/rad) is its
+    user datum 0 (:attr:`Go2.back_emf_nms_rad`)."""
+    spec.nuser_actuator = 1
     for act in spec.actuators:
         limit = float(np.max(np.abs(act.ctrlrange))) * p.torque_limit_scale
+        k = back_emf_nms_rad(p, act.target, float(np.max(np.abs(act.ctrlrange))))
+        if k > 0:
+            joint = spec.joint(act.target)
+            damping = np.asarray(joint.damping, dtype=float).copy()
+            damping[0] += k
+            joint.damping = damping
         act.gaintype = mujoco.mjtGain.mjGAIN_FIXED
         act.gainprm = np.r_[p.kp_nm_rad, np.zeros(9)]
         act.biastype = mujoco.mjtBias.mjBIAS_AFFINE
-        act.biasprm = np.r_[0.0, -p.kp_nm_rad, -p.kd_nms_rad, np.zeros(7)]
+        # MuJoCo reads a positive velocity bias of a position-style actuator (bias stiffness =
+        # −gain) as a damping ratio; a stiffness 1e-12 (relative) off keeps it a plain gain.
+        act.biasprm = np.r_[0.0, -p.kp_nm_rad * (1.0 + 1e-12), -p.kd_nms_rad + k, np.zeros(7)]
+        act.userdata = [k]
         if p.actuator_lag_s > 0:
             act.dyntype = mujoco.mjtDyn.mjDYN_FILTEREXACT
             act.dynprm = np.r_[p.actuator_lag_s, np.zeros(9)]
@@ -296,6 +328,10 @@ class Go2:
         self.actuator_ids = np.array([actuator_of[int(j)] for j in joints])
         self.act_adr = model.actuator_actadr[self.actuator_ids].astype(int)
         self.torque_limit_nm = model.actuator_forcerange[self.actuator_ids, 1].copy()
+        #: Back-EMF constant k = τ_stall/ω_no-load per joint (N·m·s/rad; 0 without the motor's
+        #: torque–speed limit): the servo's force includes +k·q̇ that the joint's damping takes back.
+        self.back_emf_nms_rad = (model.actuator_user[self.actuator_ids, 0].copy() if model.nuser_actuator >= 1
+                                 else np.zeros(len(self.actuator_ids)))
         self.foot_geom_ids = np.array([model.geom(prefix + g).id for g in FOOT_GEOMS])
         self.foot_radius_m = model.geom_size[self.foot_geom_ids, 0].copy()
         in_robot = model.body_rootid == model.body_rootid[self.base_body_id]
@@ -384,8 +420,8 @@ class Go2:
         return data.qvel[self.dof_adr]
 
     def joint_torque(self, data: mujoco.MjData) -> np.ndarray:
-        """Motor torques applied in the last step (after the limit), N·m, policy order."""
-        return data.actuator_force[self.actuator_ids]
+        """Motor torques applied in the last step (after the torque–speed limit), N·m, policy order."""
+        return data.actuator_force[self.actuator_ids] - self.back_emf_nms_rad * data.qvel[self.dof_adr]
 
     def joint_targets(self, data: mujoco.MjData) -> np.ndarray:
         """Servo position targets, rad, policy order."""

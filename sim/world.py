@@ -165,8 +165,11 @@ class World:
         self._fixed_extent_m = np.array([_extent_m(ob) for ob in fixed])
         #: Obstacle-to-base distance (m, beyond its extent) under which substeps are resolved.
         self.near_m = 1.5
-        # the Go2's actuators drive its 12 joints one to one: power = Σ|force · joint velocity|
+        # the Go2's actuators drive its 12 joints one to one: power = Σ|τ · joint velocity| with the
+        # motor's torque τ = servo force − k·q̇ (the back-EMF part the joint damping takes back)
         self._force, self._vel = self.data.actuator_force, self.data.actuator_velocity
+        self._back_emf = (self.model.actuator_user[:, 0].copy() if self.model.nuser_actuator >= 1
+                          else np.zeros(self.model.nu))
 
     def reset(self, x_m: float, y_m: float, yaw_rad: float) -> None:
         """A fresh episode: the Go2 standing at (x, y) m heading ``yaw_rad`` (W), the obstacles at
@@ -221,13 +224,13 @@ class World:
             reach = np.sqrt(((self._fixed_xy - base[:2]) ** 2).sum(axis=1)) - self._fixed_extent_m
             inspect = bool((reach < self.near_m).any())
         self._hulls_enable(inspect)
-        force, vel = self._force, self._vel
+        force, vel, k = self._force, self._vel, self._back_emf
         energy = 0.0
         for s in range(self.substeps):
             if near:
                 d.mocap_pos[ids] = p0 + (p1 - p0) * self._frac[s]
             mujoco.mj_step(m, d)
-            energy += float(np.abs(force * vel).sum())
+            energy += float(np.abs((force - k * vel) * vel).sum())
             if inspect and d.ncon:
                 self._contacts()
         self.energy_since_j += energy * float(m.opt.timestep)

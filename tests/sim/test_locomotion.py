@@ -72,7 +72,7 @@ def test_model_is_collision_only_and_fitted(model):
     assert (model.geom_rgba[robot, 3] > 0).all() and (model.geom_group[robot] <= 2).all()
     assert (model.geom_contype[robot] > 0).all()  # still colliding
     assert np.allclose(model.dof_armature[go2.dof_adr], p.joint_armature_kgm2)
-    assert np.allclose(model.dof_damping[go2.dof_adr], p.joint_damping_nms_rad)
+    assert np.allclose(model.dof_damping[go2.dof_adr], p.joint_damping_nms_rad + go2.back_emf_nms_rad)
     assert np.allclose(model.dof_frictionloss[go2.dof_adr], p.joint_frictionloss_nm)
     assert np.allclose(model.geom_friction[go2.foot_geom_ids, :2],
                        [p.foot_friction, p.foot_torsional_friction_m])
@@ -95,10 +95,39 @@ def test_servo_is_the_pd_law_with_lagged_target(model):
     mujoco.mj_forward(model, data)  # force for the state after the step
     lagged = data.act[go2.act_adr] + alpha * (target - data.act[go2.act_adr])
     tau = p.kp_nm_rad * (lagged - go2.joint_pos(data)) - p.kd_nms_rad * go2.joint_vel(data)
-    tau = np.clip(tau, -go2.torque_limit_nm, go2.torque_limit_nm)
-    assert np.allclose(go2.joint_torque(data), tau, atol=1e-9)
+    k, qd = go2.back_emf_nms_rad, go2.joint_vel(data)
+    tau = np.clip(tau + k * qd, -go2.torque_limit_nm, go2.torque_limit_nm) - k * qd
+    assert np.allclose(go2.joint_torque(data), tau, atol=1e-6)
     assert go2.mechanical_power_w(data) == pytest.approx(
         float(np.abs(tau * go2.joint_vel(data)).sum()))
+
+
+def test_motor_torque_speed_limit_is_unitrees_line():
+    """At full voltage the torque a motor gives falls linearly from its stall torque to zero at
+    its no-load speed (hip/thigh 23.7 N·m, 30.1 rad/s; knee 45.43 N·m, 15.7 rad/s); inside
+    that band the servo is the PD law."""
+    model = go2_spec(Go2Params(body_hulls=False, actuator_lag_s=0.0)).compile()
+    data = mujoco.MjData(model)
+    go2 = Go2(model)
+    assert np.allclose(go2.back_emf_nms_rad, [23.7 / 30.1, 23.7 / 30.1, 45.43 / 15.7] * 4, rtol=1e-3)
+    go2.reset(data)
+    for speed_frac in (0.0, 0.5, 0.9):
+        qd = speed_frac * np.array([30.1, 30.1, 15.7] * 4)
+        data.qvel[go2.dof_adr] = qd
+        go2.set_joint_targets(data, go2.joint_pos(data) + 10.0)  # demand far beyond the stall torque
+        mujoco.mj_forward(model, data)
+        total = data.actuator_force[go2.actuator_ids] - model.dof_damping[go2.dof_adr] * qd
+        passive = Go2Params().joint_damping_nms_rad * qd
+        assert np.allclose(go2.joint_torque(data), go2.torque_limit_nm * (1 - speed_frac), rtol=1e-3)
+        assert np.allclose(total + passive, go2.joint_torque(data), atol=1e-6)
+    # the limit off: the MJCF's constant torque at any speed
+    plain = go2_spec(Go2Params(body_hulls=False, actuator_lag_s=0.0, motor_speed_limit=False)).compile()
+    d2, g2 = mujoco.MjData(plain), Go2(plain)
+    g2.reset(d2)
+    d2.qvel[g2.dof_adr] = 0.9 * np.array([30.1, 30.1, 15.7] * 4)
+    g2.set_joint_targets(d2, g2.joint_pos(d2) + 10.0)
+    mujoco.mj_forward(plain, d2)
+    assert np.allclose(g2.joint_torque(d2), g2.torque_limit_nm)
 
 
 def test_joint_index_maps_agree_with_joint_names(model):
