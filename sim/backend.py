@@ -5,6 +5,10 @@
 control tick, with the MID-360, the RGB-D camera and odometry sampling on the way. The
 controller only sees what a real Go2 would give it (frames, noisy odometry).
 
+It runs skills (``supports_skills``): a command's skill is played on the servos by a
+:class:`aprebot_sim.skill_player.SkillPlayer` in place of the walking policy until it completes;
+then the walking policy starts again from zero memory on the latest velocity command.
+
 Ground truth — :meth:`truth` for the metrics, :meth:`oracle_tracks` for the clearly named
 privileged perception mode — is here and nowhere in ``aprebot``'s perception.
 """
@@ -16,12 +20,13 @@ from pathlib import Path
 import numpy as np
 
 from aprebot.core.messages import TrackSet
-from aprebot.robot.interface import CommandWatchdog, Robot, RobotError, RobotHealth, TruthSample
+from aprebot.robot.interface import NO_SKILL, CommandWatchdog, Robot, RobotError, RobotHealth, SkillState, TruthSample
 from aprebot.core.frames import LidarFrame, Odometry, RGBDFrame, SensorRig, VelocityCommand, rig_from_config
 from aprebot.core.transforms import Transform
 from aprebot_sim.go2 import Go2Params
 from aprebot_sim.locomotion import Locomotion, LocomotionParams, WalkingPolicy
 from aprebot_sim.odometry import OdometryModel
+from aprebot_sim.skill_player import SkillPlayer
 from aprebot_sim.world import LIDAR_SITE, RGBD_CAMERA, World, build_world
 
 __all__ = ["SimRobot", "Oracle", "VideoRecorder", "locomotion_params"]
@@ -49,7 +54,14 @@ def _policy() -> WalkingPolicy:
 
 class SimRobot(Robot):
     """One trial's simulated Go2. Sensors are built by :meth:`enable_sensors` (privileged runs
-    need neither LiDAR nor rendering); ``chase_camera`` enables :meth:`chase_frame` for videos."""
+    need neither LiDAR nor rendering); ``chase_camera`` enables :meth:`chase_frame` for videos.
+
+    Skills: :meth:`send` starts the skill a command carries unless one runs (refused: the running
+    one is never cut); while it runs it owns the legs (the walking policy does not run, and the
+    watchdog only zeroes the walking command); the tick it ends, the walking policy is reset and
+    walks on the latest velocity command. ``skills_started`` and ``skills_refused`` count them."""
+
+    supports_skills = True
 
     def __init__(self, trial, config, *, chase_camera: bool = False, seed: int | None = None):
         self.trial = trial
@@ -70,6 +82,10 @@ class SimRobot(Robot):
         sc = config.sim
         self._fall_limits = (sc.fall_height_m, sc.fall_tilt_rad)  # (m, rad), read once: used every tick
         self.watchdog = CommandWatchdog(config.robot.command_timeout_s, name="sim")
+        self.skills = SkillPlayer(self.model, self.go2)
+        self.skills_started = 0
+        self.skills_refused = 0
+        self._velocity = (0.0, 0.0, 0.0)  # the latest velocity command (body m/s, rad/s)
         self._odom_model = OdometryModel(
             pos_noise_m=sc.odom_pos_noise_m, vel_noise_m_s=sc.odom_vel_noise_m_s,
             yaw_noise_rad=sc.odom_yaw_noise_rad, drift_m_per_m=sc.odom_drift_m_per_m,
@@ -143,14 +159,35 @@ class SimRobot(Robot):
         return f
 
     def send(self, command: VelocityCommand) -> None:
-        self.watchdog.feed(self.world.t_s)
-        self.loco.set_command(command.vx, command.vy, command.yaw_rate)
+        t = self.world.t_s
+        self.watchdog.feed(t)
+        self._velocity = (command.vx, command.vy, command.yaw_rate)
+        self.loco.set_command(*self._velocity)
+        if command.skill is not None:
+            if self.skills.start(command.skill, t):
+                self.skills_started += 1
+            else:  # one is running: it owns the legs until it completes
+                self.skills_refused += 1
+
+    def skill_state(self) -> SkillState:
+        plan = self.skills.plan
+        if plan is None:
+            return NO_SKILL
+        return SkillState(True, plan.command.name, self.skills.remaining_s(self.world.t_s))
 
     def wait_tick(self) -> None:
         w = self.world
-        if self.watchdog.expired(w.t_s):  # no command for robot.command_timeout_s: stop
+        stopped = self.watchdog.expired(w.t_s)
+        if stopped:  # no command for robot.command_timeout_s: stop walking (a skill ends by itself)
             self.loco.set_command(0.0, 0.0, 0.0)
-        self.loco.update(w.data)
+        legs_taken = False
+        if self.skills.active:
+            legs_taken = self.skills.update(w.data, w.t_s)  # this tick's joint targets and gains
+            if not legs_taken:  # the skill ended: the walking policy from zero memory and slew
+                self.loco.reset()
+                self.loco.set_command(*((0.0, 0.0, 0.0) if stopped else self._velocity))
+        if not legs_taken:
+            self.loco.update(w.data)
         w.step_tick()
         t = w.t_s
         if self._lidar is not None:

@@ -8,7 +8,8 @@ perception scoring), validating every field. A frame line (world frame, SI units
      "lidar_tracks": [{"id": 3, "p": [...], "v": [...], "r": 0.3}], "camera_tracks": [...]}
 
 ``camera_tracks`` carry the id of the LiDAR track they refine and may add a ``"label"``; an
-optional ``"static_xy": [[x, y], ...]`` lists the static map's occupied cells (m, W).
+optional ``"static_xy": [[x, y], ...]`` lists the static map's occupied cells (m, W), and an
+optional ``"skill_active": true`` says an evasive skill owned the robot's legs (absent: false).
 Malformed lines are reported as ``FILE:LINE: message`` and skipped; blank lines are ignored.
 """
 
@@ -87,6 +88,7 @@ def frame_to_json(frame: Perception) -> dict:
         "lidar_tracks": tracks_to_json(frame.lidar),
         "camera_tracks": tracks_to_json(frame.camera),
         **({"static_xy": np.round(frame.static_xy, 3).tolist()} if len(frame.static_xy) else {}),
+        **({"skill_active": True} if frame.skill_active else {}),
     }
 
 
@@ -135,10 +137,13 @@ def parse_tick(obj) -> Perception:
     """Validate one decoded input line and build the :class:`Perception` it describes."""
     if not isinstance(obj, dict):
         raise TickLineError(f"a tick must be a JSON object, found {_show(obj)}")
-    unknown = set(obj) - {"t", "robot", "lidar_tracks", "camera_tracks", "static_xy"}
+    unknown = set(obj) - {"t", "robot", "lidar_tracks", "camera_tracks", "static_xy", "skill_active"}
     if unknown:
         raise TickLineError(f"unknown field(s) {sorted(unknown)} (expected t, robot, lidar_tracks, camera_tracks,"
-                            " static_xy)")
+                            " static_xy, skill_active)")
+    skill_active = obj.get("skill_active", False)
+    if not isinstance(skill_active, bool):
+        raise TickLineError(f"'skill_active' must be true or false, found {_show(skill_active)}")
     for f in ("t", "robot"):
         if f not in obj:
             raise TickLineError(f"missing '{f}'")
@@ -159,6 +164,7 @@ def parse_tick(obj) -> Perception:
         lidar=tracks_from_json(obj.get("lidar_tracks"), "lidar_tracks"),
         camera=tracks_from_json(obj.get("camera_tracks"), "camera_tracks"),
         static_xy=_cells(obj.get("static_xy")),
+        skill_active=skill_active,
     )
 
 

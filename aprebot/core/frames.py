@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from aprebot.core.skills import SkillCommand
 from aprebot.core.transforms import Transform, yaw_of_quat
 
 __all__ = [
@@ -124,11 +125,18 @@ class Odometry:
 
 @dataclass(frozen=True)
 class VelocityCommand:
-    """What goes to the locomotion stack: ``vx``, ``vy`` m/s in the body frame, ``yaw_rate`` rad/s."""
+    """What goes to the locomotion stack: ``vx``, ``vy`` m/s in the body frame B, ``yaw_rate``
+    rad/s (counter-clockwise), tracked by the walking policy until the next command; and
+    ``skill``, an evasive skill to start now (:class:`aprebot.core.skills.SkillCommand`, body
+    frame: a hop's ``direction`` +1 is +y, left), or None. A started skill owns the legs for its
+    own duration (:attr:`aprebot.core.skills.SkillPlan.duration_s`, s), whatever later commands
+    say, then hands back to the walking policy on the latest (vx, vy, yaw_rate); a robot without
+    skills (:attr:`aprebot.robot.interface.Robot.supports_skills`) ignores it."""
 
     vx: float = 0.0
     vy: float = 0.0
     yaw_rate: float = 0.0
+    skill: SkillCommand | None = None
 
     def as_array(self) -> np.ndarray:
         return np.array([self.vx, self.vy, self.yaw_rate], dtype=float)

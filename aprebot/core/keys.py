@@ -11,6 +11,7 @@ ROBOT = "perception/robot"  # RobotState: p, v (world, m, m/s), yaw (rad)
 LIDAR_TRACKS = "perception/lidar_tracks"  # TrackSet from the LiDAR pipeline (world)
 CAMERA_TRACKS = "perception/camera_tracks"  # TrackSet from the camera, ids of the LiDAR tracks they refine
 STATIC_XY = "perception/static_xy"  # ndarray (m, 2), m, world: static occupied cells near the robot
+SKILL_ACTIVE = "perception/skill_active"  # bool: an evasive skill owns the robot's legs at this tick
 
 THREATS = "assessment/threats"  # ThreatTable: T^L, TTC per LiDAR track; T^C per camera track
 TARGET_CANDIDATE = "assessment/target_candidate"  # int | None: most threatening track this tick
@@ -23,3 +24,4 @@ NAV_CMD = "command/nav"  # ndarray (2,), m/s, body frame: navigation (retreat) c
 REFLEX_CMD = "command/reflex"  # ndarray (2,), m/s, body frame: reflex command
 BETA = "command/beta"  # float in [0, 1]: blend weight of the reflex, β = g(T)
 V_CMD = "command/v_cmd"  # ndarray (2,), m/s, body frame: blended planar velocity command
+REFLEX_SKILL = "command/skill"  # SkillCommand | None (body frame): the evasive skill to start this tick

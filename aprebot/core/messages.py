@@ -12,6 +12,8 @@ from functools import cached_property
 
 import numpy as np
 
+from aprebot.core.skills import SkillCommand
+
 __all__ = ["RobotState", "TrackSet", "Perception", "ThreatTable", "Target", "Decision", "BEHAVIOURS", "DIRECTIONS",
            ]
 
@@ -90,7 +92,9 @@ class Perception:
 
     ``static_xy`` (m, 2) m in W: centres of the cells the LiDAR's static map holds as background
     (walls, furniture) near the robot — the occupancy picture an escape direction must keep clear
-    of; empty when the source has none.
+    of; empty when the source has none. ``skill_active``: an evasive skill owns the robot's legs
+    at this tick (the robot's :meth:`~aprebot.robot.interface.Robot.skill_state`, put in by the
+    mission loop; False from a source that does not know).
     """
 
     t: float
@@ -98,6 +102,7 @@ class Perception:
     lidar: TrackSet = field(default_factory=TrackSet.empty)
     camera: TrackSet = field(default_factory=TrackSet.empty)
     static_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    skill_active: bool = False
 
 
 @dataclass(frozen=True)
@@ -194,7 +199,8 @@ class Decision:
     """What the controller decided at one tick.
 
     ``yaw_rate`` rad/s (+ CCW) and ``v_cmd`` (vx, vy) m/s in the body frame go to the
-    locomotion stack. ``threat_lidar`` is T^L_max, ``threat`` the fused T of the target.
+    locomotion stack, with ``skill``, the evasive skill to start this tick (body frame) or None.
+    ``threat_lidar`` is T^L_max, ``threat`` the fused T of the target.
     """
 
     t: float
@@ -205,6 +211,7 @@ class Decision:
     beta: float
     yaw_rate: float
     v_cmd: np.ndarray
+    skill: SkillCommand | None = None
 
     @classmethod
     def hold_still(cls, t: float) -> "Decision":
@@ -214,7 +221,9 @@ class Decision:
         return cls(t, "scan", None, 0.0, 0.0, 0.0, 0.0, np.zeros(2))
 
     def to_json(self, digits: int = 6) -> dict:
-        return {
+        """The decision as JSON; ``"skill": {"name", "direction", "intensity"}`` only when it asks
+        for one."""
+        out = {
             "t": round(float(self.t), digits),
             "behaviour": self.behaviour,
             "target_id": None if self.target_id is None else int(self.target_id),
@@ -224,3 +233,8 @@ class Decision:
             "yaw_rate": round(float(self.yaw_rate), digits),
             "v_cmd": [round(float(x), digits) for x in self.v_cmd],
         }
+        if self.skill is not None:
+            s = self.skill
+            out["skill"] = {"name": s.name, "direction": round(float(s.direction), digits),
+                            "intensity": round(float(s.intensity), digits)}
+        return out

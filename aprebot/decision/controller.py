@@ -2,8 +2,9 @@
 
 ``Controller.step(frame)`` writes the frame to the tree's blackboard (through the tree's
 ``ReadPerception`` adapter), ticks the tree once and returns a :class:`Decision`: the
-saturated yaw rate and blended body-frame velocity for the locomotion stack, and the name of
-the dominant behaviour. Time comes from the frames, never from the wall clock.
+saturated yaw rate and blended body-frame velocity for the locomotion stack, the evasive skill
+to start (if the reflex asks for one), and the name of the dominant behaviour. Time comes from
+the frames, never from the wall clock.
 """
 
 from __future__ import annotations
@@ -44,6 +45,7 @@ def _defaults() -> dict:
         keys.LIDAR_TRACKS: empty,
         keys.CAMERA_TRACKS: empty,
         keys.STATIC_XY: _NO_CELLS,
+        keys.SKILL_ACTIVE: False,
         keys.THREATS: None,
         keys.TARGET_CANDIDATE: None,
         keys.TARGET_ID: None,
@@ -54,6 +56,7 @@ def _defaults() -> dict:
         keys.NAV_CMD: zero,
         keys.REFLEX_CMD: zero,
         keys.V_CMD: zero,
+        keys.REFLEX_SKILL: None,
     }
 
 
@@ -127,6 +130,7 @@ class Controller:
             float(self.read(keys.BETA)),
             float(self.read(keys.YAW_RATE)),
             np.array(self.read(keys.V_CMD), dtype=float),
+            self.read(keys.REFLEX_SKILL),
         ))
 
     def _decide(self, d: Decision) -> Decision:

@@ -4,13 +4,18 @@ The MuJoCo world (``aprebot_sim.backend.SimRobot``) implements it, and a real Go
 RealSense drivers, a LIO odometry node, the sport-mode velocity API) implements the same
 methods. The controller never sees which one it runs on. Time is the robot's own clock
 (:meth:`Robot.now_s`): simulated time in the simulator, the sensor clock on a robot.
+
+A command may carry an evasive skill (:class:`aprebot.core.frames.VelocityCommand` ``skill``):
+a backend with ``supports_skills`` runs it on the joints and reports it in
+:meth:`Robot.skill_state`; any other backend drops it (logged once) and sends the velocity.
 """
 
 from __future__ import annotations
 
 import abc
+import functools
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Protocol
 
 import numpy as np
@@ -18,7 +23,8 @@ import numpy as np
 from aprebot.core.log import get_logger
 from aprebot.core.frames import LidarFrame, Odometry, RGBDFrame, SensorRig, VelocityCommand
 
-__all__ = ["Robot", "RobotHealth", "RobotError", "opengl_error", "CommandWatchdog", "TruthSample", "TruthSource"]
+__all__ = ["Robot", "RobotHealth", "RobotError", "SkillState", "NO_SKILL", "opengl_error", "CommandWatchdog",
+           "TruthSample", "TruthSource"]
 
 
 class RobotError(RuntimeError):
@@ -78,14 +84,50 @@ class RobotHealth:
     reason: str = ""
 
 
+@dataclass(frozen=True)
+class SkillState:
+    """Whether an evasive skill owns the robot's legs now (``active``), which (``name``, '' when
+    none) and for how much longer (``remaining_s``, s; 0 when none)."""
+
+    active: bool = False
+    name: str = ""
+    remaining_s: float = 0.0
+
+
+#: The state of a robot running no skill.
+NO_SKILL = SkillState()
+
+
 class Robot(abc.ABC):
     """One robot, driven at a fixed control period by :meth:`wait_tick`.
 
     A backend must stop the robot (zero twist) when no command has come for
-    ``robot.command_timeout_s``: a :class:`CommandWatchdog` fed by :meth:`send` does it."""
+    ``robot.command_timeout_s``: a :class:`CommandWatchdog` fed by :meth:`send` does it.
+
+    Skills. A backend that runs evasive skills (``supports_skills = True``: the simulator; a real
+    Go2 whose low level runs this project's own walking policy, so a skill needs no switch out of
+    a vendor mode) starts the skill a command carries, unless one is running (the running skill
+    is never cut: it owns the legs until it completes, then hands back to the walking policy on
+    the latest velocity), and reports it in :meth:`skill_state`. The default is a velocity-only
+    backend (``supports_skills = False``, e.g. Unitree's sport-mode velocity API, the fallback
+    for velocity-only operation): the skill of a command sent to it is dropped before its
+    :meth:`send` sees the command (logged once per robot, counted in ``skills_ignored``), the
+    velocity is sent as usual, and :meth:`skill_state` is always inactive.
+    """
 
     #: Control period of the mission loop, s (the walking policy runs at 50 Hz).
     control_period_s: float = 0.02
+    #: Whether the backend runs the skills commands carry (else they are dropped, velocity sent).
+    supports_skills: bool = False
+    #: Skills dropped because this backend has none (velocity-only backends).
+    skills_ignored: int = 0
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        send = cls.__dict__.get("send")
+        if send is not None and not getattr(send, "_drops_skills", False) \
+                and not getattr(send, "__isabstractmethod__", False):
+            cls.send = _dropping_skills(send)
 
     @property
     @abc.abstractmethod
@@ -116,6 +158,11 @@ class Robot(abc.ABC):
     def wait_tick(self) -> None:
         """Advance to the next control tick (the simulator steps physics; a robot sleeps)."""
 
+    def skill_state(self) -> SkillState:
+        """The skill that owns the legs now; a backend with skills overrides this (velocity-only:
+        never any)."""
+        return NO_SKILL
+
     def health(self) -> RobotHealth:
         """Whether the robot is upright; backends that can tell override this."""
         return RobotHealth()
@@ -129,6 +176,26 @@ class Robot(abc.ABC):
     def __exit__(self, *exc):
         self.close()
         return False
+
+
+def _dropping_skills(send):
+    """``send`` of a backend class, behind the velocity-only default: while the robot does not
+    ``supports_skills``, a command's skill is dropped (logged once per robot) and the rest sent."""
+
+    @functools.wraps(send)
+    def guarded(self, command, *args, **kwargs):
+        if getattr(command, "skill", None) is not None and not self.supports_skills:
+            if not self.skills_ignored:
+                get_logger("aprebot.robot").warning(
+                    "skill_ignored", backend=type(self).__name__, skill=command.skill.name,
+                    reason="this robot runs velocity commands only (supports_skills is False)",
+                    action="velocity sent, skill dropped (logged once)")
+            self.skills_ignored += 1
+            command = replace(command, skill=None)
+        return send(self, command, *args, **kwargs)
+
+    guarded._drops_skills = True
+    return guarded
 
 
 @dataclass(frozen=True)

@@ -1,8 +1,11 @@
 """The mission loop: robot → perception → behaviour tree → command → robot, once per control tick.
 
 It is the same loop on the simulator and on a real Go2: it only uses the
-:class:`aprebot.robot.interface.Robot` interface. Where the backend also has ground truth (the simulator),
-a :class:`TruthSource` is sampled each tick for the metrics — never for the controller.
+:class:`aprebot.robot.interface.Robot` interface. Each tick the robot's skill state goes to the
+tree with the perception frame (``Perception.skill_active``), and the skill the tree asks for
+goes to the robot in the command (``VelocityCommand.skill``). Where the backend also has ground
+truth (the simulator), a :class:`TruthSource` is sampled each tick for the metrics — never for
+the controller.
 
 Safe fallbacks, each logged once per episode (structlog) and counted in the result:
 stale or non-finite odometry holds the robot still; a perception failure or a controller
@@ -18,7 +21,7 @@ import math
 import signal
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Callable, Protocol
 
@@ -28,7 +31,7 @@ from aprebot.core.log import get_logger
 from aprebot.core.messages import Decision, Perception, TrackSet
 from aprebot.perception.base import PerceptionSource, odometry_to_state
 from aprebot.core.codec import frame_to_json
-from aprebot.robot.interface import Robot, TruthSample, TruthSource
+from aprebot.robot.interface import NO_SKILL as _NO_SKILL, Robot, TruthSample, TruthSource
 from aprebot.core.frames import Odometry, VelocityCommand
 
 __all__ = ["MissionLog", "MissionResult", "MissionTerminated", "run_mission"]
@@ -110,8 +113,10 @@ def run_mission(
     """Run ``duration_s`` of robot time (s) at the robot's control period. ``truth`` (never shown
     to the controller) is sampled every tick and once after the last (see :class:`MissionLog`).
     ``log_path`` gets one JSON object per tick (decision, command, odometry, frames received,
-    truth when known); ``replay_path`` the perception frames in the ``aprebot tree replay``
-    input format, so another tree can be tried offline on the same run. Both are flushed every
+    truth when known; ``"skill"``, the name of the skill this tick's command started or null, and
+    ``"skill_active"``, whether a skill owns the legs this tick); ``replay_path`` the perception
+    frames in the ``aprebot tree replay`` input format, so another tree can be tried offline on
+    the same run. Both are flushed every
     tick: an interrupted run keeps what it recorded. ``on_tick(k, t_s)`` runs after tick k's
     command is sent, before the robot advances.
 
@@ -138,6 +143,7 @@ def run_mission(
         terminate.install()
         for k in range(n_ticks):
             t = robot.now_s()
+            skill_active = robot.skill_state().active
             odom = robot.odometry()
             lidar, rgbd = robot.lidar(), robot.rgbd()
             counters["lidar_frames"] += lidar is not None
@@ -159,9 +165,12 @@ def run_mission(
                         logger.error("perception_failed", t=round(t, 4), mode=perception.name,
                                      error=f"{type(exc).__name__}: {exc}")
                         warned.add("perception")
-                    frame = Perception(t, odometry_to_state(odom), TrackSet.empty(), TrackSet.empty())
+                    frame = Perception(t, odometry_to_state(odom), TrackSet.empty(), TrackSet.empty(),
+                                       skill_active=skill_active)
                     decision = Decision.hold_still(t)
                 else:
+                    if skill_active:  # the tree sees it as perception (the reflex starts no second skill)
+                        frame = replace(frame, skill_active=True)
                     try:
                         decision = controller.step(frame)
                     except Exception as exc:  # noqa: BLE001 — a decision bug holds still, as a perception one does
@@ -171,14 +180,19 @@ def run_mission(
                                          error=f"{type(exc).__name__}: {exc}")
                             warned.add("controller")
                         decision = Decision.hold_still(t)
-            command = VelocityCommand(float(decision.v_cmd[0]), float(decision.v_cmd[1]), float(decision.yaw_rate))
+            command = VelocityCommand(float(decision.v_cmd[0]), float(decision.v_cmd[1]), float(decision.yaw_rate),
+                                      decision.skill)
             robot.send(command)
+            skill = robot.skill_state() if command.skill is not None or skill_active else _NO_SKILL
+            # started: asked for while none ran, and running now (a velocity-only robot drops it)
+            started = command.skill.name if command.skill is not None and not skill_active and skill.active else None
             sample = truth.truth() if truth is not None else None
             log.t_s.append(t)
             log.decisions.append(decision)
             log.truth.append(sample)
             if logf:
-                logf.write(json.dumps(_tick_json(t, odom, decision, frame, lidar, rgbd, sample)) + "\n")
+                logf.write(json.dumps(_tick_json(t, odom, decision, frame, lidar, rgbd, sample, started,
+                                                 skill.active)) + "\n")
                 logf.flush()
             if replayf and frame is not None:
                 replayf.write(json.dumps(frame_to_json(frame)) + "\n")
@@ -253,10 +267,13 @@ class _SigtermStop:
             self._installed = False
 
 
-def _tick_json(t, odom, decision: Decision, frame, lidar, rgbd, sample: TruthSample | None) -> dict:
+def _tick_json(t, odom, decision: Decision, frame, lidar, rgbd, sample: TruthSample | None,
+               skill: str | None = None, skill_active: bool = False) -> dict:
     out = {
         "t": round(float(t), 4),
         "decision": decision.to_json(4),
+        "skill": skill,
+        "skill_active": bool(skill_active),
         "odom": None if odom is None else {"p": _vec(odom.p), "v": _vec(odom.v), "yaw": round(odom.yaw, 4)},
         "tracks": None if frame is None else {
             "lidar": [int(i) for i in frame.lidar.ids], "camera": [int(i) for i in frame.camera.ids]},

@@ -19,29 +19,38 @@ from typing import Protocol
 import numpy as np
 
 from aprebot.core.messages import RobotState, Target
+from aprebot.core.skills import SkillCommand
 
 __all__ = ["ReflexObservation", "ReflexAction", "ReflexPolicy"]
 
 
 @dataclass(frozen=True)
 class ReflexObservation:
-    """Input of a reflex policy at one tick (W frame; β in [0, 1], an input, not a gain)."""
+    """Input of a reflex policy at one tick (W frame; β in [0, 1], an input, not a gain);
+    ``skill_active``: a skill (:mod:`aprebot.core.skills`) owns the robot's legs now, so a skill
+    asked for this tick would not start."""
 
     t: float
     robot: RobotState
     target: Target
     beta: float
+    skill_active: bool = False
 
 
 @dataclass(frozen=True)
 class ReflexAction:
     """Reflex command: ``v_body`` (vx, vy) m/s in the body frame, the full command the policy
     wants (the blend weighs it by β; nothing else scales it); ``intensity`` in [0, 1], the share
-    of the policy's own speed limit it chose (for logs and tests). Refuses a non-finite command
-    or an intensity outside [0, 1] (ValueError naming the value)."""
+    of the policy's own speed limit it chose (for logs and tests); ``skill``, the evasive skill
+    (:class:`aprebot.core.skills.SkillCommand`, body frame) the policy wants started now, or
+    None. ``v_body`` is still what the blend weighs, skill or not: the ``ReflexEvade`` leaf passes
+    the skill on only once β ≥ its trigger and while no skill runs, and a started skill owns the
+    legs until it ends. Refuses a non-finite command or an intensity outside [0, 1] (ValueError
+    naming the value)."""
 
     v_body: np.ndarray
     intensity: float = 1.0
+    skill: SkillCommand | None = None
 
     def __post_init__(self) -> None:
         v = self.v_body

@@ -50,7 +50,8 @@ class Node(Ports, py_trees.behaviour.Behaviour):
 
 @register
 class ReadPerception(Node):
-    """Write this tick's perception (robot state, LiDAR and camera tracks) to the blackboard.
+    """Write this tick's perception (robot state, LiDAR and camera tracks, whether a skill owns
+    the legs) to the blackboard.
 
     Tracks with NaN/inf values, impossible speeds or beyond range are dropped and logged; a
     missing or non-finite robot state fails the tick (the controller then holds still).
@@ -62,7 +63,7 @@ class ReadPerception(Node):
         Param("max_track_range_m", float, unit="m", lo=0.0, lo_open=True,
               config="inputs.max_track_range_m", description="farther tracks are ignored"),
     )
-    WRITES = (keys.TIME, keys.ROBOT, keys.LIDAR_TRACKS, keys.CAMERA_TRACKS, keys.STATIC_XY)
+    WRITES = (keys.TIME, keys.ROBOT, keys.LIDAR_TRACKS, keys.CAMERA_TRACKS, keys.STATIC_XY, keys.SKILL_ACTIVE)
 
     def __init__(self, name, params, ctx, children=()):
         super().__init__(name, params, ctx, children)
@@ -89,6 +90,7 @@ class ReadPerception(Node):
         if len(cells) and not np.all(np.isfinite(cells)):
             cells = cells[np.all(np.isfinite(cells), axis=1)]
         self.write(keys.STATIC_XY, cells)
+        self.write(keys.SKILL_ACTIVE, bool(frame.skill_active))
         self.feedback_message = f"{len(frame.lidar)} lidar, {len(frame.camera)} camera tracks"
         return Status.SUCCESS
 
@@ -467,7 +469,10 @@ class ReflexEvade(Node):
     """Ask the reflex policy for an evasive command; counts as triggered once β ≥ ``trigger_beta``.
 
     The policy is looked up by name among the registered reflex policies (until a learned one
-    exists: ``analytic_sidestep``). Writes a body-frame command (m/s); fails without a target.
+    exists: ``analytic_sidestep``). Writes a body-frame command (m/s), which the blend weighs by β
+    whatever else the policy asks, and the skill the policy asks for (body frame) only while the
+    reflex is triggered and no skill owns the legs (None otherwise: a started skill runs to its
+    end, so a β wobble cannot cut it or stack another on it). Fails without a target.
     """
 
     LABEL = "reflex"
@@ -476,8 +481,8 @@ class ReflexEvade(Node):
         Param("trigger_beta", float, unit="-", lo=0.0, hi=1.0, config="reflex.trigger_beta",
               description="beta at which the reflex counts as triggered"),
     )
-    READS = (keys.TARGET, keys.ROBOT, keys.BETA, keys.TIME)
-    WRITES = (keys.REFLEX_CMD,)
+    READS = (keys.TARGET, keys.ROBOT, keys.BETA, keys.TIME, keys.SKILL_ACTIVE)
+    WRITES = (keys.REFLEX_CMD, keys.REFLEX_SKILL)
 
     def __init__(self, name, params, ctx, children=()):
         super().__init__(name, params, ctx, children)
@@ -496,6 +501,7 @@ class ReflexEvade(Node):
         target = self.read(keys.TARGET)
         if target is None:
             self.write(keys.REFLEX_CMD, np.zeros(2))
+            self.write(keys.REFLEX_SKILL, None)
             self._last_target = None
             self.feedback_message = "no target"
             return Status.FAILURE
@@ -503,8 +509,13 @@ class ReflexEvade(Node):
             self.policy.reset()
             self._last_target = target.id
         beta = self.read(keys.BETA)
-        action = self.policy.act(ReflexObservation(self.read(keys.TIME), self.read(keys.ROBOT), target, beta))
+        skill_active = bool(self.read(keys.SKILL_ACTIVE))
+        action = self.policy.act(ReflexObservation(self.read(keys.TIME), self.read(keys.ROBOT), target, beta,
+                                                   skill_active))
         self.write(keys.REFLEX_CMD, np.asarray(action.v_body, dtype=float))
         self.engaged = beta >= self.params["trigger_beta"]
-        self.feedback_message = f"{self.policy.name}: beta {beta:.2f}"
+        skill = action.skill if self.engaged and not skill_active else None
+        self.write(keys.REFLEX_SKILL, skill)
+        self.feedback_message = f"{self.policy.name}: beta {beta:.2f}" + (
+            f", skill {skill.name}" if skill is not None else ", skill running" if skill_active else "")
         return Status.SUCCESS
