@@ -63,6 +63,7 @@ reflex:
   max_speed_m_s: 1.0                     # [m/s] reflex speed limit (the walking policy sidesteps at about 1 m/s)
   away_fraction: 0.3                     # [-] share of the reflex step directed away from the obstacle rather than sideways
   static_speed_m_s: 0.1                  # [m/s] an obstacle moving slower than this relative to the robot is stepped straight away from (its path has no direction)
+  learned_model: builtin                 # [-] ONNX policy of the 'learned' reflex ('builtin': aprebot/models/reflex.onnx, made by `aprebot train reflex`; relative paths are from the working directory); a missing or unusable file is logged once and the learned reflex walks the analytic sidestep, asking for no skill
 
 # the fixed time-to-contact rule of the 'w/o threat' ablation
 ttc_rule:

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 import json
 
-from aprebot.cli.common import UsageError, add_config_args, clear_errors, default_tree, load_cfg, resolve, setup_logging
+from aprebot.cli.common import (UsageError, add_config_args, clear_errors, default_tree, load_cfg, require_extras, resolve,
+                                setup_logging)
 
 __all__ = ["add_parser", "HANDLERS"]
 
@@ -39,6 +40,16 @@ def add_parser(sub) -> None:
                                                                        "(default 5)")
     bp.add_argument("--json", action="store_true")
     add_config_args(bp)
+    be = bsub.add_parser("train-env", help="decisions/s and real-time factor of the reflex's PPO environment beside the "
+                                           "bare MuJoCo physics of the same model, measured in the same run")
+    be.add_argument("--seconds", type=float, default=10.0, help="wall seconds the env runs (default 10)")
+    be.add_argument("--json", action="store_true")
+    br = bsub.add_parser("reflex", help="the standard dodge grid (balls 4/6/8 m/s from 4 sides at 3 heights, sticks) "
+                                        "under the oracle, reflex triggered at TTC 0.6 s, for each reflex policy")
+    br.add_argument("--policy", action="append", default=None, metavar="NAME",
+                    help="reflex policy (repeatable; default analytic_sidestep and learned)")
+    br.add_argument("--json", action="store_true")
+    add_config_args(br)
 
 
 def cmd_bench_tick(args) -> int:
@@ -98,7 +109,39 @@ def cmd_bench_perception(args) -> int:
     return 0
 
 
-_BENCHES = {"tick": cmd_bench_tick, "sim": cmd_bench_sim, "locomotion": cmd_bench_locomotion,
+@clear_errors("sim")
+def cmd_bench_train_env(args) -> int:
+    require_extras("bench train-env", "sim")
+    from aprebot.train.reflex.bench import bench_train_env, format_bench_train_env
+
+    if not args.seconds > 0:
+        raise UsageError(f"--seconds must be > 0, found {args.seconds}")
+    res = bench_train_env(args.seconds)
+    print(json.dumps(res) if args.json else format_bench_train_env(res))
+    return 0
+
+
+@clear_errors("sim")
+def cmd_bench_reflex(args) -> int:
+    require_extras("bench reflex", "sim")
+    from aprebot.decision.reflex import REFLEX_POLICIES
+    from aprebot.train.reflex.bench import bench_reflex, format_bench_reflex
+
+    cfg, _ = resolve(args, tree=False)
+    policies = args.policy or ["analytic_sidestep", "learned"]
+    for name in policies:
+        if name not in REFLEX_POLICIES:
+            raise UsageError(f"--policy: unknown reflex policy {name!r} (known: {', '.join(sorted(REFLEX_POLICIES))})")
+    res = bench_reflex(cfg, policies)
+    if args.json:
+        slim = {**res, "policies": {k: {kk: vv for kk, vv in v.items() if kk != "cases"} for k, v in res["policies"].items()}}
+        print(json.dumps(slim))
+    else:
+        print(format_bench_reflex(res))
+    return 0
+
+
+_BENCHES = {"train-env": cmd_bench_train_env, "reflex": cmd_bench_reflex, "tick": cmd_bench_tick, "sim": cmd_bench_sim, "locomotion": cmd_bench_locomotion,
             "perception": cmd_bench_perception}
 
 

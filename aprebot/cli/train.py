@@ -16,11 +16,13 @@ DETECTOR_TRAIN_IMAGES, DETECTOR_VAL_IMAGES, DETECTOR_EPOCHS = 10000, 1000, 11
 DETECTOR_DATA_DIR = "runs/detector-data"
 PREDICTOR_DATA_DIR = "runs/predictor-data"
 PREDICTOR_QUICK_DIR = "runs/predictor-quick"
+SKILLS_DIR, SKILLS_QUICK_DIR = "runs/skills-train", "runs/skills-quick"
+REFLEX_DIR, REFLEX_QUICK_DIR = "runs/reflex-train", "runs/reflex-quick"
 
 
 def add_parser(sub) -> None:
     tr = sub.add_parser("train", help="train the project's learned parts in the simulator (the 2-D detector, the "
-                                      "short-horizon predictor)")
+                                      "short-horizon predictor, the evasive skills, the learned reflex)")
     tsub = tr.add_subparsers(dest="train_command", required=True, metavar="WHAT")
     td = tsub.add_parser("detector", help="render a labelled data set in the simulator, train the 2-D detector on the "
                                           "CPU, export it as ONNX and report mAP@0.5 on held-out renders")
@@ -56,6 +58,29 @@ def add_parser(sub) -> None:
     tp.add_argument("--workers", type=int, default=None, metavar="W", help="recording processes (default: CPU count)")
     tp.add_argument("--json", action="store_true", help="print the model card as one JSON object")
     add_config_args(tp)
+    ts = tsub.add_parser("skills", help="optimise the evasive skills' joint trajectories (hop, crouch, jump, back-off) "
+                                        "with CEM in the MuJoCo Go2 with the motors' torque-speed limit; writes "
+                                        "aprebot/models/skills.json and skills.md (resumes when run again)")
+    ts.add_argument("--quick", action="store_true", help=f"a smoke run (~20 s) into {SKILLS_QUICK_DIR}/")
+    ts.add_argument("--seed", type=int, default=0, help="seed of the search and of the random starts (default 0)")
+    ts.add_argument("--out", metavar="PATH", help="parameter file to write (default aprebot/models/skills.json)")
+    ts.add_argument("--workers", type=int, default=None, metavar="W", help="processes (default: CPU count)")
+    ts.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    trf = tsub.add_parser("reflex", help="train the learned reflex with PPO over the evasive skills in the MuJoCo Go2 "
+                                         "(balls and sticks from any direction, domain randomisation), export ONNX, "
+                                         "model card and learning curve (resumes when run again)")
+    trf.add_argument("--quick", action="store_true", help=f"a tiny run (~1.5 min) into {REFLEX_QUICK_DIR}/")
+    trf.add_argument("--seed", type=int, default=0, help="seed of the environments and of PPO (default 0)")
+    trf.add_argument("--minutes", type=float, default=None, metavar="M",
+                     help="wall-time budget over all resumptions (default 60)")
+    trf.add_argument("--steps", type=int, default=None, metavar="N", help="env steps (decisions) to train (default 400000)")
+    trf.add_argument("--envs", type=int, default=None, metavar="N", help="environment processes (default one per CPU: the vectorised step waits for the slowest env, "
+                          "and a skill simulates ~12 times longer than a walking decision)")
+    trf.add_argument("--out", metavar="PATH", help="model file to write (default aprebot/models/reflex.onnx); "
+                                                   "reflex.json, reflex.md and reflex_curve.png go beside it")
+    trf.add_argument("--run-dir", metavar="DIR", help=f"checkpoints (default {REFLEX_DIR}-s<seed>)")
+    trf.add_argument("--json", action="store_true", help="print the model card as one JSON object")
+    add_config_args(trf)
 
 
 def _detector_command(args) -> str:
@@ -66,25 +91,113 @@ def _detector_command(args) -> str:
     return " ".join(parts)
 
 
+def _seed_and_workers(args) -> int:
+    """Check ``--seed`` (and ``--workers`` where the command has it); the worker count to use."""
+    import os
+
+    if args.seed < 0:
+        raise UsageError(f"--seed must be >= 0, found {args.seed}")
+    workers = getattr(args, "workers", None)
+    workers = workers if workers is not None else (os.cpu_count() or 1)
+    if workers < 1:
+        raise UsageError("--workers must be >= 1")
+    return workers
+
+
 @clear_errors()
 def cmd_train(args) -> int:
     if args.train_command == "predictor":
         return _cmd_predictor(args)
+    if args.train_command == "skills":
+        return _cmd_skills(args)
+    if args.train_command == "reflex":
+        return _cmd_reflex(args)
     return _cmd_detector(args)
 
 
-def _cmd_predictor(args) -> int:
+def _cmd_skills(args) -> int:
+    from aprebot.core.skills import skill_params_path
+
+    require_extras("train skills", "sim")
+    workers = _seed_and_workers(args)
+    from aprebot.train.skills import SkillTrainConfig, train_skills
+
+    cfg = SkillTrainConfig.quick(args.seed) if args.quick else SkillTrainConfig(seed=args.seed)
+    cfg = SkillTrainConfig(**{**cfg.__dict__, "workers": workers})
+    if args.quick:
+        out = Path(args.out) if args.out else Path(SKILLS_QUICK_DIR) / "skills.json"
+        run_dir = Path(SKILLS_QUICK_DIR) / f"state-s{args.seed}"
+    else:
+        out = Path(args.out) if args.out else skill_params_path()
+        run_dir = Path(SKILLS_DIR + f"-s{args.seed}")
+    command = " ".join(["aprebot", "train", "skills", *(["--quick"] if args.quick else []), "--seed", str(args.seed)])
+    res = train_skills(run_dir, cfg, model_path=out, command=command)
+    if args.json:
+        print(json.dumps(res))
+    else:
+        print(f"wrote {out} and {out.with_suffix('.md')} in {res['wall_s'] / 60:.1f} min")
+        for name, h in res["held_out"].items():
+            print(f"  {name:8s} t_reach median {h['t_reach_s_median']} s, reached {h['reach_mean']}, "
+                  f"falls {h['falls']}/{h['trials']}")
+    return 0
+
+
+def _cmd_reflex(args) -> int:
     import os
 
+    from aprebot.decision.reflex.learned import builtin_reflex_path
+
+    require_extras("train reflex", "sim", "eval", "train")
+    cfg_app, _ = resolve(args, tree=False)
+    _seed_and_workers(args)
+    from aprebot.train.reflex.env import ReflexEnvConfig
+    from aprebot.train.reflex.ppo import ReflexTrainConfig, train_reflex
+
+    base = ReflexTrainConfig.quick(args.seed) if args.quick else ReflexTrainConfig(
+        seed=args.seed, n_envs=os.cpu_count() or 1)
+    changes = {}
+    if args.minutes is not None:
+        if not args.minutes > 0:
+            raise UsageError(f"--minutes must be > 0, found {args.minutes}")
+        changes["budget_s"] = 60.0 * args.minutes
+    if args.steps is not None:
+        if args.steps < 1:
+            raise UsageError(f"--steps must be >= 1, found {args.steps}")
+        changes["total_steps"] = args.steps
+    if args.envs is not None:
+        if args.envs < 1:
+            raise UsageError(f"--envs must be >= 1, found {args.envs}")
+        changes["n_envs"] = args.envs
+    cfg = ReflexTrainConfig(**{**base.__dict__, **changes})
+    if args.quick:
+        out = Path(args.out) if args.out else Path(REFLEX_QUICK_DIR) / "reflex.onnx"
+        run_dir = Path(args.run_dir) if args.run_dir else Path(REFLEX_QUICK_DIR) / f"run-s{args.seed}"
+    else:
+        out = Path(args.out) if args.out else builtin_reflex_path()
+        run_dir = Path(args.run_dir) if args.run_dir else Path(REFLEX_DIR + f"-s{args.seed}")
+    parts = ["aprebot", "train", "reflex", *(["--quick"] if args.quick else []), "--seed", str(args.seed)]
+    parts += [x for k, v in (("--minutes", args.minutes), ("--steps", args.steps), ("--envs", args.envs))
+              if v is not None for x in (k, str(v))]
+    parts += [x for f in args.config for x in ("--config", f)] + [x for kv in args.sets for x in ("--set", kv)]
+    say = lambda text: print(text, file=sys.stderr, flush=True)  # noqa: E731
+    card = train_reflex(run_dir, cfg, model_path=out, env_cfg=ReflexEnvConfig.from_config(cfg_app),
+                        command=" ".join(parts), say=say)
+    if args.json:
+        print(json.dumps(card))
+    else:
+        h = card["held_out"]
+        print(f"wrote {out}, {out.with_suffix('.md')} and {out.stem}_curve.png: {card['steps']} steps in "
+              f"{card['wall_s'] / 60:.1f} min; held-out dodge rate learned {h['learned']['dodge_rate']:.3f} "
+              f"(falls {h['learned']['falls']}), analytic {h['analytic_sidestep']['dodge_rate']:.3f}")
+    return 0
+
+
+def _cmd_predictor(args) -> int:
     from aprebot.perception.predict.model import builtin_model_path
 
     require_extras("train predictor", "sim", "eval", "train")
     cfg, tree = resolve(args, tree=False)
-    if args.seed < 0:
-        raise UsageError(f"--seed must be >= 0, found {args.seed}")
-    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
-    if workers < 1:
-        raise UsageError("--workers must be >= 1")
+    workers = _seed_and_workers(args)
     from aprebot.eval.predictor import EVAL_DIR
     from aprebot.train.predictor import run as tp
 

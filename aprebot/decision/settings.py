@@ -104,6 +104,10 @@ register_section(
            "rather than sideways", 0, 1),
         float_param("static_speed_m_s", 0.1, "m/s", "an obstacle moving slower than this relative to the robot is "
                     "stepped straight away from (its path has no direction)", 0, 5),
+        Param("learned_model", str, "builtin", "-", "ONNX policy of the 'learned' reflex ('builtin': "
+              "aprebot/models/reflex.onnx, made by `aprebot train reflex`; relative paths are from the working "
+              "directory); a missing or unusable file is logged once and the learned reflex walks the analytic "
+              "sidestep, asking for no skill"),
     ],
 )
 register_section(

@@ -1,4 +1,4 @@
-"""Reflex policies behind one interface, and the analytic sidestep used until a learned one exists.
+"""Reflex policies behind one interface: the analytic sidestep and the learned skill chooser.
 
 A reflex policy maps the robot state, the engaged target and β = g(T) to a fast evasive
 command (body-frame planar velocity, m/s; heading stays with the tree's yaw branch, so the
@@ -13,13 +13,23 @@ from typing import Callable
 
 from aprebot.decision.reflex.analytic import AnalyticSidestepReflex
 from aprebot.decision.reflex.base import ReflexAction, ReflexObservation, ReflexPolicy
+from aprebot.decision.reflex.learned import SKILLS, FixedSkillReflex, LearnedReflex
 
-__all__ = ["ReflexObservation", "ReflexAction", "ReflexPolicy", "AnalyticSidestepReflex", "REFLEX_POLICIES"]
+__all__ = ["ReflexObservation", "ReflexAction", "ReflexPolicy", "AnalyticSidestepReflex", "LearnedReflex",
+           "FixedSkillReflex", "REFLEX_POLICIES"]
+
+
+def _analytic(cfg) -> AnalyticSidestepReflex:
+    return AnalyticSidestepReflex(cfg.get("reflex.max_speed_m_s"), cfg.get("reflex.away_fraction"),
+                                  cfg.get("reflex.static_speed_m_s"))
 
 
 #: Reflex policies by the name a tree or config gives: factories taking the validated Config.
 REFLEX_POLICIES: dict[str, Callable[[object], ReflexPolicy]] = {
-    "analytic_sidestep": lambda cfg: AnalyticSidestepReflex(
-        cfg.get("reflex.max_speed_m_s"), cfg.get("reflex.away_fraction"), cfg.get("reflex.static_speed_m_s")
-    ),
+    "analytic_sidestep": _analytic,
+    "learned": lambda cfg: LearnedReflex(cfg.get("reflex.learned_model"), _analytic(cfg),
+                                         cfg.get("reflex.trigger_beta")),
 }
+REFLEX_POLICIES.update({
+    f"fixed_{skill}": (lambda skill: lambda cfg: FixedSkillReflex(skill, _analytic(cfg), cfg.get("reflex.trigger_beta")))(skill)
+    for skill in SKILLS})

@@ -1,0 +1,1 @@
+"""The learned reflex: its PPO environment and training (`aprebot train reflex`)."""
