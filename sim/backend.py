@@ -180,14 +180,8 @@ class SimRobot(Robot):
         stopped = self.watchdog.expired(w.t_s)
         if stopped:  # no command for robot.command_timeout_s: stop walking (a skill ends by itself)
             self.loco.set_command(0.0, 0.0, 0.0)
-        legs_taken = False
-        if self.skills.active:
-            legs_taken = self.skills.update(w.data, w.t_s)  # this tick's joint targets and gains
-            if not legs_taken:  # the skill ended: the walking policy from zero memory and slew
-                self.loco.reset()
-                self.loco.set_command(*((0.0, 0.0, 0.0) if stopped else self._velocity))
-        if not legs_taken:
-            self.loco.update(w.data)
+        # a running skill's joint targets, else the walking policy's (restarted when a skill ends)
+        self.skills.drive(w.data, w.t_s, self.loco, (0.0, 0.0, 0.0) if stopped else self._velocity)
         w.step_tick()
         t = w.t_s
         if self._lidar is not None:

@@ -34,7 +34,7 @@ from aprebot_sim.assets import go2_xml_path
 __all__ = [
     "BASE_BODY", "IMU_SITE", "FLOOR_GEOM", "LEGS", "JOINT_PARTS", "JOINT_NAMES", "FOOT_GEOMS",
     "DEFAULT_POSE_RAD", "ROBOT_GEOM_GROUP", "HULL_GEOM_GROUP", "HULL_PREFIX", "OBSTACLE_CONTACT_BIT",
-    "Go2Params", "go2_spec", "add_ground", "body_hull_vertices", "Go2",
+    "Go2Params", "go2_spec", "servo_bias", "add_ground", "body_hull_vertices", "Go2",
 ]
 
 #: The trunk body (carries the free joint); sensors and cameras mount under it.
@@ -233,6 +233,16 @@ def back_emf_nms_rad(params: Go2Params, joint_name: str, stall_torque_nm: float)
     return stall_torque_nm / params.no_load_speed_rad_s[part]
 
 
+def servo_bias(kp_nm_rad, kd_nms_rad, back_emf_nms_rad) -> np.ndarray:
+    """The affine bias (biasprm[0:3]) of a position servo with gain ``kp`` (gainprm[0]), damping
+    ``kd`` and the motor's back-EMF term k (see :class:`Go2Params`): force = kp·q* − kp·q − (kd − k)·q̇.
+    MuJoCo reads a positive velocity bias of a position-style actuator (bias stiffness = −gain)
+    as a damping ratio; a stiffness 1e-12 (relative) off keeps it a plain gain. Broadcasts over
+    arrays of actuators (…, 3)."""
+    kp, kd, k = np.broadcast_arrays(*(np.asarray(x, dtype=float) for x in (kp_nm_rad, kd_nms_rad, back_emf_nms_rad)))
+    return np.stack([np.zeros_like(kp), -kp * (1.0 + 1e-12), -kd + k], axis=-1)
+
+
 def _make_servos(spec: mujoco.MjSpec, p: Go2Params) -> None:
     """Torque motors → PD position servos with a first-order lag on the joint target and the
     motors' torque–speed limit (see :class:`Go2Params`). Each actuator's k (N·m·s/rad) is its
@@ -249,9 +259,7 @@ def _make_servos(spec: mujoco.MjSpec, p: Go2Params) -> None:
         act.gaintype = mujoco.mjtGain.mjGAIN_FIXED
         act.gainprm = np.r_[p.kp_nm_rad, np.zeros(9)]
         act.biastype = mujoco.mjtBias.mjBIAS_AFFINE
-        # MuJoCo reads a positive velocity bias of a position-style actuator (bias stiffness =
-        # −gain) as a damping ratio; a stiffness 1e-12 (relative) off keeps it a plain gain.
-        act.biasprm = np.r_[0.0, -p.kp_nm_rad * (1.0 + 1e-12), -p.kd_nms_rad + k, np.zeros(7)]
+        act.biasprm = np.r_[servo_bias(p.kp_nm_rad, p.kd_nms_rad, k), np.zeros(7)]
         act.userdata = [k]
         if p.actuator_lag_s > 0:
             act.dyntype = mujoco.mjtDyn.mjDYN_FILTEREXACT

@@ -16,7 +16,7 @@ import mujoco
 import numpy as np
 
 from aprebot.core.skills import SkillCommand, SkillPlan, plan_skill
-from aprebot_sim.go2 import Go2
+from aprebot_sim.go2 import Go2, servo_bias
 
 __all__ = ["SkillPlayer", "SkillRig", "SkillStart", "SkillOutcome"]
 
@@ -74,6 +74,18 @@ class SkillPlayer:
         data.ctrl[self._ids] = ph.q_rad
         return True
 
+    def drive(self, data: mujoco.MjData, t_s: float, loco, velocity=(0.0, 0.0, 0.0)) -> bool:
+        """Set this tick's joint targets: the running skill's, else the walking policy's
+        (``loco.update``). The tick a skill ends, the walking policy restarts from zero memory and
+        slew on ``velocity`` (vx, vy m/s, ω rad/s, body). Returns whether the skill drove."""
+        if self.plan is not None:
+            if self.update(data, t_s):
+                return True
+            loco.reset()
+            loco.set_command(*velocity)
+        loco.update(data)
+        return False
+
     def _set_gains(self, gains: tuple[float, float] | None) -> None:
         if gains == self._gains:
             return
@@ -84,8 +96,7 @@ class SkillPlayer:
         else:
             kp, kd = gains
             m.actuator_gainprm[ids, 0] = kp
-            m.actuator_biasprm[ids, 1] = -kp * (1.0 + 1e-12)  # see aprebot_sim.go2._make_servos
-            m.actuator_biasprm[ids, 2] = -kd + self._k
+            m.actuator_biasprm[ids, :3] = servo_bias(kp, kd, self._k)
         self._gains = gains
 
     def cancel(self) -> None:
@@ -180,19 +191,14 @@ class SkillRig:
         else:
             duration = 0.0
         rows, fallen, energy = [], False, 0.0
-        t, handed_back = 0.0, command is None
+        t = 0.0
         if command is None:
             loco.set_command(*velocity)
         while t < duration + after_s - 1e-9:
-            if not self.player.update(d, t):
-                if not handed_back:
-                    loco.reset()
-                    loco.set_command(*velocity)
-                    handed_back = True
-                loco.update(d)
+            drove = self.player.drive(d, t, loco, velocity)
             mujoco.mj_step(m, d, nstep=n)
             t += 0.02
-            if not handed_back:
+            if drove:
                 energy += g.mechanical_power_w(d) * 0.02
             p = d.qpos[g.base_qpos_adr:g.base_qpos_adr + 3]
             dx, dy = p[0] - p0[0], p[1] - p0[1]

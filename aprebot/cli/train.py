@@ -224,8 +224,6 @@ def _cmd_predictor(args) -> int:
 
 
 def _cmd_detector(args) -> int:
-    import os
-
     from aprebot.perception.camera.detector import DetectorError
 
     # rendering needs the simulator; training (not --eval-only) torch as well
@@ -237,9 +235,7 @@ def _cmd_detector(args) -> int:
             raise UsageError(f"{name} must be >= {low}, found {value}")
     if args.model and not args.eval_only:
         raise UsageError("--model goes with --eval-only (training writes --out)")
-    workers = args.workers if args.workers is not None else (os.cpu_count() or 1)
-    if workers < 1:
-        raise UsageError("--workers must be >= 1")
+    workers = _seed_and_workers(args)
     try:
         return _train_detector(args, cfg, workers)
     except DetectorError as exc:

@@ -204,7 +204,8 @@ class ReflexEnv:
         m = self.model
         self._ball_body, self._stick_body = m.body("ball").mocapid[0], m.body("stick").mocapid[0]
         self._ball_geom, self._stick_geom = m.geom("ball").id, m.geom("stick").id
-        self._robot_geoms = np.array(sorted(self.go2.robot_geom_ids))
+        self._robot_geom = np.zeros(m.ngeom, dtype=bool)
+        self._robot_geom[sorted(self.go2.robot_geom_ids)] = True
         self._hulls = [g for g in range(m.ngeom) if m.geom(g).name.startswith(HULL_PREFIX)]
         self._mass0 = float(m.body_mass[self.go2.base_body_id])
         self._damp0 = m.dof_damping[self.go2.dof_adr].copy()
@@ -253,7 +254,6 @@ class ReflexEnv:
         self.hit = False
         self.fallen = False
         self.passed_at = None
-        self.min_clear_m = math.inf
         self.start_xy = base[:2].copy()
         self._path_dir = -self.eng.v0[:2] / max(np.linalg.norm(self.eng.v0[:2]), 1e-9)  # towards its origin
         self.skills_used: list[str] = []
@@ -340,28 +340,16 @@ class ReflexEnv:
         self._tick_energy += energy
         self._tilt_sum += g.tilt_rad(d)
         self._ticks += 1
-        if near:
-            self.min_clear_m = min(self.min_clear_m, self._clearance())
         if not self.fallen and g.fallen(d)[0]:
             self.fallen = True
 
     def _touching(self) -> bool:
+        """Whether the obstacle's geom touches a robot geom in the current contacts."""
         d = self.data
-        for i in range(d.ncon):
-            c = d.contact[i]
-            if (c.geom1 == self._geom) != (c.geom2 == self._geom) and c.dist <= 0.0:
-                other = c.geom2 if c.geom1 == self._geom else c.geom1
-                if int(self.model.geom_bodyid[other]) in self.go2.robot_body_ids:
-                    return True
-        return False
-
-    def _clearance(self) -> float:
-        m, d = self.model, self.data
-        best = 1.0
-        for h in self._hulls:
-            dist = mujoco.mj_geomDistance(m, d, self._geom, h, 1.0, None)
-            best = min(best, dist)
-        return max(best, 0.0)
+        n = d.ncon
+        g = d.contact.geom[:n]
+        hit = ((g[:, 0] == self._geom) & self._robot_geom[g[:, 1]]) | ((g[:, 1] == self._geom) & self._robot_geom[g[:, 0]])
+        return bool((hit & (d.contact.dist[:n] <= 0.0)).any())
 
     def _path_offset(self) -> float:
         """Distance (m) of the base from the obstacle's path line (horizontal)."""
@@ -461,7 +449,7 @@ class ReflexEnv:
         info = {"terms": terms, "sim_s": dur, "skill": skill.name if skill else None}
         if done:
             info["engagement"] = {"hit": self.hit, "fallen": self.fallen, "skills": list(self.skills_used),
-                               "min_clear_m": self.min_clear_m, "energy_j": self.energy_j,
+                               "energy_j": self.energy_j,
                                "t_clear_s": self.t_clear_s, "kind": self.eng.kind}
             obs = np.zeros(N_OBS, dtype=np.float32)
         else:

@@ -223,6 +223,7 @@ def train_reflex(out_dir: Path, cfg: ReflexTrainConfig, *, model_path: Path, env
             super().__init__()
             self.t0 = time.time()
             self.wall0 = progress["wall_s"]
+            self.sim0 = progress["sim_s"]  # simulated before this resumption
             self.rollouts = 0
             self.eps: list[dict] = []
             self.sim = {}
@@ -253,7 +254,7 @@ def train_reflex(out_dir: Path, cfg: ReflexTrainConfig, *, model_path: Path, env
         def _save(self, wall):
             progress["wall_s"] = wall
             progress["steps"] = int(self.num_timesteps)
-            progress["sim_s"] = progress.get("sim_s_base", 0.0) + sum(self.sim.values())
+            progress["sim_s"] = self.sim0 + sum(self.sim.values())
             self.model.save(str(ckpt))
             venv.save(str(norm_path))
             prog_path.write_text(json.dumps(progress, indent=1))
