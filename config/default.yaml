@@ -83,6 +83,49 @@ logging:
   level: warning                         # [-] lowest level written to the decision log
   json: false                            # [-] JSON lines instead of key=value text
 
+# Raycast baseline (Pantic et al., ICRA 2023): every LiDAR ray's hit a Riemannian Motion Policy repulsor and damper, combined by RMP algebra into a planar velocity (aprebot/methods/raycast.py)
+raycast:
+  max_speed_m_s: 1.0                     # [m/s] planar speed limit of the command (the walking policy's)
+  radius_m: 2.4                          # [m] r: a ray's metric weight (1 - d/r)^2 falls to zero at this distance from the base; farther hits are ignored (their published value)
+  eta_rep: 88.0                          # [m/s²] repulsor gain: alpha_rep = eta_rep·exp(-d/nu_rep) away from the hit (their published value)
+  nu_rep_m: 1.2                          # [m] repulsor length scale nu_rep (their published value)
+  eta_damp: 140.0                        # [1/m] damper gain: alpha_damp = eta_damp/(d/nu_damp + epsilon_damp), times the squared speed toward the hit (their published value)
+  nu_damp_m: 1.2                         # [m] damper length scale nu_damp (their published value)
+  epsilon_damp: 0.1                      # [-] damper offset epsilon_damp: bounds alpha_damp at d = 0 (their published value)
+  c_softmax: 0.2                         # [m/s²] softnorm constant c of the metric's direction s = f/(|f| + c·log(1 + exp(-2c|f|))) (their published 'softmax' value)
+  rays: 360                              # [-] azimuth bins around the robot: the nearest hit in each bin is one ray, and each ray's metric is divided by this count (as their ray-casting policy divides by its ray count)
+  rest_metric: 0.001                     # [-] metric weight of the return-to-rest policy (there is no goal), on the scale of the summed ray metrics: 0.001 is the sum below which their policy returns no command
+  rest_time_s: 0.5                       # [s] the return-to-rest policy's acceleration is -v_cmd / this: with no hit in range the command decays to zero with this time constant
+  evade_speed_m_s: 0.05                  # [m/s] a tick whose command is at least this fast is an evading tick ('retreat'; the first is the trigger t_trig)
+
+# FAPP baseline (Lu et al., T-RO): DBSCAN + constant-velocity Kalman tracking on LiDAR only, a fixed TTC trigger and an evasive velocity away from the predicted collision (aprebot/methods/fapp.py)
+fapp:
+  max_speed_m_s: 1.0                     # [m/s] planar speed limit of the evasive command
+  roi_xy_m: 8.0                          # [m] edge of the square region of interest around the robot, in the body frame (FAPP: 8 × 8 m)
+  roi_height_m: 2.2                      # [m] height of the region of interest above the ground (FAPP: 2.2 m)
+  voxel_m: 0.05                          # [m] voxel edge of the clustering grid (FAPP: 5 cm)
+  dbscan_eps_m: 0.25                     # [m] DBSCAN neighbourhood radius: twice the MID-360's mean point spacing at the ROI's 4 m half-edge (10k points a frame over 360° × 59° is ~1.5°, ~0.1 m at 4 m), so a frame's sparse patch of a person or ball is one cluster, yet under the gap to a wall a step away
+  dbscan_min_samples: 3                  # [points] DBSCAN core-point neighbour count, itself included (a 0.11 m ball returns ~4 points a frame at 4 m)
+  max_cluster_size_m: 2.0                # [m] clusters wider than this (walls, furniture rows) are structure, not obstacles: dropped
+  gate_m: 0.8                            # [m] greedy nearest-neighbour association: largest 3-D distance from a track's prediction to a cluster centroid (FAPP: 0.8 m)
+  delete_after_frames: 20                # [frames] a track is deleted this many LiDAR frames after its last update (FAPP: 20; frames that never came count at lidar.rate_hz)
+  process_noise: 0.1                     # [m², m²/s²] Q = this × I (state [p, v] in W) per LiDAR frame period, scaled by the elapsed time over that period (FAPP: 0.1 I)
+  meas_noise_pos_m2: 0.09                # [m²] R of the measured centroid position (FAPP: 0.09)
+  meas_noise_vel_m2_s2: 0.4              # [m²/s²] R of the measured velocity, the centroid's finite difference between a track's last two detections (FAPP: 0.4)
+  init_vel_sigma_m_s: 2.0                # [m/s] velocity σ of a new track (born at rest)
+  min_updates: 3                         # [detections] a track takes part in the trigger once it has this many detections (its first velocity is one finite difference)
+  dynamic_speed_m_s: 0.3                 # [m/s] a track is dynamic above this horizontal speed (the slowest walker here goes 0.5 m/s)
+  trigger_ttc_s: 1.0                     # [s] fixed trigger: evade when the constant-velocity closest approach (centre to centre, as the paper's TTC) comes within this time; 1 s is what a 1 m/s sidestep needs to clear R_s ≈ 0.6-0.75 m after the walking policy's ~0.3 s ramp (and ttc_rule.reflex_ttc_s). Contact comes R_s/speed earlier, so the fixed rule is late for slow walkers: the weakness the paper names
+  trigger_margin_m: 0.15                 # [m] ... and its miss distance is under robot.radius_m + the track's radius + this
+  hold_s: 0.3                            # [s] the evasion goes on this long after the trigger condition last held (a few LiDAR frames of velocity jitter do not stop it mid-step)
+  head_on_miss_m: 0.05                   # [m] a predicted miss under this is head-on: the robot steps to its own left, else it steps to the side of the obstacle's path it is already on
+
+# Omni baseline: a re-implementation of Omni-Perception (CoRL 2025) under a CPU budget - a PPO policy on the raw point cloud through PD-RiskNet (aprebot/methods/omni.py, trained by `aprebot train omni`)
+omni:
+  model: builtin                         # [-] ONNX policy ('builtin': aprebot/models/omni.onnx, made by `aprebot train omni`; relative paths are from the working directory)
+  max_speed_m_s: 1.0                     # [m/s] planar speed limit of the command (the action's scale in training: keep it at the trained value)
+  evade_speed_m_s: 0.2                   # [m/s] a tick whose command is faster than this counts as evading (the trigger of TNL)
+
 # 2-D object detector on the RGB image: a YOLO v8/v11-layout ONNX model run by onnxruntime
 detector:
   model: builtin                         # [-] path of the ONNX model ('builtin': the project's own detector, trained on the simulator by `aprebot train detector`; relative paths are from the working directory)

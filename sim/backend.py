@@ -23,6 +23,7 @@ from aprebot.core.messages import TrackSet
 from aprebot.robot.interface import NO_SKILL, CommandWatchdog, Robot, RobotError, RobotHealth, SkillState, TruthSample
 from aprebot.core.frames import LidarFrame, Odometry, RGBDFrame, SensorRig, VelocityCommand, rig_from_config
 from aprebot.core.transforms import Transform
+from aprebot_sim.faults import FaultInjector
 from aprebot_sim.go2 import Go2Params
 from aprebot_sim.locomotion import Locomotion, LocomotionParams, WalkingPolicy
 from aprebot_sim.odometry import OdometryModel
@@ -59,14 +60,20 @@ class SimRobot(Robot):
     Skills: :meth:`send` starts the skill a command carries unless one runs (refused: the running
     one is never cut); while it runs it owns the legs (the walking policy does not run, and the
     watchdog only zeroes the walking command); the tick it ends, the walking policy is reset and
-    walks on the latest velocity command. ``skills_started`` and ``skills_refused`` count them."""
+    walks on the latest velocity command. ``skills_started`` and ``skills_refused`` count them.
+
+    ``faults`` (:class:`aprebot_sim.faults.FaultSpec`) are injected between the sensors and what
+    :meth:`lidar`, :meth:`rgbd` and :meth:`odometry` return, seeded from the trial seed;
+    :meth:`fault_stats` counts what they did."""
 
     supports_skills = True
 
-    def __init__(self, trial, config, *, chase_camera: bool = False, seed: int | None = None):
+    def __init__(self, trial, config, *, chase_camera: bool = False, seed: int | None = None, faults=None):
         self.trial = trial
+        self.faults = faults  # an aprebot_sim.faults.FaultSpec (None: the sensors as configured)
         self.config = config
         self.seed = trial.seed if seed is None else int(seed)
+        self._faults = FaultInjector(faults, trial, seed=self.seed)  # between the sensors and the controller
         self._rig = rig_from_config(config)
         model, obstacles = build_world(trial, self._rig, go2_params=Go2Params())
         self.model = model
@@ -90,6 +97,7 @@ class SimRobot(Robot):
             pos_noise_m=sc.odom_pos_noise_m, vel_noise_m_s=sc.odom_vel_noise_m_s,
             yaw_noise_rad=sc.odom_yaw_noise_rad, drift_m_per_m=sc.odom_drift_m_per_m,
             seed=self.seed * 7919 + 1)
+        self._faults.scale_noise(self._odom_model)
         self._lidar = None
         self._camera = None
         self._chase = None
@@ -124,6 +132,7 @@ class SimRobot(Robot):
                                  range_min_m=lc.range_min_m, range_max_m=lc.range_max_m,
                                  range_noise_m=sc.lidar_range_noise_m, dropout=sc.lidar_dropout,
                                  exclude_geom_ids=self.go2.robot_geom_ids, seed=self.seed * 7919 + 2)
+            self._faults.scale_noise(self._lidar)
         if camera and self._camera is None:
             from aprebot_sim.camera import RGBDCamera
 
@@ -132,6 +141,7 @@ class SimRobot(Robot):
                                       depth_min_m=cc.depth_min_m, depth_max_m=cc.depth_max_m,
                                       depth_noise_coeff=sc.depth_noise_coeff_1_m,
                                       hole_fraction=sc.depth_hole_fraction, seed=self.seed * 7919 + 3)
+            self._faults.scale_noise(self._camera)
 
     def _measure_odometry(self) -> Odometry:
         d, g = self.world.data, self.go2
@@ -184,20 +194,27 @@ class SimRobot(Robot):
         self.skills.drive(w.data, w.t_s, self.loco, (0.0, 0.0, 0.0) if stopped else self._velocity)
         w.step_tick()
         t = w.t_s
-        if self._lidar is not None:
-            frame = self._lidar.update(w.data, t)
+        if self._lidar is not None:  # each sensor's output through the faults (dropped, delayed)
+            frame = self._faults.lidar(self._lidar.update(w.data, t), t)
             if frame is not None:
                 self._pending_lidar = frame
         if self._camera is not None:
-            frame = self._camera.update(w.data, t)
+            frame = self._faults.rgbd(self._camera.update(w.data, t), t)
             if frame is not None:
                 self._pending_rgbd = frame
-        self._odom = self._measure_odometry()
+        odom = self._faults.odometry(self._measure_odometry(), t)
+        if odom is not None:  # None: a delayed sample is not due yet, the last one stands
+            self._odom = odom
         fallen, reason = self.go2.fallen(w.data, *self._fall_limits)
         self._fallen = RobotHealth(bool(fallen), reason)
 
     def health(self) -> RobotHealth:
         return self._fallen
+
+    def fault_stats(self) -> dict:
+        """What the injected sensor faults did so far (:meth:`aprebot_sim.faults.FaultInjector.stats`:
+        frames dropped per sensor, blackout frames, ...); zero counters without faults."""
+        return self._faults.stats()
 
     def close(self) -> None:
         for s in (self._camera, self._chase):

@@ -23,23 +23,39 @@ def _perception_help() -> str:
     return "perception mode: " + "; ".join(f"{k} = {v}" for k, v in sorted(modes.items()))
 
 
-def _add_trial_args(p, seed_help: str, out_help: str, printed: str) -> None:
-    """The options ``run`` and ``eval`` share: seed, tree, perception, output folder, JSON, config."""
-    from aprebot.eval.trial import DEFAULT_PERCEPTION
+def _method_help() -> str:
+    from aprebot.methods import available_methods
+
+    return "controller: " + "; ".join(f"{k} = {v}" for k, v in available_methods().items())
+
+
+#: The fault keys (aprebot_sim.faults.FAULT_KEYS; not imported here: the parser stays light).
+FAULTS_HELP = ("inject sensor faults in the simulator, e.g. lidar_drop=0.2,camera_drop=0.2,latency_s=0.1,"
+               "noise_scale=2,odom_drift_m_s=0.02,camera_blackout_s=2 (any subset)")
+
+
+def _add_trial_args(p, seed_help: str, out_help: str, printed: str, methods: bool = True) -> None:
+    """The options ``run`` and ``eval`` share: seed, tree, method, perception, faults, output
+    folder, JSON, config."""
+    from aprebot.methods import DEFAULT_METHOD, DEFAULT_PERCEPTION
 
     p.add_argument("--seed", type=int, default=0, help=seed_help)
-    p.add_argument("--tree", metavar="FILE", help="tree file (default trees/aprebot.yaml)")
-    p.add_argument("--perception", default=DEFAULT_PERCEPTION, metavar="MODE", help=_perception_help())
+    p.add_argument("--tree", metavar="FILE", help="tree file of --method aprebot (default trees/aprebot.yaml)")
+    if methods:
+        p.add_argument("--method", default=DEFAULT_METHOD, metavar="NAME", help=_method_help())
+        p.add_argument("--faults", metavar="SPEC", help=FAULTS_HELP)
+    p.add_argument("--perception", default=None, metavar="MODE",
+                   help=_perception_help() + f" (default {DEFAULT_PERCEPTION}; a baseline reads its own input)")
     p.add_argument("--out", metavar="DIR", help=out_help)
     p.add_argument("--json", action="store_true", help=f"print {printed} as one JSON object")
     add_config_args(p)
 
 
-def _add_campaign_args(p, out_help: str, printed: str) -> None:
+def _add_campaign_args(p, out_help: str, printed: str, methods: bool = True) -> None:
     """The options ``eval`` and ``eval-perception`` share: suite, trials, workers and the trial options."""
     p.add_argument("--suite", required=True, metavar="S", help="scenario suite (`aprebot scenarios` lists them)")
     p.add_argument("--trials", type=int, required=True, metavar="N", help="number of trials: 0 .. N-1")
-    _add_trial_args(p, "base seed: trial i uses seed+i (default 0)", out_help, printed)
+    _add_trial_args(p, "base seed: trial i uses seed+i (default 0)", out_help, printed, methods=methods)
     p.add_argument("--workers", type=int, default=None, metavar="W", help="parallel processes (default: CPU count)")
 
 
@@ -55,13 +71,17 @@ def add_parser(sub) -> None:
     run.add_argument("--no-plot", action="store_true", help="skip the trajectory PNG")
 
     ev = sub.add_parser("eval", help="run N seeded trials of a suite in parallel (resumable) and print ASR, d_min, TNL, E")
-    _add_campaign_args(ev, "campaign folder (default runs/eval-<suite>-<perception>-<tree>)", "the summary")
+    _add_campaign_args(ev, "campaign folder (default runs/eval-<suite>-<method or perception>-<tree>[-faults])",
+                       "the summary")
     ev.add_argument("--keep-logs", action="store_true", help="keep each trial's per-tick logs")
+    ev.add_argument("--ray", metavar="ADDRESS", help="run the trials as Ray tasks on the cluster at ADDRESS "
+                    "('local': start one on this machine with --workers CPUs; needs aprebot[ray])")
 
     ep = sub.add_parser("eval-perception", help="run N seeded trials of a suite (resumable) and score the perception's "
                                                 "LiDAR tracks against the simulator's truth: MOTA, IDF1, RMSE, "
                                                 "false tracks, detection delay")
-    _add_campaign_args(ep, "campaign folder (default runs/evalperc-<suite>-<perception>)", "the scores")
+    _add_campaign_args(ep, "campaign folder (default runs/evalperc-<suite>-<perception>)", "the scores",
+                       methods=False)
     # the defaults are aprebot.eval.perception.RANGE_M and MATCH_M (not imported here: no numpy to parse)
     ep.add_argument("--range-m", type=float, default=8.0, metavar="R",
                     help="score obstacles within R m (xy) of the robot (default 8.0)")
@@ -84,15 +104,15 @@ def cmd_run(args) -> int:
         raise UsageError("--seed and --index must be >= 0")
     if args.index and not args.suite:
         raise UsageError("--index picks a trial of a --suite; give --suite S, or leave --index out")
-    from aprebot.perception.modes import check_mode
-
-    check_mode(args.perception)  # before anything is printed or built
+    mode, faults = _method_and_faults(args)  # before anything is printed or built
     trial = load_trial(args.scenario, args.suite, args.seed, args.index)
     out = args.out or str(Path("runs") / f"{trial.scenario}-s{trial.seed}")
-    options = TrialOptions(tree=tree, perception=args.perception, out_dir=out, video=args.video,
-                           plot=not args.no_plot)
+    options = TrialOptions(tree=tree, perception=mode, out_dir=out, video=args.video,
+                           plot=not args.no_plot, method=args.method, faults=faults)
+    who = f"tree {Path(tree).name}" if args.method == "aprebot" else f"method {args.method}"
     print(f"trial: {trial.scenario} seed {trial.seed}, {trial.duration_s:.1f} s, primary threat from "
-          f"the {trial.direction}; perception {args.perception}; tree {Path(tree).name}", file=sys.stderr)
+          f"the {trial.direction}; perception {mode}; {who}"
+          + (f"; faults {faults.to_text()}" if faults else ""), file=sys.stderr)
     metrics = run_trial(trial, cfg, options, progress=progress_line())
     if args.json:
         print(json.dumps(metrics))
@@ -103,6 +123,19 @@ def cmd_run(args) -> int:
         files += ["video.mp4"] if args.video else []
         print(f"wrote {out}/: " + ", ".join(f for f in files if (Path(out) / f).exists()))
     return 0
+
+
+def _method_and_faults(args):
+    """The perception mode the method runs on, and the parsed ``--faults`` (None), checked
+    before anything is built: a bad one is one line, exit 2."""
+    from aprebot.eval.trial import parse_faults
+    from aprebot.methods import method_perception
+    from aprebot.perception.modes import check_mode
+
+    mode = method_perception(args.method, args.perception)
+    if args.method == "aprebot":
+        check_mode(mode)
+    return mode, parse_faults(args.faults)
 
 
 def _campaign_workers(args) -> int:
@@ -137,12 +170,19 @@ def cmd_eval(args) -> int:
 
     cfg, tree = resolve(args)
     workers = _campaign_workers(args)
-    out = args.out or str(Path("runs") / f"eval-{args.suite}-{args.perception}-{Path(tree).stem}")
+    mode, faults = _method_and_faults(args)
+    who = mode if args.method == "aprebot" else args.method
+    faults = faults or None  # a spec that changes nothing is no fault
+    fault_tag = "" if faults is None else "-" + faults.slug()
+    out = args.out or str(Path("runs") / f"eval-{args.suite}-{who}-{Path(tree).stem}{fault_tag}")
     summary = run_campaign(suite=args.suite, trials=args.trials, base_seed=args.seed, workers=workers,
-                           perception=args.perception, tree=tree, config=cfg, config_files=args.config,
-                           sets=args.sets, out_dir=out, keep_logs=args.keep_logs)
+                           perception=mode, tree=tree, config=cfg, config_files=args.config,
+                           sets=args.sets, out_dir=out, keep_logs=args.keep_logs, method=args.method,
+                           faults=None if faults is None else faults.to_text(), ray=args.ray)
+    what = f"tree {Path(tree).name}" if args.method == "aprebot" else f"method {args.method}"
+    what += "" if faults is None else f", faults {faults.to_text()}"
     return _report_campaign(args, summary, format_summary(summary, f"{args.suite} x{args.trials}, perception "
-                                                                   f"{args.perception}, tree {Path(tree).name}"),
+                                                                   f"{mode}, {what}"),
                             f"results: {out}/results.jsonl")
 
 
@@ -152,6 +192,9 @@ def cmd_eval_perception(args) -> int:
 
     from aprebot.eval.perception import format_score, run_perception_campaign
 
+    from aprebot.methods import DEFAULT_PERCEPTION
+
+    args.perception = args.perception or DEFAULT_PERCEPTION
     cfg, tree = resolve(args)
     workers = _campaign_workers(args)
     for name, value in (("--range-m", args.range_m), ("--match-m", args.match_m)):

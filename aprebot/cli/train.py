@@ -18,6 +18,7 @@ PREDICTOR_DATA_DIR = "runs/predictor-data"
 PREDICTOR_QUICK_DIR = "runs/predictor-quick"
 SKILLS_DIR, SKILLS_QUICK_DIR = "runs/skills-train", "runs/skills-quick"
 REFLEX_DIR, REFLEX_QUICK_DIR = "runs/reflex-train", "runs/reflex-quick"
+OMNI_DIR, OMNI_QUICK_DIR = "runs/omni-train", "runs/omni-quick"
 
 
 def add_parser(sub) -> None:
@@ -81,6 +82,22 @@ def add_parser(sub) -> None:
     trf.add_argument("--run-dir", metavar="DIR", help=f"checkpoints (default {REFLEX_DIR}-s<seed>)")
     trf.add_argument("--json", action="store_true", help="print the model card as one JSON object")
     add_config_args(trf)
+    tom = tsub.add_parser("omni", help="train the Omni baseline (a PD-RiskNet re-implementation: PPO on the point "
+                                       "cloud, planar velocity commands) in the MuJoCo Go2; export ONNX, model card "
+                                       "and learning curve (resumes when run again)")
+    tom.add_argument("--quick", action="store_true", help=f"a tiny run (~20 s) into {OMNI_QUICK_DIR}/")
+    tom.add_argument("--seed", type=int, default=0, help="seed of the environments and of PPO (default 0)")
+    tom.add_argument("--minutes", type=float, default=None, metavar="M",
+                     help="wall-time budget over all resumptions (default 60; the project's limit is 75)")
+    tom.add_argument("--steps", type=int, default=None, metavar="N", help="PPO steps (40 ms decisions, default 2000000)")
+    tom.add_argument("--envs", type=int, default=None, metavar="N", help="environment processes (default one per CPU)")
+    tom.add_argument("--out", metavar="PATH", help="model file to write (default aprebot/models/omni.onnx); "
+                                                   "omni.json, omni.md and omni_curve.png go beside it")
+    tom.add_argument("--run-dir", metavar="DIR", help=f"checkpoints (default {OMNI_DIR}-s<seed>)")
+    tom.add_argument("--distractors", type=float, default=None, metavar="F",
+                     help="share of the episodes with a person who is no threat in view (walking past, standing; "
+                          "default 0)")
+    tom.add_argument("--json", action="store_true", help="print the model card as one JSON object")
 
 
 def _detector_command(args) -> str:
@@ -112,6 +129,8 @@ def cmd_train(args) -> int:
         return _cmd_skills(args)
     if args.train_command == "reflex":
         return _cmd_reflex(args)
+    if args.train_command == "omni":
+        return _cmd_omni(args)
     return _cmd_detector(args)
 
 
@@ -155,6 +174,23 @@ def _cmd_reflex(args) -> int:
 
     base = ReflexTrainConfig.quick(args.seed) if args.quick else ReflexTrainConfig(
         seed=args.seed, n_envs=os.cpu_count() or 1)
+    cfg = _run_budget(args, base)
+    out, run_dir, command = _ppo_run(args, "reflex", REFLEX_QUICK_DIR, REFLEX_DIR, builtin_reflex_path())
+    command += "".join(f" --config {f}" for f in args.config) + "".join(f" --set {kv}" for kv in args.sets)
+    card = train_reflex(run_dir, cfg, model_path=out, env_cfg=ReflexEnvConfig.from_config(cfg_app),
+                        command=command, say=_say)
+    if args.json:
+        print(json.dumps(card))
+    else:
+        h = card["held_out"]
+        print(f"wrote {out}, {out.with_suffix('.md')} and {out.stem}_curve.png: {card['steps']} steps in "
+              f"{card['wall_s'] / 60:.1f} min; held-out dodge rate learned {h['learned']['dodge_rate']:.3f} "
+              f"(falls {h['learned']['falls']}), analytic {h['analytic_sidestep']['dodge_rate']:.3f}")
+    return 0
+
+
+def _run_budget(args, base):
+    """``base`` (a training config dataclass) with ``--minutes``, ``--steps`` and ``--envs`` applied (checked)."""
     changes = {}
     if args.minutes is not None:
         if not args.minutes > 0:
@@ -168,27 +204,56 @@ def _cmd_reflex(args) -> int:
         if args.envs < 1:
             raise UsageError(f"--envs must be >= 1, found {args.envs}")
         changes["n_envs"] = args.envs
-    cfg = ReflexTrainConfig(**{**base.__dict__, **changes})
+    return type(base)(**{**base.__dict__, **changes})
+
+
+def _say(text: str) -> None:
+    print(text, file=sys.stderr, flush=True)
+
+
+def _ppo_run(args, name: str, quick_dir: str, run_prefix: str, builtin: Path) -> tuple[Path, Path, str]:
+    """(model file, checkpoint folder, canonical command line) of a PPO training run."""
     if args.quick:
-        out = Path(args.out) if args.out else Path(REFLEX_QUICK_DIR) / "reflex.onnx"
-        run_dir = Path(args.run_dir) if args.run_dir else Path(REFLEX_QUICK_DIR) / f"run-s{args.seed}"
+        out = Path(args.out) if args.out else Path(quick_dir) / f"{name}.onnx"
+        run_dir = Path(args.run_dir) if args.run_dir else Path(quick_dir) / f"run-s{args.seed}"
     else:
-        out = Path(args.out) if args.out else builtin_reflex_path()
-        run_dir = Path(args.run_dir) if args.run_dir else Path(REFLEX_DIR + f"-s{args.seed}")
-    parts = ["aprebot", "train", "reflex", *(["--quick"] if args.quick else []), "--seed", str(args.seed)]
+        out = Path(args.out) if args.out else builtin
+        run_dir = Path(args.run_dir) if args.run_dir else Path(run_prefix + f"-s{args.seed}")
+    parts = ["aprebot", "train", name, *(["--quick"] if args.quick else []), "--seed", str(args.seed)]
     parts += [x for k, v in (("--minutes", args.minutes), ("--steps", args.steps), ("--envs", args.envs))
               if v is not None for x in (k, str(v))]
-    parts += [x for f in args.config for x in ("--config", f)] + [x for kv in args.sets for x in ("--set", kv)]
-    say = lambda text: print(text, file=sys.stderr, flush=True)  # noqa: E731
-    card = train_reflex(run_dir, cfg, model_path=out, env_cfg=ReflexEnvConfig.from_config(cfg_app),
-                        command=" ".join(parts), say=say)
+    return out, run_dir, " ".join(parts)
+
+
+def _cmd_omni(args) -> int:
+    import os
+
+    from aprebot.methods.omni import builtin_omni_path
+
+    require_extras("train omni", "sim", "eval", "train")
+    _seed_and_workers(args)
+    from aprebot.train.omni.ppo import OmniTrainConfig, train_omni
+
+    base = OmniTrainConfig.quick(args.seed) if args.quick else OmniTrainConfig(seed=args.seed,
+                                                                               n_envs=os.cpu_count() or 1)
+    cfg = _run_budget(args, base)
+    out, run_dir, command = _ppo_run(args, "omni", OMNI_QUICK_DIR, OMNI_DIR, builtin_omni_path())
+    from aprebot.train.omni.env import OmniEnvConfig
+
+    env_cfg = OmniEnvConfig()
+    if args.distractors is not None:
+        if not 0.0 <= args.distractors < 1.0:
+            raise UsageError(f"--distractors must be in [0, 1), found {args.distractors}")
+        env_cfg = OmniEnvConfig(distractor_fraction=args.distractors)
+        command += f" --distractors {args.distractors:g}"
+    card = train_omni(run_dir, cfg, model_path=out, command=command, say=_say, env_cfg=env_cfg)
     if args.json:
         print(json.dumps(card))
     else:
         h = card["held_out"]
         print(f"wrote {out}, {out.with_suffix('.md')} and {out.stem}_curve.png: {card['steps']} steps in "
-              f"{card['wall_s'] / 60:.1f} min; held-out dodge rate learned {h['learned']['dodge_rate']:.3f} "
-              f"(falls {h['learned']['falls']}), analytic {h['analytic_sidestep']['dodge_rate']:.3f}")
+              f"{card['wall_s'] / 60:.1f} min; held-out dodge rate omni {h['omni']['dodge_rate']:.3f} "
+              f"(falls {h['omni']['falls']}), standing still {h['stand_still']['dodge_rate']:.3f}")
     return 0
 
 

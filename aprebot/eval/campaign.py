@@ -84,7 +84,8 @@ def _run_one(job: dict) -> dict:
         trial = load_trial(None, job["suite"], job["base_seed"], index)
         out = Path(job["out"]) / "trials" / f"{index:04d}"
         options = TrialOptions(tree=job["tree"], perception=job["perception"], out_dir=str(out),
-                               plot=False, log_ticks=job["keep_logs"])
+                               plot=False, log_ticks=job["keep_logs"], method=job.get("method", "aprebot"),
+                               faults=job.get("faults"))
         metrics = run_trial(trial, _WORKER["config"], options)
         return {"index": index, **metrics}
     except Exception as exc:  # noqa: BLE001 — recorded, reported and retried on resume
@@ -92,20 +93,28 @@ def _run_one(job: dict) -> dict:
                 "trace": traceback.format_exc(limit=4)}
 
 
-def run_campaign(*, suite: str, trials: int, base_seed: int, workers: int, perception: str, tree: str,
+def run_campaign(*, suite: str, trials: int, base_seed: int, workers: int, perception: str | None, tree: str,
                  config, config_files=(), sets=(), out_dir: str, keep_logs: bool = False,
-                 stream=None) -> dict:
-    """Run (or resume) the campaign; return :func:`aprebot.eval.metrics.summarize` of all its trials."""
+                 stream=None, method: str = "aprebot", faults: str | None = None, ray: str | None = None) -> dict:
+    """Run (or resume) the campaign; return :func:`aprebot.eval.metrics.summarize` of all its
+    trials. ``method`` is the controller (:mod:`aprebot.methods`), ``faults`` a fault spec's
+    text (:class:`aprebot_sim.faults.FaultSpec`), ``ray`` a Ray address ('local' starts one
+    here) to run the trials on instead of ``workers`` local processes."""
+    from aprebot.methods import method_perception
+
     stream = stream or sys.stderr
+    perception = method_perception(method, perception)
+    faults = _fault_text(faults)
     identity = campaign_identity(suite=suite, base_seed=base_seed, perception=perception, tree=tree,
-                                 config=config)
+                                 config=config, method=method, faults=faults)
     out = open_campaign(out_dir, identity)
     results_path = out / "results.jsonl"
     done, todo = pending_trials(results_path, trials, stream)
     jobs = [{"index": i, "suite": suite, "base_seed": base_seed, "perception": perception,
-             "tree": str(tree), "out": str(out), "keep_logs": keep_logs} for i in todo]
+             "tree": str(tree), "out": str(out), "keep_logs": keep_logs, "method": method,
+             "faults": faults} for i in todo]
     if jobs:
-        run_jobs(jobs, workers, config, config_files, sets, results_path, done, trials, stream)
+        run_jobs(jobs, workers, config, config_files, sets, results_path, done, trials, stream, ray=ray)
     rows = [done[i] for i in range(trials) if i in done]
     errors = [r for r in rows if "error" in r]
     summary = summarize([r for r in rows if "error" not in r])
@@ -116,6 +125,14 @@ def run_campaign(*, suite: str, trials: int, base_seed: int, workers: int, perce
     return summary
 
 
+def _fault_text(faults) -> str | None:
+    """The canonical text of a fault spec (checked: a bad one raises FaultSpecError), or None."""
+    from aprebot.eval.trial import parse_faults
+
+    spec = parse_faults(faults)
+    return spec.to_text() if spec else None
+
+
 def campaign_identity(*, suite: str, base_seed: int, perception: str, tree: str, config, **extra) -> dict:
     """What a campaign is (``campaign.json``): suite, base seed, perception mode, tree and config
     fingerprints, and any ``extra`` keys. Checks the suite and the mode first, so that a typo
@@ -123,8 +140,14 @@ def campaign_identity(*, suite: str, base_seed: int, perception: str, tree: str,
     from aprebot.eval.trial import load_trial
     from aprebot.perception.modes import check_mode
 
+    from aprebot.methods import check_method
+
     load_trial(None, suite, base_seed, 0)  # an unknown suite fails here
-    check_mode(perception)
+    method = check_method(extra.get("method", "aprebot"))
+    if method.factory is None:
+        check_mode(perception)
+    if method.fingerprint is not None:  # a learned method: its model is part of what the campaign is
+        extra["method_sha256"] = method.fingerprint(config)
     return {"suite": suite, "base_seed": base_seed, "perception": perception,
             "tree": Path(tree).name, "tree_sha256": _fingerprint(tree),
             "config_sha256": hashlib.sha256(json.dumps(config.to_dict(), sort_keys=True).encode())
@@ -171,11 +194,12 @@ def _eval_line(row: dict, done: dict) -> str:
 
 
 def run_jobs(jobs, workers, config, config_files, sets, results_path, done, trials, stream, *,
-             run=None, describe=None) -> None:
+             run=None, describe=None, ray: str | None = None) -> None:
     """Run ``jobs`` (dicts with an ``index``) with ``run(job) -> row`` (default: an ``eval``
     trial; a module-level function, since the process pool pickles it by name) in ``workers``
-    processes, appending each row to ``results_path`` as it finishes and to ``done``, with a
-    progress line ``describe(row, done)`` on ``stream``."""
+    processes — or, with ``ray`` (an address, or 'local'), as Ray tasks
+    (:func:`aprebot.eval.ray_jobs.run_on_ray`) — appending each row to ``results_path`` as it
+    finishes and to ``done``, with a progress line ``describe(row, done)`` on ``stream``."""
     run = run or _run_one  # looked up now, not at import: tests replace it
     describe = describe or _eval_line
     config_files, sets = list(config_files), list(sets)
@@ -194,6 +218,14 @@ def run_jobs(jobs, workers, config, config_files, sets, results_path, done, tria
             done[row["index"]] = row
             print(f"  [{len(done):3d}/{trials}] {describe(row, done)}", file=stream, flush=True)
 
+        if ray:
+            from aprebot.eval.ray_jobs import RayCampaignError, run_on_ray
+
+            try:  # ray_jobs does not import this module (no cycle): it is handed the initializer
+                run_on_ray(ray, jobs, run, config_files, sets, record, stream, workers=workers, init=_init_worker)
+            except RayCampaignError as exc:
+                raise CampaignError(str(exc)) from None
+            return
         if workers == 1:
             _init_worker(config_files, sets, quiet=True, config=config)
             for job in jobs:

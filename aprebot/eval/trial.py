@@ -15,21 +15,21 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from aprebot.decision.controller import Controller
 from aprebot.eval.metrics import MetricParams, TrialRecord, compute_metrics
+from aprebot.methods import DEFAULT_METHOD, DEFAULT_PERCEPTION, build_method, method_perception
 from aprebot.robot.mission import MissionResult, run_mission
 from aprebot.robot.interface import RobotError, opengl_error
-from aprebot.perception.modes import build_perception, check_mode
+from aprebot.perception.modes import check_mode
 
-__all__ = ["TrialOptions", "run_trial", "load_trial", "DEFAULT_PERCEPTION", "trial_record", "progress_line"]
-
-#: The default perception mode of ``aprebot run``/``eval``: LiDAR scanning + RGB-D active focusing (Alg. 1 + 2).
-DEFAULT_PERCEPTION = "lidar+camera"
-
+__all__ = ["TrialOptions", "run_trial", "load_trial", "DEFAULT_PERCEPTION", "trial_record", "progress_line",
+           "parse_faults"]
 
 @dataclass(frozen=True)
 class TrialOptions:
-    """How to run one trial: tree file, perception mode, outputs (``out_dir`` None: none).
+    """How to run one trial: tree file, perception mode, outputs (``out_dir`` None: none);
+    ``method`` the controller (:mod:`aprebot.methods`; a baseline fixes its own perception, and
+    ``perception`` None means the method's default); ``faults`` a fault spec
+    (:class:`aprebot_sim.faults.FaultSpec` or its text) injected in the simulator's sensor path.
 
     ``perception_tap(source, robot)``, when given, returns the perception source the mission runs
     in place of ``source`` (built for the mode, sensors enabled from it): ``aprebot
@@ -37,7 +37,9 @@ class TrialOptions:
     only the recorder reads; the wrapper hands the controller what ``source`` returned."""
 
     tree: str
-    perception: str = DEFAULT_PERCEPTION
+    perception: str | None = DEFAULT_PERCEPTION
+    method: str = DEFAULT_METHOD
+    faults: object = None
     out_dir: str | None = None
     video: bool = False
     plot: bool = True
@@ -128,14 +130,17 @@ def trial_record(trial, robot, result: MissionResult, radius_m: float) -> TrialR
 def run_trial(trial, config, options: TrialOptions, progress=None) -> dict:
     """Run one closed-loop trial in the simulator; return its metrics (and write the outputs)."""
     backend, _ = _sim()
-    check_mode(options.perception)  # before the world is built
+    mode = method_perception(options.method, options.perception)
+    if options.method == DEFAULT_METHOD:
+        check_mode(mode)  # before the world is built
+    faults = parse_faults(options.faults)
     out = Path(options.out_dir) if options.out_dir else None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
-    controller = Controller(options.tree, config)
     video_on = options.video and out is not None
-    with backend.SimRobot(trial, config, chase_camera=video_on) as robot:
-        perception = build_perception(options.perception, config, robot.rig, oracle=robot.oracle_tracks)
+    with backend.SimRobot(trial, config, chase_camera=video_on, faults=faults) as robot:
+        perception, controller = build_method(options.method, config, robot.rig, perception=mode,
+                                              tree=options.tree, oracle=robot.oracle_tracks)
         robot.enable_sensors(lidar=perception.needs_lidar, camera=perception.needs_camera)
         if options.perception_tap is not None:
             perception = options.perception_tap(perception, robot)
@@ -153,19 +158,33 @@ def run_trial(trial, config, options: TrialOptions, progress=None) -> dict:
     params = MetricParams(recover_speed_m_s=config.mission.recover_speed_m_s,
                           recover_hold_s=config.mission.recover_hold_s)
     metrics = compute_metrics(record, params)
-    metrics.update({"perception": options.perception, "tree": Path(options.tree).name,
+    metrics.update({"method": options.method, "perception": mode, "tree": Path(options.tree).name,
+                    **({"faults": faults.to_text()} if faults else {}),
                     "end": result.end, "ticks": result.ticks, "rtf": round(result.rtf, 2),
                     **{k: v for k, v in result.counters.items() if v},
-                    **{k: v for k, v in perception.stats().items() if v}})
+                    **{k: v for k, v in perception.stats().items() if v},
+                    **{k: v for k, v in robot.fault_stats().items() if v}})
     if out is not None:
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
         (out / "trial.json").write_text(json.dumps(trial.to_json(), indent=2) + "\n")
         if options.plot:
             from aprebot.eval.plot import plot_trajectory
 
+            label = mode if options.method == DEFAULT_METHOD else options.method
+
             plot_trajectory(out / "trajectory.png", record,
-                            title=f"{trial.scenario} seed {trial.seed} ({options.perception})")
+                            title=f"{trial.scenario} seed {trial.seed} ({label})")
     return metrics
+
+
+def parse_faults(spec):
+    """A :class:`aprebot_sim.faults.FaultSpec` from its text (None or '' : no faults; a spec
+    passes through); a bad spec raises :class:`aprebot_sim.faults.FaultSpecError`."""
+    if spec is None or spec == "":
+        return None
+    from aprebot_sim.faults import FaultSpec
+
+    return spec if isinstance(spec, FaultSpec) else FaultSpec.parse(str(spec))
 
 
 def progress_line(stream=None):

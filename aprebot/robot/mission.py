@@ -88,7 +88,7 @@ def _odometry_ok(odom: Odometry | None, now_s: float, stale_s: float) -> str:
         return "no odometry yet"
     if not (np.all(np.isfinite(odom.p)) and np.all(np.isfinite(odom.v)) and np.all(np.isfinite(odom.q))):
         return "non-finite odometry"
-    if now_s - odom.t_s > stale_s:
+    if now_s - odom.t_s > stale_s + 1e-6:  # the tolerance absorbs the clock's float rounding
         return f"odometry {now_s - odom.t_s:.3f} s old (limit {stale_s} s)"
     return ""
 

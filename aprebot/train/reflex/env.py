@@ -95,10 +95,12 @@ class ReflexEnvConfig:
 
 @dataclass
 class Engagement:
-    """One obstacle's motion: ``kind`` 'ball' or 'stick', in W. A ball: centre at ``p0`` (m) and
-    ``v0`` (m/s) at t = 0, ballistic, bouncing on the floor (restitution 0.6). A stick: its tip at
-    ``p0`` moving at ``v0`` horizontally until ``t_stop_s``, then pulled back at −``v0``; the
-    capsule trails the tip along its axis."""
+    """One obstacle's motion: ``kind`` 'ball', 'stick' or 'human', in W. A ball: centre at ``p0``
+    (m) and ``v0`` (m/s) at t = 0, ballistic, bouncing on the floor (restitution 0.6). A stick:
+    its tip at ``p0`` moving at ``v0`` horizontally until ``t_stop_s``, then pulled back at
+    −``v0``; the capsule trails the tip along its axis. A human (the Omni baseline's training
+    only): an upright capsule of radius ``radius_m`` and half-length ``half_length_m``, centre at
+    ``p0`` walking at a constant ``v0``."""
 
     kind: str
     radius_m: float
@@ -111,6 +113,8 @@ class Engagement:
 
     def state(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Centre (ball) or tip (stick) position (3,) m and velocity (3,) m/s at ``t`` s."""
+        if self.kind == "human":
+            return self.p0 + self.v0 * t, self.v0.copy()
         if self.kind == "stick":  # poked, then pulled back at the same speed
             if t < self.t_stop_s:
                 return self.p0 + self.v0 * t, self.v0.copy()
@@ -179,7 +183,8 @@ def _model(params: Go2Params) -> mujoco.MjModel:
     spec = go2_spec(params)
     add_ground(spec)
     for name, gtype, size in (("ball", mujoco.mjtGeom.mjGEOM_SPHERE, [0.1, 0, 0]),
-                              ("stick", mujoco.mjtGeom.mjGEOM_CAPSULE, [0.03, 0.5, 0])):
+                              ("stick", mujoco.mjtGeom.mjGEOM_CAPSULE, [0.03, 0.5, 0]),
+                              ("human", mujoco.mjtGeom.mjGEOM_CAPSULE, [0.25, 0.6, 0])):
         body = spec.worldbody.add_body(name=name, mocap=True, pos=[0.0, 0.0, -5.0])
         body.add_geom(name=name, type=gtype, size=size, contype=OBSTACLE_CONTACT_BIT, conaffinity=1,
                       rgba=[0.9, 0.5, 0.1, 1.0])
@@ -202,8 +207,10 @@ class ReflexEnv:
         self.player = SkillPlayer(self.model, self.go2)
         self.analytic = AnalyticSidestepReflex(cfg.reflex_speed_m_s, cfg.away_fraction)
         m = self.model
-        self._ball_body, self._stick_body = m.body("ball").mocapid[0], m.body("stick").mocapid[0]
-        self._ball_geom, self._stick_geom = m.geom("ball").id, m.geom("stick").id
+        self._mocaps = {k: int(m.body(k).mocapid[0]) for k in ("ball", "stick", "human")}
+        self._geoms = {k: int(m.geom(k).id) for k in ("ball", "stick", "human")}
+        #: called after every control tick (the Omni environment's LiDAR samples there)
+        self.tick_hook = None
         self._robot_geom = np.zeros(m.ngeom, dtype=bool)
         self._robot_geom[sorted(self.go2.robot_geom_ids)] = True
         self._hulls = [g for g in range(m.ngeom) if m.geom(g).name.startswith(HULL_PREFIX)]
@@ -235,7 +242,7 @@ class ReflexEnv:
         self.player.cancel()
         entry = (rng.uniform(-0.3, 0.6), rng.uniform(-0.3, 0.3), rng.uniform(-0.4, 0.4)) if rand else (0.0, 0.0, 0.0)
         self.loco.set_command(*entry)
-        d.mocap_pos[[self._ball_body, self._stick_body]] = [0.0, 0.0, -5.0]
+        d.mocap_pos[list(self._mocaps.values())] = [0.0, 0.0, -5.0]
         walk_in = int(rng.integers(10, 20))
         for _ in range(walk_in):
             self.loco.step(d)
@@ -244,10 +251,11 @@ class ReflexEnv:
         base = g.base_position(d)
         make = engagement or (lambda r, xy, yaw, c: sample_engagement(r, xy, yaw, c))
         self.eng = make(rng, base[:2], g.base_yaw(d), cfg)
-        self._mocap = self._ball_body if self.eng.kind == "ball" else self._stick_body
-        self._geom = self._ball_geom if self.eng.kind == "ball" else self._stick_geom
+        self._mocap, self._geom = self._mocaps[self.eng.kind], self._geoms[self.eng.kind]
         self._poke_dir = self.eng.v0[:2] / max(float(np.linalg.norm(self.eng.v0[:2])), 1e-9)
         m.geom_size[self._geom, 0] = self.eng.radius_m
+        if self.eng.kind == "human":
+            m.geom_size[self._geom, 1] = self.eng.half_length_m
         self.t = 0.0
         self._place(0.0)
         mujoco.mj_forward(m, d)
@@ -342,6 +350,8 @@ class ReflexEnv:
         self._ticks += 1
         if not self.fallen and g.fallen(d)[0]:
             self.fallen = True
+        if self.tick_hook is not None:
+            self.tick_hook()
 
     def _touching(self) -> bool:
         """Whether the obstacle's geom touches a robot geom in the current contacts."""
@@ -395,9 +405,11 @@ class ReflexEnv:
         info = {**info, "terms": terms, "skill": plan.skill.name if plan.skill else None}
         return np.zeros(N_OBS, dtype=np.float32), total, True, info
 
-    def step_command(self, skill: SkillCommand | None, v_body) -> tuple[np.ndarray, float, bool, dict]:
+    def step_command(self, skill: SkillCommand | None, v_body, *, beta_scaled: bool = True
+                     ) -> tuple[np.ndarray, float, bool, dict]:
         """One decision as the runtime makes it: start ``skill`` (when β ≥ the trigger), else walk
-        at β·``v_body`` (m/s, body) for ``decision_ticks``."""
+        at β·``v_body`` (m/s, body; ``beta_scaled`` False: at ``v_body`` itself, as an end-to-end
+        policy commands it) for ``decision_ticks``."""
         cfg = self.cfg
         robot, target, beta = self._last
         if skill is not None and beta < cfg.trigger_beta:
@@ -415,7 +427,7 @@ class ReflexEnv:
             self.player.cancel()
             self.loco.reset()
         else:
-            v = beta * np.asarray(v_body, dtype=float)
+            v = (beta if beta_scaled else 1.0) * np.asarray(v_body, dtype=float)
             self.loco.set_command(float(v[0]), float(v[1]), 0.0)
             for _ in range(cfg.decision_ticks):
                 self.loco.update(self.data)

@@ -24,7 +24,8 @@ from aprebot.decision.reflex.features import N_ACTIONS, N_OBS
 from aprebot.decision.reflex.learned import FEATURES_VERSION
 from aprebot.train.reflex.env import ReflexEnv, ReflexEnvConfig
 
-__all__ = ["ReflexTrainConfig", "GymReflexEnv", "train_reflex", "export_actor", "evaluate_policy"]
+__all__ = ["ReflexTrainConfig", "GymReflexEnv", "train_reflex", "ppo_learn", "export_actor", "export_onnx", "evaluate_policy",
+           "plot_curve"]
 
 LOG = get_logger("aprebot.train.reflex")
 
@@ -101,8 +102,6 @@ def export_actor(model, path: Path, card: dict, norm=None) -> Path:
     """The PPO actor's deterministic action (the Gaussian's mean) as ONNX: ``obs`` (n, N_OBS) →
     ``action`` (n, N_ACTIONS), with the training's observation normalisation ``norm`` = (mean,
     std, clip) inside; checked against torch."""
-    import onnx
-    import onnxruntime as ort
     import torch
 
     policy = model.policy.eval()
@@ -122,21 +121,30 @@ def export_actor(model, path: Path, card: dict, norm=None) -> Path:
             x = torch.clamp((obs - self.mean) / self.std, -self.clip, self.clip)
             return self.head(self.extractor.forward_actor(x))
 
-    actor = Actor().eval()
+    return export_onnx(Actor().eval(), path, N_OBS, {"features_version": str(FEATURES_VERSION), "n_obs": str(N_OBS),
+                                                     "n_actions": str(N_ACTIONS), "card": json.dumps(card)})
+
+
+def export_onnx(actor, path: Path, n_obs: int, metadata: dict) -> Path:
+    """Export the torch module ``actor`` (``obs`` (n, n_obs) → ``action``) to ONNX at ``path``
+    with ``metadata`` (str → str), checked against torch on random inputs; written whole or not
+    at all (a temporary file is renamed)."""
+    import onnx
+    import onnxruntime as ort
+    import torch
+
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.stem + ".tmp.onnx")
-    x = torch.zeros(2, N_OBS)
-    torch.onnx.export(actor, (x,), str(tmp), input_names=["obs"], output_names=["action"],
+    torch.onnx.export(actor, (torch.zeros(2, n_obs),), str(tmp), input_names=["obs"], output_names=["action"],
                       dynamic_axes={"obs": {0: "n"}, "action": {0: "n"}}, opset_version=17, dynamo=False)
     m = onnx.load(str(tmp))
     del m.metadata_props[:]
-    for k, v in {"features_version": str(FEATURES_VERSION), "n_obs": str(N_OBS), "n_actions": str(N_ACTIONS),
-                 "card": json.dumps(card)}.items():
+    for k, v in metadata.items():
         e = m.metadata_props.add()
         e.key, e.value = k, v
     onnx.save(m, str(tmp))
     sess = ort.InferenceSession(str(tmp), providers=["CPUExecutionProvider"])
-    obs = np.random.default_rng(0).normal(size=(6, N_OBS)).astype(np.float32)
+    obs = np.random.default_rng(0).normal(size=(6, n_obs)).astype(np.float32)
     with torch.no_grad():
         ref = actor(torch.from_numpy(obs)).numpy()
     err = float(np.abs(sess.run(None, {"obs": obs})[0] - ref).max())
@@ -176,47 +184,57 @@ def walk_only_action(obs) -> np.ndarray:
     return a
 
 
-def train_reflex(out_dir: Path, cfg: ReflexTrainConfig, *, model_path: Path, env_cfg: ReflexEnvConfig | None = None,
-                 command: str = "aprebot train reflex", say=print) -> dict:
-    """Train (resuming from ``out_dir``), export, score, write the card and the curve."""
+#: What does not make a run another run: when to stop (a larger budget continues it).
+_STOPPING = ("budget_s", "total_steps", "eval_episodes")
+
+
+def _identity(cfg: dict) -> dict:
+    return {k: v for k, v in cfg.items() if k not in _STOPPING}
+
+
+def ppo_learn(out_dir: Path, cfg, fns, build_model, *, normalize: bool, say=print, stage: dict | None = None):
+    """The resumable PPO loop shared by ``train reflex`` and ``train omni``: ``fns`` make the
+    environments (one process each when more than one), ``build_model(venv)`` the fresh PPO model
+    (a checkpoint in ``out_dir`` is resumed instead). ``cfg`` (a dataclass with ``seed``,
+    ``total_steps``, ``budget_s``, ``checkpoint_every``) identifies the run: a checkpoint made with
+    another is discarded (the stopping rules ``budget_s``, ``total_steps`` excepted: a larger
+budget continues the run; ``stage``, when given, records the settings each resumption ran with in
+``progress['stages']``). Steps until ``total_steps`` or the wall budget (over resumptions), saving
+    every ``checkpoint_every`` rollouts; the learning curve reads the episodes' ``engagement``
+    infos. Returns (model, venv, progress); the venv is closed."""
     import torch
     from stable_baselines3 import PPO
     from stable_baselines3.common.callbacks import BaseCallback
     from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor, VecNormalize
 
     torch.set_num_threads(1)
-    env_cfg = env_cfg or ReflexEnvConfig()
     out_dir.mkdir(parents=True, exist_ok=True)
     ckpt, prog_path, norm_path = out_dir / "checkpoint.zip", out_dir / "progress.json", out_dir / "obs_norm.pkl"
     progress = json.loads(prog_path.read_text()) if prog_path.is_file() else {}
-    if progress and progress.get("config") != asdict(cfg):
+    if progress and _identity(progress.get("config", {})) != _identity(asdict(cfg)):
         say(f"{prog_path}: made with another configuration; starting afresh")
         progress = {}
         ckpt.unlink(missing_ok=True)
-    progress.setdefault("config", asdict(cfg))
+    progress["config"] = asdict(cfg)  # the stopping rules (budget, steps) may grow: the run goes on
     progress.setdefault("wall_s", 0.0)
     progress.setdefault("sim_s", 0.0)
     progress.setdefault("curve", [])
-    fns = [_make(cfg.seed * 1000 + i + 17 * len(progress["curve"]), env_cfg) for i in range(cfg.n_envs)]
-    venv = VecMonitor(SubprocVecEnv(fns, start_method="spawn") if cfg.n_envs > 1 else DummyVecEnv(fns))
-    # observations normalised by running statistics (baked into the exported ONNX)
-    if ckpt.is_file() and norm_path.is_file():
-        venv = VecNormalize.load(str(norm_path), venv)
-    else:
-        venv = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=10.0)
+    progress.setdefault("stages", [])
+    if stage is not None and (not progress["stages"] or progress["stages"][-1]["stage"] != stage):
+        # a resumption with other settings (e.g. the environment's): recorded where it starts
+        progress["stages"].append({"stage": stage, "from_steps": int(progress.get("steps", 0)),
+                                   "from_wall_s": round(progress["wall_s"], 1)})
+    venv = VecMonitor(SubprocVecEnv(fns, start_method="spawn") if len(fns) > 1 else DummyVecEnv(fns))
+    if normalize:  # observations normalised by running statistics (baked into the exported ONNX)
+        if ckpt.is_file() and norm_path.is_file():
+            venv = VecNormalize.load(str(norm_path), venv)
+        else:
+            venv = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=10.0)
     if ckpt.is_file():
         model = PPO.load(str(ckpt), env=venv, device="cpu")
         say(f"resuming {ckpt} at {model.num_timesteps} steps, {progress['wall_s'] / 60:.1f} min in")
     else:
-        model = PPO("MlpPolicy", venv, n_steps=cfg.n_steps, batch_size=cfg.batch_size, n_epochs=cfg.n_epochs,
-                    learning_rate=cfg.learning_rate, gamma=cfg.gamma, ent_coef=cfg.ent_coef, seed=cfg.seed,
-                    policy_kwargs={"net_arch": [cfg.hidden, cfg.hidden]}, device="cpu", verbose=0)
-        # start near the analytic reflex: "keep walking" scores walk_bias above the skills, and a
-        # narrower exploration noise, so a skill is tried in about a quarter of the engagements at
-        # first rather than 5 in 6 (random skills mostly fall or get hit, which teaches little)
-        with torch.no_grad():
-            model.policy.action_net.bias[0] += cfg.walk_bias
-            model.policy.log_std.fill_(cfg.log_std_init)
+        model = build_model(venv)
 
     class Progress(BaseCallback):
         def __init__(self):
@@ -256,7 +274,8 @@ def train_reflex(out_dir: Path, cfg: ReflexTrainConfig, *, model_path: Path, env
             progress["steps"] = int(self.num_timesteps)
             progress["sim_s"] = self.sim0 + sum(self.sim.values())
             self.model.save(str(ckpt))
-            venv.save(str(norm_path))
+            if normalize:
+                venv.save(str(norm_path))
             prog_path.write_text(json.dumps(progress, indent=1))
             if progress["curve"]:
                 c = progress["curve"][-1]
@@ -268,6 +287,33 @@ def train_reflex(out_dir: Path, cfg: ReflexTrainConfig, *, model_path: Path, env
         model.learn(total_timesteps=remaining, callback=cb, reset_num_timesteps=False, progress_bar=False)
         cb._save(cb.wall0 + time.time() - cb.t0)
     venv.close()
+    return model, venv, progress
+
+
+def train_reflex(out_dir: Path, cfg: ReflexTrainConfig, *, model_path: Path, env_cfg: ReflexEnvConfig | None = None,
+                 command: str = "aprebot train reflex", say=print) -> dict:
+    """Train (resuming from ``out_dir``), export, score, write the card and the curve."""
+    import torch
+    from stable_baselines3 import PPO
+
+    env_cfg = env_cfg or ReflexEnvConfig()
+    n_curve = len(json.loads((out_dir / "progress.json").read_text()).get("curve", [])) \
+        if (out_dir / "progress.json").is_file() else 0
+    fns = [_make(cfg.seed * 1000 + i + 17 * n_curve, env_cfg) for i in range(cfg.n_envs)]
+
+    def build(venv):
+        model = PPO("MlpPolicy", venv, n_steps=cfg.n_steps, batch_size=cfg.batch_size, n_epochs=cfg.n_epochs,
+                    learning_rate=cfg.learning_rate, gamma=cfg.gamma, ent_coef=cfg.ent_coef, seed=cfg.seed,
+                    policy_kwargs={"net_arch": [cfg.hidden, cfg.hidden]}, device="cpu", verbose=0)
+        # start near the analytic reflex: "keep walking" scores walk_bias above the skills, and a
+        # narrower exploration noise, so a skill is tried in about a quarter of the engagements at
+        # first rather than 5 in 6 (random skills mostly fall or get hit, which teaches little)
+        with torch.no_grad():
+            model.policy.action_net.bias[0] += cfg.walk_bias
+            model.policy.log_std.fill_(cfg.log_std_init)
+        return model
+
+    model, venv, progress = ppo_learn(out_dir, cfg, fns, build, normalize=True, say=say)
     wall, steps = progress["wall_s"], int(model.num_timesteps)
     card = {"command": command, "seed": cfg.seed, "steps": steps, "wall_s": round(wall, 1),
             "steps_per_s": round(steps / max(wall, 1e-9), 1), "sim_s": round(progress.get("sim_s", 0.0), 1),
@@ -303,7 +349,8 @@ def _reward_terms(act, episodes: int, env_cfg) -> dict:
     return {k: round(v / episodes, 4) for k, v in sums.items()}
 
 
-def _plot_curve(curve: list, path: Path) -> None:
+def _plot_curve(curve: list, path: Path, title: str = "Learned reflex: PPO training (rollouts of the training environment)",
+                xlabel: str = "engagements (PPO steps)", skills: bool = True) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -315,14 +362,15 @@ def _plot_curve(curve: list, path: Path) -> None:
     fig, ax = plt.subplots(1, 2, figsize=(9, 3.2))
     ax[0].plot(steps, [c["dodge_rate"] for c in curve], label="dodge rate")
     ax[0].plot(steps, [c["fall_rate"] for c in curve], label="fall rate")
-    ax[0].plot(steps, [c["skill_rate"] for c in curve], label="skill used")
-    ax[0].set_xlabel("engagements (PPO steps)")
+    if skills:
+        ax[0].plot(steps, [c["skill_rate"] for c in curve], label="skill used")
+    ax[0].set_xlabel(xlabel)
     ax[0].set_ylim(0, 1)
     ax[0].legend()
     ax[1].plot(steps, [c["reward_mean"] for c in curve])
-    ax[1].set_xlabel("engagements (PPO steps)")
+    ax[1].set_xlabel(xlabel)
     ax[1].set_ylabel("episode return")
-    fig.suptitle("Learned reflex: PPO training (rollouts of the training environment)")
+    fig.suptitle(title)
     fig.tight_layout()
     fig.savefig(path, dpi=80)
     plt.close(fig)
@@ -353,3 +401,6 @@ sidestep through the walking policy, in the same environment.
 
 Learning curve: `reflex_curve.png`.
 """)
+
+
+plot_curve = _plot_curve

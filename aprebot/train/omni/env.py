@@ -1,0 +1,244 @@
+"""The Omni baseline's PPO environment: the reflex environment's Go2 and obstacles, seen as a
+LiDAR point cloud, commanded in velocity every 40 ms.
+
+It wraps :class:`aprebot.train.reflex.env.ReflexEnv` (the same MuJoCo Go2 with the walking
+policy, balls, sticks, and here also walking people; the same domain randomisation of mass,
+friction and joint damping; the same contact test) and replaces its one-plan-per-engagement
+action with what an end-to-end policy does: every ``decision_ticks`` control ticks it reads the
+point cloud history (:func:`aprebot.methods.omni_features.omni_observation`) and commands a
+planar body velocity (the walking policy tracks it; no skills, no yaw: documented in the README).
+
+**The LiDAR in training is a reduced pattern** (the issue allows it; the evaluation uses the full
+simulated MID-360): every 50 ms (20 Hz) ``rays`` directions drawn at random over the MID-360's
+field of view (360° × −7°…52°) from the sensor's pose, intersected analytically with the obstacle
+(a sphere, or a capsule as a chain of spheres), with 2 cm range noise; the points the runtime
+would drop (below ``ground_cut_m`` above the floor) are dropped here too. Only the obstacle
+returns points — there is nothing else in this world once the floor is cut.
+
+Reward per decision: the reflex environment's composite terms (safe, dir, ene, stab, rec), not
+scaled by the threat (``g_floor`` 1: an end-to-end policy has no T), plus ``-cmd_cost·‖a‖²``.
+
+**Distractors** (``distractor_fraction`` of the episodes): a person who is no threat — walking past
+1.2–3 m beside the robot, or standing 1.2–5 m away — stays in view. There the direction term is
+left out (nothing's path needs leaving) and commanding motion costs ``still_cost·‖a‖²``: a policy
+trained only on threats learns that anything in view is to be fled, and in a mission, where a
+person stays in view after passing, it never stops (it never meets the "stable recovery" of ASR).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from aprebot.methods.omni_features import CloudHistory, N_ACTIONS, N_OBS, omni_observation
+from aprebot.train.reflex.env import G, DT, Engagement, ReflexEnv, ReflexEnvConfig, sample_engagement
+
+__all__ = ["OmniEnvConfig", "OmniEnv", "sample_omni_engagement", "sample_distractor", "cast_rays"]
+
+ELEV_MIN_RAD, ELEV_MAX_RAD = math.radians(-7.0), math.radians(52.0)
+
+
+@dataclass(frozen=True)
+class OmniEnvConfig:
+    """The environment's knobs."""
+
+    decision_ticks: int = 2
+    rays: int = 4000
+    lidar_rate_hz: float = 20.0
+    range_noise_m: float = 0.02
+    lidar_mount_m: tuple = (0.0, 0.0, 0.10)
+    ground_cut_m: float = 0.1
+    max_speed_m_s: float = 1.0
+    cmd_cost: float = 0.02
+    ball_fraction: float = 0.45
+    stick_fraction: float = 0.2
+    ttc_range_s: tuple = (0.8, 2.0)
+    human_ttc_range_s: tuple = (1.5, 3.5)
+    max_episode_s: float = 4.5
+    randomise: bool = True
+    distractor_fraction: float = 0.0
+    still_cost: float = 0.5
+
+
+def sample_omni_engagement(rng: np.random.Generator, base_xy: np.ndarray, yaw: float, rcfg: ReflexEnvConfig,
+                           cfg: OmniEnvConfig, from_rad: float | None = None, kind: str | None = None) -> Engagement:
+    """A ball, a stick (the reflex environment's, arriving 0.8–2 s out) or a person walking at
+    0.8–2 m/s straight at the base (within ±0.3 m), arriving 1.5–3.5 s out, from any direction."""
+    u = rng.random()
+    kind = kind or ("ball" if u < cfg.ball_fraction else "stick" if u < cfg.ball_fraction + cfg.stick_fraction
+                    else "human")
+    if kind != "human":
+        return sample_engagement(rng, base_xy, yaw, rcfg, kind=kind, ttc_s=rng.uniform(*cfg.ttc_range_s),
+                                 from_rad=from_rad)
+    az = yaw + (from_rad if from_rad is not None else rng.uniform(-math.pi, math.pi))
+    t0 = rng.uniform(*cfg.human_ttc_range_s)
+    speed = rng.uniform(0.8, 2.0)
+    u_from = np.array([math.cos(az), math.sin(az)])
+    side = np.array([-u_from[1], u_from[0]])
+    aim = np.asarray(base_xy[:2], dtype=float) + rng.uniform(-0.3, 0.3) * side
+    r = rng.uniform(0.2, 0.3)
+    p0 = np.r_[aim + u_from * speed * t0, 0.9]
+    return Engagement("human", r, p0, np.r_[-u_from * speed, 0.0], half_length_m=0.9 - r, t_arrive_s=t0,
+                      aim_height_m=0.9)
+
+
+def sample_distractor(rng: np.random.Generator, base_xy: np.ndarray, yaw: float) -> Engagement:
+    """A person who is no threat: walking past at 0.5–1.8 m/s with their path 1.2–3 m from the
+    base (half the time), or standing 1.2–5 m away, in any direction."""
+    az = yaw + rng.uniform(-math.pi, math.pi)
+    u_from = np.array([math.cos(az), math.sin(az)])
+    side = np.array([-u_from[1], u_from[0]])
+    r = rng.uniform(0.2, 0.3)
+    if rng.random() < 0.5:
+        speed, t0 = rng.uniform(0.5, 1.8), rng.uniform(1.0, 2.5)
+        aim = np.asarray(base_xy[:2], dtype=float) + rng.choice([-1.0, 1.0]) * rng.uniform(1.2, 3.0) * side
+        p0, v0 = np.r_[aim + u_from * speed * t0, 0.9], np.r_[-u_from * speed, 0.0]
+    else:
+        p0, v0 = np.r_[np.asarray(base_xy[:2], dtype=float) + u_from * rng.uniform(1.2, 5.0), 0.9], np.zeros(3)
+        t0 = 0.0
+    return Engagement("human", r, p0, v0, half_length_m=0.9 - r, t_arrive_s=t0, aim_height_m=0.9)
+
+
+def _sphere_hits(origin: np.ndarray, dirs: np.ndarray, centres: np.ndarray, radius: float) -> np.ndarray:
+    """(n,) distance along each unit ray to the nearest of the spheres (inf: no hit)."""
+    oc = centres[None, :, :] - origin[None, None, :]
+    b = np.einsum("nk,nmk->nm", dirs, oc)
+    c2 = np.einsum("nmk,nmk->nm", oc, oc) - radius * radius
+    disc = b * b - c2
+    with np.errstate(invalid="ignore"):
+        t = b - np.sqrt(np.where(disc >= 0, disc, np.nan))
+    t = np.where((disc >= 0) & (t > 0), t, np.inf)
+    return t.min(axis=1) if t.shape[1] else np.full(len(dirs), np.inf)
+
+
+def cast_rays(origin: np.ndarray, dirs: np.ndarray, centres: np.ndarray, radius: float) -> np.ndarray:
+    """Hit points (k, 3) m of the unit rays ``dirs`` from ``origin`` on the union of spheres
+    ``centres`` (m, 3) of ``radius`` (a capsule is a chain of them): only rays inside the
+    spheres' bounding cone are tested."""
+    centre = centres.mean(axis=0)
+    reach = float(np.max(np.linalg.norm(centres - centre, axis=1))) + radius
+    oc = centre - origin
+    dist = float(np.linalg.norm(oc))
+    if dist <= reach:
+        cand = np.arange(len(dirs))
+    else:
+        cos_cone = math.cos(math.asin(min(reach / dist, 1.0)))
+        cand = np.flatnonzero(dirs @ (oc / dist) >= cos_cone)
+    if not len(cand):
+        return np.zeros((0, 3))
+    t = _sphere_hits(origin, dirs[cand], centres, radius)
+    ok = np.isfinite(t)
+    return origin + dirs[cand[ok]] * t[ok, None]
+
+
+class OmniEnv:
+    """``reset(seed)`` → observation (N_OBS,); ``step(action)`` → (observation, reward, done,
+    info) with ``info['engagement']`` at the end (hit, fallen, kind)."""
+
+    def __init__(self, cfg: OmniEnvConfig = OmniEnvConfig(), *, seed: int = 0):
+        self.cfg = cfg
+        rcfg = ReflexEnvConfig(decision_ticks=cfg.decision_ticks, g_floor=1.0, max_episode_s=cfg.max_episode_s,
+                               randomise=cfg.randomise, lookahead_s=0.0)
+        self.env = ReflexEnv(rcfg, seed=seed)
+        self.env.tick_hook = self._on_tick
+        self.history = CloudHistory(0.5)
+        self.rng = np.random.default_rng(seed + 7)
+        self.last_action = np.zeros(N_ACTIONS)
+        self._next_frame_t = 0.0
+        self.frames = 0
+        self.distractor = False
+
+    @property
+    def sim_s_total(self) -> float:
+        return self.env.sim_s_total
+
+    # -- the reduced LiDAR ----------------------------------------------------------------------
+
+    def _obstacle_spheres(self, t: float) -> tuple[np.ndarray, float]:
+        eng = self.env.eng
+        p, _ = eng.state(t)
+        if eng.kind == "ball":
+            return p[None, :], eng.radius_m
+        if eng.kind == "human":
+            n = max(2, int(math.ceil(2 * eng.half_length_m / eng.radius_m)) + 1)
+            z = np.linspace(-eng.half_length_m, eng.half_length_m, n)
+            return p[None, :] + np.c_[np.zeros(n), np.zeros(n), z], eng.radius_m
+        u = np.r_[self.env._poke_dir, 0.0]  # a stick: tip at p, trailing 2 half-lengths back
+        n = max(2, int(math.ceil(2 * eng.half_length_m / eng.radius_m)) + 1)
+        s = np.linspace(0.0, 2 * eng.half_length_m, n)
+        return p[None, :] - s[:, None] * u[None, :], eng.radius_m
+
+    def _scan(self, t: float) -> None:
+        """One 20 Hz frame at obstacle time ``t`` from the sensor's current pose, into the history."""
+        cfg, env = self.cfg, self.env
+        d, g = env.data, env.go2
+        base = g.base_position(d)
+        quat = g.base_quat(d)
+        w, x, y, z = quat
+        rot = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+        origin = base + rot @ np.asarray(cfg.lidar_mount_m, dtype=float)
+        az = self.rng.uniform(-math.pi, math.pi, cfg.rays)
+        el = self.rng.uniform(ELEV_MIN_RAD, ELEV_MAX_RAD, cfg.rays)
+        dirs_l = np.c_[np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)]
+        dirs = dirs_l @ rot.T
+        centres, radius = self._obstacle_spheres(t)
+        pts = cast_rays(origin, dirs, centres, radius)
+        if len(pts) and cfg.range_noise_m > 0:
+            ray = pts - origin
+            rn = np.linalg.norm(ray, axis=1, keepdims=True)
+            pts = origin + ray * (1 + self.rng.normal(0, cfg.range_noise_m, (len(pts), 1)) / np.maximum(rn, 1e-9))
+        pts = pts[pts[:, 2] > cfg.ground_cut_m]
+        self.history.add(t, pts)
+        self.frames += 1
+
+    def _on_tick(self) -> None:
+        t = self.env.t
+        if t + 1e-9 >= self._next_frame_t:
+            self._scan(t)
+            self._next_frame_t += 1.0 / self.cfg.lidar_rate_hz
+
+    # -- episode --------------------------------------------------------------------------------
+
+    def observe(self) -> np.ndarray:
+        d, g = self.env.data, self.env.go2
+        yaw = g.base_yaw(d)
+        v = g.base_velocity_world(d)
+        c, s = math.cos(yaw), math.sin(yaw)
+        v_body = (c * v[0] + s * v[1], -s * v[0] + c * v[1])
+        return omni_observation(self.history, g.base_position(d), yaw, v_body, self.last_action)
+
+    def reset(self, seed: int | None = None, engagement=None) -> np.ndarray:
+        if seed is not None:
+            self.rng = np.random.default_rng(seed + 7)
+        cfg = self.cfg
+        self.distractor = engagement is None and bool(self.rng.random() < cfg.distractor_fraction)
+        if self.distractor:
+            make = lambda r, xy, yaw, c: sample_distractor(r, xy, yaw)  # noqa: E731
+        else:
+            make = engagement or (lambda r, xy, yaw, c: sample_omni_engagement(r, xy, yaw, c, cfg))
+        self.env.tick_hook = None  # the walk-in is before the engagement: no frames
+        self.env.reset(seed, engagement=make)
+        self.env.tick_hook = self._on_tick
+        self.history.clear()
+        self.last_action = np.zeros(N_ACTIONS)
+        period = 1.0 / cfg.lidar_rate_hz
+        for k in range(4, -1, -1):  # 0.2 s of frames before t = 0 (the robot stood still)
+            self._scan(-k * period)
+        self._next_frame_t = period
+        return self.observe()
+
+    def step(self, action) -> tuple[np.ndarray, float, bool, dict]:
+        a = np.clip(np.nan_to_num(np.asarray(action, dtype=float).reshape(-1)[:N_ACTIONS]), -1.0, 1.0)
+        self.last_action = a
+        _, reward, done, info = self.env.step_command(None, a * self.cfg.max_speed_m_s, beta_scaled=False)
+        reward -= self.cfg.cmd_cost * float(a @ a)
+        if self.distractor:  # nothing to leave: no direction term, and moving costs
+            reward -= info["terms"]["dir"] + self.cfg.still_cost * float(a @ a)
+            if done:
+                info["engagement"]["kind"] = "distractor"
+        obs = np.zeros(N_OBS, dtype=np.float32) if done else self.observe()
+        return obs, float(reward), bool(done), info

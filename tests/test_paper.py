@@ -1,0 +1,331 @@
+"""``aprebot paper``: the intervals (Wilson, bootstrap), the table and JSON builders on synthetic
+rows, and the command end to end on a fake trial runner (no simulator): files, JSON shape,
+resume, ``--only``, a row that cannot start, crashed trials, the fault table."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+
+import numpy as np
+import pytest
+
+import aprebot.eval.campaign as campaign
+import aprebot.methods as methods
+from aprebot.cli.main import main
+from aprebot.eval import paper
+from aprebot.eval.stats import bootstrap_mean_ci, campaign_stats, describe, wilson_interval
+
+# --------------------------------------------------------------------------- statistics
+
+
+@pytest.mark.parametrize("k, n, lo, hi", [
+    (5, 10, 0.2366, 0.7634),   # the textbook values (e.g. statsmodels proportion_confint, method='wilson')
+    (8, 10, 0.4902, 0.9433),
+    (0, 10, 0.0, 0.2775),
+    (10, 10, 0.7225, 1.0),
+    (81, 263, 0.2553, 0.3662),  # Newcombe (1998), Stat. Med. 17:857, Table I
+])
+def test_wilson_interval_matches_known_values(k, n, lo, hi):
+    got = wilson_interval(k, n)
+    assert got == pytest.approx((lo, hi), abs=5e-4)
+    assert 0.0 <= got[0] <= k / n <= got[1] <= 1.0
+
+
+def test_wilson_interval_edges():
+    assert wilson_interval(0, 0) is None
+    with pytest.raises(ValueError, match="successes"):
+        wilson_interval(3, 2)
+    # narrower with more trials at the same rate
+    a, b = wilson_interval(5, 10), wilson_interval(50, 100)
+    assert b[1] - b[0] < a[1] - a[0]
+
+
+def test_bootstrap_interval_contains_the_mean_and_is_reproducible():
+    values = np.random.default_rng(3).normal(0.2, 0.05, size=40)
+    ci = bootstrap_mean_ci(values)
+    assert ci[0] < float(np.mean(values)) < ci[1]
+    assert ci == bootstrap_mean_ci(values)  # the fixed seed: a rerun prints the same
+    assert ci != bootstrap_mean_ci(values, seed=1)
+    # roughly mean ± 1.96 σ/√n
+    half = 1.96 * float(np.std(values)) / math.sqrt(values.size)
+    assert (ci[1] - ci[0]) / 2 == pytest.approx(half, rel=0.25)
+    assert bootstrap_mean_ci([]) is None
+    assert bootstrap_mean_ci([0.5]) == (0.5, 0.5)
+    with pytest.raises(ValueError, match="finite"):
+        bootstrap_mean_ci([1.0, float("nan")])
+
+
+def test_describe_is_population_std():
+    d = describe([1.0, 3.0])
+    assert d["mean"] == 2.0 and d["std"] == 1.0 and d["n"] == 2 and d["ci"][0] <= 2.0 <= d["ci"][1]
+    assert describe([]) == {"mean": None, "std": None, "ci": None, "n": 0}
+
+
+def _row(i: int, success: bool, direction: str, **kw) -> dict:
+    base = {"index": i, "success": success, "collision": not success, "fell": False, "direction": direction,
+            "scenario": "s", "d_min_m": 0.1 * (i + 1), "tnl": 0.3, "energy_j": 500.0 + i, "clearance_m": 0.2,
+            "late_trigger": False}
+    return {**base, **kw}
+
+
+def test_campaign_stats_sets_crashes_apart_and_scores_successes_only():
+    rows = [_row(0, True, "front"), _row(1, False, "rear"), _row(2, True, "rear", tnl=None),
+            {"index": 3, "error": "RuntimeError: boom"}, _row(4, True, "left", late_trigger=True, tnl=-0.01)]
+    s = campaign_stats(rows)
+    assert (s["trials"], s["successes"], s["errors"], s["collisions"]) == (4, 3, 1, 1)
+    assert s["asr"] == 0.75 and s["asr_ci"] == pytest.approx(list(wilson_interval(3, 4)))
+    assert s["d_min_m"]["n"] == 3 and s["d_min_m"]["mean"] == pytest.approx((0.1 + 0.3 + 0.5) / 3)
+    assert s["tnl"]["n"] == 2 and s["late_triggers"] == 1  # the success without a TNL is not averaged
+    assert list(s["asr_by_direction"]) == ["front", "left", "rear"]
+    assert s["asr_by_direction"]["rear"] == {"asr": 0.5, "ci": pytest.approx(list(wilson_interval(1, 2))),
+                                             "successes": 1, "trials": 2}
+
+
+# --------------------------------------------------------------------------- builders
+
+
+def _entry(name: str, rows: list[dict], status: str = "ok", reason: str = "") -> dict:
+    out = paper._Outcome(status, f"/x/{name}", reason, results=rows, trials_wanted=len(rows) if rows else 4)
+    return paper._entry(paper.ROW[name], out, 200)
+
+
+def _rows(k: int, n: int = 4) -> list[dict]:
+    return [_row(i, i < k, ("front", "left", "right", "rear")[i % 4]) for i in range(n)]
+
+
+def test_rows_are_defined_once_with_the_papers_figures():
+    assert paper.TABLE1 == ("raycast", "fapp", "omni", "aprebot_paper", "aprebot", "privileged")
+    assert paper.TABLE2 == ("no_prediction", "no_reorient", "no_threat", "full")
+    assert paper.ROW["privileged"].paper is None and paper.ROW["privileged"].extra
+    assert paper.ROW["aprebot"].paper == paper.ROW["aprebot_paper"].paper == paper.ROW["full"].paper
+    assert paper.ROW["aprebot"].paper.asr_pct == (78.7, 8.1) and paper.ROW["raycast"].paper.energy_j == (1250.0, 220.0)
+    full, ours = paper.ROW["full"], paper.ROW["aprebot"]
+    assert full.campaign == ours.campaign == "aprebot"
+    assert (full.method, full.perception, full.config, full.tree) == (ours.method, ours.perception, ours.config,
+                                                                      ours.tree)
+    assert len({r.campaign for r in paper.ROWS}) == len(paper.ROWS) - 1
+    assert dict(paper.FAULTS)["all"].count(",") == len(paper.FAULTS) - 2
+
+
+def test_markdown_and_csv_show_ours_beside_the_papers():
+    table = {"raycast": _entry("raycast", _rows(1)), "omni": _entry("omni", [], "not run", "MethodError: no model"),
+             "aprebot": _entry("aprebot", _rows(3) + [{"index": 4, "error": "RuntimeError: x"}]),
+             "privileged": _entry("privileged", _rows(4))}
+    md = paper.table_markdown("Table I", table)
+    assert "75 % [30, 95] (paper 78.7 ± 8.1)" in md
+    assert "not run: MethodError: no model" in md
+    assert "(paper 0.186 ± 0.035)" in md and "(paper 640 ± 140)" in md
+    assert "1 trial(s) crashed" in md and "oracle upper bound" in md
+    assert "| APREBot (ours) | 1/1 (100 %) |" in md  # per direction: front, left, right, rear
+    rows = list(csv.DictReader(io.StringIO(paper.table_csv(table))))
+    assert [r["row"] for r in rows] == ["raycast", "omni", "aprebot", "privileged"]
+    assert float(rows[2]["asr"]) == 0.75 and rows[2]["errors"] == "1" and rows[2]["paper_asr_pct"] == "78.7"
+    assert rows[1]["status"] == "not run" and rows[1]["asr"] == "" and rows[3]["paper_asr_pct"] == ""
+    assert rows[0]["trials_rear"] == "1"
+
+
+def test_ordering_check_reports_and_never_enforces():
+    t1 = {"raycast": _entry("raycast", _rows(1)), "fapp": _entry("fapp", _rows(2)),
+          "omni": _entry("omni", _rows(3)), "aprebot": _entry("aprebot", _rows(4)),
+          "aprebot_paper": _entry("aprebot_paper", [], "not run", "x")}
+    t2 = {"full": _entry("full", _rows(4)), "no_prediction": _entry("no_prediction", _rows(3)),
+          "no_reorient": _entry("no_reorient", _rows(4)), "no_threat": _entry("no_threat", _rows(2))}
+    res = paper.ordering_check(t1, t2)
+    assert res["methods"]["holds"] is True
+    assert res["methods_paper_config"]["holds"] is None  # the paper's design did not run
+    assert res["ablations"]["holds"] is False and res["ablations"]["below_full"]["no_reorient"] is False
+    assert "APREBot > Omni > FAPP > Raycast holds" in res["line"]
+    t1["omni"] = _entry("omni", _rows(4, 4))
+    assert paper.ordering_check(t1, t2)["methods"]["holds"] is False
+
+
+# --------------------------------------------------------------------------- the command
+
+
+CALLS: list[dict] = []
+STRENGTH = {"raycast": 1, "fapp": 2}  # successes out of every 4 trials, per method ...
+TREE_STRENGTH = {"ablation_no_reorient.yaml": 2, "ablation_no_threat.yaml": 2}  # ... and per aprebot variant
+
+
+def fake_trial(job: dict) -> dict:
+    """A synthetic trial result: trial i comes from direction i % 4 and succeeds when i % 4 is
+    under the variant's strength (module level, as the campaign's worker would look it up)."""
+    CALLS.append(job)
+    i = job["index"]
+    cfg = campaign.worker_config()
+    if job["method"] != "aprebot":
+        k = STRENGTH[job["method"]]
+    elif job["perception"] == "privileged":
+        k = 4
+    elif not cfg.prediction.enabled:
+        k = 2
+    else:
+        k = TREE_STRENGTH.get(job["tree"].rsplit("/", 1)[-1], 3)
+    faults = job.get("faults") or ""
+    if "latency_s" in faults:
+        k -= 2
+    ok = i % 4 < k
+    return {"index": i, "success": ok, "collision": not ok, "fell": False, "recovered": True,
+            "d_min_m": 0.05 * k + 0.01 * i, "clearance_m": 0.1, "tnl": 0.1 * k, "late_trigger": False,
+            "energy_j": 1000.0 - 100 * k, "direction": ("front", "left", "right", "rear")[i % 4],
+            "scenario": "fake", "seed": job["base_seed"] + i, "method": job["method"],
+            "perception": job["perception"]}
+
+
+def crashing_trial(job: dict) -> dict:
+    if job["index"] == 1:
+        return {"index": 1, "error": "RuntimeError: simulated crash", "trace": ""}
+    return fake_trial(job)
+
+
+@pytest.fixture
+def fake(monkeypatch):
+    """Trials by :func:`fake_trial` in this process, and a method registry of aprebot, raycast
+    and fapp only: omni is missing, so its row cannot start."""
+    methods.available_methods()
+    fake_info = {n: methods.MethodInfo(n, "fake baseline", lambda cfg, rig: None, methods.RAW_LIDAR)
+                 for n in ("raycast", "fapp")}
+    monkeypatch.setattr(methods, "METHODS", {"aprebot": methods.METHODS["aprebot"], **fake_info})
+    monkeypatch.setattr(methods, "_loaded", True)
+    monkeypatch.setattr(campaign, "_run_one", fake_trial)
+    CALLS.clear()
+    return CALLS
+
+
+def cli(capsys, *argv):
+    rc = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def _strip_times(view: dict) -> dict:
+    """The JSON view without what changes between runs (times, what ran now)."""
+    text = json.dumps(view)
+    obj = json.loads(text)
+    for table in ("table1", "table2"):
+        for e in obj[table].values():
+            e.pop("wall_s"), e.pop("trials_run_now")
+    return obj
+
+
+def test_paper_end_to_end_files_json_resume(capsys, tmp_path, fake):
+    out = tmp_path / "paper"
+    args = ["paper", "--trials", 4, "--workers", 1, "--out", out, "--json"]
+    rc, printed, err = cli(capsys, *args)
+    assert rc == 1  # omni did not run
+    view = json.loads(printed)
+    assert set(view) == {"table1", "table2", "ordering"}
+    assert list(view["table1"]) == ["raycast", "fapp", "omni", "aprebot_paper", "aprebot", "privileged"]
+    assert list(view["table2"]) == ["no_prediction", "no_reorient", "no_threat", "full"]
+    omni = view["table1"]["omni"]
+    assert omni["status"] == "not run" and "omni" in omni["reason"] and omni["asr"] is None
+    ours = view["table1"]["aprebot"]
+    assert ours["asr"] == 0.75 and ours["trials"] == 4 and len(ours["asr_ci"]) == 2
+    assert set(ours["d_min_m"]) >= {"mean", "std", "ci", "n"} and ours["tnl"]["mean"] == pytest.approx(0.3)
+    assert ours["energy_j"]["ci"][0] <= ours["energy_j"]["mean"] <= ours["energy_j"]["ci"][1]
+    assert ours["asr_by_direction"]["rear"] == {"asr": 0.0, "ci": pytest.approx(list(wilson_interval(0, 1))),
+                                                "successes": 0, "trials": 1}
+    assert view["table1"]["privileged"]["asr"] == 1.0 and view["table1"]["raycast"]["asr"] == 0.25
+    assert view["table2"]["no_prediction"]["asr"] == 0.5 and view["table2"]["no_threat"]["asr"] == 0.5
+    full = view["table2"]["full"]
+    assert full["asr"] == ours["asr"] and full["folder"] == ours["folder"] == str(out / "aprebot")
+    assert view["ordering"]["methods"]["holds"] is None  # omni has no figure
+    assert view["ordering"]["ablations"]["holds"] is True
+    # 8 campaigns of 4 trials (full is the aprebot one; omni never started)
+    assert len(fake) == 8 * 4
+    assert "[1/9] raycast: 4/4 trials done (4 run now)" in err and "omni: not run: MethodError" in err
+    for name in ("table1.md", "table1.csv", "table1.json", "table2.md", "table2.csv", "table2.json", "paper.json",
+                 "fig_direction_asr.png", "fig_tnl.png", "fig_dmin.png"):
+        assert (out / name).is_file(), name
+    assert not (out / "faults.md").exists()
+    saved = json.loads((out / "paper.json").read_text())
+    assert saved["exit_code"] == 1 and saved["wall_s"]["total"] >= 0 and set(saved["wall_s"]["rows"]) >= {"aprebot"}
+    assert "75 % [30, 95] (paper 78.7 ± 8.1)" in (out / "table1.md").read_text()
+    assert ours["run_wall_s"] > 0 and json.loads((out / "aprebot" / "wall.json").read_text())["trials_run"] == 4
+
+    # resume: everything is read, nothing runs, the same figures come out
+    fake.clear()
+    rc2, printed2, err2 = cli(capsys, *args)
+    assert rc2 == 1 and fake == []
+    assert _strip_times(json.loads(printed2)) == _strip_times(view)
+    assert "(read, nothing to run)" in err2
+    assert json.loads(printed2)["table1"]["aprebot"]["run_wall_s"] == ours["run_wall_s"]  # kept, not reset
+
+    # the Markdown output names the row that did not run and the files
+    rc3, text, _ = cli(capsys, *args[:-1])
+    assert rc3 == 1 and fake == []
+    assert "not run: MethodError" in text and "## Table II: ablations" in text
+    assert "ordering on ASR" in text and f"wrote {out}/" in text
+
+
+def test_only_runs_those_rows_and_reads_the_rest(capsys, tmp_path, fake):
+    out = tmp_path / "p"
+    rc, printed, err = cli(capsys, "paper", "--trials", 2, "--workers", 1, "--out", out, "--json",
+                           "--only", "aprebot", "--only", "privileged")
+    assert rc == 0  # omni was not asked for
+    view = json.loads(printed)
+    assert sorted({j["perception"] for j in fake}) == ["lidar+camera", "privileged"] and len(fake) == 4
+    assert view["table1"]["raycast"]["status"] == "skipped" and view["table1"]["omni"]["status"] == "skipped"
+    assert view["table2"]["full"]["status"] == "ok" and view["table2"]["full"]["asr"] == 1.0
+    assert sorted(p.name for p in out.iterdir() if p.is_dir()) == ["aprebot", "privileged"]
+    assert "[2/2]" in err and "[3/" not in err
+
+    fake.clear()
+    rc, printed, _ = cli(capsys, "paper", "--trials", 2, "--workers", 1, "--out", out, "--json", "--only", "no_threat")
+    view = json.loads(printed)
+    assert rc == 0 and len(fake) == 2 and {j["tree"].rsplit("/", 1)[-1] for j in fake} == {"ablation_no_threat.yaml"}
+    assert view["table1"]["aprebot"]["read_only"] is True and view["table1"]["aprebot"]["asr"] == 1.0
+    assert view["table1"]["privileged"]["status"] == "ok" and view["table2"]["no_threat"]["status"] == "ok"
+    assert view["ordering"]["ablations"]["below_full"] == {"no_prediction": None, "no_reorient": None,
+                                                           "no_threat": False}
+
+
+def test_a_row_with_crashed_trials_is_flagged(capsys, tmp_path, fake, monkeypatch):
+    monkeypatch.setattr(campaign, "_run_one", crashing_trial)
+    rc, printed, _ = cli(capsys, "paper", "--trials", 4, "--workers", 1, "--out", tmp_path / "c", "--json",
+                         "--only", "raycast")
+    e = json.loads(printed)["table1"]["raycast"]
+    assert rc == 1 and e["status"] == "ok" and e["errors"] == 1 and e["trials"] == 3
+    assert e["flags"] == ["1 trial(s) crashed"]
+
+
+def test_faults_reuse_the_reference_and_flag_drops(capsys, tmp_path, fake):
+    out = tmp_path / "f"
+    cli(capsys, "paper", "--trials", 4, "--workers", 1, "--out", out, "--json", "--only", "aprebot", "--only", "fapp")
+    fake.clear()
+    rc, printed, err = cli(capsys, "paper", "--trials", 4, "--workers", 1, "--out", out, "--json", "--only", "faults",
+                           "--fault-trials", 4)
+    assert rc == 0
+    faults = json.loads(printed)["faults"]
+    assert len(fake) == 2 * len(paper.FAULTS) * 4  # the references are the Table I campaigns' trials
+    ours = faults["methods"]["aprebot"]
+    assert ours["reference"]["asr"] == 0.75 and ours["reference"]["folder"] == str(out / "aprebot")
+    assert ours["faults"]["latency_s0.1"]["drop_pts"] == pytest.approx(50.0)
+    assert ours["faults"]["latency_s0.1"]["over_goal"] is True and ours["faults"]["all"]["over_goal"] is True
+    assert ours["faults"]["noise_scale2"]["drop_pts"] == 0.0 and ours["faults"]["noise_scale2"]["over_goal"] is False
+    assert faults["methods"]["fapp"]["faults"]["latency_s0.1"]["over_goal"] is False  # the goal is APREBot's
+    assert faults["goal_met"] is False and faults["over_goal"] == ["latency_s0.1", "all"]
+    assert (out / "faults" / "aprebot-lidar_drop0.2" / "results.jsonl").is_file()
+    assert (out / "faults" / "fapp-all" / "campaign.json").is_file()
+    md = (out / "faults.md").read_text()
+    assert "latency_s=0.1" in md and "-50 pts **over the goal**" in md
+    assert "faults/aprebot-reference: 4/4 trials done (read, nothing to run)" in err
+    rows = list(csv.DictReader(io.StringIO((out / "faults.csv").read_text())))
+    assert len(rows) == 2 * (len(paper.FAULTS) + 1)
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--trials", 0], "--trials must be >= 1"),
+    (["--seed", -1], "--seed must be >= 0"),
+    (["--workers", 0], "--workers must be >= 1"),
+    (["--fault-trials", 0], "--fault-trials must be >= 1"),
+    (["--only", "bogus"], "--only bogus: no such row"),
+    (["--suite", "nope"], "unknown suite"),
+])
+def test_bad_arguments_are_one_line_exit_2(capsys, tmp_path, argv, words):
+    rc, out, err = cli(capsys, "paper", "--out", tmp_path / "bad", *argv)
+    assert rc == 2 and out == "" and words in err and len(err.strip().splitlines()) == 1
+    assert not (tmp_path / "bad").exists()
