@@ -70,34 +70,34 @@ def add_parser(sub) -> None:
     trf = tsub.add_parser("reflex", help="train the learned reflex with PPO over the evasive skills in the MuJoCo Go2 "
                                          "(balls and sticks from any direction, domain randomisation), export ONNX, "
                                          "model card and learning curve (resumes when run again)")
-    trf.add_argument("--quick", action="store_true", help=f"a tiny run (~1.5 min) into {REFLEX_QUICK_DIR}/")
-    trf.add_argument("--seed", type=int, default=0, help="seed of the environments and of PPO (default 0)")
-    trf.add_argument("--minutes", type=float, default=None, metavar="M",
-                     help="wall-time budget over all resumptions (default 60)")
-    trf.add_argument("--steps", type=int, default=None, metavar="N", help="env steps (decisions) to train (default 400000)")
-    trf.add_argument("--envs", type=int, default=None, metavar="N", help="environment processes (default one per CPU: the vectorised step waits for the slowest env, "
-                          "and a skill simulates ~12 times longer than a walking decision)")
-    trf.add_argument("--out", metavar="PATH", help="model file to write (default aprebot/models/reflex.onnx); "
-                                                   "reflex.json, reflex.md and reflex_curve.png go beside it")
-    trf.add_argument("--run-dir", metavar="DIR", help=f"checkpoints (default {REFLEX_DIR}-s<seed>)")
-    trf.add_argument("--json", action="store_true", help="print the model card as one JSON object")
+    _add_ppo_args(trf, "reflex", REFLEX_QUICK_DIR, REFLEX_DIR, quick="~1.5 min", minutes="60",
+                  steps="env steps (decisions) to train (default 400000)",
+                  envs="environment processes (default one per CPU: the vectorised step waits for the slowest env, "
+                       "and a skill simulates ~12 times longer than a walking decision)")
     add_config_args(trf)
     tom = tsub.add_parser("omni", help="train the Omni baseline (a PD-RiskNet re-implementation: PPO on the point "
                                        "cloud, planar velocity commands) in the MuJoCo Go2; export ONNX, model card "
                                        "and learning curve (resumes when run again)")
-    tom.add_argument("--quick", action="store_true", help=f"a tiny run (~20 s) into {OMNI_QUICK_DIR}/")
-    tom.add_argument("--seed", type=int, default=0, help="seed of the environments and of PPO (default 0)")
-    tom.add_argument("--minutes", type=float, default=None, metavar="M",
-                     help="wall-time budget over all resumptions (default 60; the project's limit is 75)")
-    tom.add_argument("--steps", type=int, default=None, metavar="N", help="PPO steps (40 ms decisions, default 2000000)")
-    tom.add_argument("--envs", type=int, default=None, metavar="N", help="environment processes (default one per CPU)")
-    tom.add_argument("--out", metavar="PATH", help="model file to write (default aprebot/models/omni.onnx); "
-                                                   "omni.json, omni.md and omni_curve.png go beside it")
-    tom.add_argument("--run-dir", metavar="DIR", help=f"checkpoints (default {OMNI_DIR}-s<seed>)")
+    _add_ppo_args(tom, "omni", OMNI_QUICK_DIR, OMNI_DIR, quick="~20 s", minutes="60; the project's limit is 75",
+                  steps="PPO steps (40 ms decisions, default 2000000)", envs="environment processes (default one per CPU)")
     tom.add_argument("--distractors", type=float, default=None, metavar="F",
                      help="share of the episodes with a person who is no threat in view (walking past, standing; "
                           "default 0)")
-    tom.add_argument("--json", action="store_true", help="print the model card as one JSON object")
+
+
+def _add_ppo_args(p, name: str, quick_dir: str, run_prefix: str, *, quick: str, minutes: str, steps: str,
+                  envs: str) -> None:
+    """The options a PPO training command takes (``train reflex``, ``train omni``)."""
+    p.add_argument("--quick", action="store_true", help=f"a tiny run ({quick}) into {quick_dir}/")
+    p.add_argument("--seed", type=int, default=0, help="seed of the environments and of PPO (default 0)")
+    p.add_argument("--minutes", type=float, default=None, metavar="M",
+                   help=f"wall-time budget over all resumptions (default {minutes}; a larger one continues a run)")
+    p.add_argument("--steps", type=int, default=None, metavar="N", help=steps)
+    p.add_argument("--envs", type=int, default=None, metavar="N", help=envs)
+    p.add_argument("--out", metavar="PATH", help=f"model file to write (default aprebot/models/{name}.onnx); "
+                                                 f"{name}.json, {name}.md and {name}_curve.png go beside it")
+    p.add_argument("--run-dir", metavar="DIR", help=f"checkpoints (default {run_prefix}-s<seed>)")
+    p.add_argument("--json", action="store_true", help="print the model card as one JSON object")
 
 
 def _detector_command(args) -> str:
