@@ -70,7 +70,6 @@ class SimRobot(Robot):
 
     def __init__(self, trial, config, *, chase_camera: bool = False, seed: int | None = None, faults=None):
         self.trial = trial
-        self.faults = faults  # an aprebot_sim.faults.FaultSpec (None: the sensors as configured)
         self.config = config
         self.seed = trial.seed if seed is None else int(seed)
         self._faults = FaultInjector(faults, trial, seed=self.seed)  # between the sensors and the controller

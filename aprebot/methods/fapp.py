@@ -59,6 +59,7 @@ import numpy as np
 
 from aprebot.core.frames import LidarFrame, Odometry, RGBDFrame
 from aprebot.core.messages import Perception, TrackSet
+from aprebot.core.transforms import world_to_body
 from aprebot.methods import register_method
 from aprebot.methods.base import Action, Cloud, LidarBaseline
 from aprebot.perception.lidar.frontend import dbscan, voxel_downsample
@@ -399,9 +400,7 @@ class Fapp(LidarBaseline):
             u = v_xy[row] / np.hypot(*v_xy[row])
             self._dir_w = self._side * np.array([-u[1], u[0]])
         # else: the target's track is gone or stopped during the hold: keep the last direction
-        c, s = math.cos(yaw), math.sin(yaw)
-        v_w = self._dir_w * p.max_speed_m_s
-        v_body = np.array([c * v_w[0] + s * v_w[1], -s * v_w[0] + c * v_w[1]])
+        v_body = world_to_body(self._dir_w * p.max_speed_m_s, yaw)
         return Action(v_body, 0.0, True, self._target, float(threat[row]) if row is not None else 0.0)
 
     def _choose_side(self, v_xy: np.ndarray, w: np.ndarray, miss: float, yaw: float) -> float:

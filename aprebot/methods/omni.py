@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from aprebot.core.messages import Perception
+from aprebot.core.transforms import world_to_body
 from aprebot.methods import MethodError, register_method
 from aprebot.methods.base import Action, LidarBaseline
 from aprebot.methods.omni_features import FEATURES_VERSION, N_ACTIONS, N_OBS, CloudHistory, omni_observation
@@ -83,9 +84,7 @@ class OmniBaseline(LidarBaseline):
     def decide(self, frame: Perception) -> Action:
         if self._tick % DECISION_TICKS == 0 and len(self.history):
             r = frame.robot
-            c, s = np.cos(r.yaw), np.sin(r.yaw)
-            v_body = (c * r.v[0] + s * r.v[1], -s * r.v[0] + c * r.v[1])
-            obs = omni_observation(self.history, r.p, r.yaw, v_body, self._last_action)
+            obs = omni_observation(self.history, r.p, r.yaw, world_to_body(r.v, r.yaw), self._last_action)
             a = np.asarray(self._sess.run(None, {self._input: obs[None, :]})[0][0], dtype=float)
             a = np.clip(np.nan_to_num(a), -1.0, 1.0)
             self._last_action = a

@@ -58,6 +58,7 @@ import numpy as np
 
 from aprebot.core.frames import SensorRig
 from aprebot.core.messages import Perception
+from aprebot.core.transforms import world_to_body
 from aprebot.methods import register_method
 from aprebot.methods.base import Action, LidarBaseline
 
@@ -209,8 +210,7 @@ class RaycastBaseline(LidarBaseline):
         v_w = np.asarray(frame.robot.v, dtype=np.float64)[:2]
         if not np.all(np.isfinite(v_w)):
             v_w = np.zeros(2)
-        c, s = math.cos(yaw), math.sin(yaw)
-        v_b = np.array([c * v_w[0] + s * v_w[1], -s * v_w[0] + c * v_w[1]])
+        v_b = world_to_body(v_w, yaw)
         m, b = ray_rmp(rays, v_b, self.params)
         a = resolve(m, b, self.v_cmd, self.params)
         v = self.v_cmd + a * dt

@@ -32,6 +32,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from aprebot.core.transforms import quat_to_matrix, world_to_body
 from aprebot.methods.omni_features import CloudHistory, N_ACTIONS, N_OBS, omni_observation
 from aprebot.train.reflex.env import G, DT, Engagement, ReflexEnv, ReflexEnvConfig, sample_engagement
 
@@ -175,11 +176,7 @@ class OmniEnv:
         cfg, env = self.cfg, self.env
         d, g = env.data, env.go2
         base = g.base_position(d)
-        quat = g.base_quat(d)
-        w, x, y, z = quat
-        rot = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+        rot = quat_to_matrix(g.base_quat(d))  # W ← B
         origin = base + rot @ np.asarray(cfg.lidar_mount_m, dtype=float)
         az = self.rng.uniform(-math.pi, math.pi, cfg.rays)
         el = self.rng.uniform(ELEV_MIN_RAD, ELEV_MAX_RAD, cfg.rays)
@@ -206,10 +203,8 @@ class OmniEnv:
     def observe(self) -> np.ndarray:
         d, g = self.env.data, self.env.go2
         yaw = g.base_yaw(d)
-        v = g.base_velocity_world(d)
-        c, s = math.cos(yaw), math.sin(yaw)
-        v_body = (c * v[0] + s * v[1], -s * v[0] + c * v[1])
-        return omni_observation(self.history, g.base_position(d), yaw, v_body, self.last_action)
+        return omni_observation(self.history, g.base_position(d), yaw, world_to_body(g.base_velocity_world(d), yaw),
+                                self.last_action)
 
     def reset(self, seed: int | None = None, engagement=None) -> np.ndarray:
         if seed is not None:
