@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 import os
 from pathlib import Path
 
@@ -10,7 +11,10 @@ import pytest
 
 from aprebot.config import load_config
 from aprebot.decision.controller import Controller
+from aprebot.core.frames import CameraIntrinsics, Odometry, SensorRig, VelocityCommand
 from aprebot.core.messages import Perception, RobotState, TrackSet
+from aprebot.core.transforms import Transform
+from aprebot.robot.interface import Robot
 
 pytest_plugins = ["pytester"]  # tests/test_rendering_rule.py runs pytest on a generated test
 
@@ -87,3 +91,42 @@ def pytest_runtest_makereport(item, call):
     if isinstance(exc, RobotError) and "could not open an OpenGL context" in str(exc):  # opengl_error's text
         rep.outcome = "skipped"
         rep.longrepr = (str(item.path), item.location[1] or 0, f"Skipped: no OpenGL rendering: {exc}")
+
+
+class FakeRobot(Robot):
+    """A robot standing at the origin whose odometry goes stale (frozen clock) from
+    ``stale_from_s`` and non-finite from ``nan_from_s``; it records every command."""
+
+    def __init__(self, stale_from_s: float = math.inf, nan_from_s: float = math.inf):
+        self.k = 0
+        self.stale_from_s, self.nan_from_s = stale_from_s, nan_from_s
+        self.sent: list[VelocityCommand] = []
+        self._rig = SensorRig(Transform(), Transform.mount(0.3, 0.0, 0.05, optical=True),
+                              CameraIntrinsics.from_hfov(424, 240, math.radians(69.0)))
+
+    @property
+    def rig(self):
+        return self._rig
+
+    def now_s(self) -> float:
+        return round(self.k * self.control_period_s, 9)
+
+    def odometry(self) -> Odometry:
+        t = self.now_s()
+        p = np.array([0.0, 0.0, 0.3])
+        if t >= self.nan_from_s - 1e-9:
+            p = np.array([np.nan, 0.0, 0.3])
+        return Odometry(min(t, self.stale_from_s), p, np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3),
+                        np.zeros(3))
+
+    def lidar(self):
+        return None
+
+    def rgbd(self):
+        return None
+
+    def send(self, command: VelocityCommand) -> None:
+        self.sent.append(command)
+
+    def wait_tick(self) -> None:
+        self.k += 1

@@ -30,11 +30,11 @@ from aprebot.eval.metrics import DIRECTIONS, compute_metrics
 from aprebot.robot.mission import MissionTerminated, run_mission
 from aprebot.perception.base import PerceptionSource, odometry_to_state
 from aprebot.perception.modes import build_perception
-from aprebot.robot.interface import CommandWatchdog, Robot
-from aprebot.core.frames import Odometry, SensorRig, CameraIntrinsics, VelocityCommand
-from aprebot.core.transforms import Transform
+from aprebot.robot.interface import CommandWatchdog
+from aprebot.core.frames import VelocityCommand
 from aprebot_sim.backend import SimRobot
 from aprebot_sim.obstacles import Ball
+from conftest import FakeRobot
 from aprebot_sim.scenarios import RobotStart, Trial, load_scenario
 
 REPO = Path(__file__).resolve().parents[1]
@@ -260,45 +260,6 @@ def test_a_trial_is_reproducible_from_its_seed(gl, config, tmp_path):
 
 
 # -------------------------------------------------------------------------- mission fallbacks
-
-
-class FakeRobot(Robot):
-    """A robot standing at the origin whose odometry goes stale (frozen clock) from
-    ``stale_from_s`` and non-finite from ``nan_from_s``; it records every command."""
-
-    def __init__(self, stale_from_s: float = math.inf, nan_from_s: float = math.inf):
-        self.k = 0
-        self.stale_from_s, self.nan_from_s = stale_from_s, nan_from_s
-        self.sent: list[VelocityCommand] = []
-        self._rig = SensorRig(Transform(), Transform.mount(0.3, 0.0, 0.05, optical=True),
-                              CameraIntrinsics.from_hfov(424, 240, math.radians(69.0)))
-
-    @property
-    def rig(self):
-        return self._rig
-
-    def now_s(self) -> float:
-        return round(self.k * self.control_period_s, 9)
-
-    def odometry(self) -> Odometry:
-        t = self.now_s()
-        p = np.array([0.0, 0.0, 0.3])
-        if t >= self.nan_from_s - 1e-9:
-            p = np.array([np.nan, 0.0, 0.3])
-        return Odometry(min(t, self.stale_from_s), p, np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3),
-                        np.zeros(3))
-
-    def lidar(self):
-        return None
-
-    def rgbd(self):
-        return None
-
-    def send(self, command: VelocityCommand) -> None:
-        self.sent.append(command)
-
-    def wait_tick(self) -> None:
-        self.k += 1
 
 
 class PersonBehind(PerceptionSource):

@@ -17,18 +17,17 @@ from structlog.testing import capture_logs
 from aprebot.cli.main import main
 from aprebot.core import keys
 from aprebot.core.codec import frame_to_json, parse_tick, read_ticks, TickLineError
-from aprebot.core.frames import CameraIntrinsics, Odometry, SensorRig, VelocityCommand
+from aprebot.core.frames import VelocityCommand
 from aprebot.core.messages import Decision, Perception, RobotState, Target, TrackSet
 from aprebot.core.skills import SkillCommand
-from aprebot.core.transforms import Transform
 from aprebot.decision.controller import Controller
 from aprebot.decision.reflex import ReflexAction
 from aprebot.decision.tree.behaviours import ReflexEvade
 from aprebot.decision.tree.registry import BuildContext
 from aprebot.perception.base import PerceptionSource, odometry_to_state
-from aprebot.robot.interface import Robot, SkillState
+from aprebot.robot.interface import SkillState
 from aprebot.robot.mission import run_mission
-from conftest import DEFAULT_TREE, frame
+from conftest import DEFAULT_TREE, FakeRobot, frame
 
 S = py_trees.common.Status
 _ns = itertools.count()
@@ -139,44 +138,11 @@ def test_the_skill_leaves_the_velocity_blend_and_the_heading_unchanged(cfg):
 # ---------------------------------------------------------------- robots: velocity-only and with skills
 
 
-class _Base(Robot):
-    """A robot at the origin that records what it is sent."""
-
-    def __init__(self):
-        self.k = 0
-        self.sent: list[VelocityCommand] = []
-        self._rig = SensorRig(Transform(), Transform.mount(0.3, 0.0, 0.05, optical=True),
-                              CameraIntrinsics.from_hfov(424, 240, math.radians(69.0)))
-
-    @property
-    def rig(self):
-        return self._rig
-
-    def now_s(self) -> float:
-        return round(self.k * self.control_period_s, 9)
-
-    def odometry(self) -> Odometry:
-        return Odometry(self.now_s(), np.array([0.0, 0.0, 0.3]), np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3),
-                        np.zeros(3))
-
-    def lidar(self):
-        return None
-
-    def rgbd(self):
-        return None
-
-    def send(self, command: VelocityCommand) -> None:
-        self.sent.append(command)
-
-    def wait_tick(self) -> None:
-        self.k += 1
-
-
-class VelocityOnly(_Base):
+class VelocityOnly(FakeRobot):
     """Sport mode: velocity commands only (the default)."""
 
 
-class WithSkills(_Base):
+class WithSkills(FakeRobot):
     """Runs each skill for ``ticks`` control ticks."""
 
     supports_skills = True
