@@ -2,7 +2,7 @@
 sampled at 20 Hz while the controller ticks at 50 Hz, the robot standing at the origin.
 
 It must track a ball with the right velocity, evade one on a collision course only once its
-closest approach is within ``fapp.trigger_ttc_s``, stepping across its path to the side the robot
+time to contact is within ``fapp.trigger_ttc_s``, stepping across its path to the side the robot
 is on, and never evade a ball that misses, recedes or stands still; delete a track
 ``fapp.delete_after_frames`` frames after its last update; respect the 0.8 m association gate;
 and its Kalman filter must be filterpy's on the same measurements (filterpy is a test
@@ -379,24 +379,36 @@ def detections(n: int, seed: int):
     return t, c + rng.normal(0.0, 0.01, c.shape)
 
 
-@pytest.mark.parametrize("seed", [0, 1])
-def test_the_trackers_filter_is_filterpys_on_the_same_measurements(config, kalman, seed):
-    """FappTracker on one detection a frame, against filterpy's 6-state filter fed the same
-    measurement [centroid, finite-difference velocity] with Q = q·I·dt/T and R = FAPP's."""
-    p = FappParams.from_config(config)
-    t, c = detections(30, seed)
-    tracker = FappTracker(p)
+def _beside_filterpy(kalman, tracker_params, reference_params, t, c) -> list:
+    """Feed one detection a frame to a FappTracker (``tracker_params``) and to filterpy's 6-state
+    filter (``reference_params``' Q and R) with the measurement [centroid, finite-difference
+    velocity]; (frame index, the track's state x and covariance P, filterpy's x and P) after
+    each frame from the second."""
+    tracker = FappTracker(tracker_params)
     tracker.step(t[0], c[:1], np.array([0.2]))
+    p = reference_params
     kf = filterpy_kf(kalman, p, c[0])
+    out = []
     for k in range(1, len(t)):
         dt = t[k] - t[k - 1]
         kf.predict(F=ConstantVelocityKF.transition(dt), Q=p.process_noise * dt / p.frame_period_s * np.eye(6))
         kf.update(np.r_[c[k], (c[k] - c[k - 1]) / dt])
         tracker.step(t[k], c[k:k + 1], np.array([0.2]))
         (tr,) = tracker.tracks
-        assert tr.kf.x == pytest.approx(kf.x.ravel(), abs=1e-9), k
-        assert tr.kf.P == pytest.approx(kf.P, abs=1e-12, rel=1e-9), k
-    assert tr.kf.x[3:5] == pytest.approx([-1.2 + 0.2 * t[-1], 0.5 * np.cos(t[-1])], abs=0.35)
+        out.append((k, tr.kf.x.copy(), tr.kf.P.copy(), kf.x.ravel().copy(), kf.P.copy()))
+    return out
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_the_trackers_filter_is_filterpys_on_the_same_measurements(config, kalman, seed):
+    """FappTracker on one detection a frame, against filterpy's 6-state filter fed the same
+    measurement [centroid, finite-difference velocity] with Q = q·I·dt/T and R = FAPP's."""
+    p = FappParams.from_config(config)
+    t, c = detections(30, seed)
+    for k, x, P, ref_x, ref_P in _beside_filterpy(kalman, p, p, t, c):
+        assert x == pytest.approx(ref_x, abs=1e-9), k
+        assert P == pytest.approx(ref_P, abs=1e-12, rel=1e-9), k
+    assert x[3:5] == pytest.approx([-1.2 + 0.2 * t[-1], 0.5 * np.cos(t[-1])], abs=0.35)
 
 
 def test_the_position_only_update_is_filterpys(kalman):
@@ -421,12 +433,5 @@ def test_the_comparison_would_catch_a_wrong_noise(config, kalman):
     p = FappParams.from_config(config)
     wrong = FappParams(**{**p.__dict__, "meas_noise_vel_m2_s2": 2 * p.meas_noise_vel_m2_s2})
     t, c = detections(15, 0)
-    tracker = FappTracker(wrong)
-    tracker.step(t[0], c[:1], np.array([0.2]))
-    kf = filterpy_kf(kalman, p, c[0])
-    for k in range(1, len(t)):
-        dt = t[k] - t[k - 1]
-        kf.predict(F=ConstantVelocityKF.transition(dt), Q=p.process_noise * dt / p.frame_period_s * np.eye(6))
-        kf.update(np.r_[c[k], (c[k] - c[k - 1]) / dt])
-        tracker.step(t[k], c[k:k + 1], np.array([0.2]))
-    assert np.abs(tracker.tracks[0].kf.x - kf.x.ravel()).max() > 1e-3
+    *_, (_, x, _, ref_x, _) = _beside_filterpy(kalman, wrong, p, t, c)
+    assert np.abs(x - ref_x).max() > 1e-3
