@@ -172,7 +172,6 @@ def cmd_eval(args) -> int:
     workers = _campaign_workers(args)
     mode, faults = _method_and_faults(args)
     who = mode if args.method == "aprebot" else args.method
-    faults = faults or None  # a spec that changes nothing is no fault
     fault_tag = "" if faults is None else "-" + faults.slug()
     out = args.out or str(Path("runs") / f"eval-{args.suite}-{who}-{Path(tree).stem}{fault_tag}")
     summary = run_campaign(suite=args.suite, trials=args.trials, base_seed=args.seed, workers=workers,

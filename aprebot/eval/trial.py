@@ -178,13 +178,15 @@ def run_trial(trial, config, options: TrialOptions, progress=None) -> dict:
 
 
 def parse_faults(spec):
-    """A :class:`aprebot_sim.faults.FaultSpec` from its text (None or '' : no faults; a spec
-    passes through); a bad spec raises :class:`aprebot_sim.faults.FaultSpecError`."""
+    """A :class:`aprebot_sim.faults.FaultSpec` from its text (a spec passes through), or None when
+    it changes nothing (None, '', ``lidar_drop=0``); a bad spec raises
+    :class:`aprebot_sim.faults.FaultSpecError`."""
     if spec is None or spec == "":
         return None
     from aprebot_sim.faults import FaultSpec
 
-    return spec if isinstance(spec, FaultSpec) else FaultSpec.parse(str(spec))
+    spec = spec if isinstance(spec, FaultSpec) else FaultSpec.parse(str(spec))
+    return spec or None
 
 
 def progress_line(stream=None):
