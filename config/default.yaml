@@ -78,6 +78,39 @@ inputs:
   max_track_speed_m_s: 30.0              # [m/s] tracks faster than this are treated as corrupt
   max_track_range_m: 50.0                # [m] tracks farther than this are ignored
 
+# the Go2 bridge (aprebot[go2]): DDS network, sensor topics, control loop and safety limits
+go2:
+  interface: eth0                        # [-] network interface the robot's DDS traffic is on (the Go2's Ethernet; 'lo' for the loopback stand-in)
+  domain_id: 0                           # [-] DDS domain id (the Go2 uses 0)
+  mode: sport                            # [-] 'sport': velocity commands through Unitree's sport-mode API (SportClient.Move; no skills); 'lowlevel': this project's walking policy and the skills on rt/lowcmd (joint targets), fed by rt/lowstate
+  dry_run: false                         # [-] run the whole stack on the robot's sensors and log the commands it would send, sending none (no SportClient call at all)
+  lidar_topic: /livox/lidar              # [-] sensor_msgs/PointCloud2 of the Livox ROS 2 driver
+  color_topic: /camera/camera/color/image_raw  # [-] sensor_msgs/Image, RealSense colour
+  depth_topic: /camera/camera/aligned_depth_to_color/image_raw  # [-] sensor_msgs/Image, RealSense depth aligned to colour (16UC1 mm or 32FC1 m)
+  camera_info_topic: /camera/camera/color/camera_info  # [-] sensor_msgs/CameraInfo of the colour image (intrinsics, distortion)
+  odometry_topic: /Odometry              # [-] nav_msgs/Odometry of the LIO node (FAST-LIO names it /Odometry); when it is silent the sport-mode state rt/sportmodestate is used
+  odometry_source: auto                  # [-] 'auto': the LIO topic while fresh, else the sport-mode state; 'lio' or 'sport': that one only
+  estop_topic: /aprebot/estop            # [-] std_msgs/Bool: true engages the e-stop (false does not release it: release is explicit)
+  control_rate_hz: 50.0                  # [Hz] the control thread re-sends the command at this rate
+  sensor_stale_s: 0.5                    # [s] a sensor stream silent for longer is reported stale (health, and the odometry fallback)
+  max_vx_forward_m_s: 0.8                # [m/s] speed envelope: largest forward body speed
+  max_vx_backward_m_s: 0.4               # [m/s] speed envelope: largest backward body speed
+  max_vy_m_s: 0.4                        # [m/s] speed envelope: largest sideways body speed
+  max_yaw_rate_rad_s: 1.5                # [rad/s] speed envelope: largest yaw rate
+  max_accel_m_s2: 2.0                    # [m/s²] speed envelope: largest change of (vx, vy) per second, applied per control tick
+  max_yaw_accel_rad_s2: 6.0              # [rad/s²] speed envelope: largest change of the yaw rate per second, applied per control tick
+  geofence_radius_m: 3.0                 # [m] geofence: a circle of this radius around the start position (odometry frame); used when geofence_polygon_xy_m is empty
+  geofence_polygon_xy_m: []              # [m] geofence: polygon vertices x0, y0, x1, y1, ... in the odometry frame (at least 3 vertices); empty: the circle
+  geofence_lookahead_s: 0.5              # [s] geofence: the outward speed is limited to (distance to the fence) / this, so the robot slows before the fence
+  walk_kp_nm_rad: 20.0                   # [N·m/rad] low level: joint stiffness under the walking policy and the stand-up ramp (the simulator's servo gain, the policy's training value)
+  walk_kd_nms_rad: 0.5                   # [N·m·s/rad] low level: joint damping under the walking policy and the stand-up ramp (the simulator's value)
+  damping_kd_nms_rad: 2.0                # [N·m·s/rad] low level: joint damping (kp 0) on the e-stop or a stale rt/lowstate: the robot sinks down slowly
+  lowcmd_rate_hz: 200.0                  # [Hz] low level: rt/lowcmd is re-sent at this rate (the policy runs at 50 Hz on rt/lowstate; its new targets go out at once)
+  lowstate_stale_s: 0.1                  # [s] low level: no rt/lowstate for longer → damping (no position target without a fresh measurement)
+  stand_ramp_s: 1.5                      # [s] low level: the stand-up ramp from the measured joint angles to the stand pose before the policy starts (at the start and after damping)
+  release_sport_mode: false              # [-] low level, live: when Unitree's sport mode is active (it writes rt/lowcmd too) lay the robot down (StandDown) and release it (MotionSwitcher ReleaseMode) before starting; false: refuse to start while it is active
+  clock: offset                          # [-] sensor stamps to the host clock: 'offset' estimates each stream's offset from the arrival times; 'host' takes the stamps as host time (the drivers' host-time option, PTP/chrony-synchronised)
+
 # structured decision log (structlog)
 logging:
   level: warning                         # [-] lowest level written to the decision log

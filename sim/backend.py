@@ -92,6 +92,7 @@ class SimRobot(Robot):
         self.skills_started = 0
         self.skills_refused = 0
         self._velocity = (0.0, 0.0, 0.0)  # the latest velocity command (body m/s, rad/s)
+        self._joint_command = None  # external (q rad, kp, kd) per joint: set_joint_command
         self._odom_model = OdometryModel(
             pos_noise_m=sc.odom_pos_noise_m, vel_noise_m_s=sc.odom_vel_noise_m_s,
             yaw_noise_rad=sc.odom_yaw_noise_rad, drift_m_per_m=sc.odom_drift_m_per_m,
@@ -178,6 +179,13 @@ class SimRobot(Robot):
             else:  # one is running: it owns the legs until it completes
                 self.skills_refused += 1
 
+    def set_joint_command(self, q_rad, kp_nm_rad, kd_nms_rad) -> None:
+        """Drive the servos from outside from the next tick on: joint targets (12,) rad and gains
+        (12,) N·m/rad, N·m·s/rad, policy (Unitree motor) order — a low-level controller of its own,
+        such as the Go2 bridge through the stand-in's ``rt/lowcmd``. The walking policy and the
+        skills then stand aside (velocity commands and the watchdog no longer move the legs)."""
+        self._joint_command = tuple(np.array(x, dtype=float).reshape(12) for x in (q_rad, kp_nm_rad, kd_nms_rad))
+
     def skill_state(self) -> SkillState:
         plan = self.skills.plan
         if plan is None:
@@ -189,8 +197,12 @@ class SimRobot(Robot):
         stopped = self.watchdog.expired(w.t_s)
         if stopped:  # no command for robot.command_timeout_s: stop walking (a skill ends by itself)
             self.loco.set_command(0.0, 0.0, 0.0)
-        # a running skill's joint targets, else the walking policy's (restarted when a skill ends)
-        self.skills.drive(w.data, w.t_s, self.loco, (0.0, 0.0, 0.0) if stopped else self._velocity)
+        if self._joint_command is not None:  # an outside low-level controller owns the servos
+            q, kp, kd = self._joint_command
+            self.go2.set_servo_gains(kp, kd)
+            self.go2.set_joint_targets(w.data, q)
+        else:  # a running skill's joint targets, else the walking policy's (restarted when a skill ends)
+            self.skills.drive(w.data, w.t_s, self.loco, (0.0, 0.0, 0.0) if stopped else self._velocity)
         w.step_tick()
         t = w.t_s
         if self._lidar is not None:  # each sensor's output through the faults (dropped, delayed)
@@ -267,6 +279,11 @@ class SimRobot(Robot):
         """The chase camera's view now, (H, W, 3) uint8 RGB (needs ``chase_camera=True``)."""
         return self._chase.render(self.world.data)
 
+    @property
+    def chase(self):
+        """The chase camera (:class:`aprebot_sim.camera.ChaseCamera`; None without ``chase_camera``)."""
+        return self._chase
+
 
 class Oracle:
     """The privileged mode's view of the simulator's ground truth (never handed to a real mode).
@@ -303,9 +320,16 @@ class Oracle:
 
 
 class VideoRecorder:
-    """An MP4 of the chase camera at ``fps``, written frame by frame (opencv's mp4v encoder)."""
+    """An MP4 of the chase camera at ``fps``, written frame by frame (opencv's mp4v encoder).
 
-    def __init__(self, robot: SimRobot, path: str | Path, fps: float):
+    A :class:`~aprebot.robot.mission.MissionTap`: on every ``1/(fps·period)``-th tick it adds a
+    frame, with (``overlay``) what the robot decided drawn on it — the behaviour, T^L, T, β and
+    the target (text and bars, top left), the target's track projected through the chase
+    camera (a circle of its radius at its position, an arrow to where its velocity takes it in
+    0.5 s, its id) and the other tracks faintly — while the chase camera keeps the engaged
+    target in frame with the robot (:meth:`aprebot_sim.camera.ChaseCamera.focus`)."""
+
+    def __init__(self, robot: SimRobot, path: str | Path, fps: float, *, overlay: bool = True):
         import cv2  # deferred: only videos need opencv
 
         self._robot = robot
@@ -314,13 +338,24 @@ class VideoRecorder:
         self._writer = None
         self._cv2 = cv2
         self._fps = 1.0 / (self._every * robot.control_period_s)
+        self.overlay = bool(overlay)
         self.frames = 0
+        self.target_in_frame = 0  # frames with an engaged target whose centre projects inside the image
 
-    def on_tick(self, k: int, t_s: float) -> None:
-        """The mission's per-tick hook: add a frame on every ``1/(fps·period)``-th tick ``k``."""
-        if k % self._every:
+    def on_mission_tick(self, tick) -> None:
+        """Add a frame on every ``1/(fps·period)``-th tick (``tick.k``), aimed and drawn from ``tick``."""
+        if tick.k % self._every:
             return
+        chase = self._robot.chase
+        target = tick.target
+        if chase is not None:
+            chase.focus(None if target is None else target.p, 0.0 if target is None else target.r)
         rgb = self._robot.chase_frame()
+        if self.overlay and chase is not None:
+            rgb = self._draw(rgb, tick, *chase.view())
+        self._write(rgb)
+
+    def _write(self, rgb: np.ndarray) -> None:
         if self._writer is None:
             h, w = rgb.shape[:2]
             fourcc = self._cv2.VideoWriter_fourcc(*"mp4v")
@@ -330,6 +365,58 @@ class VideoRecorder:
                 raise RobotError(f"{self._path}: opencv cannot open an MP4 writer (mp4v)")
         self._writer.write(self._cv2.cvtColor(rgb, self._cv2.COLOR_RGB2BGR))
         self.frames += 1
+
+    def _draw(self, rgb: np.ndarray, tick, world_from_cam: Transform, k) -> np.ndarray:
+        """``rgb`` with the decision and the tracks drawn on (RGB colours; a new array)."""
+        from aprebot.record.tick import describe_tick
+        from aprebot.view import behaviour_rgb, merged_tracks, threat_rgb
+
+        cv2 = self._cv2
+        img = np.ascontiguousarray(rgb)
+        record = describe_tick(tick)
+        cam_from_world = world_from_cam.inverse()
+        faint = img.copy()
+        target_id = tick.decision.target_id
+        for tr in merged_tracks(record):
+            if tr["id"] == target_id:
+                continue
+            drawn = _project_track(cam_from_world, k, tr["p"], tr["v"], tr["r"])
+            if drawn is not None:
+                (u, v), r_px, _ = drawn
+                cv2.circle(faint, (u, v), r_px, threat_rgb(tr["threat"]), 2, cv2.LINE_AA)
+                cv2.putText(faint, f"#{tr['id']}", (u + r_px + 3, v), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
+                            (255, 255, 255), 1, cv2.LINE_AA)
+        img = cv2.addWeighted(faint, 0.45, img, 0.55, 0.0)
+        tgt = tick.target
+        if tgt is not None:
+            drawn = _project_track(cam_from_world, k, tgt.p, tgt.v, tgt.r)
+            if drawn is not None:
+                (u, v), r_px, tip = drawn
+                inside = 0 <= u < k.width and 0 <= v < k.height
+                self.target_in_frame += inside
+                cv2.circle(img, (u, v), r_px, (255, 0, 255), 2, cv2.LINE_AA)
+                if tip is not None:
+                    cv2.arrowedLine(img, (u, v), tip, (255, 0, 255), 2, cv2.LINE_AA, tipLength=0.2)
+                cv2.putText(img, f"target #{tgt.id}", (u + r_px + 4, v - 4), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
+                            (255, 0, 255), 1, cv2.LINE_AA)
+        d = tick.decision
+        lines = [f"t {tick.t_s:5.2f} s   {d.behaviour}" + (f"   skill {tick.started}" if tick.started else ""),
+                 "target " + ("none" if tgt is None else f"#{tgt.id} ({tgt.source}) {tgt.distance_m:.2f} m")]
+        bars = (("T^L", d.threat_lidar, (214, 39, 40)), ("T", d.threat, (255, 127, 14)), ("beta", d.beta, (31, 119, 180)))
+        panel = img[4:4 + 22 * (len(lines) + len(bars)) + 6, 4:264]
+        panel[:] = (0.35 * panel).astype(np.uint8)  # a dark box the text reads on
+        cv2.rectangle(img, (8, 10), (18, 22), behaviour_rgb(d.behaviour), -1)
+        for i, text in enumerate(lines):
+            cv2.putText(img, text, (24 if i == 0 else 10, 22 + 22 * i), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
+                        (255, 255, 255), 1, cv2.LINE_AA)
+        for j, (name, value, colour) in enumerate(bars):
+            y = 22 + 22 * (len(lines) + j)
+            x = float(np.clip(value, 0.0, 1.0)) if np.isfinite(value) else 0.0
+            cv2.putText(img, f"{name} {value:4.2f}", (10, y), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1,
+                        cv2.LINE_AA)
+            cv2.rectangle(img, (110, y - 11), (110 + 140, y - 1), (90, 90, 90), 1)
+            cv2.rectangle(img, (110, y - 11), (110 + int(round(140 * x)), y - 1), colour, -1)
+        return img
 
     def close(self) -> None:
         """Finish the MP4 (idempotent)."""
@@ -343,3 +430,23 @@ class VideoRecorder:
     def __exit__(self, *exc):
         self.close()
         return False
+
+
+def _project_track(cam_from_world: Transform, k, p, v, r: float, ahead_s: float = 0.5):
+    """A track at ``p`` (3,) m with velocity ``v`` m/s and radius ``r`` m seen through a camera
+    (``cam_from_world``, intrinsics ``k``): ((u, v) px of its centre, its radius in px, the
+    pixel it reaches in ``ahead_s`` or None), or None when it is behind the camera."""
+    pc = cam_from_world.apply(np.asarray(p, dtype=float))
+    if pc[2] <= 0.05:
+        return None
+    uv = k.project(pc[None, :])[0]
+    if not np.all(np.isfinite(uv)) or np.any(np.abs(uv) > 1e5):
+        return None
+    r_px = int(max(3, min(2000, round(k.fx * max(float(r), 0.03) / pc[2]))))
+    ahead = cam_from_world.apply(np.asarray(p, dtype=float) + ahead_s * np.asarray(v, dtype=float))
+    tip = None
+    if ahead[2] > 0.05 and float(np.linalg.norm(np.asarray(v, dtype=float))) > 0.05:
+        t_uv = k.project(ahead[None, :])[0]
+        if np.all(np.isfinite(t_uv)) and np.all(np.abs(t_uv) < 1e5):
+            tip = (int(round(t_uv[0])), int(round(t_uv[1])))
+    return (int(round(uv[0])), int(round(uv[1]))), r_px, tip

@@ -21,6 +21,7 @@ import numpy as np
 
 from aprebot.robot.interface import RobotError, opengl_error
 from aprebot.core.frames import CameraIntrinsics, RGBDFrame
+from aprebot.core.transforms import Transform
 
 __all__ = ["RGBDCamera", "ChaseCamera", "gl_available", "gl_backend"]
 
@@ -179,6 +180,25 @@ class _OffscreenRenderer:
             pass
 
 
+def _frustum_intrinsics(g: mujoco.MjvGLCamera, w: int, h: int) -> CameraIntrinsics:
+    """Pinhole intrinsics (px) of a ``w`` × ``h`` image drawn through the GL camera ``g``'s frustum."""
+    near, top, bottom = float(g.frustum_near), float(g.frustum_top), float(g.frustum_bottom)
+    # mjr_render: half width from the sensor size when given, else from the image aspect.
+    half_w = float(g.frustum_width) or 0.5 * (w / h) * (top - bottom)
+    center = float(g.frustum_center)
+    fx = near * w / (2.0 * half_w)
+    fy = near * h / (top - bottom)
+    # OpenCV convention: pixel centres at integers, so the left edge is u = −0.5.
+    cx = (half_w - center) * w / (2.0 * half_w) - 0.5
+    cy = top * h / (top - bottom) - 0.5
+    return CameraIntrinsics(w, h, fx, fy, cx, cy)
+
+
+def _lag(dt_s: float, tau_s: float) -> float:
+    """The step of a first-order lag of time constant ``tau_s`` over ``dt_s`` (1: no lag)."""
+    return 1.0 if tau_s <= 0 else 1.0 - math.exp(-dt_s / tau_s)
+
+
 class _Rendered:
     """A camera drawing through its own :class:`_OffscreenRenderer` (``self._renderer``)."""
 
@@ -265,17 +285,7 @@ class RGBDCamera(_Rendered):
         if g.orthographic:
             raise ValueError(f"camera {self.camera_name!r} is orthographic; an RGB-D camera "
                              "must be perspective")
-        w, h = self._renderer.width, self._renderer.height
-        near, top, bottom = float(g.frustum_near), float(g.frustum_top), float(g.frustum_bottom)
-        # mjr_render: half width from the sensor size when given, else from the image aspect.
-        half_w = float(g.frustum_width) or 0.5 * (w / h) * (top - bottom)
-        center = float(g.frustum_center)
-        fx = near * w / (2.0 * half_w)
-        fy = near * h / (top - bottom)
-        # OpenCV convention: pixel centres at integers, so the left edge is u = −0.5.
-        cx = (half_w - center) * w / (2.0 * half_w) - 0.5
-        cy = top * h / (top - bottom) - 0.5
-        return CameraIntrinsics(w, h, fx, fy, cx, cy)
+        return _frustum_intrinsics(g, self._renderer.width, self._renderer.height)
 
     def render(self, data: mujoco.MjData, t_s: float) -> RGBDFrame:
         """Render one frame now (ignores ``rate_hz``): RGB and noisy depth from one draw."""
@@ -336,11 +346,19 @@ class ChaseCamera(_Rendered):
     """RGB frames for trial videos from a free camera that follows body ``body_name``: looks at
     the body from ``distance_m`` at ``elevation_deg`` (negative looks down), from behind the
     body (``azimuth_offset_deg`` = 0) or at an angle; the azimuth follows the body's yaw with a
-    first-order lag of ``yaw_smoothing_s`` (s of sim time) so turns do not shake the view."""
+    first-order lag of ``yaw_smoothing_s`` (s of sim time) so turns do not shake the view.
+
+    :meth:`focus` on a point (the engaged target) keeps it in frame with the body: the camera
+    looks over the body towards it, aims at their midpoint and backs off until a sphere round
+    both fits the vertical field of view (up to ``max_distance_m``). Aiming and backing off
+    follow with the short lag ``reframe_s`` (a lobbed ball must not leave the picture while the
+    view catches up); turning and closing in again with ``yaw_smoothing_s``. :meth:`view` gives the pose and intrinsics of the last frame, to draw
+    world points into it."""
 
     def __init__(self, model: mujoco.MjModel, body_name: str, *, width: int = 640,
                  height: int = 360, distance_m: float = 3.0, elevation_deg: float = -20.0,
-                 azimuth_offset_deg: float = 0.0, yaw_smoothing_s: float = 0.5):
+                 azimuth_offset_deg: float = 0.0, yaw_smoothing_s: float = 0.5, max_distance_m: float = 12.0,
+                 reframe_s: float = 0.1):
         body_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, body_name)
         if body_id < 0:
             raise ValueError(f"no body named {body_name!r} in the model")
@@ -348,32 +366,74 @@ class ChaseCamera(_Rendered):
         self.body_id = int(body_id)
         self.azimuth_offset_deg = float(azimuth_offset_deg)
         self.yaw_smoothing_s = float(yaw_smoothing_s)
+        self.reframe_s = float(reframe_s)
+        self.distance_m = float(distance_m)
+        self.max_distance_m = max(float(max_distance_m), self.distance_m)
         self._cam = mujoco.MjvCamera()
         self._cam.type = mujoco.mjtCamera.mjCAMERA_FREE
         self._cam.distance = float(distance_m)
         self._cam.elevation = float(elevation_deg)
         self._renderer = _OffscreenRenderer(model, width, height)
         self._azimuth_deg: float | None = None
+        self._offset = np.zeros(3)  # look-at point − body position (m, W), smoothed
         self._t_last = 0.0
+        self._focus: tuple[np.ndarray, float] | None = None
+
+    def focus(self, point_w, radius_m: float = 0.0) -> None:
+        """Keep ``point_w`` (3,) m in W (a sphere of ``radius_m``) in frame from the next render
+        on; None goes back to following the body alone."""
+        if point_w is None:
+            self._focus = None
+            return
+        p = np.asarray(point_w, dtype=float).reshape(3)
+        self._focus = (p, float(radius_m)) if np.all(np.isfinite(p)) else None
+
+    def _goal(self, body_p: np.ndarray, yaw_deg: float) -> tuple[float, np.ndarray, float]:
+        """(azimuth deg, look-at point − body position, distance m) the camera moves towards."""
+        if self._focus is None:
+            return yaw_deg + self.azimuth_offset_deg, np.zeros(3), self.distance_m
+        p, r = self._focus
+        gap = p - body_p
+        flat = float(np.hypot(gap[0], gap[1]))
+        azimuth = math.degrees(math.atan2(gap[1], gap[0])) if flat > 0.2 else yaw_deg + self.azimuth_offset_deg
+        half_fov = math.radians(float(self.model.vis.global_.fovy)) / 2.0
+        need = (0.5 * float(np.linalg.norm(gap)) + r + 0.5) / math.sin(half_fov)
+        return azimuth, 0.5 * gap, min(self.max_distance_m, max(self.distance_m, need))
 
     def _follow(self, data: mujoco.MjData) -> None:
         xmat = data.xmat[self.body_id]
         yaw_deg = math.degrees(math.atan2(xmat[3], xmat[0]))  # body x axis in the world xy
-        target = yaw_deg + self.azimuth_offset_deg
+        body_p = np.array(data.xpos[self.body_id], dtype=float)
+        azimuth, offset, distance = self._goal(body_p, yaw_deg)
         t = float(data.time)
         if self._azimuth_deg is None or t < self._t_last:
-            self._azimuth_deg = target
+            self._azimuth_deg, self._offset = azimuth, offset
+            self._cam.distance = distance
         else:
-            tau = self.yaw_smoothing_s
-            a = 1.0 if tau <= 0 else 1.0 - math.exp(-(t - self._t_last) / tau)
-            err = (target - self._azimuth_deg + 180.0) % 360.0 - 180.0
+            dt = t - self._t_last
+            a = _lag(dt, self.yaw_smoothing_s)
+            fast = _lag(dt, self.reframe_s)
+            err = (azimuth - self._azimuth_deg + 180.0) % 360.0 - 180.0
             self._azimuth_deg += a * err
+            self._offset = self._offset + fast * (offset - self._offset)
+            self._cam.distance += (fast if distance > self._cam.distance else a) * (distance - self._cam.distance)
         self._t_last = t
         self._cam.azimuth = self._azimuth_deg
-        self._cam.lookat[:] = data.xpos[self.body_id]
+        self._cam.lookat[:] = body_p + self._offset
 
     def render(self, data: mujoco.MjData) -> np.ndarray:
         """The current view, (H, W, 3) uint8 RGB (a new array)."""
         self._follow(data)
         rgb, _ = self._renderer.render(data, self._cam, depth=False)
         return rgb.copy()
+
+    def view(self) -> tuple[Transform, CameraIntrinsics]:
+        """The last rendered frame's camera: W ← optical frame (x right, y down, z forward) and
+        the pinhole intrinsics (px) of the image, from the GL camera MuJoCo drew with (its
+        position, forward and up vectors and frustum: the free camera's ``fovy``)."""
+        g = self._renderer.scene.camera[0]
+        forward, up = np.array(g.forward, dtype=float), np.array(g.up, dtype=float)
+        right = np.cross(forward, up)
+        R = np.stack([right, -up, forward], axis=1)
+        return (Transform(R, np.array(g.pos, dtype=float)),
+                _frustum_intrinsics(g, self._renderer.width, self._renderer.height))

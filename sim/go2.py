@@ -29,6 +29,7 @@ import mujoco
 import numpy as np
 
 from aprebot.core.transforms import yaw_of_quat, yaw_to_quat
+from aprebot.robot.walking_policy import WALK_KD_NMS_RAD, WALK_KP_NM_RAD, gravity_in_body
 from aprebot_sim.assets import go2_xml_path
 
 __all__ = [
@@ -106,8 +107,8 @@ class Go2Params:
     leg_mass_scale: float = 1.616
     foot_friction: float = 0.786
     foot_torsional_friction_m: float = 0.006134
-    kp_nm_rad: float = 20.0
-    kd_nms_rad: float = 0.5
+    kp_nm_rad: float = WALK_KP_NM_RAD  # the walking policy's training gains
+    kd_nms_rad: float = WALK_KD_NMS_RAD
     actuator_lag_s: float = 0.015
     physics_dt_s: float = 0.0025
     elliptic_cone: bool = True
@@ -402,9 +403,7 @@ class Go2:
 
     def projected_gravity(self, data: mujoco.MjData) -> np.ndarray:
         """Unit gravity direction in the body frame ((0, 0, −1) when level)."""
-        w, x, y, z = data.qpos[self.base_qpos_adr + 3:self.base_qpos_adr + 7]
-        # minus the third row of the body → world rotation matrix
-        return -np.array([2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)])
+        return gravity_in_body(data.qpos[self.base_qpos_adr + 3:self.base_qpos_adr + 7])
 
     def heading_velocity(self, data: mujoco.MjData) -> np.ndarray:
         """(vx, vy) m/s in the heading frame (world rotated by the yaw) and the yaw rate rad/s
@@ -438,6 +437,14 @@ class Go2:
     def set_joint_targets(self, data: mujoco.MjData, targets_rad: np.ndarray) -> None:
         """Set the servo position targets, rad, policy order."""
         data.ctrl[self.actuator_ids] = targets_rad
+
+    def set_servo_gains(self, kp_nm_rad, kd_nms_rad) -> None:
+        """Set the servos' gains, N·m/rad and N·m·s/rad (scalars or (12,), policy order), in this
+        robot's model (gains are model parameters: the model must be this robot's own); the
+        motors' back-EMF term stays, so the torque–speed limit holds at any gain."""
+        ids = self.actuator_ids
+        self.model.actuator_gainprm[ids, 0] = kp_nm_rad
+        self.model.actuator_biasprm[ids, :3] = servo_bias(kp_nm_rad, kd_nms_rad, self.back_emf_nms_rad)
 
     def mechanical_power_w(self, data: mujoco.MjData) -> float:
         """Σ |τ_i·q̇_i| over the twelve joints, W."""

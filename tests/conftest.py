@@ -28,6 +28,16 @@ def cfg():
     return load_config()
 
 
+@pytest.fixture(autouse=True)
+def _default_logging():
+    """Every test starts with the default logging (warning level, text on stderr): a command run
+    with ``--log-level error`` in one test must not silence the log another test reads."""
+    from aprebot.core.log import configure_logging
+
+    configure_logging()
+    yield
+
+
 def tracks(*rows) -> TrackSet:
     """TrackSet from (id, p, v, r) rows."""
     if not rows:

@@ -175,10 +175,11 @@ def test_a_run_that_fails_midway_still_leaves_a_playable_video(gl, config, tmp_p
     import aprebot.eval.trial
     import cv2
 
-    def crash_after_two_frames(robot, *args, on_tick=None, **kwargs):
-        for k in range(2 * round(1.0 / (config.mission.video_fps * robot.control_period_s))):
-            on_tick(k, robot.now_s())
-            robot.wait_tick()
+    real = aprebot.eval.trial.run_mission
+
+    def crash_after_two_frames(robot, perception, controller, duration_s, **kwargs):
+        every = round(1.0 / (config.mission.video_fps * robot.control_period_s))
+        real(robot, perception, controller, 2 * every * robot.control_period_s, **kwargs)  # frames at ticks 0, every
         raise RuntimeError("controller crashed")
 
     monkeypatch.setattr(aprebot.eval.trial, "run_mission", crash_after_two_frames)

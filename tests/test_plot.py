@@ -63,3 +63,31 @@ def test_few_obstacles_and_one_tick(tmp_path, n_obstacles):
         behaviour=["scan"], robot_radius_m=0.3, primary=None, direction="", scenario="", seed=None,
     )
     assert plot_trajectory(tmp_path / "one.png", one).read_bytes()[:8] == PNG_MAGIC
+
+
+def test_timeline_panel_under_the_map(tmp_path):
+    from aprebot.core.messages import Decision
+    from aprebot.eval.view_plot import Timeline
+    from aprebot.robot.mission import TargetView
+
+    rec = small_record()
+    decisions, targets = [], []
+    for k, (t, b) in enumerate(zip(rec.t_s, rec.behaviour)):
+        engaged = b != "scan"
+        threat = min(1.0, 0.04 * k)
+        decisions.append(Decision(float(t), b, 1 if engaged else None, threat, threat if engaged else 0.0,
+                                  0.5 if b == "retreat" else 0.0, 0.0, np.zeros(2)))
+        ball = rec.obstacle_closest[k, 0]
+        targets.append(TargetView(1, ball, np.array([-2.0, 0, 0]), 0.11, "camera",
+                                  float(np.hypot(*(ball[:2] - rec.robot_p[k, :2])))) if engaged else None)
+    timeline = Timeline.from_log(rec.t_s, decisions, targets)
+    assert np.isnan(timeline.distance_m[0]) and timeline.distance_m[10] == pytest.approx(targets[10].distance_m)
+    assert timeline.threat_lidar[25] == pytest.approx(1.0) and timeline.beta[14] == pytest.approx(0.5)
+    plain = plot_trajectory(tmp_path / "plain.png", rec).read_bytes()
+    with_panel = plot_trajectory(tmp_path / "panel.png", rec, timeline=timeline).read_bytes()
+    assert with_panel[:8] == PNG_MAGIC
+
+    def height_px(png: bytes) -> int:
+        return int.from_bytes(png[20:24], "big")  # IHDR height
+
+    assert height_px(with_panel) > height_px(plain) + 150  # the panel is there, under the map

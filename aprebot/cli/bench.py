@@ -44,6 +44,15 @@ def add_parser(sub) -> None:
                                            "bare MuJoCo physics of the same model, measured in the same run")
     be.add_argument("--seconds", type=float, default=10.0, help="wall seconds the env runs (default 10)")
     be.add_argument("--json", action="store_true")
+    bc = bsub.add_parser("record", help="what --record costs (the mission's real-time factor with and without it, "
+                                        "MB per minute) and replay's speed, measured in one run on one core")
+    bc.add_argument("--scenario", default="front_human", metavar="NAME|FILE", help="scenario (default front_human)")
+    bc.add_argument("--seconds", type=float, default=8.0, help="simulated seconds per run (default 8)")
+    bc.add_argument("--compression", action="append", default=None, choices=("lz4", "zstd", "none"),
+                    help="recording compression to measure (repeatable; default lz4)")
+    bc.add_argument("--repeats", type=int, default=2, help="alternated runs of each (default 2)")
+    bc.add_argument("--json", action="store_true")
+    add_config_args(bc)
     br = bsub.add_parser("reflex", help="the standard dodge grid (balls 4/6/8 m/s from 4 sides at 3 heights, sticks) "
                                         "under the oracle, reflex triggered at TTC 0.6 s, for each reflex policy")
     br.add_argument("--policy", action="append", default=None, metavar="NAME",
@@ -141,7 +150,21 @@ def cmd_bench_reflex(args) -> int:
     return 0
 
 
-_BENCHES = {"train-env": cmd_bench_train_env, "reflex": cmd_bench_reflex, "tick": cmd_bench_tick, "sim": cmd_bench_sim, "locomotion": cmd_bench_locomotion,
+@clear_errors("sim")
+def cmd_bench_record(args) -> int:
+    require_extras("bench record", "sim", "ros")
+    from aprebot.eval.bench.record import bench_record, format_bench_record
+
+    if not args.seconds > 0 or args.repeats < 1:
+        raise UsageError("--seconds must be > 0 and --repeats >= 1")
+    cfg, tree = resolve(args, tree=False)
+    res = bench_record(cfg, tree, scenario=args.scenario, seconds=args.seconds,
+                       compressions=tuple(args.compression or ["lz4"]), repeats=args.repeats)
+    print(json.dumps(res) if args.json else format_bench_record(res))
+    return 0
+
+
+_BENCHES = {"record": cmd_bench_record, "train-env": cmd_bench_train_env, "reflex": cmd_bench_reflex, "tick": cmd_bench_tick, "sim": cmd_bench_sim, "locomotion": cmd_bench_locomotion,
             "perception": cmd_bench_perception}
 
 

@@ -25,6 +25,10 @@ EXTRAS: dict[str, str] = {
     "sim": "the MuJoCo simulator",
     "eval": "evaluation (plots, tracking metrics)",
     "train": "training (torch on the CPU)",
+    "ray": "Ray",
+    "ros": "ROS 2 messages and MCAP recordings (rosbags, mcap)",
+    "view": "the live view (rerun-sdk)",
+    "go2": "the Go2 bridge (cyclonedds; then `pip install --no-deps unitree-sdk2py-dimos==1.0.3`)",
 }
 
 

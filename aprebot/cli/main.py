@@ -1,6 +1,6 @@
 """The ``aprebot`` command: missions and evaluation in the simulator, tree and config tools,
 benchmarks, training. One module per command group (:mod:`aprebot.cli.tree`, ``config``,
-``demo``, ``bench``, ``missions``, ``paper``, ``train``); this one builds the parser and maps errors to exit
+``demo``, ``bench``, ``missions``, ``paper``, ``train``, ``record``, ``robot``); this one builds the parser and maps errors to exit
 codes.
 
 Exit codes: 0 success, 2 invalid input (tree, config, tick file, a missing extra: messages on
@@ -14,12 +14,12 @@ import argparse
 import os
 import sys
 
-from aprebot.cli import bench, config, demo, missions, paper, predictor, train, tree
+from aprebot.cli import bench, config, demo, missions, paper, predictor, record, robot, train, tree, view
 from aprebot.cli.common import UsageError
 
 __all__ = ["main"]
 
-_GROUPS = (tree, config, bench, demo, missions, paper, predictor, train)
+_GROUPS = (tree, config, bench, demo, missions, paper, predictor, train, record, robot, view)
 
 
 def _parser() -> argparse.ArgumentParser:

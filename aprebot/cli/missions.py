@@ -67,7 +67,15 @@ def add_parser(sub) -> None:
     run.add_argument("--index", type=int, default=0, help="trial index within --suite (default 0)")
     _add_trial_args(run, "seed of the scenario sample and sensor noise (default 0)",
                     "output folder (default runs/<scenario>-s<trial seed>)", "the metrics")
-    run.add_argument("--video", action="store_true", help="also write a chase-camera MP4")
+    run.add_argument("--video", action="store_true", help="also write a chase-camera MP4 with the decisions drawn in")
+    run.add_argument("--record", action="store_true",
+                     help="also write run.mcap: the raw sensor frames, odometry and commands as ROS 2 messages, plus "
+                          "every tick's decisions (Foxglove opens it; `aprebot replay` replays it; ~0.7 GB a minute; "
+                          "needs aprebot[ros])")
+    run.add_argument("--record-compression", choices=("lz4", "zstd", "none"), default="lz4",
+                     help="chunk compression of run.mcap (default lz4)")
+    run.add_argument("--view", nargs="?", const="spawn", metavar="FILE.rrd",
+                     help="live view in the rerun viewer (spawned), or saved to FILE.rrd (needs aprebot[view])")
     run.add_argument("--no-plot", action="store_true", help="skip the trajectory PNG")
 
     ev = sub.add_parser("eval", help="run N seeded trials of a suite in parallel (resumable) and print ASR, d_min, TNL, E")
@@ -104,11 +112,17 @@ def cmd_run(args) -> int:
         raise UsageError("--seed and --index must be >= 0")
     if args.index and not args.suite:
         raise UsageError("--index picks a trial of a --suite; give --suite S, or leave --index out")
+    if args.record:
+        require_extras("run --record", "ros")
+    if args.view:
+        require_extras("run --view", "view")
     mode, faults = _method_and_faults(args)  # before anything is printed or built
     trial = load_trial(args.scenario, args.suite, args.seed, args.index)
     out = args.out or str(Path("runs") / f"{trial.scenario}-s{trial.seed}")
+    meta = {"scenario": trial.scenario, "seed": trial.seed, "source": "simulator"}
     options = TrialOptions(tree=tree, perception=mode, out_dir=out, video=args.video,
-                           plot=not args.no_plot, method=args.method, faults=faults)
+                           plot=not args.no_plot, method=args.method, faults=faults,
+                           taps=_run_taps(args, Path(out), tree, mode, meta))
     who = f"tree {Path(tree).name}" if args.method == "aprebot" else f"method {args.method}"
     print(f"trial: {trial.scenario} seed {trial.seed}, {trial.duration_s:.1f} s, primary threat from "
           f"the {trial.direction}; perception {mode}; {who}"
@@ -121,8 +135,33 @@ def cmd_run(args) -> int:
         files = ["log.jsonl", "perception.jsonl", "metrics.json", "trial.json"]
         files += [] if args.no_plot else ["trajectory.png"]
         files += ["video.mp4"] if args.video else []
+        files += ["run.mcap"] if args.record else []
+        files += [args.view] if args.view and args.view != "spawn" else []
         print(f"wrote {out}/: " + ", ".join(f for f in files if (Path(out) / f).exists()))
     return 0
+
+
+def _run_taps(args, out: Path, tree: str, mode: str, meta: dict):
+    """The mission taps ``--record`` and ``--view`` ask for, built once the robot exists (None:
+    none asked)."""
+    if not (args.record or args.view):
+        return None
+
+    def build(robot, rig, config):
+        taps = []
+        if args.record:
+            from aprebot.record.writer import McapRecorder, run_meta
+
+            taps.append(McapRecorder(out / "run.mcap", rig, compression=args.record_compression,
+                                     meta=run_meta(config, tree, args.method, mode, robot.control_period_s, **meta)))
+        if args.view:
+            from aprebot.view.rerun_view import RerunView
+
+            spawn = args.view == "spawn"
+            taps.append(RerunView(config, rig, spawn=spawn, path=None if spawn else args.view))
+        return taps
+
+    return build
 
 
 def _method_and_faults(args):

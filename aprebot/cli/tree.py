@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import sys
+from pathlib import Path
 
 from aprebot.cli.common import UsageError, add_config_args, load_cfg, setup_logging
 
@@ -20,6 +21,10 @@ def add_parser(sub) -> None:
     s.add_argument("file", metavar="FILE")
     add_config_args(s)
     tsub.add_parser("types", help="list the node types a tree file may use, with their parameters")
+    e = tsub.add_parser("export", help="write a tree as BehaviorTree.CPP v4 XML with its ports (Groot2 opens it)")
+    e.add_argument("file", metavar="TREE", nargs="?", help="tree file (default trees/aprebot.yaml)")
+    e.add_argument("--groot", required=True, metavar="FILE.xml", help="the XML file to write ('-': stdout)")
+    add_config_args(e)
     r = tsub.add_parser("replay", help="tick a tree on scripted perception (JSONL), one JSON decision per line")
     r.add_argument("--tree", required=True, metavar="FILE")
     r.add_argument("--ticks", required=True, metavar="IN.jsonl", help="input ticks ('-' for stdin)")
@@ -46,6 +51,24 @@ def cmd_tree(args) -> int:
             else:
                 print(f"{f}: ok")
         return 2 if bad else 0
+    if args.tree_command == "export":
+        from aprebot.cli.common import default_tree
+        from aprebot.decision.controller import Controller
+        from aprebot.decision.tree.groot import to_groot_xml
+
+        path = default_tree(args.file)
+        if not Path(path).is_file():
+            raise UsageError(f"{path}: no such tree file")
+        xml = to_groot_xml(Controller(path, cfg).tree)
+        if args.groot == "-":
+            sys.stdout.write(xml)
+        else:
+            try:
+                Path(args.groot).write_text(xml)
+            except OSError as exc:
+                raise UsageError(f"--groot {args.groot}: cannot write ({exc.strerror or exc})") from None
+            print(f"wrote {args.groot}: {xml.count('name=')} nodes of {path}")
+        return 0
     if args.tree_command == "show":
         from aprebot.decision.controller import Controller
 

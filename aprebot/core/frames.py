@@ -8,6 +8,7 @@ axes as B, origin at the sensor); C camera optical frame (x right, y down, z for
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -28,7 +29,12 @@ __all__ = [
 
 @dataclass(frozen=True)
 class CameraIntrinsics:
-    """Pinhole intrinsics (px) of an image ``width`` × ``height``; no distortion (aligned depth)."""
+    """Intrinsics (px) of an image ``width`` × ``height``: pinhole ``fx``, ``fy``, ``cx``, ``cy``
+    and, optionally, lens distortion as ROS ``CameraInfo`` gives it: ``distortion_model``
+    ``plumb_bob`` (``distortion`` k1, k2, p1, p2[, k3]), ``rational_polynomial`` (k1, k2, p1, p2,
+    k3, k4, k5, k6) or ``equidistant`` (fisheye k1…k4), OpenCV's models; "" with coefficients is
+    read by their count like OpenCV. With no (or all-zero) coefficients the camera is an exact
+    pinhole and every method takes the plain pinhole arithmetic (the simulator's cameras)."""
 
     width: int
     height: int
@@ -36,6 +42,21 @@ class CameraIntrinsics:
     fy: float
     cx: float
     cy: float
+    distortion: tuple[float, ...] = ()
+    distortion_model: str = ""
+
+    def __post_init__(self):
+        d = tuple(float(c) for c in self.distortion)
+        object.__setattr__(self, "distortion", d)
+        sizes = _DISTORTION_SIZES.get(self.distortion_model)
+        if sizes is None:
+            raise ValueError(f"CameraIntrinsics: distortion_model {self.distortion_model!r} not supported "
+                             f"({', '.join(m for m in _DISTORTION_SIZES if m)})")
+        if d and len(d) not in sizes:
+            raise ValueError(f"CameraIntrinsics: distortion has {len(d)} coefficients, "
+                             f"{self.distortion_model or 'an unnamed model'} takes {' or '.join(map(str, sizes))}")
+        if not all(math.isfinite(c) for c in d):
+            raise ValueError(f"CameraIntrinsics: distortion {d} is not finite")
 
     @staticmethod
     def from_hfov(width: int, height: int, hfov_rad: float) -> "CameraIntrinsics":
@@ -48,6 +69,11 @@ class CameraIntrinsics:
         return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
 
     @property
+    def has_distortion(self) -> bool:
+        """True when any distortion coefficient is non-zero."""
+        return any(c != 0.0 for c in self.distortion)
+
+    @property
     def vfov_rad(self) -> float:
         return 2.0 * math.atan((self.height / 2.0) / self.fy)
 
@@ -56,18 +82,112 @@ class CameraIntrinsics:
         return 2.0 * math.atan((self.width / 2.0) / self.fx)
 
     def project(self, points_c: np.ndarray) -> np.ndarray:
-        """(N, 3) points in the optical frame → (N, 2) pixel (u, v); NaN behind the camera."""
+        """(N, 3) points in the optical frame → (N, 2) pixel (u, v), through the lens distortion;
+        NaN behind the camera, and (with distortion) for rays so far off-axis that the distortion
+        polynomial no longer maps them outwards (it would fold them back into the image)."""
         p = np.atleast_2d(np.asarray(points_c, dtype=float))
         z = p[:, 2]
+        if not self.has_distortion:
+            with np.errstate(divide="ignore", invalid="ignore"):
+                uv = np.stack([self.fx * p[:, 0] / z + self.cx, self.fy * p[:, 1] / z + self.cy], axis=1)
+            uv[z <= 0] = np.nan
+            return uv
         with np.errstate(divide="ignore", invalid="ignore"):
-            uv = np.stack([self.fx * p[:, 0] / z + self.cx, self.fy * p[:, 1] / z + self.cy], axis=1)
-        uv[z <= 0] = np.nan
+            x, y = p[:, 0] / z, p[:, 1] / z
+            xd, yd = _distort(self.distortion_model, self.distortion, x, y)
+            uv = np.stack([self.fx * xd + self.cx, self.fy * yd + self.cy], axis=1)
+            uv[(z <= 0) | ~(x * x + y * y <= _max_radius(self) ** 2)] = np.nan
         return uv
+
+    def normalized(self, u, v) -> tuple[np.ndarray, np.ndarray]:
+        """Pixels (u, v) → undistorted normalized coordinates (x, y) = (X/Z, Y/Z) of their rays in
+        the optical frame, (N,) each; the lens distortion is inverted iteratively (OpenCV's
+        ``undistortPoints`` run to convergence, not its default 5 iterations)."""
+        u, v = (np.asarray(a, dtype=float).reshape(-1) for a in (u, v))
+        if not self.has_distortion:
+            return (u - self.cx) / self.fx, (v - self.cy) / self.fy
+        x, y = np.full(u.shape, np.nan), np.full(u.shape, np.nan)
+        ok = np.isfinite(u) & np.isfinite(v)
+        if ok.any():
+            import cv2  # only a distorted camera needs OpenCV here
+
+            src = np.stack([u[ok], v[ok]], axis=1).reshape(-1, 1, 2)
+            d = np.asarray(self.distortion, dtype=float)
+            if self.distortion_model == "equidistant":
+                out = cv2.fisheye.undistortPoints(src, self.K, d, criteria=_UNDISTORT_CRITERIA)
+            else:
+                out = cv2.undistortPoints(src, self.K, d, criteria=_UNDISTORT_CRITERIA)
+            x[ok], y[ok] = out[:, 0, 0], out[:, 0, 1]
+        return x, y
+
+    def normalized_grid(self) -> tuple[np.ndarray, np.ndarray]:
+        """(height, width) arrays x, y: :meth:`normalized` of every pixel, computed once per
+        intrinsics (read-only; what per-pixel rays over a whole image need)."""
+        return _normalized_grid(self)
 
     def backproject(self, u, v, depth_m) -> np.ndarray:
         """Pixels (u, v) with planar depth z (m) → (N, 3) points in the optical frame."""
         u, v, z = (np.asarray(a, dtype=float).reshape(-1) for a in (u, v, depth_m))
-        return np.stack([(u - self.cx) / self.fx * z, (v - self.cy) / self.fy * z, z], axis=1)
+        if not self.has_distortion:
+            return np.stack([(u - self.cx) / self.fx * z, (v - self.cy) / self.fy * z, z], axis=1)
+        x, y = self.normalized(u, v)
+        return np.stack([x * z, y * z, z], axis=1)
+
+
+#: Coefficient counts each distortion model takes ("" reads them by count, like OpenCV).
+_DISTORTION_SIZES = {"": (4, 5, 8), "plumb_bob": (4, 5), "rational_polynomial": (8,), "equidistant": (4,)}
+#: Undistortion iterates (at most 200 times) until the reprojection error is below 1e-12 px
+#: (pinhole models) or the step in θ below 1e-12 rad (fisheye): cv2.TERM_CRITERIA_COUNT | EPS.
+_UNDISTORT_CRITERIA = (3, 200, 1e-12)
+
+
+def _distort(model: str, d: tuple[float, ...], x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Undistorted normalized coordinates → distorted ones (OpenCV's pinhole and fisheye models)."""
+    r2 = x * x + y * y
+    if model == "equidistant":
+        k1, k2, k3, k4 = d
+        r = np.sqrt(r2)
+        th = np.arctan(r)
+        t2 = th * th
+        thd = th * (1 + t2 * (k1 + t2 * (k2 + t2 * (k3 + t2 * k4))))
+        with np.errstate(divide="ignore", invalid="ignore"):
+            s = np.where(r > 1e-12, thd / r, 1.0)
+        return x * s, y * s
+    k1, k2, p1, p2, k3, k4, k5, k6 = (tuple(d) + (0.0,) * 8)[:8]
+    radial = (1 + r2 * (k1 + r2 * (k2 + r2 * k3))) / (1 + r2 * (k4 + r2 * (k5 + r2 * k6)))
+    xy = x * y
+    return (x * radial + 2 * p1 * xy + p2 * (r2 + 2 * x * x),
+            y * radial + p1 * (r2 + 2 * y * y) + 2 * p2 * xy)
+
+
+@functools.lru_cache(maxsize=16)
+def _max_radius(k: CameraIntrinsics) -> float:
+    """The largest undistorted normalized radius that :meth:`CameraIntrinsics.project` maps:
+    twice the image corners' radius, or less where the distorted radius stops growing with the
+    true one (beyond, the polynomial folds rays back towards the centre)."""
+    cu = np.array([0.0, k.width - 1.0, 0.0, k.width - 1.0])
+    cv = np.array([0.0, 0.0, k.height - 1.0, k.height - 1.0])
+    x, y = k.normalized(cu, cv)
+    with np.errstate(invalid="ignore"):
+        corner = float(np.nanmax(np.hypot(x, y))) if np.isfinite(x).any() else 1.0
+    r = np.linspace(0.0, 2.0 * corner, 2001)[1:]
+    out = float(r[-1])
+    for ax, ay in ((1.0, 0.0), (0.0, 1.0), (math.sqrt(0.5), math.sqrt(0.5)), (math.sqrt(0.5), -math.sqrt(0.5))):
+        xd, yd = _distort(k.distortion_model, k.distortion, r * ax, r * ay)
+        stops = np.nonzero(~(np.diff(np.hypot(xd, yd)) > 0))[0]
+        if stops.size:
+            out = min(out, float(r[stops[0]]))
+    return out
+
+
+@functools.lru_cache(maxsize=4)
+def _normalized_grid(k: CameraIntrinsics) -> tuple[np.ndarray, np.ndarray]:
+    u, v = np.meshgrid(np.arange(k.width, dtype=float), np.arange(k.height, dtype=float))
+    x, y = k.normalized(u, v)
+    x, y = x.reshape(k.height, k.width), y.reshape(k.height, k.width)
+    x.flags.writeable = False
+    y.flags.writeable = False
+    return x, y
 
 
 @dataclass(frozen=True)

@@ -32,14 +32,17 @@ HEADING_PERIOD_S = 0.5
 FOCUS_M = 6.0
 
 
-def plot_trajectory(path_png: str | Path, rec: TrialRecord, title: str = "") -> Path:
+def plot_trajectory(path_png: str | Path, rec: TrialRecord, title: str = "", timeline=None) -> Path:
     """Write a top-down PNG of ``rec`` to ``path_png`` (parent folders created); returns the path.
 
     Drawn: the robot's base path coloured by behaviour (legend), heading arrows every ~0.5 s,
     the robot's footprint at the start, each dynamic obstacle's path (its closest core point;
     the primary one thicker), static clutter as its footprint circle, the closest approach to a
     dynamic obstacle with its d_min annotation, contact ticks as red crosses and the first
-    fallen tick.
+    fallen tick. With ``timeline`` (:class:`aprebot.eval.view_plot.Timeline`, e.g.
+    ``Timeline.from_log(log.t_s, log.decisions, log.targets)``) a panel under the map shows
+    T^L, T, β, the distance to the target and the behaviour as coloured bands over time, with
+    the closest approach's time marked.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.collections import LineCollection
@@ -51,9 +54,13 @@ def plot_trajectory(path_png: str | Path, rec: TrialRecord, title: str = "") -> 
     path_png.parent.mkdir(parents=True, exist_ok=True)
     xy = rec.robot_p[:, :2]
     t = rec.t_s
-    fig = Figure(figsize=(7.5, 7.0), dpi=120)
+    fig = Figure(figsize=(7.5, 7.0 if timeline is None else 9.6), dpi=120)
     FigureCanvasAgg(fig)
-    ax = fig.add_subplot(1, 1, 1)
+    if timeline is None:
+        ax = fig.add_subplot(1, 1, 1)
+    else:
+        grid = fig.add_gridspec(2, 1, height_ratios=(7.0, 2.2), hspace=0.22)
+        ax = fig.add_subplot(grid[0])
     handles: list = []
 
     # Robot path, one segment per control period, coloured by the behaviour of its start tick.
@@ -146,18 +153,19 @@ def plot_trajectory(path_png: str | Path, rec: TrialRecord, title: str = "") -> 
     # A square window around everything drawn, so equal axes need no further adjustment.
     mid = 0.5 * (allp.min(axis=0) + allp.max(axis=0))
     half = 0.5 * span + 0.1 * span + max(rec.robot_radius_m, float(rec.obstacle_radius_m.max(initial=0.0)))
-    ax.set_xlim(mid[0] - half, mid[0] + half)
-    ax.set_ylim(mid[1] - half, mid[1] + half)
-    ax.set_aspect("equal", adjustable="box")
-    ax.set_xlabel("x [m] (world)")
-    ax.set_ylabel("y [m] (world)")
-    ax.grid(True, alpha=0.3)
+    from aprebot.eval.view_plot import world_axes
+
+    world_axes(ax, mid, half)
     head = title
     if not head:
         head = (rec.scenario or "trial") + (f"  seed {rec.seed}" if rec.seed is not None else "")
         head += f"  ({rec.direction})" if rec.direction else ""
     ax.set_title(head)
     ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8, frameon=False)
+    if timeline is not None:
+        from aprebot.eval.view_plot import timeline_panel
+
+        timeline_panel(fig.add_subplot(grid[1]), timeline, at_t=None if ca is None else float(t[ca[0]]))
     fig.savefig(path_png, format="png", bbox_inches="tight")
     fig.clear()
     return path_png

@@ -34,7 +34,11 @@ class TrialOptions:
     ``perception_tap(source, robot)``, when given, returns the perception source the mission runs
     in place of ``source`` (built for the mode, sensors enabled from it): ``aprebot
     eval-perception`` wraps it to record its tracks beside the simulator's ground truth, which
-    only the recorder reads; the wrapper hands the controller what ``source`` returned."""
+    only the recorder reads; the wrapper hands the controller what ``source`` returned.
+
+    ``taps(robot, rig, config)``, when given, returns the mission taps
+    (:class:`aprebot.robot.mission.MissionTap`: a recorder, a live view) opened as context
+    managers around the mission, so each is closed (its file finished) however the run ends."""
 
     tree: str
     perception: str | None = DEFAULT_PERCEPTION
@@ -45,6 +49,7 @@ class TrialOptions:
     plot: bool = True
     log_ticks: bool = True
     perception_tap: Callable | None = None
+    taps: Callable | None = None
 
 
 def _sim():
@@ -146,13 +151,16 @@ def run_trial(trial, config, options: TrialOptions, progress=None) -> dict:
             perception = options.perception_tap(perception, robot)
         recorder = backend.VideoRecorder(robot, out / "video.mp4", config.mission.video_fps) if video_on \
             else contextlib.nullcontext()
-        with recorder as video:  # an MP4 is finished even when the run fails
+        with recorder as video, contextlib.ExitStack() as stack:  # files are finished even when the run fails
+            taps = [stack.enter_context(t) for t in (options.taps(robot, robot.rig, config) if options.taps else ())]
+            if video:  # a tap too: it draws the tick's decision and target on the chase frames
+                taps.append(video)
             result = run_mission(
                 robot, perception, controller, trial.duration_s,
                 stale_odometry_s=config.mission.stale_odometry_s, truth=robot,
                 log_path=out / "log.jsonl" if out and options.log_ticks else None,
                 replay_path=out / "perception.jsonl" if out and options.log_ticks else None,
-                on_tick=video.on_tick if video else None, progress=progress,
+                progress=progress, taps=taps,
             )
         record = trial_record(trial, robot, result, config.robot.radius_m)
     params = MetricParams(recover_speed_m_s=config.mission.recover_speed_m_s,
@@ -169,11 +177,13 @@ def run_trial(trial, config, options: TrialOptions, progress=None) -> dict:
         (out / "trial.json").write_text(json.dumps(trial.to_json(), indent=2) + "\n")
         if options.plot:
             from aprebot.eval.plot import plot_trajectory
+            from aprebot.eval.view_plot import Timeline
 
             label = mode if options.method == DEFAULT_METHOD else options.method
 
             plot_trajectory(out / "trajectory.png", record,
-                            title=f"{trial.scenario} seed {trial.seed} ({label})")
+                            title=f"{trial.scenario} seed {trial.seed} ({label})",
+                            timeline=Timeline.from_log(result.log.t_s, result.log.decisions, result.log.targets))
     return metrics
 
 

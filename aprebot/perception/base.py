@@ -11,7 +11,7 @@ import numpy as np
 from aprebot.core.messages import Perception, RobotState
 from aprebot.core.frames import LidarFrame, Odometry, RGBDFrame, SensorRig
 
-__all__ = ["PerceptionSource", "BadFrames", "MODES", "register_mode", "odometry_to_state", "PerceptionModeError"]
+__all__ = ["CameraBox", "PerceptionSource", "BadFrames", "MODES", "register_mode", "odometry_to_state", "PerceptionModeError"]
 
 
 class PerceptionModeError(ValueError):
@@ -21,6 +21,18 @@ class PerceptionModeError(ValueError):
 def odometry_to_state(odom: Odometry) -> RobotState:
     """The decision layer's robot state (W position, velocity, yaw) from an odometry message."""
     return RobotState(np.asarray(odom.p, dtype=float), np.asarray(odom.v, dtype=float), odom.yaw)
+
+
+class CameraBox:
+    """One tracked camera box of an RGB-D frame: ByteTrack ``track_id``, ``xyxy`` (4,) px, the
+    detector's ``label`` and ``score``, and its depth mask's pixel columns ``u`` and rows ``v``
+    (None when segmentation found none)."""
+
+    __slots__ = ("track_id", "xyxy", "label", "score", "u", "v")
+
+    def __init__(self, track_id: int, xyxy, label: str, score: float, u=None, v=None):
+        self.track_id, self.xyxy, self.label, self.score, self.u, self.v = \
+            int(track_id), np.asarray(xyxy, dtype=float), str(label), float(score), u, v
 
 
 class PerceptionSource(abc.ABC):
@@ -41,6 +53,14 @@ class PerceptionSource(abc.ABC):
 
     def stats(self) -> dict:
         """Counters for the run log (frames used, dropped, ...)."""
+        return {}
+
+    def inspect(self) -> dict:
+        """What the last :meth:`update` saw inside, for a recording or a live view (never for the
+        controller): ``"clusters"`` (:class:`~aprebot.perception.lidar.frontend.Clusters`, W) when
+        it processed a LiDAR frame, ``"camera"`` (a list of :class:`CameraBox`) when it processed
+        an RGB-D frame; a key is absent when there is nothing new. References, not copies: read
+        them before the next update."""
         return {}
 
 

@@ -32,9 +32,10 @@ from aprebot.core.messages import Decision, Perception, TrackSet
 from aprebot.perception.base import PerceptionSource, odometry_to_state
 from aprebot.core.codec import frame_to_json
 from aprebot.robot.interface import NO_SKILL as _NO_SKILL, Robot, TruthSample, TruthSource
-from aprebot.core.frames import Odometry, VelocityCommand
+from aprebot.core.frames import LidarFrame, Odometry, RGBDFrame, VelocityCommand
 
-__all__ = ["MissionLog", "MissionResult", "MissionTerminated", "run_mission"]
+__all__ = ["MissionLog", "MissionResult", "MissionTerminated", "MissionTick", "MissionTap", "TargetView",
+           "target_view", "run_mission"]
 
 #: The command sent on every way out of the mission loop.
 STOP = VelocityCommand(0.0, 0.0, 0.0)
@@ -50,6 +51,69 @@ class MissionTerminated(KeyboardInterrupt):
         self.result = result
 
 
+@dataclass(frozen=True)
+class TargetView:
+    """The engaged target as perception reported it this tick: its ``id``, ``p`` (3,) m and
+    ``v`` (3,) m/s in W, radius ``r`` m, ``source`` 'camera' (a camera track: T^C applies) or
+    'lidar', and ``distance_m``, the horizontal distance from the robot's base to its centre."""
+
+    id: int
+    p: np.ndarray
+    v: np.ndarray
+    r: float
+    source: str
+    distance_m: float
+
+
+def target_view(frame: Perception | None, target_id: int | None) -> TargetView | None:
+    """The target ``target_id`` in ``frame``'s tracks (the camera's state first, as the tree
+    uses it), or None when there is none or it is not in the frame."""
+    if frame is None or target_id is None:
+        return None
+    for source, tracks in (("camera", frame.camera), ("lidar", frame.lidar)):
+        row = tracks.index_of(target_id)
+        if row is not None:
+            p = np.asarray(tracks.p[row], dtype=float)
+            d = float(np.hypot(*(p[:2] - np.asarray(frame.robot.p[:2], dtype=float))))
+            return TargetView(int(target_id), p, np.asarray(tracks.v[row], dtype=float), float(tracks.r[row]),
+                              source, d)
+    return None
+
+
+@dataclass(frozen=True)
+class MissionTick:
+    """Everything one control tick consumed and produced, handed to each :class:`MissionTap`
+    after the command is sent: tick ``k`` at robot time ``t_s`` (s); the frames the robot gave
+    (``odom``, ``lidar``, ``rgbd``; None when there was no new one), the ``frame`` perception made
+    (None when the tick held still before perception ran), the ``decision`` and the ``command``
+    sent; whether a skill owned the legs before (``skill_before``) and after the send
+    (``skill_after``), the skill ``started`` now (its name, or None); the ``target``; and the
+    ``perception`` source and ``controller`` that ran (for taps that show their insides)."""
+
+    k: int
+    t_s: float
+    odom: Odometry | None
+    lidar: LidarFrame | None
+    rgbd: RGBDFrame | None
+    frame: Perception | None
+    decision: Decision
+    command: VelocityCommand
+    skill_before: bool
+    skill_after: bool
+    started: str | None
+    target: TargetView | None
+    perception: PerceptionSource
+    controller: object
+
+
+class MissionTap(Protocol):
+    """An observer of the mission loop (a recorder, a live view, a video): ``on_mission_tick``
+    runs once per tick after the command is sent. A tap that raises is logged once and dropped
+    for the rest of the mission: watching must never stop the robot."""
+
+    def on_mission_tick(self, tick: MissionTick) -> None: ...
+
+
 @dataclass
 class MissionLog:
     """Everything recorded per tick, kept in memory for the metrics and the plot.
@@ -61,6 +125,7 @@ class MissionLog:
     t_s: list = field(default_factory=list)
     decisions: list = field(default_factory=list)
     truth: list = field(default_factory=list)
+    targets: list = field(default_factory=list)
     final_truth: TruthSample | None = None
 
 
@@ -109,6 +174,7 @@ def run_mission(
     replay_path: str | Path | None = None,
     on_tick: Callable[[int, float], None] | None = None,
     progress: Callable[[int, int, Decision], None] | None = None,
+    taps: tuple | list = (),
 ) -> MissionResult:
     """Run ``duration_s`` of robot time (s) at the robot's control period. ``truth`` (never shown
     to the controller) is sampled every tick and once after the last (see :class:`MissionLog`).
@@ -118,7 +184,9 @@ def run_mission(
     frames in the ``aprebot tree replay`` input format, so another tree can be tried offline on
     the same run. Both are flushed every
     tick: an interrupted run keeps what it recorded. ``on_tick(k, t_s)`` runs after tick k's
-    command is sent, before the robot advances.
+    command is sent, before the robot advances; each of ``taps`` (:class:`MissionTap`) gets the
+    tick's :class:`MissionTick` then (a failing tap is logged once and dropped, counted in
+    ``tap_errors``). ``log.targets`` holds each tick's :class:`TargetView` (None: no target).
 
     On every way out a zero command is sent last. Ctrl-C ends the mission (``end`` 'stopped')
     and returns; SIGTERM (handled for the run, in the main thread, the previous handler restored
@@ -129,7 +197,8 @@ def run_mission(
     n_ticks = max(1, int(round(duration_s / robot.control_period_s)))
     log = MissionLog()
     counters = {"lidar_frames": 0, "rgbd_frames": 0, "held_odometry": 0, "perception_errors": 0,
-                "controller_errors": 0}
+                "controller_errors": 0, "tap_errors": 0}
+    taps = list(taps)
     warned: set[str] = set()
     logf = open(log_path, "w", encoding="utf-8") if log_path else None
     replayf = open(replay_path, "w", encoding="utf-8") if replay_path else None
@@ -187,12 +256,25 @@ def run_mission(
             # started: asked for while none ran, and running now (a velocity-only robot drops it)
             started = command.skill.name if command.skill is not None and not skill_active and skill.active else None
             sample = truth.truth() if truth is not None else None
+            target = target_view(frame, decision.target_id)
             log.t_s.append(t)
             log.decisions.append(decision)
             log.truth.append(sample)
+            log.targets.append(target)
+            if taps:
+                tick = MissionTick(k, t, odom, lidar, rgbd, frame, decision, command, skill_active,
+                                   skill.active, started, target, perception, controller)
+                for tap in list(taps):
+                    try:
+                        tap.on_mission_tick(tick)
+                    except Exception as exc:  # noqa: BLE001 — an observer must never stop the robot
+                        counters["tap_errors"] += 1
+                        taps.remove(tap)
+                        logger.error("tap_failed", t=round(t, 4), tap=type(tap).__name__,
+                                     error=f"{type(exc).__name__}: {exc}", action="tap dropped for this mission")
             if logf:
                 logf.write(json.dumps(_tick_json(t, odom, decision, frame, lidar, rgbd, sample, started,
-                                                 skill.active)) + "\n")
+                                                 skill.active, target)) + "\n")
                 logf.flush()
             if replayf and frame is not None:
                 replayf.write(json.dumps(frame_to_json(frame)) + "\n")
@@ -268,7 +350,7 @@ class _SigtermStop:
 
 
 def _tick_json(t, odom, decision: Decision, frame, lidar, rgbd, sample: TruthSample | None,
-               skill: str | None = None, skill_active: bool = False) -> dict:
+               skill: str | None = None, skill_active: bool = False, target: TargetView | None = None) -> dict:
     out = {
         "t": round(float(t), 4),
         "decision": decision.to_json(4),
@@ -278,6 +360,9 @@ def _tick_json(t, odom, decision: Decision, frame, lidar, rgbd, sample: TruthSam
         "tracks": None if frame is None else {
             "lidar": [int(i) for i in frame.lidar.ids], "camera": [int(i) for i in frame.camera.ids]},
         "frames": {"lidar": None if lidar is None else len(lidar), "rgbd": rgbd is not None},
+        "target": None if target is None else {
+            "id": target.id, "source": target.source, "p": _vec(target.p, 3), "v": _vec(target.v, 3),
+            "r": round(target.r, 3), "distance_m": round(target.distance_m, 3)},
     }
     if sample is not None:
         out["truth"] = {

@@ -19,6 +19,8 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from aprebot.core.frames import CameraIntrinsics
+
 __all__ = ["SegmentParams", "Segment", "Floor", "valid_depth", "choose_seed", "segment_box"]
 
 
@@ -58,19 +60,30 @@ class Segment:
 @dataclass(frozen=True)
 class Floor:
     """Which pixels see the floor: those whose depth puts them lower than ``min_z_m`` (W) for the
-    camera at pose W ← optical (rotation ``R``, position ``t``) with intrinsics ``K`` (fx, fy,
-    cx, cy). They are walls of the fill, like holes: a person's mask would otherwise spread from
-    their feet over the floor."""
+    camera at pose W ← optical (rotation ``R``, position ``t``) with intrinsics ``K``: a
+    :class:`CameraIntrinsics` (its lens distortion bends the per-pixel rays) or a pinhole
+    (fx, fy, cx, cy). They are walls of the fill, like holes: a person's mask would otherwise
+    spread from their feet over the floor."""
 
     R: np.ndarray
     t: np.ndarray
-    K: tuple[float, float, float, float]
+    K: CameraIntrinsics | tuple[float, float, float, float]
     min_z_m: float
 
     def mask(self, x0: int, y0: int, depth_roi: np.ndarray) -> np.ndarray:
         """(h, w) bool: the floor pixels of the ROI whose top-left pixel is (x0, y0)."""
-        fx, fy, cx, cy = self.K
         h, w = depth_roi.shape
+        k = self.K
+        if isinstance(k, CameraIntrinsics) and k.has_distortion:
+            if x0 >= 0 and y0 >= 0 and x0 + w <= k.width and y0 + h <= k.height:
+                gx, gy = k.normalized_grid()
+                x, y = gx[y0:y0 + h, x0:x0 + w], gy[y0:y0 + h, x0:x0 + w]
+            else:  # an ROI beyond the calibrated image (a size mismatch): its own rays
+                u, v = np.meshgrid(np.arange(x0, x0 + w, dtype=float), np.arange(y0, y0 + h, dtype=float))
+                x, y = (c.reshape(h, w) for c in k.normalized(u, v))
+            with np.errstate(invalid="ignore"):
+                return depth_roi * (self.R[2, 0] * x + self.R[2, 1] * y + self.R[2, 2]) + self.t[2] < self.min_z_m
+        fx, fy, cx, cy = (k.fx, k.fy, k.cx, k.cy) if isinstance(k, CameraIntrinsics) else k
         a = self.R[2, 0] * (np.arange(x0, x0 + w) - cx) / fx  # world z of the ray per unit depth
         b = self.R[2, 1] * (np.arange(y0, y0 + h) - cy) / fy + self.R[2, 2]
         with np.errstate(invalid="ignore"):

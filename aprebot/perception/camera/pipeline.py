@@ -32,7 +32,7 @@ import numpy as np
 
 from aprebot.core.log import get_logger
 from aprebot.core.messages import Perception, TrackSet
-from aprebot.perception.base import BadFrames, PerceptionModeError, PerceptionSource, register_mode
+from aprebot.perception.base import BadFrames, CameraBox, PerceptionModeError, PerceptionSource, register_mode
 from aprebot.perception.camera.bytetrack import ByteTracker, ByteTrackParams
 from aprebot.perception.camera.state import G_M_S2, Measurement, StateParams, VelocityEstimator, measure
 from aprebot.perception.camera.depth_segment import Floor, SegmentParams, segment_box
@@ -110,6 +110,7 @@ class CameraPipeline:
         self.tracks: dict[int, CameraTrack] = {}
         self.last_timing_ms: dict[str, float] = {}
         self.last_detections = None
+        self.last_boxes: list = []  # CameraBox per tracked box of the last frame (inspect())
         self.counts = {"detections": 0, "tracks": 0, "masks_empty": 0, "masks_fallback_seed": 0,
                        "masks_at_side": 0}
 
@@ -123,7 +124,7 @@ class CameraPipeline:
         t2 = clock()
         masks = []
         k = frame.intrinsics
-        floor = Floor(world_from_camera.R, world_from_camera.t, (k.fx, k.fy, k.cx, k.cy),
+        floor = Floor(world_from_camera.R, world_from_camera.t, k,
                       ground_z_m + self.state.ground_clear_m)
         for b in boxes:
             seg = segment_box(frame.depth_m, det.xyxy[b.det_index], self.segment, floor)
@@ -154,6 +155,9 @@ class CameraPipeline:
         t4 = clock()
         self.counts["detections"] += len(det)
         self.last_detections = det
+        self.last_boxes = [CameraBox(b.id, det.xyxy[b.det_index], det.label[b.det_index], det.score[b.det_index],
+                                     None if seg is None else seg.u, None if seg is None else seg.v)
+                           for b, seg in zip(boxes, masks)]
         marks = (t0, t1, t2, t3, t4)
         self.last_timing_ms = {s: 1e3 * (marks[i + 1] - marks[i]) for i, s in enumerate(CAMERA_STAGES)}
         self.last_timing_ms["total"] = 1e3 * (t4 - t0)
@@ -205,12 +209,14 @@ class LidarCameraPerception(PerceptionSource):
     def update(self, t_s: float, odometry: Odometry, lidar: LidarFrame | None,
                rgbd: RGBDFrame | None) -> Perception:
         out = self.lidar.update(t_s, odometry, lidar, None)
+        self._camera_new = False
         if rgbd is not None:
             problem = self.check(rgbd, t_s)
             if problem:
                 self._bad.note(problem, t_s)
             else:
                 self._frame(rgbd, t_s, out.lidar)
+                self._camera_new = True
         for cid in self.camera.expire(t_s):
             self.fusion.forget(cid)
         camera = self._camera_tracks(t_s, out.lidar)
@@ -272,6 +278,12 @@ class LidarCameraPerception(PerceptionSource):
         if not ids:
             return TrackSet.empty()
         return TrackSet.from_arrays(ids, ps, vs, rs, labels)
+
+    def inspect(self) -> dict:
+        out = self.lidar.inspect()
+        if getattr(self, "_camera_new", False):
+            out["camera"] = self.camera.last_boxes
+        return out
 
     def stats(self) -> dict:
         cam = {f"camera_{k}": v for k, v in self.camera.counts.items()}

@@ -206,6 +206,7 @@ class LidarPerception(PerceptionSource):
                rgbd: RGBDFrame | None) -> Perception:
         pipe = self.pipeline
         pipe.poses.add(odometry)
+        self._clusters_new = False
         if lidar is not None:
             problem, nonfinite = pipe.step(lidar, odometry, t_s)
             self._counts["lidar_points_nonfinite"] += nonfinite
@@ -213,8 +214,13 @@ class LidarPerception(PerceptionSource):
                 self._bad.note(problem, t_s)
             else:
                 self._counts["lidar_frames_used"] += 1
+                self._clusters_new = True
         tracks = pipe.tracker.tracks(t_s)
         return Perception(t_s, odometry_to_state(odometry), tracks, TrackSet.empty(), static_xy=pipe.static_xy)
+
+    def inspect(self) -> dict:
+        new = getattr(self, "_clusters_new", False)
+        return {"clusters": self.pipeline.last_clusters} if new else {}
 
     def stats(self) -> dict:
         c = self._counts

@@ -167,6 +167,9 @@ class PredictingSource(PerceptionSource):
     def stats(self) -> dict:
         return {**self._source.stats(), **self.counts}
 
+    def inspect(self) -> dict:
+        return self._source.inspect()
+
     def update(self, t_s, odometry, lidar, rgbd) -> Perception:
         out = self._source.update(t_s, odometry, lidar, rgbd)
         self.last_raw = out

@@ -1,0 +1,247 @@
+"""``aprebot replay FILE.mcap``: perception and the tree run offline on a recording.
+
+:class:`RecordingRobot` is a :class:`~aprebot.robot.interface.Robot` that plays a recording
+back: the mission loop (:func:`aprebot.robot.mission.run_mission`, the same code as a live run)
+ticks on the recorded stamps and gets, at each tick, the frames that tick consumed. Which tick a
+frame belongs to is its log time (APREBot's recorder logs a frame at the tick that consumed it);
+for a bag recorded elsewhere the ticks are laid on the control period from the first odometry,
+and each frame goes to the first tick at or after its log time (newest first: an older frame not
+yet handed out is dropped, as a live driver queue of one would). The exact robot-clock stamps of
+APREBot's own recordings (``stamps`` of each tick) replace the nanosecond-rounded header stamps,
+so a simulator recording replays to the same decisions, tick for tick. Commands are collected,
+never sent anywhere.
+"""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+from aprebot.core.frames import SensorRig, VelocityCommand
+from aprebot.robot.interface import NO_SKILL, Robot, SkillState
+
+__all__ = ["RecordingRobot", "ReplayError"]
+
+
+class ReplayError(ValueError):
+    """A recording replay cannot use (no odometry, nothing to tick on)."""
+
+
+class RecordingRobot(Robot):
+    """A recording behind the robot interface. ``rig`` is the sensor rig to report (the
+    recording's own when it has one, else the config's); ``control_period_s`` the tick period
+    for bags without APREBot ticks."""
+
+    def __init__(self, recording, rig: SensorRig, *, control_period_s: float = 0.02):
+        self._rig = rig
+        self.control_period_s = float(control_period_s)
+        self.recording = recording
+        self.sent: list[VelocityCommand] = []
+        self.counts = {"lidar_frames": 0, "rgbd_frames": 0, "odometry": 0, "dropped_frames": 0}
+        ticks = recording.ticks()
+        self.ticks = ticks
+        self._stream = recording.messages({"lidar", "rgbd", "odom"})
+        self._next = None  # a message read ahead of the current tick
+        self._odom = None
+        self._lidar = self._rgbd = None
+        if ticks:
+            self._times_ns = [int(round(float(t["t"]) * 1e9)) for t in ticks]
+            self._times_s = [float(t["t"]) for t in ticks]
+        else:
+            first = None
+            for m in recording.messages({"odom"}):
+                first = m.log_time_ns
+                break
+            last = None
+            for m in recording.messages({"odom", "lidar"}):
+                last = m.log_time_ns
+            if first is None:
+                raise ReplayError(f"{recording.path}: no odometry in the recording (topic {_topic(recording, 'odom')}); "
+                                  "perception needs the robot's pose")
+            n = int((last - first) / (self.control_period_s * 1e9)) + 1
+            self._times_ns = [first + int(round(k * self.control_period_s * 1e9)) for k in range(n)]
+            self._times_s = [ns / 1e9 for ns in self._times_ns]
+        if not self._times_ns:
+            raise ReplayError(f"{recording.path}: nothing to replay (no ticks and no odometry)")
+        self._k = 0
+        self._after_send = False
+        self._load()
+
+    @property
+    def duration_s(self) -> float:
+        """The robot time (s) the replay covers: its number of ticks × the control period."""
+        return len(self._times_ns) * self.control_period_s
+
+    @property
+    def n_ticks(self) -> int:
+        return len(self._times_ns)
+
+    # -- playback ------------------------------------------------------------------------------
+    def _load(self) -> None:
+        """Read the frames of tick ``_k`` (those logged at or before its time not yet handed out)."""
+        if self._k >= len(self._times_ns):
+            return
+        now = self._times_ns[self._k]
+        stamps = self.ticks[self._k].get("stamps", {}) if self.ticks else {}
+        lidar = rgbd = None
+        while True:
+            m = self._next
+            if m is None:
+                m = next(self._stream, None)
+                if m is None:
+                    break
+            if m.log_time_ns > now:
+                self._next = m
+                break
+            self._next = None
+            if m.role == "odom":
+                self._odom = _exact(m.value, stamps.get("odom"))
+                self.counts["odometry"] += 1
+            elif m.role == "lidar":
+                self.counts["dropped_frames"] += lidar is not None
+                lidar = m.value
+            elif m.role == "rgbd":
+                self.counts["dropped_frames"] += rgbd is not None
+                rgbd = m.value
+        if lidar is not None:
+            lidar = _exact(lidar, stamps.get("lidar"))
+            self.counts["lidar_frames"] += 1
+        if rgbd is not None:
+            rgbd = _exact(rgbd, stamps.get("rgbd"))
+            self.counts["rgbd_frames"] += 1
+        self._lidar, self._rgbd = lidar, rgbd
+
+    # -- the Robot interface ---------------------------------------------------------------------
+    @property
+    def rig(self) -> SensorRig:
+        return self._rig
+
+    def now_s(self) -> float:
+        k = min(self._k, len(self._times_s) - 1)
+        return self._times_s[k] if self._k < len(self._times_s) else self._times_s[-1] + self.control_period_s
+
+    def odometry(self):
+        return self._odom
+
+    def lidar(self):
+        frame, self._lidar = self._lidar, None
+        return frame
+
+    def rgbd(self):
+        frame, self._rgbd = self._rgbd, None
+        return frame
+
+    def send(self, command: VelocityCommand) -> None:
+        self.sent.append(command)
+        self._after_send = True
+
+    def skill_state(self) -> SkillState:
+        if not self.ticks or self._k >= len(self.ticks):
+            return NO_SKILL
+        tick = self.ticks[self._k]
+        active = tick.get("skill_after" if self._after_send else "skill_before", False)
+        return SkillState(True, tick.get("skill") or "recorded", 0.0) if active else NO_SKILL
+
+    supports_skills = True  # the recorded robot's skill state is replayed, whatever it was
+
+    def finish(self) -> None:
+        """Read the rest of the recording (frames after the last tick are counted as dropped), so
+        that what is wrong with its end (a cut file) is counted too."""
+        for m in self._stream:
+            self.counts["dropped_frames"] += m.role != "odom"
+
+    def wait_tick(self) -> None:
+        self._k += 1
+        self._after_send = False
+        self._load()
+
+
+def _exact(frame, stamp):
+    """``frame`` with its stamp replaced by the recorded exact one when they agree (< 1 µs)."""
+    if stamp is None or abs(float(stamp) - frame.t_s) > 1e-6:
+        return frame
+    return replace(frame, t_s=float(stamp))
+
+
+def _topic(recording, role: str) -> str:
+    return next((t for t, r in recording._roles.items() if r == role), role)
+
+
+def recorded_setup(recording, out_dir, *, config_files=(), sets=(), tree=None):
+    """``(config, tree path)`` for replaying ``recording``: the recorded config (written to
+    ``out_dir/recorded_config.yaml``) under any ``config_files`` and ``sets``, and ``tree`` or
+    else the recorded tree (the recorded path when its text is unchanged, otherwise the recorded
+    text written to ``out_dir/recorded_tree.yaml``). A bag without APREBot metadata gets the
+    default config and tree."""
+    from pathlib import Path
+
+    from aprebot.config import load_config
+
+    out = Path(out_dir)
+    meta = recording.meta
+    files = []
+    if meta.get("config_yaml"):
+        out.mkdir(parents=True, exist_ok=True)
+        recorded = out / "recorded_config.yaml"
+        recorded.write_text(meta["config_yaml"])
+        files.append(str(recorded))
+    cfg = load_config(files=files + list(config_files), sets=list(sets))
+    if tree is None and meta.get("tree_yaml"):
+        path = Path(meta.get("tree_path", ""))
+        if path.is_file() and path.read_text() == meta["tree_yaml"]:
+            tree = str(path)
+        else:
+            out.mkdir(parents=True, exist_ok=True)
+            (out / "recorded_tree.yaml").write_text(meta["tree_yaml"])
+            tree = str(out / "recorded_tree.yaml")
+    return cfg, tree
+
+
+def compare_decisions(recorded: list[dict], replayed: list, digits: int = 6) -> dict:
+    """How many ticks' decisions (behaviour, target, β, command, skill) differ between the
+    recording's ticks and the replay's decisions, and the first that does."""
+    n = min(len(recorded), len(replayed))
+    differ, first = 0, None
+    for k in range(n):
+        a = recorded[k]["decision"]
+        b = replayed[k].to_json(digits)
+        if any(a.get(f) != b.get(f) for f in ("behaviour", "target_id", "beta", "yaw_rate", "v_cmd", "skill")):
+            differ += 1
+            if first is None:
+                first = {"tick": k, "t": recorded[k]["t"], "recorded": a, "replayed": b}
+    return {"compared": n, "differ": differ, "first_difference": first,
+            "length_recorded": len(recorded), "length_replayed": len(replayed)}
+
+
+def replay_recording(recording, out_dir, config, tree, *, method: str = "aprebot", perception: str | None = None,
+                     progress=None) -> dict:
+    """Run ``method`` (perception and the tree, or a baseline) on ``recording`` through the
+    mission loop; write ``out_dir/log.jsonl`` and ``perception.jsonl`` (the formats of ``aprebot
+    run``). Returns the summary: ticks, robot time, wall time, speed (× real time), frames
+    consumed, the recording's problems, and the comparison with the recorded decisions."""
+    import time
+    from pathlib import Path
+
+    from aprebot.core.frames import rig_from_config
+    from aprebot.methods import build_method
+    from aprebot.robot.mission import run_mission
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    rig = recording.rig_with(rig_from_config(config))
+    period = float(recording.meta.get("control_period_s") or 0.02)
+    robot = RecordingRobot(recording, rig, control_period_s=period)
+    source, controller = build_method(method, config, rig, perception=perception, tree=tree)
+    start = time.perf_counter()
+    result = run_mission(robot, source, controller, robot.duration_s,
+                         stale_odometry_s=config.mission.stale_odometry_s,
+                         log_path=out / "log.jsonl", replay_path=out / "perception.jsonl", progress=progress)
+    wall = time.perf_counter() - start
+    robot.finish()
+    summary = {"recording": str(recording.path), "out": str(out), "method": method, "tree": tree,
+               "ticks": result.ticks, "robot_s": round(result.sim_s, 3), "wall_s": round(wall, 3),
+               "speed_x_realtime": round(result.sim_s / wall, 2) if wall > 0 else None,
+               "frames": dict(robot.counts), "counters": {k: v for k, v in result.counters.items() if v},
+               "problems": dict(recording.problems)}
+    if robot.ticks:
+        summary["decisions"] = compare_decisions(robot.ticks, result.log.decisions)
+    return summary

@@ -1,0 +1,271 @@
+"""``aprebot run --record``: the run as one MCAP file that Foxglove opens as is.
+
+Channels (:mod:`aprebot.record.topics`): the raw sensor frames the mission consumed, as the ROS 2
+drivers publish them — ``sensor_msgs/msg/PointCloud2`` (Livox layout), colour ``Image`` (rgb8),
+aligned depth ``Image`` (32FC1, m: the dtype the perception read), ``CameraInfo``,
+``nav_msgs/msg/Odometry`` — the ``geometry_msgs/msg/Twist`` sent, ``/tf`` (odom → base_link) and
+``/tf_static`` (the sensor mounts from config), the depth masks (mono16 label image), and the
+decisions: ``/aprebot/tick``, one JSON object per control tick (:func:`aprebot.record.tick.describe_tick`:
+tracks with positions, velocities, radius and threat, the target, β, the behaviour, the tree's
+status). Every message's log time is the tick that consumed it (robot clock), its publish time
+the sensor stamp; a frame is written only on the tick that consumed it, so replay can hand each
+to perception on the same tick. The file's ``aprebot`` metadata holds the config, the tree and
+the method, so replay runs the same controller.
+
+Chunks are lz4-compressed (``compression``) and written as they fill (``chunk_size``), so a
+run that dies keeps all but its last chunk; the reader reads a truncated file up to the cut.
+"""
+
+from __future__ import annotations
+
+import json
+import queue
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+
+from aprebot.core.log import get_logger
+from aprebot.record import topics as T
+from aprebot.record.tick import TICK_FORMAT, camera_mask, describe_tick
+
+__all__ = ["McapRecorder", "RecordError", "TICK_SCHEMA", "run_meta"]
+
+
+class RecordError(RuntimeError):
+    """A recording cannot be written (path, missing extra)."""
+
+
+#: JSON schema of /aprebot/tick (Foxglove shows the fields with it)
+TICK_SCHEMA = {
+    "type": "object",
+    "title": "aprebot tick",
+    "properties": {
+        "t": {"type": "number", "description": "robot clock, s"},
+        "stamps": {"type": "object"},
+        "decision": {"type": "object"},
+        "command": {"type": "array"},
+        "target": {"type": ["object", "null"]},
+        "tracks": {"type": "array"},
+        "clusters": {"type": ["object", "null"]},
+        "camera": {"type": ["array", "null"]},
+        "tree": {"type": ["object", "null"]},
+    },
+}
+
+
+def run_meta(config, tree: str | None, method: str, perception: str | None, control_period_s: float,
+             **extra) -> dict:
+    """The ``aprebot`` metadata of a recording: what replay needs to run the same controller
+    (the resolved config as YAML, the tree's path and text, method, perception, control period)
+    and ``extra`` (scenario, seed, source)."""
+    import yaml
+
+    import aprebot
+
+    meta = {"config_yaml": yaml.safe_dump(config.to_dict(), sort_keys=False), "method": method,
+            "perception": perception or "", "control_period_s": repr(float(control_period_s)),
+            "aprebot_version": getattr(aprebot, "__version__", ""), "tick_format": str(TICK_FORMAT)}
+    if tree:
+        meta["tree_path"] = str(Path(tree).resolve())
+        try:
+            meta["tree_yaml"] = Path(tree).read_text()
+        except OSError:
+            pass
+    meta.update({k: str(v) for k, v in extra.items()})
+    return meta
+
+
+def _ns(t_s: float) -> int:
+    return max(0, int(round(float(t_s) * 1e9)))
+
+
+class McapRecorder:
+    """A :class:`~aprebot.robot.mission.MissionTap` writing ``path`` (a context manager: the file
+    is finished on exit, however the run ends). ``meta`` (str → str) goes into the file's
+    ``aprebot`` metadata record; ``rig`` gives ``/tf_static``."""
+
+    def __init__(self, path: str | Path, rig, *, meta: dict | None = None, compression: str = "lz4",
+                 chunk_size: int = 1 << 20, threaded: bool = True, queue_ticks: int = 100):
+        try:
+            from mcap.writer import CompressionType, Writer
+
+            from aprebot.ros import convert
+        except ImportError as exc:
+            raise RecordError(f"recording needs the ros extra ({exc}): pip install 'aprebot[ros]'") from None
+        self._cv = convert
+        self.path = Path(path)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._f = open(self.path, "wb")
+        except OSError as exc:
+            raise RecordError(f"{self.path}: cannot write the recording ({exc.strerror or exc})") from None
+        kinds = {"lz4": CompressionType.LZ4, "zstd": CompressionType.ZSTD, "none": CompressionType.NONE}
+        if compression not in kinds:
+            raise RecordError(f"recording compression must be one of {', '.join(kinds)}, found {compression!r}")
+        self._w = Writer(self._f, chunk_size=chunk_size, compression=kinds[compression])
+        self._w.start(profile="ros2", library="aprebot")
+        self._rig = rig
+        self._channels: dict[str, int] = {}
+        schemas: dict[str, int] = {}
+        for topic, typename in T.ROS_TYPES.items():
+            if typename not in schemas:
+                schemas[typename] = self._w.register_schema(name=typename, encoding="ros2msg",
+                                                            data=convert.msgdef(typename).encode())
+            self._channels[topic] = self._w.register_channel(topic=topic, message_encoding="cdr",
+                                                             schema_id=schemas[typename])
+        tick_schema = self._w.register_schema(name="aprebot/Tick", encoding="jsonschema",
+                                              data=json.dumps(TICK_SCHEMA).encode())
+        self._channels[T.TICK] = self._w.register_channel(topic=T.TICK, message_encoding="json", schema_id=tick_schema)
+        self._seq = {topic: 0 for topic in self._channels}
+        self.meta = {k: str(v) for k, v in (meta or {}).items()}
+        self.meta.setdefault("tick_format", str(TICK_FORMAT))
+        self._w.add_metadata("aprebot", self.meta)
+        self.bytes_by_topic: dict[str, int] = {}
+        self.ticks = 0
+        self.wall_s = 0.0  # time spent recording (s of wall clock)
+        self.writer_s = 0.0  # time the writer spent converting and writing (s of wall clock)
+        self._closed = False
+        self._wrote_static = False
+        self._error: str | None = None
+        self._warned_full = False
+        self._queue = None
+        if threaded:
+            self._queue = queue.Queue(maxsize=queue_ticks)
+            self._thread = threading.Thread(target=self._run, name="aprebot-mcap-writer", daemon=True)
+            self._thread.start()
+
+    # -- writing ---------------------------------------------------------------------------------
+    def _put(self, topic: str, msg, log_ns: int, publish_ns: int) -> None:
+        data = self._cv.serialize(msg, T.ROS_TYPES[topic])
+        self._write(topic, data, log_ns, publish_ns)
+
+    def _write(self, topic: str, data: bytes, log_ns: int, publish_ns: int) -> None:
+        self._w.add_message(channel_id=self._channels[topic], log_time=log_ns, data=data,
+                            publish_time=publish_ns, sequence=self._seq[topic])
+        self._seq[topic] += 1
+        self.bytes_by_topic[topic] = self.bytes_by_topic.get(topic, 0) + len(data)
+
+    def on_mission_tick(self, tick) -> None:
+        """Take tick ``tick``: what only this tick can give (the decisions, the tree's status,
+        perception's insides, which the next tick overwrites) is read now, on the control
+        thread; the conversion to ROS 2 messages, serialisation, compression and the file are the
+        writer thread's (``threaded``), so the control loop pays ~0.2 ms. The queue is bounded:
+        a writer that falls behind slows the loop down (logged once) rather than lose data."""
+        if self._error is not None:
+            raise RecordError(f"{self.path}: the recording failed: {self._error}")
+        start = time.perf_counter()
+        mask = None if tick.rgbd is None else camera_mask(tick, tick.rgbd.depth_m.shape[:2])
+        item = (tick.t_s, tick.odom, tick.lidar, tick.rgbd, mask, tick.command, describe_tick(tick))
+        if self._queue is None:
+            self._write_tick(*item)
+        else:
+            if self._queue.full() and not self._warned_full:
+                self._warned_full = True
+                get_logger("aprebot.record").warning("recorder_behind", path=str(self.path), queued=self._queue.maxsize,
+                                                     action="the control loop waits for the writer (nothing dropped)")
+            self._queue.put(item)
+        self.ticks += 1
+        self.wall_s += time.perf_counter() - start
+
+    def _run(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            if self._error is None:
+                try:
+                    self._write_tick(*item)
+                except Exception as exc:  # noqa: BLE001 — reported on the next tick and at close
+                    self._error = f"{type(exc).__name__}: {exc}"
+
+    def _write_tick(self, t_s, odom, lidar, rgbd, mask, command, record) -> None:
+        start = time.perf_counter()
+        cv, now = self._cv, _ns(t_s)
+        if not self._wrote_static:
+            self._put(T.TF_STATIC, cv.tf_static(self._rig, t_s), now, now)
+            self._wrote_static = True
+        if odom is not None:
+            stamp = _ns(odom.t_s)
+            self._put(T.ODOM, cv.odometry_to_msg(odom), now, stamp)
+            self._put(T.TF, odom_tf(odom, cv.ODOM, cv.BASE_LINK), now, stamp)
+        if lidar is not None:
+            self._put(T.LIDAR, cv.lidar_to_pointcloud2(lidar), now, _ns(lidar.t_s))
+        if rgbd is not None:
+            stamp = _ns(rgbd.t_s)
+            image, depth, info = cv.rgbd_to_messages(rgbd)
+            self._put(T.COLOR, image, now, stamp)
+            self._put(T.DEPTH, depth, now, stamp)
+            self._put(T.CAMERA_INFO, info, now, stamp)
+            if mask is not None:
+                self._put(T.MASKS, mono16_image(mask, rgbd.t_s, cv.CAMERA_OPTICAL), now, stamp)
+        self._put(T.CMD, cv.command_to_twist(command), now, now)
+        self._write(T.TICK, json.dumps(record).encode(), now, now)
+        self.writer_s += time.perf_counter() - start
+
+    # -- closing ---------------------------------------------------------------------------------
+    def close(self) -> None:
+        """Finish the file (summary, index, footer); idempotent."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._queue is not None:
+            self._queue.put(None)  # after everything queued: the writer drains, then stops
+            self._thread.join()
+        try:
+            self._w.finish()
+        finally:
+            self._f.close()
+        get_logger("aprebot.record").info("recorded", path=str(self.path), ticks=self.ticks,
+                                          mb=round(self.path.stat().st_size / 1e6, 2),
+                                          loop_ms_per_tick=round(1e3 * self.wall_s / max(1, self.ticks), 3),
+                                          writer_ms_per_tick=round(1e3 * self.writer_s / max(1, self.ticks), 3))
+        if self._error is not None:
+            raise RecordError(f"{self.path}: the recording failed: {self._error} (what came before is in the file)")
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+        return False
+
+
+def _types():
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_HUMBLE).types
+
+
+def _header(t_s: float, frame_id: str):
+    ty = _types()
+    sec, nsec = _stamp(t_s)
+    return ty["std_msgs/msg/Header"](stamp=ty["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec), frame_id=frame_id)
+
+
+def _stamp(t_s: float) -> tuple[int, int]:
+    ns = _ns(t_s)
+    return ns // 1_000_000_000, ns % 1_000_000_000
+
+
+def odom_tf(odom, parent: str, child: str):
+    """``tf2_msgs/msg/TFMessage`` with the transform parent (odom) ← child (base_link) at the
+    odometry's stamp: Foxglove's 3-D panel places the robot with it."""
+    ty = _types()
+    w, x, y, z = (float(v) for v in odom.q)
+    tf = ty["geometry_msgs/msg/TransformStamped"](
+        header=_header(odom.t_s, parent), child_frame_id=child,
+        transform=ty["geometry_msgs/msg/Transform"](
+            translation=ty["geometry_msgs/msg/Vector3"](x=float(odom.p[0]), y=float(odom.p[1]), z=float(odom.p[2])),
+            rotation=ty["geometry_msgs/msg/Quaternion"](x=x, y=y, z=z, w=w)))
+    return ty["tf2_msgs/msg/TFMessage"](transforms=[tf])
+
+
+def mono16_image(mask: np.ndarray, t_s: float, frame_id: str):
+    """A (H, W) uint16 label image as ``sensor_msgs/msg/Image`` (mono16, little-endian)."""
+    ty = _types()
+    mask = np.ascontiguousarray(mask, dtype="<u2")
+    h, w = mask.shape
+    return ty["sensor_msgs/msg/Image"](header=_header(t_s, frame_id), height=h, width=w, encoding="mono16",
+                                       is_bigendian=0, step=2 * w, data=mask.view(np.uint8).reshape(-1))

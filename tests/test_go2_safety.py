@@ -1,0 +1,123 @@
+"""The Go2 bridge's safety limits (aprebot.robot.go2.safety), pure numpy: the speed envelope's
+clip and slew, the geofence (circle and polygon) and the latched e-stop; and the go2 config
+section's defaults."""
+
+from __future__ import annotations
+
+import math
+import threading
+
+import numpy as np
+import pytest
+
+from aprebot.config import load_config
+from aprebot.robot.go2.safety import EStop, Geofence, SafetyError, SpeedEnvelope
+
+
+def envelope(dt=0.02, accel=2.0, yaw_accel=6.0):
+    return SpeedEnvelope(0.8, 0.4, 0.3, 1.5, accel, yaw_accel, dt)
+
+
+def test_envelope_clips_each_axis_and_counts():
+    e = envelope()
+    assert np.allclose(e.clip([2.0, -1.0, 3.0]), [0.8, -0.3, 1.5])
+    assert np.allclose(e.clip([-2.0, 0.5, -3.0]), [-0.4, 0.3, -1.5])  # backwards has its own limit
+    assert np.allclose(e.clip([0.5, 0.1, 0.2]), [0.5, 0.1, 0.2])
+    assert e.clipped == 2
+    assert np.allclose(e.clip([math.nan, math.inf, 0.1]), [0.0, 0.0, 0.1])  # non-finite is no motion
+
+
+def test_envelope_slew_limits_the_change_per_tick():
+    e = envelope(dt=0.02, accel=2.0, yaw_accel=5.0)
+    first = e.slew([0.8, 0.6, 1.0])
+    assert np.hypot(first[0], first[1]) == pytest.approx(0.04)  # 2 m/s² · 20 ms, along the target
+    assert first[0] / first[1] == pytest.approx(0.8 / 0.6)
+    assert first[2] == pytest.approx(0.1)
+    for _ in range(100):
+        out = e.slew([0.8, 0.6, 1.0])
+    assert np.allclose(out, [0.8, 0.6, 1.0])  # reached, then held
+    e.reset()
+    assert np.allclose(e.last, 0)
+
+
+def test_envelope_rejects_bad_limits_naming_the_key():
+    with pytest.raises(SafetyError, match="go2.max_accel_m_s2"):
+        SpeedEnvelope(0.8, 0.4, 0.3, 1.5, 0.0, 6.0, 0.02)
+    with pytest.raises(SafetyError, match="go2.max_vy_m_s"):
+        SpeedEnvelope(0.8, 0.4, -1.0, 1.5, 2.0, 6.0, 0.02)
+
+
+def test_circle_fence_slows_outward_motion_and_keeps_tangential():
+    f = Geofence(radius_m=2.0, center_xy_m=(1.0, 0.0), lookahead_s=0.5)
+    assert np.allclose(f.limit([1.0, 0.0], [1.0, 0.0]), [1.0, 0.0])  # 2 m from the fence: free
+    out = f.limit([2.5, 0.0], [1.0, 0.7])  # 0.5 m inside: outward at most 0.5 / 0.5 = 1 m/s
+    assert np.allclose(out, [1.0, 0.7])
+    out = f.limit([2.9, 0.0], [1.0, 0.7])  # 0.1 m inside: outward at most 0.2 m/s, tangential kept
+    assert np.allclose(out, [0.2, 0.7])
+    assert np.allclose(f.limit([2.9, 0.0], [-1.0, 0.0]), [-1.0, 0.0])  # inward untouched
+    assert f.clipped == 1
+
+
+def test_outside_the_fence_only_inward_motion_is_left():
+    f = Geofence(radius_m=1.0, lookahead_s=0.5)
+    assert np.allclose(f.limit([2.0, 0.0], [0.5, 0.5]), [0.0, 0.0])  # outward and sideways: nothing
+    assert np.allclose(f.limit([2.0, 0.0], [-0.5, 0.5]), [-0.5, 0.0])  # the inward part only
+    assert np.allclose(f.limit([2.0, 0.0], [-0.5, 0.0]), [-0.5, 0.0])
+
+
+def test_a_robot_driven_at_the_fence_never_leaves_it():
+    f = Geofence(radius_m=1.0, lookahead_s=0.3)
+    p = np.zeros(2)
+    for _ in range(500):  # 10 s at 50 Hz, commanded 1 m/s outwards at 30° off the radius
+        v = f.limit(p, [math.cos(0.5), math.sin(0.5)])
+        p = p + 0.02 * v
+    assert np.hypot(*p) < 1.0
+    assert np.hypot(*p) > 0.9  # it got close: the fence slowed it, did not freeze it early
+
+
+def test_polygon_fence_and_body_frame():
+    square = [0, 0, 4, 0, 4, 2, 0, 2]  # flat x, y pairs as in the config
+    f = Geofence(polygon_xy_m=square, lookahead_s=0.5)
+    d, n = f.inside_distance([3.9, 1.0])
+    assert d == pytest.approx(0.1) and np.allclose(n, [1, 0])
+    d, n = f.inside_distance([5.0, 1.0])
+    assert d == pytest.approx(-1.0) and np.allclose(n, [1, 0])
+    assert np.allclose(f.limit([3.9, 1.0], [1.0, 0.3]), [0.2, 0.3])
+    # body frame: heading +90° (x_body = +y_W); the robot 0.1 m below the top edge y = 2
+    vb = f.limit_body([2.0, 1.9], math.pi / 2, [1.0, 0.0])
+    assert np.allclose(vb, [0.2, 0.0])
+    with pytest.raises(SafetyError, match="go2.geofence_polygon_xy_m"):
+        Geofence(polygon_xy_m=[0, 0, 1, 1, 2])
+    with pytest.raises(SafetyError, match="at least 3"):
+        Geofence(polygon_xy_m=[0, 0, 1, 1])
+    with pytest.raises(SafetyError, match="go2.geofence_radius_m"):
+        Geofence(radius_m=0.0)
+
+
+def test_estop_latches_until_released_explicitly():
+    e = EStop()
+    assert not e.engaged
+    assert e.engage("test") and e.engaged
+    assert not e.engage("again")  # already engaged: one engagement
+    assert e.engagements == 1 and e.reason == "test"
+    assert e.engaged
+    assert e.release() and not e.engaged
+    assert not e.release()
+    threads = [threading.Thread(target=e.engage, args=("thread",)) for _ in range(8)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert e.engagements == 2  # eight concurrent engages are one transition
+
+
+def test_go2_config_defaults_build_the_limits():
+    cfg = load_config()
+    g = cfg.go2
+    assert g.mode == "sport" and g.dry_run is False and g.interface == "eth0"
+    e = SpeedEnvelope.from_config(g, 1.0 / g.control_rate_hz)
+    assert e.max_vx_forward_m_s == g.max_vx_forward_m_s
+    f = Geofence.from_config(g, (1.0, 2.0))
+    assert f.radius_m == g.geofence_radius_m and f.polygon is None
+    poly = load_config(sets=["go2.geofence_polygon_xy_m=[0, 0, 3, 0, 0, 3]"]).go2
+    assert Geofence.from_config(poly, (9.0, 9.0)).polygon.shape == (3, 2)

@@ -1,0 +1,275 @@
+"""The live view (rerun): RerunView writes an .rrd holding the cloud, clusters, tracks, target,
+camera image with boxes and masks, the robot and its path, and T^L, T, β and the behaviour;
+a recording converts tick by tick; the video overlay draws the target into the chase frames."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from aprebot.core import keys
+from aprebot.core.frames import CameraIntrinsics, LidarFrame, Odometry, RGBDFrame, SensorRig, VelocityCommand
+from aprebot.core.messages import Decision, Perception, RobotState, ThreatTable, TrackSet
+from aprebot.core.transforms import Transform, yaw_to_quat
+from aprebot.perception.base import CameraBox
+from aprebot.perception.lidar.frontend import Clusters
+from aprebot.robot.mission import MissionTick, target_view
+from aprebot.view import height_rgb, merged_tracks, threat_rgb
+
+pytest.importorskip("rerun")
+
+from aprebot.view.rerun_view import RerunView, TickFrames, ViewError, recording_to_rrd  # noqa: E402
+
+K = CameraIntrinsics(64, 48, 50.0, 50.0, 31.5, 23.5)
+RIG = SensorRig(Transform.mount(0.0, 0.0, 0.1), Transform.mount(0.3, 0.0, 0.05, optical=True), K)
+CONFIG = SimpleNamespace(robot=SimpleNamespace(radius_m=0.35))
+
+
+class FakePerception:
+    """inspect() as a LiDAR + camera source reports it: clusters on LiDAR ticks, boxes on RGB-D ticks."""
+
+    def __init__(self, seen):
+        self.seen = seen
+
+    def inspect(self):
+        return self.seen
+
+
+class FakeController:
+    """A blackboard with a threat table and a ticked two-node tree."""
+
+    def __init__(self, table):
+        import py_trees
+
+        self.table = table
+        self.root = py_trees.composites.Sequence("root", memory=False, children=[py_trees.behaviours.Success("ok")])
+        self.root.tick_once()
+
+    def read(self, key):
+        if key != keys.THREATS:
+            raise KeyError(key)
+        return self.table
+
+
+def synthetic_ticks(n=30, dt=0.05):
+    """``n`` MissionTicks of a robot walking +x while a ball (id 7) flies at it from +x; a LiDAR
+    frame every 2nd tick, an RGB-D frame every 3rd; the tree tracks from tick 10 and retreats
+    from tick 20."""
+    out = []
+    for k in range(n):
+        t = k * dt
+        p_robot = np.array([0.2 * t, 0.0, 0.3])
+        odom = Odometry(t, p_robot, yaw_to_quat(0.1), np.array([0.2, 0.0, 0.0]), np.zeros(3))
+        ball_p = np.array([4.0 - 3.0 * t, 0.1, 0.5 + 0.5 * t])
+        ball = TrackSet.from_arrays([7], [ball_p], [[-3.0, 0.0, 0.5]], [0.11], ["ball"])
+        person = TrackSet.from_arrays([3], [[1.0, 2.0, 0.9]], [[0.0, -0.5, 0.0]], [0.3], ["person"])
+        lidar_tracks = TrackSet.from_arrays([3, 7], [[1.0, 2.0, 0.9], ball_p], [[0.0, -0.5, 0.0], [-3.0, 0.0, 0.5]],
+                                            [0.3, 0.11], ["", ""])
+        camera_tracks = ball if k >= 10 else TrackSet.empty()
+        frame = Perception(t, RobotState(p_robot, odom.v, 0.1), lidar_tracks, camera_tracks)
+        threat = min(1.0, 0.05 * k)
+        table = ThreatTable(lidar_tracks, np.array([0.1, threat]), np.array([5.0, 1.0]),
+                            camera_tracks, np.full(len(camera_tracks), threat), np.full(len(camera_tracks), 1.0))
+        behaviour = "scan" if k < 10 else "track" if k < 20 else "retreat"
+        target_id = None if k < 10 else 7
+        decision = Decision(t, behaviour, target_id, threat, threat if target_id else 0.0, 0.5 if k >= 20 else 0.0,
+                            0.0, np.zeros(2))
+        lidar = rgbd = None
+        seen = {}
+        if k % 2 == 0:
+            rng = np.random.default_rng(k)
+            pts = rng.uniform([-3, -3, -0.3], [3, 3, 1.5], size=(200, 3)).astype(np.float32)
+            lidar = LidarFrame(t, pts, np.zeros(200, np.float32), np.zeros(200, np.float32))
+            seen["clusters"] = Clusters(center=np.array([ball_p]), radius=np.array([0.11]), box_min=np.array([ball_p - 0.1]),
+                                        box_max=np.array([ball_p + 0.1]), t_s=np.array([t]), n_points=np.array([12]))
+        if k % 3 == 0:
+            rgb = np.full((K.height, K.width, 3), 80, np.uint8)
+            rgbd = RGBDFrame(t, rgb, np.ones((K.height, K.width), np.float32), K)
+            u, v = np.meshgrid(np.arange(20, 30), np.arange(10, 20))
+            seen["camera"] = [CameraBox(7, [18, 8, 32, 22], "ball", 0.9, u.ravel(), v.ravel())]
+        tick = MissionTick(k, t, odom, lidar, rgbd, frame, decision, VelocityCommand(0.2, 0.0, 0.0),
+                           False, False, "hop" if k == 21 else None, target_view(frame, target_id),
+                           FakePerception(seen), FakeController(table))
+        out.append(tick)
+    return out
+
+
+def entities(path: Path) -> set[str]:
+    from rerun.chunk import RrdReader
+
+    return set(RrdReader(str(path)).store().schema().entity_paths())
+
+
+def test_rerun_view_writes_an_rrd_with_every_entity(tmp_path):
+    path = tmp_path / "sub" / "run.rrd"
+    with RerunView(CONFIG, RIG, path=path) as view:
+        for tick in synthetic_ticks():
+            view.on_mission_tick(tick)
+    assert path.stat().st_size > 20_000
+    got = entities(path)
+    for e in ("/world/lidar/cloud", "/world/lidar/clusters", "/world/tracks", "/world/tracks/velocity",
+              "/world/target", "/world/robot", "/world/robot/body", "/world/path", "/world/camera",
+              "/world/camera/image", "/world/camera/image/boxes", "/world/camera/image/mask",
+              "/plots/threat_lidar", "/plots/threat", "/plots/beta", "/plots/target_distance_m", "/log/behaviour",
+              "/tree"):
+        assert e in got, e
+    from rerun.chunk import RrdReader
+
+    rows: dict[str, int] = {}  # temporal rows per entity, over its chunks
+    for line in str(RrdReader(str(path)).store().summary()).splitlines():
+        if "rows=" in line and "static=False" in line:
+            name = line.split()[0]
+            rows[name] = rows.get(name, 0) + int(line.split("rows=")[1].split()[0])
+    assert rows["/world/lidar/cloud"] == 15  # only the ticks with a new LiDAR frame
+    assert rows["/world/camera/image"] == 10  # only the ticks with a new RGB-D frame
+    assert rows["/plots/threat"] == 30
+    assert rows["/log/behaviour"] == 4  # scan, track, retreat, and the hop started
+    assert rows["/tree"] == 1  # the tree's text, logged once: it never changed
+
+
+def test_tracks_merge_by_id_and_colours_follow_threat():
+    tick = synthetic_ticks(12)[11]
+    from aprebot.record.tick import describe_tick
+
+    rec = describe_tick(tick)
+    merged = merged_tracks(rec)
+    assert [t["id"] for t in merged] == [3, 7]
+    assert merged[1]["source"] == "camera"  # the camera's state of the ball wins
+    assert threat_rgb(0.0)[1] > threat_rgb(0.0)[0] and threat_rgb(1.0)[0] > threat_rgb(1.0)[1]
+    assert threat_rgb(None) == (160, 160, 160)
+    c = height_rgb(np.array([-1.0, 0.9, 5.0]))
+    assert c.shape == (3, 3) and c.dtype == np.uint8 and c[0, 2] > c[0, 0] and c[2, 0] > c[2, 2]
+
+
+def test_a_view_without_a_sink_is_one_line():
+    with pytest.raises(ViewError, match="needs an .rrd path"):
+        RerunView(CONFIG, RIG, spawn=False)
+
+
+class FakeRecording:
+    """A recording as aprebot.record.reader gives it: tick dicts and the decoded sensor messages
+    logged at their ticks (with one stray message at a time no tick has)."""
+
+    def __init__(self, ticks):
+        from aprebot.record.tick import camera_mask, describe_tick
+
+        self.meta = {"config_yaml": "robot:\n  radius_m: 0.4\n"}
+        self.rig = RIG
+        self._ticks = [describe_tick(t) for t in ticks]
+        msgs = []
+
+        def add(role, t_s, value):
+            msgs.append(SimpleNamespace(role=role, topic="/" + role, log_time_ns=int(round(t_s * 1e9)), value=value))
+
+        for t in ticks:
+            add("odom", t.t_s, t.odom)
+            if t.lidar is not None:
+                add("lidar", t.t_s, t.lidar)
+            if t.rgbd is not None:
+                add("rgbd", t.t_s, t.rgbd)
+                add("masks", t.t_s, camera_mask(t, (K.height, K.width)))
+            if t.k == 4:
+                add("lidar", t.t_s + 0.01, t.lidar)
+        self._msgs = msgs
+
+    def ticks(self):
+        return list(self._ticks)
+
+    def messages(self, roles=None):
+        return (m for m in self._msgs if roles is None or m.role in roles)
+
+
+def test_a_recording_converts_tick_by_tick(tmp_path):
+    from aprebot.view.rerun_view import robot_radius_of
+
+    rec = FakeRecording(synthetic_ticks(12))
+    frames = list(TickFrames(rec))
+    assert len(frames) == 12
+    assert sum("lidar" in got for _, got in frames) == 6 and sum("rgbd" in got for _, got in frames) == 4
+    counts = recording_to_rrd(rec, tmp_path / "rec.rrd")
+    assert counts == {"ticks": 12, "clouds": 6, "images": 4, "skipped": 1}
+    got = entities(tmp_path / "rec.rrd")
+    assert {"/world/lidar/cloud", "/world/camera/image/mask", "/world/tracks", "/plots/beta"} <= got
+    assert robot_radius_of(rec.meta) == pytest.approx(0.4) and robot_radius_of({}) == pytest.approx(0.35)
+
+
+def test_a_simulated_run_feeds_the_view_and_the_video_overlay(gl, tmp_path):
+    """A thrown ball at the simulated Go2: the view gets real clouds, images and tracks, and the
+    video's chase camera keeps the engaged ball in frame with the decision drawn on."""
+    import cv2
+
+    from aprebot.config import load_config
+    from aprebot.methods import build_method
+    from aprebot.robot.mission import run_mission
+    from aprebot_sim.backend import SimRobot, VideoRecorder
+    from aprebot_sim.scenarios import load_scenario
+
+    config = load_config()
+    tree = str(Path(__file__).resolve().parents[1] / "trees" / "aprebot.yaml")
+    trial = dataclasses.replace(load_scenario("thrown_ball_any").sample(3), duration_s=3.0)
+    with SimRobot(trial, config, chase_camera=True) as robot:
+        perception, controller = build_method("aprebot", config, robot.rig, perception="lidar+camera", tree=tree,
+                                              oracle=robot.oracle_tracks)
+        robot.enable_sensors(lidar=perception.needs_lidar, camera=perception.needs_camera)
+        with VideoRecorder(robot, tmp_path / "video.mp4", config.mission.video_fps) as video, \
+                RerunView(config, robot.rig, path=tmp_path / "run.rrd") as view:
+            result = run_mission(robot, perception, controller, trial.duration_s, truth=robot, taps=[view, video])
+    assert result.counters["tap_errors"] == 0
+    engaged = sum(t is not None for t in result.log.targets[:: video._every])
+    assert engaged > 0, "the ball was never engaged: pick another seed"
+    assert video.frames == 3 * round(config.mission.video_fps)
+    assert video.target_in_frame >= 0.8 * engaged  # the chase camera keeps the engaged ball in the picture
+    cap = cv2.VideoCapture(str(tmp_path / "video.mp4"))
+    try:
+        assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == video.frames
+    finally:
+        cap.release()
+    got = entities(tmp_path / "run.rrd")
+    assert {"/world/lidar/cloud", "/world/lidar/clusters", "/world/tracks", "/world/camera/image",
+            "/world/target", "/tree"} <= got
+
+
+def test_aprebot_view_draws_a_recording(gl, tmp_path, capsys):
+    """`aprebot view FILE.mcap --png --rrd` on a 3-s simulator recording; bad input is one line."""
+    pytest.importorskip("mcap")
+    import argparse
+
+    from aprebot.cli import view as view_cli
+    from aprebot.cli.common import UsageError
+    from aprebot.config import load_config
+    from aprebot.eval.trial import TrialOptions, load_trial, run_trial
+    from aprebot.record.writer import McapRecorder
+
+    tree = str(Path(__file__).resolve().parents[1] / "trees" / "aprebot.yaml")
+    trial = dataclasses.replace(load_trial("rear_human", None, 0), duration_s=3.0)
+    mcap = tmp_path / "run.mcap"
+    run_trial(trial, load_config(), TrialOptions(tree=tree, out_dir=str(tmp_path), plot=False,
+                                                  taps=lambda robot, rig, config: [McapRecorder(mcap, rig)]))
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--log-level")
+    ap.add_argument("--log-json", action="store_true")
+    sub = ap.add_subparsers(dest="command")
+    view_cli.add_parser(sub)
+
+    def run(*argv):
+        return view_cli.HANDLERS["view"](ap.parse_args(["view", *map(str, argv)]))
+
+    assert run(mcap, "--png", tmp_path / "view.png", "--rrd", tmp_path / "view.rrd") == 0
+    out = capsys.readouterr().out
+    assert "wrote" in out and "LiDAR frames" in out
+    assert (tmp_path / "view.png").read_bytes()[:4] == b"\x89PNG"
+    assert {"/world/lidar/cloud", "/world/camera/image", "/plots/threat"} <= entities(tmp_path / "view.rrd")
+    assert run(mcap, "--png", tmp_path / "early.png", "--t", 0.5) == 0
+    assert "t = 0.50 s" in capsys.readouterr().out
+    with pytest.raises(UsageError, match="say what to write"):
+        run(mcap)
+    with pytest.raises(UsageError, match="no such file"):
+        run(tmp_path / "missing.mcap", "--png", tmp_path / "x.png")
+    (tmp_path / "junk.mcap").write_bytes(b"not an mcap file at all")
+    with pytest.raises(UsageError, match="not an MCAP file"):
+        run(tmp_path / "junk.mcap", "--rrd", tmp_path / "x.rrd")
