@@ -254,6 +254,37 @@ def test_a_rosbag2_folder_without_aprebot_ticks_replays(recorded, tmp_path):
     assert any(t["decision"]["behaviour"] != "scan" for t in log)  # it sees the walker and reacts
 
 
+def test_a_ros1_bag_replays(recorded, tmp_path):
+    """A ROS 1 bag (ROS 1 serialisation, CameraInfo's upper-case K and D) replays through rosbags'
+    reader: here the recording's LiDAR, odometry and camera info re-encoded with rosbags' writer."""
+    from mcap.reader import make_reader
+    from rosbags.rosbag1 import Writer
+    from rosbags.typesys import Stores, get_typestore
+
+    from aprebot.record.reader import open_recording
+    from aprebot.record.replay import replay_recording
+    from aprebot.ros.convert import typestore
+
+    bag = tmp_path / "run.bag"
+    ros1, ros2 = get_typestore(Stores.ROS1_NOETIC), typestore()
+    keep = {"/livox/lidar", "/Odometry", "/camera/camera/color/camera_info"}
+    with open(recorded.mcap, "rb") as src, Writer(bag) as w:
+        conns = {}
+        for schema, channel, message in make_reader(src).iter_messages():
+            if channel.topic in keep:
+                if channel.topic not in conns:
+                    conns[channel.topic] = w.add_connection(channel.topic, schema.name, typestore=ros1)
+                w.write(conns[channel.topic], message.log_time, ros2.cdr_to_ros1(message.data, schema.name))
+    rec = open_recording(bag)
+    assert rec.kind == "rosbags"
+    live = next(t.rgbd for t in recorded.capture.ticks if t.rgbd is not None).intrinsics  # the simulator's camera
+    assert rec.rig_with(rig_from_config(recorded.config)).intrinsics.K.tolist() == live.K.tolist()  # ROS 1 CameraInfo
+    summary = replay_recording(rec, tmp_path / "out", recorded.config, TREE, perception="lidar")
+    assert summary["ticks"] >= 240 and summary["frames"]["lidar_frames"] > 50
+    assert summary["problems"] == {}
+    assert any(t["decision"]["behaviour"] != "scan" for t in _log(tmp_path / "out" / "log.jsonl"))
+
+
 def test_calib_check_passes_the_true_rig_and_flags_a_wrong_one(recorded):
     from aprebot.record.calib import calib_check
     from aprebot.record.reader import open_recording

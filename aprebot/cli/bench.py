@@ -51,6 +51,7 @@ def add_parser(sub) -> None:
     bc.add_argument("--compression", action="append", default=None, choices=("lz4", "zstd", "none"),
                     help="recording compression to measure (repeatable; default lz4)")
     bc.add_argument("--repeats", type=int, default=2, help="alternated runs of each (default 2)")
+    bc.add_argument("--view", action="store_true", help="also measure the live view (--view FILE.rrd; needs aprebot[view])")
     bc.add_argument("--json", action="store_true")
     add_config_args(bc)
     br = bsub.add_parser("reflex", help="the standard dodge grid (balls 4/6/8 m/s from 4 sides at 3 heights, sticks) "
@@ -152,14 +153,14 @@ def cmd_bench_reflex(args) -> int:
 
 @clear_errors("sim")
 def cmd_bench_record(args) -> int:
-    require_extras("bench record", "sim", "ros")
+    require_extras("bench record", "sim", "ros", *(["view"] if args.view else []))
     from aprebot.eval.bench.record import bench_record, format_bench_record
 
     if not args.seconds > 0 or args.repeats < 1:
         raise UsageError("--seconds must be > 0 and --repeats >= 1")
     cfg, tree = resolve(args, tree=False)
     res = bench_record(cfg, tree, scenario=args.scenario, seconds=args.seconds,
-                       compressions=tuple(args.compression or ["lz4"]), repeats=args.repeats)
+                       compressions=tuple(args.compression or ["lz4"]), repeats=args.repeats, view=args.view)
     print(json.dumps(res) if args.json else format_bench_record(res))
     return 0
 

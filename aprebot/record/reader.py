@@ -267,7 +267,13 @@ class Recording:
             if self._roles.get(topic) == "camera_info":
                 info = data if enc == "decoded" else cv.deserialize(bytes(data), "sensor_msgs/msg/CameraInfo")
                 break
-        intr = cv.camera_info_to_intrinsics(info) if info is not None else None
+        try:
+            intr = cv.camera_info_to_intrinsics(info) if info is not None else None
+        except ValueError as exc:
+            self._counting = True
+            self._problem("undecodable", f"camera info: {exc}; the configured intrinsics are used")
+            self._counting = False
+            intr = None
         if tf is None:
             return fallback if intr is None else replace(fallback, intrinsics=intr)
         return cv.rig_from_tf(tf, intr, fallback)

@@ -379,7 +379,8 @@ def camera_info_to_intrinsics(info) -> CameraIntrinsics:
     and ROI applied (fx/b, (cx − x_offset)/b, the ROI's size / b)."""
     what = "CameraInfo"
     width, height = _int(info, "width", what), _int(info, "height", what)
-    K = np.asarray(_field(info, "k", what), dtype=float).reshape(-1)
+    # ROS 2 names the matrices k, d; ROS 1 (a converted or AnyReader-read .bag) K, D
+    K = np.asarray(_field(info, "k" if hasattr(info, "k") else "K", what), dtype=float).reshape(-1)
     if K.size != 9 or not np.isfinite(K).all():
         raise MessageError(f"{what}: k {K.tolist()} is not 9 finite numbers")
     fx, skew, cx, fy, cy = K[0], K[1], K[2], K[4], K[5]
@@ -387,7 +388,8 @@ def camera_info_to_intrinsics(info) -> CameraIntrinsics:
         raise MessageError(f"{what}: k has fx {fx}, fy {fy} (an uncalibrated camera?)")
     if skew != 0.0:
         raise MessageError(f"{what}: k has skew {skew}; only zero skew is supported")
-    d = tuple(float(c) for c in np.asarray(_field(info, "d", what), dtype=float).reshape(-1))
+    d = tuple(float(c) for c in np.asarray(_field(info, "d" if hasattr(info, "d") else "D", what),
+                                           dtype=float).reshape(-1))
     model = str(_field(info, "distortion_model", what))
     if not any(d):
         d, model = (), ""
