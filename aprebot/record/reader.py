@@ -181,8 +181,7 @@ class Recording:
             if value is None:
                 continue
             if role in ("color", "depth", "camera_info"):
-                key = cv.stamp_to_ns(value.header.stamp) if hasattr(cv, "stamp_to_ns") else \
-                    int(round(cv.stamp_to_s(value.header.stamp) * 1e9))
+                key = cv.stamp_to_ns(value.header.stamp)
                 slot = pending.setdefault(key, {})
                 slot[role] = value
                 if len(slot) == 3:
@@ -226,9 +225,7 @@ class Recording:
         if role == "cmd":
             return cv.twist_to_command(msg)
         if role == "masks":
-            import numpy as np
-
-            return np.frombuffer(bytes(msg.data), dtype="<u2").reshape(msg.height, msg.width)
+            return cv.image_to_labels(msg)
         return msg  # color, depth, camera_info, tf_static
 
     def ticks(self) -> list[dict]:

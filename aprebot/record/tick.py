@@ -91,8 +91,22 @@ def _threats(controller) -> dict[tuple[str, int], tuple[float, float]]:
     return out
 
 
+#: The last tick described and its object, and its masks: the recorder, the live view and the
+#: video each describe the same tick, and it is built once (the mission loop's thread only).
+_LAST: dict = {"tick": None, "record": None, "mask": None}
+
+
 def describe_tick(tick) -> dict:
-    """The JSON object of one :class:`~aprebot.robot.mission.MissionTick` (see the module doc)."""
+    """The JSON object of one :class:`~aprebot.robot.mission.MissionTick` (see the module doc).
+    Built once per tick and shared by every tap that asks: read it, never change it."""
+    if _LAST["tick"] is not tick:
+        _LAST.update(tick=tick, record=None, mask=None)
+    if _LAST["record"] is None:
+        _LAST["record"] = _describe(tick)
+    return _LAST["record"]
+
+
+def _describe(tick) -> dict:
     frame, d = tick.frame, tick.decision
     threats = _threats(tick.controller)
     tracks = []
@@ -138,7 +152,16 @@ def describe_tick(tick) -> dict:
 
 def camera_mask(tick, shape: tuple[int, int]) -> np.ndarray | None:
     """The tick's depth masks as one (H, W) uint16 label image (pixel = ByteTrack id of the
-    mask, 0 = none), or None when the tick processed no RGB-D frame."""
+    mask, 0 = none), or None when the tick processed no RGB-D frame. Built once per tick (shared
+    as :func:`describe_tick` is: read it, never change it)."""
+    if _LAST["tick"] is not tick:
+        _LAST.update(tick=tick, record=None, mask=None)
+    if _LAST["mask"] is None or _LAST["mask"][0] != tuple(shape):
+        _LAST["mask"] = (tuple(shape), _mask(tick, shape))
+    return _LAST["mask"][1]
+
+
+def _mask(tick, shape: tuple[int, int]) -> np.ndarray | None:
     inspect = getattr(tick.perception, "inspect", None)
     if inspect is None or tick.frame is None:
         return None

@@ -24,8 +24,6 @@ import threading
 import time
 from pathlib import Path
 
-import numpy as np
-
 from aprebot.core.log import get_logger
 from aprebot.record import topics as T
 from aprebot.record.tick import TICK_FORMAT, camera_mask, describe_tick
@@ -189,7 +187,7 @@ class McapRecorder:
         if odom is not None:
             stamp = _ns(odom.t_s)
             self._put(T.ODOM, cv.odometry_to_msg(odom), now, stamp)
-            self._put(T.TF, odom_tf(odom, cv.ODOM, cv.BASE_LINK), now, stamp)
+            self._put(T.TF, cv.odometry_to_tf(odom), now, stamp)
         if lidar is not None:
             self._put(T.LIDAR, cv.lidar_to_pointcloud2(lidar), now, _ns(lidar.t_s))
         if rgbd is not None:
@@ -199,7 +197,7 @@ class McapRecorder:
             self._put(T.DEPTH, depth, now, stamp)
             self._put(T.CAMERA_INFO, info, now, stamp)
             if mask is not None:
-                self._put(T.MASKS, mono16_image(mask, rgbd.t_s, cv.CAMERA_OPTICAL), now, stamp)
+                self._put(T.MASKS, cv.labels_to_image(mask, rgbd.t_s), now, stamp)
         self._put(T.CMD, cv.command_to_twist(command), now, now)
         self._write(T.TICK, json.dumps(record).encode(), now, now)
         self.writer_s += time.perf_counter() - start
@@ -231,41 +229,3 @@ class McapRecorder:
         self.close()
         return False
 
-
-def _types():
-    from rosbags.typesys import Stores, get_typestore
-
-    return get_typestore(Stores.ROS2_HUMBLE).types
-
-
-def _header(t_s: float, frame_id: str):
-    ty = _types()
-    sec, nsec = _stamp(t_s)
-    return ty["std_msgs/msg/Header"](stamp=ty["builtin_interfaces/msg/Time"](sec=sec, nanosec=nsec), frame_id=frame_id)
-
-
-def _stamp(t_s: float) -> tuple[int, int]:
-    ns = _ns(t_s)
-    return ns // 1_000_000_000, ns % 1_000_000_000
-
-
-def odom_tf(odom, parent: str, child: str):
-    """``tf2_msgs/msg/TFMessage`` with the transform parent (odom) ← child (base_link) at the
-    odometry's stamp: Foxglove's 3-D panel places the robot with it."""
-    ty = _types()
-    w, x, y, z = (float(v) for v in odom.q)
-    tf = ty["geometry_msgs/msg/TransformStamped"](
-        header=_header(odom.t_s, parent), child_frame_id=child,
-        transform=ty["geometry_msgs/msg/Transform"](
-            translation=ty["geometry_msgs/msg/Vector3"](x=float(odom.p[0]), y=float(odom.p[1]), z=float(odom.p[2])),
-            rotation=ty["geometry_msgs/msg/Quaternion"](x=x, y=y, z=z, w=w)))
-    return ty["tf2_msgs/msg/TFMessage"](transforms=[tf])
-
-
-def mono16_image(mask: np.ndarray, t_s: float, frame_id: str):
-    """A (H, W) uint16 label image as ``sensor_msgs/msg/Image`` (mono16, little-endian)."""
-    ty = _types()
-    mask = np.ascontiguousarray(mask, dtype="<u2")
-    h, w = mask.shape
-    return ty["sensor_msgs/msg/Image"](header=_header(t_s, frame_id), height=h, width=w, encoding="mono16",
-                                       is_bigendian=0, step=2 * w, data=mask.view(np.uint8).reshape(-1))

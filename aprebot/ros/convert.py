@@ -43,8 +43,8 @@ __all__ = [
     "MessageError", "typestore", "stamp_to_s", "s_to_stamp", "make_time",
     "lidar_to_pointcloud2", "pointcloud2_to_lidar",
     "rgbd_to_messages", "messages_to_rgbd", "intrinsics_to_camera_info", "camera_info_to_intrinsics",
-    "odometry_to_msg", "msg_to_odometry", "command_to_twist", "twist_to_command",
-    "tf_static", "rig_from_tf", "serialize", "deserialize", "msgdef",
+    "odometry_to_msg", "msg_to_odometry", "odometry_to_tf", "command_to_twist", "twist_to_command",
+    "labels_to_image", "image_to_labels", "stamp_to_ns", "tf_static", "rig_from_tf", "serialize", "deserialize", "msgdef",
 ]
 
 MAP = "map"
@@ -150,7 +150,8 @@ def s_to_stamp(t_s: float) -> tuple[int, int]:
     return int(sec), int(nanosec)
 
 
-def _stamp_ns(stamp) -> int:
+def stamp_to_ns(stamp) -> int:
+    """A ROS stamp (sec, nanosec) → integer ns (exact: the key that pairs colour, depth and camera info)."""
     sec, nanosec = int(stamp.sec), int(stamp.nanosec)
     return sec * _NS + nanosec
 
@@ -201,7 +202,7 @@ def lidar_to_pointcloud2(frame: LidarFrame, frame_id: str = LIVOX_FRAME):
     rec = np.zeros(n, dtype=_LIVOX_DTYPE)
     rec["x"], rec["y"], rec["z"] = pts[:, 0], pts[:, 1], pts[:, 2]
     rec["intensity"] = inten
-    rec["timestamp"] = float(_stamp_ns(header.stamp)) + t_off.astype(np.float32).astype(np.float64) * 1e9
+    rec["timestamp"] = float(stamp_to_ns(header.stamp)) + t_off.astype(np.float32).astype(np.float64) * 1e9
     PointField = typestore().types["sensor_msgs/msg/PointField"]
     fields = [PointField(name=name, offset=off, datatype=dt, count=1) for name, off, dt in _LIVOX_FIELDS]
     return _new("sensor_msgs/msg/PointCloud2", header=header, height=1, width=n, fields=fields,
@@ -266,7 +267,7 @@ def pointcloud2_to_lidar(msg) -> LidarFrame:
     points = np.empty((rec.shape[0], 3), dtype=np.float32)
     points[:, 0], points[:, 1], points[:, 2] = rec["x"], rec["y"], rec["z"]
     if "timestamp" in have:
-        t_off = ((rec["timestamp"].astype(np.float64) - float(_stamp_ns(stamp))) * 1e-9).astype(np.float32)
+        t_off = ((rec["timestamp"].astype(np.float64) - float(stamp_to_ns(stamp))) * 1e-9).astype(np.float32)
     else:
         t_off = np.zeros(rec.shape[0], dtype=np.float32)
     intensity = rec["intensity"].astype(np.float32) if "intensity" in have else np.zeros(rec.shape[0], np.float32)
@@ -313,6 +314,17 @@ def _image_msg(t_s: float, frame_id: str, pixels: np.ndarray, encoding: str):
     data = np.ascontiguousarray(pixels).reshape(-1).view(np.uint8)
     return _new("sensor_msgs/msg/Image", header=_header(t_s, frame_id), height=h, width=w, encoding=encoding,
                 is_bigendian=0, step=data.size // max(h, 1), data=data.copy())
+
+
+def labels_to_image(labels: np.ndarray, t_s: float, frame_id: str = CAMERA_OPTICAL):
+    """An (H, W) label image (e.g. the depth masks, pixel = track id) → ``Image`` mono16."""
+    return _image_msg(t_s, frame_id, np.asarray(labels, dtype="<u2"), "mono16")
+
+
+def image_to_labels(msg) -> np.ndarray:
+    """A mono16 ``Image`` → (H, W) uint16 (native byte order)."""
+    _encoding(msg, "Image", {"mono16": None, "16UC1": None})
+    return _pixels(msg, "Image", "u2", 1)[:, :, 0].astype(np.uint16)
 
 
 def rgbd_to_messages(frame: RGBDFrame, frame_id: str = CAMERA_OPTICAL):
@@ -448,6 +460,15 @@ def odometry_to_msg(odom: Odometry, frame_id: str = ODOM, child_frame_id: str = 
     return _new("nav_msgs/msg/Odometry", header=_header(odom.t_s, frame_id), child_frame_id=str(child_frame_id),
                 pose=_new("geometry_msgs/msg/PoseWithCovariance", pose=pose, covariance=np.zeros(36)),
                 twist=_new("geometry_msgs/msg/TwistWithCovariance", twist=twist, covariance=np.zeros(36)))
+
+
+def odometry_to_tf(odom: Odometry, frame_id: str = ODOM, child_frame_id: str = BASE_LINK):
+    """The odometry's pose as a ``tf2_msgs/msg/TFMessage`` (``frame_id`` ← ``child_frame_id`` at
+    its stamp), for ``/tf``: what places the robot in Foxglove's 3-D panel."""
+    tf = _new("geometry_msgs/msg/Transform", translation=_vector3(odom.p), rotation=_quat_msg(odom.q))
+    ts = _new("geometry_msgs/msg/TransformStamped", header=_header(odom.t_s, frame_id),
+              child_frame_id=str(child_frame_id), transform=tf)
+    return _new("tf2_msgs/msg/TFMessage", transforms=[ts])
 
 
 def msg_to_odometry(msg) -> Odometry:
