@@ -421,13 +421,23 @@ def test_a_robot_that_cannot_take_the_stop_does_not_hide_the_first_error(config)
     assert [e["error"] for e in logs if e["event"] == "stop_not_sent"] == ["ConnectionError: cannot send"]
 
 
+class _AtTick:
+    """A mission tap that runs ``action()`` on tick ``k`` (after its command is sent)."""
+
+    def __init__(self, k, action):
+        self.k, self.action = k, action
+
+    def on_mission_tick(self, tick):
+        if tick.k == self.k:
+            self.action()
+
+
 def test_ctrl_c_stops_with_a_zero_command_and_returns_what_ran(config):
-    def interrupt(k, t):
-        if k == 5:
-            raise KeyboardInterrupt
+    def interrupt():
+        raise KeyboardInterrupt
 
     robot = FakeRobot()
-    result = run_mission(robot, PersonBehind(), Controller(str(TREE), config), 1.0, on_tick=interrupt)
+    result = run_mission(robot, PersonBehind(), Controller(str(TREE), config), 1.0, taps=[_AtTick(5, interrupt)])
     assert result.end == "stopped" and result.ticks == 6
     assert len(robot.sent) == 7 and _last_is_stop(robot)
 
@@ -438,15 +448,14 @@ def test_sigterm_is_a_clean_stop_and_the_old_handler_comes_back(config, tmp_path
     def previous(signum, frame):  # the process's handler before the mission
         raise AssertionError("the mission's own handler should have taken this SIGTERM")
 
-    def terminate(k, t):
-        if k == 5:
-            os.kill(os.getpid(), signal.SIGTERM)
+    def terminate():
+        os.kill(os.getpid(), signal.SIGTERM)
 
     robot = FakeRobot()
     old = signal.signal(signal.SIGTERM, previous)
     try:
         with pytest.raises(MissionTerminated) as info:
-            run_mission(robot, PersonBehind(), Controller(str(TREE), config), 1.0, on_tick=terminate,
+            run_mission(robot, PersonBehind(), Controller(str(TREE), config), 1.0, taps=[_AtTick(5, terminate)],
                         log_path=tmp_path / "log.jsonl")
         assert signal.getsignal(signal.SIGTERM) is previous  # restored
     finally:

@@ -9,17 +9,15 @@ import sys
 from pathlib import Path
 
 from aprebot.cli.common import UsageError, add_config_args, require_extras, setup_logging
+from aprebot.record.topics import SENSOR_TOPICS
 
 __all__ = ["add_parser", "HANDLERS"]
-
-_ROLES = ("lidar", "color", "depth", "camera_info", "odom")
 
 
 def _add_topics(p) -> None:
     p.add_argument("--topic", action="append", default=[], metavar="ROLE=TOPIC",
-                   help="read ROLE (" + ", ".join(_ROLES) + ") from TOPIC, for bags recorded with other names "
-                        "(default: /livox/lidar, /camera/camera/color/image_raw, "
-                        "/camera/camera/aligned_depth_to_color/image_raw, /camera/camera/color/camera_info, /Odometry)")
+                   help="read ROLE from TOPIC, for bags recorded with other names (defaults: "
+                        + ", ".join(f"{role}={topic}" for role, topic in SENSOR_TOPICS.items()) + ")")
 
 
 def add_parser(sub) -> None:
@@ -50,8 +48,8 @@ def _topics(args) -> dict[str, str]:
     out = {}
     for item in args.topic:
         role, sep, topic = item.partition("=")
-        if not sep or role not in _ROLES or not topic:
-            raise UsageError(f"--topic {item!r}: expected ROLE=TOPIC with ROLE one of {', '.join(_ROLES)}")
+        if not sep or role not in SENSOR_TOPICS or not topic:
+            raise UsageError(f"--topic {item!r}: expected ROLE=TOPIC with ROLE one of {', '.join(SENSOR_TOPICS)}")
         out[role] = topic
     return out
 

@@ -42,8 +42,10 @@ class RecordedMessage(NamedTuple):
     value: object
 
 
-_ROLES_OWN = {T.LIDAR: "lidar", T.COLOR: "color", T.DEPTH: "depth", T.CAMERA_INFO: "camera_info", T.ODOM: "odom",
+_ROLES_OWN = {**{topic: role for role, topic in T.SENSOR_TOPICS.items()},
               T.CMD: "cmd", T.MASKS: "masks", T.TICK: "tick", T.TF_STATIC: "tf_static"}
+#: role → its message type (from the own topic of that role), for topics a bag names otherwise
+_ROLE_TYPES = {role: T.ROS_TYPES[topic] for topic, role in _ROLES_OWN.items() if topic in T.ROS_TYPES}
 _IGNORED = {T.TF}  # known, not needed by replay
 
 
@@ -213,7 +215,7 @@ class Recording:
             if enc != "cdr":
                 self._problem("wrong_encoding", f"{topic}: encoding {enc!r}, expected cdr")
                 return None
-            expected = T.ROS_TYPES.get(topic) or _role_type(role)
+            expected = _ROLE_TYPES.get(role, "")
             if typename and expected and typename != expected:
                 self._problem("wrong_type", f"{topic}: type {typename!r}, expected {expected!r}")
                 return None
@@ -274,12 +276,6 @@ class Recording:
         if tf is None:
             return fallback if intr is None else replace(fallback, intrinsics=intr)
         return cv.rig_from_tf(tf, intr, fallback)
-
-
-def _role_type(role: str) -> str:
-    return {"lidar": "sensor_msgs/msg/PointCloud2", "odom": "nav_msgs/msg/Odometry", "cmd": "geometry_msgs/msg/Twist",
-            "color": "sensor_msgs/msg/Image", "depth": "sensor_msgs/msg/Image", "masks": "sensor_msgs/msg/Image",
-            "camera_info": "sensor_msgs/msg/CameraInfo", "tf_static": "tf2_msgs/msg/TFMessage"}.get(role, "")
 
 
 def open_recording(path: str | Path, topics: dict[str, str] | None = None) -> Recording:

@@ -172,7 +172,6 @@ def run_mission(
     truth: TruthSource | None = None,
     log_path: str | Path | None = None,
     replay_path: str | Path | None = None,
-    on_tick: Callable[[int, float], None] | None = None,
     progress: Callable[[int, int, Decision], None] | None = None,
     taps: tuple | list = (),
 ) -> MissionResult:
@@ -183,9 +182,8 @@ def run_mission(
     ``"skill_active"``, whether a skill owns the legs this tick); ``replay_path`` the perception
     frames in the ``aprebot tree replay`` input format, so another tree can be tried offline on
     the same run. Both are flushed every
-    tick: an interrupted run keeps what it recorded. ``on_tick(k, t_s)`` runs after tick k's
-    command is sent, before the robot advances; each of ``taps`` (:class:`MissionTap`) gets the
-    tick's :class:`MissionTick` then (a failing tap is logged once and dropped, counted in
+    tick: an interrupted run keeps what it recorded. Each of ``taps`` (:class:`MissionTap`) gets
+    the tick's :class:`MissionTick` after its command is sent, before the robot advances (a failing tap is logged once and dropped, counted in
     ``tap_errors``). ``log.targets`` holds each tick's :class:`TargetView` (None: no target).
 
     On every way out a zero command is sent last. Ctrl-C ends the mission (``end`` 'stopped')
@@ -279,8 +277,6 @@ def run_mission(
             if replayf and frame is not None:
                 replayf.write(json.dumps(frame_to_json(frame)) + "\n")
                 replayf.flush()
-            if on_tick:
-                on_tick(k, t)
             if progress:
                 progress(k, n_ticks, decision)
             if terminate.requested:
