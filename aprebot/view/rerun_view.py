@@ -33,7 +33,7 @@ from pathlib import Path
 
 import numpy as np
 
-from aprebot.core.transforms import Transform, quat_to_matrix
+from aprebot.core.transforms import Transform, yaw_to_quat
 from aprebot.record.tick import camera_mask, describe_tick, tree_text
 from aprebot.view import behaviour_rgb, height_rgb, merged_tracks, threat_of, threat_rgb
 
@@ -68,12 +68,11 @@ def world_from_body_of(record: dict, odom=None) -> Transform | None:
     """W ← B at the tick: from the odometry (full orientation) when given, else from the record's
     ``robot`` position and yaw (level body); None when the tick has neither."""
     if odom is not None:
-        return Transform(quat_to_matrix(odom.q), np.asarray(odom.p, dtype=float))
+        return odom.world_from_body
     robot = record.get("robot")
     if not robot:
         return None
-    c, s = math.cos(robot["yaw"]), math.sin(robot["yaw"])
-    return Transform(np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]), np.asarray(robot["p"], dtype=float))
+    return Transform.from_pose(robot["p"], yaw_to_quat(robot["yaw"]))
 
 
 def lidar_in_world(lidar, world_from_body: Transform, rig) -> np.ndarray:

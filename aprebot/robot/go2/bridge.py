@@ -235,7 +235,7 @@ class Go2Robot(Robot):
         now = self.now_s()
         s = self._streams[key]
         try:
-            stamp = _stamp_s(msg.stamp) if key == "sport" else convert.stamp_to_s(msg.header.stamp)
+            stamp = convert.stamp_to_s(msg.stamp if key == "sport" else msg.header.stamp)
         except Exception:  # noqa: BLE001 — a malformed message is counted, never raised in a DDS thread
             self.counters["bad_messages"] += 1
             return
@@ -517,7 +517,3 @@ class Go2Robot(Robot):
             _log.error("sport_call_failed", call=call, code=int(code),
                        hint="3102: not sent (no sport service on this interface/domain); 3104: no reply in time")
 
-
-def _stamp_s(stamp) -> float:
-    """A Unitree TimeSpec_ / builtin Time (sec, nanosec) in s."""
-    return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
