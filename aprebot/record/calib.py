@@ -32,6 +32,7 @@ from aprebot.perception.lidar.frontend import PoseBuffer
 __all__ = ["calib_check", "format_calib", "CalibBox"]
 
 _LABELS = ("human", "ball")
+_BIN_S = 0.005  # LiDAR points within one 5 ms bin share the pose of its centre time
 
 
 class CalibBox:
@@ -106,10 +107,15 @@ def calib_check(recording, rig, *, max_offset_s: float = 0.2, step_s: float = 0.
     p_all = np.concatenate([p for _, p in lidar_frames])
     order = np.argsort(t_all, kind="stable")
     t_all, p_all = t_all[order], p_all[order]
+    b_all = rig.body_from_lidar.apply(p_all)  # the points in B: the same for every offset
     offsets = np.round(np.arange(-max_offset_s, max_offset_s + step_s / 2, step_s), 6)
+    # one pose per 5 ms bin is plenty at these speeds: every bin a shifted point can fall in, once
+    k0 = int(np.floor((t_all[0] - max_offset_s - window_s) / _BIN_S)) - 1
+    k1 = int(np.ceil((t_all[-1] + max_offset_s + window_s) / _BIN_S)) + 1
+    R_bin, p_bin = poses.at(np.arange(k0, k1 + 1) * _BIN_S)
     per_offset = []
     for delta in offsets:
-        per_offset.append(_score(boxes, t_all, p_all, poses, rig, float(delta), window_s, depth_gate_m,
+        per_offset.append(_score(boxes, t_all, b_all, (k0, R_bin, p_bin), float(delta), window_s, depth_gate_m,
                                  floor_below_base_m))
     errs = np.array([s["h_err_px"] if s["pairs"] else np.inf for s in per_offset])
     best = int(np.argmin(errs))
@@ -126,26 +132,22 @@ def calib_check(recording, rig, *, max_offset_s: float = 0.2, step_s: float = 0.
     return report
 
 
-def _score(boxes, t_all, p_all, poses: PoseBuffer, rig, delta: float, window_s: float, gate_m: float,
+def _score(boxes, t_all, b_all, bin_poses, delta: float, window_s: float, gate_m: float,
            floor_below_base_m: float) -> dict:
     """Mean in-box fraction and reprojection errors over the boxes with ≥ 5 LiDAR points, with
-    LiDAR times shifted by ``delta`` (s)."""
+    LiDAR times shifted by ``delta`` (s). ``b_all`` are the points in B, ``bin_poses`` (first
+    bin k0, R (n, 3, 3), p (n, 3)) the poses W ← B of the 5 ms bins from k0·5 ms on."""
     fr, herr, verr = [], [], []
-    Rbl, tbl = rig.body_from_lidar.R, rig.body_from_lidar.t
+    k0, R_bin, p_bin = bin_poses
     for box, intr in boxes:
         lo, hi = np.searchsorted(t_all, [box.t_s - delta - window_s, box.t_s - delta + window_s])
         if hi - lo < 5:
             continue
-        t = t_all[lo:hi] + delta
-        pts_l = p_all[lo:hi]
-        # one pose per 5 ms bin is plenty at these speeds
-        bins = np.round(t / 0.005).astype(np.int64)
-        ub, inv = np.unique(bins, return_inverse=True)
-        R, p = poses.at(ub * 0.005)
-        Rw = R[inv] @ Rbl
-        pw = np.einsum("nij,nj->ni", Rw, pts_l) + np.einsum("nij,j->ni", R[inv], tbl) + p[inv]
+        k = np.round((t_all[lo:hi] + delta) / _BIN_S).astype(np.int64) - k0
+        R, p = R_bin[k], p_bin[k]
+        pw = np.einsum("nij,nj->ni", R, b_all[lo:hi]) + p
         pc = box.world_from_camera.inverse().apply(pw)
-        front = (pc[:, 2] > 0.1) & (pw[:, 2] > p[inv][:, 2] - floor_below_base_m)
+        front = (pc[:, 2] > 0.1) & (pw[:, 2] > p[:, 2] - floor_below_base_m)
         pc = pc[front]
         if pc.shape[0] < 5:
             continue
