@@ -58,12 +58,21 @@ retreat:
 
 # reflex evasion: the policy and its trigger
 reflex:
-  policy: analytic_sidestep              # [-] reflex policy name (checked against the reflex registry)
+  policy: planned                        # [-] reflex policy name (checked against the reflex registry): planned (model-predictive choice among the measured motions), analytic_sidestep, learned (the chooser distilled from planned), fixed_SKILL
   trigger_beta: 0.3                      # [-] β at which the reflex counts as triggered (behaviour 'reflex')
   max_speed_m_s: 1.0                     # [m/s] reflex speed limit (the walking policy sidesteps at about 1 m/s)
   away_fraction: 0.3                     # [-] share of the reflex step directed away from the obstacle rather than sideways
   static_speed_m_s: 0.1                  # [m/s] an obstacle moving slower than this relative to the robot is stepped straight away from (its path has no direction)
   learned_model: builtin                 # [-] ONNX policy of the 'learned' reflex ('builtin': aprebot/models/reflex.onnx, made by `aprebot train reflex`; relative paths are from the working directory); a missing or unusable file is logged once and the learned reflex walks the analytic sidestep, asking for no skill
+  motion_table: builtin                  # [-] measured body trajectories the 'planned' reflex predicts clearances with ('builtin': aprebot/models/motions.npz, made by `aprebot train motions`); a missing or unusable file is logged once and the planned reflex walks the analytic sidestep
+  plan_margin_m: 0.08                    # [m] clearance a planned motion must keep from the target's predicted path (its surface to the body's box)
+  plan_commit_lead_s: 0.04               # [s] the planner waits while some motion still clears by the margin when started this much later; it commits once none would
+  plan_tie_m: 0.05                       # [m] motions whose clearances lie within this of the best tie: the least energy among them is chosen
+  plan_horizon_s: 1.6                    # [s] how far ahead the planner predicts (at most; it stops past the target's time to contact)
+  plan_max_start_s: 0.3                  # [s] latest start from now the planner considers
+  plan_max_fall_share: 0.25              # [-] a motion that fell in more than this share of its measurements from the robot's entry state is not a candidate
+  plan_bounce_restitution: 0.6           # [-] restitution of a ball's predicted floor bounce
+  horizon_s: 0.8                         # [s] a fast engagement: while the target's time to contact is below this (or a skill owns the legs), reorientation and tracking turns yield to the reflex (YieldToReflex; a 2 rad/s turn under a committed skill turns a dodge into a fall)
 
 # the fixed time-to-contact rule of the 'w/o threat' ablation
 ttc_rule:

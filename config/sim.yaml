@@ -23,3 +23,7 @@ sim:
   odom_drift_m_per_m: 0.0       # [m/m] odometry xy random-walk drift per metre travelled
   fall_height_m: 0.15           # [m] the robot has fallen when its base is lower than this
   fall_tilt_rad: 1.0            # [rad] ... or tilted more than this from upright
+
+# the dodgeability oracle (`aprebot eval --feasibility`): which reference motions it tries
+feasibility:
+  primitives: ref-v1            # [-] reference set of motions rolled out at each fork: a set shipped in aprebot_sim/primitive_sets (NAME.json) or a path to one; every figure names it

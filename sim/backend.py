@@ -325,8 +325,8 @@ class VideoRecorder:
     """An MP4 of the chase camera at ``fps``, written frame by frame (opencv's mp4v encoder).
 
     A :class:`~aprebot.robot.mission.MissionTap`: on every ``1/(fps·period)``-th tick it adds a
-    frame, with (``overlay``) what the robot decided drawn on it — the behaviour, T^L, T, β and
-    the target (text and bars, top left), the target's track projected through the chase
+    frame, with (``overlay``) what the robot decided drawn on it — the behaviour, T^L, T, β, the
+    planned reflex's mode, choice and best candidates' clearances, and the target (text and bars, top left), the target's track projected through the chase
     camera (a circle of its radius at its position, an arrow to where its velocity takes it in
     0.5 s, its id) and the other tracks faintly — while the chase camera keeps the engaged
     target in frame with the robot (:meth:`aprebot_sim.camera.ChaseCamera.focus`)."""
@@ -404,8 +404,13 @@ class VideoRecorder:
         d = tick.decision
         lines = [f"t {tick.t_s:5.2f} s   {d.behaviour}" + (f"   skill {tick.started}" if tick.started else ""),
                  "target " + ("none" if tgt is None else f"#{tgt.id} ({tgt.source}) {tgt.distance_m:.2f} m")]
+        plan = d.reflex_plan
+        if plan:  # the planned reflex: what it is doing, and the best candidates' predicted clearances
+            head = plan.get("mode", "") + (f" {plan['choice']}" if plan.get("choice") else "")
+            best = list((plan.get("candidates") or {}).items())[:2]
+            lines.append(f"plan {head}" + "".join(f"  {n} {c:+.2f}m" for n, c in best))
         bars = (("T^L", d.threat_lidar, (214, 39, 40)), ("T", d.threat, (255, 127, 14)), ("beta", d.beta, (31, 119, 180)))
-        panel = img[4:4 + 22 * (len(lines) + len(bars)) + 6, 4:264]
+        panel = img[4:4 + 22 * (len(lines) + len(bars)) + 6, 4:400]
         panel[:] = (0.35 * panel).astype(np.uint8)  # a dark box the text reads on
         cv2.rectangle(img, (8, 10), (18, 22), behaviour_rgb(d.behaviour), -1)
         for i, text in enumerate(lines):

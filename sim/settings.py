@@ -10,6 +10,7 @@ dormant (accepted in an overlay, not loaded).
 
 from __future__ import annotations
 
+from aprebot.config.params import Param
 from aprebot.config.schema import float_param, register_section, vec3_param
 
 SIM_DEFAULTS = "sim.yaml"
@@ -31,6 +32,15 @@ register_section(
         float_param("odom_drift_m_per_m", 0.0, "m/m", "odometry xy random-walk drift per metre travelled", 0, 1),
         float_param("fall_height_m", 0.15, "m", "the robot has fallen when its base is lower than this", 0, 1),
         float_param("fall_tilt_rad", 1.0, "rad", "... or tilted more than this from upright", 0.1, 3.14),
+    ],
+    defaults=SIM_DEFAULTS,
+)
+register_section(
+    "feasibility",
+    "the dodgeability oracle (`aprebot eval --feasibility`): which reference motions it tries",
+    [
+        Param("primitives", str, "ref-v1", "-", "reference set of motions rolled out at each fork: a set shipped in "
+              "aprebot_sim/primitive_sets (NAME.json) or a path to one; every figure names it"),
     ],
     defaults=SIM_DEFAULTS,
 )

@@ -9,7 +9,7 @@ import pytest
 from aprebot.core import keys
 from aprebot.core.messages import Target, ThreatTable, TrackSet
 from aprebot.decision.threat import beta_schedule
-from aprebot.decision.tree.decorators import BetaBlend, TargetHysteresis, TTCBlend, YawRateSaturation
+from aprebot.decision.tree.decorators import BetaBlend, TargetHysteresis, TTCBlend, YawRateSaturation, YieldToReflex
 from aprebot.decision.tree.registry import BuildContext
 
 S = py_trees.common.Status
@@ -77,6 +77,49 @@ def test_yaw_saturation_outputs_zero_when_the_child_fails(cfg):
     node = YawRateSaturation("Yaw limit", {"max_rate_rad_s": 1.0}, ctx, [Scripted(ctx.namespace, [S.FAILURE])])
     node.tick_once()
     assert _get(ctx, keys.YAW_RATE) == 0.0 and node.status == S.FAILURE
+
+
+# ---------------------------------------------------------------- yielding to the reflex
+
+
+def _yield(cfg, target, skill_active=False, request=2.0, status=S.RUNNING):
+    """One tick of YieldToReflex (horizon 0.8 s) over a child requesting ``request`` rad/s."""
+    ctx = _ctx(cfg)
+    _put(ctx, keys.TARGET, target)
+    _put(ctx, keys.SKILL_ACTIVE, skill_active)
+    child = Scripted(ctx.namespace, [status], [{keys.YAW_REQUEST: request}])
+    node = YieldToReflex("Yield to reflex", {"horizon_s": 0.8}, ctx, [child])
+    node.tick_once()
+    assert node.status == status  # the child's status passes through
+    return _get(ctx, keys.YAW_REQUEST), node.feedback_message
+
+
+def test_yield_to_reflex_zeroes_the_turn_while_a_skill_owns_the_legs(cfg):
+    rate, why = _yield(cfg, _target(ttc=3.0), skill_active=True)
+    assert rate == 0.0 and "skill" in why and "yields" in why
+
+
+def test_yield_to_reflex_zeroes_the_turn_under_the_horizon(cfg):
+    rate, why = _yield(cfg, _target(ttc=0.5), request=-1.7)
+    assert rate == 0.0 and "TTC 0.50 s < 0.80 s" in why
+
+
+@pytest.mark.parametrize("ttc", [0.8, 3.0])
+def test_yield_to_reflex_passes_the_turn_otherwise(cfg, ttc):
+    rate, why = _yield(cfg, _target(ttc=ttc), request=-1.7)
+    assert rate == -1.7 and "passes" in why
+    assert _yield(cfg, None, request=0.6)[0] == 0.6  # no target: nothing to yield to
+
+
+def test_yield_to_reflex_does_not_count_the_yielded_leaf_as_engaged(cfg):
+    ctx = _ctx(cfg)
+    _put(ctx, keys.TARGET, _target(ttc=0.3))
+    _put(ctx, keys.SKILL_ACTIVE, False)
+    child = Scripted(ctx.namespace, [S.RUNNING], [{keys.YAW_REQUEST: 2.0}])
+    child.LABEL, child.engaged = "reorient", True
+    node = YieldToReflex("Yield to reflex", {"horizon_s": 0.8}, ctx, [child])
+    node.tick_once()
+    assert not child.engaged
 
 
 # ---------------------------------------------------------------- beta blending

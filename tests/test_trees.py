@@ -168,3 +168,29 @@ def test_node_parameter_orderings_are_refused_at_load_time(tmp_path, cfg):
                for m in messages), messages
     assert any(m.startswith(f"{f}:10:22:") and "retreat_ttc_s (5.0) must not exceed retreat_off_ttc_s (4.0)" in m
                for m in messages), messages
+
+
+def _incoming(ttc_s: float, in_camera: bool) -> Perception:
+    """A ball 3 m away, 60° left of the heading, flying straight at the robot with TTC ``ttc_s``."""
+    bearing = math.radians(60.0)
+    p = np.array([3.0 * math.cos(bearing), 3.0 * math.sin(bearing), 0.3])
+    v = -(p - _robot().p) / 3.0 * (3.0 / ttc_s)
+    v[2] = 0.0
+    tracks = TrackSet.from_arrays([TRACK_ID], [p], [v], [0.1], ["ball"])
+    return Perception(0.0, _robot(), tracks, tracks if in_camera else TrackSet.empty())
+
+
+@pytest.mark.parametrize("in_camera", [False, True], ids=["reorient", "track"])
+@pytest.mark.parametrize("tree", TREES, ids=lambda p: p.name)
+def test_turning_yields_to_the_reflex_in_a_fast_engagement(tree, in_camera, cfg):
+    """design.md §7: at TTC 0.5 s (< reflex.horizon_s) the tree does not turn; at 3 s it does
+    (toward the target, left), unless the tree has no turn for that case (w/o reorientation)."""
+    assert cfg.reflex.horizon_s == 0.8
+    slow = Controller(tree, cfg).step(_incoming(3.0, in_camera))
+    fast = Controller(tree, cfg).step(_incoming(0.5, in_camera))
+    assert slow.target_id == fast.target_id == TRACK_ID
+    assert fast.yaw_rate == 0.0 and fast.behaviour not in ("reorient", "track")
+    if tree.name == "ablation_no_reorient.yaml" and not in_camera:
+        assert slow.yaw_rate == 0.0  # it never turns toward a target the camera does not see
+    else:
+        assert slow.yaw_rate > 0.5

@@ -1,7 +1,7 @@
 # Ablation "w/o Reorient." (paper Tab. II): APREBot with active reorientation removed.
 # The robot never turns toward a target the camera does not see; it only keeps a target that
 # happens to be in view centred (track) and otherwise holds heading (scan). Threat assessment,
-# target switching, retreat and the beta-blended reflex are unchanged.
+# target switching, yielding turns to the reflex, retreat and the beta-blended reflex are unchanged.
 description: "APREBot without active reorientation"
 root:
   type: Sequence
@@ -31,13 +31,17 @@ root:
           name: Yaw limit
           max_rate_rad_s: $reorient.max_yaw_rate_rad_s
           child:
-            type: Selector
-            name: Heading
-            children:
-              - type: Track
-                name: Track
-              - type: Scan
-                name: Scan
+            type: YieldToReflex
+            name: Yield to reflex
+            horizon_s: $reflex.horizon_s
+            child:
+              type: Selector
+              name: Heading
+              children:
+                - type: Track
+                  name: Track
+                - type: Scan
+                  name: Scan
         - type: BetaBlend
           name: Beta blend
           child:

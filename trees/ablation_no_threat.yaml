@@ -31,17 +31,21 @@ root:
         - type: YawRateSaturation
           name: Yaw limit
           child:
-            type: Selector
-            name: Heading
-            children:
-              - type: Track
-                name: Track
-                use_threat_gap: false
-              - type: Reorient
-                name: Reorient
-                use_threat_gap: false
-              - type: Scan
-                name: Scan
+            type: YieldToReflex
+            name: Yield to reflex
+            horizon_s: $reflex.horizon_s
+            child:
+              type: Selector
+              name: Heading
+              children:
+                - type: Track
+                  name: Track
+                  use_threat_gap: false
+                - type: Reorient
+                  name: Reorient
+                  use_threat_gap: false
+                - type: Scan
+                  name: Scan
         - type: TTCBlend
           name: TTC switch
           reflex_ttc_s: $ttc_rule.reflex_ttc_s

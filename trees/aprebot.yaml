@@ -1,8 +1,9 @@
 # APREBot: threat-aware active perception and reflexive evasion (paper Sec. III-IV, design.md §2-3).
 # Perceive writes the blackboard: tracks, their threat (Eq. 1), the engaged target with
 # switching hysteresis, and its fused state (the camera's while it sees it). Act then turns the
-# camera toward the target (reorient), keeps it in view (track) or holds heading (scan), and
-# blends navigation retreat with the reflex by beta = g(T).
+# camera toward the target (reorient), keeps it in view (track) or holds heading (scan) — turning
+# yields while a fast engagement is on (a skill owns the legs, or the target's TTC is under
+# reflex.horizon_s) — and blends navigation retreat with the reflex by beta = g(T).
 # A "$section.key" value reads that key of the config (config/default.yaml, --config, --set).
 description: "APREBot: scan, reorient, track, retreat and reflex-evade, blended by beta = g(T)"
 root:
@@ -34,15 +35,19 @@ root:
           name: Yaw limit
           max_rate_rad_s: $reorient.max_yaw_rate_rad_s
           child:
-            type: Selector
-            name: Heading
-            children:
-              - type: Track
-                name: Track
-              - type: Reorient
-                name: Reorient
-              - type: Scan
-                name: Scan
+            type: YieldToReflex
+            name: Yield to reflex
+            horizon_s: $reflex.horizon_s
+            child:
+              type: Selector
+              name: Heading
+              children:
+                - type: Track
+                  name: Track
+                - type: Reorient
+                  name: Reorient
+                - type: Scan
+                  name: Scan
         - type: Subtree
           tree: evade
 subtrees:

@@ -54,10 +54,22 @@ def add_parser(sub) -> None:
     bc.add_argument("--view", action="store_true", help="also measure the live view (--view FILE.rrd; needs aprebot[view])")
     bc.add_argument("--json", action="store_true")
     add_config_args(bc)
+    bk = bsub.add_parser("skills", help="each evasive skill at full intensity against its goals: time to the goal from "
+                                        "standing, the share of random entries reaching it in time, falls at nominal and "
+                                        "random dynamics, time back to walking")
+    bk.add_argument("--entries", type=int, default=100, metavar="N", help="random entries per skill (default 100)")
+    bk.add_argument("--seed", type=int, default=0, help="seed of the random entries (default 0)")
+    bk.add_argument("--params", default=None, metavar="FILE",
+                    help="skills parameter file to bench (default: the shipped aprebot/models/skills.json)")
+    bk.add_argument("--workers", type=int, default=2, metavar="W", help="processes (default 2)")
+    bk.add_argument("--json", action="store_true", help="print one JSON object")
     br = bsub.add_parser("reflex", help="the standard dodge grid (balls 4/6/8 m/s from 4 sides at 3 heights, sticks) "
-                                        "under the oracle, reflex triggered at TTC 0.6 s, for each reflex policy")
+                                        "under the oracle, reflex triggered at TTC 0.6 s, for each reflex policy, "
+                                        "beside the grid's own ceiling (the reference motions' best)")
     br.add_argument("--policy", action="append", default=None, metavar="NAME",
-                    help="reflex policy (repeatable; default analytic_sidestep and learned)")
+                    help="reflex policy (repeatable; default planned, analytic_sidestep and learned, those registered)")
+    br.add_argument("--no-ceiling", action="store_true",
+                    help="skip the ceiling (every reference motion of feasibility.primitives from each case's fork)")
     br.add_argument("--json", action="store_true")
     add_config_args(br)
 
@@ -138,16 +150,40 @@ def cmd_bench_reflex(args) -> int:
     from aprebot.train.reflex.bench import bench_reflex, format_bench_reflex
 
     cfg, _ = resolve(args, tree=False)
-    policies = args.policy or ["analytic_sidestep", "learned"]
-    for name in policies:
+    policies = args.policy  # None: the defaults that are registered (the others skipped with a note)
+    for name in policies or ():
         if name not in REFLEX_POLICIES:
             raise UsageError(f"--policy: unknown reflex policy {name!r} (known: {', '.join(sorted(REFLEX_POLICIES))})")
-    res = bench_reflex(cfg, policies)
+    from aprebot_sim.primitives import PrimitiveSetError
+
+    try:
+        res = bench_reflex(cfg, policies, ceiling=not args.no_ceiling)
+    except PrimitiveSetError as exc:
+        raise UsageError(f"feasibility.primitives: {exc}") from None
     if args.json:
         slim = {**res, "policies": {k: {kk: vv for kk, vv in v.items() if kk != "cases"} for k, v in res["policies"].items()}}
         print(json.dumps(slim))
     else:
         print(format_bench_reflex(res))
+    return 0
+
+
+@clear_errors("sim")
+def cmd_bench_skills(args) -> int:
+    require_extras("bench skills", "sim")
+    from aprebot.eval.bench.skills import bench_skills, format_bench_skills, load_params
+
+    if args.entries < 1 or args.workers < 1 or args.seed < 0:
+        raise UsageError(f"--entries and --workers must be >= 1 and --seed >= 0, found {args.entries}, "
+                         f"{args.workers}, {args.seed}")
+    params = None
+    if args.params:
+        try:
+            params = load_params(args.params)
+        except (OSError, ValueError, TypeError, KeyError) as exc:
+            raise UsageError(f"--params {args.params}: {exc}") from exc
+    res = bench_skills(args.entries, args.seed, params, args.workers, params_file=args.params)
+    print(json.dumps(res) if args.json else format_bench_skills(res))
     return 0
 
 
@@ -165,7 +201,7 @@ def cmd_bench_record(args) -> int:
     return 0
 
 
-_BENCHES = {"record": cmd_bench_record, "train-env": cmd_bench_train_env, "reflex": cmd_bench_reflex, "tick": cmd_bench_tick, "sim": cmd_bench_sim, "locomotion": cmd_bench_locomotion,
+_BENCHES = {"skills": cmd_bench_skills, "record": cmd_bench_record, "train-env": cmd_bench_train_env, "reflex": cmd_bench_reflex, "tick": cmd_bench_tick, "sim": cmd_bench_sim, "locomotion": cmd_bench_locomotion,
             "perception": cmd_bench_perception}
 
 

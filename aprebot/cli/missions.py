@@ -83,6 +83,10 @@ def add_parser(sub) -> None:
     _add_campaign_args(ev, "campaign folder (default runs/eval-<suite>-<method or perception>-<tree>[-faults])",
                        "the summary")
     ev.add_argument("--keep-logs", action="store_true", help="keep each trial's per-tick logs")
+    ev.add_argument("--feasibility", metavar="DELAYS",
+                    help="also run the dodgeability oracle: fork each trial at the threat's onset plus each delay "
+                         "(comma-separated seconds, e.g. 0,0.1,0.2) and roll out the reference set "
+                         "feasibility.primitives; adds 'feasibility' to the summary and writes OUT/feasibility.jsonl")
     ev.add_argument("--ray", metavar="ADDRESS", help="run the trials as Ray tasks on the cluster at ADDRESS "
                     "('local': start one on this machine with --workers CPUs; needs aprebot[ray])")
 
@@ -212,6 +216,29 @@ def _method_and_faults(args):
     return mode, parse_faults(args.faults)
 
 
+#: The longest perception delay ``--feasibility`` accepts (s).
+MAX_FEASIBILITY_DELAY_S = 10.0
+
+
+def parse_delays(text: str) -> tuple[float, ...]:
+    """``--feasibility``'s delays: comma-separated seconds >= 0 (at most 10), sorted, repeats
+    dropped; a bad one is a :class:`UsageError` naming it."""
+    import math
+
+    out = set()
+    for item in str(text).split(","):
+        word = item.strip()
+        try:
+            value = float(word)
+        except ValueError:
+            value = math.nan
+        if not (math.isfinite(value) and 0.0 <= value <= MAX_FEASIBILITY_DELAY_S):
+            raise UsageError(f"--feasibility: {word!r} is not a delay in seconds from 0 to "
+                             f"{MAX_FEASIBILITY_DELAY_S:g} (give comma-separated seconds, e.g. 0,0.1,0.2)")
+        out.add(value + 0.0)  # -0.0 reads as 0
+    return tuple(sorted(out))
+
+
 def _campaign_workers(args) -> int:
     """Check a campaign's --trials, --seed and --workers; the worker count (default: CPU count)."""
     import os
@@ -242,22 +269,36 @@ def cmd_eval(args) -> int:
     from aprebot.eval.campaign import run_campaign
     from aprebot.eval.metrics import format_summary
 
+    delays = parse_delays(args.feasibility) if args.feasibility is not None else None
     cfg, tree = resolve(args)
     workers = _campaign_workers(args)
     mode, faults = _method_and_faults(args)
     _check_tree(args, cfg, tree)  # before the campaign folder is made
+    if delays is not None:
+        from aprebot.eval.trial import feasibility_set
+
+        try:
+            feasibility_set(cfg)  # the reference set, checked before the campaign folder is made
+        except ValueError as exc:
+            raise UsageError(f"feasibility.primitives: {exc}") from None
     who = mode if args.method == "aprebot" else args.method
     fault_tag = "" if faults is None else "-" + faults.slug()
-    out = args.out or str(Path("runs") / f"eval-{args.suite}-{who}-{Path(tree).stem}{fault_tag}")
+    feas_tag = "" if delays is None else "-feasibility"
+    out = args.out or str(Path("runs") / f"eval-{args.suite}-{who}-{Path(tree).stem}{fault_tag}{feas_tag}")
     summary = run_campaign(suite=args.suite, trials=args.trials, base_seed=args.seed, workers=workers,
                            perception=mode, tree=tree, config=cfg, config_files=args.config,
                            sets=args.sets, out_dir=out, keep_logs=args.keep_logs, method=args.method,
-                           faults=None if faults is None else faults.to_text(), ray=args.ray)
+                           faults=None if faults is None else faults.to_text(), ray=args.ray, feasibility=delays)
     what = f"tree {Path(tree).name}" if args.method == "aprebot" else f"method {args.method}"
     what += "" if faults is None else f", faults {faults.to_text()}"
-    return _report_campaign(args, summary, format_summary(summary, f"{args.suite} x{args.trials}, perception "
-                                                                   f"{mode}, {what}"),
-                            f"results: {out}/results.jsonl")
+    text = format_summary(summary, f"{args.suite} x{args.trials}, perception {mode}, {what}")
+    where = f"results: {out}/results.jsonl"
+    if delays is not None:
+        from aprebot.eval.metrics import format_feasibility
+
+        text += "\n" + format_feasibility(summary["feasibility"])
+        where += f"; per-trial oracle: {out}/feasibility.jsonl"
+    return _report_campaign(args, summary, text, where)
 
 
 @clear_errors("sim", "eval")

@@ -17,6 +17,7 @@ DETECTOR_DATA_DIR = "runs/detector-data"
 PREDICTOR_DATA_DIR = "runs/predictor-data"
 PREDICTOR_QUICK_DIR = "runs/predictor-quick"
 SKILLS_DIR, SKILLS_QUICK_DIR = "runs/skills-train", "runs/skills-quick"
+MOTIONS_DIR, MOTIONS_QUICK_DIR = "runs/motions", "runs/motions-quick"
 REFLEX_DIR, REFLEX_QUICK_DIR = "runs/reflex-train", "runs/reflex-quick"
 OMNI_DIR, OMNI_QUICK_DIR = "runs/omni-train", "runs/omni-quick"
 
@@ -59,14 +60,32 @@ def add_parser(sub) -> None:
     tp.add_argument("--workers", type=int, default=None, metavar="W", help="recording processes (default: CPU count)")
     tp.add_argument("--json", action="store_true", help="print the model card as one JSON object")
     add_config_args(tp)
-    ts = tsub.add_parser("skills", help="optimise the evasive skills' joint trajectories (hop, crouch, jump, back-off) "
-                                        "with CEM in the MuJoCo Go2 with the motors' torque-speed limit; writes "
-                                        "aprebot/models/skills.json and skills.md (resumes when run again)")
-    ts.add_argument("--quick", action="store_true", help=f"a smoke run (~20 s) into {SKILLS_QUICK_DIR}/")
+    ts = tsub.add_parser("skills", help="optimise the evasive skills' joint trajectories (hop, dash, back-off, crouch, "
+                                        "jump) with CMA-ES in the MuJoCo Go2 with the motors' torque-speed limit, over "
+                                        "random entry states and dynamics; writes aprebot/models/skills.json and "
+                                        "skills.md (resumes when run again)")
+    ts.add_argument("--quick", action="store_true", help=f"a smoke run (~30 s) into {SKILLS_QUICK_DIR}/")
+    ts.add_argument("--run-dir", metavar="DIR", help="where the search's checkpoint goes, one per generation, resumed "
+                                                     f"when present (default {SKILLS_DIR}-s<seed>)")
     ts.add_argument("--seed", type=int, default=0, help="seed of the search and of the random starts (default 0)")
     ts.add_argument("--out", metavar="PATH", help="parameter file to write (default aprebot/models/skills.json)")
     ts.add_argument("--workers", type=int, default=None, metavar="W", help="processes (default: CPU count)")
     ts.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    tmo = tsub.add_parser("motions", help="measure the body trajectories of the evasive motions (each skill, direction "
+                                          "and intensity, and full-speed walks) from many entry states in the MuJoCo "
+                                          "Go2, for the planned reflex; writes aprebot/models/motions.npz and its cards "
+                                          "(resumes when run again)")
+    tmo.add_argument("--quick", action="store_true", help=f"a smoke run (~5 s: one bin) into {MOTIONS_QUICK_DIR}/")
+    tmo.add_argument("--seed", type=int, default=0, help="seed of the entry states (default 0)")
+    tmo.add_argument("--out", metavar="PATH", help="table to write (default aprebot/models/motions.npz)")
+    tmo.add_argument("--work", metavar="DIR", help=f"checkpoints (default {MOTIONS_DIR}-s<seed>)")
+    tmo.add_argument("--workers", type=int, default=None, metavar="W", help="processes (default: CPU count)")
+    tmo.add_argument("--json", action="store_true", help="print the card as one JSON object")
+    tset = tsub.add_parser("reference-set", help="freeze the dodgeability oracle's reference set NAME from the skill "
+                                                 "library as it is now (aprebot_sim/primitive_sets/NAME.json; a set "
+                                                 "never changes once written)")
+    tset.add_argument("name", help="the new set's name (e.g. ref-v3)")
+    tset.add_argument("--description", default="", help="what the set is (its skills' provenance)")
     trf = tsub.add_parser("reflex", help="train the learned reflex with PPO over the evasive skills in the MuJoCo Go2 "
                                          "(balls and sticks from any direction, domain randomisation), export ONNX, "
                                          "model card and learning curve (resumes when run again)")
@@ -74,6 +93,9 @@ def add_parser(sub) -> None:
                   steps="env steps (decisions) to train (default 400000)",
                   envs="environment processes (default one per CPU: the vectorised step waits for the slowest env, "
                        "and a skill simulates ~12 times longer than a walking decision)")
+    trf.add_argument("--teacher", choices=("planned",), default=None,
+                     help="instead of PPO, distil the chooser from this reflex policy's decisions in the same "
+                          "environment (behaviour cloning; --envs sets the collecting processes)")
     add_config_args(trf)
     tom = tsub.add_parser("omni", help="train the Omni baseline (a PD-RiskNet re-implementation: PPO on the point "
                                        "cloud, planar velocity commands) in the MuJoCo Go2; export ONNX, model card "
@@ -129,9 +151,54 @@ def cmd_train(args) -> int:
         return _cmd_skills(args)
     if args.train_command == "reflex":
         return _cmd_reflex(args)
+    if args.train_command == "motions":
+        return _cmd_motions(args)
+    if args.train_command == "reference-set":
+        return _cmd_reference_set(args)
     if args.train_command == "omni":
         return _cmd_omni(args)
     return _cmd_detector(args)
+
+
+def _cmd_motions(args) -> int:
+    require_extras("train motions", "sim")
+    from aprebot.train.motions import MotionsConfig, measure_motions
+
+    workers = _seed_and_workers(args)
+    cfg = MotionsConfig.quick(args.seed) if args.quick else MotionsConfig(seed=args.seed, workers=workers)
+    if args.quick:
+        out = Path(args.out) if args.out else Path(MOTIONS_QUICK_DIR) / "motions.npz"
+    else:
+        out = Path(args.out) if args.out else None
+    work = Path(args.work) if args.work else Path(f"{MOTIONS_QUICK_DIR if args.quick else MOTIONS_DIR}-s{args.seed}")
+    command = " ".join(["aprebot", "train", "motions", *(["--quick"] if args.quick else []), "--seed", str(args.seed)])
+
+    def progress(done: int, total: int, wall_s: float) -> None:
+        print(f"  bins {done}/{total}  {wall_s:6.0f} s", file=sys.stderr, flush=True)
+
+    card = measure_motions(cfg, work_dir=work, out_path=out, command=command, progress=progress)
+    if args.json:
+        print(json.dumps(card))
+    else:
+        print(f"motion table: {len(card['candidates'])} motions x {card['bins']} entry bins in {card['wall_s']} s; "
+              f"sha256 {card['sha256'][:12]}")
+    return 0
+
+
+def _cmd_reference_set(args) -> int:
+    require_extras("train reference-set", "sim")
+    from aprebot.core.skills import SKILLS
+    from aprebot_sim.primitives import PrimitiveSetError, freeze_primitive_set, load_primitive_set
+
+    skills = tuple((s, d) for s in SKILLS for d in ((1.0, -1.0) if s == "hop" else (1.0,)))
+    try:
+        path = freeze_primitive_set(args.name, skills=skills, description=args.description,
+                                    command=f"aprebot train reference-set {args.name}")
+        ps = load_primitive_set(str(path))
+    except PrimitiveSetError as exc:
+        raise UsageError(str(exc)) from None
+    print(f"{path}: {len(ps)} primitives, sha256 {ps.sha256} (add it to aprebot_sim.primitives.KNOWN_SETS)")
+    return 0
 
 
 def _cmd_skills(args) -> int:
@@ -145,11 +212,12 @@ def _cmd_skills(args) -> int:
     cfg = SkillTrainConfig(**{**cfg.__dict__, "workers": workers})
     if args.quick:
         out = Path(args.out) if args.out else Path(SKILLS_QUICK_DIR) / "skills.json"
-        run_dir = Path(SKILLS_QUICK_DIR) / f"state-s{args.seed}"
+        run_dir = Path(args.run_dir) if args.run_dir else Path(SKILLS_QUICK_DIR) / f"state-s{args.seed}"
     else:
         out = Path(args.out) if args.out else skill_params_path()
-        run_dir = Path(SKILLS_DIR + f"-s{args.seed}")
-    command = " ".join(["aprebot", "train", "skills", *(["--quick"] if args.quick else []), "--seed", str(args.seed)])
+        run_dir = Path(args.run_dir) if args.run_dir else Path(SKILLS_DIR + f"-s{args.seed}")
+    command = " ".join(["aprebot", "train", "skills", *(["--quick"] if args.quick else []), "--seed", str(args.seed),
+                        "--workers", str(workers)])
     res = train_skills(run_dir, cfg, model_path=out, command=command)
     if args.json:
         print(json.dumps(res))
@@ -177,6 +245,8 @@ def _cmd_reflex(args) -> int:
     cfg = _run_budget(args, base)
     out, run_dir, command = _ppo_run(args, "reflex", REFLEX_QUICK_DIR, REFLEX_DIR, builtin_reflex_path())
     command += "".join(f" --config {f}" for f in args.config) + "".join(f" --set {kv}" for kv in args.sets)
+    if args.teacher:
+        return _distill_reflex(args, out, run_dir, command)
     card = train_reflex(run_dir, cfg, model_path=out, env_cfg=ReflexEnvConfig.from_config(cfg_app),
                         command=command, say=_say)
     if args.json:
@@ -186,6 +256,25 @@ def _cmd_reflex(args) -> int:
         print(f"wrote {out}, {out.with_suffix('.md')} and {out.stem}_curve.png: {card['steps']} steps in "
               f"{card['wall_s'] / 60:.1f} min; held-out dodge rate learned {h['learned']['dodge_rate']:.3f} "
               f"(falls {h['learned']['falls']}), analytic {h['analytic_sidestep']['dodge_rate']:.3f}")
+    return 0
+
+
+def _distill_reflex(args, out: Path, run_dir: Path, command: str) -> int:
+    """``train reflex --teacher planned``: behaviour cloning of the planner (aprebot.train.reflex.distill)."""
+    from aprebot.train.reflex.distill import DistillConfig, distill_reflex
+
+    if args.teacher != "planned":
+        raise UsageError(f"--teacher: only 'planned' can teach the chooser, found {args.teacher!r}")
+    workers = args.envs if args.envs else 2
+    cfg = DistillConfig.quick(args.seed) if args.quick else DistillConfig(seed=args.seed, workers=workers)
+    command = command.replace("aprebot train reflex", "aprebot train reflex --teacher planned", 1)
+    card = distill_reflex(Path(str(run_dir) + "-distill"), cfg, model_path=out, config_files=args.config,
+                          sets=args.sets, command=command, say=_say)
+    if args.json:
+        print(json.dumps(card))
+    else:
+        print(f"wrote {out} and its cards: {card['samples']} teacher samples, held-out choice accuracy "
+              f"{card['validation']['choice_accuracy']:.3f}, {card['wall_s'] / 60:.1f} min")
     return 0
 
 

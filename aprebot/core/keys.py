@@ -25,3 +25,4 @@ REFLEX_CMD = "command/reflex"  # ndarray (2,), m/s, body frame: reflex command
 BETA = "command/beta"  # float in [0, 1]: blend weight of the reflex, β = g(T)
 V_CMD = "command/v_cmd"  # ndarray (2,), m/s, body frame: blended planar velocity command
 REFLEX_SKILL = "command/skill"  # SkillCommand | None (body frame): the evasive skill to start this tick
+REFLEX_PLAN = "command/reflex_plan"  # dict | None: a planning reflex's candidates, clearances (m) and choice

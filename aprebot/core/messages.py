@@ -43,7 +43,10 @@ class RobotState:
 class TrackSet:
     """Obstacle tracks as arrays: ``ids`` (n,), ``p`` (n, 3) m, ``v`` (n, 3) m/s in W, ``r`` (n,) m.
 
-    ``labels`` holds an optional class name per track ('' when unknown).
+    ``labels`` holds an optional class name per track ('' when unknown). ``p_now``, ``v_now``
+    (n, 3), when set, are the states as perceived at this tick where ``p``, ``v`` were predicted
+    forward (:class:`aprebot.perception.predict.source.PredictingSource`); None: ``p``, ``v`` are
+    the perceived states.
     """
 
     ids: np.ndarray
@@ -51,6 +54,8 @@ class TrackSet:
     v: np.ndarray
     r: np.ndarray
     labels: tuple[str, ...] = ()
+    p_now: np.ndarray | None = None
+    v_now: np.ndarray | None = None
 
     def __len__(self) -> int:
         return int(self.ids.shape[0])
@@ -83,7 +88,8 @@ class TrackSet:
     def select(self, mask: np.ndarray) -> "TrackSet":
         """The tracks where ``mask`` is true."""
         labels = tuple(lb for lb, keep in zip(self.labels, mask) if keep) if self.labels else ()
-        return TrackSet(self.ids[mask], self.p[mask], self.v[mask], self.r[mask], labels)
+        now = (None, None) if self.p_now is None else (self.p_now[mask], self.v_now[mask])
+        return TrackSet(self.ids[mask], self.p[mask], self.v[mask], self.r[mask], labels, *now)
 
 
 @dataclass(frozen=True)
@@ -192,6 +198,10 @@ class Target:
     ttc_s: float
     bearing_rad: float
     distance_m: float
+    #: The state as perceived at this tick (W, m, m/s) where ``p``, ``v`` are predicted forward
+    #: (``prediction.latency_s``); None: ``p``, ``v`` are the perceived state.
+    p_now: np.ndarray | None = None
+    v_now: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -212,6 +222,8 @@ class Decision:
     yaw_rate: float
     v_cmd: np.ndarray
     skill: SkillCommand | None = None
+    #: The planning reflex's view this tick (mode, choice, candidates' clearances m), or None.
+    reflex_plan: dict | None = None
 
     @classmethod
     def hold_still(cls, t: float) -> "Decision":
@@ -237,4 +249,6 @@ class Decision:
             s = self.skill
             out["skill"] = {"name": s.name, "direction": round(float(s.direction), digits),
                             "intensity": round(float(s.intensity), digits)}
+        if self.reflex_plan:
+            out["reflex_plan"] = self.reflex_plan
         return out

@@ -10,8 +10,14 @@ control rate by the robot backend while the walking policy is paused, then hande
 - ``crouch``: the base drops to ≤ 0.18 m (legs folded), holds, and stands up again; ``intensity``
   scales how long it holds (0.15–0.35 s).
 - ``jump``: a vertical jump with the legs tucked in flight so the feet clear the ground by
-  ≥ 0.12 m; ``intensity`` scales the push.
+  ≥ 0.15 m; ``intensity`` scales the push.
 - ``backoff``: a hop backwards (−x body), ``intensity`` scales it.
+- ``dash``: a bound forwards (+x body; the direction is ignored): the legs push back while
+  extending, swing forward tucked in flight and push again; ``intensity`` scales the pushes
+  (1 → about 0.35 m forward).
+
+The hop, the dash and the back-off make one or two strides (a second push when its time
+``push2_t`` is at least 5 ms), each with its own gains.
 
 Every skill ends in the standing pose at rest (:data:`STAND_POSE_RAD`) for the walking policy to
 take over. The motors' torque–speed limit bounds what the servos deliver (in the simulator it is
@@ -32,12 +38,12 @@ import numpy as np
 from pathlib import Path
 
 __all__ = ["SKILLS", "SkillCommand", "SkillPlan", "SkillPhase", "plan_skill", "STAND_POSE_RAD", "SkillError", "SKILL_PARAMS",
-           "default_skill_params", "shipped_skill_params", "skill_params_path"]
+           "default_skill_params", "shipped_skill_params", "skill_params_path", "MIN_PUSH2_S"]
 
 #: The walking policy's standing pose (hip, thigh, calf per leg, policy order), rad.
 STAND_POSE_RAD = np.array([0.0, 0.8, -1.5] * 4)
 #: The skills a reflex can ask for.
-SKILLS = ("hop", "crouch", "jump", "backoff")
+SKILLS = ("hop", "crouch", "jump", "backoff", "dash")
 _FRONT = np.array([True, True, False, False])
 _LEFT = np.array([False, True, False, True])
 
@@ -49,7 +55,7 @@ class SkillError(ValueError):
 @dataclass(frozen=True)
 class SkillCommand:
     """A request to run one evasive skill now: ``name`` in :data:`SKILLS`, ``direction`` (hop:
-    +1 left, −1 right; ignored by the others) and ``intensity`` in [0, 1]. Its duration is the
+    +1 left, −1 right; ignored by the others: the dash goes forward, the back-off back) and ``intensity`` in [0, 1]. Its duration is the
     skill's own (:attr:`SkillPlan.duration_s`). Refuses an unknown name or a non-finite or
     out-of-range parameter (:class:`SkillError` naming the value)."""
 
@@ -109,37 +115,55 @@ def _pose(hip, thigh, calf) -> np.ndarray:
     return q
 
 
-#: Each skill's parameters: name → (default, low, high). The defaults are hand-set; the shipped
-#: values (``aprebot/models/skills.json``) are optimised offline by ``aprebot train skills``
-#: (CEM in the MuJoCo Go2 with the motor limits, over randomised starts). Times are s, angles rad,
-#: gains N·m/rad and N·m·s/rad. In ``hop`` "far" legs are those on the side away from the hop.
+#: Each skill's parameters: name → (default, low, high). The defaults are hand-set (a parameter
+#: added later defaults to what the table did before it existed, so an older ``skills.json``
+#: still plays as it did); the shipped values (``aprebot/models/skills.json``) are optimised
+#: offline by ``aprebot train skills`` (CMA-ES in the MuJoCo Go2 with the motor limits, over
+#: randomised entry states and dynamics). Times are s, angles rad, gains N·m/rad and N·m·s/rad.
+#: In ``hop`` "far" legs are those on the side away from the hop; ``push_thigh_rear_off`` is the
+#: rear legs' thigh offset from ``push_thigh``. Every angle range stays inside the Go2's joint
+#: limits (``aprebot.robot.go2.gate.JOINT_LIMITS_RAD``), every gain inside the gate's bounds.
+_BOUND_SPEC = {  # the dash and the back-off: front/rear thighs, one or two strides
+    "push_t": (0.10, 0.03, 0.16), "push_thigh_front": (0.35, -0.2, 1.8), "push_thigh_rear": (0.35, -0.2, 1.8),
+    "push_calf": (-1.2, -2.2, -0.9), "push_kp": (60.0, 20.0, 150.0), "push_kd": (1.0, 0.3, 3.0),
+    "swing_t": (0.12, 0.03, 0.2), "swing_thigh_front": (1.3, -0.2, 1.8), "swing_thigh_rear": (1.3, -0.2, 1.8),
+    "swing_calf": (-2.05, -2.6, -1.2), "swing_kp": (40.0, 20.0, 100.0),
+    "push2_t": (0.0, 0.0, 0.16), "swing2_t": (0.1, 0.03, 0.2),
+    "land_t": (0.18, 0.06, 0.3), "land_thigh": (0.85, 0.5, 1.2), "land_calf": (-1.55, -2.0, -1.2),
+    "land_kp": (40.0, 15.0, 80.0), "land_kd": (1.5, 0.5, 3.0),
+}
 SKILL_PARAMS: dict[str, dict[str, tuple[float, float, float]]] = {
     "hop": {
-        "push_t": (0.114, 0.05, 0.16), "push_hip_far": (0.81, 0.0, 0.9), "push_hip_near": (0.45, 0.0, 0.9),
-        "push_thigh": (0.70, 0.3, 1.1), "push_calf_far": (-1.16, -2.2, -0.9), "push_calf_near": (-1.38, -2.2, -0.9),
-        "push_kp": (45.0, 20.0, 120.0), "push2_t": (0.06, 0.04, 0.16), "swing_t": (0.11, 0.05, 0.2),
+        "push_t": (0.114, 0.03, 0.16), "push_hip_far": (0.81, 0.0, 0.95), "push_hip_near": (0.45, 0.0, 0.95),
+        "push_thigh": (0.70, 0.3, 1.2), "push_calf_far": (-1.16, -2.2, -0.9), "push_calf_near": (-1.38, -2.2, -0.9),
+        "push_kp": (45.0, 20.0, 150.0), "push2_t": (0.06, 0.0, 0.16), "swing_t": (0.11, 0.03, 0.2),
         "swing_hip": (0.03, -0.3, 0.8), "swing_thigh": (1.08, 0.6, 1.5), "swing_calf": (-1.80, -2.6, -1.2),
-        "land_t": (0.195, 0.08, 0.3), "land_hip": (-0.17, -0.3, 0.5), "land_kd": (1.52, 0.5, 3.0),
+        "land_t": (0.195, 0.06, 0.3), "land_hip": (-0.17, -0.3, 0.5), "land_kd": (1.52, 0.5, 3.0),
+        "push_kd": (1.0, 0.3, 3.0), "push_thigh_rear_off": (0.0, -0.4, 0.4), "swing_kp": (40.0, 20.0, 100.0),
+        "swing2_t": (0.07, 0.03, 0.2), "land_kp": (40.0, 15.0, 80.0),
     },
-    "backoff": {
-        "push_t": (0.10, 0.05, 0.16), "push_thigh_front": (0.35, -0.2, 1.0), "push_thigh_rear": (0.35, -0.2, 1.0),
-        "push_calf": (-1.2, -2.2, -0.9), "push_kp": (60.0, 20.0, 120.0),
-        "swing_t": (0.12, 0.05, 0.2), "swing_thigh_front": (1.3, 0.6, 1.8), "swing_thigh_rear": (1.3, 0.6, 1.8),
-        "swing_calf": (-2.05, -2.6, -1.2), "land_t": (0.18, 0.08, 0.3), "land_kd": (1.5, 0.5, 3.0),
-    },
+    "backoff": dict(_BOUND_SPEC),
     "crouch": {
-        "drop_t": (0.12, 0.05, 0.25), "drop_thigh": (1.0, 0.8, 1.4), "drop_calf": (-2.0, -2.7, -1.7),
-        "drop_kp": (30.0, 5.0, 80.0), "drop_kd": (1.0, 0.2, 3.0), "hold_thigh": (1.0, 0.8, 1.4),
+        "drop_t": (0.12, 0.04, 0.25), "drop_thigh": (1.0, 0.8, 1.4), "drop_calf": (-2.0, -2.7, -1.7),
+        "drop_kp": (30.0, 5.0, 120.0), "drop_kd": (1.0, 0.2, 3.0), "hold_thigh": (1.0, 0.8, 1.4),
         "hold_calf": (-2.0, -2.7, -1.7), "hold_kp": (50.0, 20.0, 100.0), "rise_t": (0.25, 0.12, 0.45),
     },
     "jump": {
         "load_t": (0.06, 0.0, 0.15), "load_thigh": (1.1, 0.8, 1.4), "load_calf": (-2.2, -2.6, -1.5),
-        "thrust_t": (0.12, 0.05, 0.2), "thrust_thigh": (0.45, 0.0, 0.9), "thrust_calf": (-0.85, -1.5, -0.84),
+        "thrust_t": (0.12, 0.05, 0.2), "thrust_thigh": (0.45, 0.0, 0.9), "thrust_calf": (-0.85, -1.5, -0.85),
         "thrust_kp": (80.0, 30.0, 150.0), "tuck_t": (0.16, 0.06, 0.3), "tuck_thigh": (1.3, 0.9, 1.6),
         "tuck_calf": (-2.6, -2.7, -1.8), "land_t": (0.21, 0.1, 0.35), "land_kp": (30.0, 15.0, 60.0),
         "land_kd": (1.5, 0.5, 3.0),
     },
+    "dash": {**_BOUND_SPEC,
+             "push_t": (0.09, 0.03, 0.16), "push_thigh_front": (1.05, -0.2, 1.8), "push_thigh_rear": (1.05, -0.2, 1.8),
+             "push_calf": (-1.2, -2.2, -0.9), "push_kp": (80.0, 20.0, 150.0),
+             "swing_t": (0.09, 0.03, 0.2), "swing_thigh_front": (0.5, -0.2, 1.8), "swing_thigh_rear": (0.5, -0.2, 1.8),
+             "swing_calf": (-1.9, -2.6, -1.2), "push2_t": (0.08, 0.0, 0.16), "swing2_t": (0.09, 0.03, 0.2),
+             "land_t": (0.16, 0.06, 0.3), "land_thigh": (0.75, 0.5, 1.2), "land_calf": (-1.5, -2.0, -1.2)},
 }
+#: The shortest second push that counts (s): below it the skill makes one stride.
+MIN_PUSH2_S = 0.005
 #: The last phase of every skill: settle into the standing pose for the walking policy (s).
 SETTLE_S = 0.2
 _LOADED: dict[str, dict[str, float]] = {}
@@ -198,40 +222,55 @@ def _hop(p: dict, direction: float, a: float) -> tuple[SkillPhase, ...]:
     far = _LEFT if s < 0 else ~_LEFT  # legs on the side away from the hop
     st = STAND_POSE_RAD.reshape(4, 3)
     # the feet sweep away from the hop (the ground pushes the body over), swing under the body
-    # towards it in the air, and push again: two strides
+    # towards it in the air, and (when push2_t counts) push and swing again: two strides
+    thigh = p["push_thigh"] + np.where(_FRONT, 0.0, p["push_thigh_rear_off"])
     push = _pose(-s * a * np.where(far, p["push_hip_far"], p["push_hip_near"]),
-                 st[:, 1] + a * (p["push_thigh"] - st[:, 1]),
+                 st[:, 1] + a * (thigh - st[:, 1]),
                  st[:, 2] + a * (np.where(far, p["push_calf_far"], p["push_calf_near"]) - st[:, 2]))
     swing = _pose(s * a * p["swing_hip"], p["swing_thigh"], p["swing_calf"])
-    t1 = p["push_t"]
-    t2 = t1 + p["swing_t"]
-    t3 = t2 + p["push2_t"]
-    t4 = t3 + p["swing_t"]
-    t5 = t4 + p["land_t"]
-    return (
-        SkillPhase(t1, push, p["push_kp"], 1.0),
-        SkillPhase(t2, swing, 40.0, 1.0),
-        SkillPhase(t3, push, p["push_kp"], 1.0),
-        SkillPhase(t4, swing, 40.0, 1.0),
-        SkillPhase(t5, _pose(s * a * p["land_hip"], 0.8, -1.5), 40.0, p["land_kd"]),
-        SkillPhase(t5 + SETTLE_S, STAND_POSE_RAD.copy(), 30.0, 1.0),
-    )
+    t = p["push_t"]
+    phases = [SkillPhase(t, push, p["push_kp"], p["push_kd"])]
+    t += p["swing_t"]
+    phases.append(SkillPhase(t, swing, p["swing_kp"], 1.0))
+    if p["push2_t"] >= MIN_PUSH2_S:
+        t += p["push2_t"]
+        phases.append(SkillPhase(t, push, p["push_kp"], p["push_kd"]))
+        t += p["swing2_t"]
+        phases.append(SkillPhase(t, swing, p["swing_kp"], 1.0))
+    t += p["land_t"]
+    phases.append(SkillPhase(t, _pose(s * a * p["land_hip"], 0.8, -1.5), p["land_kp"], p["land_kd"]))
+    phases.append(SkillPhase(t + SETTLE_S, STAND_POSE_RAD.copy(), 30.0, 1.0))
+    return tuple(phases)
+
+
+def _bound(p: dict, a: float) -> tuple[SkillPhase, ...]:
+    """The dash and the back-off: all four legs push (front and rear thighs apart), swing
+    tucked, push again when ``push2_t`` counts, and land; which way it goes is in the angles."""
+    st = STAND_POSE_RAD.reshape(4, 3)
+    thigh = np.where(_FRONT, p["push_thigh_front"], p["push_thigh_rear"])
+    push = _pose(0.0, st[:, 1] + a * (thigh - st[:, 1]), st[:, 2] + a * (p["push_calf"] - st[:, 2]))
+    swing = _pose(0.0, np.where(_FRONT, p["swing_thigh_front"], p["swing_thigh_rear"]), p["swing_calf"])
+    t = p["push_t"]
+    phases = [SkillPhase(t, push, p["push_kp"], p["push_kd"])]
+    t += p["swing_t"]
+    phases.append(SkillPhase(t, swing, p["swing_kp"], 1.0))
+    if p["push2_t"] >= MIN_PUSH2_S:
+        t += p["push2_t"]
+        phases.append(SkillPhase(t, push, p["push_kp"], p["push_kd"]))
+        t += p["swing2_t"]
+        phases.append(SkillPhase(t, swing, p["swing_kp"], 1.0))
+    t += p["land_t"]
+    phases.append(SkillPhase(t, _pose(0.0, p["land_thigh"], p["land_calf"]), p["land_kp"], p["land_kd"]))
+    phases.append(SkillPhase(t + SETTLE_S, STAND_POSE_RAD.copy(), 30.0, 1.0))
+    return tuple(phases)
 
 
 def _backoff(p: dict, direction: float, a: float) -> tuple[SkillPhase, ...]:
-    st = STAND_POSE_RAD.reshape(4, 3)
-    thigh = np.where(_FRONT, p["push_thigh_front"], p["push_thigh_rear"])
-    swing = np.where(_FRONT, p["swing_thigh_front"], p["swing_thigh_rear"])
-    t1 = p["push_t"]
-    t2 = t1 + p["swing_t"]
-    t3 = t2 + p["land_t"]
-    return (
-        SkillPhase(t1, _pose(0.0, st[:, 1] + a * (thigh - st[:, 1]), st[:, 2] + a * (p["push_calf"] - st[:, 2])),
-                   p["push_kp"], 1.0),
-        SkillPhase(t2, _pose(0.0, swing, p["swing_calf"]), 40.0, 1.0),
-        SkillPhase(t3, _pose(0.0, 0.85, -1.55), 40.0, p["land_kd"]),
-        SkillPhase(t3 + SETTLE_S, STAND_POSE_RAD.copy(), 30.0, 1.0),
-    )
+    return _bound(p, a)
+
+
+def _dash(p: dict, direction: float, a: float) -> tuple[SkillPhase, ...]:
+    return _bound(p, a)
 
 
 def _crouch(p: dict, direction: float, a: float) -> tuple[SkillPhase, ...]:
@@ -262,7 +301,7 @@ def _jump(p: dict, direction: float, a: float) -> tuple[SkillPhase, ...]:
     return tuple(phases)
 
 
-_BUILDERS = {"hop": _hop, "crouch": _crouch, "jump": _jump, "backoff": _backoff}
+_BUILDERS = {"hop": _hop, "crouch": _crouch, "jump": _jump, "backoff": _backoff, "dash": _dash}
 
 
 def plan_skill(command: SkillCommand, params: dict[str, dict[str, float]] | None = None) -> SkillPlan:

@@ -57,6 +57,7 @@ def _defaults() -> dict:
         keys.REFLEX_CMD: zero,
         keys.V_CMD: zero,
         keys.REFLEX_SKILL: None,
+        keys.REFLEX_PLAN: None,
     }
 
 
@@ -131,6 +132,7 @@ class Controller:
             float(self.read(keys.YAW_RATE)),
             np.array(self.read(keys.V_CMD), dtype=float),
             self.read(keys.REFLEX_SKILL),
+            self.read(keys.REFLEX_PLAN),
         ))
 
     def _decide(self, d: Decision) -> Decision:

@@ -12,6 +12,11 @@ campaign, or whose ``campaign.json`` cannot be read, is refused.
 A trial that crashes the simulator is recorded with its ``error`` and retried on resume; it is
 not counted as a failure of the robot.
 
+With ``feasibility`` (delays, s: ``aprebot eval --feasibility 0,0.1,0.2``) every trial also runs
+the dodgeability oracle (:mod:`aprebot_sim.feasibility`); its reference set's name and sha256 and
+the delays are part of the campaign's identity, each row carries its ``feasibility`` entry, and
+``OUT/feasibility.jsonl`` (rewritten at the end, one row per trial) gathers them.
+
 The campaign machinery (identity check, resumable JSONL file, process pool) is shared with
 ``aprebot eval-perception`` (:mod:`aprebot.eval.perception`): :func:`campaign_identity`,
 :func:`open_campaign`, :func:`read_results`, :func:`pending_trials`, :func:`run_jobs` and
@@ -20,6 +25,7 @@ The campaign machinery (identity check, resumable JSONL file, process pool) is s
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import json
 import math
@@ -30,7 +36,7 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from pathlib import Path
 
-from aprebot.eval.metrics import summarize
+from aprebot.eval.metrics import summarize, summarize_feasibility
 
 __all__ = ["CampaignError", "run_campaign", "read_results", "read_rows", "check_trial_row", "campaign_identity",
            "open_campaign", "pending_trials", "run_jobs", "worker_config"]
@@ -127,8 +133,9 @@ _TRIAL_NUMBERS = ("d_min_m", "clearance_m", "tnl", "energy_j", "t_trig_s", "t_cl
                   "ttc_trig_s")
 
 
-def check_trial_row(row: dict) -> str | None:
-    """The first problem of an ``eval`` trial row (types, finite metrics), or None."""
+def check_trial_row(row: dict, *, feasibility: bool = False) -> str | None:
+    """The first problem of an ``eval`` trial row (types, finite metrics, its ``feasibility``
+    entry when there is one, or when ``feasibility`` asks for one), or None."""
     for key in _TRIAL_BOOLS:
         if not isinstance(row.get(key), bool):
             return f"trial {row['index']}: '{key}' must be true or false, found {_show(row.get(key))}"
@@ -143,6 +150,37 @@ def check_trial_row(row: dict) -> str | None:
         return f"trial {row['index']}: 'direction' must be a string, found {_show(row.get('direction'))}"
     if row.get("scenario") is not None and not isinstance(row["scenario"], str):
         return f"trial {row['index']}: 'scenario' must be a string, found {_show(row['scenario'])}"
+    if feasibility or "feasibility" in row:
+        return _feasibility_problem(row)
+    return None
+
+
+#: What a trial's result means at one delay (:func:`aprebot_sim.feasibility.outcome`).
+FEASIBILITY_OUTCOMES = ("won", "not_dodgeable", "wrong_choice", "execution")
+
+
+def _feasibility_problem(row: dict) -> str | None:
+    """The first problem of a row's ``feasibility`` entry (the summary reads these fields)."""
+    f = row.get("feasibility")
+    where = f"trial {row['index']}: 'feasibility'"
+    if not isinstance(f, dict):
+        return f"{where} must be an object, found {_show(f)}"
+    if not isinstance(f.get("primitives"), str) or not isinstance(f.get("applicable"), bool):
+        return f"{where} needs a string 'primitives' and a boolean 'applicable'"
+    delays = f.get("delays")
+    if not isinstance(delays, dict) or not delays:
+        return f"{where}: 'delays' must be a non-empty object, found {_show(delays)}"
+    for key, d in delays.items():
+        if not isinstance(d, dict) or not isinstance(d.get("dodgeable"), bool):
+            return f"{where}: delay {key}: 'dodgeable' must be true or false, found {_show(d)}"
+        if not isinstance(d.get("by"), list) or not all(isinstance(n, str) for n in d["by"]):
+            return f"{where}: delay {key}: 'by' must be a list of primitive names, found {_show(d.get('by'))}"
+        if d.get("outcome") not in FEASIBILITY_OUTCOMES:
+            return f"{where}: delay {key}: 'outcome' must be one of {', '.join(FEASIBILITY_OUTCOMES)}, " \
+                   f"found {_show(d.get('outcome'))}"
+        v = d.get("best_clearance_m")
+        if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v)):
+            return f"{where}: delay {key}: 'best_clearance_m' must be a finite number or null, found {_show(v)}"
     return None
 
 
@@ -174,9 +212,11 @@ def _run_one(job: dict) -> dict:
     try:
         trial = load_trial(None, job["suite"], job["base_seed"], index)
         out = Path(job["out"]) / "trials" / f"{index:04d}"
+        feasibility = job.get("feasibility")
         options = TrialOptions(tree=job["tree"], perception=job["perception"], out_dir=str(out),
                                plot=False, log_ticks=job["keep_logs"], method=job.get("method", "aprebot"),
-                               faults=job.get("faults"))
+                               faults=job.get("faults"),
+                               feasibility=None if feasibility is None else tuple(feasibility))
         metrics = run_trial(trial, _WORKER["config"], options)
         return {"index": index, **metrics}
     except Exception as exc:  # noqa: BLE001 — recorded, reported and retried on resume
@@ -186,34 +226,65 @@ def _run_one(job: dict) -> dict:
 
 def run_campaign(*, suite: str, trials: int, base_seed: int, workers: int, perception: str | None, tree: str,
                  config, config_files=(), sets=(), out_dir: str, keep_logs: bool = False,
-                 stream=None, method: str = "aprebot", faults: str | None = None, ray: str | None = None) -> dict:
+                 stream=None, method: str = "aprebot", faults: str | None = None, ray: str | None = None,
+                 feasibility=None) -> dict:
     """Run (or resume) the campaign; return :func:`aprebot.eval.metrics.summarize` of all its
     trials. ``method`` is the controller (:mod:`aprebot.methods`), ``faults`` a fault spec's
     text (:class:`aprebot_sim.faults.FaultSpec`), ``ray`` a Ray address ('local' starts one
-    here) to run the trials on instead of ``workers`` local processes."""
+    here) to run the trials on instead of ``workers`` local processes; ``feasibility`` the
+    dodgeability oracle's delays (s; None: off), which adds ``feasibility`` to the summary
+    (:func:`aprebot.eval.metrics.summarize_feasibility`) and writes ``OUT/feasibility.jsonl``."""
     from aprebot.methods import method_perception
 
     stream = stream or sys.stderr
     perception = method_perception(method, perception)
     faults = _fault_text(faults)
+    extra = {}
+    if feasibility is not None:
+        from aprebot.eval.trial import feasibility_set
+
+        feasibility = sorted({float(d) for d in feasibility})
+        name, sha = feasibility_set(config)  # a set that cannot be used fails before any folder is made
+        extra["feasibility"] = {"delays_s": feasibility, "primitives": name, "set_sha256": sha[:16]}
     identity = campaign_identity(suite=suite, base_seed=base_seed, perception=perception, tree=tree,
-                                 config=config, method=method, faults=faults)
+                                 config=config, method=method, faults=faults, **extra)
     out = open_campaign(out_dir, identity)
     results_path = out / "results.jsonl"
-    done, todo = pending_trials(results_path, trials, stream, check_row=check_trial_row)
+    check = check_trial_row if feasibility is None else functools.partial(check_trial_row, feasibility=True)
+    done, todo = pending_trials(results_path, trials, stream, check_row=check)
     jobs = [{"index": i, "suite": suite, "base_seed": base_seed, "perception": perception,
              "tree": str(tree), "out": str(out), "keep_logs": keep_logs, "method": method,
-             "faults": faults} for i in todo]
+             "faults": faults, **({"feasibility": feasibility} if feasibility is not None else {})} for i in todo]
     if jobs:
         run_jobs(jobs, workers, config, config_files, sets, results_path, done, trials, stream, ray=ray)
     rows = [done[i] for i in range(trials) if i in done]
     errors = [r for r in rows if "error" in r]
     summary = summarize([r for r in rows if "error" not in r])
+    if feasibility is not None:
+        ok = [r for r in rows if "error" not in r]
+        _write_feasibility(out / "feasibility.jsonl", ok)
+        summary["feasibility"] = summarize_feasibility(ok, primitives=extra["feasibility"]["primitives"],
+                                                       delays_s=feasibility)
     summary["errors"] = len(errors)
     summary["not_run"] = trials - len(rows)
     for r in errors:
         print(f"trial {r['index']}: {r['error']}", file=stream)
     return summary
+
+
+#: The fields of a trial's row copied into ``feasibility.jsonl`` beside its ``feasibility`` entry.
+_FEASIBILITY_ROW = ("index", "scenario", "seed", "direction", "success", "collision", "fell")
+
+
+def _write_feasibility(path: Path, rows: list[dict]) -> None:
+    """``feasibility.jsonl``: per trial (index order) its identity, outcome and oracle entry;
+    written whole (to a temporary file, then renamed), since it is derived from results.jsonl."""
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", encoding="utf-8") as f:
+        for r in sorted(rows, key=lambda r: r["index"]):
+            if "feasibility" in r:
+                f.write(json.dumps({**{k: r.get(k) for k in _FEASIBILITY_ROW}, "feasibility": r["feasibility"]}) + "\n")
+    tmp.replace(path)
 
 
 def _fault_text(faults) -> str | None:

@@ -32,6 +32,8 @@ __all__ = [
     "closest_approach",
     "compute_metrics",
     "summarize",
+    "summarize_feasibility",
+    "format_feasibility",
     "format_trial",
     "format_summary",
     "json_safe",
@@ -363,7 +365,8 @@ def summarize(results: list[dict]) -> dict:
     trials triggered at or after the closest approach (TNL ≤ 0), and ``no_trigger``, the
     successes without a TNL (the controller never reacted), so no trial leaves the mean unseen. ``asr_by_direction`` maps each direction present to its ASR: front, left, right,
     rear first, then any other label alphabetically; ``asr_by_scenario`` each scenario name to
-    its ASR, in the order the scenarios first appear (a suite's order).
+    its ASR, in the order the scenarios first appear (a suite's order). When a row carries the
+    dodgeability oracle's entry, ``feasibility`` is added (:func:`summarize_feasibility`).
     """
     results = list(results)
     n = len(results)
@@ -394,7 +397,7 @@ def summarize(results: list[dict]) -> dict:
         rows = [r for r in results if r.get("scenario") == name]
         n_scn[name] = len(rows)
         by_scn[name] = sum(bool(r["success"]) for r in rows) / len(rows)
-    return {
+    out = {
         "asr": len(ok) / n if n else None,
         "d_min_m": stat("d_min_m"),
         "clearance_m": clearance,
@@ -409,6 +412,95 @@ def summarize(results: list[dict]) -> dict:
         "collisions": sum(bool(r["collision"]) for r in results),
         "falls": sum(bool(r["fell"]) for r in results),
     }
+    if any("feasibility" in r for r in results):
+        out["feasibility"] = summarize_feasibility(results)
+    return out
+
+
+def _delay_keys(delays_s) -> list[str]:
+    return [f"{float(d):g}" for d in sorted({float(d) for d in delays_s})]
+
+
+def summarize_feasibility(results: list[dict], *, primitives: str | None = None, delays_s=None) -> dict:
+    """The dodgeability oracle's figures over a campaign's rows (each with a ``feasibility``
+    entry, :mod:`aprebot_sim.feasibility`; rows without one are left out).
+
+    ``{"primitives": the reference set (every figure is of it), "delays_s": [...], "trials": n
+    applicable, "not_applicable": n (the primary does not move), "no_threat": n (a walker whose
+    TTC never fell below 2 s: forked 2 s before its closest approach), "dodgeable": {delay:
+    share}, "by_scenario": {scenario: {delay: share}}, "won_of_dodgeable": {delay: share of the
+    dodgeable trials the controller won}, "lost": {delay: {"not_dodgeable": n, "dodgeable": n,
+    "wrong_choice": n, "execution": n}}}`` (each trial's oracle seconds stay in its row). Delays are
+    keyed as in the rows (``0``, ``0.1``); a share is None over no trials. ``primitives`` and
+    ``delays_s`` default to the rows'."""
+    rows = [r for r in results if isinstance(r.get("feasibility"), dict)]
+    entries = [r["feasibility"] for r in rows]
+    if primitives is None:
+        primitives = next((e.get("primitives") for e in entries), None)
+    keys = _delay_keys(delays_s) if delays_s is not None else \
+        sorted({k for e in entries for k in e.get("delays", {})}, key=float)
+    used = [(r, e) for r, e in zip(rows, entries) if e.get("applicable")]
+
+    def share(pairs, k: str):
+        vals = [bool(e["delays"].get(k, {}).get("dodgeable")) for _, e in pairs]
+        return sum(vals) / len(vals) if vals else None
+
+    by_scn = {}
+    for name in dict.fromkeys(r.get("scenario") for r, _ in used if r.get("scenario") is not None):
+        pairs = [(r, e) for r, e in used if r.get("scenario") == name]
+        by_scn[name] = {k: share(pairs, k) for k in keys}
+    won, lost = {}, {}
+    for k in keys:
+        dodge = [r for r, e in used if e["delays"].get(k, {}).get("dodgeable")]
+        won[k] = sum(bool(r["success"]) for r in dodge) / len(dodge) if dodge else None
+        counts = {"not_dodgeable": 0, "dodgeable": 0, "wrong_choice": 0, "execution": 0}
+        for r, e in used:
+            if r["success"]:
+                continue
+            d = e["delays"].get(k, {})
+            if not d.get("dodgeable"):
+                counts["not_dodgeable"] += 1
+                continue
+            counts["dodgeable"] += 1
+            if d.get("outcome") in ("wrong_choice", "execution"):
+                counts[d["outcome"]] += 1
+        lost[k] = counts
+    return {
+        "primitives": primitives,
+        "delays_s": [float(k) for k in keys],
+        "trials": len(used),
+        "not_applicable": len(entries) - len(used),
+        "no_threat": sum(1 for _, e in used if e.get("threat") is False),
+        "dodgeable": {k: share(used, k) for k in keys},
+        "by_scenario": by_scn,
+        "won_of_dodgeable": won,
+        "lost": lost,
+    }
+
+
+def format_feasibility(feas: dict) -> str:
+    """A few plain-text lines of :func:`summarize_feasibility`: the set, the dodgeable share and
+    the won share of those per delay, how the lost trials split, and the share per scenario."""
+
+    def pct(x):
+        return "—" if x is None else f"{100.0 * x:5.1f} %"
+
+    keys = [f"{d:g}" for d in feas["delays_s"]]
+    head = (f"dodgeable (oracle, reference set {feas['primitives']}; {feas['trials']} trial(s)"
+            + (f", {feas['no_threat']} without a threat" if feas.get("no_threat") else "")
+            + (f", {feas['not_applicable']} not applicable" if feas.get("not_applicable") else "") + ")")
+    rows = [("delay", [f"{k} s".rjust(9) for k in keys]),
+            ("dodgeable", [pct(feas["dodgeable"][k]).rjust(9) for k in keys]),
+            ("won of those", [pct(feas["won_of_dodgeable"][k]).rjust(9) for k in keys])]
+    for name, shares in feas.get("by_scenario", {}).items():
+        rows.append((f"  {name}", [pct(shares[k]).rjust(9) for k in keys]))
+    width = max(len(k) for k, _ in rows)
+    lines = [head] + [f"  {k:<{width}}  " + " ".join(v) for k, v in rows]
+    for k in keys:
+        c = feas["lost"][k]
+        lines.append(f"  lost at {k} s: {c['not_dodgeable']} not dodgeable, {c['dodgeable']} dodgeable "
+                     f"({c['wrong_choice']} wrong choice, {c['execution']} right choice badly executed)")
+    return "\n".join(lines)
 
 
 def format_trial(metrics: dict) -> str:

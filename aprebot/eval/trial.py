@@ -22,7 +22,7 @@ from aprebot.robot.interface import RobotError, opengl_error
 from aprebot.perception.modes import check_mode
 
 __all__ = ["TrialOptions", "run_trial", "load_trial", "DEFAULT_PERCEPTION", "trial_record", "progress_line",
-           "parse_faults"]
+           "parse_faults", "feasibility_set"]
 
 @dataclass(frozen=True)
 class TrialOptions:
@@ -38,7 +38,12 @@ class TrialOptions:
 
     ``taps(robot, rig, config)``, when given, returns the mission taps
     (:class:`aprebot.robot.mission.MissionTap`: a recorder, a live view) opened as context
-    managers around the mission, so each is closed (its file finished) however the run ends."""
+    managers around the mission, so each is closed (its file finished) however the run ends.
+
+    ``feasibility``, when given, holds the dodgeability oracle's delays (s): the trial's metrics
+    then carry a ``feasibility`` entry (:mod:`aprebot_sim.feasibility`, with the reference set
+    ``config.feasibility.primitives``), its rollouts run after the metrics' record is taken, so
+    the trial itself is the same with or without it."""
 
     tree: str
     perception: str | None = DEFAULT_PERCEPTION
@@ -50,6 +55,7 @@ class TrialOptions:
     log_ticks: bool = True
     perception_tap: Callable | None = None
     taps: Callable | None = None
+    feasibility: tuple[float, ...] | None = None
 
 
 def _sim():
@@ -143,7 +149,9 @@ def run_trial(trial, config, options: TrialOptions, progress=None) -> dict:
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
     video_on = options.video and out is not None
+    oracle = _feasibility_oracle(config) if options.feasibility is not None else None  # a bad set fails first
     with backend.SimRobot(trial, config, chase_camera=video_on, faults=faults) as robot:
+        fork_tap = oracle.ForkTap(robot, trial, options.feasibility) if oracle is not None else None
         perception, controller = build_method(options.method, config, robot.rig, perception=mode,
                                               tree=options.tree, oracle=robot.oracle_tracks)
         robot.enable_sensors(lidar=perception.needs_lidar, camera=perception.needs_camera)
@@ -155,6 +163,8 @@ def run_trial(trial, config, options: TrialOptions, progress=None) -> dict:
             taps = [stack.enter_context(t) for t in (options.taps(robot, robot.rig, config) if options.taps else ())]
             if video:  # a tap too: it draws the tick's decision and target on the chase frames
                 taps.append(video)
+            if fork_tap is not None:  # snapshots at the threat's onset (+ each delay) for the oracle
+                taps.append(fork_tap)
             result = run_mission(
                 robot, perception, controller, trial.duration_s,
                 stale_odometry_s=config.mission.stale_odometry_s, truth=robot,
@@ -163,6 +173,11 @@ def run_trial(trial, config, options: TrialOptions, progress=None) -> dict:
                 progress=progress, taps=taps,
             )
         record = trial_record(trial, robot, result, config.robot.radius_m)
+        feasibility = None
+        if fork_tap is not None:  # after the record: the rollouts leave the trial's own figures alone
+            feasibility = oracle.evaluate(robot, fork_tap, oracle.reference_set(config.feasibility.primitives),
+                                          contact_s=_first_time(record.t_s, record.contact.any(axis=1)),
+                                          fallen_s=_first_time(record.t_s, record.fallen))
     params = MetricParams(recover_speed_m_s=config.mission.recover_speed_m_s,
                           recover_hold_s=config.mission.recover_hold_s)
     metrics = compute_metrics(record, params)
@@ -172,6 +187,10 @@ def run_trial(trial, config, options: TrialOptions, progress=None) -> dict:
                     **{k: v for k, v in result.counters.items() if v},
                     **{k: v for k, v in perception.stats().items() if v},
                     **{k: v for k, v in robot.fault_stats().items() if v}})
+    if feasibility is not None:
+        for row in feasibility["delays"].values():  # how the trial's result reads at each delay
+            row["outcome"] = oracle.outcome(row, feasibility.get("chosen"), bool(metrics["success"]))
+        metrics["feasibility"] = feasibility
     if out is not None:
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
         (out / "trial.json").write_text(json.dumps(trial.to_json(), indent=2) + "\n")
@@ -185,6 +204,30 @@ def run_trial(trial, config, options: TrialOptions, progress=None) -> dict:
                             title=f"{trial.scenario} seed {trial.seed} ({label})",
                             timeline=Timeline.from_log(result.log.t_s, result.log.decisions, result.log.targets))
     return metrics
+
+
+def _feasibility_oracle(config):
+    """The oracle module (:mod:`aprebot_sim.feasibility`), its reference set checked loadable."""
+    _sim()
+    import aprebot_sim.feasibility as oracle
+
+    oracle.reference_set(config.feasibility.primitives)
+    return oracle
+
+
+def feasibility_set(config) -> tuple[str, str]:
+    """(name, sha256) of the oracle's reference set ``config.feasibility.primitives``; a set
+    that cannot be used raises :class:`aprebot_sim.primitives.PrimitiveSetError` (a ValueError)."""
+    pset = _feasibility_oracle(config).reference_set(config.feasibility.primitives)
+    return pset.name, pset.sha256
+
+
+def _first_time(t_s, flags) -> float | None:
+    """The time of the first tick whose flag is set (s), None when none is."""
+    import numpy as np
+
+    k = np.flatnonzero(flags)
+    return float(t_s[k[0]]) if len(k) else None
 
 
 def parse_faults(spec):

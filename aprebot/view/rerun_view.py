@@ -17,7 +17,8 @@ robot saw and decided —
   the depth masks, pixel = track id) — only on ticks with a new RGB-D frame;
 - ``plots/threat_lidar`` (T^L), ``plots/threat`` (T, T^C when the camera has the target),
   ``plots/beta`` (β), ``plots/target_distance_m``; ``log/behaviour`` (TextLog on a change of
-  behaviour or target, and each skill started); ``tree`` (TextDocument of the tree's status, on
+  behaviour or target, and each skill started); ``log/reflex_plan`` (TextLog of each choice of the
+  planned reflex: the motion, its predicted clearance and the best candidates'); ``tree`` (TextDocument of the tree's status, on
   a change).
 
 Everything is drawn from the tick's JSON object (:func:`aprebot.record.tick.describe_tick`), so
@@ -226,6 +227,13 @@ class RerunLogger:
             self._behaviour = now
         if record.get("skill"):
             self._log("log/behaviour", rr.TextLog(f"skill {record['skill']} started", level="WARN"))
+        plan = d.get("reflex_plan")
+        if plan and plan.get("mode") in ("commit", "walk"):  # the planner's choice, with its clearances
+            cands = ", ".join(f"{n} {c:+.2f}" for n, c in (plan.get("candidates") or {}).items())
+            self._log("log/reflex_plan", rr.TextLog(f"{plan['mode']} {plan.get('choice')} (clears "
+                                                    f"{plan.get('clear_m', 0.0):+.2f} m; carry on "
+                                                    f"{plan.get('carry_on_m', 0.0):+.2f} m; best: {cands})",
+                                                    level="WARN"))
         text = tree_text(record.get("tree"))
         if text and text != self._tree:
             self._log("tree", rr.TextDocument(f"```\n{text}\n```", media_type=rr.MediaType.MARKDOWN))

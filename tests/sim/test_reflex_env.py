@@ -119,9 +119,10 @@ def test_bench_reflex_grid_and_keys(capsys):
 
     grid = dodge_grid()
     assert len(grid) == 4 * (3 * 3 + 2)  # 4 sides x (3 speeds x 3 heights + 2 stick heights)
-    assert main(["bench", "reflex", "--policy", "analytic_sidestep", "--policy", "learned", "--json"]) == 0
+    assert main(["bench", "reflex", "--policy", "analytic_sidestep", "--policy", "learned", "--no-ceiling",
+                 "--json"]) == 0  # the ceiling: tests/sim/test_bench_ceiling.py
     res = json.loads(capsys.readouterr().out)
-    assert res["cases"] == len(grid)
+    assert res["cases"] == len(grid) and "ceiling" not in res
     for name in ("analytic_sidestep", "learned"):
         p = res["policies"][name]
         assert 0.0 <= p["dodge_rate"] <= 1.0 and p["falls"] >= 0

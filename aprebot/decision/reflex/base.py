@@ -51,6 +51,9 @@ class ReflexAction:
     v_body: np.ndarray
     intensity: float = 1.0
     skill: SkillCommand | None = None
+    #: What a planning policy saw and chose this tick (JSON-ready: mode, choice, clearances m),
+    #: for the log, the recorder and the views; None for a policy that does not plan per tick.
+    plan: dict | None = None
 
     def __post_init__(self) -> None:
         v = self.v_body

@@ -15,8 +15,8 @@ Observation (float32, :data:`N_OBS`), body frame B of the robot (x forward, y le
 ====  =========================================================================
 
 Action (float32, :data:`N_ACTIONS`), one per engagement (a plan, made when the reflex first
-triggers): six scores — keep walking (the analytic sidestep through the walking policy), hop to
-the analytic sidestep's side, hop to the other side, crouch, jump, back-off — the highest wins; an intensity in [−1, 1] → [0, 1];
+triggers): seven scores — keep walking (the analytic sidestep through the walking policy), hop to
+the analytic sidestep's side, hop to the other side, crouch, jump, back-off, dash — the highest wins; an intensity in [−1, 1] → [0, 1];
 and the timing in [−1, 1] → the time to contact (the target's, as the tree sees it) at or below
 which the skill starts, :data:`TIMING_RANGE_S`. Until then the robot keeps walking the analytic
 sidestep.
@@ -35,11 +35,11 @@ __all__ = ["N_OBS", "N_ACTIONS", "CHOICES", "TIMING_RANGE_S", "ReflexPlan", "ref
            "resolve_skill"]
 
 N_OBS = 13
-#: What each of the first six action scores stands for: (skill name or None, hop direction). A hop's
+#: What each of the first seven action scores stands for: (skill name or None, hop direction). A hop's
 #: direction is relative: +1 to the side the analytic sidestep steps to (the side of the obstacle's
 #: path the robot stands on), −1 across to the other; :func:`resolve_skill` makes it body left/right.
 CHOICES: tuple[tuple[str | None, float], ...] = (
-    (None, 0.0), ("hop", 1.0), ("hop", -1.0), ("crouch", 1.0), ("jump", 1.0), ("backoff", 1.0))
+    (None, 0.0), ("hop", 1.0), ("hop", -1.0), ("crouch", 1.0), ("jump", 1.0), ("backoff", 1.0), ("dash", 1.0))
 N_ACTIONS = len(CHOICES) + 2
 TTC_CLIP_S = 3.0
 #: The skill starts once the target's time to contact is at most this (s), low to high.

@@ -25,11 +25,11 @@ from aprebot.decision.reflex.analytic import AnalyticSidestepReflex
 from aprebot.decision.reflex.base import ReflexAction, ReflexObservation
 from aprebot.decision.reflex.features import N_ACTIONS, N_OBS, ReflexPlan, decode_action, reflex_features, resolve_skill
 
-__all__ = ["PlannedReflex", "LearnedReflex", "FixedSkillReflex", "ReflexModelError", "builtin_reflex_path",
+__all__ = ["PlanOnceReflex", "LearnedReflex", "FixedSkillReflex", "ReflexModelError", "builtin_reflex_path",
            "FEATURES_VERSION", "SKILLS"]
 
 #: The observation layout the shipped model was trained on (aprebot.train.reflex.ppo writes it).
-FEATURES_VERSION = 3
+FEATURES_VERSION = 4
 LOG = get_logger("aprebot.reflex")
 
 
@@ -68,11 +68,11 @@ def _load(path: Path):
     return sess, card if isinstance(card, dict) else {}
 
 
-class PlannedReflex:
+class PlanOnceReflex:
     """A reflex that plans once per target (:class:`ReflexPlan`: a skill, or none, and the time to
     contact at which it starts) and otherwise walks the analytic sidestep; subclasses decide."""
 
-    name = "planned"
+    name = "plan_once"
 
     def __init__(self, analytic: AnalyticSidestepReflex, trigger_beta: float = 0.3):
         self.analytic = analytic
@@ -112,7 +112,7 @@ class PlannedReflex:
         return ReflexAction(walk.v_body, skill.intensity, skill=skill)
 
 
-class LearnedReflex(PlannedReflex):
+class LearnedReflex(PlanOnceReflex):
     """The learned reflex policy (registered as ``learned``)."""
 
     name = "learned"
@@ -141,7 +141,7 @@ class LearnedReflex(PlannedReflex):
         return decode_action(self._sess.run(None, {"obs": self._obs})[0][0])
 
 
-class FixedSkillReflex(PlannedReflex):
+class FixedSkillReflex(PlanOnceReflex):
     """Not learned: the same plan every engagement — walk the analytic sidestep, then ``skill``
     once the target's time to contact is at most ``start_ttc_s`` (registered as ``fixed_hop``,
     ``fixed_crouch``, ``fixed_jump``, ``fixed_backoff``: references for the dodge bench and a way

@@ -225,6 +225,7 @@ def fuse_target(target_id, robot, lidar: TrackSet, camera: TrackSet, table) -> T
         label=src.labels[i] if src.labels else "", in_camera=ci is not None,
         threat=threat, threat_lidar=t_lidar, threat_camera=threat if ci is not None else 0.0,
         ttc_s=ttc, bearing_rad=math.atan2(dy, dx), distance_m=math.sqrt(dx * dx + dy * dy + dz * dz),
+        p_now=None if src.p_now is None else src.p_now[i], v_now=None if src.v_now is None else src.v_now[i],
     )
 
 
@@ -468,11 +469,12 @@ class NavigateRetreat(Node):
 class ReflexEvade(Node):
     """Ask the reflex policy for an evasive command; counts as triggered once β ≥ ``trigger_beta``.
 
-    The policy is looked up by name among the registered reflex policies (until a learned one
-    exists: ``analytic_sidestep``). Writes a body-frame command (m/s), which the blend weighs by β
+    The policy is looked up by name among the registered reflex policies
+    (:data:`aprebot.decision.reflex.REFLEX_POLICIES`). Writes a body-frame command (m/s), which the blend weighs by β
     whatever else the policy asks, and the skill the policy asks for (body frame) only while the
     reflex is triggered and no skill owns the legs (None otherwise: a started skill runs to its
-    end, so a β wobble cannot cut it or stack another on it). Fails without a target.
+    end, so a β wobble cannot cut it or stack another on it), and a planning policy's view of this
+    tick (candidates, clearances, choice; None otherwise). Fails without a target.
     """
 
     LABEL = "reflex"
@@ -482,7 +484,7 @@ class ReflexEvade(Node):
               description="beta at which the reflex counts as triggered"),
     )
     READS = (keys.TARGET, keys.ROBOT, keys.BETA, keys.TIME, keys.SKILL_ACTIVE)
-    WRITES = (keys.REFLEX_CMD, keys.REFLEX_SKILL)
+    WRITES = (keys.REFLEX_CMD, keys.REFLEX_SKILL, keys.REFLEX_PLAN)
 
     def __init__(self, name, params, ctx, children=()):
         super().__init__(name, params, ctx, children)
@@ -502,6 +504,7 @@ class ReflexEvade(Node):
         if target is None:
             self.write(keys.REFLEX_CMD, np.zeros(2))
             self.write(keys.REFLEX_SKILL, None)
+            self.write(keys.REFLEX_PLAN, None)
             self._last_target = None
             self.feedback_message = "no target"
             return Status.FAILURE
@@ -516,6 +519,7 @@ class ReflexEvade(Node):
         self.engaged = beta >= self.params["trigger_beta"]
         skill = action.skill if self.engaged and not skill_active else None
         self.write(keys.REFLEX_SKILL, skill)
+        self.write(keys.REFLEX_PLAN, action.plan)
         self.feedback_message = f"{self.policy.name}: beta {beta:.2f}" + (
             f", skill {skill.name}" if skill is not None else ", skill running" if skill_active else "")
         return Status.SUCCESS

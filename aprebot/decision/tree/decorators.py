@@ -1,4 +1,5 @@
-"""APREBot's decorators: target-switching hysteresis, yaw-rate saturation and β blending.
+"""APREBot's decorators: target-switching hysteresis, yaw-rate saturation, yielding to the reflex
+and β blending.
 
 Each wraps one child, reads what the child wrote to the blackboard and writes the filtered
 result, so it can be tested alone with a scripted child.
@@ -17,7 +18,7 @@ from aprebot.decision.tree.registry import register
 
 Status = py_trees.common.Status
 
-__all__ = ["DecoratorNode", "TargetHysteresis", "YawRateSaturation", "BetaBlend", "TTCBlend"]
+__all__ = ["DecoratorNode", "TargetHysteresis", "YawRateSaturation", "YieldToReflex", "BetaBlend", "TTCBlend"]
 
 
 class DecoratorNode(Ports, py_trees.decorators.Decorator):
@@ -140,6 +141,48 @@ class YawRateSaturation(DecoratorNode):
         self.write(keys.YAW_RATE, rate)
         self.feedback_message = f"yaw rate {rate:+.2f} rad/s (limit {limit:.2f})"
         return status
+
+
+@register
+class YieldToReflex(DecoratorNode):
+    """The reflex owns the body: during a fast engagement the child's turn request becomes 0 rad/s.
+
+    A fast engagement is on while an evasive skill owns the legs or the target's time to contact
+    is below ``horizon_s`` (design.md §7: a 2 rad/s reorientation under a committed skill turns a
+    dodge into a fall). Otherwise the child's yaw request passes through. While it yields, the
+    turning leaves below it are not counted as engaged (they shaped no command this tick). The
+    child's status passes up either way.
+    """
+
+    PARAMS = (
+        Param("horizon_s", float, unit="s", lo=0.0, lo_open=True, config="reflex.horizon_s",
+              description="time to contact under which turning yields to the reflex"),
+    )
+    READS = (keys.YAW_REQUEST, keys.SKILL_ACTIVE, keys.TARGET)
+    WRITES = (keys.YAW_REQUEST,)
+
+    def update(self) -> Status:
+        status = self.decorated.status
+        why = self._engagement()
+        if why is None:
+            self.feedback_message = ("child failed" if status == Status.FAILURE else
+                                     f"turn passes: {float(self.read(keys.YAW_REQUEST)):+.2f} rad/s")
+            return status
+        self.write(keys.YAW_REQUEST, 0.0)
+        for node in self.decorated.iterate():
+            if getattr(node, "LABEL", None):
+                node.engaged = False
+        self.feedback_message = f"yields to the reflex ({why}): yaw request 0 rad/s"
+        return status
+
+    def _engagement(self) -> str | None:
+        """Why a fast engagement is on, or None."""
+        if self.read(keys.SKILL_ACTIVE):
+            return "a skill owns the legs"
+        target = self.read(keys.TARGET)
+        if target is not None and target.ttc_s < self.params["horizon_s"]:
+            return f"target {target.id} TTC {target.ttc_s:.2f} s < {self.params['horizon_s']:.2f} s"
+        return None
 
 
 class _Blend(DecoratorNode):

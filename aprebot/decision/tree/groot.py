@@ -5,7 +5,8 @@ nodes map to BehaviorTree.CPP's own (``Sequence``, ``Selector`` → ``Fallback``
 every APREBot node type is declared in ``<TreeNodesModel>`` as an ``Action`` (leaf),
 ``Decorator`` or ``Control`` with its ports: each parameter an ``input_port`` (its type, default
 and unit in the description) set on the node to the value the tree resolved, each blackboard key
-it reads an ``input_port`` and each it writes an ``output_port``, remapped to the blackboard
+it reads an ``input_port``, each it writes an ``output_port`` (one it reads and rewrites, as a
+filtering decorator does, an ``inout_port``), remapped to the blackboard
 entry ``{key}`` (port names are the keys with ``/`` → ``_``, as BehaviorTree.CPP allows letters,
 digits and ``_`` only). A ``Subtree`` becomes a ``<SubTree ID=...>`` with its own
 ``<BehaviorTree>``. The XML is for viewing and editing the layout in Groot2; APREBot runs the
@@ -69,10 +70,10 @@ def to_groot_xml(loaded: LoadedTree, main_id: str | None = None) -> str:
                 port.set("default", _text(p.default))
             unit = f" [{p.unit}]" if p.unit and p.unit != "-" else ""
             port.text = (p.description or p.name) + unit
-        for key in spec.reads:
-            ET.SubElement(el, "input_port", name=_port(key), default="{" + key + "}").text = f"blackboard {key}"
-        for key in spec.writes:
-            ET.SubElement(el, "output_port", name=_port(key), default="{" + key + "}").text = f"blackboard {key}"
+        for key in dict.fromkeys(spec.reads + spec.writes):  # a filter reads and rewrites a key: one inout_port
+            tag = "inout_port" if key in spec.reads and key in spec.writes else (
+                "input_port" if key in spec.reads else "output_port")
+            ET.SubElement(el, tag, name=_port(key), default="{" + key + "}").text = f"blackboard {key}"
     ET.indent(root, space="  ")
     return '<?xml version="1.0" encoding="UTF-8"?>\n' + ET.tostring(root, encoding="unicode") + "\n"
 
@@ -95,7 +96,7 @@ def _node(parent: ET.Element, info: TreeNodeInfo, trees: list, used: set) -> Non
     if builtin is None:
         used.add(info.type_name)
         spec = REGISTRY[info.type_name]
-        for key in spec.reads + spec.writes:
+        for key in dict.fromkeys(spec.reads + spec.writes):
             el.set(_port(key), "{" + key + "}")
     for key, (value, _source) in info.params.items():
         el.set(_port(key) if builtin is None else f"_aprebot_{_port(key)}", _text(value))

@@ -253,4 +253,6 @@ class PredictingSource(PerceptionSource):
             rest[mine] = False
         if rest.any():  # tracks the latest rollout does not hold: constant velocity, to the closest approach
             p[rest] += v[rest] * closest_approach_s(p[rest], v[rest], self._robot, lat)[:, None]
-        return TrackSet(tracks.ids, p, v, tracks.r, tracks.labels)
+        return TrackSet(tracks.ids, p, v, tracks.r, tracks.labels,
+                        tracks.p if tracks.p_now is None else tracks.p_now,
+                        tracks.v if tracks.v_now is None else tracks.v_now)

@@ -78,8 +78,10 @@ KD_MAX_NMS_RAD = 10.0
 #: Each skill's known displacement at full intensity, (forward, left) m in the body frame at its
 #: start (a hop's left is its ``direction``'s sign): the hop and the back-off are optimised for
 #: 0.3 m (``aprebot train skills``; held-out mean 0.28-0.29 m, ``aprebot/models/skills.md``), taken
-#: as 0.35 m for overshoot; the crouch and the jump stay in place.
-SKILL_DISPLACEMENT_M = {"hop": (0.0, 0.35), "backoff": (-0.35, 0.0), "crouch": (0.0, 0.0), "jump": (0.0, 0.0)}
+#: as 0.35 m for overshoot; the dash is optimised for 0.35 m forward, taken as 0.45 m (a bound
+#: carries on further); the crouch and the jump stay in place.
+SKILL_DISPLACEMENT_M = {"hop": (0.0, 0.35), "backoff": (-0.35, 0.0), "crouch": (0.0, 0.0), "jump": (0.0, 0.0),
+                        "dash": (0.45, 0.0)}
 #: What a skill may drift besides its displacement, m in any direction (the score penalises drift).
 SKILL_DRIFT_M = 0.10
 

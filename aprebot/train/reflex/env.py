@@ -11,6 +11,8 @@ walking policy, weighed by β as the tree's blend does, until the skill's moment
 ``trigger_beta`` too, as the tree asks), then the skill, which owns the legs until it ends.
 :meth:`ReflexEnv.step_command` is one control tick of that, for any policy (the dodge bench). The observation and the action are
 :mod:`aprebot.decision.reflex.features`'s, the same functions the runtime policy calls.
+:meth:`ReflexEnv.run_primitive` rolls out one motion of the oracle's reference set open loop
+from the fork (the dodge bench's ceiling).
 
 Obstacles (mocap, moved every physics substep near the robot): balls (radius 0.08–0.15 m,
 3–8 m/s, from any direction, ballistic with floor bounces, aimed within ±0.25 m of the base at
@@ -39,7 +41,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from aprebot.core.skills import SkillCommand
+from aprebot.core.skills import SkillCommand, SkillPlan
 from aprebot.decision.reflex.analytic import AnalyticSidestepReflex
 from aprebot.decision.reflex.base import ReflexObservation
 from aprebot.decision.reflex.features import N_OBS, ReflexPlan, decode_action, reflex_features, resolve_skill
@@ -306,12 +308,15 @@ class ReflexEnv:
         rel, vh = p_seen[:2] - rp[:2], v_seen[:2]
         t_ca = t_seen + max(0.0, -float(rel @ vh) / max(float(vh @ vh), 1e-9))
         op, ov = self.eng.state(min(t_seen + self.cfg.lookahead_s, max(t_ca, t_seen)))
-        op = op + self.rng.normal(0.0, self.noise_p, 3) if self.noise_p else op
-        ov = ov + self.rng.normal(0.0, self.noise_v, 3) if self.noise_v else ov
+        noise_p = self.rng.normal(0.0, self.noise_p, 3) if self.noise_p else 0.0
+        noise_v = self.rng.normal(0.0, self.noise_v, 3) if self.noise_v else 0.0
+        op, ov = op + noise_p, ov + noise_v
         threat, beta, ttc = self.threat_of(rp, rv, op, ov, self.eng.radius_m)
         dist = float(np.linalg.norm(op[:2] - rp[:2]))
+        # p_now, v_now: the track as perceived (latency_s old), before the forward prediction
         target = Target(1, op, ov, self.eng.radius_m, self.eng.kind, True, threat, threat, threat, ttc,
-                        math.atan2(op[1] - rp[1], op[0] - rp[0]), dist)
+                        math.atan2(op[1] - rp[1], op[0] - rp[0]), dist, p_now=p_seen + noise_p,
+                        v_now=v_seen + noise_v)
         return RobotState(rp, rv, yaw), target, beta
 
     def observe(self) -> np.ndarray:
@@ -501,6 +506,58 @@ class ReflexEnv:
         finally:
             d.geom_xpos[gid], d.geom_xmat[gid] = pos0, mat0
         return max(best, 0.0)
+
+    # -- reference motions (the dodge bench's ceiling) -----------------------------------------
+
+    def play_plan(self, plan: SkillPlan) -> None:
+        """Play the frozen skill ``plan`` (its table as given, not rebuilt from the skill library)
+        from now until it ends or the robot is hit or falls; the walking policy then stands
+        (zero command), its memory reset."""
+        self.skills_used.append(plan.command.name)
+        self.player.start_plan(plan, self.t)
+        while self.player.update(self.data, self.t) and not (self.hit or self.fallen):
+            self._tick()
+        self.player.cancel()
+        self.loco.reset()
+        self.loco.set_command(0.0, 0.0, 0.0)
+
+    def run_primitive(self, primitive, recover_s: float = 0.5) -> dict:
+        """Roll out one reference motion (:class:`aprebot_sim.primitives.Primitive`) from the
+        current state, taken as the fork (call right after :meth:`reset`), open loop, no noise:
+
+        - ``skill``: the walking policy keeps the command it has for ``offset_s``, then the
+          frozen ``plan`` (:meth:`play_plan`), then it stands;
+        - ``walk``: ``v_body`` (vx, vy) m/s body, unscaled, held to the end;
+        - ``stand``: a zero command from the fork on.
+
+        The rollout stops at the first hit or fall; otherwise it runs until the obstacle has
+        passed (or ``max_episode_s``) and any skill has ended, then ``recover_s`` more on the same
+        command. Returns ``{"hit", "fallen", "sim_s"}``; observations and rewards are not kept.
+        """
+        if primitive.kind not in ("skill", "walk", "stand"):
+            raise ValueError(f"unknown primitive kind {primitive.kind!r} (expected skill, walk or stand)")
+        self._tick_energy, self._tilt_sum, self._ticks = 0.0, 0.0, 0
+        t0, stop = self.t, lambda: self.hit or self.fallen
+
+        def walk(ticks: int) -> None:
+            for _ in range(ticks):
+                if stop():
+                    return
+                self.loco.update(self.data)
+                self._tick()
+
+        if primitive.kind == "walk":
+            self.loco.set_command(float(primitive.v_body[0]), float(primitive.v_body[1]), 0.0)
+        elif primitive.kind == "stand":
+            self.loco.set_command(0.0, 0.0, 0.0)
+        else:
+            walk(int(round(primitive.offset_s / DT)))
+            if not stop():
+                self.play_plan(primitive.plan)
+        while not stop() and not self._passed() and self.t < self.cfg.max_episode_s:
+            walk(1)
+        walk(int(round(recover_s / DT)))
+        return {"hit": bool(self.hit), "fallen": bool(self.fallen), "sim_s": self.t - t0}
 
 
 def bare_physics_rtf(seconds: float = 2.0) -> float:

@@ -1,0 +1,300 @@
+"""The model-predictive reflex (``reflex.policy: planned``): every tick while the reflex is
+engaged, predict the target's path, predict each evasive motion's clearance at each start
+time, and commit to the best motion at the latest start that still clears with margin
+(design.md §7: the goalkeeper's planner).
+
+Per tick, with the target's state (W) and the robot's:
+
+1. **The target's path** over the table's horizon at the control period: ballistic under
+   gravity with floor bounces (restitution ``bounce_restitution``) for a ball (label ``ball``, or
+   an unlabelled fast mover off the floor), straight at constant velocity otherwise (sticks,
+   people). A person spans every height the body has, so its clearance is planar.
+2. **Each motion's clearance** from the measured body trajectories
+   (:class:`aprebot.decision.reflex.motions.MotionTable`, the entry bin nearest the robot's body
+   velocity and yaw rate now) started after a delay s = 0, dt, …: until s the body keeps moving
+   as it does now (the standing box carried at the current velocity and yaw rate), from s on it
+   is the table's box sequence in the frame the robot has at s. Clearance = the smallest distance
+   from the target's centre to the box over the horizon, less the target's radius (m). A motion
+   that fell in more than ``max_fall_share`` of its measurements from that bin is not a
+   candidate.
+3. **The choice.** "Carry on" (no motion: the robot as it moves now) that clears by
+   ``margin_m`` needs nothing. Otherwise, while some motion still clears by the margin when
+   started ``commit_lead_s`` or more from now, wait (an early commit spends the robot, and a
+   later look sees the target better). When none would any more, commit now to the motion
+   with the largest clearance, the least energy among those within ``tie_m`` of it; if no
+   motion clears by the margin, the one that clears most, when that beats carrying on.
+   A skill is asked for once (the robot runs it to its end); a walk is held as the reflex
+   command for the rest of the engagement. Until a commit the command is the analytic sidestep.
+
+Every tick's candidates, clearances and the choice are in :attr:`PlannedReflex.report` (and in
+the action, for the tree's log, the recorder, the live view and the video overlay).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from aprebot.core.log import get_logger
+from aprebot.decision.reflex.analytic import AnalyticSidestepReflex
+from aprebot.decision.reflex.base import ReflexAction, ReflexObservation
+from aprebot.decision.reflex.motions import MotionTable, MotionTableError, point_box_distance
+
+__all__ = ["PlannedReflex", "PlannerParams", "predict_path"]
+
+LOG = get_logger("aprebot.reflex.planner")
+G_M_S2 = 9.81
+
+
+class PlannerParams:
+    """The planner's settings (config section ``reflex``, keys ``plan_*``); m, s."""
+
+    def __init__(self, margin_m: float = 0.08, commit_lead_s: float = 0.04, tie_m: float = 0.05,
+                 max_start_s: float = 0.3, max_fall_share: float = 0.25, bounce_restitution: float = 0.6,
+                 replan_after_s: float = 0.3, horizon_s: float = 1.6):
+        self.margin_m = float(margin_m)
+        self.commit_lead_s = float(commit_lead_s)
+        self.tie_m = float(tie_m)
+        self.max_start_s = float(max_start_s)
+        self.max_fall_share = float(max_fall_share)
+        self.bounce_restitution = float(bounce_restitution)
+        self.replan_after_s = float(replan_after_s)
+        self.horizon_s = float(horizon_s)
+
+    @classmethod
+    def from_config(cls, cfg) -> "PlannerParams":
+        return cls(cfg.get("reflex.plan_margin_m"), cfg.get("reflex.plan_commit_lead_s"), cfg.get("reflex.plan_tie_m"),
+                   cfg.get("reflex.plan_max_start_s"), cfg.get("reflex.plan_max_fall_share"),
+                   cfg.get("reflex.plan_bounce_restitution"), horizon_s=cfg.get("reflex.plan_horizon_s"))
+
+
+def predict_path(p, v, r_m: float, t_s: np.ndarray, ballistic: bool, restitution: float = 0.6) -> np.ndarray:
+    """Centre positions (K, 3) m, W, at times ``t_s`` (K,) s from now: constant velocity, or
+    (``ballistic``) under gravity bouncing on the floor z = ``r_m`` with ``restitution`` (the
+    horizontal velocity kept)."""
+    p = np.asarray(p, dtype=float)
+    v = np.asarray(v, dtype=float)
+    t = np.asarray(t_s, dtype=float)
+    out = p[None, :] + v[None, :] * t[:, None]
+    if not ballistic:
+        return out
+    z0, vz0, t0 = max(float(p[2]), r_m), float(v[2]), 0.0
+    rolling = False
+    zs = np.empty(len(t))
+    for k, tk in enumerate(t):  # a few tens of samples, a bounce or two
+        while not rolling:
+            tau_hit = (vz0 + math.sqrt(vz0 * vz0 + 2.0 * G_M_S2 * (z0 - r_m))) / G_M_S2
+            if t0 + tau_hit > tk:
+                break
+            t0 += tau_hit  # the bounce: the vertical speed reverses, reduced by the restitution
+            vz0 = restitution * (G_M_S2 * tau_hit - vz0)
+            z0 = r_m
+            rolling = vz0 < 0.05
+        dt = tk - t0
+        zs[k] = r_m if rolling else max(z0 + vz0 * dt - 0.5 * G_M_S2 * dt * dt, r_m)
+    out[:, 2] = zs
+    return out
+
+
+class PlannedReflex:
+    """The model-predictive reflex (see the module's doc), registered as ``planned``. ``table``: a
+    :class:`MotionTable` or the path of one ('builtin': the shipped one). Without a usable motion
+    table it is the analytic sidestep (logged once)."""
+
+    name = "planned"
+
+    def __init__(self, analytic: AnalyticSidestepReflex, trigger_beta: float = 0.3,
+                 params: PlannerParams | None = None, table="builtin"):
+        self.analytic = analytic
+        self.trigger_beta = float(trigger_beta)
+        self.params = params or PlannerParams()
+        try:
+            self.table: MotionTable | None = table if isinstance(table, MotionTable) else MotionTable.load(table)
+        except MotionTableError as exc:
+            LOG.warning("motion_table_fallback", path=str(table), reason=str(exc), action="analytic sidestep only")
+            self.table = None
+        #: Skills asked for since construction, by name.
+        self.requested: dict[str, int] = {}
+        self._ext_cache: dict = {}
+        #: This tick's plan: mode, choice, clearances (JSON-ready).
+        self.report: dict | None = None
+        self.reset()
+
+    def reset(self) -> None:
+        """A new target: forget the commitment."""
+        self.analytic.reset()
+        self._walk_index: int | None = None
+        self._asked_t: float | None = None
+        self._prev: tuple[float, float] | None = None  # (t s, yaw rad)
+        self._yaw_rate = 0.0
+        self.report = None
+
+    def _estimate_yaw_rate(self, t: float, yaw: float) -> float:
+        if self._prev is not None and t > self._prev[0] + 1e-6:
+            d = math.atan2(math.sin(yaw - self._prev[1]), math.cos(yaw - self._prev[1]))
+            rate = d / (t - self._prev[0])
+            self._yaw_rate += 0.5 * (rate - self._yaw_rate)  # a light low-pass: odometry yaw is noisy
+        self._prev = (t, yaw)
+        return self._yaw_rate
+
+    def act(self, obs: ReflexObservation) -> ReflexAction:
+        walk = self.analytic.act(obs)
+        yaw_rate = self._estimate_yaw_rate(obs.t, obs.robot.yaw)
+        self.report = None
+        if self.table is None or obs.beta < self.trigger_beta:
+            return walk
+        if obs.skill_active:
+            self.report = {"mode": "skill running"}
+            return self._walking(walk, self.report)
+        if self._asked_t is not None and obs.t - self._asked_t < self.params.replan_after_s:
+            self.report = {"mode": "skill asked"}
+            return self._walking(walk, self.report)
+        plan = self.plan(obs, yaw_rate, self._walk_index)
+        self.report = plan
+        k = plan.get("commit")
+        if k is None:
+            if self._walk_index is not None:
+                plan["mode"] = f"walking {self.table.names[self._walk_index]}"
+            return self._walking(walk, plan)
+        tab = self.table
+        if tab.kinds[k] == "walk":
+            self._walk_index = k
+            return self._walking(walk, plan)
+        skill = tab.commands[k]
+        self._asked_t = obs.t
+        self.requested[skill.name] = self.requested.get(skill.name, 0) + 1
+        return ReflexAction(self._walking(walk, plan).v_body, skill.intensity, skill=skill, plan=plan)
+
+    def _walking(self, walk: ReflexAction, plan: dict | None) -> ReflexAction:
+        """The command while no skill is asked for: the committed step, else the analytic sidestep."""
+        if self._walk_index is None:
+            return ReflexAction(walk.v_body, walk.intensity, plan=plan)
+        return ReflexAction(self.table.v_body[self._walk_index].copy(), 1.0, plan=plan)
+
+    def clearances(self, obs: ReflexObservation, yaw_rate: float) -> tuple[np.ndarray, np.ndarray, int]:
+        """(clear (C, J) m: each motion's predicted clearance started j ticks from now; carry (J+1,)
+        m: the carried-on body's clearance up to each start (carry[-1]: over the whole horizon);
+        the entry bin)."""
+        tab, prm = self.table, self.params
+        r, tg = obs.robot, obs.target
+        dt = tab.dt_s
+        # the horizon: past the target's closest approach (its time to contact and a little more)
+        k_max = int(round(prm.horizon_s / dt))
+        ttc = float(tg.ttc_s)
+        K = min(k_max, int(math.ceil((ttc + 0.4) / dt))) if math.isfinite(ttc) else k_max
+        K = max(K, 10)
+        J = max(1, int(round(prm.max_start_s / dt)) + 1)
+        t = dt * np.arange(0, K + 1)  # now and every tick ahead
+        label = str(tg.label)
+        # the target as perceived now, not the state the tree sees predicted ahead by the latency
+        # (held at its closest approach): the path is predicted here, tick by tick
+        p0 = np.asarray(tg.p if tg.p_now is None else tg.p_now, dtype=float)
+        v = np.asarray(tg.v if tg.v_now is None else tg.v_now, dtype=float)
+        ballistic = label == "ball" or (label in ("", "unknown") and float(np.hypot(v[0], v[1])) > 2.5
+                                        and float(p0[2]) > float(tg.r) + 0.05)
+        planar = label == "human"
+        P = predict_path(p0, v, float(tg.r), t, ballistic, prm.bounce_restitution)  # (K+1, 3)
+        c, s = math.cos(r.yaw), math.sin(r.yaw)
+        v_body = (c * float(r.v[0]) + s * float(r.v[1]), -s * float(r.v[0]) + c * float(r.v[1]))
+        b = tab.bin_of(v_body, yaw_rate)
+        # the robot carried on: base (x, y) and heading at every tick
+        bx = float(r.p[0]) + float(r.v[0]) * t
+        by = float(r.p[1]) + float(r.v[1]) * t
+        yaw = r.yaw + yaw_rate * t
+        # the target in the frame the robot has at each tick (for the carried-on body)
+        ca, sa = np.cos(yaw), np.sin(yaw)
+        ex, ey = P[:, 0] - bx, P[:, 1] - by
+        q_now = np.stack([ca * ex + sa * ey, -sa * ex + ca * ey, P[:, 2]], axis=1)
+        carry_d = point_box_distance(q_now, tab.stand_box[None, :], planar) - float(tg.r)  # (K+1,)
+        carry = np.minimum.accumulate(carry_d)  # carry[j]: up to (and at) the start j
+        # each start j: the target in the frame at j, the table's boxes after it
+        js = np.arange(J)
+        k_idx = np.arange(K + 1)
+        tau = k_idx[None, :] - js[:, None] - 1  # (J, K+1) table index of tick k for start j
+        valid = tau >= 0
+        tau_c = np.clip(tau, 0, K)
+        cj, sj = ca[js], sa[js]
+        ex = P[None, :, 0] - bx[js, None]
+        ey = P[None, :, 1] - by[js, None]
+        qx = cj[:, None] * ex + sj[:, None] * ey
+        qy = -sj[:, None] * ex + cj[:, None] * ey
+        pose, boxes = self._extended(b, K + 1)
+        pose, boxes = pose[:, tau_c], boxes[:, tau_c]  # (C, J, K+1, 3), (C, J, K+1, 6)
+        ux, uy = qx[None] - pose[..., 0], qy[None] - pose[..., 1]  # the target from the base, in S
+        cp, sp = np.cos(pose[..., 2]), np.sin(pose[..., 2])
+        q = np.stack([cp * ux + sp * uy, -sp * ux + cp * uy, np.broadcast_to(P[None, None, :, 2], ux.shape)], axis=-1)
+        d = point_box_distance(q, boxes, planar) - float(tg.r)
+        d = np.where(valid[None], d, np.inf)
+        post = d.min(axis=2)  # (C, J)
+        clear = np.minimum(post, carry[js][None, :])
+        return clear, carry, b
+
+    def _extended(self, b: int, n: int) -> tuple[np.ndarray, np.ndarray]:
+        """Poses (C, n, 3) and boxes (C, n, 6) of bin ``b`` for n ticks: the table's, then a walk
+        carried on at its last tick's speed and a finished skill standing where it ended."""
+        key = (b, n)
+        if key not in self._ext_cache:
+            tab = self.table
+            pose, box = tab.pose[:, b], tab.box[:, b]
+            T = box.shape[1]
+            if n > T:
+                walk = np.array([k == "walk" for k in tab.kinds])
+                extra = np.repeat(pose[:, -1:], n - T, axis=1)
+                step = pose[:, -1] - pose[:, -2]
+                extra[walk] += (np.arange(1, n - T + 1)[None, :, None] * step[:, None, :])[walk]
+                pose = np.concatenate([pose, extra], axis=1)
+                box = np.concatenate([box, np.repeat(box[:, -1:], n - T, axis=1)], axis=1)
+            self._ext_cache[key] = (pose[:, :n], box[:, :n])
+        return self._ext_cache[key]
+
+    def plan(self, obs: ReflexObservation, yaw_rate: float, committed_walk: int | None = None) -> dict:
+        """This tick's plan: ``mode`` ('clear': carrying on clears; 'walk': a full-speed step clears
+        now; 'wait': a skill still clears when started later; 'commit': a skill now; 'none'),
+        ``commit`` (the motion's index when committing now), clearances (m). With a walk already
+        committed (``committed_walk``, its index) a new commitment is made only when that walk no
+        longer clears by the margin: another step that does, or a skill."""
+        tab, prm = self.table, self.params
+        clear, carry, b = self.clearances(obs, yaw_rate)
+        ok = tab.fell[:, b] <= prm.max_fall_share
+        clear = np.where(ok[:, None], clear, -np.inf)
+        carry_all = float(carry[-1])
+        report = {"mode": "clear", "carry_on_m": round(carry_all, 3), "bin": b}
+        now = clear[:, 0]
+        report["candidates"] = {tab.names[i]: round(float(now[i]), 3) for i in np.argsort(-now)[:6]
+                                if np.isfinite(now[i])}
+        walk = np.array([k == "walk" for k in tab.kinds])
+        if committed_walk is not None:
+            carry_all = float(now[committed_walk])  # what the step it is taking clears
+            report["carry_on_m"] = round(carry_all, 3)
+        if carry_all >= prm.margin_m:
+            return report
+        m = prm.margin_m
+        better = walk & (now >= max(m, carry_all + prm.tie_m))
+        if np.any(better):  # a step clears: take it now (early is cheap), or change to one that does
+            pick = self._least_energy(np.flatnonzero(better), now, b)
+            report.update(mode="walk", commit=pick, choice=tab.names[pick], clear_m=round(float(now[pick]), 3))
+            return report
+        skills = ~walk
+        lead = max(1, int(math.ceil(prm.commit_lead_s / tab.dt_s - 1e-9)))
+        later = clear[skills, lead:]
+        if later.size and float(later.max()) >= m:  # a skill still clears when started later: wait
+            j_last = int(np.flatnonzero((later >= m).any(axis=0)).max()) + lead
+            report.update(mode="wait", latest_start_s=round(j_last * tab.dt_s, 3))
+            return report
+        if np.any(skills & (now >= m)):
+            pick = self._least_energy(np.flatnonzero(skills & (now >= m)), now, b)
+        else:
+            options = now if committed_walk is None else np.where(skills, now, -np.inf)
+            pick = int(np.argmax(options))
+            if not (np.isfinite(options[pick]) and float(options[pick]) > carry_all + 0.02):
+                report["mode"] = "none"
+                return report
+        report.update(mode="commit", commit=pick, choice=tab.names[pick], clear_m=round(float(now[pick]), 3))
+        return report
+
+    def _least_energy(self, idx: np.ndarray, now: np.ndarray, b: int) -> int:
+        """Among motions ``idx``, the least energy of those within ``tie_m`` of the best clearance."""
+        best = float(now[idx].max())
+        near = idx[now[idx] >= best - self.params.tie_m]
+        return int(near[np.argmin(self.table.energy_j[near, b])])

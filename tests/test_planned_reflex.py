@@ -1,0 +1,177 @@
+"""The model-predictive reflex (``planned``): path prediction, clearances from a motion table,
+and the choice — carry on, wait, commit at the latest start, least energy on a tie — on
+scripted observations with a synthetic table (no simulator)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from aprebot.core.messages import RobotState, Target
+from aprebot.decision.reflex import REFLEX_POLICIES
+from aprebot.decision.reflex.analytic import AnalyticSidestepReflex
+from aprebot.decision.reflex.base import ReflexObservation
+from aprebot.decision.reflex.motions import MotionTable, MotionTableError, point_box_distance
+from aprebot.decision.reflex.planner import PlannedReflex, PlannerParams, predict_path
+from aprebot.core.skills import SkillCommand
+
+DT = 0.02
+T = 40
+STAND = np.array([-0.35, 0.35, -0.15, 0.15, 0.0, 0.4])  # body box (base heading frame, z above floor)
+
+
+def _table(motions: dict[str, dict]) -> MotionTable:
+    """A one-bin table: each motion moves the base along y (``dy_m`` reached after ``rise_s``)
+    or lowers the body top to ``top_m``; ``energy_j`` its cost."""
+    names, kinds, cmds, v_body, poses, boxes, energy = [], [], [], [], [], [], []
+    t = DT * np.arange(1, T + 1)
+    for name, m in motions.items():
+        names.append(name)
+        kinds.append(m.get("kind", "skill"))
+        cmds.append(m.get("command"))
+        v_body.append(m.get("v_body", (0.0, 0.0)))
+        dy = m.get("dy_m", 0.0) * np.clip(t / m.get("rise_s", 0.3), 0.0, 1.0)
+        pose = np.zeros((T, 3))
+        pose[:, 1] = dy
+        box = np.tile(STAND, (T, 1))
+        if "top_m" in m:
+            box[:, 5] = STAND[5] + (m["top_m"] - STAND[5]) * np.clip(t / 0.2, 0.0, 1.0)
+        poses.append(pose)
+        boxes.append(box)
+        energy.append(m.get("energy_j", 100.0))
+    c = len(names)
+    return MotionTable(tuple(names), tuple(kinds), tuple(cmds), np.array(v_body, float), np.zeros((1, 3)),
+                       np.array(poses)[:, None], np.array(boxes)[:, None], np.zeros((c, 1)),
+                       np.array(energy, float)[:, None], np.full(c, 0.6), STAND.copy(), DT)
+
+
+HOP = {"command": SkillCommand("hop", 1.0, 1.0), "dy_m": 0.45, "rise_s": 0.3, "energy_j": 150.0}
+CROUCH = {"command": SkillCommand("crouch", 1.0, 1.0), "top_m": 0.18, "energy_j": 30.0}
+
+
+def _reflex(motions, **params) -> PlannedReflex:
+    return PlannedReflex(AnalyticSidestepReflex(1.0, 0.3), 0.3, PlannerParams(**params), table=_table(motions))
+
+
+def _ball_obs(t_s: float, x_m: float, z_m: float = 0.3, speed_m_s: float = 6.0, y_m: float = 0.0,
+              label: str = "ball", r_m: float = 0.1) -> ReflexObservation:
+    """A ball at (x, y, z) flying straight at the robot (at the origin, facing +x) along −x; its
+    vertical velocity is set so that it passes the robot at height ``z_m`` (ballistic)."""
+    tof = x_m / speed_m_s
+    vz = 0.5 * 9.81 * tof  # rises and falls back to z at the robot
+    p = np.array([x_m, y_m, z_m])
+    v = np.array([-speed_m_s, 0.0, vz if label == "ball" else 0.0])
+    ttc = max(x_m - 0.45, 0.0) / speed_m_s
+    tg = Target(5, p, v, r_m, label, False, 1.0, 1.0, 0.0, ttc, 0.0, float(x_m))
+    return ReflexObservation(t_s, RobotState.at_rest(), tg, 1.0)
+
+
+def test_ballistic_path_bounces_above_the_floor_and_loses_height():
+    t = np.arange(0, 2.0, 0.002)
+    path = predict_path([0.0, 0.0, 1.0], [2.0, 0.0, 0.0], 0.1, t, ballistic=True, restitution=0.6)
+    assert path[:, 2].min() >= 0.1 - 1e-9
+    assert path[:, 0] == pytest.approx(2.0 * t)  # the horizontal velocity is kept
+    first = np.flatnonzero(np.diff(path[:, 2]) > 0)[0]  # the first bounce: where it starts to rise
+    assert t[first] == pytest.approx(math.sqrt(2 * 0.9 / 9.81), abs=0.02)  # falls 0.9 m to its radius
+    apex_after = path[first + 5:, 2].max()
+    assert 0.1 < apex_after < 0.1 + 0.9 * 0.6 ** 2 + 0.01  # the bounce rises e² as high
+    straight = predict_path([0.0, 0.0, 1.0], [2.0, 0.0, 0.5], 0.1, t, ballistic=False)
+    assert straight[:, 2] == pytest.approx(1.0 + 0.5 * t)
+
+
+def test_point_box_distance_planar_ignores_height():
+    box = np.array([-1.0, 1.0, -1.0, 1.0, 0.0, 0.5])
+    assert point_box_distance(np.array([0.0, 0.0, 2.0]), box) == pytest.approx(1.5)
+    assert point_box_distance(np.array([0.0, 0.0, 2.0]), box, planar=True) == pytest.approx(0.0)
+    assert point_box_distance(np.array([3.0, 0.0, 0.2]), box) == pytest.approx(2.0)
+
+
+def test_a_ball_that_misses_needs_nothing():
+    reflex = _reflex({"hop_left": HOP})
+    act = reflex.act(_ball_obs(0.0, 4.0, y_m=1.0))
+    assert act.skill is None and reflex.report["mode"] == "clear"
+
+
+def test_early_it_waits_then_commits_the_hop_at_the_latest_start_that_clears():
+    reflex = _reflex({"hop_left": HOP}, margin_m=0.08, commit_lead_s=0.04)
+    speed, x0 = 6.0, 4.5
+    modes, asked_at = [], None
+    for k in range(40):
+        t = k * DT
+        act = reflex.act(_ball_obs(t, x0 - speed * t, speed_m_s=speed))
+        modes.append(reflex.report["mode"])
+        if act.skill is not None:
+            asked_at = t
+            break
+    assert modes[0] == "wait"  # far away: a hop later still clears
+    assert asked_at is not None and act.skill.name == "hop"
+    # the hop needs ~0.3 s to move the body 0.45 m; the ball reaches the body's front
+    # ((4.5 − 0.35 − 0.1)/6 ≈ 0.68 s): the commit comes between, not at the first tick
+    assert 0.15 <= asked_at <= 0.5
+    plan = reflex.report
+    assert plan["mode"] == "commit" and plan["choice"] == "hop_left" and plan["clear_m"] >= 0.0
+    # asked once: the next ticks do not ask again
+    assert reflex.act(_ball_obs(asked_at + DT, x0 - speed * (asked_at + DT), speed_m_s=speed)).skill is None
+
+
+def test_a_high_ball_takes_the_cheaper_crouch_over_the_hop():
+    # a level poke at 0.45 m (its bottom at 0.35 m): over a body crouched to 0.18 m, into a standing one
+    reflex = _reflex({"hop_left": HOP, "crouch": CROUCH}, tie_m=0.5)
+    for k in range(60):
+        t = k * DT
+        act = reflex.act(_ball_obs(t, 4.0 - 6.0 * t, z_m=0.45, label="stick"))
+        if act.skill is not None:
+            break
+    assert act.skill is not None and act.skill.name == "crouch"
+
+
+def test_a_walk_that_clears_is_taken_at_once_and_held():
+    step = {"kind": "walk", "v_body": (0.0, 0.9), "dy_m": 0.9, "rise_s": 1.0, "energy_j": 20.0}
+    reflex = _reflex({"hop_left": HOP, "walk_left": step})
+    act = reflex.act(_ball_obs(0.0, 5.0, speed_m_s=5.0))
+    assert reflex.report["mode"] == "walk" and act.skill is None
+    assert act.v_body == pytest.approx([0.0, 0.9])
+    act = reflex.act(_ball_obs(DT, 5.0 - 5.0 * DT, speed_m_s=5.0))
+    assert act.v_body == pytest.approx([0.0, 0.9])  # held while it still clears
+
+
+def test_a_person_is_cleared_in_the_plane_only():
+    reflex = _reflex({"hop_left": HOP})
+    obs = _ball_obs(0.0, 2.0, z_m=1.5, speed_m_s=1.5, label="human", r_m=0.3)  # a head above the body
+    clear, carry, _ = reflex.clearances(obs, 0.0)
+    assert carry[-1] < 0.0  # walking into the robot at any height: a hit when it carries on
+
+
+def test_below_the_trigger_it_is_the_analytic_sidestep():
+    reflex = _reflex({"hop_left": HOP})
+    obs = _ball_obs(0.0, 3.0)
+    low = ReflexObservation(obs.t, obs.robot, obs.target, 0.1)
+    act = reflex.act(low)
+    walk = AnalyticSidestepReflex(1.0, 0.3).act(low)
+    assert act.skill is None and act.v_body == pytest.approx(walk.v_body) and reflex.report is None
+
+
+def test_a_missing_table_falls_back_to_the_sidestep(tmp_path, cfg):
+    reflex = PlannedReflex(AnalyticSidestepReflex(1.0, 0.3), 0.3, table=tmp_path / "none.npz")
+    assert reflex.table is None
+    act = reflex.act(_ball_obs(0.0, 1.0))
+    assert act.skill is None
+    with pytest.raises(MotionTableError, match="none.npz"):
+        MotionTable.load(tmp_path / "none.npz")
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"not a zip")
+    with pytest.raises(MotionTableError, match="bad.npz"):
+        MotionTable.load(bad)
+    assert "planned" in REFLEX_POLICIES
+
+
+def test_the_shipped_table_loads_and_names_every_skill():
+    table = MotionTable.load("builtin")
+    from aprebot.core.skills import SKILLS
+
+    skills = {c.name for c in table.commands if c is not None}
+    assert skills == set(SKILLS)
+    assert table.box.shape[:2] == (len(table.names), len(table.bins)) and table.pose.shape[-1] == 3
+    assert np.all(table.fell >= 0) and np.all(table.fell <= 1)
