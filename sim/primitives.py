@@ -49,6 +49,7 @@ WALK_DIRECTIONS: dict[str, tuple[float, float]] = {
 #: ceiling must not move silently). A new set is added here when it is frozen.
 KNOWN_SETS: dict[str, str] = {
     "ref-v1": "f2bfe61f16cca4e72ead2d60e531022e2e8a024cb40710c92500dc8182a090d3",
+    "ref-v2": "24b3d2b4316d3db3f853c8967d174832cf18fd8a6da7490538e8d093f7d71478",
 }
 
 

@@ -192,7 +192,7 @@ def test_config_show_prints_every_key_with_unit_and_source(capsys):
             key = f"{section}.{m.group(1)}"
             assert m.group(3) == cfg.param(key).unit, key
             owner = "sim" if cfg.param(key) is not None and "sim.yaml" in cfg.source(key) else "default"
-            assert owner == ("sim" if key.startswith(("sim.", "locomotion.")) or key in SIM_MISSION else "default"), key
+            assert owner == ("sim" if key.startswith(("sim.", "locomotion.", "feasibility.")) or key in SIM_MISSION else "default"), key
             assert re.search(rf"{owner}\.yaml:\d+:\d+$", m.group(4)), line
             seen.add(key)
     assert seen == set(cfg.keys())

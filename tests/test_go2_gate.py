@@ -184,7 +184,7 @@ def test_skill_gate_fence_odometry_and_motors():
     hop_left = plan_skill(SkillCommand("hop", 1.0, 1.0))
     here = odom(t=5.0)
     assert g.skill_problem(hop_left, here, 5.0, 5.05, fence, cool) is None
-    near_left = odom(t=5.0, p=(0.0, 2.4, 0.3))  # 0.6 m from the fence: a 0.35 m hop left leaves 0.25 m < 0.45 m
+    near_left = odom(t=5.0, p=(0.0, 2.4, 0.3))  # 0.6 m from the fence: a 0.55 m hop left leaves 0.05 m < 0.45 m
     assert g.skill_problem(hop_left, near_left, 5.0, 5.05, fence, cool)[0] == "fence"
     hop_right = plan_skill(SkillCommand("hop", -1.0, 1.0))
     assert g.skill_problem(hop_right, near_left, 5.0, 5.05, fence, cool) is None  # away from the fence

@@ -350,7 +350,7 @@ def test_tree_export_groot_has_every_node_and_port(tmp_path, capsys):
     assert {p.name for p in REGISTRY["ReflexEvade"].params} <= ports
     assert "command_skill" in {p.get("name") for p in reflex if p.tag == "output_port"}
     node = next(el for el in root.iter("ReflexEvade"))
-    assert node.get("policy") == "analytic_sidestep" and node.get("command_skill") == "{command/skill}"
+    assert node.get("policy") == "planned" and node.get("command_skill") == "{command/skill}"
     assert root.find(".//Fallback[@name='Heading']") is not None  # Selector → BehaviorTree.CPP's Fallback
     assert main(["tree", "export", str(tmp_path / "none.yaml"), "--groot", str(out)]) == 2
     assert "no such tree file" in capsys.readouterr().err

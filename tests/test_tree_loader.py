@@ -477,7 +477,8 @@ def test_a_subtree_used_twice_under_a_parallel_writes_every_key_twice():
     p = DATA / "evade_twice.yaml"
     messages = check_tree(p, _real_config())
     written_twice = sorted(re.search(r"writes '([^']+)' twice", m).group(1) for m in messages)
-    assert written_twice == ["command/beta", "command/nav", "command/reflex", "command/skill", "command/v_cmd"]
+    assert written_twice == ["command/beta", "command/nav", "command/reflex", "command/reflex_plan", "command/skill",
+                             "command/v_cmd"]
     assert all("subtree used twice under node 'Act' (Parallel)" in m for m in messages)
 
 

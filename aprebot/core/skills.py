@@ -6,7 +6,8 @@ control rate by the robot backend while the walking policy is paused, then hande
 
 - ``hop``: a lateral hop, ``direction`` +1 to the robot's left (+y body), −1 to its right. All four
   legs push sideways (hip abduction) while extending, swing under the body in flight and land
-  wide. ``intensity`` in [0, 1] scales the push (0.5 → about 0.2 m, 1 → about 0.3 m).
+  wide. ``intensity`` in [0, 1] scales the push (70–100 %: from standing 0.3–0.45 m at 0, 0.3 m
+  reached in 0.34–0.36 s and about 0.45–0.5 m in all at 1; from a walking entry much less).
 - ``crouch``: the base drops to ≤ 0.18 m (legs folded), holds, and stands up again; ``intensity``
   scales how long it holds (0.15–0.35 s).
 - ``jump``: a vertical jump with the legs tucked in flight so the feet clear the ground by
@@ -14,7 +15,7 @@ control rate by the robot backend while the walking policy is paused, then hande
 - ``backoff``: a hop backwards (−x body), ``intensity`` scales it.
 - ``dash``: a bound forwards (+x body; the direction is ignored): the legs push back while
   extending, swing forward tucked in flight and push again; ``intensity`` scales the pushes
-  (1 → about 0.35 m forward).
+  (from standing about 0.2 m at 0, 0.36 m at 1, 0.35 m reached in 0.52 s).
 
 The hop, the dash and the back-off make one or two strides (a second push when its time
 ``push2_t`` is at least 5 ms), each with its own gains.
@@ -38,7 +39,7 @@ import numpy as np
 from pathlib import Path
 
 __all__ = ["SKILLS", "SkillCommand", "SkillPlan", "SkillPhase", "plan_skill", "STAND_POSE_RAD", "SkillError", "SKILL_PARAMS",
-           "default_skill_params", "shipped_skill_params", "skill_params_path", "MIN_PUSH2_S"]
+           "default_skill_params", "shipped_skill_params", "skill_params_path", "MIN_PUSH2_S", "INTENSITY_FLOOR"]
 
 #: The walking policy's standing pose (hip, thigh, calf per leg, policy order), rad.
 STAND_POSE_RAD = np.array([0.0, 0.8, -1.5] * 4)
@@ -162,6 +163,10 @@ SKILL_PARAMS: dict[str, dict[str, tuple[float, float, float]]] = {
              "swing_calf": (-1.9, -2.6, -1.2), "push2_t": (0.08, 0.0, 0.16), "swing2_t": (0.09, 0.03, 0.2),
              "land_t": (0.16, 0.06, 0.3), "land_thigh": (0.75, 0.5, 1.2), "land_calf": (-1.5, -2.0, -1.2)},
 }
+#: The share of the full push a skill makes at intensity 0 (0.5 unless listed): the optimised hop
+#: falls from standing when its push is cut below ~0.7 with the same timing (1 of 12 starts at 0.5,
+#: none of 12 at 0.7), so its intensity scales 0.7–1.
+INTENSITY_FLOOR = {"hop": 0.7}
 #: The shortest second push that counts (s): below it the skill makes one stride.
 MIN_PUSH2_S = 0.005
 #: The last phase of every skill: settle into the standing pose for the walking policy (s).
@@ -306,8 +311,9 @@ _BUILDERS = {"hop": _hop, "crouch": _crouch, "jump": _jump, "backoff": _backoff,
 
 def plan_skill(command: SkillCommand, params: dict[str, dict[str, float]] | None = None) -> SkillPlan:
     """The phase table of ``command`` with ``params`` (skill → name → value; the shipped,
-    optimised ones by default). The skill's intensity a in [0, 1] scales its push between half
-    (a = 0) and full (a = 1)."""
+    optimised ones by default). The skill's intensity in [0, 1] scales its push between
+    :data:`INTENSITY_FLOOR` of it (intensity 0; half unless listed there) and full (1)."""
     table = (params or shipped_skill_params())[command.name]
-    a = 0.5 + 0.5 * float(command.intensity)
+    floor = INTENSITY_FLOOR.get(command.name, 0.5)
+    a = floor + (1.0 - floor) * float(command.intensity)
     return SkillPlan(command, _BUILDERS[command.name](table, float(command.direction), a))

@@ -125,6 +125,8 @@ register_section(
         float_param("plan_max_start_s", 0.3, "s", "latest start from now the planner considers", 0, 1),
         float_param("plan_max_fall_share", 0.25, "-", "a motion that fell in more than this share of its measurements "
                     "from the robot's entry state is not a candidate", 0, 1),
+        float_param("plan_poke_reach_m", 0.5, "m", "a stick's predicted tip stops this far past its closest approach "
+                    "to the robot (it is held by someone: a poke has a reach)", 0, 5),
         float_param("plan_bounce_restitution", 0.6, "-", "restitution of a ball's predicted floor bounce", 0, 1),
         float_param("horizon_s", 0.8, "s", "a fast engagement: while the target's time to contact is below this "
            "(or a skill owns the legs), reorientation and tracking turns yield to the reflex (YieldToReflex; a "

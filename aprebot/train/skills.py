@@ -67,8 +67,8 @@ class SkillTrainConfig:
 
     seed: int = 0
     generations: int = 6
-    hop_generations: int = 24
-    dash_generations: int = 26
+    hop_generations: int = 34
+    dash_generations: int = 36
     backoff_generations: int = 12
     population: int = 12
     standing: int = 2

@@ -132,11 +132,13 @@ def test_start_plan_plays_a_built_plan_and_refuses_while_one_runs(rig):
     mujoco.mj_resetData(rig.model, d)
     rig.go2.reset(d)
     plan = plan_skill(SkillCommand("crouch", 1.0, 0.5))
+    refused, completed = player.refused, player.completed
     assert player.start_plan(plan, 1.0) and player.plan is plan and player.active
-    assert not player.start_plan(plan, 1.1) and player.refused == 1
+    assert not player.start_plan(plan, 1.1) and player.refused == refused + 1
     assert player.update(d, 1.0 + 0.01)
     assert np.allclose(d.ctrl[rig.go2.actuator_ids], plan.phases[0].q_rad)
-    assert not player.update(d, 1.0 + plan.duration_s) and not player.active and player.completed == 1
+    assert not player.update(d, 1.0 + plan.duration_s) and not player.active
+    assert player.completed == completed + 1
     with pytest.raises(ValueError, match="no phases"):
         player.start_plan(SkillPlan(SkillCommand("hop")), 0.0)
     rig.restore_dynamics()

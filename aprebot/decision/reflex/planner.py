@@ -52,7 +52,7 @@ class PlannerParams:
 
     def __init__(self, margin_m: float = 0.08, commit_lead_s: float = 0.04, tie_m: float = 0.05,
                  max_start_s: float = 0.3, max_fall_share: float = 0.25, bounce_restitution: float = 0.6,
-                 replan_after_s: float = 0.3, horizon_s: float = 1.6):
+                 replan_after_s: float = 0.3, horizon_s: float = 1.6, poke_reach_m: float = 0.5):
         self.margin_m = float(margin_m)
         self.commit_lead_s = float(commit_lead_s)
         self.tie_m = float(tie_m)
@@ -61,12 +61,14 @@ class PlannerParams:
         self.bounce_restitution = float(bounce_restitution)
         self.replan_after_s = float(replan_after_s)
         self.horizon_s = float(horizon_s)
+        self.poke_reach_m = float(poke_reach_m)
 
     @classmethod
     def from_config(cls, cfg) -> "PlannerParams":
         return cls(cfg.get("reflex.plan_margin_m"), cfg.get("reflex.plan_commit_lead_s"), cfg.get("reflex.plan_tie_m"),
                    cfg.get("reflex.plan_max_start_s"), cfg.get("reflex.plan_max_fall_share"),
-                   cfg.get("reflex.plan_bounce_restitution"), horizon_s=cfg.get("reflex.plan_horizon_s"))
+                   cfg.get("reflex.plan_bounce_restitution"), horizon_s=cfg.get("reflex.plan_horizon_s"),
+                   poke_reach_m=cfg.get("reflex.plan_poke_reach_m"))
 
 
 def predict_path(p, v, r_m: float, t_s: np.ndarray, ballistic: bool, restitution: float = 0.6) -> np.ndarray:
@@ -95,6 +97,22 @@ def predict_path(p, v, r_m: float, t_s: np.ndarray, ballistic: bool, restitution
         zs[k] = r_m if rolling else max(z0 + vz0 * dt - 0.5 * G_M_S2 * dt * dt, r_m)
     out[:, 2] = zs
     return out
+
+
+def _held_reach(P: np.ndarray, v: np.ndarray, robot_p, reach_m: float) -> np.ndarray:
+    """A straight path ``P`` (K, 3) held where it has gone ``reach_m`` past its closest approach to
+    ``robot_p`` (planar): a poked stick is held by someone and its tip stops within reach."""
+    vh = np.asarray(v[:2], dtype=float)
+    speed = float(np.hypot(*vh))
+    if speed < 1e-6:
+        return P
+    d = P[:, :2] - np.asarray(robot_p[:2], dtype=float)[None, :]
+    along = d @ (vh / speed)  # < 0 before the closest approach
+    stop = np.flatnonzero(along > reach_m)
+    if len(stop):
+        P = P.copy()
+        P[stop[0]:] = P[stop[0]]
+    return P
 
 
 class PlannedReflex:
@@ -195,6 +213,8 @@ class PlannedReflex:
                                         and float(p0[2]) > float(tg.r) + 0.05)
         planar = label == "human"
         P = predict_path(p0, v, float(tg.r), t, ballistic, prm.bounce_restitution)  # (K+1, 3)
+        if label == "stick":  # a held stick stops within reach past the robot: its tip goes no farther
+            P = _held_reach(P, v, r.p, prm.poke_reach_m)
         c, s = math.cos(r.yaw), math.sin(r.yaw)
         v_body = (c * float(r.v[0]) + s * float(r.v[1]), -s * float(r.v[0]) + c * float(r.v[1]))
         b = tab.bin_of(v_body, yaw_rate)

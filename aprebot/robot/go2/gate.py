@@ -76,11 +76,11 @@ KP_MAX_NM_RAD = 150.0
 KD_MAX_NMS_RAD = 10.0
 
 #: Each skill's known displacement at full intensity, (forward, left) m in the body frame at its
-#: start (a hop's left is its ``direction``'s sign): the hop and the back-off are optimised for
-#: 0.3 m (``aprebot train skills``; held-out mean 0.28-0.29 m, ``aprebot/models/skills.md``), taken
-#: as 0.35 m for overshoot; the dash is optimised for 0.35 m forward, taken as 0.45 m (a bound
-#: carries on further); the crouch and the jump stay in place.
-SKILL_DISPLACEMENT_M = {"hop": (0.0, 0.35), "backoff": (-0.35, 0.0), "crouch": (0.0, 0.0), "jump": (0.0, 0.0),
+#: start (a hop's left is its ``direction``'s sign), as measured from standing by ``aprebot bench
+#: skills`` with the shipped tables (``aprebot/models/skills.md``) and rounded up: the hop goes
+#: 0.42-0.53 m, taken as 0.55 m; the back-off 0.46 m, taken as 0.5 m; the dash 0.36 m, taken as
+#: 0.45 m (a bound carries on further); the crouch and the jump stay in place.
+SKILL_DISPLACEMENT_M = {"hop": (0.0, 0.55), "backoff": (-0.5, 0.0), "crouch": (0.0, 0.0), "jump": (0.0, 0.0),
                         "dash": (0.45, 0.0)}
 #: What a skill may drift besides its displacement, m in any direction (the score penalises drift).
 SKILL_DRIFT_M = 0.10
