@@ -13,7 +13,8 @@ from aprebot.core.messages import RobotState, Target
 from aprebot.decision.reflex import REFLEX_POLICIES
 from aprebot.decision.reflex.analytic import AnalyticSidestepReflex
 from aprebot.decision.reflex.base import ReflexObservation
-from aprebot.decision.reflex.motions import MotionTable, MotionTableError, point_box_distance
+from aprebot.decision.reflex.motions import (SUPPORT_DIRECTIONS, MotionTable, MotionTableError, point_body_distance,
+                                             point_box_distance)
 from aprebot.decision.reflex.planner import PlannedReflex, PlannerParams, predict_path
 from aprebot.core.skills import SkillCommand
 
@@ -42,9 +43,16 @@ def _table(motions: dict[str, dict]) -> MotionTable:
         boxes.append(box)
         energy.append(m.get("energy_j", 100.0))
     c = len(names)
+    boxes = np.array(boxes)[:, None]
     return MotionTable(tuple(names), tuple(kinds), tuple(cmds), np.array(v_body, float), np.zeros((1, 3)),
-                       np.array(poses)[:, None], np.array(boxes)[:, None], np.zeros((c, 1)),
-                       np.array(energy, float)[:, None], np.full(c, 0.6), STAND.copy(), DT)
+                       np.array(poses)[:, None], boxes, _support(boxes), np.zeros((c, 1)),
+                       np.array(energy, float)[:, None], np.full(c, 0.6), STAND.copy(), _support(STAND), DT)
+
+
+def _support(box: np.ndarray) -> np.ndarray:
+    """The outline (..., 16) of boxes (..., 6): each direction's largest projection of a corner."""
+    corners = np.stack([np.stack([box[..., i], box[..., j]], axis=-1) for i in (0, 1) for j in (2, 3)], axis=-2)
+    return (corners @ SUPPORT_DIRECTIONS.T).max(axis=-2)
 
 
 HOP = {"command": SkillCommand("hop", 1.0, 1.0), "dy_m": 0.45, "rise_s": 0.3, "energy_j": 150.0}
@@ -86,6 +94,23 @@ def test_point_box_distance_planar_ignores_height():
     assert point_box_distance(np.array([0.0, 0.0, 2.0]), box) == pytest.approx(1.5)
     assert point_box_distance(np.array([0.0, 0.0, 2.0]), box, planar=True) == pytest.approx(0.0)
     assert point_box_distance(np.array([3.0, 0.0, 0.2]), box) == pytest.approx(2.0)
+
+
+def test_the_outline_distance_is_exact_off_a_side_and_never_optimistic():
+    box = np.array([-0.4, 0.4, -0.2, 0.2, 0.0, 0.4])
+    sup = _support(box)
+    assert point_body_distance(np.array([1.0, 0.0, 0.2]), sup, box) == pytest.approx(0.6)
+    assert point_body_distance(np.array([0.0, 0.0, 1.0]), sup, box) == pytest.approx(0.6)
+    rng = np.random.default_rng(0)
+    q = rng.uniform(-2, 2, (500, 3))
+    exact = point_box_distance(q, np.broadcast_to(box, (500, 6)))
+    outline = point_body_distance(q, np.broadcast_to(sup, (500, 16)), np.broadcast_to(box, (500, 6)))
+    assert np.all(outline <= exact + 1e-9) and np.all(outline >= 0.97 * exact - 1e-9)
+    # a round outline (radius 0.3 m: the box's corners cut) is farther from a diagonal point than the box
+    round_ = np.full(16, 0.3)
+    far = point_body_distance(np.array([0.35, 0.35, 0.2]), round_, box)
+    assert far == pytest.approx(np.hypot(0.35, 0.35) - 0.3, abs=0.01)
+    assert far > point_box_distance(np.array([0.35, 0.35, 0.2]), box) + 0.03
 
 
 def test_a_ball_that_misses_needs_nothing():
@@ -174,4 +199,5 @@ def test_the_shipped_table_loads_and_names_every_skill():
     skills = {c.name for c in table.commands if c is not None}
     assert skills == set(SKILLS)
     assert table.box.shape[:2] == (len(table.names), len(table.bins)) and table.pose.shape[-1] == 3
+    assert table.support.shape == table.box.shape[:3] + (16,)
     assert np.all(table.fell >= 0) and np.all(table.fell <= 1)

@@ -3,14 +3,16 @@ the model-predictive reflex (:mod:`aprebot.decision.reflex.motions`, the table's
 
 In the MuJoCo Go2 (the simulator's model, motors' torque–speed limit on, nominal dynamics),
 for every entry-state bin — body-frame velocity command (vx, vy) m/s and yaw rate ω rad/s the
-robot walks in with — and a few entries per bin (the command jittered, the walk-in time and
-so the gait phase random, any heading), the state at the motion's start is saved, and every
+robot walks in with — and a few entries per bin (the command jittered, except in the standing
+bin, where the robot stands still as it does while it waits; the walk-in time and so the gait
+phase random, any heading), the state at the motion's start is saved, and every
 candidate motion is played from it: each skill of :data:`aprebot.core.skills.SKILLS` at each
 direction (the hop both ways) and intensity, and the walking policy's full-speed step in 8
-directions. Every control tick the base's pose in the start frame and the box bounding all the
-body hulls' vertices in the base's own heading frame are recorded. A bin's pose is the mean
-over its entries and its box the union (elementwise min/max) over them, widened by how far the
-entries' positions spread from the mean, so the table is conservative about where the body may
+directions. Every control tick the base's pose in the start frame, and in the base's own
+heading frame the box bounding all the body hulls' vertices and their support values in 16
+directions (the body's outline as a 16-sided polygon) are recorded. A bin's pose is the mean
+over its entries and its box and outline the union (elementwise min/max) over them, widened by
+how far the entries' positions spread from the mean, so the table is conservative about where the body may
 be; its fall share and mean energy come with it.
 
 Writes ``aprebot/models/motions.npz`` and its cards ``motions.json`` (sha256, command, seed,
@@ -31,7 +33,7 @@ import numpy as np
 from aprebot.core.log import get_logger
 from aprebot.core.model_hash import stamp_model_hash
 from aprebot.core.skills import SKILLS, SkillCommand
-from aprebot.decision.reflex.motions import TABLE_VERSION, builtin_motions_path
+from aprebot.decision.reflex.motions import SUPPORT_DIRECTIONS, TABLE_VERSION, builtin_motions_path
 
 __all__ = ["MotionsConfig", "measure_motions", "candidates"]
 
@@ -119,7 +121,9 @@ def _measure_entry(job) -> dict:
     r = _rig()
     mj, m, d, go2, loco, player = r["mujoco"], r["model"], r["data"], r["go2"], r["loco"], r["player"]
     rng = np.random.default_rng(seed)
-    cmd = (vx + rng.uniform(-0.1, 0.1), vy + rng.uniform(-0.1, 0.1), w + rng.uniform(-0.3, 0.3))
+    # the standing bin stands (a robot waiting for a threat is still); the others are jittered
+    jitter = (0.0, 0.0, 0.0) if (vx, vy, w) == (0.0, 0.0, 0.0) else (0.1, 0.1, 0.3)
+    cmd = tuple(c + rng.uniform(-j, j) for c, j in zip((vx, vy, w), jitter))
     mj.mj_resetData(m, d)
     go2.reset(d, yaw=float(rng.uniform(-math.pi, math.pi)))
     loco.reset()
@@ -140,7 +144,7 @@ def _measure_entry(job) -> dict:
     vw = go2.base_velocity_world(d)
     entry = (c * vw[0] + s * vw[1], -s * vw[0] + c * vw[1], float(go2.base_angvel_body(d)[2]))
     rot = np.array([[c, s], [-s, c]])
-    boxes, poses, fell, energy = [], [], [], []
+    boxes, poses, support, fell, energy = [], [], [], [], []
     for cand in cands:
         mj.mj_setState(m, d, state, r["state_kind"])
         mj.mj_forward(m, d)
@@ -152,7 +156,7 @@ def _measure_entry(job) -> dict:
             player.start(SkillCommand(cand["skill"], cand["direction"], cand["intensity"]), 0.0)
         else:
             loco.set_command(cand["v_body"][0], cand["v_body"][1], 0.0)
-        rows, pose, down, e = [], [], False, 0.0
+        rows, pose, supports, down, e = [], [], [], False, 0.0
         t = 0.0
         for _ in range(horizon):
             drove = player.drive(d, t, loco, (0.0, 0.0, 0.0))
@@ -163,18 +167,32 @@ def _measure_entry(job) -> dict:
             yaw = go2.base_yaw(d)
             dxy = rot @ (base[:2] - p0[:2])
             pose.append((dxy[0], dxy[1], math.atan2(math.sin(yaw - yaw0), math.cos(yaw - yaw0))))
-            rows.append(_body_box(_body_points(r), base, yaw))
+            pts = _body_points(r)
+            rows.append(_body_box(pts, base, yaw))
+            supports.append(_body_support(pts, base, yaw))
             down = down or bool(go2.fallen(d)[0])
         player.cancel()
         poses.append(pose)
         boxes.append(rows)
+        support.append(supports)
         fell.append(down)
         energy.append(e)
     mj.mj_setState(m, d, state, r["state_kind"])
     mj.mj_forward(m, d)
-    stand = _body_box(_body_points(r), go2.base_position(d), yaw0)
-    return {"entry": entry, "box": np.array(boxes), "pose": np.array(poses), "fell": fell, "energy": energy,
-            "stand": stand}
+    pts = _body_points(r)
+    stand = _body_box(pts, go2.base_position(d), yaw0)
+    return {"entry": entry, "box": np.array(boxes), "pose": np.array(poses), "support": np.array(support),
+            "fell": fell, "energy": energy, "stand": stand,
+            "stand_support": _body_support(pts, go2.base_position(d), yaw0)}
+
+
+def _body_support(points: np.ndarray, base: np.ndarray, yaw: float) -> np.ndarray:
+    """The body's support values (D,) m in the base's heading frame: for each direction u_k of
+    :data:`aprebot.decision.reflex.motions.SUPPORT_DIRECTIONS`, max over ``points`` of (x, y)·u_k."""
+    c, s = math.cos(yaw), math.sin(yaw)
+    ex, ey = points[:, 0] - base[0], points[:, 1] - base[1]
+    xy = np.stack([c * ex + s * ey, -s * ex + c * ey], axis=1)
+    return (xy @ SUPPORT_DIRECTIONS.T).max(axis=0)
 
 
 def _body_box(points: np.ndarray, base: np.ndarray, yaw: float) -> tuple:
@@ -222,12 +240,16 @@ def measure_motions(cfg: MotionsConfig, *, work_dir: Path, out_path: Path | None
                 mean = pose.mean(axis=0)
                 spread = np.abs(pose[..., :2] - mean[None, ..., :2]).max(axis=0)  # (C, T, 2)
                 box = _union([g["box"] for g in got])
+                grow = np.sqrt((spread ** 2).sum(axis=-1))[..., None]  # (C, T, 1): the entries' spread, m
+                sup = np.max(np.stack([g["support"] for g in got]), axis=0) + grow
                 box[..., 0] -= spread[..., 0]
                 box[..., 1] += spread[..., 0]
                 box[..., 2] -= spread[..., 1]
                 box[..., 3] += spread[..., 1]
                 done[str(i)] = {"entry": np.mean([g["entry"] for g in got], axis=0).tolist(),
                                 "box": box.round(4).tolist(), "pose": mean.round(4).tolist(),
+                                "support": sup.round(4).tolist(),
+                                "stand_support": np.max([g["stand_support"] for g in got], axis=0).tolist(),
                                 "fell": np.mean([g["fell"] for g in got], axis=0).tolist(),
                                 "energy": np.mean([g["energy"] for g in got], axis=0).tolist(),
                                 "stand": np.mean([g["stand"] for g in got], axis=0).tolist()}
@@ -254,6 +276,8 @@ def measure_motions(cfg: MotionsConfig, *, work_dir: Path, out_path: Path | None
         "bins": np.array([o["entry"] for o in order], dtype=float),
         "box": np.transpose(np.array([o["box"] for o in order], dtype=np.float32), (1, 0, 2, 3)),
         "pose": np.transpose(np.array([o["pose"] for o in order], dtype=np.float32), (1, 0, 2, 3)),
+        "support": np.transpose(np.array([o["support"] for o in order], dtype=np.float32), (1, 0, 2, 3)),
+        "stand_support": np.mean([o["stand_support"] for o in order], axis=0),
         "fell": np.array([o["fell"] for o in order], dtype=float).T,
         "energy_j": np.array([o["energy"] for o in order], dtype=float).T,
         "duration_s": np.array(durations, dtype=float),

@@ -1,4 +1,5 @@
-"""Reflex policies behind one interface: the analytic sidestep and the learned skill chooser.
+"""Reflex policies behind one interface: the model-predictive planner (the default), the analytic
+sidestep, the learned skill chooser and the fixed-skill references.
 
 A reflex policy maps the robot state, the engaged target and β = g(T) to a fast evasive
 command (body-frame planar velocity, m/s; heading stays with the tree's yaw branch, so the

@@ -13,7 +13,10 @@ in the **start frame** S (origin at the base's (x, y) when the motion started, x
 heading it had then), and ``box[c, b, k] = (x_min, x_max, y_min, y_max, z_min, z_max)`` m, the
 body then in the base's own heading frame (x, y relative to the base, z the height above the
 floor). The box bounds every vertex of the body's convex hulls (the same hulls an obstacle
-meets in the simulator). ``stand_box`` is the standing body's box in the same frame. ``fell[c, b]`` is the share of the measurements in which the motion fell,
+meets in the simulator). ``support[c, b, k, d]`` (m) is the body's outline in the same frame as a
+16-sided polygon: the largest (x, y)·u_d over the hull vertices for each direction u_d of
+:data:`SUPPORT_DIRECTIONS` (the box's corners are empty for a body approached on a diagonal; the
+outline is not). ``stand_box`` and ``stand_support`` are the standing body's. ``fell[c, b]`` is the share of the measurements in which the motion fell,
 ``energy_j[c, b]`` the mean joint energy Σ|τ·q̇|·dt over it (J).
 
 :func:`point_box_distance` is the clearance geometry the planner evaluates every tick.
@@ -29,10 +32,13 @@ import numpy as np
 
 from aprebot.core.skills import SkillCommand
 
-__all__ = ["MotionTable", "MotionTableError", "builtin_motions_path", "point_box_distance", "TABLE_VERSION"]
+__all__ = ["MotionTable", "MotionTableError", "builtin_motions_path", "point_box_distance", "point_body_distance",
+           "SUPPORT_DIRECTIONS", "TABLE_VERSION"]
 
 #: The layout this runtime reads (``aprebot train motions`` writes it into the file).
-TABLE_VERSION = 2
+TABLE_VERSION = 3
+#: The directions (D, 2) of the body's support values, unit vectors at 22.5° steps (base frame).
+SUPPORT_DIRECTIONS = np.stack([np.cos(np.arange(16) * np.pi / 8), np.sin(np.arange(16) * np.pi / 8)], axis=1)
 
 
 class MotionTableError(RuntimeError):
@@ -60,10 +66,12 @@ class MotionTable:
     bins: np.ndarray
     pose: np.ndarray
     box: np.ndarray
+    support: np.ndarray
     fell: np.ndarray
     energy_j: np.ndarray
     duration_s: np.ndarray
     stand_box: np.ndarray
+    stand_support: np.ndarray
     dt_s: float
     path: str = ""
 
@@ -92,7 +100,7 @@ class MotionTable:
                 arrays = {k: z[k] for k in z.files}
         except (OSError, ValueError, EOFError) as exc:
             raise MotionTableError(f"{p}: not a readable motion table ({str(exc)[:80]})") from None
-        need = ("version", "names", "kinds", "skill", "direction", "intensity", "v_body", "bins", "pose", "box", "fell",
+        need = ("version", "names", "kinds", "skill", "direction", "intensity", "v_body", "bins", "pose", "box", "support", "stand_support", "fell",
                 "energy_j", "duration_s", "stand_box", "dt_s")
         missing = [k for k in need if k not in arrays]
         if missing:
@@ -106,6 +114,13 @@ class MotionTable:
         pose = np.asarray(arrays["pose"], dtype=float)
         if pose.shape != box.shape[:3] + (3,) or not np.all(np.isfinite(pose)):
             raise MotionTableError(f"{p}: 'pose' must be finite with shape {box.shape[:3] + (3,)}, found {pose.shape}")
+        support = np.asarray(arrays["support"], dtype=float)
+        stand_support = np.asarray(arrays["stand_support"], dtype=float)
+        d = len(SUPPORT_DIRECTIONS)
+        if support.shape != box.shape[:3] + (d,) or stand_support.shape != (d,) or not (
+                np.all(np.isfinite(support)) and np.all(np.isfinite(stand_support))):
+            raise MotionTableError(f"{p}: 'support' must be finite with shape {box.shape[:3] + (d,)}, found "
+                                   f"{support.shape}")
         commands = []
         for k in range(c):
             if str(arrays["kinds"][k]) == "skill":
@@ -121,9 +136,9 @@ class MotionTable:
             raise MotionTableError(f"{p}: dt_s must be in (0, 1) s, found {dt}")
         return cls(tuple(str(n) for n in arrays["names"]), tuple(str(k) for k in arrays["kinds"]), tuple(commands),
                    np.asarray(arrays["v_body"], dtype=float).reshape(c, 2), np.asarray(arrays["bins"], dtype=float),
-                   pose, box, np.asarray(arrays["fell"], dtype=float), np.asarray(arrays["energy_j"], dtype=float),
+                   pose, box, support, np.asarray(arrays["fell"], dtype=float), np.asarray(arrays["energy_j"], dtype=float),
                    np.asarray(arrays["duration_s"], dtype=float), np.asarray(arrays["stand_box"], dtype=float),
-                   dt, str(p))
+                   stand_support, dt, str(p))
 
 
 def point_box_distance(q: np.ndarray, box: np.ndarray, planar: bool = False) -> np.ndarray:
@@ -136,3 +151,19 @@ def point_box_distance(q: np.ndarray, box: np.ndarray, planar: bool = False) -> 
         return np.sqrt(dx * dx + dy * dy)
     dz = np.maximum(np.maximum(box[..., 4] - q[..., 2], q[..., 2] - box[..., 5]), 0.0)
     return np.sqrt(dx * dx + dy * dy + dz * dz)
+
+
+def point_body_distance(q: np.ndarray, support: np.ndarray, box: np.ndarray, planar: bool = False) -> np.ndarray:
+    """Distance (m, 0 inside) from points ``q`` (..., 3) to bodies given by their outline
+    ``support`` (..., D) (support values along :data:`SUPPORT_DIRECTIONS`, in the points' frame)
+    and their height span ``box[..., 4:6]``, broadcast. In the plane it is the largest of the
+    distances to the outline's sides, a lower bound of the true distance (exact off a side, short
+    off a corner by at most 1 − cos 11.25° ≈ 2 %): a clearance read from it is never optimistic.
+    ``planar``: the height is ignored (a person)."""
+    proj = q[..., 0:1] * SUPPORT_DIRECTIONS[:, 0] + q[..., 1:2] * SUPPORT_DIRECTIONS[:, 1]  # (..., D)
+    d_xy = np.max(proj - support, axis=-1)
+    if planar:
+        return np.maximum(d_xy, 0.0)
+    dz = np.maximum(box[..., 4] - q[..., 2], q[..., 2] - box[..., 5])
+    out = np.sqrt(np.maximum(d_xy, 0.0) ** 2 + np.maximum(dz, 0.0) ** 2)
+    return out

@@ -5,10 +5,13 @@ time, and commit to the best motion at the latest start that still clears with m
 
 Per tick, with the target's state (W) and the robot's:
 
-1. **The target's path** over the table's horizon at the control period: ballistic under
-   gravity with floor bounces (restitution ``bounce_restitution``) for a ball (label ``ball``, or
-   an unlabelled fast mover off the floor), straight at constant velocity otherwise (sticks,
-   people). A person spans every height the body has, so its clearance is planar.
+1. **The target's path** over ``horizon_s`` (and not much past its time to contact) at the
+   control period, from its state as perceived now (``Target.p_now``, not the state the tree
+   sees predicted ahead): ballistic under gravity with floor bounces (restitution
+   ``bounce_restitution``) for a ball (label ``ball``, or an unlabelled fast mover off the
+   floor), straight at constant velocity otherwise (sticks, people); a stick is held by
+   someone, so its tip stops ``poke_reach_m`` past its closest approach to the robot. A person
+   spans every height the body has, so its clearance is planar.
 2. **Each motion's clearance** from the measured body trajectories
    (:class:`aprebot.decision.reflex.motions.MotionTable`, the entry bin nearest the robot's body
    velocity and yaw rate now) started after a delay s = 0, dt, …: until s the body keeps moving
@@ -22,7 +25,9 @@ Per tick, with the target's state (W) and the robot's:
    started ``commit_lead_s`` or more from now, wait (an early commit spends the robot, and a
    later look sees the target better). When none would any more, commit now to the motion
    with the largest clearance, the least energy among those within ``tie_m`` of it; if no
-   motion clears by the margin, the one that clears most, when that beats carrying on.
+   motion clears by the margin, the one that clears most, when that beats carrying on. While it
+   waits the reflex commands a stop: walking on would take the robot out of the entry state the
+   skill's clearance was predicted from.
    A skill is asked for once (the robot runs it to its end); a walk is held as the reflex
    command for the rest of the engagement. Until a commit the command is the analytic sidestep.
 
@@ -39,7 +44,7 @@ import numpy as np
 from aprebot.core.log import get_logger
 from aprebot.decision.reflex.analytic import AnalyticSidestepReflex
 from aprebot.decision.reflex.base import ReflexAction, ReflexObservation
-from aprebot.decision.reflex.motions import MotionTable, MotionTableError, point_box_distance
+from aprebot.decision.reflex.motions import MotionTable, MotionTableError, point_body_distance
 
 __all__ = ["PlannedReflex", "PlannerParams", "predict_path"]
 
@@ -174,6 +179,8 @@ class PlannedReflex:
         if k is None:
             if self._walk_index is not None:
                 plan["mode"] = f"walking {self.table.names[self._walk_index]}"
+            elif plan["mode"] == "wait":  # hold the state the skill's latest start was predicted from
+                return ReflexAction(np.zeros(2), 0.0, plan=plan)
             return self._walking(walk, plan)
         tab = self.table
         if tab.kinds[k] == "walk":
@@ -226,7 +233,8 @@ class PlannedReflex:
         ca, sa = np.cos(yaw), np.sin(yaw)
         ex, ey = P[:, 0] - bx, P[:, 1] - by
         q_now = np.stack([ca * ex + sa * ey, -sa * ex + ca * ey, P[:, 2]], axis=1)
-        carry_d = point_box_distance(q_now, tab.stand_box[None, :], planar) - float(tg.r)  # (K+1,)
+        carry_d = point_body_distance(q_now, tab.stand_support[None, :], tab.stand_box[None, :], planar) \
+            - float(tg.r)  # (K+1,)
         carry = np.minimum.accumulate(carry_d)  # carry[j]: up to (and at) the start j
         # each start j: the target in the frame at j, the table's boxes after it
         js = np.arange(J)
@@ -239,24 +247,25 @@ class PlannedReflex:
         ey = P[None, :, 1] - by[js, None]
         qx = cj[:, None] * ex + sj[:, None] * ey
         qy = -sj[:, None] * ex + cj[:, None] * ey
-        pose, boxes = self._extended(b, K + 1)
-        pose, boxes = pose[:, tau_c], boxes[:, tau_c]  # (C, J, K+1, 3), (C, J, K+1, 6)
+        pose, boxes, support = self._extended(b, K + 1)
+        pose, boxes, support = pose[:, tau_c], boxes[:, tau_c], support[:, tau_c]  # (C, J, K+1, 3 / 6 / D)
         ux, uy = qx[None] - pose[..., 0], qy[None] - pose[..., 1]  # the target from the base, in S
         cp, sp = np.cos(pose[..., 2]), np.sin(pose[..., 2])
         q = np.stack([cp * ux + sp * uy, -sp * ux + cp * uy, np.broadcast_to(P[None, None, :, 2], ux.shape)], axis=-1)
-        d = point_box_distance(q, boxes, planar) - float(tg.r)
+        d = point_body_distance(q, support, boxes, planar) - float(tg.r)
         d = np.where(valid[None], d, np.inf)
         post = d.min(axis=2)  # (C, J)
         clear = np.minimum(post, carry[js][None, :])
         return clear, carry, b
 
-    def _extended(self, b: int, n: int) -> tuple[np.ndarray, np.ndarray]:
-        """Poses (C, n, 3) and boxes (C, n, 6) of bin ``b`` for n ticks: the table's, then a walk
-        carried on at its last tick's speed and a finished skill standing where it ended."""
+    def _extended(self, b: int, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Poses (C, n, 3), boxes (C, n, 6) and outlines (C, n, D) of bin ``b`` for n ticks: the
+        table's, then a walk carried on at its last tick's speed and a finished skill standing
+        where it ended."""
         key = (b, n)
         if key not in self._ext_cache:
             tab = self.table
-            pose, box = tab.pose[:, b], tab.box[:, b]
+            pose, box, sup = tab.pose[:, b], tab.box[:, b], tab.support[:, b]
             T = box.shape[1]
             if n > T:
                 walk = np.array([k == "walk" for k in tab.kinds])
@@ -265,7 +274,8 @@ class PlannedReflex:
                 extra[walk] += (np.arange(1, n - T + 1)[None, :, None] * step[:, None, :])[walk]
                 pose = np.concatenate([pose, extra], axis=1)
                 box = np.concatenate([box, np.repeat(box[:, -1:], n - T, axis=1)], axis=1)
-            self._ext_cache[key] = (pose[:, :n], box[:, :n])
+                sup = np.concatenate([sup, np.repeat(sup[:, -1:], n - T, axis=1)], axis=1)
+            self._ext_cache[key] = (pose[:, :n], box[:, :n], sup[:, :n])
         return self._ext_cache[key]
 
     def plan(self, obs: ReflexObservation, yaw_rate: float, committed_walk: int | None = None) -> dict:

@@ -40,7 +40,7 @@ LOG = get_logger("aprebot.train.reflex.distill")
 @dataclass(frozen=True)
 class DistillConfig:
     seed: int = 0
-    episodes: int = 3000
+    episodes: int = 1500
     val_share: float = 0.15
     epochs: int = 300
     hidden: int = 64
