@@ -149,9 +149,13 @@ def test_a_still_obstacle_that_lunges_is_escaped_again():
     d = tick(c, 0.02, (6, [1.6, 0.0, 0.5], [-2.0, 0.0, 0.0], 0.1))  # it moves at 2 m/s toward the robot
     assert d.behaviour == "retreat" and np.linalg.norm(d.v_cmd) > 0.25
     assert abs(d.v_cmd[1]) > abs(d.v_cmd[0])  # out of its path: sideways
-    # and in the full β band the reflex takes it
-    d = tick(controller(), 0.0, (6, [1.6, 0.0, 0.5], [-2.0, 0.0, 0.0], 0.1))
+    # and in the full β band the reflex takes it: the analytic sidestep steps away at once; the
+    # planned reflex (the default) plans a motion by its predicted clearance (it may hold still
+    # while a skill started later still clears)
+    d = tick(controller(sets=["reflex.policy=analytic_sidestep"]), 0.0, (6, [1.6, 0.0, 0.5], [-2.0, 0.0, 0.0], 0.1))
     assert d.behaviour == "reflex" and np.linalg.norm(d.v_cmd) > 0.5
+    d = tick(controller(), 0.0, (6, [1.6, 0.0, 0.5], [-2.0, 0.0, 0.0], 0.1))
+    assert d.behaviour == "reflex" and d.reflex_plan["mode"] in ("wait", "walk", "commit")
 
 
 @pytest.mark.parametrize("standoff", [1.0, 2.0])

@@ -207,12 +207,12 @@ def test_the_trials_figures_are_the_same_with_and_without_the_oracle():
     feas = with_oracle.pop("feasibility")
     plain.pop("rtf"), with_oracle.pop("rtf")  # wall-clock speed
     assert with_oracle == plain
-    assert feas["primitives"] == "ref-v1" and len(feas["set_sha256"]) == 12
+    assert feas["primitives"] == "ref-v2" and len(feas["set_sha256"]) == 12
     assert feas["onset"] == "release" and feas["fork_s"] == pytest.approx(trial.primary.start_s, abs=1e-4)
     row = feas["delays"]["0"]
     assert row["t_s"] >= feas["fork_s"] and isinstance(row["dodgeable"], bool)
     assert row["outcome"] in ("won", "not_dodgeable", "wrong_choice", "execution")
-    names = {p.name for p in F.reference_set("ref-v1").primitives}
+    names = {p.name for p in F.reference_set("ref-v2").primitives}
     assert row["dodgeable"] == bool(row["by"]) and set(row["by"]) <= names
     assert check_trial_row({"index": 0, **with_oracle, "feasibility": feas}, feasibility=True) is None
 
@@ -305,12 +305,12 @@ def test_a_feasibility_campaign_writes_its_file_and_names_its_set(tmp_path, monk
               config=cfg, out_dir=str(tmp_path / "eval"), stream=io.StringIO())
     summary = ev.run_campaign(trials=4, feasibility=(0.1, 0.0), **kw)
     assert seen == [[0.0, 0.1]] * 4
-    assert summary["feasibility"]["primitives"] == "ref-v1" and summary["feasibility"]["delays_s"] == [0.0, 0.1]
+    assert summary["feasibility"]["primitives"] == "ref-v2" and summary["feasibility"]["delays_s"] == [0.0, 0.1]
     rows = [json.loads(x) for x in (tmp_path / "eval" / "feasibility.jsonl").read_text().splitlines()]
     assert [r["index"] for r in rows] == [0, 1, 2, 3]
     assert set(rows[1]) == {"index", "scenario", "seed", "direction", "success", "collision", "fell", "feasibility"}
     ident = json.loads((tmp_path / "eval" / "campaign.json").read_text())["feasibility"]
-    assert ident["primitives"] == "ref-v1" and ident["delays_s"] == [0.0, 0.1] and len(ident["set_sha256"]) == 16
+    assert ident["primitives"] == "ref-v2" and ident["delays_s"] == [0.0, 0.1] and len(ident["set_sha256"]) == 16
     again = ev.run_campaign(trials=4, feasibility=(0.0, 0.1), **kw)  # resumed: every row checks, none runs
     assert len(seen) == 4 and again["feasibility"] == summary["feasibility"]
     with pytest.raises(CampaignError, match="feasibility"):

@@ -296,8 +296,8 @@ def measure_motions(cfg: MotionsConfig, *, work_dir: Path, out_path: Path | None
             "energy_j_by_candidate": {c["name"]: round(float(arrays["energy_j"][k].mean()), 1)
                                       for k, c in enumerate(cands)}}
     path.with_suffix(".json").write_text(json.dumps(card, indent=1) + "\n")
-    card["sha256"] = stamp_model_hash(path)
     _write_md(path.with_suffix(".md"), card)
+    card["sha256"] = stamp_model_hash(path)  # into motions.json and motions.md
     return card
 
 
@@ -326,10 +326,11 @@ def _write_md(path: Path, card: dict) -> None:
   tables of `skills.json` (sha256 {card['skills_sha256']}…).
 - Measured in the MuJoCo Go2 (nominal dynamics, motors' torque–speed limit on) from {card['bins']} entry bins
   (vx {list(cfg['vx_m_s'])} m/s × vy {list(cfg['vy_m_s'])} m/s × yaw rate {list(cfg['yaw_rate_rad_s'])} rad/s,
-  {cfg['entries']} entries each: the command jittered, random gait phase and heading), {cfg['horizon_ticks']} control
-  ticks after each start. Per tick the base pose in the start frame and the box bounding every body-hull vertex in the
-  base's heading frame; a bin's pose is the mean over its entries, its box the union widened by their spread.
-- Read by the `planned` reflex (`aprebot/decision/reflex/planner.py`); the sha256 is in `motions.json`.
+  {cfg['entries']} entries each: the command jittered except in the standing bin, random gait phase and heading),
+  {cfg['horizon_ticks']} control ticks after each start. Per tick the base pose in the start frame and, in the base's
+  heading frame, the box bounding every body-hull vertex and the hull's outline (support values in 16 directions); a
+  bin's pose is the mean over its entries, its box and outline the union widened by their spread.
+- Read by the `planned` reflex (`aprebot/decision/reflex/planner.py`).
 
 | motion | fall share (all bins) | energy J (mean) |
 |---|---|---|

@@ -59,7 +59,7 @@ def test_bench_reflex_reports_the_ceiling_and_of_ceiling(monkeypatch, capsys):
     assert main(["bench", "reflex", "--policy", "analytic_sidestep", "--json"]) == 0
     res = json.loads(capsys.readouterr().out)
     c = res["ceiling"]
-    assert c["primitives"] == "ref-v1" and c["motions"] == 39 and len(c["sha256"]) == 64
+    assert c["primitives"] == "ref-v2" and c["motions"] == 45 and len(c["sha256"]) == 64
     assert set(c["cases"]) == {case_id(BODY_FRONT), case_id(HIGH_LEFT)} == {"ball_4_front_body", "ball_6_left_high"}
     assert 0.0 <= c["dodgeable"] <= 1.0 and 2 <= c["rollouts"] <= 2 * 39 and c["wall_s"] >= 0
     p = res["policies"]["analytic_sidestep"]
@@ -71,7 +71,7 @@ def test_bench_reflex_reports_the_ceiling_and_of_ceiling(monkeypatch, capsys):
     # the text report names the set and the share of the ceiling
     assert main(["bench", "reflex", "--policy", "analytic_sidestep"]) == 0
     out = capsys.readouterr().out
-    assert "ceiling:" in out and "ref-v1" in out and "of ceil" in out
+    assert "ceiling:" in out and "ref-v2" in out and "of ceil" in out
 
 
 def test_an_unregistered_default_is_skipped_but_an_asked_for_one_is_an_error(monkeypatch, capsys):

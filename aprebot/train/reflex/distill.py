@@ -200,8 +200,8 @@ def distill_reflex(run_dir: Path, cfg: DistillConfig, *, model_path: Path, confi
                                                    "n_actions": str(N_ACTIONS), "card": json.dumps(card)})
     _plot(curve, model_path.with_name(model_path.stem + "_curve.png"))
     model_path.with_suffix(".json").write_text(json.dumps(card, indent=1) + "\n")
-    card["sha256"] = stamp_model_hash(model_path)
     _write_md(model_path.with_suffix(".md"), card)
+    card["sha256"] = stamp_model_hash(model_path)  # into reflex.json and reflex.md
     return card
 
 
@@ -240,5 +240,4 @@ def _write_md(path: Path, card: dict) -> None:
 - Samples: {card['samples']} ({choices}); MLP {card['config']['hidden']}×2 tanh, {card['config']['epochs']}
   full-batch Adam epochs; held-out choice accuracy {card['validation']['choice_accuracy']} on
   {card['validation']['samples']} samples. Curve: `reflex_curve.png`.
-- sha256 in `reflex.json`.
 """)
