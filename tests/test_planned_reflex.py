@@ -201,3 +201,18 @@ def test_the_shipped_table_loads_and_names_every_skill():
     assert table.box.shape[:2] == (len(table.names), len(table.bins)) and table.pose.shape[-1] == 3
     assert table.support.shape == table.box.shape[:3] + (16,)
     assert np.all(table.fell >= 0) and np.all(table.fell <= 1)
+
+
+def test_on_a_velocity_only_robot_it_never_waits_for_a_skill():
+    # a Go2 in sport mode drops skills: the planner plans with the steps alone
+    step = {"kind": "walk", "v_body": (0.0, 0.9), "dy_m": 0.9, "rise_s": 1.0, "energy_j": 20.0}
+    reflex = _reflex({"hop_left": HOP, "walk_left": step})
+    modes = []
+    for k in range(30):
+        obs = _ball_obs(k * DT, 4.5 - 6.0 * k * DT)
+        act = reflex.act(ReflexObservation(obs.t, obs.robot, obs.target, obs.beta, skills_available=False))
+        assert act.skill is None
+        modes.append(reflex.report["mode"])
+    assert "wait" not in modes and "commit" not in modes
+    with_skills = _reflex({"hop_left": HOP})
+    assert with_skills.act(_ball_obs(0.0, 4.5)).skill is None and with_skills.report["mode"] == "wait"

@@ -12,6 +12,7 @@ LIDAR_TRACKS = "perception/lidar_tracks"  # TrackSet from the LiDAR pipeline (wo
 CAMERA_TRACKS = "perception/camera_tracks"  # TrackSet from the camera, ids of the LiDAR tracks they refine
 STATIC_XY = "perception/static_xy"  # ndarray (m, 2), m, world: static occupied cells near the robot
 SKILL_ACTIVE = "perception/skill_active"  # bool: an evasive skill owns the robot's legs at this tick
+SKILLS_AVAILABLE = "perception/skills_available"  # bool: the robot plays evasive skills at all
 
 THREATS = "assessment/threats"  # ThreatTable: T^L, TTC per LiDAR track; T^C per camera track
 TARGET_CANDIDATE = "assessment/target_candidate"  # int | None: most threatening track this tick

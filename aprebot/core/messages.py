@@ -100,7 +100,8 @@ class Perception:
     (walls, furniture) near the robot — the occupancy picture an escape direction must keep clear
     of; empty when the source has none. ``skill_active``: an evasive skill owns the robot's legs
     at this tick (the robot's :meth:`~aprebot.robot.interface.Robot.skill_state`, put in by the
-    mission loop; False from a source that does not know).
+    mission loop; False from a source that does not know). ``skills_available``: the robot plays
+    skills at all (put in by the mission loop from ``Robot.supports_skills``).
     """
 
     t: float
@@ -109,6 +110,9 @@ class Perception:
     camera: TrackSet = field(default_factory=TrackSet.empty)
     static_xy: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
     skill_active: bool = False
+    #: The robot can play evasive skills (``Robot.supports_skills``: the simulator, a Go2 in
+    #: low-level mode); False on a velocity-only robot, where a reflex must not count on one.
+    skills_available: bool = True
 
 
 @dataclass(frozen=True)

@@ -46,6 +46,7 @@ def _defaults() -> dict:
         keys.CAMERA_TRACKS: empty,
         keys.STATIC_XY: _NO_CELLS,
         keys.SKILL_ACTIVE: False,
+        keys.SKILLS_AVAILABLE: True,
         keys.THREATS: None,
         keys.TARGET_CANDIDATE: None,
         keys.TARGET_ID: None,

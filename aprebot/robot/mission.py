@@ -198,6 +198,7 @@ def run_mission(
                 "controller_errors": 0, "tap_errors": 0}
     taps = list(taps)
     warned: set[str] = set()
+    skills_ok = bool(getattr(robot, "supports_skills", False))  # whether a skill asked for can run
     logf = open(log_path, "w", encoding="utf-8") if log_path else None
     replayf = open(replay_path, "w", encoding="utf-8") if replay_path else None
     end = "duration"
@@ -238,6 +239,8 @@ def run_mission(
                 else:
                     if skill_active:  # the tree sees it as perception (the reflex starts no second skill)
                         frame = replace(frame, skill_active=True)
+                    if not skills_ok:  # a velocity-only robot: a reflex must not wait for a skill
+                        frame = replace(frame, skills_available=False)
                     try:
                         decision = controller.step(frame)
                     except Exception as exc:  # noqa: BLE001 — a decision bug holds still, as a perception one does

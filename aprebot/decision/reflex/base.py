@@ -35,6 +35,8 @@ class ReflexObservation:
     target: Target
     beta: float
     skill_active: bool = False
+    #: The robot plays skills at all (False: velocity commands only; a skill asked for is dropped).
+    skills_available: bool = True
 
 
 @dataclass(frozen=True)

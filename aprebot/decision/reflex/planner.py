@@ -287,6 +287,8 @@ class PlannedReflex:
         tab, prm = self.table, self.params
         clear, carry, b = self.clearances(obs, yaw_rate)
         ok = tab.fell[:, b] <= prm.max_fall_share
+        if not obs.skills_available:  # a velocity-only robot: the steps are all it has
+            ok &= np.array([k == "walk" for k in tab.kinds])
         clear = np.where(ok[:, None], clear, -np.inf)
         carry_all = float(carry[-1])
         report = {"mode": "clear", "carry_on_m": round(carry_all, 3), "bin": b}

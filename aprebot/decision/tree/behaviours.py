@@ -63,7 +63,8 @@ class ReadPerception(Node):
         Param("max_track_range_m", float, unit="m", lo=0.0, lo_open=True,
               config="inputs.max_track_range_m", description="farther tracks are ignored"),
     )
-    WRITES = (keys.TIME, keys.ROBOT, keys.LIDAR_TRACKS, keys.CAMERA_TRACKS, keys.STATIC_XY, keys.SKILL_ACTIVE)
+    WRITES = (keys.TIME, keys.ROBOT, keys.LIDAR_TRACKS, keys.CAMERA_TRACKS, keys.STATIC_XY, keys.SKILL_ACTIVE,
+              keys.SKILLS_AVAILABLE)
 
     def __init__(self, name, params, ctx, children=()):
         super().__init__(name, params, ctx, children)
@@ -91,6 +92,7 @@ class ReadPerception(Node):
             cells = cells[np.all(np.isfinite(cells), axis=1)]
         self.write(keys.STATIC_XY, cells)
         self.write(keys.SKILL_ACTIVE, bool(frame.skill_active))
+        self.write(keys.SKILLS_AVAILABLE, bool(frame.skills_available))
         self.feedback_message = f"{len(frame.lidar)} lidar, {len(frame.camera)} camera tracks"
         return Status.SUCCESS
 
@@ -483,7 +485,7 @@ class ReflexEvade(Node):
         Param("trigger_beta", float, unit="-", lo=0.0, hi=1.0, config="reflex.trigger_beta",
               description="beta at which the reflex counts as triggered"),
     )
-    READS = (keys.TARGET, keys.ROBOT, keys.BETA, keys.TIME, keys.SKILL_ACTIVE)
+    READS = (keys.TARGET, keys.ROBOT, keys.BETA, keys.TIME, keys.SKILL_ACTIVE, keys.SKILLS_AVAILABLE)
     WRITES = (keys.REFLEX_CMD, keys.REFLEX_SKILL, keys.REFLEX_PLAN)
 
     def __init__(self, name, params, ctx, children=()):
@@ -514,7 +516,7 @@ class ReflexEvade(Node):
         beta = self.read(keys.BETA)
         skill_active = bool(self.read(keys.SKILL_ACTIVE))
         action = self.policy.act(ReflexObservation(self.read(keys.TIME), self.read(keys.ROBOT), target, beta,
-                                                   skill_active))
+                                                   skill_active, bool(self.read(keys.SKILLS_AVAILABLE))))
         self.write(keys.REFLEX_CMD, np.asarray(action.v_body, dtype=float))
         self.engaged = beta >= self.params["trigger_beta"]
         skill = action.skill if self.engaged and not skill_active else None
