@@ -74,6 +74,7 @@ def test_reflex_evade_asks_for_the_skill_once_beta_crosses_the_trigger_and_not_w
 
     put(keys.TARGET, _target())
     put(keys.ROBOT, RobotState.at_rest())
+    put(keys.SKILLS_AVAILABLE, True)
     # (β, a skill running now) per tick: rising through the trigger, a skill started, β wobbling
     # across the trigger while it runs, then the skill over with β still high
     script = [(0.0, False), (0.2, False), (0.29, False), (0.3, False), (0.6, True), (0.25, True), (0.5, True),
