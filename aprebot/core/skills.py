@@ -233,19 +233,7 @@ def _hop(p: dict, direction: float, a: float) -> tuple[SkillPhase, ...]:
                  st[:, 1] + a * (thigh - st[:, 1]),
                  st[:, 2] + a * (np.where(far, p["push_calf_far"], p["push_calf_near"]) - st[:, 2]))
     swing = _pose(s * a * p["swing_hip"], p["swing_thigh"], p["swing_calf"])
-    t = p["push_t"]
-    phases = [SkillPhase(t, push, p["push_kp"], p["push_kd"])]
-    t += p["swing_t"]
-    phases.append(SkillPhase(t, swing, p["swing_kp"], 1.0))
-    if p["push2_t"] >= MIN_PUSH2_S:
-        t += p["push2_t"]
-        phases.append(SkillPhase(t, push, p["push_kp"], p["push_kd"]))
-        t += p["swing2_t"]
-        phases.append(SkillPhase(t, swing, p["swing_kp"], 1.0))
-    t += p["land_t"]
-    phases.append(SkillPhase(t, _pose(s * a * p["land_hip"], 0.8, -1.5), p["land_kp"], p["land_kd"]))
-    phases.append(SkillPhase(t + SETTLE_S, STAND_POSE_RAD.copy(), 30.0, 1.0))
-    return tuple(phases)
+    return _strides(p, push, swing, _pose(s * a * p["land_hip"], 0.8, -1.5))
 
 
 def _bound(p: dict, a: float) -> tuple[SkillPhase, ...]:
@@ -255,6 +243,12 @@ def _bound(p: dict, a: float) -> tuple[SkillPhase, ...]:
     thigh = np.where(_FRONT, p["push_thigh_front"], p["push_thigh_rear"])
     push = _pose(0.0, st[:, 1] + a * (thigh - st[:, 1]), st[:, 2] + a * (p["push_calf"] - st[:, 2]))
     swing = _pose(0.0, np.where(_FRONT, p["swing_thigh_front"], p["swing_thigh_rear"]), p["swing_calf"])
+    return _strides(p, push, swing, _pose(0.0, p["land_thigh"], p["land_calf"]))
+
+
+def _strides(p: dict, push: np.ndarray, swing: np.ndarray, land: np.ndarray) -> tuple[SkillPhase, ...]:
+    """The phases of a hop or a bound: push, swing, a second push and swing when ``push2_t``
+    counts, land, settle into the standing pose (targets rad, gains from ``p``)."""
     t = p["push_t"]
     phases = [SkillPhase(t, push, p["push_kp"], p["push_kd"])]
     t += p["swing_t"]
@@ -265,7 +259,7 @@ def _bound(p: dict, a: float) -> tuple[SkillPhase, ...]:
         t += p["swing2_t"]
         phases.append(SkillPhase(t, swing, p["swing_kp"], 1.0))
     t += p["land_t"]
-    phases.append(SkillPhase(t, _pose(0.0, p["land_thigh"], p["land_calf"]), p["land_kp"], p["land_kd"]))
+    phases.append(SkillPhase(t, land, p["land_kp"], p["land_kd"]))
     phases.append(SkillPhase(t + SETTLE_S, STAND_POSE_RAD.copy(), 30.0, 1.0))
     return tuple(phases)
 

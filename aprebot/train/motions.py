@@ -168,8 +168,9 @@ def _measure_entry(job) -> dict:
             dxy = rot @ (base[:2] - p0[:2])
             pose.append((dxy[0], dxy[1], math.atan2(math.sin(yaw - yaw0), math.cos(yaw - yaw0))))
             pts = _body_points(r)
-            rows.append(_body_box(pts, base, yaw))
-            supports.append(_body_support(pts, base, yaw))
+            xy = _base_xy(pts, base, yaw)  # once per tick, for the box and the outline
+            rows.append(_body_box(pts, xy))
+            supports.append(_body_support(xy))
             down = down or bool(go2.fallen(d)[0])
         player.cancel()
         poses.append(pose)
@@ -180,29 +181,31 @@ def _measure_entry(job) -> dict:
     mj.mj_setState(m, d, state, r["state_kind"])
     mj.mj_forward(m, d)
     pts = _body_points(r)
-    stand = _body_box(pts, go2.base_position(d), yaw0)
+    xy = _base_xy(pts, go2.base_position(d), yaw0)
+    stand = _body_box(pts, xy)
     return {"entry": entry, "box": np.array(boxes), "pose": np.array(poses), "support": np.array(support),
             "fell": fell, "energy": energy, "stand": stand,
-            "stand_support": _body_support(pts, go2.base_position(d), yaw0)}
+            "stand_support": _body_support(xy)}
 
 
-def _body_support(points: np.ndarray, base: np.ndarray, yaw: float) -> np.ndarray:
-    """The body's support values (D,) m in the base's heading frame: for each direction u_k of
-    :data:`aprebot.decision.reflex.motions.SUPPORT_DIRECTIONS`, max over ``points`` of (x, y)·u_k."""
+def _base_xy(points: np.ndarray, base: np.ndarray, yaw: float) -> np.ndarray:
+    """``points`` (n, 3) W as (x, y) (n, 2) m relative to the base ``base`` (3,) W, in its
+    heading frame at ``yaw``."""
     c, s = math.cos(yaw), math.sin(yaw)
     ex, ey = points[:, 0] - base[0], points[:, 1] - base[1]
-    xy = np.stack([c * ex + s * ey, -s * ex + c * ey], axis=1)
+    return np.stack([c * ex + s * ey, -s * ex + c * ey], axis=1)
+
+
+def _body_support(xy: np.ndarray) -> np.ndarray:
+    """The body's support values (D,) m from its base-frame (x, y) ``xy`` (:func:`_base_xy`): for
+    each direction u_k of :data:`aprebot.decision.reflex.motions.SUPPORT_DIRECTIONS`, max of xy·u_k."""
     return (xy @ SUPPORT_DIRECTIONS.T).max(axis=0)
 
 
-def _body_box(points: np.ndarray, base: np.ndarray, yaw: float) -> tuple:
-    """The box (x_min, x_max, y_min, y_max, z_min, z_max) m bounding ``points`` (n, 3) W in the
-    base's heading frame (x, y relative to the base ``base`` (3,) W at heading ``yaw``), z above
-    the floor."""
-    c, s = math.cos(yaw), math.sin(yaw)
-    ex, ey = points[:, 0] - base[0], points[:, 1] - base[1]
-    x, y = c * ex + s * ey, -s * ex + c * ey
-    return (x.min(), x.max(), y.min(), y.max(), points[:, 2].min(), points[:, 2].max())
+def _body_box(points: np.ndarray, xy: np.ndarray) -> tuple:
+    """The box (x_min, x_max, y_min, y_max, z_min, z_max) m bounding ``points`` (n, 3) W, from
+    their base-frame (x, y) ``xy`` (:func:`_base_xy`); z above the floor."""
+    return (xy[:, 0].min(), xy[:, 0].max(), xy[:, 1].min(), xy[:, 1].max(), points[:, 2].min(), points[:, 2].max())
 
 
 def measure_motions(cfg: MotionsConfig, *, work_dir: Path, out_path: Path | None = None,

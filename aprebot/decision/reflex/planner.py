@@ -140,6 +140,8 @@ class PlannedReflex:
         #: Skills asked for since construction, by name.
         self.requested: dict[str, int] = {}
         self._ext_cache: dict = {}
+        #: Which motions are steps (C,) (the others are skills).
+        self._is_walk = np.array([k == "walk" for k in self.table.kinds]) if self.table is not None else None
         #: This tick's plan: mode, choice, clearances (JSON-ready).
         self.report: dict | None = None
         self.reset()
@@ -268,7 +270,7 @@ class PlannedReflex:
             pose, box, sup = tab.pose[:, b], tab.box[:, b], tab.support[:, b]
             T = box.shape[1]
             if n > T:
-                walk = np.array([k == "walk" for k in tab.kinds])
+                walk = self._is_walk
                 extra = np.repeat(pose[:, -1:], n - T, axis=1)
                 step = pose[:, -1] - pose[:, -2]
                 extra[walk] += (np.arange(1, n - T + 1)[None, :, None] * step[:, None, :])[walk]
@@ -288,14 +290,14 @@ class PlannedReflex:
         clear, carry, b = self.clearances(obs, yaw_rate)
         ok = tab.fell[:, b] <= prm.max_fall_share
         if not obs.skills_available:  # a velocity-only robot: the steps are all it has
-            ok &= np.array([k == "walk" for k in tab.kinds])
+            ok &= self._is_walk
         clear = np.where(ok[:, None], clear, -np.inf)
         carry_all = float(carry[-1])
         report = {"mode": "clear", "carry_on_m": round(carry_all, 3), "bin": b}
         now = clear[:, 0]
         report["candidates"] = {tab.names[i]: round(float(now[i]), 3) for i in np.argsort(-now)[:6]
                                 if np.isfinite(now[i])}
-        walk = np.array([k == "walk" for k in tab.kinds])
+        walk = self._is_walk
         if committed_walk is not None:
             carry_all = float(now[committed_walk])  # what the step it is taking clears
             report["carry_on_m"] = round(carry_all, 3)
