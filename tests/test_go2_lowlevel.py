@@ -80,8 +80,12 @@ def test_a_crouch_skill_plays_on_the_joints_and_the_policy_takes_over(standin):
         heights, seen = [], []
         t_end = time.monotonic() + state.remaining_s + 1.0
         while time.monotonic() < t_end:
-            active = robot.skill_state().active
-            robot.send(VelocityCommand(0.0, 0.0, 0.0, skill=SkillCommand("hop") if active else None))  # refused
+            skill = robot.skill_state()
+            active = skill.active
+            # A second skill asked for while the crouch plays is refused. Asked for only while the
+            # crouch has > 0.2 s left: one asked for as the crouch ends is rightly started.
+            ask = active and skill.remaining_s > 0.2
+            robot.send(VelocityCommand(0.0, 0.0, 0.0, skill=SkillCommand("hop") if ask else None))
             seen.append(active)
             heights.append(standin.status()["p"][2])
             robot.wait_tick()
