@@ -103,7 +103,8 @@ class SimRobot(Robot):
         self._lidar = None
         self._camera = None
         self._chase = None
-        self._pending_lidar: LidarFrame | None = None
+        self._lidar_new: list[LidarFrame] = []  # frames completed during this tick (substep hook)
+        self._pending_lidar: list[LidarFrame] = []  # frames delivered, not yet read by lidar()
         self._pending_rgbd: RGBDFrame | None = None
         self._odom = self._measure_odometry()
         # facts for the metrics (TruthSource)
@@ -135,6 +136,8 @@ class SimRobot(Robot):
                                  range_noise_m=sc.lidar_range_noise_m, dropout=sc.lidar_dropout,
                                  exclude_geom_ids=self.go2.robot_geom_ids, seed=self.seed * 7919 + 2)
             self._faults.scale_noise(self._lidar)
+            self._lidar.update(self.world.data, self.world.t_s)  # starts the scan clock now
+            self.world.substep_hook = self._lidar_substep
         if camera and self._camera is None:
             from aprebot_sim.camera import RGBDCamera
 
@@ -162,9 +165,18 @@ class SimRobot(Robot):
     def odometry(self) -> Odometry:
         return self._odom
 
+    def _lidar_substep(self, data, t_s: float) -> None:
+        """The MID-360 fires continuously: the rays due by each physics substep (2.5 ms) are cast
+        from the scene as it stands then, each stamped with its own time."""
+        frame = self._lidar.update(data, t_s)
+        if frame is not None:
+            self._lidar_new.append(frame)
+
     def lidar(self) -> LidarFrame | None:
-        f, self._pending_lidar = self._pending_lidar, None
-        return f
+        """Every point of the frames completed since the last call, as one frame (each point keeps
+        its own stamp: :meth:`LidarFrame.merge`); None when none completed."""
+        frames, self._pending_lidar = self._pending_lidar, []
+        return LidarFrame.merge(frames)
 
     def rgbd(self) -> RGBDFrame | None:
         f, self._pending_rgbd = self._pending_rgbd, None
@@ -208,9 +220,8 @@ class SimRobot(Robot):
         w.step_tick()
         t = w.t_s
         if self._lidar is not None:  # each sensor's output through the faults (dropped, delayed)
-            frame = self._faults.lidar(self._lidar.update(w.data, t), t)
-            if frame is not None:
-                self._pending_lidar = frame
+            new, self._lidar_new = self._lidar_new, []
+            self._pending_lidar.extend(self._faults.lidar_frames(new, t))
         if self._camera is not None:
             frame = self._faults.rgbd(self._camera.update(w.data, t), t)
             if frame is not None:

@@ -213,6 +213,7 @@ class FaultInjector:
         self.blackout_s = (blackout_window_s(trial, spec.camera_blackout_s, rngs["blackout"])
                            if spec.camera_blackout_s > 0.0 else None)
         self._lidar_delay = _Delay(spec.latency_s)
+        self._lidar_queue: deque = deque()  # (due s, frame) of lidar_frames
         self._rgbd_delay = _Delay(spec.latency_s)
         self._odom_delay = _Delay(spec.latency_s)
         self._counts = {"lidar_frames_dropped": 0, "rgbd_frames_dropped": 0, "rgbd_frames_blacked_out": 0}
@@ -237,6 +238,26 @@ class FaultInjector:
             self._counts["lidar_frames_dropped"] += 1
             frame = None
         return self._lidar_delay(frame, t_s)
+
+    def lidar_frames(self, frames: list, t_s: float) -> list:
+        """The LiDAR frames the controller receives by ``t_s`` given the sensor's new ``frames``
+        (oldest first, completed by ``t_s``): each may be dropped; with latency each arrives
+        ``latency_s`` after ``t_s``, and none is lost to a newer one (a point-cloud driver queues
+        them; several due at once all come)."""
+        kept = []
+        for frame in frames:
+            if self.spec.lidar_drop > 0.0 and self._rng_lidar.random() < self.spec.lidar_drop:
+                self._counts["lidar_frames_dropped"] += 1
+                continue
+            kept.append(frame)
+        if self.spec.latency_s <= 0.0:
+            return kept
+        queue = self._lidar_queue
+        queue.extend((t_s + self.spec.latency_s, f) for f in kept)
+        out = []
+        while queue and queue[0][0] <= t_s + _EPS_S:
+            out.append(queue.popleft()[1])
+        return out
 
     def rgbd(self, frame, t_s: float):
         """The RGB-D frame the controller receives at ``t_s`` given the camera's new ``frame``

@@ -165,6 +165,11 @@ class World:
         self._fixed_extent_m = np.array([_extent_m(ob) for ob in fixed])
         #: Obstacle-to-base distance (m, beyond its extent) under which substeps are resolved.
         self.near_m = 1.5
+        #: Called as ``hook(data, t_s)`` after every physics substep of :meth:`step_tick`, with the
+        #: trial time the obstacles stand at (m, W poses in ``data``): a sensor that samples the
+        #: scene between control ticks (the LiDAR fires continuously). While one is set, moving
+        #: obstacles are placed substep by substep even when far from the robot.
+        self.substep_hook = None
         # the Go2's actuators drive its 12 joints one to one: power = Σ|τ · joint velocity| with the
         # motor's torque τ = servo force − k·q̇ (the back-EMF part the joint damping takes back)
         self._force, self._vel = self.data.actuator_force, self.data.actuator_velocity
@@ -210,6 +215,7 @@ class World:
         t1 = self.t_s + self.dt_s
         base = d.xpos[self.go2.base_body_id]
         near = False  # a moving obstacle is near: move it substep by substep
+        hook = self.substep_hook
         new_p, new_v = self._states(t1)
         if self._mocap:
             ids, rows = self._mocap_ids, self._mocap_rows
@@ -217,8 +223,9 @@ class World:
             d.mocap_quat[ids] = [self.obstacles[i].quat(t1) for i in rows]
             reach = np.sqrt(((p1[:, :2] - base[:2]) ** 2).sum(axis=1)) - self._mocap_extent_m
             near = bool((reach < self.near_m).any())
-            if not near:
+            if not near and hook is None:
                 d.mocap_pos[ids] = p1
+        interpolate = bool(self._mocap) and (near or hook is not None)
         inspect = near
         if not inspect and len(self._fixed_xy):
             reach = np.sqrt(((self._fixed_xy - base[:2]) ** 2).sum(axis=1)) - self._fixed_extent_m
@@ -226,13 +233,16 @@ class World:
         self._hulls_enable(inspect)
         force, vel, k = self._force, self._vel, self._back_emf
         energy = 0.0
+        t0, dt = self.t_s, self.dt_s
         for s in range(self.substeps):
-            if near:
+            if interpolate:
                 d.mocap_pos[ids] = p0 + (p1 - p0) * self._frac[s]
             mujoco.mj_step(m, d)
             energy += float(np.abs((force - k * vel) * vel).sum())
             if inspect and d.ncon:
                 self._contacts()
+            if hook is not None:
+                hook(d, t0 + dt * float(self._frac[s, 0]))
         self.energy_since_j += energy * float(m.opt.timestep)
         self.t_s = t1
         self.obstacle_p, self.obstacle_v = new_p, new_v

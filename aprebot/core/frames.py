@@ -210,6 +210,25 @@ class LidarFrame:
         z = np.zeros(0, dtype=np.float32)
         return LidarFrame(float(t_s), np.zeros((0, 3), dtype=np.float32), z, z)
 
+    @staticmethod
+    def merge(frames: "list[LidarFrame]") -> "LidarFrame | None":
+        """The frames (in stamp order) as one: stamped with the first one's ``t_s``, every point
+        keeping its own time (its offset re-expressed from that stamp, s). A driver publishing
+        faster than the control loop reads (100 Hz against 50 Hz) hands over every point this
+        way; None for no frames, the frame itself for one."""
+        if not frames:
+            return None
+        if len(frames) == 1:
+            return frames[0]
+        frames = sorted(frames, key=lambda f: f.t_s)
+        t0 = float(frames[0].t_s)
+        offsets = [(np.asarray(f.t_offset_s, dtype=np.float64) + (float(f.t_s) - t0)).astype(np.float32)
+                   for f in frames]
+        return LidarFrame(t0, np.concatenate([np.asarray(f.points, dtype=np.float32).reshape(-1, 3) for f in frames]),
+                          np.concatenate(offsets),
+                          np.concatenate([np.asarray(f.intensity, dtype=np.float32) for f in frames]),
+                          frame_id=frames[0].frame_id)
+
 
 @dataclass(frozen=True)
 class RGBDFrame:

@@ -167,7 +167,7 @@ def record(robot: SimRobot, n: int, *, lidar: bool = True) -> list[Tick]:
     return out
 
 
-N_TICKS = 80  # 1.6 s: 31 LiDAR frames at 20 Hz
+N_TICKS = 80  # 1.6 s: 32 LiDAR frames at 20 Hz (the scan clock starts with the sensors)
 
 
 @pytest.fixture(scope="module")
@@ -194,7 +194,7 @@ def test_lidar_drop_latency_and_odometry_drift_on_the_robots_outputs(config, bas
     sent = {round(k.lidar.t_s, 6): k for k in base if k.lidar is not None}
     got = [k for k in ticks if k.lidar is not None]
     in_flight = sum(k.t_s > base[-1].t_s - 0.1 + 1e-6 for k in sent.values())  # due after the run's end
-    assert len(got) + stats["lidar_frames_dropped"] + in_flight == len(sent) == 31
+    assert len(got) + stats["lidar_frames_dropped"] + in_flight == len(sent) == 32
     assert 0.25 * len(sent) < stats["lidar_frames_dropped"] < 0.75 * len(sent)
     for k in got:
         ref = sent[round(k.lidar.t_s, 6)]

@@ -162,7 +162,8 @@ def test_lidar_frame_hits_the_scene_never_the_robot(sensed):
     assert pts[:, 2].min() > -0.1
     assert np.sum(np.abs(pts[:, 2]) < 0.05) > 50
     box = robot.obstacles[1]
-    inside_box = np.all(np.abs(pts - np.array(box.center_m)) < np.array(box.size_m) / 2 - 0.06, axis=1)
+    # the range noise (σ 0.02 m along the ray) allows 5σ
+    inside_box = np.all(np.abs(pts - np.array(box.center_m)) < np.array(box.size_m) / 2 - 0.10, axis=1)
     assert not inside_box.any()
 
 

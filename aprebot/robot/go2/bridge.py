@@ -82,6 +82,8 @@ __all__ = ["Go2Robot", "SPORT_STATE_TOPIC", "WIRELESS_TOPIC", "FALL_TILT_RAD", "
 SPORT_STATE_TOPIC = "rt/sportmodestate"
 #: The Unitree remote's sticks and keys (unitree_go/WirelessController): L2 + B is an e-stop.
 WIRELESS_TOPIC = "rt/wirelesscontroller"
+#: LiDAR frames kept between two reads (0.1 s at 100 Hz); an older one is dropped and counted.
+LIDAR_QUEUE_FRAMES = 10
 #: A base tilted more than this (rad) from upright is a fall (health).
 FALL_TILT_RAD = 1.0
 #: A standing sport mode holds the body near 0.3 m; below this (m) the robot is down (health).
@@ -137,6 +139,7 @@ class Go2Robot(Robot):
         self._stop_reason = ""
         self._fault: str | None = None
         self._warned: set[str] = set()
+        self._lidar_queue: list = []  # (message, arrival s) of the LiDAR frames not read yet
         self._streams = {k: Latest(StreamClock(g.clock, self._t0, f"go2.{k}"))
                          for k in ("lidar", "color", "depth", "info", "lio", "sport")}
         self._colors: dict[int, tuple] = {}  # stamp ns -> (msg, arrival); the last few, for pairing
@@ -261,8 +264,11 @@ class Go2Robot(Robot):
                 return
             if key != "lidar":  # a LiDAR frame is observed at its newest point, once decoded (lidar())
                 s.clock.observe(stamp, now)
-            if s.fresh and key in ("lidar",):
-                self.counters["lidar_dropped"] += 1
+            if key == "lidar":  # every frame is kept until read (100 Hz frames against a 50 Hz loop)
+                self._lidar_queue.append((msg, now))
+                if len(self._lidar_queue) > LIDAR_QUEUE_FRAMES:
+                    self._lidar_queue.pop(0)
+                    self.counters["lidar_dropped"] += 1
             s.msg, s.arrival_s, s.fresh = msg, now, True
             if key in ("color", "depth"):
                 table = self._colors if key == "color" else self._depths
@@ -387,22 +393,25 @@ class Go2Robot(Robot):
         return self._fault
 
     def lidar(self) -> LidarFrame | None:
+        """Every LiDAR frame received since the last call, as one (each point keeps its own stamp:
+        :meth:`LidarFrame.merge`); a bad one is counted and left out, the others still come."""
         s = self._streams["lidar"]
         with self._lock:
-            if not s.fresh:
-                return None
-            msg, arrival, s.fresh = s.msg, s.arrival_s, False
-        try:
-            frame = convert.pointcloud2_to_lidar(msg)
-            problem = lidar_problem(frame)
-            if problem:
-                raise ValueError(problem)
-            newest = float(np.max(frame.t_offset_s)) if len(frame) else 0.0
-            s.clock.observe(frame.t_s + newest, arrival)
-            return replace(frame, t_s=s.clock.to_robot(frame.t_s))
-        except Exception as exc:  # noqa: BLE001
-            self._bad("lidar", exc)
-            return None
+            queued, self._lidar_queue = self._lidar_queue, []
+            s.fresh = False
+        frames = []
+        for msg, arrival in queued:
+            try:
+                frame = convert.pointcloud2_to_lidar(msg)
+                problem = lidar_problem(frame)
+                if problem:
+                    raise ValueError(problem)
+                newest = float(np.max(frame.t_offset_s)) if len(frame) else 0.0
+                s.clock.observe(frame.t_s + newest, arrival)
+                frames.append(replace(frame, t_s=s.clock.to_robot(frame.t_s)))
+            except Exception as exc:  # noqa: BLE001
+                self._bad("lidar", exc)
+        return LidarFrame.merge(frames)
 
     def rgbd(self) -> RGBDFrame | None:
         with self._lock:
