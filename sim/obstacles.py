@@ -1,4 +1,5 @@
-"""Scripted obstacles: walking humans, thrown balls, poked sticks and static boxes.
+"""Scripted obstacles: walking humans, thrown balls, poked sticks, the people who hold them
+(:class:`Thrower`) and static boxes.
 
 World frame W, z up, SI units (m, s, m/s, rad). Every obstacle is a rigid body whose pose the
 world sets each physics substep: position ``state(t_s)[0]`` (its reference point, m) and
@@ -7,7 +8,7 @@ whose origin is the reference point, with MuJoCo's size conventions (see :class:
 Motion is analytic and cheap (called at 400 Hz per obstacle); nothing here imports mujoco.
 
 Clearance for metrics: ``surface_distance_m(t_s, point)`` = ‖point − closest_point‖ −
-``radius_m``, where ``closest_point`` lies on the obstacle's core (a human's vertical axis, a
+``radius_m``, where ``closest_point`` lies on the obstacle's core (a person's vertical axis, a
 stick's shaft axis, a ball's centre, a box's solid volume with ``radius_m`` = 0).
 """
 
@@ -25,7 +26,8 @@ from aprebot.core.transforms import yaw_to_quat
 
 __all__ = [
     "G_M_S2", "GEOM_TYPES", "KINDS", "ROLES", "Geom", "SpeedProfile",
-    "Obstacle", "Human", "Ball", "Stick", "Static",
+    "Obstacle", "Human", "Ball", "Stick", "Thrower", "Static",
+    "THROWER_BALL_SINK_M", "THROWER_HAND_M",
 ]
 
 G_M_S2 = 9.81  #: gravity, m/s² (along −z of W)
@@ -36,6 +38,11 @@ ROLES = ("threat", "distractor", "clutter")
 _IDENTITY = (1.0, 0.0, 0.0, 0.0)
 _Z_TO_X = (math.sqrt(0.5), 0.0, math.sqrt(0.5), 0.0)  # rotates a geom's z axis onto body x
 _BALL_REST_VZ_M_S = 0.05  # a bounce slower than this ends the bouncing: the ball then rolls
+#: A held ball's surface sinks this far (m) into its thrower's body capsule (its centre
+#: ``radius + ball radius − this`` from the thrower's axis): the two form one LiDAR cluster.
+THROWER_BALL_SINK_M = 0.03
+#: A stick holder's hand (the shaft's back end) lies this far (m) beyond its body's surface.
+THROWER_HAND_M = 0.03
 
 
 def _vec(values, n: int, name: str) -> tuple[float, ...]:
@@ -319,9 +326,9 @@ class Human(Obstacle):
 class Ball(Obstacle):
     """A thrown ball: a sphere of ``radius_m`` whose centre is the reference point.
 
-    Held at ``start_m`` until ``start_s``, then ballistic (g = 9.81 m/s²) with the launch
-    velocity that carries it horizontally at ``speed_m_s`` through ``aim_m`` (centre position,
-    its z the aim height). It bounces on the floor (centre at z = ``radius_m``) with vertical
+    Held still at ``start_m`` (in a :class:`Thrower`'s hand) until ``start_s`` (:attr:`release_s`),
+    then ballistic (g = 9.81 m/s²) with the launch velocity that carries it horizontally at
+    ``speed_m_s`` through ``aim_m`` (centre position, its z the aim height). It bounces on the floor (centre at z = ``radius_m``) with vertical
     ``restitution`` and keeps its horizontal velocity (no friction); once a bounce is slower
     than 0.05 m/s it rolls on at z = ``radius_m``.
     """
@@ -367,6 +374,11 @@ class Ball(Obstacle):
         self.shape = (Geom("sphere", (r,), rgba=self.rgba),)
 
     @property
+    def release_s(self) -> float:
+        """When the ball leaves the thrower's hand (``start_s``), s."""
+        return float(self.start_s)
+
+    @property
     def bounce_times_s(self) -> tuple[float, ...]:
         """When the ball hits the floor, s (the last one starts the rolling)."""
         return (*self._t[1:], self.roll_s)
@@ -398,10 +410,11 @@ class Stick(Obstacle):
     """A pole held horizontally and poked: a capsule shaft ``length_m`` long of ``radius_m``.
 
     The reference point is the tip (the front end of the shaft's axis). It waits at
-    ``start_xy_m`` (z = ``height_m``) until ``start_s``, then moves toward ``aim_xy_m`` at
-    ``speed_m_s`` and stops ``stroke_m`` past it (raised-cosine ramps of ``ramp_s`` at both
-    ends); with ``retract`` it holds ``hold_s`` and pulls back to the start. The shaft trails
-    the tip along the poke direction, which is the body x axis.
+    ``start_xy_m`` (z = ``height_m``, its back end in a :class:`Thrower`'s hand) until ``start_s``
+    (:attr:`release_s`), then moves toward ``aim_xy_m`` at ``speed_m_s`` and stops ``stroke_m``
+    past it (raised-cosine ramps of ``ramp_s`` at both ends); with ``retract`` it holds
+    ``hold_s`` and pulls back to the start. The shaft trails the tip along the poke direction,
+    which is the body x axis.
     """
 
     start_xy_m: tuple[float, float]
@@ -445,6 +458,11 @@ class Stick(Obstacle):
                            (-0.5 * self.length_m, 0.0, 0.0), _Z_TO_X, self.rgba),)
 
     @property
+    def release_s(self) -> float:
+        """When the poke starts (``start_s``; the holder's hand stays where it stood), s."""
+        return float(self.start_s)
+
+    @property
     def aim_time_s(self) -> float:
         """When the tip passes the aim point, s."""
         return SpeedProfile(self.profile.steps[:2]).time_at(self.path_to_aim_m)
@@ -467,6 +485,80 @@ class Stick(Obstacle):
         u = np.array([self._dx, self._dy, 0.0])
         along = float(np.dot(np.asarray(point, dtype=float) - tip, u))
         return tip + u * min(0.0, max(-self.length_m, along))
+
+
+@dataclass(kw_only=True, eq=False)
+class Thrower(Obstacle):
+    """A person standing still for the whole trial, holding the ball or stick ``holds_id``.
+
+    A vertical capsule ``height_m`` tall of radius ``radius_m`` standing on z = 0, like
+    :class:`Human`: the reference point is on its axis at ``pelvis_height_m`` above ``xy_m``
+    (m, W), the body x axis faces the throw (``yaw_rad``, W). It never moves (velocity 0) and
+    is no threat, so its role is "distractor"; it is still a mocap body (``dynamic``) like the
+    other people. :meth:`holding` places it behind a :class:`Ball` or :class:`Stick`.
+    """
+
+    xy_m: tuple[float, float]
+    yaw_rad: float
+    holds_id: int
+    role: str = "distractor"
+    height_m: float = 1.7
+    radius_m: float = 0.25
+    pelvis_height_m: float = 0.9
+    rgba: tuple[float, float, float, float] = (0.25, 0.35, 0.75, 1.0)
+
+    def __post_init__(self):
+        self._check_common()
+        self.kind = "human"
+        self.xy_m = _vec(self.xy_m, 2, "thrower xy_m")
+        self.yaw_rad = _vec((self.yaw_rad,), 1, "thrower yaw_rad")[0]
+        if isinstance(self.holds_id, bool) or not isinstance(self.holds_id, int) or self.holds_id < 1:
+            raise ValueError(f"thrower {self.id}: holds_id must be an obstacle id >= 1, found {self.holds_id!r}")
+        if self.holds_id == self.id:
+            raise ValueError(f"thrower {self.id}: cannot hold itself")
+        _positive(self.radius_m, "thrower radius_m")
+        _positive(self.height_m, "thrower height_m")
+        if self.height_m <= 2 * self.radius_m:
+            raise ValueError(f"thrower height_m {self.height_m} must exceed twice radius_m {self.radius_m}")
+        if not 0 < self.pelvis_height_m < self.height_m:
+            raise ValueError(f"thrower pelvis_height_m must lie in (0, height_m), found {self.pelvis_height_m}")
+        self._p = np.array([self.xy_m[0], self.xy_m[1], self.pelvis_height_m])
+        self._quat = yaw_to_quat(self.yaw_rad)
+        half = 0.5 * self.height_m - self.radius_m
+        self.shape = (Geom("capsule", (self.radius_m, half),
+                           (0.0, 0.0, 0.5 * self.height_m - self.pelvis_height_m), rgba=self.rgba),)
+
+    @classmethod
+    def holding(cls, held: "Ball | Stick", oid: int, **kw) -> "Thrower":
+        """The person holding ``held`` until its release, with id ``oid`` (``kw``: other fields).
+
+        With u the horizontal unit vector of the throw (start toward aim, W): for a ball, the axis
+        stands ``radius_m + ball radius − THROWER_BALL_SINK_M`` (0.33 m for the defaults) behind
+        its start along −u; for a stick, ``length_m + radius_m + THROWER_HAND_M`` (1.48 m for
+        the defaults) behind the tip's start, the hand at the shaft's back end. It faces u.
+        """
+        r = float(kw.get("radius_m", cls.radius_m))
+        if isinstance(held, Ball):
+            start, aim = held.start_m[:2], held.aim_m[:2]
+            back = r + held.radius_m - THROWER_BALL_SINK_M
+        elif isinstance(held, Stick):
+            start, aim = held.start_xy_m, held.aim_xy_m
+            back = held.length_m + r + THROWER_HAND_M
+        else:
+            raise TypeError(f"a thrower holds a Ball or a Stick, found {type(held).__name__}")
+        ux, uy, _ = _unit_xy(start, aim, f"thrower of obstacle {held.id}")
+        return cls(id=oid, holds_id=held.id, xy_m=(start[0] - back * ux, start[1] - back * uy),
+                   yaw_rad=math.atan2(uy, ux), **kw)
+
+    def state(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
+        return self._p.copy(), np.zeros(3)
+
+    def quat(self, t_s: float) -> np.ndarray:
+        return self._quat.copy()
+
+    def closest_point(self, t_s: float, point) -> np.ndarray:
+        z = min(max(float(point[2]), self.radius_m), self.height_m - self.radius_m)
+        return np.array([self.xy_m[0], self.xy_m[1], z])
 
 
 @dataclass(kw_only=True, eq=False)

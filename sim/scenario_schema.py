@@ -41,6 +41,8 @@ _AIM = _n("aim_offset_m", "m", -1.5, 1.5, "lateral miss of the path (+ left of t
 _MISS = _n("miss_m", "m", 2.0, 20, "closest approach of the path to the robot's start")
 _SIDE = Param("side", str, REQUIRED, "-", "side of the robot the path passes, seen from the "
               "start", choices=("left", "right"))
+_THROWER = _b("thrower", "a person stands still where it is thrown or poked from, holding it until the "
+              "release (aprebot_sim.obstacles.Thrower)", True)
 _KIND_FIELDS = {
     "human": [
         _DIR, _n("distance_m", "m", 1.0, 30, "distance of the start from the robot"), _START,
@@ -63,6 +65,7 @@ _KIND_FIELDS = {
         _n("aim_height_m", "m", 0.05, 2.0, "height of the centre passing the aim point", 0.3),
         _n("radius_m", "m", 0.03, 0.3, "ball radius", 0.11),
         _n("restitution", "-", 0, 0.95, "vertical restitution of a bounce", 0.6),
+        _THROWER,
     ],
     "stick": [
         _DIR, _n("distance_m", "m", 0.3, 10, "distance of the tip's start from the robot"),
@@ -72,6 +75,7 @@ _KIND_FIELDS = {
         _b("retract", "pulls back to its start after 0.5 s at full stroke"),
         _n("length_m", "m", 0.3, 3.0, "shaft length", 1.2),
         _n("radius_m", "m", 0.005, 0.1, "shaft radius", 0.02),
+        _THROWER,
     ],
 }
 _BOX_FIELDS = [
@@ -329,7 +333,7 @@ class Parser:
         return spec
 
     def cross_check(self, e: EntrySpec, path: tuple) -> None:
-        f = {k: d.bounds() for k, d in e.fields.items() if k not in ("side", "accelerate", "retract")}
+        f = {k: d.bounds() for k, d in e.fields.items() if k not in ("side", "accelerate", "retract", "thrower")}
         if e.role != "clutter":
             off = f["miss_m"][1] if e.role == "distractor" else max(map(abs, f["aim_offset_m"]))
             if off >= f["distance_m"][0]:

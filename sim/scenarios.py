@@ -12,6 +12,9 @@ One scenario per file, named by its file stem and opening with a comment saying 
     distractors: [...]                            # walk past, never closer than miss_m >= 2 m
     clutter: [...]                                # static boxes and walls
 
+Every ball and stick comes with its :class:`aprebot_sim.obstacles.Thrower`, a person standing
+still where it is thrown or poked from (the entry's ``thrower: false`` leaves it out).
+
 A value is a constant, ``{uniform: [lo, hi]}`` or ``{choice: [...], p: [...]}``; every key,
 unit, physical range and default is in :data:`aprebot_sim.scenario_schema.FIELDS` (``schema_table()``
 prints it), and every problem of a file is reported at once as ``FILE:LINE:COL: field: message``
@@ -34,7 +37,7 @@ import numpy as np
 from aprebot.core.messages import DIRECTIONS  # the labels of direction_label, in report order
 from aprebot.config.params import describe_value, did_you_mean
 from aprebot.config.yamlpos import YamlFileError, display_path, load_yaml_file
-from aprebot_sim.obstacles import Ball, Human, Obstacle, Static, Stick
+from aprebot_sim.obstacles import Ball, Human, Obstacle, Static, Stick, Thrower
 from aprebot_sim.scenario_schema import (
     CLUTTER_MIN_CLEARANCE_M, FIELDS, Dist, EntrySpec, Parser, ScenarioError, schema_table,
 )
@@ -79,10 +82,12 @@ class RobotStart(NamedTuple):
 
 @dataclass
 class Trial:
-    """One sampled scene: obstacles are threats, then distractors, then clutter (ids from 1).
+    """One sampled scene: obstacles are threats, then distractors, then clutter (ids from 1 in
+    the scenario's order), then the throwers of its balls and sticks in the same order.
 
     ``direction`` labels where the primary threat starts relative to the robot's initial
-    heading; ``sampled[id]`` holds the scenario values drawn for each obstacle.
+    heading; ``sampled[id]`` holds the scenario values drawn for each obstacle (for a thrower,
+    ``{"holds_id": id}``).
     """
 
     scenario: str
@@ -143,6 +148,10 @@ class ScenarioSpec:
             values = {k: d.sample(rng) for k, d in e.fields.items()}
             obstacles.append(_build(e, values, i, start))
             sampled[i] = values
+        held = [o for o in obstacles if isinstance(o, (Ball, Stick)) and sampled[o.id]["thrower"]]
+        for oid, o in enumerate(held, start=len(obstacles) + 1):
+            obstacles.append(Thrower.holding(o, oid))
+            sampled[oid] = {"holds_id": o.id}
         bearing = math.radians(sampled[1]["direction_deg"])
         return Trial(self.name, int(seed), self.duration_s, start, obstacles, 1,
                      direction_label(bearing), math.remainder(bearing, 2 * math.pi), sampled)

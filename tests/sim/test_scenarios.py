@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from aprebot_sim.obstacles import Human, Static
+from aprebot_sim.obstacles import Human, Static, Thrower
 from aprebot_sim.scenarios import (
     CLUTTER_MIN_CLEARANCE_M, DEFAULT_SCENARIO, DEFAULT_SUITE, SUITES_FILE, ScenarioError,
     direction_label, list_scenarios, list_suites, load_scenario, load_suite, scenario_dir,
@@ -46,8 +46,12 @@ def test_every_scenario_samples_inside_its_declared_ranges(path):
     assert spec.name == path.stem and spec.description
     for seed in SEEDS:
         trial = spec.sample(seed)
-        roles = [o.role for o in trial.obstacles]
-        assert [o.id for o in trial.obstacles] == list(range(1, len(spec.entries) + 1))
+        n = len(spec.entries)  # the throwers of its balls and sticks follow the entries
+        roles = [o.role for o in trial.obstacles[:n]]
+        assert [o.id for o in trial.obstacles] == list(range(1, len(trial.obstacles) + 1))
+        assert [o.holds_id for o in trial.obstacles[n:] if isinstance(o, Thrower)] == \
+            [o.id for o in trial.obstacles[:n] if o.kind in ("ball", "stick")]
+        assert len(trial.obstacles) == n + sum(o.kind in ("ball", "stick") for o in trial.obstacles[:n])
         assert roles == sorted(roles, key=("threat", "distractor", "clutter").index)
         assert trial.primary.role == "threat" and trial.primary_id == 1
         assert trial.direction == direction_label(trial.primary_bearing_rad)
