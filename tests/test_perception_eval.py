@@ -15,7 +15,7 @@ from aprebot.core.messages import Perception, RobotState, TrackSet
 from aprebot.perception.base import PerceptionSource
 from aprebot.eval.perception import SPEED_BANDS_M_S, RecordingPerception, band_label, format_score, score
 
-DT = 0.1  # s between recorded frames (every 5th 20 ms tick)
+DT = 0.1  # s between the frames of these scripted rows (format-2 rows, as recorded at 10 Hz)
 TOP_KEYS = ("pos_rmse_m", "vel_rmse_m_s", "radius_err_m", "mota", "idf1", "false_tracks_per_min",
             "detect_delay_s")
 
@@ -284,11 +284,9 @@ class Source(PerceptionSource):
         return {"calls": self.calls}
 
 
-def test_the_recorder_forwards_the_source_and_records_every_fifth_tick():
+def run_recorder(every=None):
     robot, src = FakeRobot(), Source()
-    rec = RecordingPerception(src, robot)
-    assert (rec.name, rec.needs_lidar, rec.needs_camera, rec.oracle) == ("fake", True, False, False)
-    assert rec.calls == 0 and rec.kinds == {1: "human"}
+    rec = RecordingPerception(src, robot) if every is None else RecordingPerception(src, robot, every)
     outs = []
     for k in range(25):
         robot.t = t = k * 0.02
@@ -297,17 +295,31 @@ def test_the_recorder_forwards_the_source_and_records_every_fifth_tick():
             outs.append(rec.update(t, None, None, None))
         except RuntimeError:
             outs.append(None)
+    return rec, outs
+
+
+def test_the_recorder_forwards_the_source_and_records_every_tick():
+    rec, outs = run_recorder()
+    assert (rec.name, rec.needs_lidar, rec.needs_camera, rec.oracle) == ("fake", True, False, False)
+    assert rec.kinds == {1: "human"} and rec.calls == 25  # unknown names go to the source
     assert rec.stats() == {"calls": 25}
+    assert [f["k"] for f in rec.frames] == list(range(25))
+    assert rec.frame_period_s == pytest.approx(0.02)
+    assert outs[5].lidar.ids.tolist() == [9]  # the controller gets the source's tracks, not the truth
+    f = rec.frames[5]
+    assert f["t"] == pytest.approx(0.1) and f["robot"] == pytest.approx([0.1, 0.0, 0.3])
+    assert f["gt"] == [[1, 3.0, 0.0, 0.9, 1.0, 0.0, 0.0, 0.3]]  # [id, x, y, z, vx, vy, vz, r]
+    assert f["hyp"] == [[9, 3.1, 0.0, 0.9, 1.0, 0.0, 0.0, 0.3]]
+    assert "cam" not in f  # no camera tracks: left out
+    assert rec.frames[18]["hyp"] == []  # the source raised (t > 0.35 s): no tracks that tick
+    assert rec.moving_since == {1: pytest.approx(0.1)}
+
+
+def test_the_recorder_can_record_every_fifth_tick():
+    rec, _ = run_recorder(5)
     assert [f["k"] for f in rec.frames] == [0, 5, 10, 15, 20]
     assert rec.frame_period_s == pytest.approx(0.1)
-    assert outs[5].lidar.ids.tolist() == [9]  # the controller gets the source's tracks, not the truth
-    f = rec.frames[1]
-    assert f["t"] == pytest.approx(0.1) and f["robot"] == pytest.approx([0.1, 0.0, 0.3])
-    assert [tr["id"] for tr in f["gt"]] == [1]
-    assert f["hyp"] == [{"id": 9, "p": [3.1, 0.0, 0.9], "v": [1.0, 0.0, 0.0], "r": 0.3}]
-    assert f["cam"] == []
-    assert rec.frames[4]["hyp"] == []  # the source raised: no tracks that tick
-    assert rec.moving_since == {1: pytest.approx(0.1)}
+    assert rec.moving_since == {1: pytest.approx(0.1)}  # still checked at every tick
 
 
 # --------------------------------------------------------------------------------- the command
@@ -358,6 +370,7 @@ def test_cli_eval_perception_records_a_trial_that_raises(capsys, tmp_path, monke
 @pytest.mark.parametrize("extra, needle", [
     (("--range-m", 0), "--range-m"), (("--match-m", "nan"), "--match-m"), (("--trials", 0), "--trials"),
     (("--workers", 0), "--workers"), (("--seed", -1), "--seed"), (("--perception", "nope"), "privileged"),
+    (("--every-ticks", 0), "--every-ticks"),
     (("--suite", "nope"), "nope"),
 ])
 def test_cli_eval_perception_refuses_bad_options(capsys, tmp_path, extra, needle):

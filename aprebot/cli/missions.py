@@ -100,6 +100,9 @@ def add_parser(sub) -> None:
                     help="score obstacles within R m (xy) of the robot (default 8.0)")
     ep.add_argument("--match-m", type=float, default=0.5, metavar="M",
                     help="a track matches an obstacle within M m (xy) (default 0.5)")
+    ep.add_argument("--every-ticks", type=int, default=1, metavar="K",
+                    help="record (and score) every K-th 20 ms control tick (default 1: every tick; "
+                         "a larger K makes frames.jsonl K times smaller)")
 
     sc = sub.add_parser("scenarios", help="list scenario suites and scenarios")
     sc.add_argument("--json", action="store_true")
@@ -316,11 +319,13 @@ def cmd_eval_perception(args) -> int:
     for name, value in (("--range-m", args.range_m), ("--match-m", args.match_m)):
         if not (math.isfinite(value) and value > 0):
             raise UsageError(f"{name} must be a number > 0, found {value}")
+    if args.every_ticks < 1:
+        raise UsageError(f"--every-ticks must be >= 1, found {args.every_ticks}")
     out = args.out or str(Path("runs") / f"evalperc-{args.suite}-{args.perception}")
     scores = run_perception_campaign(suite=args.suite, trials=args.trials, base_seed=args.seed, workers=workers,
                                      perception=args.perception, tree=tree, config=cfg,
                                      config_files=args.config, sets=args.sets, out_dir=out,
-                                     range_m=args.range_m, match_m=args.match_m)
+                                     range_m=args.range_m, match_m=args.match_m, every_ticks=args.every_ticks)
     return _report_campaign(args, scores, format_score(scores, f"perception {args.perception} on {args.suite} "
                                                                 f"x{args.trials} (seed {args.seed}), tree {Path(tree).name}"),
                             f"frames: {out}/frames.jsonl")

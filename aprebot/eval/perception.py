@@ -2,46 +2,60 @@
 
 It runs the closed-loop trials of ``aprebot eval`` (same suites, seeds, trees, config and process
 pool, :mod:`aprebot.eval.campaign`) with the perception source wrapped in a
-:class:`RecordingPerception`. Every 5th control tick (10 Hz at the 20 ms tick, whatever the mode)
-the wrapper records the source's LiDAR tracks (the hypotheses) beside the true states of the
-dynamic obstacles and the true robot position. Ground truth goes to the recording only: the
-controller gets exactly what the wrapped source returned, and a non-oracle mode is still built
-without it (:func:`aprebot.perception.base.build_perception`).
+:class:`RecordingPerception`. At every control tick (20 ms; ``every`` > 1 records every
+``every``-th) the wrapper records the source's LiDAR tracks (the hypotheses) beside the true
+states of the dynamic obstacles and the true robot position. Ground truth goes to the recording
+only: the controller gets exactly what the wrapped source returned, and a non-oracle mode is still
+built without it (:func:`aprebot.perception.base.build_perception`).
 
 Each finished trial is one line of ``OUT/frames.jsonl`` (resumable like ``results.jsonl`` of
-``eval``), and :func:`score` computes the figures from those lines alone, so they can be
+``eval``): the frames, and per obstacle its kind, role, parameters (``params``, as the trial's
+``trial.json`` has them: ``start_s`` is a ball's release, a stick's poke start) and start
+``direction`` (front/left/rear/right of the robot's start heading, 90° sectors, from the bearing of
+its start point). :func:`score` computes the figures from those lines alone, so they can be
 recomputed with other thresholds without running anything.
 
 Scoring, at each recorded tick:
 
-- **ground-truth objects**: dynamic obstacles that are moving (true speed above
-  :data:`MOVING_M_S` at this recorded tick or within the :data:`LINGER_S` before it — a stick at
-  rest after its poke, a ball at rest, no longer count: the motion-consistency filter of Alg. 1
-  drops what stands still by design) and whose true centre lies within ``range_m`` (xy) of the
-  true robot position;
+- **throwers**: a person holding a ball or stick (kind ``human``, param ``holds_id``,
+  :func:`aprebot.eval.perception_fast.thrower_points`) stands still; it is never a ground-truth
+  object, and tracks on it are "don't care" (below);
+- **ground-truth objects**: dynamic obstacles, throwers excepted, that are moving (true speed
+  above :data:`MOVING_M_S` at this recorded tick or within the :data:`LINGER_S` before it — a
+  stick at rest after its poke, a ball at rest, no longer count: the motion-consistency filter of
+  Alg. 1 drops what stands still by design) and whose true centre lies within ``range_m`` (xy) of
+  the true robot position;
 - **hypotheses**: the LiDAR tracks, less the "don't care" ones, which are neither hits nor false
-  positives: a track whose nearest dynamic obstacle (xy, within ``match_m``) is not a
-  ground-truth object now (not moving yet, at rest, or out of range), and a track farther than
-  ``range_m + match_m`` (xy) from the robot. Without this an ideal tracker would be charged
-  for every obstacle it sees before the obstacle counts (the oracle reports them all);
+  positives: a track whose nearest obstacle (xy, reference points, every dynamic obstacle and
+  thrower counted) is within ``match_m`` and is not a ground-truth object now (a thrower, not
+  moving yet, at rest, or out of range), and a track farther than ``range_m + match_m`` (xy) from
+  the robot. Without this an ideal tracker would be charged for every obstacle it sees before
+  the obstacle counts (the oracle reports them all). So a track nearer the thrower than the ball
+  it has just released is the thrower's: it never matches the ball, and is no false track;
 - **MOT** (``motmetrics``): one accumulator per trial, xy Euclidean distance, pairs farther than
-  ``match_m`` never match; MOTA, IDF1 and the CLEAR/ID counts over all trials;
-- **state errors** on the matched pairs (the accumulator's MATCH and SWITCH events): position
-  and velocity RMSE, 3-D (``sqrt(mean |p̂ − p|²)``) and xy, and the mean radius error |r̂ − r|,
-  overall and per obstacle kind;
+  ``match_m`` never match; MOTA, IDF1 and the CLEAR/ID counts over all trials. A track is
+  *matched* to an object at a tick when the accumulator pairs them (MATCH or SWITCH);
+- **state errors** on the matched pairs: position and velocity RMSE, 3-D
+  (``sqrt(mean |p̂ − p|²)``) and xy, and the mean radius error |r̂ − r|, overall and per obstacle
+  kind;
 - **false tracks**: distinct track ids that were scored (not "don't care") at some tick of a
   trial and never matched a ground-truth object in it, per minute of recorded time; also for
-  the trials with static clutter alone;
+  the trials with static clutter alone; ``false_fast_tracks``: those faster than
+  :data:`~aprebot.eval.perception_fast.FAST_TRACK_M_S` (2 m/s, 3-D) at some scored tick;
 - **detection delay**: per ground-truth object of a trial, from the first tick it is one to
   the first tick it is matched; objects never matched are counted apart;
-- **people by speed band** (``per_speed_band``): each person (kind ``human``) falls in the band
-  of :data:`SPEED_BANDS_M_S` holding its typical speed (the median of its true xy speed over the
-  recorded ticks it moved faster than :data:`MOVING_M_S`). Per band: how many came within
-  ``near_m`` (default :data:`NEAR_M`, 4 m) of the robot while a ground-truth object, the time
-  from the first such tick to the first tick from then on where it is matched (``track_delay_s``;
-  0 when it is tracked as it comes within ``near_m``; those never matched afterwards are
-  ``never_tracked``), and, from that first match on, the share of its moving time within
-  ``near_m`` (true speed above :data:`MOVING_M_S` at the tick) in which it was not matched
+- **fast obstacles** (``per_kind.ball``, ``per_kind.stick``, :data:`FAST_KINDS`), scored from
+  their release: ``release_to_track_s``, ``vel_rmse_first_0_3s_m_s``,
+  ``forecast_err_at_closest_m``, ``forecast_missing``, ``per_direction`` and ``per_object``,
+  defined (and computed) in :mod:`aprebot.eval.perception_fast`;
+- **people by speed band** (``per_speed_band``; throwers excepted): each person (kind ``human``)
+  falls in the band of :data:`SPEED_BANDS_M_S` holding its typical speed (the median of its true
+  xy speed over the recorded ticks it moved faster than :data:`MOVING_M_S`). Per band: how many
+  came within ``near_m`` (default :data:`NEAR_M`, 4 m) of the robot while a ground-truth object,
+  the time from the first such tick to the first tick from then on where it is matched
+  (``track_delay_s``; 0 when it is tracked as it comes within ``near_m``; those never matched
+  afterwards are ``never_tracked``), and, from that first match on, the share of its moving time
+  within ``near_m`` (true speed above :data:`MOVING_M_S` at the tick) in which it was not matched
   (``dropped_share``; ``objects_dropped`` counts those dropped at least once);
 - **camera rows** (``camera``; a mode with a camera pathway): on the matched pairs whose LiDAR
   track the camera has (it reports the track's id in its camera list), the position, velocity
@@ -60,16 +74,20 @@ from collections import defaultdict
 
 import numpy as np
 
-from aprebot.core.codec import tracks_from_json, tracks_to_json
+from aprebot.core.codec import tracks_from_json
 from aprebot.core.messages import TrackSet
 from aprebot.eval.metrics import json_safe
+from aprebot.eval.perception_fast import (DIRECTIONS, EARLY_S, FAST_KINDS, FAST_TRACK_M_S, FORECAST_S, fast_kind,
+                                          fast_objects, false_fast_tracks, thrower_points)
 from aprebot.perception.base import PerceptionSource
 
+# the fast-obstacle constants are defined in aprebot.eval.perception_fast and re-exported here
 __all__ = ["RecordingPerception", "run_perception_campaign", "score", "format_score", "SCORE_EVERY_TICKS",
-           "MOVING_M_S", "RANGE_M", "MATCH_M", "NEAR_M", "SPEED_BANDS_M_S", "band_label"]
+           "MOVING_M_S", "RANGE_M", "MATCH_M", "NEAR_M", "SPEED_BANDS_M_S", "band_label", "FAST_KINDS",
+           "FAST_TRACK_M_S", "EARLY_S", "FORECAST_S", "DIRECTIONS"]
 
-#: Record (and score) every this many control ticks: 10 Hz at the 20 ms control tick.
-SCORE_EVERY_TICKS = 5
+#: Record (and score) every this many control ticks by default: every 20 ms control tick.
+SCORE_EVERY_TICKS = 1
 #: An obstacle counts once its true speed has exceeded this (m/s) at some tick.
 MOVING_M_S = 0.05
 #: An obstacle that has stood still this long (s) is no longer a dynamic obstacle: the LiDAR's
@@ -84,31 +102,40 @@ NEAR_M = 4.0
 #: Speed bands (m/s, [lo, hi)) of ``per_speed_band``, by a person's median speed while moving.
 SPEED_BANDS_M_S = ((0.0, 0.15), (0.15, 0.3), (0.3, 0.5), (0.5, 1.0), (1.0, math.inf))
 #: Version of a ``frames.jsonl`` line.
-FORMAT = 2  # 2: tracks as the codec's rows (1 had columns)
+FORMAT = 3  # 3: tracks as [id, x, y, z, vx, vy, vz, r] rows, every tick, obstacles' params (2: codec rows)
 #: What motmetrics computes (OVERALL row and per scenario).
 MOT_METRICS = ["mota", "idf1", "idp", "idr", "precision", "recall", "num_frames", "num_objects",
                "num_matches", "num_switches", "num_false_positives", "num_misses", "num_unique_objects",
                "mostly_tracked", "partially_tracked", "mostly_lost"]
-_DIGITS = 5  # recorded positions, velocities and radii: 10 µm
+_DIGITS = 4  # recorded positions, velocities and radii: 0.1 mm
+_LEGACY_PERIOD_S = 0.1  # frame period of a row that does not say (format 1 and 2 recorded at 10 Hz)
 
 
 # ------------------------------------------------------------------------------------ recording
+
+
+def _rows(ts: TrackSet) -> list[list]:
+    """A track set as compact rows ``[id, x, y, z, vx, vy, vz, r]`` (W, m, m/s)."""
+    p = np.round(ts.p, _DIGITS).tolist()
+    v = np.round(ts.v, _DIGITS).tolist()
+    r = np.round(np.asarray(ts.r, dtype=float), _DIGITS).tolist()
+    return [[int(i), *pi, *vi, ri] for i, pi, vi, ri in zip(ts.ids.tolist(), p, v, r)]
 
 
 class RecordingPerception(PerceptionSource):
     """``source`` unchanged for the mission, recording every ``every``-th tick its LiDAR tracks
     beside the simulator's ``robot`` ground truth (:attr:`frames`; :attr:`moving_since` holds,
     per dynamic obstacle id, the first tick time (s) its true speed exceeded :data:`MOVING_M_S`,
-    checked at every tick). A frame: ``t`` s, tick ``k``, true ``robot`` position (3,) m, ``gt``
-    the true TrackSet of the dynamic obstacles, ``hyp`` the source's LiDAR TrackSet and ``cam``
-    its camera TrackSet (the camera's state of the LiDAR tracks it has, under their ids), each as
-    ``{ids, p, v, r}`` lists (W frame, m, m/s).
+    checked at every tick). A frame: ``t`` s, tick ``k``, true ``robot`` base position (3,) m,
+    ``gt`` the true states of the dynamic obstacles, ``hyp`` the source's LiDAR tracks and, when it
+    has any, ``cam`` its camera tracks (the camera's state of the LiDAR tracks it has, under their
+    ids), each a list of ``[id, x, y, z, vx, vy, vz, r]`` rows (W frame, m, m/s).
     """
 
     def __init__(self, source: PerceptionSource, robot, every: int = SCORE_EVERY_TICKS):
         self._source = source
         self._robot = robot
-        self._every = int(every)
+        self._every = max(1, int(every))
         self._period_s = float(robot.control_period_s)
         self.frames: list[dict] = []
         self.moving_since: dict[int, float] = {}
@@ -154,10 +181,30 @@ class RecordingPerception(PerceptionSource):
         k = int(round(t_s / self._period_s))
         if k % self._every:
             return
-        self.frames.append({"t": round(float(t_s), 4), "k": k,
-                            "robot": np.round(self._robot.true_base_position(), _DIGITS).tolist(),
-                            "gt": tracks_to_json(truth, _DIGITS), "hyp": tracks_to_json(hypotheses, _DIGITS),
-                            "cam": tracks_to_json(camera, _DIGITS)})
+        frame = {"t": round(float(t_s), 4), "k": k,
+                 "robot": np.round(self._robot.true_base_position(), _DIGITS).tolist(),
+                 "gt": _rows(truth), "hyp": _rows(hypotheses)}
+        if len(camera):
+            frame["cam"] = _rows(camera)
+        self.frames.append(frame)
+
+
+def _obstacle_rows(trial) -> dict[str, dict]:
+    """Per moving-kind obstacle of a trial (not static clutter): kind, role, parameters (its
+    ``to_json``) and the start direction of its reference point from the robot's start pose."""
+    from aprebot_sim.scenarios import direction_label
+
+    rs = trial.robot_start
+    out = {}
+    for o in trial.obstacles:
+        if o.kind == "static":
+            continue
+        p0 = o.state(0.0)[0]
+        bearing = math.atan2(float(p0[1]) - rs.y_m, float(p0[0]) - rs.x_m) - rs.yaw_rad
+        out[str(o.id)] = {"kind": o.kind, "role": o.role, "params": o.to_json(),
+                          "bearing_deg": round(math.degrees(math.remainder(bearing, 2 * math.pi)), 2),
+                          "direction": direction_label(bearing)}
+    return out
 
 
 # ----------------------------------------------------------------------------------- the campaign
@@ -172,20 +219,25 @@ def _run_one(job: dict) -> dict:
     try:
         trial = load_trial(None, job["suite"], job["base_seed"], index)
         taps: list[RecordingPerception] = []
+        every = int(job.get("every_ticks", SCORE_EVERY_TICKS))
 
         def tap(source, robot):
-            taps.append(RecordingPerception(source, robot))
+            taps.append(RecordingPerception(source, robot, every))
             return taps[-1]
 
         options = TrialOptions(tree=job["tree"], perception=job["perception"], out_dir=None, plot=False,
                                log_ticks=False, perception_tap=tap)
-        metrics = run_trial(trial, worker_config(), options)
+        cfg = worker_config()
+        metrics = run_trial(trial, cfg, options)
         rec = taps[0]
         return {"index": index, "format": FORMAT, "scenario": trial.scenario, "seed": trial.seed,
                 "direction": trial.direction, "perception": job["perception"],
                 "clutter": any(not o.dynamic for o in trial.obstacles),
                 "end": metrics.get("end"), "success": metrics.get("success"),
-                "frame_period_s": rec.frame_period_s,
+                "frame_period_s": rec.frame_period_s, "every_ticks": every,
+                "robot_start": trial.robot_start._asdict(),
+                "forecast_restitution": float(cfg.get("reflex.plan_bounce_restitution")),
+                "obstacles": _obstacle_rows(trial),
                 "kinds": {str(i): k for i, k in rec.kinds.items()},
                 "moving_since": {str(i): t for i, t in rec.moving_since.items()},
                 "frames": rec.frames}
@@ -199,27 +251,32 @@ def _describe(row: dict, done: dict) -> str:
         state = "ERROR " + row["error"]
     else:
         frames = row["frames"]
-        hyp = {tr["id"] for f in frames for tr in f["hyp"]}
-        state = f"{len(frames):4d} frames, {len(hyp):3d} track ids, {len(row['kinds'])} dynamic obstacle(s)"
+        hyp = {int(i) for f in frames for i in _arrays(f["hyp"])[0].tolist()}
+        state = f"{len(frames):5d} frames, {len(hyp):3d} track ids, {len(row['kinds'])} dynamic obstacle(s)"
     return f"trial {row['index']:3d} {row.get('scenario', '?'):18s} {state}"
 
 
 def run_perception_campaign(*, suite: str, trials: int, base_seed: int, workers: int, perception: str,
                             tree: str, config, config_files=(), sets=(), out_dir: str,
-                            range_m: float = RANGE_M, match_m: float = MATCH_M, stream=None) -> dict:
-    """Run (or resume) the campaign into ``out_dir/frames.jsonl``; return :func:`score` of its
-    trials with ``errors`` (trials that raised, reported on ``stream``) and ``not_run``."""
+                            range_m: float = RANGE_M, match_m: float = MATCH_M,
+                            every_ticks: int = SCORE_EVERY_TICKS, stream=None) -> dict:
+    """Run (or resume) the campaign into ``out_dir/frames.jsonl``, recording every
+    ``every_ticks``-th control tick; return :func:`score` of its trials with ``errors`` (trials
+    that raised, reported on ``stream``) and ``not_run``."""
     from aprebot.eval.campaign import campaign_identity, open_campaign, pending_trials, run_jobs
 
     stream = stream or sys.stderr
+    every_ticks = int(every_ticks)
+    if every_ticks < 1:
+        raise ValueError(f"every_ticks must be >= 1, found {every_ticks}")
     identity = campaign_identity(suite=suite, base_seed=base_seed, perception=perception, tree=tree,
                                  config=config, command="eval-perception", format=FORMAT,
-                                 every_ticks=SCORE_EVERY_TICKS)
+                                 every_ticks=every_ticks)
     out = open_campaign(out_dir, identity)
     path = out / "frames.jsonl"
     done, todo = pending_trials(path, trials, stream)
     jobs = [{"index": i, "suite": suite, "base_seed": base_seed, "perception": perception,
-             "tree": str(tree)} for i in todo]
+             "tree": str(tree), "every_ticks": every_ticks} for i in todo]
     if jobs:
         run_jobs(jobs, workers, config, config_files, sets, path, done, trials, stream,
                  run=_run_one, describe=_describe)
@@ -236,61 +293,92 @@ def run_perception_campaign(*, suite: str, trials: int, base_seed: int, workers:
 # --------------------------------------------------------------------------------------- scoring
 
 
+_EMPTY = (np.zeros(0, dtype=np.int64), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros(0))
+
+
 def _arrays(rows: list) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-    """ids, p (N, 3) m, v (N, 3) m/s, r (N,) m of recorded track rows (:mod:`aprebot.core.codec`)."""
-    ts = tracks_from_json(rows, "tracks")
-    return ts.ids, ts.p, ts.v, ts.r
+    """ids, p (N, 3) m, v (N, 3) m/s, r (N,) m of recorded track rows: ``[id, x, y, z, vx, vy,
+    vz, r]`` lists, or the codec's ``{id, p, v, r}`` objects (format 2, :mod:`aprebot.core.codec`)."""
+    if not rows:
+        return _EMPTY
+    if isinstance(rows[0], dict):
+        ts = tracks_from_json(rows, "tracks")
+        return ts.ids, ts.p, ts.v, ts.r
+    a = np.asarray(rows, dtype=float).reshape(-1, 8)
+    return a[:, 0].astype(np.int64), a[:, 1:4], a[:, 4:7], a[:, 7]
 
 
-def _moving_since(row: dict) -> dict[int, float]:
+class _Frame:
+    """One recorded frame, parsed: ``t`` s, ``robot`` (3,) m, ``g`` and ``h`` the (ids, p, v, r)
+    arrays of the truth and of the LiDAR tracks."""
+
+    __slots__ = ("t", "robot", "g", "h")
+
+    def __init__(self, f: dict):
+        self.t = float(f["t"])
+        self.robot = np.asarray(f["robot"], dtype=float)
+        self.g = _arrays(f["gt"])
+        self.h = _arrays(f["hyp"])
+
+
+def _period(row: dict) -> float:
+    """Seconds between a row's recorded frames."""
+    return float(row.get("frame_period_s", _LEGACY_PERIOD_S))
+
+
+def _moving_since(row: dict, frames: list[_Frame]) -> dict[int, float]:
     """Per obstacle id, the time it started moving: recorded at every tick when the row has it,
     else the first recorded frame with its speed above :data:`MOVING_M_S`."""
     if "moving_since" in row:
         return {int(k): float(v) for k, v in row["moving_since"].items()}
     out: dict[int, float] = {}
-    for f in row["frames"]:
-        ids, _, v, _ = _arrays(f["gt"])
-        for i, s in zip(ids.tolist(), np.linalg.norm(v, axis=1)):
+    for f in frames:
+        for i, s in zip(f.g[0].tolist(), np.linalg.norm(f.g[2], axis=1)):
             if s > MOVING_M_S and i not in out:
-                out[i] = float(f["t"])
+                out[i] = f.t
     return out
 
 
-def _last_moving(frames: list[dict]) -> list[dict[int, float]]:
+def _last_moving(frames: list[_Frame]) -> list[dict[int, float]]:
     """Per frame, {obstacle id: the latest recorded frame time (s) up to it at which the
     obstacle's true speed exceeded :data:`MOVING_M_S`}."""
     last: dict[int, float] = {}
     out = []
     for f in frames:
-        ids, _, v, _ = _arrays(f["gt"])
-        for i, s in zip(ids.tolist(), np.linalg.norm(v, axis=1)):
+        for i, s in zip(f.g[0].tolist(), np.linalg.norm(f.g[2], axis=1)):
             if s > MOVING_M_S:
-                last[i] = float(f["t"])
+                last[i] = f.t
         out.append(dict(last))
     return out
 
 
-def _frame_sets(frame: dict, moving: dict[int, float], range_m: float, match_m: float,
-                last_moving: dict[int, float] | None = None, linger_s: float = LINGER_S):
-    """(ground-truth rows mask, scored hypothesis rows mask) and the arrays of one frame. An
-    obstacle counts once it has started moving and until it has stood still for ``linger_s``
-    (``last_moving``: when it last moved; None: it counts for ever after it started)."""
-    t = float(frame["t"])
-    robot_xy = np.asarray(frame["robot"], dtype=float)[:2]
-    g = _arrays(frame["gt"])
-    h = _arrays(frame["hyp"])
-    started = np.array([i in moving and moving[i] <= t + 1e-9
+def _frame_sets(f: _Frame, moving: dict[int, float], range_m: float, match_m: float,
+                last_moving: dict[int, float] | None = None, linger_s: float = LINGER_S,
+                throwers: dict[int, np.ndarray | None] | None = None):
+    """(ground-truth rows mask, scored hypothesis rows mask) of one frame. An obstacle counts
+    once it has started moving and until it has stood still for ``linger_s`` (``last_moving``:
+    when it last moved; None: it counts for ever after it started); a thrower never does. A track
+    whose nearest obstacle (xy; every obstacle of the truth, and the throwers the truth lacks at
+    their standing point) lies within ``match_m`` and does not count is "don't care"."""
+    t, g, h = f.t, f.g, f.h
+    throwers = throwers or {}
+    robot_xy = f.robot[:2]
+    started = np.array([i in moving and moving[i] <= t + 1e-9 and i not in throwers
                         and (last_moving is None or t - last_moving.get(i, moving[i]) <= linger_s + 1e-9)
                         for i in g[0].tolist()], dtype=bool)
     in_range = np.linalg.norm(g[1][:, :2] - robot_xy, axis=1) <= range_m
     is_gt = started & in_range
     keep = np.linalg.norm(h[1][:, :2] - robot_xy, axis=1) <= range_m + match_m
-    if len(h[0]) and len(g[0]):
-        d = np.linalg.norm(h[1][:, None, :2] - g[1][None, :, :2], axis=2)
+    present = set(g[0].tolist())
+    extra = [xy for i, xy in throwers.items() if xy is not None and i not in present]
+    pts = np.vstack([g[1][:, :2], *[xy[None, :] for xy in extra]]) if extra else g[1][:, :2]
+    counts = np.concatenate([is_gt, np.zeros(len(extra), dtype=bool)])
+    if len(h[0]) and len(pts):
+        d = np.linalg.norm(h[1][:, None, :2] - pts[None, :, :], axis=2)
         nearest = np.argmin(d, axis=1)
         near = d[np.arange(len(h[0])), nearest] <= match_m
-        keep &= ~(near & ~is_gt[nearest])  # on an obstacle that does not count now: don't care
-    return is_gt, keep, g, h
+        keep &= ~(near & ~counts[nearest])  # on an obstacle that does not count now: don't care
+    return is_gt, keep
 
 
 def _rmse(sq: list[float]) -> float | None:
@@ -332,17 +420,15 @@ class _CameraRows:
         self.kind_fused: dict[str, _Errors] = defaultdict(_Errors)
         self.kind_lidar: dict[str, _Errors] = defaultdict(_Errors)
 
-    def add(self, cam: dict | None, hyp_id: int, kind: str, args: tuple) -> None:
+    def add(self, cam: list | None, hyp_id: int, kind: str, args: tuple) -> None:
         gp, gv, gr, hp, hv, hr = args
         row = None
-        if cam:
-            ids = np.asarray([tr["id"] for tr in cam], dtype=np.int64)
-            hit = np.flatnonzero(ids == hyp_id)
-            row = int(hit[0]) if hit.size else None
+        c = _arrays(cam)
+        hit = np.flatnonzero(c[0] == hyp_id)
+        row = int(hit[0]) if hit.size else None
         if row is None:
             self.fused_all.add(*args)
             return
-        c = _arrays(cam)
         fused = (gp, gv, gr, c[1][row], c[2][row], c[3][row])
         self.fused.add(*fused)
         self.fused_all.add(*fused)
@@ -371,40 +457,51 @@ def _delay_stats(delays: list[float], never: int) -> dict:
             "max": max(delays) if delays else None, "detected": len(delays), "never_detected": never}
 
 
-def _score_trial(row: dict, range_m: float, match_m: float):
-    """One trial: its accumulator (None without frames), matched pairs, track ids, first ticks."""
-    import motmetrics as mm
+class _TrialScore:
+    """One trial scored: its parsed ``frames``, the MOT accumulator (None without frames), per
+    frame the (gt, hypothesis) arrays kept, the matched ``pairs`` (frame index, gt row, hypothesis
+    row, gt id, hypothesis id), the scored track ids, per object the first tick (s) it is a
+    ground-truth object and the first it is matched, the largest 3-D speed (m/s) of each scored
+    track, and the throwers."""
 
-    moving = _moving_since(row)
-    frames = row["frames"]
-    acc = mm.MOTAccumulator(auto_id=False)
-    kept = []  # per frame: (gt arrays of the scored objects, hypothesis arrays kept)
-    first_gt: dict[int, float] = {}
-    scored_hyp: set[int] = set()
-    last = _last_moving(frames)
-    for fi, f in enumerate(frames):
-        is_gt, keep, g, h = _frame_sets(f, moving, range_m, match_m, last[fi])
-        g = tuple(a[is_gt] for a in g)
-        h = tuple(a[keep] for a in h)
-        for i in g[0].tolist():
-            first_gt.setdefault(i, float(f["t"]))
-        scored_hyp.update(h[0].tolist())
-        dist = mm.distances.norm2squared_matrix(g[1][:, :2], h[1][:, :2], max_d2=match_m ** 2)
-        acc.update(g[0].tolist(), h[0].tolist(), dist, frameid=fi)
-        kept.append((g, h))
-    pairs = []  # (frame index, gt row, hypothesis row, gt id, hypothesis id)
-    if frames:
-        ev = acc.mot_events
-        ev = ev[ev["Type"].isin(["MATCH", "SWITCH"])]
-        for (fi, _), oid, hid in zip(ev.index, ev["OId"].to_numpy(), ev["HId"].to_numpy()):
-            g, h = kept[int(fi)]
-            gi = int(np.flatnonzero(g[0] == int(oid))[0])
-            hi = int(np.flatnonzero(h[0] == int(hid))[0])
-            pairs.append((int(fi), gi, hi, int(oid), int(hid)))
-    first_match: dict[int, float] = {}
-    for fi, _, _, oid, _ in sorted(pairs):
-        first_match.setdefault(oid, float(frames[fi]["t"]))
-    return (acc if frames else None), kept, pairs, scored_hyp, first_gt, first_match
+    def __init__(self, row: dict, range_m: float, match_m: float):
+        import motmetrics as mm
+
+        self.frames = frames = [_Frame(f) for f in row["frames"]]
+        self.throwers = thrower_points(row)
+        moving = self.moving = _moving_since(row, frames)
+        acc = mm.MOTAccumulator(auto_id=False)
+        self.kept = []
+        self.first_gt: dict[int, float] = {}
+        self.hyp_speed: dict[int, float] = {}
+        last = _last_moving(frames)
+        for fi, f in enumerate(frames):
+            is_gt, keep = _frame_sets(f, moving, range_m, match_m, last[fi], throwers=self.throwers)
+            g = tuple(a[is_gt] for a in f.g)
+            h = tuple(a[keep] for a in f.h)
+            for i in g[0].tolist():
+                self.first_gt.setdefault(i, f.t)
+            for i, sp in zip(h[0].tolist(), np.linalg.norm(h[2], axis=1).tolist()):
+                self.hyp_speed[i] = max(sp, self.hyp_speed.get(i, 0.0))
+            dist = mm.distances.norm2squared_matrix(g[1][:, :2], h[1][:, :2], max_d2=match_m ** 2)
+            acc.update(g[0].tolist(), h[0].tolist(), dist, frameid=fi)
+            self.kept.append((g, h))
+        self.acc = acc if frames else None
+        self.pairs = []
+        if frames:
+            ev = acc.mot_events
+            ev = ev[ev["Type"].isin(["MATCH", "SWITCH"])]
+            for (fi, _), oid, hid in zip(ev.index, ev["OId"].to_numpy(), ev["HId"].to_numpy()):
+                g, h = self.kept[int(fi)]
+                gi = int(np.flatnonzero(g[0] == int(oid))[0])
+                hi = int(np.flatnonzero(h[0] == int(hid))[0])
+                self.pairs.append((int(fi), gi, hi, int(oid), int(hid)))
+        self.pairs.sort()
+        self.first_match: dict[int, float] = {}
+        for fi, _, _, oid, _ in self.pairs:
+            self.first_match.setdefault(oid, frames[fi].t)
+        self.scored_hyp = set(self.hyp_speed)
+        self.false_ids = self.scored_hyp - {hid for *_, hid in self.pairs}
 
 
 def band_label(lo: float, hi: float) -> str:
@@ -419,21 +516,22 @@ def _band_of(speed_m_s: float) -> str:
     return band_label(*SPEED_BANDS_M_S[-1])
 
 
-def _people_tracking(row: dict, kept: list, pairs: list, kinds: dict[int, str], near_m: float) -> list[dict]:
-    """Per person of a trial: its speed band, whether and when (s) it came within ``near_m`` (xy)
-    of the robot as a ground-truth object, the delay (s) from then to its first match, and from
-    that match on its moving time (s) within ``near_m`` and the part of it not matched."""
-    frames = row["frames"]
-    period = float(row.get("frame_period_s", SCORE_EVERY_TICKS * 0.02))
-    matched = {(fi, oid) for fi, _, _, oid, _ in pairs}
+def _people_tracking(row: dict, ts: _TrialScore, kinds: dict[int, str], near_m: float) -> list[dict]:
+    """Per person of a trial (throwers excepted): its speed band, whether and when (s) it came
+    within ``near_m`` (xy) of the robot as a ground-truth object, the delay (s) from then to its
+    first match, and from that match on its moving time (s) within ``near_m`` and the part of it
+    not matched."""
+    frames, kept = ts.frames, ts.kept
+    period = _period(row)
+    matched = {(fi, oid) for fi, _, _, oid, _ in ts.pairs}
+    people = sorted(i for i, k in kinds.items() if k == "human" and i not in ts.throwers)
     speeds: dict[int, list[float]] = defaultdict(list)
     for f in frames:
-        ids, _, v, _ = _arrays(f["gt"])
-        for i, sp in zip(ids.tolist(), np.hypot(v[:, 0], v[:, 1]).tolist()):
+        for i, sp in zip(f.g[0].tolist(), np.hypot(f.g[2][:, 0], f.g[2][:, 1]).tolist()):
             if kinds.get(i) == "human" and sp > MOVING_M_S:
                 speeds[i].append(sp)
     out = []
-    for oid in sorted(i for i, k in kinds.items() if k == "human"):
+    for oid in people:
         rec = {"id": oid, "band": _band_of(float(np.median(speeds[oid])) if speeds[oid] else 0.0),
                "near": False, "delay_s": None, "moving_s": 0.0, "dropped_s": 0.0}
         near_fi = track_fi = None
@@ -442,8 +540,7 @@ def _people_tracking(row: dict, kept: list, pairs: list, kinds: dict[int, str], 
             if not hit.size:
                 continue
             j = int(hit[0])
-            robot_xy = np.asarray(frames[fi]["robot"], dtype=float)[:2]
-            if float(np.hypot(*(g[1][j, :2] - robot_xy))) > near_m:
+            if float(np.hypot(*(g[1][j, :2] - frames[fi].robot[:2]))) > near_m:
                 continue
             if near_fi is None:
                 near_fi = fi
@@ -456,7 +553,7 @@ def _people_tracking(row: dict, kept: list, pairs: list, kinds: dict[int, str], 
         if near_fi is not None:
             rec["near"] = True
             if track_fi is not None:
-                rec["delay_s"] = float(frames[track_fi]["t"]) - float(frames[near_fi]["t"])
+                rec["delay_s"] = frames[track_fi].t - frames[near_fi].t
         out.append(rec)
     return out
 
@@ -493,36 +590,41 @@ def score(rows: list[dict], *, range_m: float = RANGE_M, match_m: float = MATCH_
     kind_delays, kind_never, kind_objects = defaultdict(list), defaultdict(int), defaultdict(int)
     delays, never = [], 0
     false_tracks = {"all": [0, 0.0], "clutter": [0, 0.0], "no_clutter": [0, 0.0]}  # [count, scored s]
+    false_fast = 0
     frames_total = 0
     camera = _CameraRows()
     people: list[dict] = []
+    fast: dict[str, list[dict]] = defaultdict(list)
     for row in rows:
-        acc, kept, pairs, scored_hyp, first_gt, first_match = _score_trial(row, range_m, match_m)
+        ts = _TrialScore(row, range_m, match_m)
         kinds = {int(k): v for k, v in row.get("kinds", {}).items()}
-        people += _people_tracking(row, kept, pairs, kinds, near_m)
-        n_frames = len(row["frames"])
+        people += _people_tracking(row, ts, kinds, near_m)
+        for o in fast_objects(row, ts, kinds):
+            fast[o["kind"]].append(o)
+        n_frames = len(ts.frames)
         frames_total += n_frames
-        if acc is not None:
-            accs.append(acc)
+        if ts.acc is not None:
+            accs.append(ts.acc)
             names.append(f"{row['index']}")
             by_scenario[row.get("scenario", "?")].append(len(accs) - 1)
-        for fi, gi, hi, oid, hid in pairs:
-            g, h = kept[fi]
+        for fi, gi, hi, oid, hid in ts.pairs:
+            g, h = ts.kept[fi]
             args = (g[1][gi], g[2][gi], g[3][gi], h[1][hi], h[2][hi], h[3][hi])
             overall.add(*args)
             per_kind[kinds.get(oid, "?")].add(*args)
             camera.add(row["frames"][fi].get("cam"), hid, kinds.get(oid, "?"), args)
-        for oid, t0 in first_gt.items():
+        for oid, t0 in ts.first_gt.items():
             kind = kinds.get(oid, "?")
             kind_objects[kind] += 1
-            if oid in first_match:
-                delays.append(first_match[oid] - t0)
-                kind_delays[kind].append(first_match[oid] - t0)
+            if oid in ts.first_match:
+                delays.append(ts.first_match[oid] - t0)
+                kind_delays[kind].append(ts.first_match[oid] - t0)
             else:
                 never += 1
                 kind_never[kind] += 1
-        n_false = len(scored_hyp - {hid for *_, hid in pairs})
-        seconds = n_frames * float(row.get("frame_period_s", SCORE_EVERY_TICKS * 0.02))
+        n_false = len(ts.false_ids)
+        false_fast += false_fast_tracks(ts)
+        seconds = n_frames * _period(row)
         for key in ("all", "clutter" if row.get("clutter") else "no_clutter"):
             false_tracks[key][0] += n_false
             false_tracks[key][1] += seconds
@@ -565,8 +667,10 @@ def score(rows: list[dict], *, range_m: float = RANGE_M, match_m: float = MATCH_
         "gt_objects": sum(kind_objects.values()),
         "never_detected": never,
         "mot": mot,
+        "false_fast_tracks": false_fast,
         "per_kind": {k: {**per_kind[k].summary(), "gt_objects": kind_objects[k],
-                         "detect_delay_s": _mean(kind_delays[k]), "never_detected": kind_never[k]}
+                         "detect_delay_s": _mean(kind_delays[k]), "never_detected": kind_never[k],
+                         **(fast_kind(fast[k]) if k in FAST_KINDS else {})}
                      for k in kinds_all},
         "per_scenario": per_scenario,
         "per_speed_band": _speed_band_summary(people),
@@ -604,7 +708,8 @@ def format_score(s: dict, title: str) -> str:
         f"radius error {_f(s['radius_err_m'], unit=' m')}",
         f"  false tracks {s['false_tracks']} = {_f(s['false_tracks_per_min'], '.2f')}/min"
         + (f" (clutter scenes {_f(s['false_tracks_per_min_clutter'], '.2f')}/min, "
-           f"others {_f(s['false_tracks_per_min_no_clutter'], '.2f')}/min)" if s["clutter_trials"] else ""),
+           f"others {_f(s['false_tracks_per_min_no_clutter'], '.2f')}/min)" if s["clutter_trials"] else "")
+        + f", {s.get('false_fast_tracks', 0)} faster than {FAST_TRACK_M_S:g} m/s",
         f"  detection delay mean {_f(d['mean'], '.2f', ' s')}, median {_f(d['median'], '.2f', ' s')}, "
         f"max {_f(d['max'], '.2f', ' s')}; {d['detected']} of {s['gt_objects']} objects detected, "
         f"{d['never_detected']} never",
@@ -629,6 +734,23 @@ def format_score(s: dict, title: str) -> str:
             lines.append(f"  {kind:8s} {k['gt_objects']:7d} {k['matches']:7d} {_f(k['pos_rmse_m']):>9s} "
                          f"{_f(k['vel_rmse_m_s']):>9s} {_f(k['radius_err_m']):>7s} "
                          f"{_f(k['detect_delay_s'], '.2f'):>6s} {k['never_detected']:5d}")
+    fast = {k: v for k, v in s["per_kind"].items() if k in FAST_KINDS and "release_to_track_s" in v}
+    if fast:
+        lines.append(f"  fast obstacles: release to the first matched tick (s), velocity RMSE over the track's first "
+                     f"{EARLY_S:g} s (m/s), error of the {FORECAST_S:g} s forecast at closest approach (m)")
+        lines.append(f"  {'kind':10s} {'objects':>7s} {'never':>5s} {'median':>6s} {'p90':>5s} {'max':>5s} "
+                     f"{'vel RMSE':>8s} {'forecast':>8s} {'missing':>7s}")
+
+        def fast_line(name: str, v: dict) -> str:
+            d = v["release_to_track_s"]
+            return (f"  {name:10s} {v['gt_objects']:7d} {v['never_detected']:5d} {_f(d['median'], '.2f'):>6s} "
+                    f"{_f(d['p90'], '.2f'):>5s} {_f(d['max'], '.2f'):>5s} {_f(v['vel_rmse_first_0_3s_m_s'], '.2f'):>8s} "
+                    f"{_f(v['forecast_err_at_closest_m']):>8s} {v['forecast_missing']:7d}")
+
+        for kind, k in fast.items():
+            lines.append(fast_line(kind, k))
+            if kind == "ball":
+                lines += [fast_line("  " + d, v) for d, v in k["per_direction"].items() if v["gt_objects"]]
     bands = {b: v for b, v in (s.get("per_speed_band") or {}).items() if v["people"]}
     if bands:
         lines.append(f"  people by speed (m/s), from within {s.get('near_m', NEAR_M):g} m: track delay (s) to the first "
