@@ -337,10 +337,14 @@ class VideoRecorder:
 
     A :class:`~aprebot.robot.mission.MissionTap`: on every ``1/(fps·period)``-th tick it adds a
     frame, with (``overlay``) what the robot decided drawn on it — the behaviour, T^L, T, β, the
-    planned reflex's mode, choice and best candidates' clearances, and the target (text and bars, top left), the target's track projected through the chase
-    camera (a circle of its radius at its position, an arrow to where its velocity takes it in
-    0.5 s, its id) and the other tracks faintly — while the chase camera keeps the engaged
-    target in frame with the robot (:meth:`aprebot_sim.camera.ChaseCamera.focus`)."""
+    planned reflex's mode, choice and best candidates' clearances, and the target's distances
+    (text and bars, top left); the target projected through the chase camera twice
+    (:func:`aprebot.view.target_layers`): as measured at the tick (magenta, ``target measured
+    (camera|lidar)``) and as the forecast the tree acts on (cyan, ``forecast +0.37 s``, joined to
+    the measured one by a line), each a circle of its radius with an arrow to where its velocity
+    takes it in 0.5 s; and the other tracks faintly — while the chase camera keeps the measured
+    target in frame with the robot (:meth:`aprebot_sim.camera.ChaseCamera.focus`).
+    ``last_items`` holds the last frame's drawn target items: (label, (u, v) px, distance m)."""
 
     def __init__(self, robot: SimRobot, path: str | Path, fps: float, *, overlay: bool = True):
         import cv2  # deferred: only videos need opencv
@@ -353,16 +357,20 @@ class VideoRecorder:
         self._fps = 1.0 / (self._every * robot.control_period_s)
         self.overlay = bool(overlay)
         self.frames = 0
-        self.target_in_frame = 0  # frames with an engaged target whose centre projects inside the image
+        self.target_in_frame = 0  # frames with an engaged target whose measured centre projects inside the image
+        self.last_items: list[tuple[str, tuple[int, int], float | None]] = []
 
     def on_mission_tick(self, tick) -> None:
         """Add a frame on every ``1/(fps·period)``-th tick (``tick.k``), aimed and drawn from ``tick``."""
         if tick.k % self._every:
             return
+        from aprebot.record.tick import describe_tick
+        from aprebot.view import target_layers, tick_target
+
         chase = self._robot.chase
-        target = tick.target
+        layers = target_layers(tick_target(tick, describe_tick(tick)))  # measured first: the ball where it is
         if chase is not None:
-            chase.focus(None if target is None else target.p, 0.0 if target is None else target.r)
+            chase.focus(layers[0]["p"] if layers else None, layers[0]["r"] if layers else 0.0)
         rgb = self._robot.chase_frame()
         if self.overlay and chase is not None:
             rgb = self._draw(rgb, tick, *chase.view())
@@ -382,9 +390,10 @@ class VideoRecorder:
     def _draw(self, rgb: np.ndarray, tick, world_from_cam: Transform, k) -> np.ndarray:
         """``rgb`` with the decision and the tracks drawn on (RGB colours; a new array)."""
         from aprebot.record.tick import describe_tick
-        from aprebot.view import behaviour_rgb, merged_tracks, threat_rgb
+        from aprebot.view import behaviour_rgb, merged_tracks, target_layers, threat_rgb, tick_target
 
         cv2 = self._cv2
+        font = cv2.FONT_HERSHEY_SIMPLEX
         img = np.ascontiguousarray(rgb)
         record = describe_tick(tick)
         cam_from_world = world_from_cam.inverse()
@@ -397,41 +406,54 @@ class VideoRecorder:
             if drawn is not None:
                 (u, v), r_px, _ = drawn
                 cv2.circle(faint, (u, v), r_px, threat_rgb(tr["threat"]), 2, cv2.LINE_AA)
-                cv2.putText(faint, f"#{tr['id']}", (u + r_px + 3, v), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
-                            (255, 255, 255), 1, cv2.LINE_AA)
+                cv2.putText(faint, f"#{tr['id']}", (u + r_px + 3, v), font, 0.4, (255, 255, 255), 1, cv2.LINE_AA)
         img = cv2.addWeighted(faint, 0.45, img, 0.55, 0.0)
-        tgt = tick.target
-        if tgt is not None:
-            drawn = _project_track(cam_from_world, k, tgt.p, tgt.v, tgt.r)
-            if drawn is not None:
-                (u, v), r_px, tip = drawn
-                inside = 0 <= u < k.width and 0 <= v < k.height
-                self.target_in_frame += inside
-                cv2.circle(img, (u, v), r_px, (255, 0, 255), 2, cv2.LINE_AA)
-                if tip is not None:
-                    cv2.arrowedLine(img, (u, v), tip, (255, 0, 255), 2, cv2.LINE_AA, tipLength=0.2)
-                cv2.putText(img, f"target #{tgt.id}", (u + r_px + 4, v - 4), cv2.FONT_HERSHEY_SIMPLEX, 0.45,
-                            (255, 0, 255), 1, cv2.LINE_AA)
+        tgt = tick_target(tick, record)
+        layers = target_layers(tgt)
+        self.last_items = []
+        centres = []
+        for n, item in enumerate(layers):  # measured (or an older record's target) first, then the forecast
+            drawn = _project_track(cam_from_world, k, item["p"], item["v"], item["r"])
+            if drawn is None:
+                continue
+            (u, v), r_px, tip = drawn
+            colour, forecast = item["rgb"], item["kind"] == "forecast"
+            if n == 0:
+                self.target_in_frame += 0 <= u < k.width and 0 <= v < k.height
+            elif centres:  # the forecast joined to where the target is now
+                cv2.line(img, centres[0], (u, v), colour, 1, cv2.LINE_AA)
+            centres.append((u, v))
+            cv2.circle(img, (u, v), r_px, colour, 1 if forecast else 2, cv2.LINE_AA)
+            if tip is not None:
+                cv2.arrowedLine(img, (u, v), tip, colour, 1 if forecast else 2, cv2.LINE_AA, tipLength=0.2)
+            text = item["label"] if forecast else f"#{tgt['id']} {item['label']}"
+            cv2.putText(img, text, (u + r_px + 4, v + (12 if forecast else -4)), font, 0.45, colour, 1, cv2.LINE_AA)
+            self.last_items.append((item["label"], (u, v), item["distance_m"]))
         d = tick.decision
-        lines = [f"t {tick.t_s:5.2f} s   {d.behaviour}" + (f"   skill {tick.started}" if tick.started else ""),
-                 "target " + ("none" if tgt is None else f"#{tgt.id} ({tgt.source}) {tgt.distance_m:.2f} m")]
+        lines = [f"t {tick.t_s:5.2f} s   {d.behaviour}" + (f"   skill {tick.started}" if tick.started else "")]
+        if not layers:
+            lines.append("target none")
+        else:
+            names = {"measured": "measured ", "target": ""}
+            lines.append(f"target #{tgt['id']} ({tgt['source']}): " + ",  ".join(
+                names.get(it["kind"], it["label"] + " ") + ("?" if it["distance_m"] is None else f"{it['distance_m']:.2f}")
+                + " m" for it in layers))
         plan = d.reflex_plan
         if plan:  # the planned reflex: what it is doing, and the best candidates' predicted clearances
             head = plan.get("mode", "") + (f" {plan['choice']}" if plan.get("choice") else "")
             best = list((plan.get("candidates") or {}).items())[:2]
             lines.append(f"plan {head}" + "".join(f"  {n} {c:+.2f}m" for n, c in best))
         bars = (("T^L", d.threat_lidar, (214, 39, 40)), ("T", d.threat, (255, 127, 14)), ("beta", d.beta, (31, 119, 180)))
-        panel = img[4:4 + 22 * (len(lines) + len(bars)) + 6, 4:400]
+        width = max([396] + [cv2.getTextSize(text, font, 0.5, 1)[0][0] + 30 for text in lines])
+        panel = img[4:4 + 22 * (len(lines) + len(bars)) + 6, 4:4 + width]
         panel[:] = (0.35 * panel).astype(np.uint8)  # a dark box the text reads on
         cv2.rectangle(img, (8, 10), (18, 22), behaviour_rgb(d.behaviour), -1)
         for i, text in enumerate(lines):
-            cv2.putText(img, text, (24 if i == 0 else 10, 22 + 22 * i), cv2.FONT_HERSHEY_SIMPLEX, 0.5,
-                        (255, 255, 255), 1, cv2.LINE_AA)
+            cv2.putText(img, text, (24 if i == 0 else 10, 22 + 22 * i), font, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
         for j, (name, value, colour) in enumerate(bars):
             y = 22 + 22 * (len(lines) + j)
             x = float(np.clip(value, 0.0, 1.0)) if np.isfinite(value) else 0.0
-            cv2.putText(img, f"{name} {value:4.2f}", (10, y), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (255, 255, 255), 1,
-                        cv2.LINE_AA)
+            cv2.putText(img, f"{name} {value:4.2f}", (10, y), font, 0.5, (255, 255, 255), 1, cv2.LINE_AA)
             cv2.rectangle(img, (110, y - 11), (110 + 140, y - 1), (90, 90, 90), 1)
             cv2.rectangle(img, (110, y - 11), (110 + int(round(140 * x)), y - 1), colour, -1)
         return img

@@ -91,3 +91,46 @@ def test_timeline_panel_under_the_map(tmp_path):
         return int.from_bytes(png[20:24], "big")  # IHDR height
 
     assert height_px(with_panel) > height_px(plain) + 150  # the panel is there, under the map
+
+
+def test_the_timeline_distance_is_the_measured_one(tmp_path):
+    """A ball 1 m out at 5 m/s (tests/engagement.py): under the map, the distance to the target
+    is the measured ~1.0 m, and the forecast the tree acts on (~0.1 m) a second, labelled line."""
+    from matplotlib.figure import Figure
+
+    from engagement import FORECAST_M, MEASURED_M, engagement_ticks
+    from aprebot.eval.view_plot import Timeline, timeline_panel
+    from aprebot.view import horizon_of, target_dict
+
+    ticks = engagement_ticks()
+    targets = [target_dict(t.target, t.frame, horizon_of(t.perception)) for t in ticks]
+    tl = Timeline.from_log([t.t_s for t in ticks], [t.decision for t in ticks], targets)
+    assert tl.distance_kind == "measured" and tl.distance_label == "distance to target, measured [m]"
+    assert tl.distance_m[-1] == pytest.approx(MEASURED_M, abs=0.01)
+    assert tl.distance_forecast_m[-1] == pytest.approx(FORECAST_M, abs=0.01)
+    assert tl.forecast_label == "distance to forecast +0.37 s [m]"
+    ax = Figure().add_subplot(1, 1, 1)
+    timeline_panel(ax, tl)
+    labels = [t.get_text() for t in ax.get_legend().get_texts()]
+    assert tl.distance_label in labels and tl.forecast_label in labels
+    out = plot_trajectory(tmp_path / "e.png", small_record(), timeline=tl)
+    assert out.read_bytes()[:8] == PNG_MAGIC
+
+
+def test_the_mission_log_targets_carry_the_measured_state():
+    """run_mission's TargetView (log.targets, what trial.py hands the plot) holds the measured
+    state beside the forecast: the plot's distance is the measured one."""
+    from engagement import FORECAST_M, HORIZON_S, MEASURED_M, engagement_ticks
+    from aprebot.eval.view_plot import Timeline
+    from aprebot.record.tick import describe_tick
+    from aprebot.robot.mission import forecast_horizon_s, target_view
+
+    ticks = engagement_ticks()
+    views = [target_view(t.frame, t.decision.target_id, forecast_horizon_s(t.perception)) for t in ticks]
+    assert views[-1].predicted and views[-1].horizon_s == pytest.approx(HORIZON_S)
+    assert views[-1].distance_now_m == pytest.approx(MEASURED_M, abs=0.01)
+    tl = Timeline.from_log([t.t_s for t in ticks], [t.decision for t in ticks], views)
+    assert tl.distance_kind == "measured" and tl.distance_m[-1] == pytest.approx(MEASURED_M, abs=0.01)
+    assert tl.distance_forecast_m[-1] == pytest.approx(FORECAST_M, abs=0.01) and tl.horizon_s == pytest.approx(HORIZON_S)
+    rec = describe_tick(ticks[-1])["target"]
+    assert rec["p_now"] == [1.0, 0.1, 0.3] and rec["predicted"] and rec["distance_now_m"] == pytest.approx(MEASURED_M, abs=0.01)

@@ -231,7 +231,8 @@ def test_a_simulated_run_feeds_the_view_and_the_video_overlay(gl, tmp_path):
         cap.release()
     got = entities(tmp_path / "run.rrd")
     assert {"/world/lidar/cloud", "/world/lidar/clusters", "/world/tracks", "/world/camera/image",
-            "/world/target", "/tree"} <= got
+            "/world/target", "/world/target_forecast", "/plots/target_distance_m",
+            "/plots/target_forecast_distance_m", "/tree"} <= got  # the ball as measured, and as forecast
 
 
 def test_aprebot_view_draws_a_recording(gl, tmp_path, capsys):
@@ -273,3 +274,115 @@ def test_aprebot_view_draws_a_recording(gl, tmp_path, capsys):
     (tmp_path / "junk.mcap").write_bytes(b"not an mcap file at all")
     with pytest.raises(UsageError, match="not an MCAP file"):
         run(tmp_path / "junk.mcap", "--rrd", tmp_path / "x.rrd")
+
+
+class CapturingStream:
+    """A rerun stream that keeps what is logged: [(entity, archetypes, static)]."""
+
+    def __init__(self):
+        self.logged = []
+
+    def log(self, entity, *archetypes, static=False):
+        self.logged.append((entity, archetypes, static))
+
+    def set_time(self, *args, **kwargs):
+        pass
+
+    def last(self, entity):
+        return [a for e, arch, _ in self.logged if e == entity for a in arch][-1]
+
+    def series_name(self, entity):
+        return [a.names.pa_array.to_pylist()[0] for e, arch, st in self.logged if e == entity and st
+                for a in arch if type(a).__name__ == "SeriesLines"][-1]
+
+
+def _labels(archetype) -> list[str]:
+    return [x for x in archetype.labels.pa_array.to_pylist() if x]
+
+
+def test_the_view_draws_the_measured_target_and_its_forecast(tmp_path):
+    """A ball 1 m out at 5 m/s: the view rings it where it is (``target measured (camera)``,
+    1.0 m) and where the tree's forecast puts it (``forecast +0.37 s``, 0.1 m), and plots both
+    distances; the reflex planner's choice is still logged."""
+    import rerun as rr
+
+    from engagement import FORECAST_M, MEASURED_M, engagement_ticks
+    from aprebot.view.rerun_view import RerunLogger
+
+    with RerunView(CONFIG, RIG, path=tmp_path / "e.rrd") as view:
+        stream = CapturingStream()
+        view.logger = RerunLogger(rr, stream, RIG)
+        for tick in engagement_ticks():
+            view.on_mission_tick(tick)
+    assert _labels(stream.last("world/target")) == ["#7 target measured (camera) 1.00 m"]
+    assert _labels(stream.last("world/target_forecast")) == ["#7 forecast +0.37 s 0.10 m"]
+    near = stream.last("plots/target_distance_m").scalars.pa_array.to_pylist()[0]
+    far = stream.last("plots/target_forecast_distance_m").scalars.pa_array.to_pylist()[0]
+    assert near == pytest.approx(MEASURED_M, abs=0.01) and far == pytest.approx(FORECAST_M, abs=0.01)
+    assert stream.series_name("plots/target_distance_m") == "distance to target, measured (m)"
+    assert stream.series_name("plots/target_forecast_distance_m") == "distance to forecast +0.37 s (m)"
+    assert "commit hop_left" in stream.last("log/reflex_plan").text.pa_array.to_pylist()[0]
+
+
+def test_a_recording_without_the_measured_state_draws_one_target():
+    """Tick records: one holding the measured state draws both rings; an older one (no
+    ``p_now``) draws one ``target (camera)`` ring, claiming neither measured nor forecast."""
+    import rerun as rr
+
+    from engagement import engagement_ticks
+    from aprebot.record.tick import describe_tick
+    from aprebot.view import tick_target
+    from aprebot.view.rerun_view import RerunLogger
+
+    tick = engagement_ticks()[-1]
+    new = {**describe_tick(tick), "target": tick_target(tick)}
+    old = {**new, "target": {k: new["target"][k] for k in ("id", "source", "p", "v", "r", "distance_m")}}
+    stream = CapturingStream()
+    logger = RerunLogger(rr, stream, RIG)
+    logger.log(old, k=0)
+    assert _labels(stream.last("world/target")) == ["#7 target (camera) 0.10 m"]
+    assert not any(e == "world/target_forecast" for e, _, _ in stream.logged)
+    assert stream.series_name("plots/target_distance_m") == "distance to target (m)"
+    logger.log(new, k=1)
+    assert _labels(stream.last("world/target")) == ["#7 target measured (camera) 1.00 m"]
+    assert _labels(stream.last("world/target_forecast")) == ["#7 forecast +0.37 s 0.10 m"]
+
+
+def test_the_video_overlay_draws_the_measured_target_and_its_forecast(gl):
+    """The overlay on a chase frame of the scripted engagement: a magenta circle where the ball
+    is (``target measured (camera)``, 1.0 m) and a cyan one where the forecast puts it
+    (``forecast +0.37 s``, 0.1 m), at different pixels; the reflex plan's line stays."""
+    from engagement import FORECAST_M, MEASURED_M, engagement_ticks
+    from aprebot_sim.backend import VideoRecorder
+
+    k = CameraIntrinsics.from_hfov(640, 360, math.radians(60.0))  # the chase camera's size
+    robot = SimpleNamespace(control_period_s=0.02, chase=None)
+    video = VideoRecorder(robot, "unused.mp4", 25.0)
+    tick = engagement_ticks()[-1]
+    img = video._draw(np.full((k.height, k.width, 3), 80, np.uint8), tick, Transform.mount(-2.0, 0.0, 0.8, optical=True),
+                      k)
+    labels = {label: (uv, d) for label, uv, d in video.last_items}
+    assert set(labels) == {"target measured (camera)", "forecast +0.37 s"}
+    (uv_now, d_now), (uv_far, d_far) = labels["target measured (camera)"], labels["forecast +0.37 s"]
+    assert d_now == pytest.approx(MEASURED_M, abs=0.01) and d_far == pytest.approx(FORECAST_M, abs=0.01)
+    assert uv_now != uv_far and video.target_in_frame == 1
+    px = img.astype(int)
+    magenta = (px[..., 0] > 200) & (px[..., 1] < 80) & (px[..., 2] > 200)
+    cyan = (px[..., 0] < 80) & (px[..., 1] > 140) & (px[..., 2] > 200)
+    assert magenta.sum() > 20 and cyan.sum() > 20
+
+
+def test_the_forecast_horizon_is_the_sources():
+    """``prediction.latency_s`` for a sensing source, ``prediction.oracle_latency_s`` over an
+    oracle; a source that does not forecast has none."""
+    from engagement import ScriptedSource
+    from aprebot.perception.predict.source import PredictingSource, PredictParams
+    from aprebot.view import forecast_label, horizon_of
+
+    params = PredictParams(latency_s=0.37, oracle_latency_s=0.2)
+    oracle = ScriptedSource(0.0)
+    oracle.oracle = True
+    assert horizon_of(PredictingSource(ScriptedSource(0.0), None, params)) == pytest.approx(0.37)
+    assert horizon_of(PredictingSource(oracle, None, params)) == pytest.approx(0.2)
+    assert horizon_of(ScriptedSource(0.0)) is None and horizon_of(None) is None
+    assert forecast_label(0.2) == "forecast +0.20 s" and forecast_label(None) == "forecast"

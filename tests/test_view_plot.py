@@ -86,3 +86,65 @@ def test_timeline_from_records_and_times():
     assert tl.beta[30] == pytest.approx(0.6)
     assert index_at_time(ticks, 0.52) == 10
     assert index_at_time(ticks, -1.0) == 0 and index_at_time(ticks, 99.0) == 39
+
+
+def _engagement_records():
+    """Tick objects of the scripted engagement (tests/engagement.py) as a recording holding the
+    measured state has them, and as an older one without it."""
+    from engagement import engagement_ticks
+    from aprebot.record.tick import describe_tick
+    from aprebot.view import tick_target
+
+    new = [{**describe_tick(t), "target": tick_target(t)} for t in engagement_ticks()]
+    old = [{**r, "target": {k: r["target"][k] for k in ("id", "source", "p", "v", "r", "distance_m")}} for r in new]
+    return new, old
+
+
+def _legend(ax) -> list[str]:
+    return [t.get_text() for t in ax.get_legend().get_texts()]
+
+
+def test_the_timeline_plots_the_measured_distance_beside_the_forecast():
+    """A ball 1 m out at 5 m/s: the distance to the target is the measured ~1.0 m; the forecast
+    the tree acts on (0.37 s ahead, stopped at the closest approach) is a second line at ~0.1 m."""
+    from matplotlib.figure import Figure
+
+    from engagement import FORECAST_M, MEASURED_M
+    from aprebot.eval.view_plot import timeline_panel
+
+    new, old = _engagement_records()
+    tl = Timeline.from_records(new)
+    assert tl.distance_kind == "measured" and tl.horizon_s == pytest.approx(0.37)
+    assert tl.distance_m[-1] == pytest.approx(MEASURED_M, abs=0.01)
+    assert tl.distance_forecast_m[-1] == pytest.approx(FORECAST_M, abs=0.01)
+    assert tl.distance_m[-1] - tl.distance_forecast_m[-1] > 0.8
+    ax = Figure().add_subplot(1, 1, 1)
+    timeline_panel(ax, tl)
+    assert {"distance to target, measured [m]", "distance to forecast +0.37 s [m]"} <= set(_legend(ax))
+    before = Timeline.from_records(old)  # a recording without the measured state: one line, no claim
+    assert before.distance_kind == "target" and np.isnan(before.distance_forecast_m).all()
+    assert before.distance_m[-1] == pytest.approx(FORECAST_M, abs=0.01)
+    ax = Figure().add_subplot(1, 1, 1)
+    timeline_panel(ax, before)
+    labels = _legend(ax)
+    assert "distance to target [m]" in labels and not any("forecast" in x or "measured" in x for x in labels)
+
+
+def test_the_picture_rings_the_measured_target_and_its_forecast(tmp_path, monkeypatch):
+    """The map's legend names both rings with their distances; an older recording's one ring
+    is ``target (camera)``."""
+    from aprebot.eval import view_plot
+
+    new, old = _engagement_records()
+    legends = []
+    real = view_plot._draw_map
+
+    def keep(ax, *args):  # the map's legend, read before the figure is cleared
+        real(ax, *args)
+        legends.append(_legend(ax))
+
+    monkeypatch.setattr(view_plot, "_draw_map", keep)
+    assert plot_view(tmp_path / "e.png", new, len(new) - 1).read_bytes()[:8] == PNG_MAGIC
+    assert {"#7 target measured (camera), 1.00 m", "#7 forecast +0.37 s, 0.10 m"} <= set(legends[-1])
+    plot_view(tmp_path / "old.png", old, len(old) - 1)
+    assert "#7 target (camera), 0.10 m" in legends[-1] and not any("forecast" in x for x in legends[-1])

@@ -31,13 +31,27 @@ def add_parser(sub) -> None:
     bl.add_argument("--json", action="store_true")
     bp = bsub.add_parser("perception", help="latency of the LiDAR pipeline per MID-360 frame (open field, clutter, "
                                             "indoor room) and of the camera pipeline per 640x480 RGB-D frame, on frames "
-                                            "recorded in the simulator, one core")
+                                            "recorded in the simulator, and the whole runtime's CPU per control tick "
+                                            "as a share of one core (budget 0.7), one core")
     bp.add_argument("--scenario", action="append", default=None, metavar="NAME|FILE",
                     help="scene to record (repeatable; default: the default scenario, clutter_walk and bench_room)")
     bp.add_argument("--frames", type=int, default=50, metavar="N", help="frames timed per scene, after the warm-up "
                                                                         "(default 50)")
     bp.add_argument("--warmup", type=int, default=5, metavar="K", help="first K frames of each scene not timed "
                                                                        "(default 5)")
+    bp.add_argument("--runtime-s", type=float, default=None, metavar="S",
+                    help="simulated seconds of the whole-runtime stream (default 8; 0: no whole-runtime figure)")
+    bp.add_argument("--runtime-scenario", default=None, metavar="NAME|FILE",
+                    help="scene of the whole-runtime stream (default crowd)")
+    bp.add_argument("--runtime-only", action="store_true", help="only the whole-runtime figure (no per-frame stages)")
+    bp.add_argument("--perception", default="lidar+camera", metavar="MODE",
+                    help="perception mode of the whole runtime (default lidar+camera)")
+    bp.add_argument("--tree", default=None, metavar="FILE", help="tree of the whole runtime (default trees/aprebot.yaml)")
+    bp.add_argument("--lidar-hz", type=float, default=None, metavar="HZ",
+                    help="LiDAR frame rate (lidar.rate_hz), rays per frame scaled to keep the config's rays per second "
+                         "(MID-360: 200k/s; 10, 20, 50 or 100 Hz)")
+    bp.add_argument("--camera-hz", type=float, default=None, metavar="HZ", help="camera frame rate (camera.rate_hz)")
+    bp.add_argument("--seed", type=int, default=0, help="seed of the scenes (default 0)")
     bp.add_argument("--json", action="store_true")
     add_config_args(bp)
     be = bsub.add_parser("train-env", help="decisions/s and real-time factor of the reflex's PPO environment beside the "
@@ -119,14 +133,47 @@ def cmd_bench_locomotion(args) -> int:
     return 0
 
 
+def _rate_sets(cfg, lidar_hz: float | None, camera_hz: float | None) -> list[str]:
+    """``--set`` overrides of ``--lidar-hz`` (rays per frame scaled to keep the rays per second)
+    and ``--camera-hz``."""
+    import math
+
+    sets = []
+    for flag, hz in (("--lidar-hz", lidar_hz), ("--camera-hz", camera_hz)):
+        if hz is not None and not (math.isfinite(hz) and hz > 0):
+            raise UsageError(f"{flag} must be a rate > 0 Hz, found {hz}")
+    if lidar_hz is not None:
+        rays_s = cfg.lidar.rate_hz * cfg.lidar.points_per_frame
+        sets += [f"lidar.rate_hz={lidar_hz:g}", f"lidar.points_per_frame={max(1, round(rays_s / lidar_hz))}"]
+    if camera_hz is not None:
+        sets.append(f"camera.rate_hz={camera_hz:g}")
+    return sets
+
+
 @clear_errors("sim")
 def cmd_bench_perception(args) -> int:
-    from aprebot.eval.bench.perception import bench_perception, format_bench_perception
+    from aprebot.eval.bench.perception import (RUNTIME_S, RUNTIME_SCENE, RUNTIME_WARMUP_S, bench_perception,
+                                               format_bench_perception)
+    from aprebot.perception.modes import PerceptionModeError, check_mode
 
     if args.frames < 1 or args.warmup < 0:
         raise UsageError("--frames must be >= 1 and --warmup >= 0")
-    cfg, _ = resolve(args, tree=False)
-    res = bench_perception(cfg, scenarios=args.scenario, frames=args.frames, warmup=args.warmup)
+    runtime_s = RUNTIME_S if args.runtime_s is None else args.runtime_s
+    if not (runtime_s == 0 and not args.runtime_only or runtime_s > RUNTIME_WARMUP_S):
+        raise UsageError(f"--runtime-s must be > {RUNTIME_WARMUP_S:g} s, the warm-up (0: no whole-runtime figure, "
+                         f"not with --runtime-only), found {args.runtime_s}")
+    try:
+        check_mode(args.perception)
+    except PerceptionModeError as exc:
+        raise UsageError(f"--perception: {exc}") from None
+    cfg, tree = resolve(args, tree=args.tree is not None)
+    sets = _rate_sets(cfg, args.lidar_hz, args.camera_hz)
+    if sets:
+        cfg = cfg.with_sets(sets)
+    runtime = None if runtime_s == 0 else {"scenario": args.runtime_scenario or RUNTIME_SCENE, "seconds": runtime_s,
+                                           "mode": args.perception, "tree": tree, "seed": args.seed}
+    res = bench_perception(cfg, scenarios=args.scenario, frames=args.frames, warmup=args.warmup, seed=args.seed,
+                           stages=not args.runtime_only, runtime=runtime)
     print(json.dumps(res) if args.json else format_bench_perception(res))
     return 0
 

@@ -41,8 +41,9 @@ def plot_trajectory(path_png: str | Path, rec: TrialRecord, title: str = "", tim
     dynamic obstacle with its d_min annotation, contact ticks as red crosses and the first
     fallen tick. With ``timeline`` (:class:`aprebot.eval.view_plot.Timeline`, e.g.
     ``Timeline.from_log(log.t_s, log.decisions, log.targets)``) a panel under the map shows
-    T^L, T, β, the distance to the target and the behaviour as coloured bands over time, with
-    the closest approach's time marked.
+    T^L, T, β, the distance to the target as measured at each tick (and, dotted, to the forecast
+    the tree acts on, ``prediction.latency_s`` ahead, where the log holds both) and the behaviour
+    as coloured bands over time, with the closest approach's time marked.
     """
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.collections import LineCollection

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from aprebot.view import behaviour_rgb, height_rgb, merged_tracks, threat_of, threat_rgb
+from aprebot.view import behaviour_rgb, forecast_label, height_rgb, merged_tracks, target_layers, threat_of, threat_rgb
 
 __all__ = ["Timeline", "plot_view", "timeline_panel", "highest_threat_index", "index_at_time"]
 
@@ -50,8 +50,14 @@ def _hex(rgb) -> tuple[float, float, float]:
 @dataclass(frozen=True)
 class Timeline:
     """The decision over time: ``t_s`` (n,) s, ``threat_lidar`` T^L, ``threat`` T (T^C when the
-    camera has the target), ``beta`` β, ``distance_m`` to the target (NaN with none) and the
-    ``behaviour`` names, all per tick."""
+    camera has the target), ``beta`` β, ``distance_m`` to the target (m, horizontal from the
+    robot's base; NaN with none) and the ``behaviour`` names, all per tick.
+
+    ``distance_kind`` says what ``distance_m`` measures: ``measured``, the target as perceived at
+    the tick; ``target``, the state the tree acted on, from a log or recording that does not hold
+    the measured state (then the forecast, when the run forecast). ``distance_forecast_m`` (NaN
+    where unknown or not forecast) is the distance to the forecast the tree acts on, ``horizon_s``
+    its horizon (s; None: unknown)."""
 
     t_s: np.ndarray
     threat_lidar: np.ndarray
@@ -59,28 +65,74 @@ class Timeline:
     beta: np.ndarray
     distance_m: np.ndarray
     behaviour: tuple[str, ...]
+    distance_forecast_m: np.ndarray | None = None
+    distance_kind: str = "target"
+    horizon_s: float | None = None
 
     @staticmethod
     def from_log(t_s, decisions, targets=None) -> "Timeline":
         """From a mission log: ``t_s``, the :class:`~aprebot.core.messages.Decision` per tick and the
-        :class:`~aprebot.robot.mission.TargetView` per tick (None: no target; ``targets`` None: none known)."""
+        target per tick (None: no target; ``targets`` None: none known): a
+        :class:`~aprebot.robot.mission.TargetView` or a record's target object
+        (:func:`aprebot.view.target_dict`). The measured distance is the target's
+        ``distance_now_m`` where it has one."""
         n = len(decisions)
         targets = targets if targets is not None else [None] * n
+        near, far, kind, horizon = _distances([g if g is None or isinstance(g, dict) else _target_fields(g)
+                                               for g in targets[:n]])
         return Timeline(np.asarray(t_s, dtype=float)[:n],
                         np.array([d.threat_lidar for d in decisions], dtype=float),
                         np.array([d.threat for d in decisions], dtype=float),
                         np.array([d.beta for d in decisions], dtype=float),
-                        np.array([np.nan if g is None else g.distance_m for g in targets], dtype=float),
-                        tuple(d.behaviour for d in decisions))
+                        near, tuple(d.behaviour for d in decisions), far, kind, horizon)
 
     @staticmethod
     def from_records(ticks: list[dict]) -> "Timeline":
         """From tick JSON objects (a recording's ``/aprebot/tick`` messages)."""
         vals = np.array([threat_of(r) for r in ticks], dtype=float).reshape(-1, 3)
-        return Timeline(np.array([r["t"] for r in ticks], dtype=float), vals[:, 0], vals[:, 1], vals[:, 2],
-                        np.array([np.nan if not r.get("target") else r["target"]["distance_m"] for r in ticks],
-                                 dtype=float),
-                        tuple((r.get("decision") or {}).get("behaviour", "") for r in ticks))
+        near, far, kind, horizon = _distances([r.get("target") or None for r in ticks])
+        return Timeline(np.array([r["t"] for r in ticks], dtype=float), vals[:, 0], vals[:, 1], vals[:, 2], near,
+                        tuple((r.get("decision") or {}).get("behaviour", "") for r in ticks), far, kind, horizon)
+
+    @property
+    def distance_label(self) -> str:
+        """The legend of ``distance_m``."""
+        return "distance to target, measured [m]" if self.distance_kind == "measured" else "distance to target [m]"
+
+    @property
+    def forecast_label(self) -> str:
+        """The legend of ``distance_forecast_m``."""
+        return f"distance to {forecast_label(self.horizon_s)} [m]"
+
+
+def _target_fields(g) -> dict:
+    """The fields of a TargetView that :func:`_distances` reads (the measured ones where it has them)."""
+    out = {"distance_m": g.distance_m}
+    if getattr(g, "distance_now_m", None) is not None:
+        out.update(p_now=True, distance_now_m=g.distance_now_m, predicted=bool(getattr(g, "predicted", True)),
+                   horizon_s=getattr(g, "horizon_s", None))
+    return out
+
+
+def _distances(targets: list) -> tuple:
+    """(distance_m, distance_forecast_m, distance_kind, horizon_s) of per-tick target objects
+    (None: no target), :class:`Timeline`'s fields."""
+    measured = any(g is not None and "p_now" in g for g in targets)
+    near, far, horizon = [], [], None
+    for g in targets:
+        if g is None:
+            near.append(np.nan)
+            far.append(np.nan)
+            continue
+        now = "p_now" in g
+        d = g.get("distance_now_m") if now else g.get("distance_m")
+        near.append(np.nan if d is None else float(d))
+        fc = now and g.get("predicted") and g.get("distance_m") is not None
+        far.append(float(g["distance_m"]) if fc else np.nan)
+        if fc and horizon is None and g.get("horizon_s") is not None:
+            horizon = float(g["horizon_s"])
+    return (np.array(near, dtype=float).reshape(-1), np.array(far, dtype=float).reshape(-1),
+            "measured" if measured else "target", horizon)
 
 
 def _runs(labels) -> list[tuple[int, int, str]]:
@@ -96,7 +148,9 @@ def _runs(labels) -> list[tuple[int, int, str]]:
 def timeline_panel(ax, tl: Timeline, *, at_t: float | None = None, distance: bool = True) -> None:
     """Draw ``tl`` on ``ax``: T^L, T and β (left axis, 0-1), the behaviour as coloured bands
     behind them, the distance to the target on a right axis (m; gaps where there is none) when
-    ``distance``, and a vertical line at ``at_t`` s."""
+    ``distance`` — to the measured target (solid, :attr:`Timeline.distance_label`) and to the
+    forecast the tree acts on (dotted, :attr:`Timeline.forecast_label`) where known — and a
+    vertical line at ``at_t`` s."""
     from matplotlib.patches import Patch
 
     t = tl.t_s
@@ -123,11 +177,17 @@ def timeline_panel(ax, tl: Timeline, *, at_t: float | None = None, distance: boo
     ax.set_xlabel("t [s] (robot clock)")
     ax.set_ylabel("T^L, T, β")
     ax.grid(True, alpha=0.3)
+    far = tl.distance_forecast_m
+    far = far if far is not None and len(far) == len(t) and np.isfinite(far).any() else None
     if distance and np.isfinite(tl.distance_m).any():
         ax2 = ax.twinx()
-        lines.append(ax2.plot(t, tl.distance_m, color="#2ca02c", lw=1.4, ls=":", label="distance to target [m]")[0])
+        lines.append(ax2.plot(t, tl.distance_m, color="#2ca02c", lw=1.6, ls="-", label=tl.distance_label)[0])
+        top = float(np.nanmax(tl.distance_m))
+        if far is not None:  # the forecast the tree acts on: ~0 m while a ball is still a metre out
+            lines.append(ax2.plot(t, far, color="#00a0d0", lw=1.2, ls=":", label=tl.forecast_label)[0])
+            top = max(top, float(np.nanmax(far)))
         ax2.set_ylabel("distance [m]")
-        ax2.set_ylim(0.0, float(np.nanmax(tl.distance_m)) * 1.1 + 0.1)
+        ax2.set_ylim(0.0, top * 1.1 + 0.1)
     if at_t is not None:
         ax.axvline(at_t, color="black", lw=1.2, zorder=5)
     handles = lines + [Patch(color=_hex(behaviour_rgb(b)), alpha=0.35, label=b) for b in bands]
@@ -204,9 +264,17 @@ def _draw_map(ax, ticks: list[dict], at: int, cloud_w, robot_radius_m: float) ->
         ax.text(p[0] + r + 0.08, p[1] + r + 0.08, f"#{tr['id']} {threat}" + (f"\n{tr['label']}" if tr.get("label") else ""),
                 fontsize=7, zorder=7, bbox=dict(boxstyle="round,pad=0.2", fc="white", ec="0.6", alpha=0.8))
     tgt = rec.get("target")
-    if tgt is not None:
-        ax.add_patch(Circle(tgt["p"][:2], 1.4 * max(float(tgt["r"]), 0.05) + 0.1, fill=False, ec="magenta", lw=2.2,
-                            zorder=7, label=f"target #{tgt['id']} ({tgt['source']}, {tgt['distance_m']:.2f} m)"))
+    layers = target_layers(tgt)
+    for item in layers:  # the target as measured (magenta), the forecast the tree acts on (cyan, dashed)
+        forecast = item["kind"] == "forecast"
+        p = np.asarray(item["p"], dtype=float)
+        d = "" if item["distance_m"] is None else f", {item['distance_m']:.2f} m"
+        ax.add_patch(Circle(p[:2], 1.4 * max(float(item["r"]), 0.05) + (0.05 if forecast else 0.1), fill=False,
+                            ec=_hex(item["rgb"]), lw=1.6 if forecast else 2.2, ls="--" if forecast else "-", zorder=7,
+                            label=f"#{tgt['id']} {item['label']}{d}"))
+        if forecast:
+            q = np.asarray(layers[0]["p"], dtype=float)
+            ax.plot([q[0], p[0]], [q[1], p[1]], color=_hex(item["rgb"]), lw=1.0, ls=":", zorder=7)
     world_axes(ax, centre, half)
     ax.legend(loc="lower left", fontsize=7, framealpha=0.85, markerscale=6)
 
@@ -255,9 +323,12 @@ def plot_view(path, ticks: list[dict], at_index: int, cloud_w: np.ndarray | None
     ``path`` (PNG; parent folders made); returns the path. Drawn: a top-down map (the LiDAR
     frame ``cloud_w`` (N, 3) m in W coloured by height, the clusters' boxes, each track as its
     radius coloured by threat with ``#id T=…`` and a velocity arrow (0.5 s ahead), the target
-    ringed, the robot's body, safety radius and path so far coloured by behaviour), the camera
+    ringed as measured at the tick (magenta, ``target measured (camera|lidar)``) and as the
+    forecast the tree acts on (cyan, dashed, ``forecast +0.37 s``), the robot's body, safety radius
+    and path so far coloured by behaviour), the camera
     image ``rgb`` with the tracked boxes and the depth masks ``mask`` (label image) over it, and
-    the timeline of T^L, T, β and the behaviour with a line at the tick."""
+    the timeline of T^L, T, β, the distances to the measured target and to its forecast and the
+    behaviour, with a line at the tick."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 

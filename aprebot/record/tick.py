@@ -9,12 +9,18 @@ live view and its offline picture. World frame W, SI units (m, m/s, rad, s)::
      "skill_before": false, "skill_after": false, "skill": null,   # skill state; skill started now
      "robot": {"p": [x, y, z], "v": [...], "yaw": 0.1} | null,
      "decision": {...Decision.to_json()...}, "command": [vx, vy, yaw_rate],
-     "target": {"id", "source", "p", "v", "r", "distance_m"} | null,
+     "target": {"id", "source", "p", "v", "r", "distance_m",            # the state the tree acts on
+                "p_now", "v_now", "distance_now_m",                   # as measured at the tick
+                "predicted", "horizon_s"} | null,                     # p, v a forecast; how far ahead (s)
      "tracks": [{"id", "source": "lidar"|"camera", "p", "v", "r", "label", "threat", "ttc_s"}],
      "clusters": {"center": [[...]], "min": [[...]], "max": [[...]], "n_points": [...]} | null,
      "camera": [{"track_id", "xyxy", "label", "score", "mask_px"}] | null,
      "tree": {"status": "SUCCESS", "nodes": [[depth, name, type, status], ...]} | null}
 
+``target``'s ``p``, ``v`` and ``distance_m`` are the state the tree acts on: with ``predicted``
+the forecast ``horizon_s`` ahead (``prediction.latency_s``; null: unknown), stopped at the
+closest approach; ``p_now``, ``v_now`` and ``distance_now_m`` the state as measured at the tick
+(format 1 recordings have no ``p_now``: their target is the state the tree acted on).
 ``clusters`` and ``camera`` are present on the ticks that processed a LiDAR / RGB-D frame (null
 otherwise); ``tree`` is the py_trees status of every node after this tick (a baseline without a
 tree: null). :func:`tree_text` renders a ``tree`` entry as the indented text py_trees prints.
@@ -30,8 +36,8 @@ from aprebot.core import keys
 
 __all__ = ["describe_tick", "tree_snapshot", "tree_text", "camera_mask", "TICK_FORMAT"]
 
-#: Version of the tick object's layout (recorded in the file's metadata).
-TICK_FORMAT = 1
+#: Version of the tick object's layout (recorded in the file's metadata; 2: the target's measured state).
+TICK_FORMAT = 2
 
 
 def _r(x, digits: int = 4):
@@ -106,6 +112,15 @@ def describe_tick(tick) -> dict:
     return _LAST["record"]
 
 
+def _measured(tgt) -> dict:
+    """The target's measured state and forecast horizon (a TargetView's ``p_now``, ...); {} for
+    a view without them."""
+    if getattr(tgt, "p_now", None) is None:
+        return {}
+    return {"p_now": _r(tgt.p_now, 3), "v_now": _r(tgt.v_now, 3), "distance_now_m": round(tgt.distance_now_m, 3),
+            "predicted": bool(tgt.predicted), "horizon_s": None if tgt.horizon_s is None else round(tgt.horizon_s, 4)}
+
+
 def _describe(tick) -> dict:
     frame, d = tick.frame, tick.decision
     threats = _threats(tick.controller)
@@ -138,7 +153,7 @@ def _describe(tick) -> dict:
         "command": [float(cmd.vx), float(cmd.vy), float(cmd.yaw_rate)],
         "target": None if tgt is None else {"id": tgt.id, "source": tgt.source, "p": _r(tgt.p, 3),
                                             "v": _r(tgt.v, 3), "r": round(tgt.r, 3),
-                                            "distance_m": round(tgt.distance_m, 3)},
+                                            "distance_m": round(tgt.distance_m, 3), **_measured(tgt)},
         "tracks": tracks,
         "clusters": None if clusters is None else {
             "center": np.round(clusters.center, 3).tolist(), "min": np.round(clusters.box_min, 3).tolist(),

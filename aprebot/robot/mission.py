@@ -35,7 +35,7 @@ from aprebot.robot.interface import NO_SKILL as _NO_SKILL, Robot, TruthSample, T
 from aprebot.core.frames import LidarFrame, Odometry, RGBDFrame, VelocityCommand
 
 __all__ = ["MissionLog", "MissionResult", "MissionTerminated", "MissionTick", "MissionTap", "TargetView",
-           "target_view", "run_mission"]
+           "target_view", "forecast_horizon_s", "run_mission"]
 
 #: The command sent on every way out of the mission loop.
 STOP = VelocityCommand(0.0, 0.0, 0.0)
@@ -55,7 +55,12 @@ class MissionTerminated(KeyboardInterrupt):
 class TargetView:
     """The engaged target as perception reported it this tick: its ``id``, ``p`` (3,) m and
     ``v`` (3,) m/s in W, radius ``r`` m, ``source`` 'camera' (a camera track: T^C applies) or
-    'lidar', and ``distance_m``, the horizontal distance from the robot's base to its centre."""
+    'lidar', and ``distance_m``, the horizontal distance from the robot's base to its centre.
+
+    ``p``, ``v`` are the state the tree acts on: with ``predicted``, the forecast ``horizon_s``
+    ahead (:class:`~aprebot.perception.predict.source.PredictingSource`; None: unknown).
+    ``p_now``, ``v_now`` (W) and ``distance_now_m`` are the state as measured at the tick
+    (``p``, ``v`` themselves when not predicted)."""
 
     id: int
     p: np.ndarray
@@ -63,21 +68,38 @@ class TargetView:
     r: float
     source: str
     distance_m: float
+    p_now: np.ndarray | None = None
+    v_now: np.ndarray | None = None
+    distance_now_m: float | None = None
+    predicted: bool = False
+    horizon_s: float | None = None
 
 
-def target_view(frame: Perception | None, target_id: int | None) -> TargetView | None:
+def target_view(frame: Perception | None, target_id: int | None, horizon_s: float | None = None) -> TargetView | None:
     """The target ``target_id`` in ``frame``'s tracks (the camera's state first, as the tree
-    uses it), or None when there is none or it is not in the frame."""
+    uses it), or None when there is none or it is not in the frame. ``horizon_s``: how far ahead
+    the source forecasts the tracks (s), recorded when the tracks are a forecast."""
     if frame is None or target_id is None:
         return None
+    robot_xy = np.asarray(frame.robot.p[:2], dtype=float)
     for source, tracks in (("camera", frame.camera), ("lidar", frame.lidar)):
         row = tracks.index_of(target_id)
         if row is not None:
-            p = np.asarray(tracks.p[row], dtype=float)
-            d = float(np.hypot(*(p[:2] - np.asarray(frame.robot.p[:2], dtype=float))))
-            return TargetView(int(target_id), p, np.asarray(tracks.v[row], dtype=float), float(tracks.r[row]),
-                              source, d)
+            p, v = np.asarray(tracks.p[row], dtype=float), np.asarray(tracks.v[row], dtype=float)
+            predicted = tracks.p_now is not None
+            p_now = np.asarray(tracks.p_now[row], dtype=float) if predicted else p
+            v_now = np.asarray(tracks.v_now[row], dtype=float) if predicted else v
+            return TargetView(int(target_id), p, v, float(tracks.r[row]), source, float(np.hypot(*(p[:2] - robot_xy))),
+                              p_now, v_now, float(np.hypot(*(p_now[:2] - robot_xy))), predicted,
+                              horizon_s if predicted else None)
     return None
+
+
+def forecast_horizon_s(perception) -> float | None:
+    """How far ahead (s) ``perception`` forecasts the tracks: a PredictingSource's ``latency_s``
+    (``prediction.latency_s``, ``prediction.oracle_latency_s`` over an oracle); else None."""
+    h = getattr(perception, "latency_s", None)
+    return float(h) if isinstance(h, (int, float)) and math.isfinite(h) else None
 
 
 @dataclass(frozen=True)
@@ -199,6 +221,7 @@ def run_mission(
     taps = list(taps)
     warned: set[str] = set()
     skills_ok = bool(getattr(robot, "supports_skills", False))  # whether a skill asked for can run
+    horizon_s = forecast_horizon_s(perception)  # how far ahead the tree's tracks are forecast (None: not)
     logf = open(log_path, "w", encoding="utf-8") if log_path else None
     replayf = open(replay_path, "w", encoding="utf-8") if replay_path else None
     end = "duration"
@@ -257,7 +280,7 @@ def run_mission(
             # started: asked for while none ran, and running now (a velocity-only robot drops it)
             started = command.skill.name if command.skill is not None and not skill_active and skill.active else None
             sample = truth.truth() if truth is not None else None
-            target = target_view(frame, decision.target_id)
+            target = target_view(frame, decision.target_id, horizon_s)
             log.t_s.append(t)
             log.decisions.append(decision)
             log.truth.append(sample)
@@ -361,7 +384,9 @@ def _tick_json(t, odom, decision: Decision, frame, lidar, rgbd, sample: TruthSam
         "frames": {"lidar": None if lidar is None else len(lidar), "rgbd": rgbd is not None},
         "target": None if target is None else {
             "id": target.id, "source": target.source, "p": _vec(target.p, 3), "v": _vec(target.v, 3),
-            "r": round(target.r, 3), "distance_m": round(target.distance_m, 3)},
+            "r": round(target.r, 3), "distance_m": round(target.distance_m, 3),
+            **({} if target.p_now is None else {"p_now": _vec(target.p_now, 3),
+                                                "distance_now_m": round(target.distance_now_m, 3)})},
     }
     if sample is not None:
         out["truth"] = {

@@ -9,14 +9,19 @@ robot saw and decided —
 - ``world/lidar/clusters``: the frame's clusters as boxes (on the ticks that clustered one);
 - ``world/tracks``: one sphere per track id (radius r) coloured by threat (green → red, grey:
   unknown), labelled ``#id T=…``, with ``world/tracks/velocity`` arrows (m/s → m over 0.5 s);
-- ``world/target``: a ring round the engaged target (cleared when there is none);
+- ``world/target``: a ring round the engaged target as measured at the tick, labelled
+  ``target measured (camera|lidar)`` with its distance, and ``world/target_forecast``: a ring round
+  the forecast the tree acts on (``forecast +0.37 s``: ``prediction.latency_s`` ahead, stopped at
+  the closest approach) with a line from the measured one (both cleared when there is no target;
+  a recording without the measured state has one ring, ``target (lidar)``);
 - ``world/robot``: the base pose (Transform3D) with the body box and the safety radius under
   it; ``world/path``: the path so far;
 - ``world/camera``: the camera's pose and Pinhole (the rig's intrinsics), its ``image``, the
   tracked ``image/boxes`` (label, ByteTrack id, score) and ``image/mask`` (SegmentationImage of
   the depth masks, pixel = track id) — only on ticks with a new RGB-D frame;
 - ``plots/threat_lidar`` (T^L), ``plots/threat`` (T, T^C when the camera has the target),
-  ``plots/beta`` (β), ``plots/target_distance_m``; ``log/behaviour`` (TextLog on a change of
+  ``plots/beta`` (β), ``plots/target_distance_m`` (to the measured target) and
+  ``plots/target_forecast_distance_m`` (to its forecast); ``log/behaviour`` (TextLog on a change of
   behaviour or target, and each skill started); ``log/reflex_plan`` (TextLog of each choice of the
   planned reflex: the motion, its predicted clearance and the best candidates'); ``tree`` (TextDocument of the tree's status, on
   a change).
@@ -36,7 +41,7 @@ import numpy as np
 
 from aprebot.core.transforms import Transform, yaw_to_quat
 from aprebot.record.tick import camera_mask, describe_tick, tree_text
-from aprebot.view import behaviour_rgb, height_rgb, merged_tracks, threat_of, threat_rgb
+from aprebot.view import behaviour_rgb, height_rgb, merged_tracks, target_layers, threat_of, threat_rgb, tick_target
 
 __all__ = ["RerunView", "RerunLogger", "ViewError", "import_rerun", "lidar_in_world", "world_from_body_of",
            "recording_to_rrd", "robot_radius_of", "TickFrames", "open_stream", "GO2_HALF_SIZE_M", "TIMELINE"]
@@ -103,6 +108,7 @@ class RerunLogger:
         self._behaviour: tuple | None = None
         self._tree = None
         self._had_target = False
+        self._series: set[str] = set()  # distance series whose name is logged (known at the first target)
         self._log_static(robot_radius_m)
 
     def _log(self, entity: str, *archetypes, static: bool = False) -> None:
@@ -120,8 +126,7 @@ class RerunLogger:
                                                         colors=[(90, 90, 200)], radii=[0.005]), static=True)
         for name, label, rgb in (("threat_lidar", "T^L (LiDAR max)", (214, 39, 40)),
                                  ("threat", "T (target; T^C with the camera)", (255, 127, 14)),
-                                 ("beta", "β", (31, 119, 180)),
-                                 ("target_distance_m", "distance to target (m)", (44, 160, 44))):
+                                 ("beta", "β", (31, 119, 180))):
             self._log(f"plots/{name}", rr.SeriesLines(colors=[rgb], names=[label], widths=[2.0]), static=True)
         if self.rig is not None:
             k = self.rig.intrinsics
@@ -172,14 +177,23 @@ class RerunLogger:
         else:
             self._log("world/tracks", rr.Clear(recursive=True))
         tgt = record.get("target")
-        if tgt is not None:
-            ring = _ring(tgt["p"], 1.3 * max(float(tgt["r"]), 0.05))
-            self._log("world/target", rr.LineStrips3D([ring], colors=[(255, 0, 255)], radii=[0.02],
-                                                      labels=[f"target #{tgt['id']} ({tgt['source']}) "
-                                                              f"{tgt['distance_m']:.2f} m"], show_labels=True))
+        layers = target_layers(tgt)
+        if layers:
+            for item in layers:
+                forecast = item["kind"] == "forecast"
+                ring = _ring(item["p"], (1.15 if forecast else 1.3) * max(float(item["r"]), 0.05))
+                strips = [ring, np.array([layers[0]["p"], item["p"]], dtype=float)] if forecast else [ring]
+                d = "" if item["distance_m"] is None else f" {item['distance_m']:.2f} m"
+                self._log("world/target_forecast" if forecast else "world/target",
+                          rr.LineStrips3D(strips, colors=[item["rgb"]] * len(strips), radii=[0.012 if forecast else 0.02],
+                                          labels=[f"#{tgt['id']} {item['label']}{d}"] + [""] * (len(strips) - 1),
+                                          show_labels=True))
+            if len(layers) == 1 and self._had_target:
+                self._log("world/target_forecast", rr.Clear(recursive=False))
             self._had_target = True
         elif self._had_target:
             self._log("world/target", rr.Clear(recursive=False))
+            self._log("world/target_forecast", rr.Clear(recursive=False))
             self._had_target = False
 
     def _log_robot(self, record: dict, pose: Transform) -> None:
@@ -215,9 +229,17 @@ class RerunLogger:
         tl, th, beta = threat_of(record)
         for name, value in (("threat_lidar", tl), ("threat", th), ("beta", beta)):
             self._log(f"plots/{name}", rr.Scalars(value))
-        tgt = record.get("target")
-        if tgt is not None:
-            self._log("plots/target_distance_m", rr.Scalars(float(tgt["distance_m"])))
+        for item in target_layers(record.get("target")):
+            forecast = item["kind"] == "forecast"
+            name = "target_forecast_distance_m" if forecast else "target_distance_m"
+            if name not in self._series:  # the series' name says what it measures: known at the first target
+                label = (f"distance to {item['label']} (m)" if forecast else
+                         "distance to target, measured (m)" if item["kind"] == "measured" else "distance to target (m)")
+                rgb = (0, 150, 200) if forecast else (44, 160, 44)
+                self._log(f"plots/{name}", rr.SeriesLines(colors=[rgb], names=[label], widths=[2.0]), static=True)
+                self._series.add(name)
+            if item["distance_m"] is not None:
+                self._log(f"plots/{name}", rr.Scalars(float(item["distance_m"])))
         d = record.get("decision") or {}
         now = (d.get("behaviour"), d.get("target_id"))
         if now != self._behaviour:
@@ -294,6 +316,9 @@ class RerunView:
     def on_mission_tick(self, tick) -> None:
         """Log the tick (the cloud only on a new LiDAR frame, the image only on a new RGB-D one)."""
         record = describe_tick(tick)
+        target = tick_target(tick, record)
+        if target is not record.get("target"):  # the measured state from the tick (the record is shared: a copy)
+            record = {**record, "target": target}
         pose = world_from_body_of(record, tick.odom)
         cloud = None
         if tick.lidar is not None and pose is not None and len(tick.lidar):

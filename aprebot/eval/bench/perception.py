@@ -1,5 +1,6 @@
 """``aprebot bench perception``: latency of the LiDAR pipeline (``--perception lidar``) per
-MID-360 frame from the simulator, on one core.
+MID-360 frame from the simulator, of the camera pipeline per RGB-D frame, and the whole
+runtime's CPU per control tick as a share of one core, on one core.
 
 Two phases per scene, so that only the perception is timed:
 
@@ -27,6 +28,21 @@ each is replayed through a fresh :class:`~aprebot.perception.camera.pipeline.Cam
 ByteTrack, depth BFS segmentation, back-projection and 3-D state) with the pose odometry gave:
 ``camera_median_ms`` is the median wall time of ``CameraPipeline.process``.
 
+**The whole runtime** (``runtime``, :func:`bench_runtime`): everything the robot's runtime does per
+20 ms control tick — the perception mode (``--perception``, lidar+camera by default), the
+short-horizon predictor (:class:`~aprebot.perception.predict.source.PredictingSource`), the tree
+with the reflex planner (the controller) and the mission loop around them — on a stream at the
+configured rates (``lidar.rate_hz``, ``camera.rate_hz``). The stream is recorded first: the
+scene (:data:`RUNTIME_SCENE`) runs closed loop in the simulator with the runtime in charge,
+every tick's odometry, frames and skill state kept; then a fresh runtime replays it in the
+mission loop itself (a stand-in robot hands out the recorded ticks), so physics, ray casting and
+rendering cost nothing in the figures. CPU is ``time.process_time``, wall ``time.perf_counter``
+beside it; ``runtime_core_share`` = runtime CPU s / simulated s (the share of one core the
+runtime needs in real time; budget :data:`BUDGET_CORE_SHARE`), split per component; the
+reference, measured in the same replay, is the perception stage pipelines alone
+(``LidarPipeline.process``, ``CameraPipeline.process``: ``ratio_to_reference``). The camera
+runs at the config's size (424x240 by default), not the camera block's 640x480.
+
 One core: :func:`aprebot.eval.bench.tick.one_core` (every thread of the process, BLAS pools limited to one
 thread; onnxruntime with one intra-op thread). No torch is imported.
 """
@@ -43,8 +59,9 @@ from aprebot.eval.bench.tick import one_core
 from aprebot.core.frames import rig_from_config
 
 __all__ = ["SCENES", "ROOM", "COMMAND", "TARGET_MEDIAN_MS", "TARGET_P95_MS", "CAMERA_SCENE", "CAMERA_SIZE",
-           "TARGET_CAMERA_MEDIAN_MS", "record_scene", "replay_scene", "record_camera", "replay_camera",
-           "bench_camera", "bench_perception", "format_bench_perception"]
+           "TARGET_CAMERA_MEDIAN_MS", "RUNTIME_SCENE", "RUNTIME_S", "BUDGET_CORE_SHARE", "record_scene", "replay_scene",
+           "record_camera", "replay_camera", "bench_camera", "bench_perception", "format_bench_perception",
+           "record_stream", "replay_stream", "bench_runtime", "format_runtime"]
 
 ROOM = "bench_room"  #: the indoor scene: nearly every ray returns
 SCENES = (None, "clutter_walk", ROOM)  #: default scenes (None: the default scenario, open field)
@@ -243,14 +260,19 @@ def _block(wall_ms: np.ndarray, table: dict) -> dict:
 
 
 def bench_perception(config, scenarios=None, frames: int = 50, warmup: int = 5, seed: int = 0,
-                     camera: bool = True) -> dict:
+                     camera: bool = True, *, stages: bool = True, runtime: dict | None = None) -> dict:
     """Record each scene (``scenarios``: names or files, None entries for the default scenario;
     default :data:`SCENES`) for ``frames + warmup`` LiDAR frames, replay it through the LiDAR
     pipeline on one core, and report ms per frame (see the module docstring); with ``camera``,
-    the camera pathway's figures too (``camera_median_ms`` and the ``camera`` block)."""
+    the camera pathway's figures too (``camera_median_ms`` and the ``camera`` block). ``runtime``
+    (keyword arguments of :func:`bench_runtime`; None: not run) adds the whole runtime's block
+    (``runtime``); ``stages`` False leaves the per-frame stage figures out."""
     if frames < 1 or warmup < 0:
         raise ValueError("frames must be >= 1 and warmup >= 0")
     threads = one_core()
+    rt = None if runtime is None else bench_runtime(config, **runtime)
+    if not stages:
+        return {"runtime": rt, "core": threads["core"], "threads": threads, "seed": seed}
     scenes: dict[str, dict] = {}
     pooled_wall: list[np.ndarray] = []
     pooled_table: list[dict] = []
@@ -292,7 +314,7 @@ def bench_perception(config, scenarios=None, frames: int = 50, warmup: int = 5, 
         "command": {"vx_m_s": COMMAND[0], "vy_m_s": COMMAND[1], "yaw_rate_rad_s": COMMAND[2]},
         "lidar_points_per_frame": config.lidar.points_per_frame, "deskew": bool(config.lidar_tracking.deskew),
         "core": threads["core"], "threads": threads,
-        "camera_median_ms": cam["camera_median_ms"] if cam else None, "camera": cam,
+        "camera_median_ms": cam["camera_median_ms"] if cam else None, "camera": cam, "runtime": rt,
     }
 
 
@@ -301,6 +323,14 @@ def _fmt(x, spec: str) -> str:
 
 
 def format_bench_perception(r: dict) -> str:
+    """The figures as text: the stage blocks (when run), then the whole runtime's (when run)."""
+    parts = [_format_stages(r)] if "scenes" in r else []
+    if r.get("runtime"):
+        parts.append(format_runtime(r["runtime"]))
+    return "\n".join(parts)
+
+
+def _format_stages(r: dict) -> str:
     from aprebot.perception.lidar.pipeline import STAGES
 
     c = r["command"]
@@ -354,4 +384,308 @@ def format_bench_perception(r: dict) -> str:
                      + ", ".join(f"{s} {st[s]:.3f}" for s in CAMERA_STAGES))
         lines.append(f"  camera_median_ms {cam['camera_median_ms']:.2f} (target <= {cam['target_median_ms']:g}): "
                      f"{'met' if cam['target_met'] else 'NOT met'}")
+    return "\n".join(lines)
+
+
+# ---------------------------------------------------------------- the whole runtime, per tick
+
+RUNTIME_SCENE = "crowd"  #: a rear person, a later ball from the front and a passer-by: every behaviour
+RUNTIME_S = 8.0  #: simulated seconds of the whole-runtime stream (the ball of ``crowd`` comes at 3-5 s)
+RUNTIME_WARMUP_S = 0.5  #: the first ticks (model warm-up, empty histories) are replayed, not counted
+BUDGET_CORE_SHARE = 0.7  #: the runtime may use at most this share of one core in real time
+RUNTIME_COMPONENTS = ("perception", "predictor", "controller", "mission_loop")
+
+
+@dataclass
+class Stream:
+    """The ticks of a closed-loop run, as its runtime consumed them: ``ticks`` [(t_s, Odometry,
+    LidarFrame | None, RGBDFrame | None, skill active)], the oracle's answers (``privileged``
+    only), and the decisions the live runtime made (``behaviours``: (behaviour, target id) per tick)."""
+
+    scenario: str
+    seed: int
+    mode: str
+    rig: object
+    control_period_s: float
+    ticks: list = field(default_factory=list)
+    decisions: list = field(default_factory=list)
+    oracle: object = None
+    fell: bool = False
+    record_s: float = 0.0
+
+
+class _OracleTape:
+    """The simulator's oracle, answers kept while recording and handed back in order on replay;
+    the static clutter's cells (fixed) are still asked of the oracle."""
+
+    def __init__(self, oracle):
+        self._oracle, self.tape, self._play = oracle, [], None
+
+    def __call__(self):
+        if self._play is None:
+            self.tape.append(self._oracle())
+            return self.tape[-1]
+        return next(self._play)
+
+    def static_xy(self, center_xy_m, radius_m: float, cell_m: float):
+        return self._oracle.static_xy(center_xy_m, radius_m, cell_m)
+
+    def replay(self) -> None:
+        self._play = iter(self.tape)
+
+
+def _build_runtime(config, rig, mode: str, tree: str, oracle=None):
+    from aprebot.methods import build_method
+
+    return build_method("aprebot", config, rig, perception=mode, tree=tree, oracle=oracle)
+
+
+def record_stream(config, scenario: str | None, seconds: float, mode: str, tree: str, seed: int = 0) -> Stream:
+    """Run ``scenario`` closed loop in the simulator for ``seconds`` (s) with the runtime in
+    charge (``mode`` perception, the tree on ``tree``), sensors at the config's rates, and keep
+    every tick's inputs and decision (the frames stay in memory)."""
+    from aprebot.eval.trial import _sim, load_trial
+    from aprebot.robot.mission import run_mission
+
+    backend, _ = _sim()
+    trial = load_trial(scenario, None, seed)
+    start = time.perf_counter()
+    with backend.SimRobot(trial, config) as robot:
+        tape = _OracleTape(robot.oracle_tracks)
+        perception, controller = _build_runtime(config, robot.rig, mode, tree, oracle=tape)
+        robot.enable_sensors(lidar=perception.needs_lidar, camera=perception.needs_camera)
+        rec = Stream(trial.scenario, seed, mode, robot.rig, robot.control_period_s, oracle=tape)
+
+        class Keep:
+            def on_mission_tick(self, tick):
+                rec.ticks.append((tick.t_s, tick.odom, tick.lidar, tick.rgbd, bool(tick.skill_before)))
+
+        result = run_mission(robot, perception, controller, seconds, taps=[Keep()])
+    rec.decisions = [(d.behaviour, d.target_id) for d in result.log.decisions]
+    rec.fell = result.end == "fell"
+    rec.record_s = time.perf_counter() - start
+    return rec
+
+
+def _stream_robot(stream: Stream):
+    """A :class:`~aprebot.robot.interface.Robot` handing ``stream``'s ticks to the mission loop
+    as the simulator did (its own cost: a list look-up per call)."""
+    from aprebot.robot.interface import NO_SKILL, Robot, SkillState
+
+    class StreamRobot(Robot):
+        supports_skills = True
+        control_period_s = stream.control_period_s
+
+        def __init__(self):
+            self.k = 0
+
+        @property
+        def rig(self):
+            return stream.rig
+
+        def now_s(self):
+            return stream.ticks[min(self.k, len(stream.ticks) - 1)][0]
+
+        def odometry(self):
+            return stream.ticks[self.k][1]
+
+        def lidar(self):
+            return stream.ticks[self.k][2]
+
+        def rgbd(self):
+            return stream.ticks[self.k][3]
+
+        def skill_state(self):
+            return SkillState(True, "recorded", 0.0) if stream.ticks[self.k][4] else NO_SKILL
+
+        def send(self, command):
+            pass
+
+        def wait_tick(self):
+            self.k += 1
+
+    return StreamRobot()
+
+
+class _Meter:
+    """CPU (``time.process_time``) and wall (``time.perf_counter``) seconds spent in the calls it wraps."""
+
+    def __init__(self):
+        self.cpu_s = self.wall_s = 0.0
+
+    def wrap(self, fn):
+        cpu, wall = time.process_time, time.perf_counter
+
+        def timed(*args, **kwargs):
+            c0, w0 = cpu(), wall()
+            try:
+                return fn(*args, **kwargs)
+            finally:
+                self.cpu_s += cpu() - c0
+                self.wall_s += wall() - w0
+
+        return timed
+
+    def now(self) -> tuple[float, float]:
+        return self.cpu_s, self.wall_s
+
+
+def _stage_owners(source) -> list:
+    """The objects whose ``process`` is a perception stage pipeline of ``source``: the LiDAR
+    pipeline (Alg. 1) and the camera pipeline (Alg. 2) where the mode has them."""
+    from aprebot.perception.camera.pipeline import CameraPipeline, LidarCameraPerception
+    from aprebot.perception.lidar.pipeline import LidarPerception
+
+    if isinstance(source, LidarCameraPerception):
+        return [source.lidar.pipeline, source.camera]
+    if isinstance(source, LidarPerception):
+        return [source.pipeline]
+    return [x for x in (getattr(source, "camera", None),) if isinstance(x, CameraPipeline)]
+
+
+def replay_stream(config, stream: Stream, tree: str, warmup_s: float = RUNTIME_WARMUP_S) -> dict:
+    """Replay ``stream`` through a fresh runtime (perception mode, :class:`PredictingSource`, the
+    controller) in the mission loop itself, as the live run fed it, timing per tick: the mode's
+    ``update``, the predictor (the PredictingSource's ``update`` less the mode's), the controller's
+    ``step`` (the tree; its reflex policies' ``act`` also apart), the rest of the tick (the
+    mission loop), and the perception stage pipelines' ``process`` (the reference). Returns
+    per-tick (n, k) arrays of CPU and wall s, warm-up ticks dropped, and what the replay decided."""
+    from aprebot.perception.predict.source import PredictingSource
+    from aprebot.robot.mission import run_mission
+
+    robot = _stream_robot(stream)
+    if stream.oracle is not None:
+        stream.oracle.replay()
+    perception, controller = _build_runtime(config, stream.rig, stream.mode, tree, oracle=stream.oracle)
+    meters = {name: _Meter() for name in ("perception", "mode", "controller", "reflex_planner", "stages")}
+    source = perception.source if isinstance(perception, PredictingSource) else perception
+    perception.update = meters["perception"].wrap(perception.update)
+    if source is not perception:
+        source.update = meters["mode"].wrap(source.update)
+    for owner in _stage_owners(source):
+        owner.process = meters["stages"].wrap(owner.process)
+    controller.step = meters["controller"].wrap(controller.step)
+    for node in controller.root.iterate():  # the reflex planner (reflex.policy), inside the controller
+        policy = getattr(node, "policy", None)
+        if policy is not None and callable(getattr(policy, "act", None)):
+            policy.act = meters["reflex_planner"].wrap(policy.act)
+    rows: list[list[float]] = []
+    clock = (time.process_time, time.perf_counter)
+
+    class Split:
+        """At the end of each tick: the cumulative seconds of every meter and of the process."""
+
+        def on_mission_tick(self, tick):
+            rows.append([tick.t_s, clock[0](), clock[1](), *(x for m in meters.values() for x in m.now())])
+
+    rows.append([-np.inf, clock[0](), clock[1](), *([0.0] * 2 * len(meters))])
+    result = run_mission(robot, perception, controller, len(stream.ticks) * stream.control_period_s,
+                         taps=[Split()])
+    a = np.array(rows, dtype=float)
+    d = np.diff(a[:, 1:], axis=0)  # per tick: process CPU, wall, then (cpu, wall) per meter
+    t = a[1:, 0]
+    keep = t >= t[0] + warmup_s - 1e-9
+    per = {"tick": (d[keep, 0], d[keep, 1])}
+    for i, name in enumerate(meters):
+        per[name] = (d[keep, 2 + 2 * i], d[keep, 3 + 2 * i])
+    replayed = [(x.behaviour, x.target_id) for x in result.log.decisions]
+    return {"per_tick_s": per, "ticks": int(keep.sum()), "warmup_ticks": int((~keep).sum()),
+            "lidar_frames": sum(1 for (tt, _, f, _, _) in stream.ticks if f is not None and tt >= t[0] + warmup_s - 1e-9),
+            "rgbd_frames": sum(1 for (tt, _, _, f, _) in stream.ticks if f is not None and tt >= t[0] + warmup_s - 1e-9),
+            "decisions_matching": sum(a == b for a, b in zip(replayed, stream.decisions)) / max(1, len(replayed)),
+            "behaviours": {b: sum(1 for x, _ in replayed if x == b) for b in dict.fromkeys(x for x, _ in replayed)},
+            "predict": isinstance(perception, PredictingSource),
+            "stages": [f"{type(o).__name__}.process" for o in _stage_owners(source)]}
+
+
+def bench_runtime(config, scenario: str | None = RUNTIME_SCENE, seconds: float = RUNTIME_S, mode: str = "lidar+camera",
+                  tree: str | None = None, seed: int = 0, warmup_s: float = RUNTIME_WARMUP_S) -> dict:
+    """The whole runtime's CPU per 20 ms control tick on a recorded closed-loop stream (see
+    :func:`record_stream`, :func:`replay_stream`): ``runtime_core_share`` (runtime CPU s per
+    simulated s: the share of one core it needs in real time) against :data:`BUDGET_CORE_SHARE`,
+    ms per tick (CPU and wall), the split per component, and the perception stages alone as the
+    reference measured in the same replay (``ratio_to_reference``). Call inside :func:`one_core`."""
+    from aprebot.paths import default_tree_path
+
+    if not seconds > warmup_s:
+        raise ValueError(f"the runtime stream must be longer than its warm-up ({warmup_s} s), found {seconds}")
+    tree = str(tree or default_tree_path())
+    stream = record_stream(config, scenario, seconds, mode, tree, seed)
+    rep = replay_stream(config, stream, tree, warmup_s)
+    per, n = rep["per_tick_s"], rep["ticks"]
+    if n == 0:
+        raise ValueError(f"{stream.scenario}: no tick after the {warmup_s} s warm-up (the robot fell at once?)")
+    sim_s = n * stream.control_period_s
+    cpu_tick, wall_tick = per["tick"]
+    cpu_s, wall_s = float(cpu_tick.sum()), float(wall_tick.sum())
+    parts = {"perception": per["mode"] if rep["predict"] else per["perception"],
+             "predictor": tuple(per["perception"][i] - per["mode"][i] for i in (0, 1)) if rep["predict"]
+             else (np.zeros(n), np.zeros(n)),
+             "controller": per["controller"]}
+    parts["mission_loop"] = tuple(per["tick"][i] - sum(parts[c][i] for c in ("perception", "predictor", "controller"))
+                                  for i in (0, 1))
+
+    def part(cpu: np.ndarray, wall: np.ndarray) -> dict:
+        return {"cpu_ms_per_tick": _r(1e3 * cpu.sum() / n, 4), "wall_ms_per_tick": _r(1e3 * wall.sum() / n, 4),
+                "core_share": _r(cpu.sum() / sim_s, 4), "share_of_runtime": _r(cpu.sum() / max(cpu_s, 1e-12), 4)}
+
+    components = {name: part(*parts[name]) for name in RUNTIME_COMPONENTS}
+    components["controller"]["reflex_planner"] = part(*per["reflex_planner"])
+    stages_cpu = float(per["stages"][0].sum())
+    share = cpu_s / sim_s
+    lc, cc = config.lidar, config.camera
+    return {
+        "runtime_core_share": _r(share, 4), "runtime_wall_share": _r(wall_s / sim_s, 4),
+        "budget_core_share": BUDGET_CORE_SHARE, "budget_met": bool(share <= BUDGET_CORE_SHARE),
+        "cpu_ms_per_tick": {"mean": _r(1e3 * cpu_s / n, 4), "median": _r(1e3 * np.median(cpu_tick), 4),
+                            "p95": _r(1e3 * np.percentile(cpu_tick, 95), 4), "max": _r(1e3 * cpu_tick.max(), 4)},
+        "wall_ms_per_tick": {"mean": _r(1e3 * wall_s / n, 4), "median": _r(1e3 * np.median(wall_tick), 4),
+                             "p95": _r(1e3 * np.percentile(wall_tick, 95), 4), "max": _r(1e3 * wall_tick.max(), 4)},
+        "ticks_over_period": int(np.count_nonzero(wall_tick > stream.control_period_s)),
+        "components": components,
+        "reference": {"name": f"perception stages alone ({', '.join(rep['stages'])})" if rep["stages"] else
+                      "none (the mode has no stage pipelines)",
+                      "cpu_ms_per_tick": _r(1e3 * stages_cpu / n, 4), "core_share": _r(stages_cpu / sim_s, 4)},
+        "ratio_to_reference": _r(cpu_s / stages_cpu, 3) if stages_cpu > 0 else None,
+        "cpu_s": _r(cpu_s, 4), "wall_s": _r(wall_s, 4), "sim_s": _r(sim_s, 3), "ticks": n,
+        "warmup_ticks": rep["warmup_ticks"], "control_period_s": stream.control_period_s,
+        "perception": mode, "prediction": rep["predict"], "tree": tree, "scene": stream.scenario, "seed": seed,
+        "lidar_rate_hz": float(lc.rate_hz), "lidar_points_per_frame": int(lc.points_per_frame),
+        "camera_rate_hz": float(cc.rate_hz), "camera_px": [int(cc.width_px), int(cc.height_px)],
+        "lidar_frames": rep["lidar_frames"], "rgbd_frames": rep["rgbd_frames"],
+        "lidar_frames_per_s": _r(rep["lidar_frames"] / sim_s, 2), "rgbd_frames_per_s": _r(rep["rgbd_frames"] / sim_s, 2),
+        "decisions_matching": _r(rep["decisions_matching"], 4), "behaviours": rep["behaviours"],
+        "fell": stream.fell, "record_s": _r(stream.record_s, 2),
+    }
+
+
+def format_runtime(rt: dict) -> str:
+    """The whole-runtime block as text."""
+    c = rt["components"]
+    w, h = rt["camera_px"]
+    lines = [f"Whole runtime per {1e3 * rt['control_period_s']:.0f} ms tick (--perception {rt['perception']}"
+             f"{' + predictor' if rt['prediction'] else ''} + tree with the reflex planner), replayed on a recorded "
+             f"closed-loop stream of {rt['scene']} (seed {rt['seed']}), {rt['sim_s']:g} s after {rt['warmup_ticks']} "
+             f"warm-up ticks: LiDAR {rt['lidar_rate_hz']:g} Hz x {rt['lidar_points_per_frame']} rays "
+             f"({rt['lidar_frames']} frames taken, {rt['lidar_frames_per_s']:g}/s), camera {rt['camera_rate_hz']:g} Hz "
+             f"{w}x{h} ({rt['rgbd_frames']} frames taken, {rt['rgbd_frames_per_s']:g}/s; the loop takes at most one "
+             f"frame of each per tick); the simulator's own cost excluded:",
+             f"  {'component':<22} {'CPU ms/tick':>11} {'wall ms/tick':>12} {'core share':>10} {'of runtime':>10}"]
+    rows = [(n, c[n]) for n in RUNTIME_COMPONENTS]
+    rows.insert(3, ("  of which reflex plan", c["controller"]["reflex_planner"]))
+    for name, b in rows:
+        lines.append(f"  {name:<22} {b['cpu_ms_per_tick']:>11.3f} {b['wall_ms_per_tick']:>12.3f} {b['core_share']:>10.3f} "
+                     f"{100 * b['share_of_runtime']:>9.1f}%")
+    cm, wm = rt["cpu_ms_per_tick"], rt["wall_ms_per_tick"]
+    lines.append(f"  {'runtime':<22} {cm['mean']:>11.3f} {wm['mean']:>12.3f} {rt['runtime_core_share']:>10.3f} "
+                 f"{100.0:>9.1f}%   (CPU ms/tick median {cm['median']:.2f}, p95 {cm['p95']:.2f}, max {cm['max']:.2f}; "
+                 f"{rt['ticks_over_period']} ticks over the period in wall time)")
+    ref = rt["reference"]
+    ratio = "-" if rt["ratio_to_reference"] is None else f"{rt['ratio_to_reference']:.2f}x"
+    lines.append(f"  reference, {ref['name']}: {ref['cpu_ms_per_tick']:.3f} CPU ms/tick (core share "
+                 f"{ref['core_share']:.3f}); runtime/reference {ratio}")
+    lines.append(f"  runtime_core_share {rt['runtime_core_share']:.3f} (CPU s per simulated s; wall "
+                 f"{rt['runtime_wall_share']:.3f}), budget <= {rt['budget_core_share']:g} of one core: "
+                 f"{'met' if rt['budget_met'] else 'NOT met'}; replay decided as the live run on "
+                 f"{100 * rt['decisions_matching']:.1f}% of ticks")
     return "\n".join(lines)
