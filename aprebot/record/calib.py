@@ -33,6 +33,8 @@ __all__ = ["calib_check", "format_calib", "CalibBox"]
 
 _LABELS = ("human", "ball")
 _BIN_S = 0.005  # LiDAR points within one 5 ms bin share the pose of its centre time
+#: A clock offset is reported only when it lowers the horizontal reprojection error by this much (px).
+CLOCK_GAIN_PX = 0.5
 
 
 class CalibBox:
@@ -182,8 +184,9 @@ def _verdict(r: dict) -> str:
     if b["h_err_px"] is not None and b["h_err_px"] > 8:
         notes.append(f"horizontal reprojection error {b['h_err_px']:.1f} px: check the mounts' yaw and the intrinsics")
     off = r.get("best_offset_s")
-    if off is not None and abs(off) > 0.015:
-        gain = (b["h_err_px"] or 0) - (r["at_best_offset"]["h_err_px"] or 0)
+    gain = (b["h_err_px"] or 0) - (r["at_best_offset"]["h_err_px"] or 0) if off is not None else 0.0
+    # an offset that lowers the error by less than CLOCK_GAIN_PX is a tie, not a clock problem
+    if off is not None and abs(off) > 0.015 and gain >= CLOCK_GAIN_PX:
         notes.append(f"the streams align best with the LiDAR {off * 1e3:+.0f} ms (error {gain:.1f} px lower): "
                      "check the clocks (PTP/host time of the Livox driver, the RealSense global time)")
     return "ok" if not notes else "; ".join(notes)
