@@ -184,10 +184,10 @@ camera_tracking:
   unconfirmed_match_iou: 0.3             # [-] a track seen once needs at least this IoU to be confirmed
   buffer_s: 1.0                          # [s] a lost track is kept this long for re-association (ByteTrack's track_buffer)
   min_box_px: 4.0                        # [px] boxes narrower or lower than this are ignored
-  velocity_noise: 0.05                   # [1/frame] Kalman process noise of the box velocity, per px of box height per frame (ByteTrack's 1/160 suits walkers at 30 Hz; a ball falling near the camera at 15 Hz accelerates across the image)
+  velocity_diffusion: 2.9                # [1/s^1.5] Kalman process noise of the box velocity: its random walk per px of box height, σ of the change over 1 s (px/s per px, per √s); per frame it is this·rate^-1.5 (0.05 at 15 Hz, 0.018 at 30 Hz; ByteTrack's 1/160 per frame at 30 Hz, 1.03, suits walkers; a ball falling near the camera accelerates across the image)
   buffer_scale: 0.5                      # [-] association uses the IoU of the predicted and detected boxes each grown by this share of their width and height on each side (buffered IoU: a small fast ball moves more than its size between frames; 0: ByteTrack's plain IoU)
 
-# 3-D state of a camera track: depth BFS segmentation seeded at the box centre, back-projection, camera → world, centroid, effective radius, velocity by smoothed differencing
+# 3-D state of a camera track: depth BFS segmentation seeded at the box centre, back-projection, camera → world, centroid, effective radius; velocity by a ballistic fit (a ball in the air), a constant-velocity fit (a stick's tip) or smoothed differencing (a person)
 camera_state:
   depth_tol_m: 0.06                      # [m] τ_depth: a pixel joins the mask when its depth differs from its neighbour's by less than this (cv2.floodFill, floating range)
   roi_grow: 0.1                          # [-] the mask may grow beyond the detector's box by this share of the box's size on each side (a tight box would cut the object, and with it its measured height)
@@ -201,20 +201,33 @@ camera_state:
   human_reference_height_m: 0.9          # [m] ... and at this height above the ground when their head is above the image (a person closer than ~4 m in front of the 0.35 m high camera: a 1.7 m adult's pelvis)
   radius_pad_m: 0.0                      # [m] added to the radius measured across the line of sight
   radius_gain: 0.3                       # [-] weight of a new measurement in a track's running radius (exponential smoothing; 1: each frame's own)
-  velocity_window_s: 0.3                 # [s] velocity: least-squares slope of the positions over this long
-  hold_s: 0.15                           # [s] the camera has a target only while its newest 3-D measurement is at most this old (two frames at 15 Hz); in between the LiDAR's state stands in
+  velocity_window_s: 0.3                 # [s] a person's velocity: least-squares slope of the positions over this long
+  ballistic_window_s: 0.5                # [s] a ball in the air: least-squares ballistic fit (gravity known) over its measurements this long back, since its last ground contact
+  stick_window_s: 0.2                    # [s] a stick's tip, and a ball on the ground: constant-velocity least-squares fit over this long
+  ballistic_gate_m: 0.4                  # [m] a ball measured farther than this from its ballistic fit's prediction restarts the fit (caught, deflected, another object)
+  hold_s: 0.15                           # [s] the camera has a target only while its newest 3-D measurement is at most this old (two frame gaps at 15 Hz, four at 30 Hz); in between the LiDAR's state stands in
   max_gap_s: 0.35                        # [s] a camera track without a 3-D measurement for this long is dropped (it keeps its binding to a LiDAR id until then)
 
-# which LiDAR track a camera track is: projection of the LiDAR tracks into the image, 3-D gating, Hungarian assignment; a bound camera track reports under the LiDAR track's id, replacing its state
+# which LiDAR track a camera track is: projection of the LiDAR tracks into the image, 3-D gating, Hungarian assignment; a bound camera track reports under the LiDAR track's id, the two sensors' states combined per axis of the line of sight
 fusion:
   gate_m: 0.8                            # [m] a camera track and a LiDAR track farther apart than this (3-D, m) are not the same object
   box_margin: 0.25                       # [-] the LiDAR track must project inside the box grown by this fraction of its size on each side
-  confirm_frames: 2                      # [frames] camera frames a pairing must hold before the camera takes over
+  confirm_s: 0.13                        # [s] a pairing must hold for this long of camera frames before the camera takes over (round(confirm_s · camera.rate_hz) frames, at least 1: 2 at 15 Hz, 4 at 30 Hz)
   release_gate_m: 1.2                    # [m] a bound pair drifting farther apart than this is unbound
   camera_only: true                      # [-] report a camera track with no LiDAR partner (an object the LiDAR misses) under its own id, −(camera track id), which no LiDAR id (≥ 1) can take; its threat is T^C
-  camera_only_min_frames: 3              # [frames] 3-D measurements a camera track needs before it is reported without a LiDAR partner
+  camera_only_min_s: 0.2                 # [s] a camera track needs this long of 3-D measurements before it is reported without a LiDAR partner (round(camera_only_min_s · camera.rate_hz) measurements, at least 1: 3 at 15 Hz, 6 at 30 Hz)
+  per_axis: true                         # [-] a bound track's state combines the camera's and the LiDAR's per axis of the camera's line of sight, each weighted by its inverse variance (false: the camera's replaces the LiDAR's)
+  camera_range_m: 0.01                   # [m] camera: σ of a 3-D measurement along the line of sight at 0 m
+  camera_range_per_m2: 0.004             # [1/m] camera: ... plus this times the range squared (a stereo depth's error grows with z²: the D435's per-pixel RMS error, subpixel·z²/(f·baseline), is ~0.005·z² m at 424 px wide (f ≈ 310 px, 50 mm, 0.08 px); a mask's centre averages many pixels)
+  camera_across_m: 0.005                 # [m] camera: σ of a 3-D measurement across the line of sight at 0 m
+  camera_across_rad: 0.003               # [rad] camera: ... plus this times the range (about a pixel)
+  lidar_range_m: 0.03                    # [m] LiDAR: σ of a track's position along the camera's line of sight
+  lidar_across_m: 0.04                   # [m] LiDAR: σ of a track's position across the line of sight at 0 m (its returns sample an object sparsely across its beams)
+  lidar_across_rad: 0.005                # [rad] LiDAR: ... plus this times the range
+  lidar_velocity_m_s: 0.3                # [m/s] LiDAR: σ of a track's velocity per axis
+  unknown_velocity_m_s: 5.0              # [m/s] σ of a camera track's velocity before it has one (a single measurement since it started or restarted)
 
-# LiDAR omnidirectional scanning (Alg. 1): registration, filtering, DBSCAN, Hungarian association, birth/death, motion-consistency filter, constant-velocity Kalman smoothing (durations in s are turned into frames at lidar.rate_hz)
+# LiDAR omnidirectional scanning (Alg. 1): registration, filtering, DBSCAN, Hungarian association, birth/death, motion-consistency filter, constant-velocity Kalman smoothing, least-squares fits of fast movers (durations in s are turned into frames at lidar.rate_hz)
 lidar_tracking:
   deskew: true                           # [-] move each point with the pose at its own timestamp (else the frame stamp's)
   pose_buffer_s: 1.0                     # [s] odometry history kept for deskew
@@ -249,23 +262,35 @@ lidar_tracking:
   surface_offset: 0.75                   # [r] the centre lies this many radii behind the mean of the seen surface
   elongation_ratio: 4.0                  # [-] a cluster this many times longer than wide (horizontal std) is a pole: it is reported by its end nearest the sensor
   elongated_min_length_m: 0.6            # [m] ... if it is at least this long
+  smear_max_residual_m: 0.1              # [m] ... and unless its points' positions along its length, fitted against their times, leave a residual σ of at most this: the trail of a fast ball over the sliding window (0: never)
   compact_height_ratio: 2.5              # [r] a cluster at most this many radii tall is compact (a ball): its centre height is the mean of its points, or its top − r when it reaches the ground; a taller one's is its box middle
   ground_touch_voxels: 1.5               # [voxels] a box whose bottom is within ground_cut_m + this many voxel edges of the ground stands on the ground (a person, a rolling ball: not airborne)
-  gate_m: 1.0                            # [m] largest horizontal distance from a track's prediction to its detection
+  gate_m: 1.0                            # [m] largest horizontal distance from a track's prediction to its detection ...
+  gate_slack_m: 0.4                      # [m] ... and at most this ...
+  gate_speed_m_s: 12.0                   # [m/s] ... plus this times the time since the track's last detection (a prediction drifts no faster: 1 m over a 20 Hz frame, 0.64 m over a 50 Hz one)
   absorb_dt_s: 0.03                      # [s] a second cluster this much earlier or later in the same frame ...
   absorb_gate_m: 0.4                     # [m] ... and this close to a matched track's prediction at its time is that track seen again (a fast ball smeared over one frame), not a new track
   birth_min_points: 3                    # [points] an unmatched cluster needs this many points to start a track (smaller ones only update tracks: a far ball returns 2-4 points)
   confirm_nis: 16.0                      # [-] a tentative track whose detection lands over this many predicted σ² from its prediction starts counting its hits again
-  confirm_hits: 4                        # [frames] consistent detections a new track needs before it is confirmed (4 at 20 Hz: 0.15 s)
+  confirm_s: 0.15                        # [s] a new track is confirmed after consistent detections over this long (one at its start, then one per frame: 4 at 20 Hz)
   repeat_cost_m: 0.5                     # [m] added to the association cost of a cluster with no point newer than its track has had (the sliding window holds a fast ball where it was and where it is: the newer cluster wins)
-  fast_confirm_frames: 2                 # [detections] a track whose last this many detections were compact, off the ground, on its predicted path (a thrown ball: never static clutter) ...
-  fast_nis: 4.0                          # [-] ... (on its path: within confirm_nis predicted σ² of its prediction horizontally, and within this many for a track not yet confirmed: clutter points can pair into a path) ...
-  fast_speed_m_s: 2.0                    # [m/s] ... at a filtered 3-D speed of at least this is confirmed and dynamic at once
-  tentative_coast_frames: 1              # [frames] frames an unconfirmed track survives without a detection
+  fast_speed_m_s: 2.0                    # [m/s] a track whose ballistic fit's 3-D speed less fast_sigma_margin of its standard error is at least this is a fast mover, confirmed and dynamic at once ...
+  fast_sigma_margin: 2.0                 # [σ] ... (that margin: the fit must be clearly that fast, not by its noise; for a track that split off a person) ...
+  fast_sigma_margin_alone: 3.0           # [σ] ... (and for any other track: it has no thrower to leave) ...
+  fast_min_detections: 3                 # [detections] ... once its fit holds this many detections ...
+  fast_split_detections: 2               # [detections] ... or this many when it was born beside a person-sized track and now moves away from it, clear of it (a ball leaving the thrower's hand) ...
+  fast_min_span_s: 0.03                  # [s] ... spanning at least this ...
+  fast_max_chi2: 2.0                     # [-] ... with a χ² per degree of freedom of at most this (a ball's fits: median 0.6, p90 1.4) ...
+  fast_max_radius_m: 0.3                 # [m] ... and its radius is at most this (a ball's, with its trail over the sliding window across the line of sight)
+  fast_parent_gate_m: 1.5                # [m] a new track is born beside a person-sized track whose centre is within this (horizontal) ...
+  fast_parent_min_height_m: 1.0          # [m] ... that track's box being at least this tall
+  fast_away_cos: 0.5                     # [-] moving away from that person: the cosine between its horizontal velocity and the direction from the person's centre is at least this
+  fast_split_clearance_m: 0.45           # [m] clear of that person: at least this far from its centre (horizontal; a person's part seen alone is not)
+  tentative_coast_s: 0.1                 # [s] how long an unconfirmed track survives without a detection (a far ball is hit every 30-100 ms)
   max_coast_s: 0.3                       # [s] how long a confirmed track survives without a detection
   shape_gain: 0.3                        # [-] weight of a new detection in a track's smoothed radius and in its smoothed offset from the points' centroid to the object's centre (1: no smoothing)
   motion_window_s: 0.5                   # [s] the filter looks at the detections of a track over this long (k frames)
-  motion_min_frames: 4                   # [frames] ... once it has at least this many detections
+  motion_min_s: 0.2                      # [s] ... once it has detections over at least this long (one per frame)
   motion_eps_p_m2: 0.003                 # [m²] ε_p: a track is dynamic when tr(Σ_p) of its positions exceeds this
   motion_eps_v_m_s: 0.5                  # [m/s] ε_v: ... or the spread of its speed (0.7413 × interquartile range) exceeds this
   slow_window_s: 2.5                     # [s] slow test: a track is also dynamic when its centroid moved steadily over this long (or since birth, once 3 × slow_end_s old): a walker at 0.3 m/s moves no more over motion_window_s than a box's centroid jitters
@@ -280,9 +305,9 @@ lidar_tracking:
   keep_still_margin_m: 0.15              # [m] the static map's cells within a kept track's or a slow mover's (passing the slow test) radius + this of its centre do not age
   motion_points_ratio_min: 0.55          # [-] a detection with fewer than this share of the track's previous point count (a split) stays out of the motion test
   motion_points_ratio_max: 1.8           # [-] ... and one with more than this multiple of it (a merge with a neighbour)
-  motion_speed_after_hits: 3             # [detections] a track's filtered speed enters the σ_v test only after this many detections (before, it is the Kalman start-up transient)
+  motion_speed_after_s: 0.15             # [s] a track's filtered speed enters the σ_v test only after detections over this long (one per frame; before, it is the Kalman start-up transient)
   relabel_jump_m: 0.2                    # [m] a centroid farther than this horizontally from the median of the window's is a jump; a few such (at most a third of the window), the rest still, are a merge or split with a neighbour: left out of Σ_p, and σ_v is not judged
-  relabel_start_step_m: 0.03             # [m] ... unless the newest is far and each of the last two steps between centroids exceeds this: a start from rest, which goes on
+  relabel_start_speed_m_s: 0.6           # [m/s] ... unless the newest is far and each of the last two steps between centroids is faster than this: a start from rest, which goes on
   accel_noise_xy_m_s2: 4.0               # [m/s²] process noise: acceleration σ horizontally
   accel_noise_z_m_s2: 0.7                # [m/s²] process noise: acceleration σ vertically, constant-velocity height model
   accel_noise_grounded_z_m_s2: 0.1       # [m/s²] ... for a track standing on the ground (a person's centre keeps its height; the box top jitters with the scan)
@@ -295,6 +320,22 @@ lidar_tracking:
   ballistic_fit_ratio: 0.7               # [-] a track off the ground reports the ballistic height only while that model's running mean NIS is under this share of the constant-velocity model's
   model_fit_decay: 0.6                   # [-] λ: weight of the previous value in each height model's running mean NIS, per detection
   model_fit_nis_cap: 25.0                # [-] a squared innovation counts at most this many σ² in that running mean (one outlier does not decide the model)
+  ballistic_window_s: 0.5                # [s] a compact track off the ground is fitted a ballistic path over its points of the last this long (since its last bounce)
+  ballistic_burst_gap_s: 0.008           # [s] ... taking a detection's points as bursts split at gaps of this in their stamps (the scan pattern crosses a ball for a few ms every 30-100 ms)
+  ballistic_max_detections: 30           # [bursts] ... at most this many bursts
+  ballistic_max_size_m: 0.6              # [m] a detection whose new points span more than this (any axis) is no compact mover: it ends the fit
+  ballistic_point_sigma_m: 0.045         # [m] σ of a point about its detection's mean (the scatter over a ball's seen side)
+  ballistic_centroid_sigma_m: 0.02       # [m] σ of a detection's mean as a whole (which part of the surface the scan pattern hit)
+  ballistic_min_span_s: 0.02             # [s] the fit stands for the track (instead of the Kalman state) once it holds 2 detections spanning this (3 after dropping inconsistent ones) ...
+  ballistic_max_chi2: 2.5                # [-] ... and its χ² per degree of freedom is at most this (else its oldest detections are dropped)
+  ballistic_cv_margin: 9.0               # [-] a constant-velocity fit of the same points whose χ² is lower by more than this is taken instead (no gravity: a stick's fragment, a hand)
+  bounce_pos_sigma_m: 0.05               # [m] after a bounce the fit restarts from a prior at the contact: position σ ...
+  bounce_vel_sigma_m_s: 0.5              # [m/s] ... and velocity σ (about (vx, vy, −e·vz))
+  bounce_min_speed_m_s: 0.5              # [m/s] a bounce slower than this ends the fit (the ball rolls: the Kalman state takes over)
+  pole_window_s: 0.3                     # [s] a pole's velocity is its reported end's position along its long axis fitted against time over this long
+  pole_tip_sigma_m: 0.05                 # [m] σ of a pole end's position along its axis
+  pole_sigma_margin: 1.5                 # [σ] a pole's speed along its axis under this many of its standard errors is reported as 0 (a held stick's end jitters along the shaft)
+  pole_max_turn_deg: 20.0                # [deg] detections whose axis is turned more than this from the newest one's are left out of that fit
 
 # short-horizon prediction (Sec. IV-B): each perception frame, every LiDAR and camera track is predicted forward by latency_s with the LSTM one-step model rolled out at its step (0.05 s), or at constant velocity while its history is short; the threat, TTC and reflex see the predicted states
 prediction:

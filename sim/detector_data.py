@@ -19,6 +19,17 @@ direction, diffuse and ambient parts and the headlight; the body's height 0.27�
 and roll. Images are the config's camera size (424×240), every fifth shard 640×480 at the same
 horizontal field of view.
 
+Motion blur (the ``'flight'`` variant, :data:`VARIANTS`): 1–3 balls at 3–8 m/s, most 2–7 m away
+(in the air, thrown at the robot or any way, or rolling), a stick translating at 0.5–3 m/s (a
+poke along its shaft or any way), sometimes a standing person, seen over an RGB exposure of
+4–25 ms (:data:`EXPOSURE_S`, log-uniform). The image is the mean of renders at evenly spread
+moments of the exposure, as many as keep the fastest mover's image within
+:data:`BLUR_STEP_PX` of one render to the next (:meth:`SceneRenderer.exposure_offsets`): the
+smear along each mover's image velocity, the background showing through its faint ends, as an
+exposing sensor records it (the D435's rolling shutter is left out). A mover's label is the box
+of all its visible pixels over the exposure. Its image ``i`` of split ``s`` is drawn from
+``default_rng([seed, s, i, 1])``.
+
 A data set is a folder: ``meta.json`` (generator version, seed, split, class names, image sizes)
 and compressed ``shard-AAAAAA-BBBBBB.npz`` files, each holding images A..B−1 of one size:
 ``images`` (n, H, W, 3) uint8 RGB; per box ``boxes`` (m, 4) float32 (x1, y1, x2, y2) px, pixel
@@ -32,6 +43,7 @@ stream (training is split 0, the held-out set split 1).
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import os
@@ -51,11 +63,19 @@ from aprebot_sim.obstacles import Ball, Human, Static, Stick
 from aprebot_sim.scenarios import RobotStart, Trial
 from aprebot_sim.world import OBSTACLE_PREFIX, RGBD_CAMERA, build_world
 
-__all__ = ["CLASSES", "GENERATOR_VERSION", "SHARD_IMAGES", "BIG_EVERY", "BIG_WH", "Placed", "Scene", "SceneRenderer",
-           "render_dataset", "shard_ranges"]
+__all__ = ["CLASSES", "GENERATOR_VERSION", "FLIGHT_VERSION", "VARIANTS", "EXPOSURE_S", "SHARD_IMAGES", "BIG_EVERY",
+           "BIG_WH", "Placed", "Scene", "SceneRenderer", "render_dataset", "shard_ranges"]
 
 CLASSES = ("human", "ball", "stick")  #: label classes, in class-index order
 GENERATOR_VERSION = 1  #: bump when the scene distribution changes: old shards are then re-rendered
+FLIGHT_VERSION = 1  #: the same for the 'flight' variant's distribution
+#: scene distributions: '' the default one; 'flight' fast movers smeared over the exposure
+VARIANTS = ("", "flight")
+#: 'flight' RGB exposure range (s), log-uniform: the D435's RGB sensor under auto exposure, from a
+#: bright room (~4 ms) to a dim one (~25 ms; at most a frame, 33 ms, at 30 Hz)
+EXPOSURE_S = (0.004, 0.025)
+BLUR_STEP_PX = 1.5  #: a mover steps at most this far (px) between the renders averaged over an exposure
+MAX_SUBFRAMES = 16  #: at most this many renders an image
 SHARD_IMAGES = 200  #: images per shard
 BIG_EVERY = 5  #: every BIG_EVERY-th shard (index k with k % BIG_EVERY == BIG_EVERY - 1) is 640×480
 BIG_WH = (640, 480)
@@ -135,6 +155,12 @@ class Placed:
     geom_pos: tuple = (0.0, 0.0, 0.0)
     rgba: tuple = (0.6, 0.6, 0.6, 1.0)
     distance_m: float = 0.0
+    velocity: tuple = (0.0, 0.0, 0.0)  # m/s in W over the exposure (motion blur)
+
+    def at(self, dt_s: float) -> tuple:
+        """The body position (m, W) ``dt_s`` s from mid-exposure (straight motion: over an exposure
+        of at most ~30 ms gravity moves a ball by < 5 mm)."""
+        return tuple(float(p + v * dt_s) for p, v in zip(self.pos, self.velocity))
 
     @staticmethod
     def human(xy, height_m: float = 1.7, radius_m: float = 0.25, rgba=_HUMAN_RGBA, yaw_rad: float = 0.0,
@@ -145,18 +171,21 @@ class Placed:
                       (radius_m, height_m / 2 - radius_m, 0.0), (0.0, 0.0, 0.0), tuple(rgba), distance_m)
 
     @staticmethod
-    def ball(center, radius_m: float = 0.11, rgba=_BALL_RGBA, distance_m: float = 0.0) -> "Placed":
+    def ball(center, radius_m: float = 0.11, rgba=_BALL_RGBA, distance_m: float = 0.0,
+             velocity=(0.0, 0.0, 0.0)) -> "Placed":
+        """A ball centred at ``center`` (m, W) moving at ``velocity`` (m/s, W) during the exposure."""
         return Placed("ball", tuple(float(v) for v in center), (1.0, 0.0, 0.0, 0.0), (radius_m, 0.0, 0.0),
-                      (0.0, 0.0, 0.0), tuple(rgba), distance_m)
+                      (0.0, 0.0, 0.0), tuple(rgba), distance_m, tuple(float(v) for v in velocity))
 
     @staticmethod
     def stick(tip, heading_rad: float, pitch_rad: float = 0.0, length_m: float = 1.2, radius_m: float = 0.02,
-              rgba=_STICK_RGBA, distance_m: float = 0.0) -> "Placed":
+              rgba=_STICK_RGBA, distance_m: float = 0.0, velocity=(0.0, 0.0, 0.0)) -> "Placed":
         """A pole whose tip is at ``tip`` pointing along ``heading_rad`` (yaw, W), tip lowered
-        by ``pitch_rad``; the shaft trails behind the tip, like :class:`aprebot_sim.obstacles.Stick`."""
+        by ``pitch_rad``; the shaft trails behind the tip, like :class:`aprebot_sim.obstacles.Stick`;
+        it translates at ``velocity`` (m/s, W) during the exposure."""
         q = _quat_mul(_axis_quat((0, 0, 1), heading_rad), _axis_quat((0, 1, 0), pitch_rad))
         return Placed("stick", tuple(float(v) for v in tip), tuple(q), (radius_m, length_m / 2, 0.0),
-                      (-length_m / 2, 0.0, 0.0), tuple(rgba), distance_m)
+                      (-length_m / 2, 0.0, 0.0), tuple(rgba), distance_m, tuple(float(v) for v in velocity))
 
     @staticmethod
     def box(center_xy, size_m, yaw_rad: float = 0.0, rgba=_STATIC_RGBA) -> "Placed":
@@ -169,7 +198,8 @@ class Placed:
 @dataclass(frozen=True)
 class Scene:
     """What one image shows: the robot's base pose (m, W; quat w, x, y, z) and joint angles
-    (policy order), the obstacles, the light and the image size (``big``: 640×480)."""
+    (policy order), the obstacles, the light, the image size (``big``: 640×480) and the RGB
+    exposure time (s; 0: a still image)."""
 
     base_pos: tuple = (0.0, 0.0, 0.32)
     base_quat: tuple = (1.0, 0.0, 0.0, 0.0)
@@ -182,6 +212,7 @@ class Scene:
     light_specular: tuple = (0.3, 0.3, 0.3)
     headlight: tuple = (1, 0.1, 0.4)  # active, ambient, diffuse
     floor_rgba: tuple = (1.0, 1.0, 1.0, 1.0)
+    exposure_s: float = 0.0  # RGB exposure (s): objects with a velocity are smeared over it
 
 
 class SceneRenderer:
@@ -240,7 +271,12 @@ class SceneRenderer:
 
     def render(self, scene: Scene) -> tuple[np.ndarray, list[tuple]]:
         """Draw ``scene``: (H, W, 3) uint8 RGB and its labels, a list of (class index,
-        (x1, y1, x2, y2) px, visible pixels, distance m), one per labelled obstacle in view."""
+        (x1, y1, x2, y2) px, visible pixels, distance m), one per labelled obstacle in view.
+
+        With an exposure and moving obstacles the image is the mean of :meth:`exposure_offsets`
+        renders, each with the movers where they are at that moment (a box-shaped shutter), and
+        a mover's label is the box of the union of its visible pixels in the first, middle and
+        last of them (the whole smear)."""
         m, d = self.model, self.data
         a = self.go2.base_qpos_adr
         d.qpos[a:a + 3] = scene.base_pos
@@ -251,7 +287,7 @@ class SceneRenderer:
         for i in self._pool["static"]:
             m.body_pos[self._body[i]] = _PARK
         used = {k: 0 for k in POOL}
-        labelled = []
+        labelled, movers = [], []
         for ob in scene.objects:
             pool = self._pool[ob.kind]
             if used[ob.kind] >= len(pool):
@@ -269,6 +305,8 @@ class SceneRenderer:
                 d.mocap_pos[self._mocap[i]] = ob.pos
                 d.mocap_quat[self._mocap[i]] = ob.quat
                 labelled.append((g, CLASSES.index(ob.kind), ob.distance_m))
+                if any(ob.velocity):
+                    movers.append((self._mocap[i], ob))
         light = self._light
         m.light_dir[light] = scene.light_dir
         m.light_diffuse[light] = scene.light_diffuse
@@ -279,16 +317,31 @@ class SceneRenderer:
         head.ambient[:] = scene.headlight[1]
         head.diffuse[:] = scene.headlight[2]
         m.mat_rgba[self._floor_mat] = scene.floor_rgba
-        mujoco.mj_kinematics(m, d)
-        mujoco.mj_camlight(m, d)
         camera = self.camera(scene.big)
         m.cam_fovy[self._cam_id] = self._fovy[scene.big]
-        rgb = camera.render_rgb(d)
-        seg = camera.render_segmentation(d)
-        geom_id = np.where(seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 0], -1)
+        offsets = self.exposure_offsets(scene) if movers else [0.0]
+        seg_at = {0, len(offsets) // 2, len(offsets) - 1}
+        acc = None
+        seen = {g: None for g, _, _ in labelled}
+        for k, dt in enumerate(offsets):
+            for mid, ob in movers:
+                d.mocap_pos[mid] = ob.at(dt)
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_camlight(m, d)
+            rgb = camera.render_rgb(d)
+            if len(offsets) > 1:
+                acc = rgb.astype(np.float32) if acc is None else acc + rgb
+            if k in seg_at:
+                seg = camera.render_segmentation(d)
+                geom_id = np.where(seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM), seg[..., 0], -1)
+                for g in seen:
+                    mask = geom_id == g
+                    seen[g] = mask if seen[g] is None else seen[g] | mask
+        if acc is not None:
+            rgb = np.clip(np.rint(acc / len(offsets)), 0, 255).astype(np.uint8)
         labels = []
         for g, c, dist in labelled:
-            mask = geom_id == g
+            mask = seen[g]
             n = int(np.count_nonzero(mask))
             if not n:
                 continue
@@ -297,15 +350,51 @@ class SceneRenderer:
             labels.append((c, box, n, float(dist)))
         return rgb, labels
 
-    def sample(self, index: int, split: int, big: bool) -> tuple[np.ndarray, list[tuple]]:
+    def image_velocity(self, scene: Scene, ob: Placed) -> np.ndarray | None:
+        """(2,) px/s: how fast the body point of ``ob`` (a ball's centre, a stick's tip) crosses
+        the image at mid-exposure, or None when it is behind the camera."""
+        k = self.camera(scene.big).intrinsics
+        cam_from_world = Transform.from_pose(scene.base_pos, scene.base_quat).compose(
+            self.rig.body_from_camera).inverse()
+        h = 1e-3
+        pc = cam_from_world.apply(np.array([ob.at(-h), ob.at(h)]))
+        if (pc[:, 2] < 0.05).any():
+            return None
+        uv = k.project(pc)
+        return (uv[1] - uv[0]) / (2 * h)
+
+    def exposure_offsets(self, scene: Scene) -> list[float]:
+        """Times (s, from mid-exposure) of the renders averaged into one image: K evenly spread
+        over ``scene.exposure_s`` so that the fastest mover's image steps at most
+        :data:`BLUR_STEP_PX` between renders (at most :data:`MAX_SUBFRAMES`); [0] when nothing
+        moves by a pixel."""
+        T = float(scene.exposure_s)
+        if T <= 0.0:
+            return [0.0]
+        length = 0.0
+        for ob in scene.objects:
+            if ob.kind != "static" and any(ob.velocity):
+                w = self.image_velocity(scene, ob)
+                length = max(length, 0.0 if w is None else float(np.linalg.norm(w)) * T)
+        if length < 1.0:
+            return [0.0]
+        n = int(min(MAX_SUBFRAMES, max(2, math.ceil(length / BLUR_STEP_PX))))
+        return [((j + 0.5) / n - 0.5) * T for j in range(n)]
+
+    def sample(self, index: int, split: int, big: bool, variant: str = "") -> tuple[np.ndarray, list[tuple]]:
         """Render image ``index`` of ``split`` (:meth:`draw`, then :meth:`render`)."""
-        return self.render(self.draw(index, split, big))
+        return self.render(self.draw(index, split, big, variant))
 
     # -- random scenes ---------------------------------------------------------------------------
 
-    def draw(self, index: int, split: int, big: bool) -> Scene:
-        """The random scene of image ``index`` of ``split`` (seeded by ``[seed, split, index]``)."""
-        rng = np.random.default_rng([self.seed, int(split), int(index)])
+    def draw(self, index: int, split: int, big: bool, variant: str = "") -> Scene:
+        """The random scene of image ``index`` of ``split`` (seeded by ``[seed, split, index]``;
+        the ``'flight'`` variant by ``[seed, split, index, 1]``: moving balls and sticks, see
+        :data:`VARIANTS`)."""
+        if variant not in VARIANTS:
+            raise ValueError(f"unknown scene variant {variant!r} (choose one of {', '.join(map(repr, VARIANTS))})")
+        key = [self.seed, int(split), int(index)] + ([1] if variant == "flight" else [])
+        rng = np.random.default_rng(key)
         yaw = rng.uniform(-math.pi, math.pi)
         pitch = float(np.clip(rng.normal(0.0, 0.05), -0.12, 0.12))
         roll = float(np.clip(rng.normal(0.0, 0.04), -0.1, 0.1))
@@ -314,15 +403,20 @@ class SceneRenderer:
         joints = DEFAULT_POSE_RAD + rng.normal(0.0, 0.12, 12)
         cam = np.asarray(Transform.from_pose(base, q).apply(self.rig.body_from_camera.t))
         ctx = _Draw(rng, cam, yaw, base, self._hfov, math.radians(self._fovy[big]))
-        n_obj = int(rng.choice(5, p=[0.1, 0.3, 0.25, 0.2, 0.15]))
-        objects: list[Placed] = []
-        for c in rng.choice(3, size=n_obj, p=[0.32, 0.32, 0.36]):
-            kind = CLASSES[int(c)]
-            for _ in range(8):  # a few tries to keep clear of the robot and the other obstacles
-                ob = getattr(ctx, kind)()
-                if ob is not None:
-                    objects.append(ob)
-                    break
+        exposure = 0.0
+        if variant == "flight":
+            objects = ctx.flight()
+            exposure = math.exp(rng.uniform(math.log(EXPOSURE_S[0]), math.log(EXPOSURE_S[1])))
+        else:
+            n_obj = int(rng.choice(5, p=[0.1, 0.3, 0.25, 0.2, 0.15]))
+            objects: list[Placed] = []
+            for c in rng.choice(3, size=n_obj, p=[0.32, 0.32, 0.36]):
+                kind = CLASSES[int(c)]
+                for _ in range(8):  # a few tries to keep clear of the robot and the other obstacles
+                    ob = getattr(ctx, kind)()
+                    if ob is not None:
+                        objects.append(ob)
+                        break
         objects += ctx.statics(len(self._pool["static"]))
         el, az = rng.uniform(math.radians(25), math.radians(90)), rng.uniform(-math.pi, math.pi)
         tint = rng.uniform(0.9, 1.1, 3)
@@ -334,7 +428,7 @@ class SceneRenderer:
             light_ambient=tuple(np.clip(rng.uniform(0.1, 0.45) * tint, 0, 1)),
             light_specular=tuple(np.full(3, rng.uniform(0.0, 0.4))),
             headlight=(int(rng.random() < 0.8), rng.uniform(0.0, 0.25), rng.uniform(0.0, 0.45)),
-            floor_rgba=(*np.clip(grey * rng.uniform(0.9, 1.1, 3), 0, 1), 1.0))
+            floor_rgba=(*np.clip(grey * rng.uniform(0.9, 1.1, 3), 0, 1), 1.0), exposure_s=exposure)
 
 
 class _Draw:
@@ -415,6 +509,70 @@ class _Draw:
         self.taken.append((0.5 * (tip[:2] + tail[:2]), r + 0.05))
         return ob
 
+    def flight(self) -> list[Placed]:
+        """The movers of a ``'flight'`` scene: 1–3 balls (:meth:`flying_ball`), a moving stick
+        (40 %), a standing person (30 %)."""
+        rng = self.rng
+        out = []
+        n_ball = int(rng.choice((1, 2, 3), p=[0.5, 0.35, 0.15]))
+        want = ["ball"] * n_ball + (["stick"] if rng.random() < 0.4 else []) + (["human"] if rng.random() < 0.3 else [])
+        make = {"ball": self.flying_ball, "stick": self.moving_stick, "human": self.human}
+        for kind in want:
+            for _ in range(8):
+                ob = make[kind]()
+                if ob is not None:
+                    out.append(ob)
+                    break
+        return out
+
+    def flying_ball(self):
+        """A ball at 2–7 m (75 %, else 0.6–2 m) in view, moving at 3–8 m/s: in the air within the
+        vertical field of view (85 %; half of those thrown towards the camera, the others in
+        any direction) or rolling."""
+        rng = self.rng
+        dist = rng.uniform(2.0, 7.0) if rng.random() < 0.75 else rng.uniform(0.6, 2.0)
+        bearing = rng.uniform(-self.hfov / 2 - math.radians(5.0), self.hfov / 2 + math.radians(5.0))
+        xy, dist, _ = self._where(dist=dist, bearing=bearing)
+        r = rng.uniform(0.06, 0.15)
+        speed = rng.uniform(3.0, 8.0)
+        if rng.random() < 0.15:  # rolling
+            z = r
+            phi = rng.uniform(-math.pi, math.pi)
+            direction = np.array([math.cos(phi), math.sin(phi), 0.0])
+        else:
+            half_v = self.vfov / 2 + math.radians(2.0)
+            z = max(self.cam[2] + dist * math.tan(rng.uniform(-half_v, half_v)), r + 0.02)
+            if rng.random() < 0.5:  # thrown at the robot
+                direction = self.cam + rng.normal(0.0, 0.5, 3) - np.array([xy[0], xy[1], z])
+            else:
+                direction = rng.normal(size=3)
+            direction = direction / max(float(np.linalg.norm(direction)), 1e-9)
+        v = speed * direction
+        rgba = self._colour(_BALL_RGBA, 0.5)
+        centre = np.array([xy[0], xy[1], z])
+        reach = 0.5 * EXPOSURE_S[1] * speed
+        if not self._fits(xy, r + reach) or np.linalg.norm(centre - self.cam) < r + reach + 0.15:
+            return None
+        self.taken.append((xy, r + reach))
+        return Placed.ball(centre, r, rgba, dist, v)
+
+    def moving_stick(self):
+        """A stick as :meth:`stick`, translating at 0.5–3 m/s: along its shaft (a poke, 60 %)
+        or in any direction."""
+        ob = self.stick()
+        if ob is None:
+            return None
+        rng = self.rng
+        speed = rng.uniform(0.5, 3.0)
+        if rng.random() < 0.6:
+            R = np.zeros(9)
+            mujoco.mju_quat2Mat(R, np.asarray(ob.quat))
+            direction = R.reshape(3, 3)[:, 0] * (1.0 if rng.random() < 0.7 else -1.0)
+        else:
+            direction = rng.normal(size=3)
+            direction /= max(float(np.linalg.norm(direction)), 1e-9)
+        return dataclasses.replace(ob, velocity=tuple(float(x) for x in speed * direction))
+
     def statics(self, at_most: int) -> list[Placed]:
         rng = self.rng
         out = []
@@ -451,9 +609,11 @@ def shard_ranges(images: int, shard_images: int = SHARD_IMAGES) -> list[tuple[in
     return [(a, min(a + shard_images, images)) for a in range(0, images, shard_images)]
 
 
-def _meta(rig: SensorRig, seed: int, split: int, shard_images: int) -> dict:
+def _meta(rig: SensorRig, seed: int, split: int, shard_images: int, variant: str = "") -> dict:
     k = rig.intrinsics
-    return {"generator": GENERATOR_VERSION, "seed": int(seed), "split": int(split), "classes": list(CLASSES),
+    extra = {"variant": variant, "flight_generator": FLIGHT_VERSION, "exposure_s": list(EXPOSURE_S),
+             "blur_step_px": BLUR_STEP_PX} if variant else {}
+    return {**extra, "generator": GENERATOR_VERSION, "seed": int(seed), "split": int(split), "classes": list(CLASSES),
             "shard_images": int(shard_images), "big_every": BIG_EVERY, "small_wh": [k.width, k.height],
             "big_wh": list(BIG_WH), "hfov_deg": round(math.degrees(k.hfov_rad), 6),
             "camera_body_xyz_m": [round(float(v), 6) for v in rig.body_from_camera.t],
@@ -464,10 +624,11 @@ def _shard_path(folder: Path, a: int, b: int) -> Path:
     return folder / f"shard-{a:06d}-{b:06d}.npz"
 
 
-def _render_shard(renderer: SceneRenderer, folder: Path, split: int, a: int, b: int, big: bool) -> int:
+def _render_shard(renderer: SceneRenderer, folder: Path, split: int, a: int, b: int, big: bool,
+                  variant: str = "") -> int:
     images, boxes, classes, owner, pixels, dist = [], [], [], [], [], []
     for i in range(a, b):
-        rgb, labels = renderer.sample(i, split, big)
+        rgb, labels = renderer.sample(i, split, big, variant)
         for c, box, n, dm in labels:
             boxes.append(box)
             classes.append(c)
@@ -484,20 +645,21 @@ def _render_shard(renderer: SceneRenderer, folder: Path, split: int, a: int, b: 
 
 
 def _worker(args) -> tuple[int, int, int]:
-    rig, seed, folder, split, jobs = args
+    rig, seed, folder, split, jobs, variant = args
     renderer = SceneRenderer(rig, seed)
     done = 0
     try:
         for a, b, big in jobs:
-            done += _render_shard(renderer, Path(folder), split, a, b, big)
+            done += _render_shard(renderer, Path(folder), split, a, b, big, variant)
     finally:
         renderer.close()
     return len(jobs), done, os.getpid()
 
 
 def render_dataset(folder, images: int, *, rig: SensorRig, seed: int = 0, split: int = 0,
-                   shard_images: int = SHARD_IMAGES, workers: int = 1, progress=None) -> dict:
-    """Render (or reuse) images 0 .. ``images``−1 of ``split`` into ``folder``; what it did.
+                   shard_images: int = SHARD_IMAGES, workers: int = 1, progress=None, variant: str = "") -> dict:
+    """Render (or reuse) images 0 .. ``images``−1 of ``split`` (of the scene ``variant``,
+    :data:`VARIANTS`) into ``folder``; what it did.
 
     Shards already there with the same ``meta.json`` are kept; any other shard file is removed
     when the meta differs (a different seed, split, camera or generator). ``progress(text)`` is
@@ -507,7 +669,9 @@ def render_dataset(folder, images: int, *, rig: SensorRig, seed: int = 0, split:
         raise ValueError(f"need at least 1 image, found {images}")
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    meta = _meta(rig, seed, split, shard_images)
+    if variant not in VARIANTS:
+        raise ValueError(f"unknown scene variant {variant!r} (choose one of {', '.join(map(repr, VARIANTS))})")
+    meta = _meta(rig, seed, split, shard_images, variant)
     meta_path = folder / "meta.json"
     old = None
     if meta_path.is_file():
@@ -525,17 +689,18 @@ def render_dataset(folder, images: int, *, rig: SensorRig, seed: int = 0, split:
     t0 = time.perf_counter()
     say = progress or (lambda text: None)
     if todo:
-        say(f"rendering {sum(b - a for a, b, _ in todo)} of {images} images (split {split}, seed {seed}) "
+        say(f"rendering {sum(b - a for a, b, _ in todo)} of {images} {variant + ' ' if variant else ''}images "
+            f"(split {split}, seed {seed}) "
             f"into {folder} with {workers} process(es)")
         workers = max(1, min(int(workers), len(todo)))
         if workers == 1:
-            _worker((rig, seed, str(folder), split, todo))
+            _worker((rig, seed, str(folder), split, todo, variant))
         else:
             import multiprocessing as mp
 
             chunks = [todo[w::workers] for w in range(workers)]
             with mp.get_context("spawn").Pool(workers) as pool:
-                for _ in pool.imap_unordered(_worker, [(rig, seed, str(folder), split, c) for c in chunks]):
+                for _ in pool.imap_unordered(_worker, [(rig, seed, str(folder), split, c, variant) for c in chunks]):
                     pass
     seconds = time.perf_counter() - t0
     if todo:

@@ -181,6 +181,22 @@ def test_from_config(cfg):
                                                               ct.new_track_score)
     assert (p.match_iou, p.low_match_iou, p.unconfirmed_match_iou, p.min_box_px) == (
         ct.match_iou, ct.low_match_iou, ct.unconfirmed_match_iou, ct.min_box_px)
-    fake = SimpleNamespace(camera_tracking=SimpleNamespace(**{**vars(p), "buffer_s": 0.01}),
+    assert p.velocity_noise == pytest.approx(ct.velocity_diffusion * 15 ** -1.5)
+    fake = SimpleNamespace(camera_tracking=SimpleNamespace(**{**vars(p), "buffer_s": 0.01,
+                                                              "velocity_diffusion": ct.velocity_diffusion}),
                            camera=SimpleNamespace(rate_hz=15.0))
     assert ByteTrackParams.from_config(fake).buffer_frames == 1
+
+
+def test_durations_keep_their_meaning_in_seconds_at_30_hz():
+    from aprebot.config import load_config
+    from aprebot.perception.fusion import FusionParams
+
+    slow, fast = load_config(), load_config(sets=["camera.rate_hz=30"])
+    b15, b30 = ByteTrackParams.from_config(slow), ByteTrackParams.from_config(fast)
+    assert (b15.buffer_frames, b30.buffer_frames) == (15, 30)  # 1 s
+    # the box velocity's random walk: the same spread after 1 s of frames
+    assert b15.velocity_noise * 15 ** 0.5 * 15 == pytest.approx(b30.velocity_noise * 30 ** 0.5 * 30)
+    f15, f30 = FusionParams.from_config(slow), FusionParams.from_config(fast)
+    assert (f15.confirm_frames, f30.confirm_frames) == (2, 4)
+    assert (f15.camera_only_min_frames, f30.camera_only_min_frames) == (3, 6)

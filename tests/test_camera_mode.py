@@ -14,6 +14,7 @@ from aprebot.config import load_config
 from aprebot.core.messages import Perception, RobotState, TrackSet
 from aprebot.perception.camera.pipeline import CameraPipeline, LidarCameraPerception
 from aprebot.perception.camera.detector import Detections, Detector
+from aprebot.perception.fusion import FusionParams, los_frame
 from aprebot.core.frames import Odometry, RGBDFrame, SensorRig
 from aprebot.core.transforms import Transform
 from camera_scenes import CAM_H, INTR, WORLD_FROM_CAM, scene, sphere_box
@@ -127,10 +128,34 @@ def test_the_camera_reports_under_the_right_lidar_id_and_replaces_its_state(conf
     assert len(outs[0].camera) == 0  # one frame is not enough to hand over (fusion.confirm_frames 2)
     last = outs[-1]
     assert last.camera.ids.tolist() == [4] and last.camera.labels == ("ball",)
-    assert np.linalg.norm(last.camera.p[0] - ball_at(last.t)) < 0.03  # the camera's, not the LiDAR's 10 cm
+    # the camera's across its ray; in range (here x) weighed against the LiDAR's 10 cm off
+    assert np.linalg.norm(last.camera.p[0] - ball_at(last.t)) < 0.03
     assert last.lidar.ids.tolist() == [4, 8]  # the LiDAR keeps covering everything
     s = mode.stats()
     assert s["camera_frames_used"] == 10 and s["fusion_binds"] == 1 and s["camera_frames_bad"] == 0
+
+
+def test_a_bound_track_combines_the_sensors_per_axis_of_the_line_of_sight(config):
+    """The LiDAR's track 15 cm off to the side and 10 cm off in range (the ray runs along +x):
+    the reported lateral position is the camera's, the range lies between the two, weighted
+    by their variances; ``fusion.per_axis: false`` reports the camera's own state."""
+    off = np.array([0.10, 0.15, 0.0])
+
+    def lidar(t):
+        return TrackSet.from_arrays([4], [ball_at(t) + off], [(-2.0, 0.0, 0.0)], [0.2])
+
+    boxes = [[(sphere_box(ball_at(k * 0.06), BALL_R), 0.9, "ball")] for k in range(20)]
+    fused = run_ticks(mode_with(config, boxes, lidar), 30)[-1]
+    alone = run_ticks(mode_with(load_config(sets=["fusion.per_axis=false"]), boxes, lidar), 30)[-1]
+    assert fused.camera.ids.tolist() == alone.camera.ids.tolist() == [4]
+    truth = ball_at(fused.t)
+    err, err_alone = fused.camera.p[0] - truth, alone.camera.p[0] - truth
+    assert abs(err_alone[0]) < 0.01 and abs(err_alone[1]) < 0.01  # the camera's own (noise-free depth)
+    R = los_frame(fused.camera.p[0] - WORLD_FROM_CAM.t)
+    along, across = R[:, 0] @ err, R[:, 1] @ err
+    lidar_along, lidar_across = R[:, 0] @ off, R[:, 1] @ off
+    assert abs(across) < 0.15 * abs(lidar_across)  # lateral: the camera's
+    assert 0.05 * lidar_along < along < 0.6 * lidar_along  # range: between, the LiDAR weighed in
 
 
 def test_a_missed_detection_keeps_the_camera_track(config):
@@ -198,7 +223,7 @@ def test_a_camera_track_the_lidar_misses_is_reported_under_its_own_id(config):
     boxes = [[(sphere_box(ball_at(k * 0.06), BALL_R), 0.9, "ball")] for k in range(20)]
     mode = mode_with(config, boxes, far_track_only)
     outs = run_ticks(mode, 30)
-    need = config.fusion.camera_only_min_frames  # 3-D measurements before it is reported
+    need = FusionParams.from_config(config).camera_only_min_frames  # 3-D measurements before it is reported
     first = next(k for k, o in enumerate(outs) if len(o.camera))
     assert first == 3 * (need - 1)  # a frame every 3 ticks: reported at its need-th measurement
     (cid,) = mode.camera.tracks

@@ -631,7 +631,7 @@ def test_a_fast_ball_is_reported_within_a_tenth_of_a_second_of_its_first_frame(c
     t, err = first_report(config)
     assert t <= first_frame + 2 * period + 0.03, t
     assert err < 2.0  # its velocity is already about right
-    slow, _ = first_report(load_config(sets=["lidar_tracking.fast_confirm_frames=50"]))
+    slow, _ = first_report(load_config(sets=["lidar_tracking.fast_speed_m_s=100"]))
     assert slow > t + 0.1  # without the fast rule it waits for the motion test
 
 

@@ -39,7 +39,12 @@ def main(argv: list[str] | None = None) -> int:
     from aprebot.config.yamlpos import YamlFileError
     from aprebot.decision.tree.loader import TreeError
 
-    args = _parser().parse_args(argv)
+    parser = _parser()
+    args, extra = parser.parse_known_args(argv)
+    if getattr(args, "train_command", None) == "detector-finetune":
+        args.finetune_args = extra  # its own options, parsed by its own parser
+    elif extra:
+        parser.error(f"unrecognized arguments: {' '.join(extra)}")
     handlers = {name: h for group in _GROUPS for name, h in group.HANDLERS.items()}
     try:
         return handlers[args.command](args)

@@ -47,6 +47,11 @@ def add_parser(sub) -> None:
                     help="rendering processes (default: CPU count)")
     td.add_argument("--json", action="store_true", help="print the model card (or the scores) as one JSON object")
     add_config_args(td)
+    tf = tsub.add_parser("detector-finetune", add_help=False,
+                         help="fine-tune the shipped detector on motion-blurred fast movers (balls in flight, "
+                              "moving sticks) mixed with the original renders; --ship replaces it only when ball "
+                              "recall on blurred balls rises and no original score falls by more than 0.01 "
+                              "(`aprebot train detector-finetune --help` lists its options)")
     tp = tsub.add_parser("predictor", help="record trajectories in the simulator as the LiDAR pipeline reports them, "
                                            "train the short-horizon LSTM predictor, export it as ONNX with its model "
                                            "card and score it on held-out trajectories (resumes when run again)")
@@ -147,6 +152,11 @@ def _seed_and_workers(args) -> int:
 def cmd_train(args) -> int:
     if args.train_command == "predictor":
         return _cmd_predictor(args)
+    if args.train_command == "detector-finetune":
+        require_extras("train detector-finetune", "sim", "train")
+        from aprebot.train.detector.finetune import main as finetune_main
+
+        return finetune_main(args.finetune_args)
     if args.train_command == "skills":
         return _cmd_skills(args)
     if args.train_command == "reflex":

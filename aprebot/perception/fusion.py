@@ -5,7 +5,7 @@ At every camera frame, each camera track with a 3-D measurement is paired with t
 the camera track's box, grown by ``box_margin`` of its size on each side, and the two positions
 lie within ``gate_m`` (3-D; horizontally only when the camera could not measure the height).
 The Hungarian assignment (``scipy.optimize.linear_sum_assignment``) on the distances picks the
-pairs; a pair held for ``confirm_frames`` frames binds the camera track to that LiDAR id. A bound
+pairs; a pair held for ``confirm_s`` of frames binds the camera track to that LiDAR id. A bound
 camera track reports under the LiDAR id, so its state and T^C replace the LiDAR's for the tree,
 and keeps the id while it lives, also when the LiDAR loses the object; it is unbound when the
 two drift farther apart than ``release_gate_m``, or re-bound when its LiDAR track has died and
@@ -16,6 +16,15 @@ A camera track with no LiDAR partner — not bound, not pairing, no LiDAR track 
 ``gate_m`` — is an object the LiDAR misses (a thin stick, something under the LiDAR's −7° edge
 close in front). It is reported under :func:`camera_only_id`, −(camera track id): LiDAR ids
 count up from 1, so the two ranges can never meet; the tree ranks such a track by its T^C.
+
+A bound track's state is the two sensors' combined per axis of the line-of-sight frame of the
+camera (:func:`los_frame`: range along the ray from the camera, lateral horizontal across it,
+vertical across it in the vertical plane), each estimate weighted by its inverse variance
+(:func:`fuse_per_axis`): the camera's depth is noisy along its ray (σ growing with the range
+squared, a stereo camera's) and good across it (about a pixel), the LiDAR good in range
+(:class:`NoiseModel`). The camera's variances come from its track model's fit
+(:class:`~aprebot.perception.camera.state.MotionFit`), the LiDAR's from the σ of
+:class:`NoiseModel` (the LiDAR tracker does not report its covariance).
 """
 
 from __future__ import annotations
@@ -27,7 +36,8 @@ from scipy.optimize import linear_sum_assignment
 
 from aprebot.core.messages import TrackSet
 
-__all__ = ["FusionParams", "CameraObservation", "Fusion", "camera_only_id", "is_camera_only_id"]
+__all__ = ["FusionParams", "NoiseModel", "CameraObservation", "Fusion", "camera_only_id", "is_camera_only_id",
+           "los_frame", "fuse_per_axis", "camera_state_covariance"]
 
 
 def camera_only_id(camera_id: int) -> int:
@@ -44,19 +54,97 @@ def is_camera_only_id(track_id: int) -> bool:
 
 
 @dataclass(frozen=True)
+class NoiseModel:
+    """Position noise σ of each sensor in the line-of-sight frame at distance d (m) from the
+    camera: along the ray ``*_range_m`` + ``camera_range_per_m2``·d² (the camera's), across it
+    ``*_across_m`` + ``*_across_rad``·d; the LiDAR track's velocity σ per axis (m/s), and the σ
+    (m/s) of a camera velocity not yet measured (one measurement)."""
+
+    camera_range_m: float = 0.01
+    camera_range_per_m2: float = 0.004
+    camera_across_m: float = 0.005
+    camera_across_rad: float = 0.003
+    lidar_range_m: float = 0.03
+    lidar_across_m: float = 0.04
+    lidar_across_rad: float = 0.005
+    lidar_velocity_m_s: float = 0.3
+    unknown_velocity_m_s: float = 5.0
+
+    def camera_sigma(self, d_m: float) -> np.ndarray:
+        """(range, lateral, vertical) σ (m) of one camera measurement at ``d_m``."""
+        across = self.camera_across_m + self.camera_across_rad * d_m
+        return np.array([self.camera_range_m + self.camera_range_per_m2 * d_m * d_m, across, across])
+
+    def lidar_sigma(self, d_m: float) -> np.ndarray:
+        """(range, lateral, vertical) σ (m) of a LiDAR track's position at ``d_m``."""
+        across = self.lidar_across_m + self.lidar_across_rad * d_m
+        return np.array([self.lidar_range_m, across, across])
+
+
+@dataclass(frozen=True)
 class FusionParams:
+    """The ``fusion`` section; ``confirm_s`` and ``camera_only_min_s`` become frames at
+    ``camera.rate_hz`` (:meth:`from_config`)."""
+
     gate_m: float = 0.8
     box_margin: float = 0.25
     confirm_frames: int = 2
     release_gate_m: float = 1.2
     camera_only: bool = True
     camera_only_min_frames: int = 3
+    per_axis: bool = True
+    noise: NoiseModel = NoiseModel()
 
     @staticmethod
     def from_config(config) -> "FusionParams":
         f = config.fusion
-        return FusionParams(f.gate_m, f.box_margin, f.confirm_frames, f.release_gate_m, f.camera_only,
-                            f.camera_only_min_frames)
+        rate = config.camera.rate_hz
+        noise = NoiseModel(**{k: getattr(f, k) for k in NoiseModel.__dataclass_fields__})
+        return FusionParams(f.gate_m, f.box_margin, max(1, round(f.confirm_s * rate)), f.release_gate_m, f.camera_only,
+                            max(1, round(f.camera_only_min_s * rate)), f.per_axis, noise)
+
+
+def los_frame(ray: np.ndarray) -> np.ndarray:
+    """(3, 3) rotation whose columns are the line-of-sight axes in W for ``ray`` (3,) (camera →
+    object): range (along the ray), lateral (horizontal, across it), vertical (across it, up)."""
+    r = np.asarray(ray, dtype=float)
+    n = float(np.linalg.norm(r))
+    e_r = r / n if n > 1e-9 else np.array([1.0, 0.0, 0.0])
+    e_l = np.cross([0.0, 0.0, 1.0], e_r)
+    m = float(np.linalg.norm(e_l))
+    e_l = e_l / m if m > 1e-6 else np.array([0.0, 1.0, 0.0])
+    return np.stack([e_r, e_l, np.cross(e_r, e_l)], axis=1)
+
+
+def fuse_per_axis(x_a: np.ndarray, var_a: np.ndarray, x_b: np.ndarray, var_b: np.ndarray,
+                  R: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Inverse-variance combination, axis by axis of the frame ``R`` (columns in W), of the
+    estimates ``x_a``, ``x_b`` (3,) in W with variances ``var_a``, ``var_b`` (3,) along those
+    axes (inf: that estimate says nothing there); the combined (3,) in W and its variances."""
+    ya, yb = R.T @ np.asarray(x_a, dtype=float), R.T @ np.asarray(x_b, dtype=float)
+    wa = np.where(np.isfinite(var_a), 1.0 / np.maximum(var_a, 1e-12), 0.0)
+    wb = np.where(np.isfinite(var_b), 1.0 / np.maximum(var_b, 1e-12), 0.0)
+    w = wa + wb
+    with np.errstate(invalid="ignore", divide="ignore"):
+        y = np.where(w > 0, (wa * ya + wb * yb) / np.where(w > 0, w, 1.0), 0.5 * (ya + yb))
+        var = np.where(w > 0, 1.0 / np.where(w > 0, w, 1.0), np.inf)
+    return R @ y, var
+
+
+def camera_state_covariance(fit, t_s: float, sigma_meas: np.ndarray,
+                            unknown_velocity_m_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """Variances (3,) along the line-of-sight axes of a camera track's position and velocity at
+    ``t_s``: its fit (:class:`~aprebot.perception.camera.state.MotionFit`) with the σ (3,) m of
+    one measurement along those axes; a velocity not yet measured has σ ``unknown_velocity_m_s``."""
+    s2 = np.asarray(sigma_meas, dtype=float) ** 2
+    dt = float(t_s) - fit.t_s
+    if np.isfinite(fit.c_vv):
+        var_v = fit.c_vv * s2
+        var_p = (fit.c_pp + 2.0 * fit.c_pv * dt) * s2 + var_v * dt * dt
+    else:
+        var_v = np.full(3, unknown_velocity_m_s ** 2)
+        var_p = fit.c_pp * s2 + var_v * dt * dt
+    return np.maximum(var_p, 1e-12), var_v
 
 
 @dataclass(frozen=True)

@@ -82,6 +82,87 @@ def test_occluded_truncated_and_out_of_view_objects(renderer):
     assert box[0] == 0 and whole[0] < -2 and box[2] == pytest.approx(whole[2], abs=1.5)
 
 
+def _weighted_cov(img: np.ndarray, background: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centre (2,) and covariance (2, 2) px² (u right, v down) of the pixels weighted by how much
+    they differ from ``background``."""
+    w = np.abs(img.astype(float) - background.astype(float)).sum(axis=-1)
+    w[w < 6.0] = 0.0
+    v, u = np.mgrid[0:img.shape[0], 0:img.shape[1]]
+    uv = np.stack([u.ravel(), v.ravel()], axis=1).astype(float)
+    w = w.ravel() / w.sum()
+    c = w @ uv
+    d = uv - c
+    return c, (d * w[:, None]).T @ d
+
+
+def test_a_moving_ball_is_smeared_along_its_image_velocity_and_a_still_one_is_not(renderer):
+    from aprebot_sim.detector_data import Placed, Scene
+
+    T = 0.02  # s of exposure
+    centre, radius = (3.0, 0.3, 0.45), 0.11
+    wall = Placed.box((5.0, 0.0), (0.2, 6.0, 3.0), rgba=(0.5, 0.5, 0.5, 1.0))  # a plain background
+    red = (0.9, 0.1, 0.1, 1.0)
+    background, _ = renderer.render(Scene(objects=(wall,), exposure_s=T))
+    still = Scene(objects=(Placed.ball(centre, radius, red), wall), exposure_s=T)
+    img_still, lab_still = renderer.render(still)
+    # nothing moves: one render, the same image as with no exposure at all
+    assert renderer.exposure_offsets(still) == [0.0]
+    np.testing.assert_array_equal(img_still, renderer.render(Scene(objects=still.objects))[0])
+    # moving right and up across the image (the camera looks along +x: −y is right, +z up)
+    ball = Placed.ball(centre, radius, red, velocity=(0.0, -5.0, 3.0))
+    moving = Scene(objects=(ball, wall), exposure_s=T)
+    w = renderer.image_velocity(moving, ball)  # px/s
+    assert w[0] > 0 and w[1] < 0
+    offsets = renderer.exposure_offsets(moving)
+    length = float(np.linalg.norm(w)) * T  # px swept over the exposure
+    assert 8 < length < 16 and len(offsets) >= length / 1.5 and max(offsets) - min(offsets) < T
+    img, labels = renderer.render(moving)
+    c0, cov_still = _weighted_cov(img_still, background)
+    c1, cov_moving = _weighted_cov(img, background)
+    assert np.linalg.norm(c1 - c0) < 1.0  # the smear is centred on the ball at mid-exposure
+    evals, evecs = np.linalg.eigh(cov_moving - cov_still)  # what the motion added
+    along = evecs[:, -1]
+    assert abs(along @ w) / np.linalg.norm(w) > 0.97  # along the image velocity
+    # a uniform smear of length L adds L²/12 along it, the edge samples a little less; nothing across it
+    assert evals[-1] == pytest.approx(length ** 2 / 12, rel=0.3)
+    assert abs(evals[0]) < 0.15 * evals[-1]
+    # the still ball's spread is round; the moving one's is stretched along its motion
+    e_still = np.linalg.eigvalsh(cov_still)
+    assert e_still[1] / e_still[0] < 1.1
+    # its label spans the smear: wider and taller than the still ball's box by the sweep
+    (_, box, _, _), (_, box_still, _, _) = labels[0], lab_still[0]
+    sweep = np.abs(w) * T * (len(offsets) - 1) / len(offsets)
+    assert (box[2] - box[0]) - (box_still[2] - box_still[0]) == pytest.approx(sweep[0], abs=2.0)
+    assert (box[3] - box[1]) - (box_still[3] - box_still[1]) == pytest.approx(sweep[1], abs=2.0)
+    # part-covered pixels: the background shows through the smear's ends
+    def partly(im):
+        diff = np.abs(im.astype(float) - background).sum(axis=-1)
+        frac = diff / diff.max()
+        return np.count_nonzero((frac > 0.15) & (frac < 0.7))
+
+    assert partly(img) > 3 * partly(img_still)
+
+
+def test_flight_scenes_are_seeded_fast_and_apart_from_the_default_stream(renderer, tmp_path):
+    from aprebot_sim.detector_data import EXPOSURE_S, render_dataset
+
+    scenes = [renderer.draw(i, 1, False, "flight") for i in range(40)]
+    assert scenes[3] == renderer.draw(3, 1, False, "flight") and scenes[3] != renderer.draw(3, 1, False)
+    assert all(EXPOSURE_S[0] <= s.exposure_s <= EXPOSURE_S[1] for s in scenes)
+    balls = [o for s in scenes for o in s.objects if o.kind == "ball"]
+    speeds = np.array([np.linalg.norm(o.velocity) for o in balls])
+    assert len(balls) >= 40 and speeds.min() >= 3.0 and speeds.max() <= 8.0
+    far = [o.distance_m for o in balls if 2.0 <= o.distance_m <= 7.0]
+    assert len(far) > 0.6 * len(balls)  # most are small and far
+    assert all(o.kind == "static" or o.kind == "human" or any(o.velocity) for s in scenes for o in s.objects)
+    default = renderer.draw(3, 1, False)
+    assert default.exposure_s == 0.0 and not any(any(o.velocity) for o in default.objects)
+    info = render_dataset(tmp_path / "flight", 2, rig=renderer.rig, seed=0, split=1, shard_images=1, variant="flight")
+    assert info["meta"]["variant"] == "flight" and info["rendered"] == 2
+    with pytest.raises(ValueError, match="unknown scene variant"):
+        renderer.draw(0, 1, False, "blur")
+
+
 def test_sets_are_seeded_sized_and_reused(renderer, tmp_path):
     from aprebot.train.detector import load_dataset
     from aprebot_sim.detector_data import render_dataset

@@ -4,7 +4,8 @@ Written from the paper's algorithm; boxes are (x1, y1, x2, y2) in image px, time
 
 - **Motion.** A constant-velocity Kalman filter per track on (cx, cy, a, h) and their velocities
   (a = w / h), noise scaled with the box height (position 1/20, velocity ``velocity_noise`` of h
-  per frame: ByteTrack's 1/160 by default; the config raises it for balls at 15 Hz).
+  per frame: ByteTrack's 1/160 by default; the config gives it per √s, ``velocity_diffusion``, and
+  raises it for balls).
 - **Association** (class agnostic, cost 1 − IoU, ``scipy.optimize.linear_sum_assignment``). With
   ``buffer_scale`` > 0 the IoU is that of both boxes grown by that share of their size on each
   side (the buffered IoU of C-BIoU, Yang et al. 2023), so that a small fast object whose boxes do
@@ -59,11 +60,15 @@ class ByteTrackParams:
 
     @staticmethod
     def from_config(config) -> "ByteTrackParams":
-        """From ``camera_tracking``; ``buffer_s`` (s) becomes frames at ``camera.rate_hz``."""
+        """From ``camera_tracking`` at ``camera.rate_hz``: ``buffer_s`` (s) becomes frames, and
+        ``velocity_diffusion`` (1/s^1.5, a random walk's σ over 1 s) the per-frame velocity
+        noise diffusion·rate^-1.5."""
         ct = config.camera_tracking
-        names = [f for f in ByteTrackParams.__dataclass_fields__ if f != "buffer_frames"]
+        rate = float(config.camera.rate_hz)
+        names = [f for f in ByteTrackParams.__dataclass_fields__ if f not in ("buffer_frames", "velocity_noise")]
         return ByteTrackParams(**{f: float(getattr(ct, f)) for f in names},
-                               buffer_frames=max(1, round(ct.buffer_s * config.camera.rate_hz)))
+                               buffer_frames=max(1, round(ct.buffer_s * rate)),
+                               velocity_noise=float(ct.velocity_diffusion) * rate ** -1.5)
 
 
 @dataclass(frozen=True)

@@ -8,10 +8,15 @@ seeded at each tracked box's centre, back-projection into the world with the rob
 frame's time, and a reference point, radius and velocity per camera track
 (:mod:`aprebot.perception.camera.state`). :class:`~aprebot.perception.fusion.Fusion` binds
 camera tracks to LiDAR tracks; a bound camera track is reported in the camera list under the
-LiDAR id, so that while the camera has the target its state and T^C replace the LiDAR's in the
-tree (design.md §2). A camera track with no LiDAR partner (not bound, not pairing, no LiDAR track
-within ``fusion.gate_m``: a thin stick the LiDAR misses, an object under its −7° edge close in
-front) is reported once it has ``fusion.camera_only_min_frames`` 3-D measurements, under its own id
+LiDAR id, so that while the camera has the target its state and T^C stand for the LiDAR's in the
+tree (design.md §2); that state is the two sensors' combined per axis of the camera's line of sight
+(``fusion.per_axis``: the camera good across its ray, the LiDAR in range). The motion model
+follows the track's class (:class:`~aprebot.perception.camera.state.TrackMotion`): ballistic for
+a ball in the air, constant velocity for a stick's tip, smoothed differencing for a person.
+
+A camera track with no LiDAR partner (not bound, not pairing, no LiDAR track within
+``fusion.gate_m``: a thin stick the LiDAR misses, an object under its −7° edge close in front) is
+reported once it has ``fusion.camera_only_min_s`` of 3-D measurements, under its own id
 −(camera track id) (:func:`~aprebot.perception.fusion.camera_only_id`), which no LiDAR id can
 take; the tree ranks it by its T^C (``fusion.camera_only: false`` leaves such tracks out, as the
 LiDAR-covers-all design did). A person's vertical velocity is 0. A mask cut off by the left or right side of
@@ -34,9 +39,10 @@ from aprebot.core.log import get_logger
 from aprebot.core.messages import Perception, TrackSet
 from aprebot.perception.base import BadFrames, CameraBox, PerceptionModeError, PerceptionSource, register_mode
 from aprebot.perception.camera.bytetrack import ByteTracker, ByteTrackParams
-from aprebot.perception.camera.state import G_M_S2, Measurement, StateParams, VelocityEstimator, measure
+from aprebot.perception.camera.state import Measurement, MotionFit, MotionParams, StateParams, TrackMotion, measure
 from aprebot.perception.camera.depth_segment import Floor, SegmentParams, segment_box
-from aprebot.perception.fusion import CameraObservation, Fusion, FusionParams, camera_only_id
+from aprebot.perception.fusion import (CameraObservation, Fusion, FusionParams, camera_only_id, camera_state_covariance,
+                                       fuse_per_axis, los_frame)
 from aprebot.perception.lidar.pipeline import LidarPerception
 from aprebot.core.frames import LidarFrame, Odometry, RGBDFrame, SensorRig
 from aprebot.core.transforms import Transform
@@ -48,46 +54,45 @@ CAMERA_STAGES = ("detect", "track", "segment", "state")
 
 
 class CameraTrack:
-    """One ByteTrack track lifted to 3-D: its latest measurement, velocity and class votes;
+    """One ByteTrack track lifted to 3-D: its latest measurement, motion model and class votes;
     ``radius_gain`` is the weight of a new measurement in its running radius
-    (``camera_state.radius_gain``)."""
+    (``camera_state.radius_gain``); ``origin`` (3,) m, W: the camera's optical centre when it was
+    last measured."""
 
-    def __init__(self, track_id: int, window_s: float, t_s: float, radius_gain: float):
+    def __init__(self, track_id: int, motion: MotionParams, t_s: float, radius_gain: float):
         self.id = track_id
         self.radius_gain = float(radius_gain)
         self.seen_s = float(t_s)  # time of the newest measurement (s), or of the track's start
         self.measured = 0  # 3-D measurements so far
-        self.velocity = VelocityEstimator(window_s)
+        self.motion = TrackMotion(motion)
         self.last: Measurement | None = None
         self.r_m = 0.0
         self.votes: dict[str, float] = {}
         self.xyxy = np.zeros(4)
+        self.origin = np.zeros(3)
 
     @property
     def label(self) -> str:
         return max(self.votes, key=self.votes.get) if self.votes else ""
 
-    def add(self, m: Measurement, score: float) -> None:
+    def add(self, m: Measurement, score: float, ground_z_m: float | None = None) -> None:
+        """A new measurement with its detector score, over the floor at ``ground_z_m`` (m, W)."""
         self.votes[m.label] = self.votes.get(m.label, 0.0) + float(score)
-        ballistic = m.label == "ball" and m.airborne
-        self.velocity.add(m.t_s, m.p, ballistic)
+        self.motion.add(m.t_s, m.p, m.label == "ball" and m.airborne, m.r, ground_z_m)
         g = self.radius_gain
         self.r_m = m.r if self.last is None else (1 - g) * self.r_m + g * m.r
         self.last = m
         self.seen_s = m.t_s
         self.measured += 1
 
+    def fit(self) -> MotionFit:
+        """The motion of the track's class at its newest measurement (:class:`TrackMotion`)."""
+        return self.motion.fit(self.label)
+
     def state(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """Position (3,) m and velocity (3,) m/s in W at ``t_s``, extrapolated from the newest
         measurement (under gravity for a ball in flight); a person's vertical velocity is 0."""
-        v = self.velocity.velocity()
-        if self.label == "human":
-            v[2] = 0.0
-        dt = t_s - self.last.t_s
-        p = self.last.p + v * dt
-        if self.last.label == "ball" and self.last.airborne:
-            p[2] -= 0.5 * G_M_S2 * dt * dt
-            v[2] -= G_M_S2 * dt
+        p, v, _, _ = self.fit().at(t_s)
         return p, v
 
 
@@ -104,6 +109,7 @@ class CameraPipeline:
         self.tracker = ByteTracker(ByteTrackParams.from_config(config))
         self.segment = SegmentParams.from_config(config)
         self.state = StateParams.from_config(config)
+        self.motion = MotionParams.from_config(config)
         self.max_gap_s = config.camera_state.max_gap_s
         self.hold_s = config.camera_state.hold_s
         self.radius_gain = config.camera_state.radius_gain
@@ -138,7 +144,7 @@ class CameraPipeline:
         for b, seg in zip(boxes, masks):
             tr = self.tracks.get(b.id)
             if tr is None:
-                tr = self.tracks[b.id] = CameraTrack(b.id, self.state.velocity_window_s, frame.t_s, self.radius_gain)
+                tr = self.tracks[b.id] = CameraTrack(b.id, self.motion, frame.t_s, self.radius_gain)
                 self.counts["tracks"] += 1
             tr.xyxy = np.asarray(det.xyxy[b.det_index], dtype=float)
             if seg is None:
@@ -150,7 +156,8 @@ class CameraPipeline:
                         ground_z_m, self.state)
             if m is None:
                 continue
-            tr.add(m, float(det.score[b.det_index]))
+            tr.add(m, float(det.score[b.det_index]), ground_z_m)
+            tr.origin = np.asarray(world_from_camera.t, dtype=float)
             observations.append(CameraObservation(tr.id, tr.xyxy, m.p, m.z_measured))
         t4 = clock()
         self.counts["detections"] += len(det)
@@ -246,13 +253,15 @@ class LidarCameraPerception(PerceptionSource):
 
     def _camera_tracks(self, t_s: float, lidar: TrackSet) -> TrackSet:
         """The camera tracks measured within ``camera_state.hold_s`` of ``t_s``, extrapolated to
-        ``t_s``: the bound ones under their LiDAR ids, then those with no LiDAR partner under
-        :func:`camera_only_id` (when ``fusion.camera_only``)."""
+        ``t_s``: the bound ones under their LiDAR ids (their state combined with the LiDAR
+        track's, :meth:`_fused`), then those with no LiDAR partner under :func:`camera_only_id`
+        (when ``fusion.camera_only``)."""
         ids, ps, vs, rs, labels = [], [], [], [], []
         hold = self.camera.hold_s
+        prm = self.fusion.params
 
-        def add(track_id, tr):
-            p, v = tr.state(t_s)
+        def add(track_id, tr, row=None):
+            p, v = tr.state(t_s) if row is None or not prm.per_axis else self._fused(t_s, tr, lidar, row)
             ids.append(track_id)
             ps.append(p)
             vs.append(v)
@@ -264,8 +273,7 @@ class LidarCameraPerception(PerceptionSource):
             tr = self.camera.tracks.get(cid)
             if tr is None or tr.last is None or lid in ids or t_s - tr.last.t_s > hold:
                 continue
-            add(lid, tr)
-        prm = self.fusion.params
+            add(lid, tr, lidar.index_of(lid))
         if prm.camera_only:
             for cid in sorted(self.camera.tracks):
                 tr = self.camera.tracks[cid]
@@ -278,6 +286,31 @@ class LidarCameraPerception(PerceptionSource):
         if not ids:
             return TrackSet.empty()
         return TrackSet.from_arrays(ids, ps, vs, rs, labels)
+
+    def _fused(self, t_s: float, tr: CameraTrack, lidar: TrackSet, row: int) -> tuple[np.ndarray, np.ndarray]:
+        """Position (3,) m and velocity (3,) m/s in W at ``t_s`` of a camera track and the LiDAR
+        track in ``row`` of ``lidar``, combined per axis of the camera's line of sight by inverse
+        variance (:func:`~aprebot.perception.fusion.fuse_per_axis`): the camera's variances from its
+        fit and ``fusion``'s camera σ, the LiDAR's from ``fusion``'s LiDAR σ. A stick keeps the
+        camera's position (its tip; the LiDAR's is the shaft's centre), a height the camera did
+        not measure is the LiDAR's, a person's vertical velocity is 0."""
+        noise = self.fusion.params.noise
+        fit = tr.fit()
+        p_c, v_c, _, _ = fit.at(t_s)
+        ray = p_c - tr.origin
+        d = float(np.linalg.norm(ray))
+        R = los_frame(ray)
+        var_p, var_v = camera_state_covariance(fit, t_s, noise.camera_sigma(d), noise.unknown_velocity_m_s)
+        if not tr.last.z_measured:
+            var_p[2] = np.inf
+        lp = noise.lidar_sigma(d) ** 2
+        lv = np.full(3, noise.lidar_velocity_m_s ** 2)
+        label = tr.label
+        p = p_c if label == "stick" else fuse_per_axis(p_c, var_p, lidar.p[row], lp, R)[0]
+        v = fuse_per_axis(v_c, var_v, lidar.v[row], lv, R)[0]
+        if label == "human":
+            v[2] = 0.0
+        return p, v
 
     def inspect(self) -> dict:
         out = self.lidar.inspect()
@@ -295,7 +328,7 @@ class LidarCameraPerception(PerceptionSource):
 
 
 @register_mode("lidar+camera", "LiDAR scanning (Alg. 1) + RGB-D active focusing (Alg. 2): detector, ByteTrack, "
-               "depth BFS; the camera's state replaces the LiDAR's for the target it sees")
+               "depth BFS; the camera's and the LiDAR's states combined per axis for the target it sees")
 def _lidar_camera(config, rig: SensorRig, oracle):
     from aprebot.perception.camera.detector import DetectorError
 

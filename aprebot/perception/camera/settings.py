@@ -49,9 +49,10 @@ register_section(
         float_param("buffer_s", 1.0, "s", "a lost track is kept this long for re-association (ByteTrack's track_buffer)",
            0, 30),
         float_param("min_box_px", 4.0, "px", "boxes narrower or lower than this are ignored", 0, 100),
-        float_param("velocity_noise", 0.05, "1/frame", "Kalman process noise of the box velocity, per px of box height per "
-           "frame (ByteTrack's 1/160 suits walkers at 30 Hz; a ball falling near the camera at 15 Hz accelerates "
-           "across the image)", lo=0, lo_open=True),
+        float_param("velocity_diffusion", 2.9, "1/s^1.5", "Kalman process noise of the box velocity: its random walk "
+           "per px of box height, σ of the change over 1 s (px/s per px, per √s); per frame it is this·rate^-1.5 "
+           "(0.05 at 15 Hz, 0.018 at 30 Hz; ByteTrack's 1/160 per frame at 30 Hz, 1.03, suits walkers; a ball falling near the "
+           "camera accelerates across the image)", lo=0, lo_open=True),
         float_param("buffer_scale", 0.5, "-", "association uses the IoU of the predicted and detected boxes each grown by "
            "this share of their width and height on each side (buffered IoU: a small fast ball moves more than its "
            "size between frames; 0: ByteTrack's plain IoU)", 0, 5),
@@ -61,7 +62,8 @@ register_section(
 register_section(
     "camera_state",
     "3-D state of a camera track: depth BFS segmentation seeded at the box centre, back-projection, "
-    "camera → world, centroid, effective radius, velocity by smoothed differencing",
+    "camera → world, centroid, effective radius; velocity by a ballistic fit (a ball in the air), a constant-velocity "
+    "fit (a stick's tip) or smoothed differencing (a person)",
     [
         float_param("depth_tol_m", 0.06, "m", "τ_depth: a pixel joins the mask when its depth differs from its neighbour's "
            "by less than this (cv2.floodFill, floating range)", 0.001, 1),
@@ -86,9 +88,16 @@ register_section(
         float_param("radius_pad_m", 0.0, "m", "added to the radius measured across the line of sight", 0, 1),
         float_param("radius_gain", 0.3, "-", "weight of a new measurement in a track's running radius (exponential "
            "smoothing; 1: each frame's own)", 0, 1, lo_open=True),
-        float_param("velocity_window_s", 0.3, "s", "velocity: least-squares slope of the positions over this long", 0.05, 2),
+        float_param("velocity_window_s", 0.3, "s", "a person's velocity: least-squares slope of the positions over this "
+           "long", 0.05, 2),
+        float_param("ballistic_window_s", 0.5, "s", "a ball in the air: least-squares ballistic fit (gravity known) over its "
+           "measurements this long back, since its last ground contact", 0.05, 5),
+        float_param("stick_window_s", 0.2, "s", "a stick's tip, and a ball on the ground: constant-velocity least-squares fit "
+           "over this long", 0.05, 2),
+        float_param("ballistic_gate_m", 0.4, "m", "a ball measured farther than this from its ballistic fit's prediction "
+           "restarts the fit (caught, deflected, another object)", 0.05, 10),
         float_param("hold_s", 0.15, "s", "the camera has a target only while its newest 3-D measurement is at most this old "
-           "(two frames at 15 Hz); in between the LiDAR's state stands in", 0.01, 5),
+           "(two frame gaps at 15 Hz, four at 30 Hz); in between the LiDAR's state stands in", 0.01, 5),
         float_param("max_gap_s", 0.35, "s", "a camera track without a 3-D measurement for this long is dropped (it keeps its "
            "binding to a LiDAR id until then)", 0.05, 5),
     ],
@@ -97,17 +106,36 @@ register_section(
 register_section(
     "fusion",
     "which LiDAR track a camera track is: projection of the LiDAR tracks into the image, 3-D gating, "
-    "Hungarian assignment; a bound camera track reports under the LiDAR track's id, replacing its state",
+    "Hungarian assignment; a bound camera track reports under the LiDAR track's id, the two sensors' states combined "
+    "per axis of the line of sight",
     [
         float_param("gate_m", 0.8, "m", "a camera track and a LiDAR track farther apart than this (3-D, m) are not "
            "the same object", 0.05, 10),
         float_param("box_margin", 0.25, "-", "the LiDAR track must project inside the box grown by this fraction of "
            "its size on each side", 0, 5),
-        int_param("confirm_frames", 2, "frames", "camera frames a pairing must hold before the camera takes over", 1, 30),
+        float_param("confirm_s", 0.13, "s", "a pairing must hold for this long of camera frames before the camera takes "
+           "over (round(confirm_s · camera.rate_hz) frames, at least 1: 2 at 15 Hz, 4 at 30 Hz)", 0, 2),
         float_param("release_gate_m", 1.2, "m", "a bound pair drifting farther apart than this is unbound", 0.05, 10),
         Param("camera_only", bool, True, "-", "report a camera track with no LiDAR partner (an object the LiDAR misses) "
               "under its own id, −(camera track id), which no LiDAR id (≥ 1) can take; its threat is T^C"),
-        int_param("camera_only_min_frames", 3, "frames", "3-D measurements a camera track needs before it is reported "
-           "without a LiDAR partner", 1, 30),
+        float_param("camera_only_min_s", 0.2, "s", "a camera track needs this long of 3-D measurements before it is "
+           "reported without a LiDAR partner (round(camera_only_min_s · camera.rate_hz) measurements, at least 1: 3 at "
+           "15 Hz, 6 at 30 Hz)", 0, 2),
+        Param("per_axis", bool, True, "-", "a bound track's state combines the camera's and the LiDAR's per axis of the "
+              "camera's line of sight, each weighted by its inverse variance (false: the camera's replaces the LiDAR's)"),
+        float_param("camera_range_m", 0.01, "m", "camera: σ of a 3-D measurement along the line of sight at 0 m", 0, 1),
+        float_param("camera_range_per_m2", 0.004, "1/m", "camera: ... plus this times the range squared (a stereo depth's "
+           "error grows with z²: the D435's per-pixel RMS error, subpixel·z²/(f·baseline), is ~0.005·z² m at 424 px wide "
+           "(f ≈ 310 px, 50 mm, 0.08 px); a mask's centre averages many pixels)",
+           0, 1),
+        float_param("camera_across_m", 0.005, "m", "camera: σ of a 3-D measurement across the line of sight at 0 m", 0, 1),
+        float_param("camera_across_rad", 0.003, "rad", "camera: ... plus this times the range (about a pixel)", 0, 0.1),
+        float_param("lidar_range_m", 0.03, "m", "LiDAR: σ of a track's position along the camera's line of sight", 0.001, 1),
+        float_param("lidar_across_m", 0.04, "m", "LiDAR: σ of a track's position across the line of sight at 0 m (its "
+           "returns sample an object sparsely across its beams)", 0.001, 1),
+        float_param("lidar_across_rad", 0.005, "rad", "LiDAR: ... plus this times the range", 0, 0.1),
+        float_param("lidar_velocity_m_s", 0.3, "m/s", "LiDAR: σ of a track's velocity per axis", 0.001, 10),
+        float_param("unknown_velocity_m_s", 5.0, "m/s", "σ of a camera track's velocity before it has one (a single "
+           "measurement since it started or restarted)", 0.1, 100),
     ],
 )

@@ -29,7 +29,8 @@ Pure numpy/scipy stages, each a function of arrays, so each can be tested and ti
   its width across the line of sight, a centre placed ``surface_offset`` radii behind the seen
   surface (a LiDAR only sees an object's near side), and the mean time of its points. An
   elongated cluster (a poked stick) is reported by its end nearest the sensor with a small
-  radius: the part that would hit the robot, not the middle of a shaft.
+  radius (the part that would hit the robot, not the middle of a shaft), with its long axis and
+  the time of that end point. Each cluster's member points and their times are handed on too.
 """
 
 from __future__ import annotations
@@ -353,13 +354,14 @@ class BoxParams:
     radius_max_m: float
     surface_offset: float
     compact_height_ratio: float
+    smear_max_residual_m: float = 0.0
 
     @staticmethod
     def from_config(config) -> "BoxParams":
         lt = config.lidar_tracking
         return BoxParams(lt.min_cluster_points, lt.max_cluster_size_m, lt.static_cluster_fraction,
                          lt.elongation_ratio, lt.elongated_min_length_m, lt.radius_pad_m, lt.radius_min_m,
-                         lt.radius_max_m, lt.surface_offset, lt.compact_height_ratio)
+                         lt.radius_max_m, lt.surface_offset, lt.compact_height_ratio, lt.smear_max_residual_m)
 
 
 @dataclass(frozen=True)
@@ -372,7 +374,11 @@ class Clusters:
     ``center`` is its nearest point: the motion-consistency filter looks at this one),
     ``elongated`` (n,) bool: a pole, reported by its nearest point, ``t_max_s`` (n,) time of its
     newest point (s; the sliding window can hand a track the same points twice), ``compact`` (n,)
-    bool: at most ``compact_height_ratio`` radii tall (a ball, in the air or on the ground)."""
+    bool: at most ``compact_height_ratio`` radii tall (a ball, in the air or on the ground),
+    ``axis`` (n, 2): a pole's long axis (horizontal unit vector in W, pointing to its reported
+    end; zero for the others), ``end_t_s`` (n,): the time (s) of a pole's reported end point
+    (``t_s`` for the others). The member points, when given: ``pts`` (K, 3) m and ``pts_t`` (K,) s,
+    cluster j's being rows ``pts_start[j]:pts_start[j + 1]`` (``pts_start`` (n + 1,))."""
 
     center: np.ndarray
     radius: np.ndarray
@@ -386,6 +392,11 @@ class Clusters:
     elongated: np.ndarray | None = None
     t_max_s: np.ndarray | None = None
     compact: np.ndarray | None = None
+    axis: np.ndarray | None = None
+    end_t_s: np.ndarray | None = None
+    pts: np.ndarray | None = None
+    pts_t: np.ndarray | None = None
+    pts_start: np.ndarray | None = None
 
     def __post_init__(self):
         for name in ("airborne", "grounded", "elongated", "compact"):
@@ -395,6 +406,18 @@ class Clusters:
             object.__setattr__(self, "centroid", self.center)
         if self.t_max_s is None:
             object.__setattr__(self, "t_max_s", self.t_s)
+        if self.axis is None:
+            object.__setattr__(self, "axis", np.zeros((self.center.shape[0], 2)))
+        if self.end_t_s is None:
+            object.__setattr__(self, "end_t_s", self.t_s)
+
+    def members(self, j: int) -> tuple[np.ndarray, np.ndarray]:
+        """Cluster ``j``'s points (k, 3) m, W, and their times (k,) s; without member points,
+        its centroid at its mean time, once."""
+        if self.pts is None:
+            return self.centroid[j:j + 1], self.t_s[j:j + 1]
+        a, b = int(self.pts_start[j]), int(self.pts_start[j + 1])
+        return self.pts[a:b], self.pts_t[a:b]
 
     def __len__(self) -> int:
         return int(self.center.shape[0])
@@ -416,7 +439,9 @@ def cluster_boxes(points: np.ndarray, times: np.ndarray, labels: np.ndarray, sen
     half).
     A cluster whose horizontal spread is ``elongation_ratio`` times longer than wide and at least
     ``elongated_min_length_m`` long is reported at its point nearest the sensor, radius
-    ``radius_min_m`` + pad. Clusters with fewer than ``min_points`` points, wider than
+    ``radius_min_m`` + pad, unless its points' positions along that length, fitted against their
+    times, leave a residual of at most ``smear_max_residual_m`` (a fast ball's trail over the
+    sliding window). Clusters with fewer than ``min_points`` points, wider than
     ``max_size_m``, or with at least ``static_fraction`` of their points flagged in ``static``
     (N,) bool are dropped."""
     keep = labels >= 0
@@ -468,12 +493,32 @@ def cluster_boxes(points: np.ndarray, times: np.ndarray, labels: np.ndarray, sen
     lam1, lam2 = half_tr + root, np.maximum(half_tr - root, 0.0)
     elong = (lam1 > bp.elongation_ratio ** 2 * np.maximum(lam2, 1e-6)) \
         & (np.sqrt(12.0 * lam1) >= bp.elongated_min_length_m)
+    if elong.any() and bp.smear_max_residual_m > 0:
+        # a length that the points' times explain is a mover's trail over the sliding window (a fast
+        # ball), not a pole: the points' position along the long axis against their time leaves
+        # little residual
+        for k in np.flatnonzero(elong):
+            e = np.array([sxy[k], lam1[k] - sxx[k]]) if abs(sxy[k]) > 1e-12 else \
+                (np.array([1.0, 0.0]) if sxx[k] >= syy[k] else np.array([0.0, 1.0]))
+            sl = slice(starts[k], starts[k] + counts[k])
+            sa, ta = dxy[sl] @ e / max(float(np.hypot(e[0], e[1])), 1e-12), t[sl] - tmean[k]
+            vt = float(ta @ ta)
+            if vt > 0 and (float(sa @ sa) - float(sa @ ta) ** 2 / vt) / counts[k] <= bp.smear_max_residual_m ** 2:
+                elong[k] = False
+    axis = np.zeros((starts.size, 2))
+    end_t = tmean.copy()
     if elong.any():
         d2 = np.einsum("ij,ij->i", rel, rel)
         first = np.lexsort((d2, cid))  # by cluster, nearest first
         nearest = first[np.r_[True, cid[first][1:] != cid[first][:-1]]]
         for k in np.flatnonzero(elong):
             center[k] = p[nearest[k]]
+            end_t[k] = t[nearest[k]]
+            # the long axis: eigenvector of the larger eigenvalue, pointing to the reported end
+            e = np.array([sxy[k], lam1[k] - sxx[k]]) if abs(sxy[k]) > 1e-12 else \
+                (np.array([1.0, 0.0]) if sxx[k] >= syy[k] else np.array([0.0, 1.0]))
+            e /= max(float(np.hypot(e[0], e[1])), 1e-12)
+            axis[k] = e if float((center[k, :2] - mean[k, :2]) @ e) >= 0 else -e
         radius = np.where(elong, np.clip(2.0 * np.sqrt(lam2) + bp.radius_pad_m, bp.radius_min_m,
                                          bp.radius_max_m), radius)
     size_xy = np.max(bmax[:, :2] - bmin[:, :2], axis=1)
@@ -483,5 +528,9 @@ def cluster_boxes(points: np.ndarray, times: np.ndarray, labels: np.ndarray, sen
     box_min = np.column_stack([center[:, :2] - radius[:, None], bmin[:, 2]])
     box_max = np.column_stack([center[:, :2] + radius[:, None], bmax[:, 2]])
     airborne = compact & ~grounded & ~elong
+    # the member points of the kept clusters, cluster by cluster (the tracker's ballistic fits)
+    rows = np.repeat(ok, counts)
+    start = np.r_[0, np.cumsum(counts[ok])]
     return Clusters(center[ok], radius[ok], box_min[ok], box_max[ok], tmean[ok], counts[ok], airborne[ok],
-                    grounded[ok], mean[ok], elong[ok], tmax[ok], (compact & ~elong)[ok])
+                    grounded[ok], mean[ok], elong[ok], tmax[ok], (compact & ~elong)[ok], axis[ok], end_t[ok],
+                    p[rows], t[rows], start)

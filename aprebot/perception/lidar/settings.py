@@ -14,8 +14,8 @@ from aprebot.config.params import Param
 register_section(
     "lidar_tracking",
     "LiDAR omnidirectional scanning (Alg. 1): registration, filtering, DBSCAN, Hungarian "
-    "association, birth/death, motion-consistency filter, constant-velocity Kalman smoothing "
-    "(durations in s are turned into frames at lidar.rate_hz)",
+    "association, birth/death, motion-consistency filter, constant-velocity Kalman smoothing, least-squares "
+    "fits of fast movers (durations in s are turned into frames at lidar.rate_hz)",
     [
         # registration and frame checks
         Param("deskew", bool, True, "-", "move each point with the pose at its own timestamp (else the frame stamp's)"),
@@ -68,13 +68,19 @@ register_section(
         float_param("elongation_ratio", 4.0, "-", "a cluster this many times longer than wide (horizontal std) is a "
            "pole: it is reported by its end nearest the sensor", lo=1),
         float_param("elongated_min_length_m", 0.6, "m", "... if it is at least this long", 0, 10),
+        float_param("smear_max_residual_m", 0.1, "m", "... and unless its points' positions along its length, fitted "
+           "against their times, leave a residual σ of at most this: the trail of a fast ball over the sliding window "
+           "(0: never)", 0, 1),
         float_param("compact_height_ratio", 2.5, "r", "a cluster at most this many radii tall is compact (a ball): "
            "its centre height is the mean of its points, or its top − r when it reaches the ground; a taller one's "
            "is its box middle", lo=0),
         float_param("ground_touch_voxels", 1.5, "voxels", "a box whose bottom is within ground_cut_m + this many voxel "
            "edges of the ground stands on the ground (a person, a rolling ball: not airborne)", 0, 20),
         # association and life cycle
-        float_param("gate_m", 1.0, "m", "largest horizontal distance from a track's prediction to its detection", 0.05, 10),
+        float_param("gate_m", 1.0, "m", "largest horizontal distance from a track's prediction to its detection ...", 0.05, 10),
+        float_param("gate_slack_m", 0.4, "m", "... and at most this ...", 0, 10),
+        float_param("gate_speed_m_s", 12.0, "m/s", "... plus this times the time since the track's last detection (a "
+           "prediction drifts no faster: 1 m over a 20 Hz frame, 0.64 m over a 50 Hz one)", lo=0),
         float_param("absorb_dt_s", 0.03, "s", "a second cluster this much earlier or later in the same frame ...", 0, 1),
         float_param("absorb_gate_m", 0.4, "m", "... and this close to a matched track's prediction at its time is that "
            "track seen again (a fast ball smeared over one frame), not a new track", 0, 5),
@@ -82,25 +88,42 @@ register_section(
            "only update tracks: a far ball returns 2-4 points)", 1, 1000),
         float_param("confirm_nis", 16.0, "-", "a tentative track whose detection lands over this many predicted σ² from its "
            "prediction starts counting its hits again", lo=0, lo_open=True),
-        int_param("confirm_hits", 4, "frames", "consistent detections a new track needs before it is confirmed (4 at 20 Hz: 0.15 s)", 1, 50),
+        float_param("confirm_s", 0.15, "s", "a new track is confirmed after consistent detections over this long (one at "
+           "its start, then one per frame: 4 at 20 Hz)", 0, 5),
         float_param("repeat_cost_m", 0.5, "m", "added to the association cost of a cluster with no point newer than "
            "its track has had (the sliding window holds a fast ball where it was and where it is: the newer "
            "cluster wins)", lo=0),
-        int_param("fast_confirm_frames", 2, "detections", "a track whose last this many detections were compact, off "
-           "the ground, on its predicted path (a thrown ball: never static clutter) ...", 1, 50),
-        float_param("fast_nis", 4.0, "-", "... (on its path: within confirm_nis predicted σ² of its prediction "
-           "horizontally, and within this many for a track not yet confirmed: clutter points can pair into a path) ...",
-           lo=0, lo_open=True),
-        float_param("fast_speed_m_s", 2.0, "m/s", "... at a filtered 3-D speed of at least this is confirmed and dynamic "
-           "at once", lo=0),
-        int_param("tentative_coast_frames", 1, "frames", "frames an unconfirmed track survives without a detection", 0, 100),
+        # fast movers (a thrown ball: never static clutter) are confirmed and dynamic at once
+        float_param("fast_speed_m_s", 2.0, "m/s", "a track whose ballistic fit's 3-D speed less fast_sigma_margin of its "
+           "standard error is at least this is a fast mover, confirmed and dynamic at once ...", lo=0),
+        float_param("fast_sigma_margin", 2.0, "σ", "... (that margin: the fit must be clearly that fast, not by its noise; "
+           "for a track that split off a person) ...", lo=0),
+        float_param("fast_sigma_margin_alone", 3.0, "σ", "... (and for any other track: it has no thrower to leave) ...",
+           lo=0),
+        int_param("fast_min_detections", 3, "detections", "... once its fit holds this many detections ...", 2, 50),
+        int_param("fast_split_detections", 2, "detections", "... or this many when it was born beside a person-sized "
+           "track and now moves away from it, clear of it (a ball leaving the thrower's hand) ...", 2, 50),
+        float_param("fast_min_span_s", 0.03, "s", "... spanning at least this ...", 0, 1),
+        float_param("fast_max_chi2", 2.0, "-", "... with a χ² per degree of freedom of at most this (a ball's fits: "
+           "median 0.6, p90 1.4) ...", lo=0, lo_open=True),
+        float_param("fast_max_radius_m", 0.3, "m", "... and its radius is at most this (a ball's, with its trail over the "
+           "sliding window across the line of sight)", 0, 2),
+        float_param("fast_parent_gate_m", 1.5, "m", "a new track is born beside a person-sized track whose centre is "
+           "within this (horizontal) ...", 0, 10),
+        float_param("fast_parent_min_height_m", 1.0, "m", "... that track's box being at least this tall", 0, 3),
+        float_param("fast_away_cos", 0.5, "-", "moving away from that person: the cosine between its horizontal velocity "
+           "and the direction from the person's centre is at least this", -1, 1),
+        float_param("fast_split_clearance_m", 0.45, "m", "clear of that person: at least this far from its centre "
+           "(horizontal; a person's part seen alone is not)", 0, 5),
+        float_param("tentative_coast_s", 0.1, "s", "how long an unconfirmed track survives without a detection (a far "
+           "ball is hit every 30-100 ms)", 0, 5),
         float_param("max_coast_s", 0.3, "s", "how long a confirmed track survives without a detection", 0, 10),
         float_param("shape_gain", 0.3, "-", "weight of a new detection in a track's smoothed radius and in its "
            "smoothed offset from the points' centroid to the object's centre (1: no smoothing)", 0, 1, lo_open=True),
         # motion-consistency filter
         float_param("motion_window_s", 0.5, "s", "the filter looks at the detections of a track over this long (k frames)",
            0.05, 10),
-        int_param("motion_min_frames", 4, "frames", "... once it has at least this many detections", 2, 100),
+        float_param("motion_min_s", 0.2, "s", "... once it has detections over at least this long (one per frame)", 0, 10),
         float_param("motion_eps_p_m2", 0.003, "m²", "ε_p: a track is dynamic when tr(Σ_p) of its positions exceeds this",
            lo=0),
         float_param("motion_eps_v_m_s", 0.5, "m/s", "ε_v: ... or the spread of its speed (0.7413 × interquartile range) exceeds this", lo=0),
@@ -131,13 +154,13 @@ register_section(
            "previous point count (a split) stays out of the motion test", 0, 1),
         float_param("motion_points_ratio_max", 1.8, "-", "... and one with more than this multiple of it (a merge "
            "with a neighbour)", lo=1),
-        int_param("motion_speed_after_hits", 3, "detections", "a track's filtered speed enters the σ_v test only "
-           "after this many detections (before, it is the Kalman start-up transient)", 0, 100),
+        float_param("motion_speed_after_s", 0.15, "s", "a track's filtered speed enters the σ_v test only after "
+           "detections over this long (one per frame; before, it is the Kalman start-up transient)", 0, 10),
         float_param("relabel_jump_m", 0.2, "m", "a centroid farther than this horizontally from the median of the "
            "window's is a jump; a few such (at most a third of the window), the rest still, are a merge or split "
            "with a neighbour: left out of Σ_p, and σ_v is not judged", lo=0, lo_open=True),
-        float_param("relabel_start_step_m", 0.03, "m", "... unless the newest is far and each of the last two steps "
-           "between centroids exceeds this: a start from rest, which goes on", lo=0),
+        float_param("relabel_start_speed_m_s", 0.6, "m/s", "... unless the newest is far and each of the last two steps "
+           "between centroids is faster than this: a start from rest, which goes on", lo=0),
         # Kalman smoothing (constant velocity, white-noise acceleration, per axis)
         float_param("accel_noise_xy_m_s2", 4.0, "m/s²", "process noise: acceleration σ horizontally", lo=0, lo_open=True),
         float_param("accel_noise_z_m_s2", 0.7, "m/s²", "process noise: acceleration σ vertically, constant-velocity height model",
@@ -159,6 +182,36 @@ register_section(
            "mean NIS, per detection", 0, 1, hi_open=True),
         float_param("model_fit_nis_cap", 25.0, "-", "a squared innovation counts at most this many σ² in that "
            "running mean (one outlier does not decide the model)", lo=0, lo_open=True),
+        # least-squares fits from a track's own points (a compact mover off the ground, a pole's end)
+        float_param("ballistic_window_s", 0.5, "s", "a compact track off the ground is fitted a ballistic path over its "
+           "points of the last this long (since its last bounce)", 0.02, 5),
+        float_param("ballistic_burst_gap_s", 0.008, "s", "... taking a detection's points as bursts split at gaps of "
+           "this in their stamps (the scan pattern crosses a ball for a few ms every 30-100 ms)", 0, 1),
+        int_param("ballistic_max_detections", 30, "bursts", "... at most this many bursts", 3, 500),
+        float_param("ballistic_max_size_m", 0.6, "m", "a detection whose new points span more than this (any axis) is no "
+           "compact mover: it ends the fit", 0.05, 5),
+        float_param("ballistic_point_sigma_m", 0.045, "m", "σ of a point about its detection's mean (the scatter over a "
+           "ball's seen side)", lo=0, lo_open=True),
+        float_param("ballistic_centroid_sigma_m", 0.02, "m", "σ of a detection's mean as a whole (which part of the "
+           "surface the scan pattern hit)", lo=0, lo_open=True),
+        float_param("ballistic_min_span_s", 0.02, "s", "the fit stands for the track (instead of the Kalman state) once "
+           "it holds 2 detections spanning this (3 after dropping inconsistent ones) ...", 0, 1),
+        float_param("ballistic_max_chi2", 2.5, "-", "... and its χ² per degree of freedom is at most this (else its "
+           "oldest detections are dropped)", lo=0, lo_open=True),
+        float_param("ballistic_cv_margin", 9.0, "-", "a constant-velocity fit of the same points whose χ² is lower by "
+           "more than this is taken instead (no gravity: a stick's fragment, a hand)", lo=0),
+        float_param("bounce_pos_sigma_m", 0.05, "m", "after a bounce the fit restarts from a prior at the contact: "
+           "position σ ...", lo=0, lo_open=True),
+        float_param("bounce_vel_sigma_m_s", 0.5, "m/s", "... and velocity σ (about (vx, vy, −e·vz))", lo=0, lo_open=True),
+        float_param("bounce_min_speed_m_s", 0.5, "m/s", "a bounce slower than this ends the fit (the ball rolls: the "
+           "Kalman state takes over)", lo=0),
+        float_param("pole_window_s", 0.3, "s", "a pole's velocity is its reported end's position along its long axis "
+           "fitted against time over this long", 0.02, 5),
+        float_param("pole_tip_sigma_m", 0.05, "m", "σ of a pole end's position along its axis", lo=0, lo_open=True),
+        float_param("pole_sigma_margin", 1.5, "σ", "a pole's speed along its axis under this many of its standard errors "
+           "is reported as 0 (a held stick's end jitters along the shaft)", lo=0),
+        float_param("pole_max_turn_deg", 20.0, "deg", "detections whose axis is turned more than this from the newest "
+           "one's are left out of that fit", 0, 90),
     ],
 )
 

@@ -5,7 +5,8 @@
 
 - **Association.** Tracks are predicted to the detections' time; the cost of pairing track i
   with detection j is the paper's ``2‖Δp_xy‖ + |Δz| − IoU`` (3-D IoU of the predicted box and the
-  detected one). Pairs farther apart than ``gate_m`` horizontally are forbidden; the rest are
+  detected one). Pairs farther apart horizontally than ``gate_m``, or than ``gate_slack_m`` +
+  ``gate_speed_m_s`` × the time since the track's last detection, are forbidden; the rest are
   matched by ``scipy.optimize.linear_sum_assignment``, confirmed tracks first, tentative ones on
   what is left. Each pair's distance is taken from the track predicted to that detection's own
   time. A second cluster of a matched track later in the same frame (a fast ball smeared over the
@@ -16,12 +17,11 @@
   ball velocities better, 1.41 → 1.22 m/s RMSE on recorded paper trials, but slowed the sticks'
   confirmation, 0.42 → 0.64 s: a thin stick returns few points, and half its clusters are repeats.)
 - **Birth/death.** An unmatched detection of ``birth_min_points`` or more starts a tentative
-  track; ``confirm_hits`` consistent detections confirm it. A tentative track whose detection
+  track; consistent detections over ``confirm_s`` confirm it. A tentative track whose detection
   lands outside the ``confirm_nis`` gate of its prediction starts counting again (clutter points
   pair up into clusters, but not into a steady path); one missed more than
-  ``tentative_coast_frames`` frames in a row is dropped (a ball 6 m away returns 2–4 points and
-  is missed now and then). A confirmed track coasts (predicted, not updated) for up to
-  ``max_coast_frames`` missed frames, then dies. Ids are never reused.
+  ``tentative_coast_s`` in a row is dropped (a ball 6 m away is hit every 30–100 ms). A confirmed
+  track coasts (predicted, not updated) for up to ``max_coast_s``, then dies. Ids are never reused.
 - **Motion-consistency filter.** Over the last k detections a track is dynamic if
   tr(Σ_p) > ε_p (horizontal covariance of its detected centroids) or σ_v > ε_v (spread of its
   filtered speed, taken robustly as 0.7413 × its interquartile range). The birth detection and
@@ -48,9 +48,17 @@
   is not released while it stands still (for up to ``keep_still_frames``): a person who pauses
   before a lunge keeps its id and is reported throughout. The pipeline's static map does not age
   the cells under a kept track nor under a slow mover (:meth:`BoxTracker.footprints`).
-- **Fast movers.** A track whose last ``fast_confirm_frames`` detections were compact, off the
-  ground, on its predicted path (within ``fast_nis``, or ``confirm_nis`` once confirmed) and at
-  ``fast_speed_m_s`` or more is confirmed and dynamic at once (a thrown ball is never static
+- **Least-squares fits** (:mod:`~aprebot.perception.lidar.ballistic`, from each cluster's own
+  points and stamps). A compact track off the ground (never person-sized, never a pole) keeps a
+  ballistic fit of its new points since its last bounce; it stands for the track's state once it
+  holds 2 detections spanning ``ballistic_min_span_s`` with a χ² consistent with the noise (for a
+  track not yet fast, also while its velocity is no less certain than the filter's). A pole (a
+  track that had an elongated detection) reports its end moving along its long axis, fitted over
+  ``pole_window_s``. Rolling balls and people keep the Kalman state.
+- **Fast movers.** A track whose ballistic fit is clearly (``fast_sigma_margin``) faster than
+  ``fast_speed_m_s`` over ``fast_min_detections`` detections, or over ``fast_split_detections``
+  when it split off a person-sized track and moves away from it, is confirmed and dynamic at
+  once (:meth:`~aprebot.perception.lidar.ballistic.TrackFits.fast`: a thrown ball is never static
   clutter; a ball held still, then thrown, too).
 - **Kalman smoothing.** The filter follows the centroid of a cluster's points, which is steady
   from frame to frame; the reported position is that plus the smoothed offset to the object's
@@ -65,7 +73,8 @@
   plus gravity, bouncing off the ground with ``bounce_restitution``: a thrown ball) — and each
   track reports the one whose
   recent normalised innovations are clearly smaller (a two-model filter, the model chosen by its
-  fit rather than by a class label the LiDAR does not have). So the state arrays have four axes:
+  fit rather than by a class label the LiDAR does not have), unless the track's least-squares fit
+  has judged whether it falls. So the state arrays have four axes:
   x, y, z (constant velocity), z (ballistic).
 - **Manoeuvres.** An innovation far outside its predicted spread (a throw, the start of a poke,
   a bounce) reopens that axis's velocity uncertainty, so the filter re-learns the velocity in a
@@ -81,6 +90,7 @@ from scipy.optimize import linear_sum_assignment
 
 from aprebot.core.geometry import box_iou
 from aprebot.core.messages import TrackSet
+from aprebot.perception.lidar.ballistic import FitParams, TrackFits, nearest_within, same_object
 from aprebot.perception.lidar.frontend import Clusters
 
 __all__ = ["TrackerParams", "BoxTracker", "association_cost"]
@@ -92,9 +102,12 @@ _SAME_S = 1e-6  # a cluster whose newest point is no newer than this past a trac
 @dataclass(frozen=True)
 class TrackerParams:
     """The ``lidar_tracking`` section (:meth:`from_config`; its meaning and units are in
-    ``config/default.yaml``), durations turned into frames, and ``inputs.max_track_speed_m_s``."""
+    ``config/default.yaml``), durations turned into frames (the ``*_frames`` fields,
+    ``confirm_hits`` and ``motion_speed_after_hits``), and ``inputs.max_track_speed_m_s``."""
 
     gate_m: float
+    gate_slack_m: float
+    gate_speed_m_s: float
     confirm_hits: int
     max_coast_frames: int
     tentative_coast_frames: int
@@ -124,11 +137,20 @@ class TrackerParams:
     motion_points_ratio_max: float
     motion_speed_after_hits: int
     relabel_jump_m: float
-    relabel_start_step_m: float
+    relabel_start_speed_m_s: float
     keep_still_radius_m: float
-    fast_confirm_frames: int
-    fast_nis: float
     fast_speed_m_s: float
+    fast_min_detections: int
+    fast_split_detections: int
+    fast_min_span_s: float
+    fast_sigma_margin: float
+    fast_sigma_margin_alone: float
+    fast_max_radius_m: float
+    fast_parent_gate_m: float
+    fast_parent_min_height_m: float
+    fast_away_cos: float
+    fast_split_clearance_m: float
+    fast_max_chi2: float
     bounce_restitution: float
     repeat_cost_m: float
     keep_still_min_travel_m: float
@@ -138,6 +160,22 @@ class TrackerParams:
     slow_min_displacement_m: float
     slow_steady_share: float
     slow_min_height_m: float
+    ballistic_window_s: float
+    ballistic_burst_gap_s: float
+    ballistic_max_detections: int
+    ballistic_point_sigma_m: float
+    ballistic_centroid_sigma_m: float
+    ballistic_min_span_s: float
+    ballistic_max_chi2: float
+    ballistic_cv_margin: float
+    ballistic_max_size_m: float
+    bounce_pos_sigma_m: float
+    bounce_vel_sigma_m_s: float
+    bounce_min_speed_m_s: float
+    pole_window_s: float
+    pole_tip_sigma_m: float
+    pole_sigma_margin: float
+    pole_max_turn_deg: float
 
     @staticmethod
     def from_config(cfg) -> "TrackerParams":
@@ -145,7 +183,12 @@ class TrackerParams:
         lt = cfg.lidar_tracking
         rate = cfg.lidar.rate_hz
         frames = {"max_coast_frames": max(0, round(lt.max_coast_s * rate)),
+                  "tentative_coast_frames": max(0, round(lt.tentative_coast_s * rate)),
+                  # consistent detections over confirm_s: one at its start and one per frame after
+                  "confirm_hits": max(2, round(lt.confirm_s * rate) + 1),
                   "motion_window_frames": max(2, round(lt.motion_window_s * rate)),
+                  "motion_min_frames": max(2, round(lt.motion_min_s * rate)),
+                  "motion_speed_after_hits": max(0, round(lt.motion_speed_after_s * rate)),
                   "static_release_frames": max(1, round(lt.static_release_s * rate)),
                   "keep_still_frames": max(0, round(lt.keep_still_max_s * rate))}
         names = [f for f in TrackerParams.__dataclass_fields__ if f != "max_speed_m_s" and f not in frames]
@@ -154,10 +197,10 @@ class TrackerParams:
 
 
 def association_cost(pred_p: np.ndarray, pred_min: np.ndarray, pred_max: np.ndarray,
-                     det: Clusters, gate_m: float) -> np.ndarray:
+                     det: Clusters, gate_m) -> np.ndarray:
     """(n, m) cost 2‖Δp_xy‖ + |Δz| − IoU of tracks (predicted centres (n, 3), or (n, m, 3): each
     predicted to each detection's time; boxes (n, 3)) against detections; pairs over ``gate_m``
-    apart horizontally cost :data:`_FORBIDDEN`."""
+    (m; a number or (n, m)) apart horizontally cost :data:`_FORBIDDEN`."""
     d = (pred_p if pred_p.ndim == 3 else pred_p[:, None, :]) - det.center[None, :, :]
     dxy = np.hypot(d[..., 0], d[..., 1])
     cost = 2.0 * dxy + np.abs(d[..., 2]) - box_iou(pred_min, pred_max, det.box_min, det.box_max)
@@ -203,7 +246,20 @@ class BoxTracker:
         self._hist_speed: list[list[float]] = []
         self._hist_slow: list[list[tuple[float, float, float, float]]] = []  # (t s, x m, y m, box height m) over slow_window_s
         self.drift = np.zeros(n, dtype=bool)  # it passed the slow test when last judged (a person-sized steady mover)
+        # least-squares fits from the tracks' own points (:mod:`~aprebot.perception.lidar.ballistic`)
+        self._tf: list[TrackFits] = []
+        self.fit_on = np.zeros(n, dtype=bool)   # its ballistic fit stands for it
+        self.fit_falls = np.zeros(n, dtype=bool)  # ... with gravity (not the constant-velocity alternative)
+        self.fit_says = np.zeros(n, dtype=np.int8)  # its fit's verdict on its height: 1 falls, 0 does not, −1 none yet
+        self.fit_t = np.zeros(n)                # time of the fit's state (s)
+        self.fit_p = np.zeros((n, 3))           # the fit's centroid position then (m, W)
+        self.fit_v = np.zeros((n, 3))           # ... and velocity (m/s, W)
+        self.pole_on = np.zeros(n, dtype=bool)  # its along-axis fit stands for it
+        self.pole_t = np.zeros(n)
+        self.pole_p = np.zeros((n, 3))          # the pole's reported end (m, W) at pole_t
+        self.pole_v = np.zeros((n, 3))          # its velocity along the axis (m/s, W)
         self.counts = {"births": 0, "deaths": 0, "confirmed": 0}
+        self._fitp = FitParams.from_tracker(params)
         axy, az, ab = params.accel_noise_xy_m_s2, params.accel_noise_z_m_s2, params.accel_noise_ballistic_m_s2
         self._q = np.array([axy, axy, az, ab]) ** 2
         self._q_grounded = params.accel_noise_grounded_z_m_s2 ** 2
@@ -228,7 +284,11 @@ class BoxTracker:
         fit = self.fit[idx]
         clearly = (fit[:, 1] < self.params.ballistic_fit_ratio * fit[:, 0]) & (~self.grounded[idx] | self.compact[idx])
         # a fast mover that was born off the ground is falling unless its height says otherwise
-        return clearly | ((self.fast_run[idx] > 0) & self.airborne_prior[idx] & (fit[:, 1] <= fit[:, 0]))
+        kalman = clearly | ((self.fast_run[idx] > 0) & self.airborne_prior[idx] & (fit[:, 1] <= fit[:, 0]))
+        # where a least-squares fit of the track's points has judged (a fast mover's, or over 3
+        # detections or more: a hand swung, a box on a shelf do not fall), it decides
+        says = self.fit_says[idx]
+        return np.where(says >= 0, says == 1, kalman)
 
     def _state(self, idx: np.ndarray, dt: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Position (k, 3) m and velocity (k, 3) m/s of tracks ``idx``, each predicted ``dt`` (k,) s
@@ -241,7 +301,25 @@ class BoxTracker:
         b = self._ballistic(idx)
         p, v = X[:, :3].copy(), V[:, :3].copy()
         p[b, 2], v[b, 2] = X[b, 3], V[b, 3]
-        return p + self.offset[idx], v
+        p += self.offset[idx]
+        t = self.t_s[idx] + (0.0 if dt is None else np.asarray(dt, dtype=float))
+        f = self.fit_on[idx]
+        if f.any():  # the ballistic fit: its centroid path plus the centre offset, bouncing off the floor
+            k = idx[f]
+            tau = t[f] - self.fit_t[k]
+            c = self.fit_p[k] + self.offset[k]
+            vf = self.fit_v[k].copy()
+            pf = c + vf * tau[:, None]
+            falls = self.fit_falls[k]
+            if falls.any():
+                pf[falls, 2], vf[falls, 2] = self._fall(c[falls, 2], vf[falls, 2], tau[falls], self.r[k[falls]])
+            p[f], v[f] = pf, vf
+        q = self.pole_on[idx]
+        if q.any():  # a pole's end moving along its axis
+            k = idx[q]
+            p[q] = self.pole_p[k] + self.pole_v[k] * (t[q] - self.pole_t[k])[:, None]
+            v[q] = self.pole_v[k]
+        return p, v
 
     def _fall(self, z: np.ndarray, vz: np.ndarray, dt: np.ndarray, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The ballistic height model over ``dt`` (k,) s from heights ``z`` (k,) m and vertical
@@ -347,8 +425,13 @@ class BoxTracker:
             half = np.column_stack([self.r, self.r, self.half_h])
             # each pair's distance from the track predicted to that detection's own time (a fast
             # ball is 0.5 m further on in a cluster 60 ms newer); the boxes' IoU at the frame's mean time
-            at_det = np.stack([self._state(np.arange(n), tj - self.t_s)[0] for tj in det.t_s.tolist()], axis=1)
-            cost = association_cost(at_det, pred - half, pred + half, det, p.gate_m)
+            rows = np.repeat(np.arange(n), m)
+            at_det = self._state(rows, (det.t_s[None, :] - self.t_s[:, None]).ravel())[0].reshape(n, m, 3)
+            # a track may be no farther from a detection than its prediction can have drifted since
+            # its last one: a track without velocity yet must not take a ball passing 0.9 m away
+            since = np.abs(det.t_s[None, :] - self.t_s[:, None])
+            gate = np.minimum(p.gate_m, p.gate_slack_m + p.gate_speed_m_s * since)
+            cost = association_cost(at_det, pred - half, pred + half, det, gate)
             # a cluster of points the track has already had loses to a newer one (a fast ball's
             # window holds it twice: where it was and where it is)
             cost[det.t_max_s[None, :] <= self.t_seen[:, None] + _SAME_S] += p.repeat_cost_m
@@ -390,12 +473,6 @@ class BoxTracker:
             # pair up into clusters, but not into a straight, steady path).
             restart = matched_t[jumped & ~self.confirmed[matched_t]]
             self.hits[restart] = 1
-            # a fast mover off the ground: compact, airborne, on its predicted path, quick
-            # (a new track must keep to a tight gate: random clutter points can pair into a path;
-            # a confirmed one, a real object, to the usual one — a held ball thrown)
-            gate = np.where(self.confirmed[matched_t], p.confirm_nis, p.fast_nis)
-            going = det.airborne[matched_d] & (nis_xy <= gate) & (self._speed3(matched_t) >= p.fast_speed_m_s)
-            self.fast_run[matched_t] = np.where(going, self.fast_run[matched_t] + 1, 0)
             for ti, di in zip(matched_t.tolist(), matched_d.tolist()):
                 # A cluster that suddenly has far more or fewer points has merged with a neighbour or
                 # split (two boxes, a box and a wall): its centroid jumps without anything moving,
@@ -405,7 +482,16 @@ class BoxTracker:
                     self._push_history(ti, det.centroid[di], float(det.t_s[di]),
                                        float(det.box_max[di, 2] - det.box_min[di, 2]))
                 self.n_points[ti] = det.n_points[di]
-        absorbed = self._absorb(det, matched_t, matched_d)
+        absorbed, absorbed_t = self._absorb(det, matched_t, matched_d)
+        # the fits take each track's clusters in time order (a second cluster of a fast ball in the
+        # same frame included)
+        pairs = sorted(zip(np.r_[matched_t, absorbed_t].tolist(), np.r_[matched_d, absorbed].tolist()),
+                       key=lambda pair: float(det.t_s[pair[1]]))
+        for ti, di in pairs:
+            self._feed(ti, det, di)
+        if matched_t.size:
+            going = self._fast(matched_t)
+            self.fast_run[matched_t] = np.where(going, self.fast_run[matched_t] + 1, 0)
         missed = np.ones(n, dtype=bool)
         missed[matched_t] = False
         self.misses[missed] += 1
@@ -413,16 +499,16 @@ class BoxTracker:
         speed = np.linalg.norm(self.V[:, :2], axis=1)
         dead = (~self.confirmed & (self.misses > p.tentative_coast_frames)) | (self.misses > p.max_coast_frames) | ~np.isfinite(speed) \
             | (speed > p.max_speed_m_s) | ~np.isfinite(self.X).all(axis=1)
-        # A fast mover off the ground (a thrown ball: compact, airborne, on a consistent path at
-        # fast_speed_m_s or more for fast_confirm_frames detections in a row) is never static
-        # clutter: confirmed and dynamic at once, also when it was a still track before (a ball
-        # held in the hand, then thrown).
-        fast = self.fast_run >= p.fast_confirm_frames
+        # A fast mover off the ground (a thrown ball: its ballistic fit clearly faster than
+        # fast_speed_m_s, :meth:`_fast`) is never static clutter: confirmed and dynamic at once,
+        # also when it was a still track before (a ball held still, then thrown).
+        fast = self.fast_run > 0
         newly = (~self.confirmed) & ((self.hits >= p.confirm_hits) | fast)
         self.counts["confirmed"] += int(np.sum(newly & ~dead))
         self.confirmed |= newly
         self.dynamic |= fast
         self._motion_filter(matched_t)
+        dead |= self._duplicates()
         if dead.any():
             self.counts["deaths"] += int(dead.sum())
             self._keep(~dead)
@@ -433,22 +519,56 @@ class BoxTracker:
         if new.any():
             self._birth(det, np.flatnonzero(new))
 
-    def _speed3(self, idx: np.ndarray) -> np.ndarray:
-        """(k,) filtered 3-D speeds (m/s) of tracks ``idx``, height from the better-fitting model."""
-        return np.linalg.norm(self._state(idx)[1], axis=1)
+    # ------------------------------------------------------------------ least-squares fits
+    def _feed(self, ti: int, det: Clusters, di: int) -> None:
+        """Hand detection ``di`` to track ``ti``'s fits (:meth:`TrackFits.feed`) and copy their state
+        into the arrays :meth:`_state` reads."""
+        self._tf[ti].feed(det, di, self.floor_z_m, float(self.r[ti]), float(self.offset[ti, 2]))
+        self._sync(ti)
 
-    def _absorb(self, det: Clusters, matched_t: np.ndarray, matched_d: np.ndarray) -> np.ndarray:
+    def _sync(self, ti: int) -> None:
+        tf = self._tf[ti]
+        fit, pole = tf.ball, tf.pole
+        self.fit_on[ti] = tf.stands(float(np.mean(self.P[ti, :2, 2])))
+        if self.fit_on[ti]:
+            self.fit_t[ti], self.fit_p[ti], self.fit_v[ti], self.fit_falls[ti] = fit.t_ref, fit.p, fit.v, fit.falls
+        self.fit_says[ti] = tf.verdict(int(self.fit_says[ti]))
+        self.pole_on[ti] = pole is not None and np.isfinite(pole.t_ref)
+        if self.pole_on[ti]:
+            self.pole_t[ti], self.pole_p[ti], self.pole_v[ti] = pole.t_ref, pole.p, tf.pole_velocity()
+
+    def _duplicates(self) -> np.ndarray:
+        """(n,) bool: the younger of two tracks whose ballistic fits follow one object (the ball's
+        window split into two clusters at once: both within ``absorb_gate_m``/2 of each other now,
+        their velocities within 1 m/s)."""
+        out = np.zeros(len(self), dtype=bool)
+        rows = np.flatnonzero(self.fit_on & self.confirmed)
+        if rows.size < 2:
+            return out
+        p, v = self._state(rows, float(np.max(self.t_s[rows])) - self.t_s[rows])
+        out[rows[same_object(self.ids[rows], p, v, 0.5 * self.params.absorb_gate_m, 1.0)]] = True
+        return out
+
+    def _fast(self, rows: np.ndarray) -> np.ndarray:
+        """(k,) bool: which tracks ``rows`` are fast movers off the ground now (:meth:`TrackFits.fast`;
+        a fit that turns ballistic there is copied again)."""
+        out = np.array([self._tf[ti].fast(float(self.r[ti]), self.offset[ti, :2]) for ti in rows.tolist()], dtype=bool)
+        for ti in rows[out].tolist():
+            self._sync(ti)
+        return out
+
+    def _absorb(self, det: Clusters, matched_t: np.ndarray, matched_d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Indices of unmatched detections that are a matched track seen again at another time of
         the same frame (a ball at 8 m/s crosses 0.8 m during one 100 ms frame and can come out as
-        two clusters). Such a detection — ``absorb_dt_s`` or more from the track's own detection
-        and within ``absorb_gate_m`` of the track's prediction at its time — updates the track when
-        it is later, and in any case starts no new track."""
+        two clusters), and the track of each. Such a detection — ``absorb_dt_s`` or more from the
+        track's own detection and within ``absorb_gate_m`` of the track's prediction at its time —
+        updates the track's filter when it is later, and in any case starts no new track."""
         p = self.params
         free = np.ones(len(det), dtype=bool)
         free[matched_d] = False
         if not free.any() or not matched_t.size:
-            return np.zeros(0, dtype=np.int64)
-        out = []
+            return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int64)
+        out, owner = [], []
         for j in np.flatnonzero(free).tolist():
             dt = det.t_s[j] - self.t_s[matched_t]
             pred, _ = self._state(matched_t, dt)
@@ -458,12 +578,13 @@ class BoxTracker:
                 continue
             k = int(np.flatnonzero(ok)[np.argmin(dist[ok])])
             out.append(j)
+            owner.append(int(matched_t[k]))
             if dt[k] > 0:
                 ti = matched_t[k:k + 1]
                 self._predict(ti, det.t_s[j:j + 1])
                 self._update(ti, det.centroid[j:j + 1], det.airborne[j:j + 1])
                 self.t_seen[ti] = np.maximum(self.t_seen[ti], det.t_max_s[j])
-        return np.array(out, dtype=np.int64)
+        return np.array(out, dtype=np.int64), np.array(owner, dtype=np.int64)
 
     def _push_history(self, ti: int, center: np.ndarray, t_s: float, height_m: float) -> None:
         """Add a detection's centroid (3,) m, W, measured at ``t_s`` s, and its box height (m) to
@@ -471,7 +592,7 @@ class BoxTracker:
         ``slow_window_s`` (the slow test)."""
         k = self.params.motion_window_frames
         hp, hs = self._hist_p[ti], self._hist_speed[ti]
-        hp.append(center.copy())
+        hp.append(np.r_[center, t_s])
         # the filtered speed is a start-up transient over the first hits
         if self.hits[ti] > self.params.motion_speed_after_hits:
             hs.append(float(np.hypot(self.V[ti, 0], self.V[ti, 1])))
@@ -528,16 +649,17 @@ class BoxTracker:
             hp = self._hist_p[ti]
             if len(hp) < min(p.motion_min_frames, p.motion_window_frames):
                 continue
-            pts = np.asarray(hp)[:, :2]
+            h = np.asarray(hp)
+            pts = h[:, :2]
             tr = float(np.sum(np.var(pts, axis=0, ddof=1)))
             # A few centroids far from the median of the others, the rest still: the cluster merged
             # with or split from a neighbour for a frame or two (two boxes, a box and a wall) and
             # nothing moved. Those frames are left out, and the speed (which the jump disturbed)
             # is not judged. A mover spreads all its centroids along its path instead.
             far = np.hypot(*(pts - np.median(pts, axis=0)).T) > p.relabel_jump_m
-            steps = np.hypot(*np.diff(pts[-3:], axis=0).T)
+            speeds = np.hypot(*np.diff(pts[-3:], axis=0).T) / np.maximum(np.diff(h[-3:, 3]), 1e-3)
             # a start from rest goes on; a jump does not
-            still_going = far[-1] and bool(np.all(steps > p.relabel_start_step_m))
+            still_going = far[-1] and bool(np.all(speeds > p.relabel_start_speed_m_s))
             relabelled = 0 < far.sum() <= len(pts) // 3 and not still_going
             if relabelled:
                 tr = float(np.sum(np.var(pts[~far], axis=0, ddof=1)))
@@ -589,8 +711,10 @@ class BoxTracker:
         p, _ = self._state(sel, np.maximum(t_s - self.t_s[sel], 0.0))
         return p[:, :2], self.r[sel].copy()
 
-    _FIELDS = ("ids", "t_s", "t_seen", "X", "V", "P", "fit", "airborne_prior", "grounded", "compact", "offset", "n_points", "pole", "r", "half_h", "hits", "misses", "confirmed", "dynamic",
-               "static_run", "travel", "birth_xy", "fast_run", "drift")
+    _FIELDS = ("ids", "t_s", "t_seen", "X", "V", "P", "fit", "airborne_prior", "grounded", "compact", "offset",
+               "n_points", "pole", "r", "half_h", "hits", "misses", "confirmed", "dynamic", "static_run", "travel",
+               "birth_xy", "fast_run", "drift", "fit_on", "fit_falls", "fit_says", "fit_t", "fit_p", "fit_v", "pole_on",
+               "pole_t", "pole_p", "pole_v")
 
     def _keep(self, mask: np.ndarray) -> None:
         for name in self._FIELDS:
@@ -599,6 +723,7 @@ class BoxTracker:
         self._hist_p = [self._hist_p[i] for i in keep]
         self._hist_speed = [self._hist_speed[i] for i in keep]
         self._hist_slow = [self._hist_slow[i] for i in keep]
+        self._tf = [self._tf[i] for i in keep]
 
     def _birth(self, det: Clusters, cols: np.ndarray) -> None:
         k = cols.size
@@ -634,12 +759,31 @@ class BoxTracker:
         self.fast_run = np.r_[self.fast_run, np.zeros(k, dtype=np.int64)]
         self.drift = np.r_[self.drift, np.zeros(k, dtype=bool)]
         self.birth_xy = np.r_[self.birth_xy, c[:, :2]]
+        for name in ("fit_on", "fit_falls", "pole_on"):
+            setattr(self, name, np.r_[getattr(self, name), np.zeros(k, dtype=bool)])
+        self.fit_says = np.r_[self.fit_says, np.full(k, -1, dtype=np.int8)]
+        for name in ("fit_t", "pole_t"):
+            setattr(self, name, np.r_[getattr(self, name), np.zeros(k)])
+        for name in ("fit_p", "fit_v", "pole_p", "pole_v"):
+            setattr(self, name, np.r_[getattr(self, name), np.zeros((k, 3))])
+        self._tf += [TrackFits(self._fitp, xy) for xy in self._parents(det.center[cols])]
         # The birth detection stays out of the motion test: an object coming into view (or a
         # first frame seeing part of the sweep) has a centroid that settles over the next frames.
         self._hist_p += [[] for _ in range(k)]
         self._hist_speed += [[] for _ in range(k)]  # no velocity yet: the first speed comes with the 2nd hit
         self._hist_slow += [[] for _ in range(k)]
         self.counts["births"] += k
+        for i, di in enumerate(cols.tolist()):
+            self._feed(len(self) - k + i, det, di)
+
+    def _parents(self, centres: np.ndarray) -> np.ndarray:
+        """(k, 2): for new detections' centres (k, 3) m, the centre (m, W) of the nearest
+        person-sized track (box at least ``fast_parent_min_height_m`` tall) within
+        ``fast_parent_gate_m`` horizontally; NaN where none."""
+        p = self.params
+        old = np.arange(len(self) - centres.shape[0])
+        person = old[2.0 * self.half_h[old] >= p.fast_parent_min_height_m]
+        return nearest_within(centres[:, :2], self.X[person, :2] + self.offset[person, :2], p.fast_parent_gate_m)
 
     def coast(self) -> None:
         """A frame with no usable points: every track misses once (and may die)."""

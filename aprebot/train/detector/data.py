@@ -9,7 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["DetectionSet", "load_dataset"]
+__all__ = ["DetectionSet", "load_dataset", "concat"]
 
 
 @dataclass
@@ -57,3 +57,14 @@ def load_dataset(folder, images: int | None = None) -> DetectionSet:
     if len(out.images) < want:
         raise ValueError(f"{folder}: holds {len(out.images)} consecutive images from 0, {want} wanted")
     return out
+
+
+def concat(*sets: DetectionSet) -> DetectionSet:
+    """One set of the images of ``sets`` in order (the same class names); meta lists theirs."""
+    if not sets:
+        raise ValueError("concat needs at least one set")
+    names = sets[0].class_names
+    if any(s.class_names != names for s in sets):
+        raise ValueError(f"class names differ: {[s.class_names for s in sets]}")
+    return DetectionSet([i for s in sets for i in s.images], [b for s in sets for b in s.boxes],
+                        [c for s in sets for c in s.classes], names, {"parts": [s.meta for s in sets]})

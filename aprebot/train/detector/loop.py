@@ -2,7 +2,10 @@
 :func:`train_detector`: train, export, score, time (ms) and write the model card; durations in s.
 
 AdamW, linear warm-up then cosine decay, weight EMA, bf16 autocast where the CPU supports it;
-seeded (``torch.manual_seed``, numpy), ``torch.set_num_threads(2)``; torch on first use.
+seeded (``torch.manual_seed``, numpy), ``torch.set_num_threads(2)``; torch on first use. A run may
+start from an existing model (``TrainSettings.init``: an exported ONNX, fine-tuned with its
+BatchNorm statistics frozen, or a checkpoint; :mod:`.init`) and write a checkpoint as it goes
+(``TrainSettings.checkpoint``), from which the same call resumes.
 """
 
 from __future__ import annotations
@@ -21,6 +24,7 @@ from aprebot.core.model_hash import stamp_model_hash
 from aprebot.train.detector.card import model_card, write_model_card
 from aprebot.train.detector.data import DetectionSet
 from aprebot.train.detector.export import export_onnx, write_metadata
+from aprebot.train.detector.init import freeze_batchnorm, init_from, load_checkpoint, save_checkpoint
 from aprebot.train.detector.latency import latency_images, measure_latency
 from aprebot.train.detector.loss import _batch_targets, detection_loss
 from aprebot.train.detector.model import IMGSZ_WH, TinyYolo, _torch
@@ -48,6 +52,9 @@ class TrainSettings:
     imgsz: tuple = IMGSZ_WH
     act: str = "relu"
     stem_block: bool = False
+    init: str = ""  # start from this model (.onnx export or .pt checkpoint); '' from scratch
+    checkpoint: str = ""  # write a checkpoint here every checkpoint_every iterations and resume from it
+    checkpoint_every: int = 100  # iterations
 
 
 def _bf16_ok() -> bool:
@@ -82,16 +89,25 @@ class _EMA:
 
 
 def train_model(data: DetectionSet, settings: TrainSettings = TrainSettings(), progress: Callable | None = None):
-    """Train a :class:`TinyYolo` on ``data``; the EMA model (eval mode) and a summary dict."""
+    """Train a :class:`TinyYolo` on ``data`` (from ``settings.init`` when set; resuming from
+    ``settings.checkpoint`` when that file exists); the EMA model (eval mode) and a summary dict."""
     torch = _torch()
     say = progress or (lambda text: None)
     torch.manual_seed(settings.seed)
     torch.set_num_threads(settings.threads)
     rng = np.random.default_rng(settings.seed)
     nc = len(data.class_names)
-    model = TinyYolo(nc, channels=settings.channels, head_channels=settings.head_channels, imgsz=settings.imgsz,
-                     act=settings.act, stem_block=settings.stem_block)
+    arch = dict(channels=settings.channels, head_channels=settings.head_channels, imgsz=settings.imgsz,
+                act=settings.act, stem_block=settings.stem_block)
+    folded = False
+    if settings.init:
+        model, folded = init_from(settings.init, nc, **arch)
+        say(f"starting from {settings.init}{' (BatchNorm folded: its statistics stay frozen)' if folded else ''}")
+    else:
+        model = TinyYolo(nc, **arch)
     model.train()
+    if folded:
+        freeze_batchnorm(model)
     decay, no_decay = [], []
     for name, p in model.named_parameters():
         (decay if p.ndim > 1 else no_decay).append(p)
@@ -102,16 +118,32 @@ def train_model(data: DetectionSet, settings: TrainSettings = TrainSettings(), p
     per_epoch = max(1, n // settings.batch) if n >= settings.batch else 1
     total = per_epoch * settings.epochs
     bf16 = settings.bf16 and _bf16_ok()
+    it, start_epoch, start_b, order, before_s = 0, 0, 0, None, 0.0
+    ck_path = Path(settings.checkpoint) if settings.checkpoint else None
+    if ck_path is not None and ck_path.is_file():
+        ck = load_checkpoint(ck_path)
+        model.load_state_dict(ck["model"])
+        ema.model.load_state_dict(ck["ema"])
+        ema.updates = ck["ema_updates"]
+        opt.load_state_dict(ck["opt"])
+        st = ck["state"]
+        it, start_epoch, start_b = st["it"], st["epoch"], st["b"]
+        order = None if st["order"] is None else np.asarray(st["order"])
+        rng.bit_generator.state = st["rng"]
+        before_s = float(st.get("seconds", 0.0))
+        say(f"resuming from {ck_path} at iteration {it} of {total}")
     say(f"training {sum(p.numel() for p in model.parameters())} parameters on {n} images: {settings.epochs} epochs "
         f"x {per_epoch} batches of {min(settings.batch, n)}, {settings.threads} threads, "
         f"{'bf16 autocast' if bf16 else 'float32'}")
     t0 = time.perf_counter()
-    it = 0
+    it0 = it
     running: dict = {}
     W, H = settings.imgsz
-    for epoch in range(settings.epochs):
-        order = rng.permutation(n)
-        for b in range(per_epoch):
+    for epoch in range(start_epoch, settings.epochs):
+        if order is None or epoch != start_epoch:
+            order = rng.permutation(n)
+            start_b = 0 if epoch != start_epoch else start_b
+        for b in range(start_b, per_epoch):
             idx = order[b * settings.batch:(b + 1) * settings.batch]
             x = np.empty((len(idx), H, W, 3), np.uint8)
             bl, cl = [], []
@@ -141,13 +173,22 @@ def train_model(data: DetectionSet, settings: TrainSettings = TrainSettings(), p
             if it % 50 == 0 or it == total:
                 el = time.perf_counter() - t0
                 say(f"  epoch {epoch + 1}/{settings.epochs} batch {b + 1}/{per_epoch}: loss cls {running['cls']:.3f} "
-                    f"box {running['box']:.3f} l1 {running['l1']:.3f}, lr {lr:.2e}, {it * len(idx) / el:.0f} img/s, "
-                    f"eta {el / it * (total - it) / 60:.1f} min")
-    seconds = time.perf_counter() - t0
+                    f"box {running['box']:.3f} l1 {running['l1']:.3f}, lr {lr:.2e}, "
+                    f"{(it - it0) * len(idx) / el:.0f} img/s, eta {el / (it - it0) * (total - it) / 60:.1f} min")
+            if ck_path is not None and (it % settings.checkpoint_every == 0 or b + 1 == per_epoch):
+                nxt_epoch, nxt_b = (epoch, b + 1) if b + 1 < per_epoch else (epoch + 1, 0)
+                save_checkpoint(ck_path, model, ema, opt, {
+                    "it": it, "epoch": nxt_epoch, "b": nxt_b, "folded": folded, "rng": rng.bit_generator.state,
+                    "seconds": before_s + time.perf_counter() - t0,
+                    # the next epoch draws its own order
+                    "order": order.tolist() if nxt_b else None})
+        start_b = 0
+    seconds = before_s + time.perf_counter() - t0
     final = ema.model
     final.eval()
     return final, {"epochs": settings.epochs, "iterations": total, "batch": settings.batch,
-                   "train_seconds": round(seconds, 1), "bf16": bf16,
+                   "train_seconds": round(seconds, 1), "bf16": bf16, "init": settings.init or None,
+                   "batchnorm_frozen": folded,
                    "parameters": int(sum(p.numel() for p in final.parameters()))}
 
 

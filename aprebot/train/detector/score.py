@@ -22,13 +22,14 @@ import numpy as np
 from aprebot.core.geometry import iou_xyxy
 from aprebot.train.detector.data import DetectionSet
 
-__all__ = ["MIN_BOX_SIDE_PX", "MIN_BOX_AREA_PX", "IGNORE_REGION_PX", "IOU_MATCH", "evaluate_model",
-           "score_detections", "average_precision", "is_ignored", "format_score"]
+__all__ = ["MIN_BOX_SIDE_PX", "MIN_BOX_AREA_PX", "IGNORE_REGION_PX", "IOU_MATCH", "RECALL_SCORE", "evaluate_model",
+           "score_detections", "recall_at", "average_precision", "is_ignored", "format_score"]
 
 MIN_BOX_SIDE_PX = 6.0  #: evaluation: a ground truth with a shorter side than this is an ignore region
 MIN_BOX_AREA_PX = 40.0  #: evaluation: ... or a smaller area (px², original image)
 IGNORE_REGION_PX = 12.0  #: an ignore region is grown to at least this a side for matching
 IOU_MATCH = 0.5
+RECALL_SCORE = 0.5  #: recall is counted over boxes scoring at least this (ByteTrack's camera_tracking.high_score)
 
 
 def _ioa(a: np.ndarray, regions: np.ndarray) -> np.ndarray:
@@ -113,6 +114,23 @@ def score_detections(dets: list, data: DetectionSet, ignore_small: bool = True) 
     return {"map50": round(float(np.mean(aps)), 4) if aps else None, "per_class": per_class}
 
 
+def recall_at(dets: list, data: DetectionSet, score_min: float = RECALL_SCORE, iou_min: float = IOU_MATCH) -> dict:
+    """Per class: the share of the scored (not ignored) ground-truth boxes that a detection of
+    that class scoring at least ``score_min`` overlaps by IoU >= ``iou_min`` (None: no box)."""
+    out = {}
+    for c, name in enumerate(data.class_names):
+        found = n_gt = 0
+        for i, (xyxy, score, labels) in enumerate(dets):
+            gt = data.boxes[i][data.classes[i] == c]
+            gt = gt[~is_ignored(gt)]
+            n_gt += len(gt)
+            sel = np.array([lab == name for lab in labels], dtype=bool) & (np.asarray(score) >= score_min)
+            if len(gt) and sel.any():
+                found += int((iou_xyxy(gt, xyxy[sel]).max(axis=1) >= iou_min).sum())
+        out[name] = round(found / n_gt, 4) if n_gt else None
+    return out
+
+
 def evaluate_model(model_path, data: DetectionSet, class_map: Sequence[str] | None = None, *, score_min: float = 0.01,
                    nms_iou: float = 0.6, max_detections: int = 100, progress: Callable | None = None) -> dict:
     """mAP@0.5 of an ONNX model on ``data``, run through ``YoloOnnxDetector`` (as deployed).
@@ -130,6 +148,7 @@ def evaluate_model(model_path, data: DetectionSet, class_map: Sequence[str] | No
         dets.append((d.xyxy, d.score, d.label))
     out = score_detections(dets, data)
     every = score_detections(dets, data, ignore_small=False)
+    out["recall"] = {"score_min": RECALL_SCORE, "iou": IOU_MATCH, "per_class": recall_at(dets, data)}
     out["map50_no_ignore"] = every["map50"]
     out["per_class_no_ignore"] = {k: v["ap50"] for k, v in every["per_class"].items()}
     sizes: dict = {}
