@@ -71,6 +71,24 @@ def _unit_xy(a: tuple[float, float], b: tuple[float, float], what: str):
     return dx / d, dy / d, d
 
 
+def _person_shape(o, what: str) -> tuple["Geom", ...]:
+    """Check a standing person's capsule (``height_m``, ``radius_m``, ``pelvis_height_m``, m) and
+    return its geom in the body frame, whose origin is on the axis at pelvis height."""
+    _positive(o.height_m, f"{what} height_m")
+    if o.height_m <= 2 * o.radius_m:
+        raise ValueError(f"{what} height_m {o.height_m} must exceed twice radius_m {o.radius_m}")
+    if not 0 < o.pelvis_height_m < o.height_m:
+        raise ValueError(f"{what} pelvis_height_m must lie in (0, height_m), found {o.pelvis_height_m}")
+    half = 0.5 * o.height_m - o.radius_m
+    return (Geom("capsule", (o.radius_m, half), (0.0, 0.0, 0.5 * o.height_m - o.pelvis_height_m), rgba=o.rgba),)
+
+
+def _axis_point(o, x_m: float, y_m: float, point) -> np.ndarray:
+    """The point of a person's vertical axis at (x, y) m (W) nearest to ``point`` (3,) m."""
+    z = min(max(float(point[2]), o.radius_m), o.height_m - o.radius_m)
+    return np.array([x_m, y_m, z])
+
+
 @dataclass(frozen=True)
 class Geom:
     """One geom in the obstacle's body frame, with MuJoCo's size conventions.
@@ -248,15 +266,9 @@ class Human(Obstacle):
         self.start_xy_m = _vec(self.start_xy_m, 2, "human start_xy_m")
         self.aim_xy_m = _vec(self.aim_xy_m, 2, "human aim_xy_m")
         _positive(self.speed_m_s, "human speed_m_s")
-        _positive(self.height_m, "human height_m")
         _positive(self.ramp_s, "human ramp_s", allow_zero=True)
         _positive(self.accel_ramp_s, "human accel_ramp_s", allow_zero=True)
-        if self.height_m <= 2 * self.radius_m:
-            raise ValueError(f"human height_m {self.height_m} must exceed twice radius_m "
-                             f"{self.radius_m}")
-        if not 0 < self.pelvis_height_m < self.height_m:
-            raise ValueError(f"human pelvis_height_m must lie in (0, height_m), "
-                             f"found {self.pelvis_height_m}")
+        self.shape = _person_shape(self, "human")
         self._dx, self._dy, self.path_to_aim_m = _unit_xy(self.start_xy_m, self.aim_xy_m, "human")
         steps = [(float(self.start_s), float(self.speed_m_s), float(self.ramp_s))]
         if (self.accel_s is None) != (self.speed2_m_s is None):
@@ -271,10 +283,6 @@ class Human(Obstacle):
         steps += self._pause_steps(steps[0])
         self.profile = SpeedProfile(tuple(steps))
         self._quat = yaw_to_quat(math.atan2(self._dy, self._dx))
-        half = 0.5 * self.height_m - self.radius_m
-        self.shape = (Geom("capsule", (self.radius_m, half),
-                           (0.0, 0.0, 0.5 * self.height_m - self.pelvis_height_m),
-                           rgba=self.rgba),)
 
     def _pause_steps(self, walk: tuple[float, float, float]) -> list[tuple[float, float, float]]:
         """The speed steps of the pause (stop, walk on); none without one. Sets pause_window_s."""
@@ -318,8 +326,7 @@ class Human(Obstacle):
 
     def closest_point(self, t_s: float, point) -> np.ndarray:
         s = self.profile.distance(t_s)
-        z = min(max(float(point[2]), self.radius_m), self.height_m - self.radius_m)
-        return np.array([self.start_xy_m[0] + s * self._dx, self.start_xy_m[1] + s * self._dy, z])
+        return _axis_point(self, self.start_xy_m[0] + s * self._dx, self.start_xy_m[1] + s * self._dy, point)
 
 
 @dataclass(kw_only=True, eq=False)
@@ -517,16 +524,9 @@ class Thrower(Obstacle):
         if self.holds_id == self.id:
             raise ValueError(f"thrower {self.id}: cannot hold itself")
         _positive(self.radius_m, "thrower radius_m")
-        _positive(self.height_m, "thrower height_m")
-        if self.height_m <= 2 * self.radius_m:
-            raise ValueError(f"thrower height_m {self.height_m} must exceed twice radius_m {self.radius_m}")
-        if not 0 < self.pelvis_height_m < self.height_m:
-            raise ValueError(f"thrower pelvis_height_m must lie in (0, height_m), found {self.pelvis_height_m}")
+        self.shape = _person_shape(self, "thrower")
         self._p = np.array([self.xy_m[0], self.xy_m[1], self.pelvis_height_m])
         self._quat = yaw_to_quat(self.yaw_rad)
-        half = 0.5 * self.height_m - self.radius_m
-        self.shape = (Geom("capsule", (self.radius_m, half),
-                           (0.0, 0.0, 0.5 * self.height_m - self.pelvis_height_m), rgba=self.rgba),)
 
     @classmethod
     def holding(cls, held: "Ball | Stick", oid: int, **kw) -> "Thrower":
@@ -557,8 +557,7 @@ class Thrower(Obstacle):
         return self._quat.copy()
 
     def closest_point(self, t_s: float, point) -> np.ndarray:
-        z = min(max(float(point[2]), self.radius_m), self.height_m - self.radius_m)
-        return np.array([self.xy_m[0], self.xy_m[1], z])
+        return _axis_point(self, self.xy_m[0], self.xy_m[1], point)
 
 
 @dataclass(kw_only=True, eq=False)
