@@ -212,7 +212,6 @@ class FaultInjector:
         #: The camera blackout (start, end) s of trial time, or None.
         self.blackout_s = (blackout_window_s(trial, spec.camera_blackout_s, rngs["blackout"])
                            if spec.camera_blackout_s > 0.0 else None)
-        self._lidar_delay = _Delay(spec.latency_s)
         self._lidar_queue: deque = deque()  # (due s, frame) of lidar_frames
         self._rgbd_delay = _Delay(spec.latency_s)
         self._odom_delay = _Delay(spec.latency_s)
@@ -231,13 +230,6 @@ class FaultInjector:
             for n in names:
                 setattr(sensor, n, float(getattr(sensor, n)) * k)
         return sensor
-
-    def lidar(self, frame, t_s: float):
-        """The LiDAR frame the controller receives at ``t_s`` given the sensor's new ``frame``."""
-        if frame is not None and self.spec.lidar_drop > 0.0 and self._rng_lidar.random() < self.spec.lidar_drop:
-            self._counts["lidar_frames_dropped"] += 1
-            frame = None
-        return self._lidar_delay(frame, t_s)
 
     def lidar_frames(self, frames: list, t_s: float) -> list:
         """The LiDAR frames the controller receives by ``t_s`` given the sensor's new ``frames``

@@ -108,7 +108,7 @@ def test_cli_bad_faults_is_one_line_exit_2(argv, capsys, tmp_path):
 
 def _drop_pattern(spec: str, seed: int, n: int = 200) -> list[bool]:
     inj = FaultInjector(FaultSpec.parse(spec), make_trial(walker()), seed=seed)
-    return [inj.lidar(k, k * 0.05) is None for k in range(n)]
+    return [inj.lidar_frames([k], k * 0.05) == [] for k in range(n)]
 
 
 def test_faults_are_reproducible_per_seed_and_each_has_its_own_stream():
@@ -128,7 +128,7 @@ def test_faults_are_reproducible_per_seed_and_each_has_its_own_stream():
 def test_no_fault_passes_everything_through():
     inj = FaultInjector(None, make_trial(walker()), seed=0)
     frame, odom = object(), Odometry(0.5, np.ones(3), np.array([1.0, 0, 0, 0]), np.zeros(3), np.zeros(3))
-    assert inj.lidar(frame, 0.5) is frame and inj.rgbd(frame, 0.5) is frame and inj.odometry(odom, 0.5) is odom
+    assert inj.lidar_frames([frame], 0.5) == [frame] and inj.rgbd(frame, 0.5) is frame and inj.odometry(odom, 0.5) is odom
     sensor = type("Sensor", (), {"range_noise_m": 0.02})()
     assert inj.scale_noise(sensor).range_noise_m == 0.02
     assert not any(inj.stats().values())

@@ -7,7 +7,7 @@ imported on first use. One concept a module: :mod:`.data` (the data set), :mod:`
 :mod:`.loss` (targets and loss), :mod:`.loop` (training and the whole command), :mod:`.export`
 (ONNX and its metadata), :mod:`.score` (mAP@0.5, recall), :mod:`.latency` (ms on one core),
 :mod:`.card` (the model card) and :mod:`.init` (starting from an existing model or a checkpoint).
-:mod:`.finetune` (``python -m aprebot.train.detector.finetune``: the shipped model fine-tuned on
+:mod:`.finetune` (``aprebot train detector-finetune``: the shipped model fine-tuned on
 motion-blurred fast movers) renders through the simulator and is not imported here.
 """
 

@@ -1,5 +1,5 @@
 """Fine-tuning the shipped detector on motion-blurred fast movers (:func:`fine_tune`, and its command
-``python -m aprebot.train.detector.finetune``): render (or reuse) the original distribution and the
+``aprebot train detector-finetune``): render (or reuse) the original distribution and the
 simulator's ``'flight'`` variant (balls at 3–8 m/s and moving sticks smeared over the exposure,
 :mod:`aprebot_sim.detector_data`), train from the existing model on a mix of both with a
 checkpoint as it goes, and score the starting model and the fine-tuned one on a held-out set of
@@ -149,7 +149,7 @@ def main(argv=None) -> int:
     args.run_dir = args.run_dir or f"runs/detector-ft-s{args.seed}"
     args.init_sha256 = file_sha256(args.init) if Path(args.init).is_file() else None
     argv = sys.argv[1:] if argv is None else list(argv)
-    command = " ".join(["python -m aprebot.train.detector.finetune", *map(shlex.quote, argv)])
+    command = " ".join(["aprebot train detector-finetune", *map(shlex.quote, argv)])
 
     def say(text: str) -> None:
         print(time.strftime("%H:%M:%S"), text, file=sys.stderr, flush=True)
