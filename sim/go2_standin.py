@@ -55,6 +55,7 @@ from aprebot.core.frames import VelocityCommand
 from aprebot.core.log import get_logger
 from aprebot.robot.go2 import dds_types as dt
 from aprebot.robot.go2.bridge import SPORT_STATE_TOPIC, WIRELESS_TOPIC
+from aprebot.robot.go2.channels import close_channel
 from aprebot.robot.go2.gate import REMOTE_STOP_KEYS  # L2 + B, the keys the remote's stop presses
 from aprebot.robot.go2.lowlevel import LOWCMD_TOPIC, LOWSTATE_TOPIC, N_MOTORS, lowcmd_targets
 from aprebot.ros import convert
@@ -425,10 +426,7 @@ class Go2StandIn:
 
     def close(self) -> None:
         self._running = False
-        try:
-            self._control_sub.Close()
-        except Exception:  # noqa: BLE001 — closing on the way out
-            pass
+        close_channel(self._control_sub)
         self.robot.close()
 
 

@@ -25,6 +25,7 @@ if not on_ci():
 
 from aprebot.config import load_config  # noqa: E402
 from aprebot.core.frames import VelocityCommand  # noqa: E402
+from aprebot.robot.go2.channels import close_channel  # noqa: E402
 
 DOMAIN = 100 + os.getpid() % 100  # one of our own: parallel runs on one machine do not cross
 STATUS_TOPIC = "rt/aprebot/standin/status"
@@ -76,10 +77,9 @@ class StandIn:
         raise AssertionError("the stand-in's status stopped")
 
     def close(self) -> None:
-        try:
-            self._sub.Close()  # a reader left open outlives its callback and crashes a later test's DDS thread
-        except Exception:  # noqa: BLE001 — closing on the way out
-            pass
+        # a reader left open outlives its callback and crashes a later test's DDS thread; one closed
+        # while a status arrives deadlocks without close_channel (aprebot/robot/go2/channels.py)
+        close_channel(self._sub)
         self.proc.terminate()
         try:
             self.proc.wait(timeout=10)
@@ -211,7 +211,7 @@ def test_estop_from_the_topic_holds_the_robot_until_released(standin):
         drive(robot, VelocityCommand(0.4, 0.0, 0.0), 0.5)
         assert standin.fresh_status()["moves"] > s1["moves"]
     finally:
-        pub.Close()
+        close_channel(pub)
         robot.close()
 
 

@@ -19,6 +19,7 @@ if not on_ci():
 
 from aprebot.core.frames import VelocityCommand  # noqa: E402
 from aprebot.core.skills import SkillCommand  # noqa: E402
+from aprebot.robot.go2.channels import close_channel  # noqa: E402
 from test_go2_bridge import DOMAIN, StandIn, bridge, drive, heading_displacement  # noqa: E402
 
 #: The stand-in publishes rt/lowstate at 50 Hz and shares two cores: a wider stale limit than a
@@ -155,4 +156,4 @@ def test_the_standin_rejects_a_lowcmd_with_a_bad_crc(standin):
         assert s1["bad_crc"] >= s0["bad_crc"] + 3 and s1["lowcmds"] == s0["lowcmds"]
         assert s1["kp"] != [77.0] * 12  # never applied
     finally:
-        pub.Close()
+        close_channel(pub)

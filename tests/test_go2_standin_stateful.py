@@ -25,6 +25,7 @@ if not on_ci():
 
 from aprebot.core.frames import VelocityCommand  # noqa: E402
 from aprebot.core.skills import SkillCommand  # noqa: E402
+from aprebot.robot.go2.channels import close_channel  # noqa: E402
 from test_go2_bridge import StandIn, bridge, drive, heading_displacement  # noqa: E402
 from test_go2_lowlevel import LOW, walking  # noqa: E402
 
@@ -63,7 +64,7 @@ class HookedStandIn(StandIn):
         raise AssertionError(f"the stand-in never applied {request!r}")
 
     def close(self) -> None:
-        self._pub.Close()
+        close_channel(self._pub)
         super().close()  # closes the status reader too
 
 

@@ -66,6 +66,7 @@ from aprebot.core.frames import LidarFrame, Odometry, RGBDFrame, SensorRig, Velo
 from aprebot.core.log import get_logger
 from aprebot.core.skills import plan_skill
 from aprebot.robot.go2 import dds_types as dt
+from aprebot.robot.go2.channels import close_channel
 from aprebot.robot.go2.gate import (QUAT_NORM_TOL, SafetyGate, fit_envelope, lidar_problem, odometry_problem,
                                     remote_stop_pressed, rgbd_problem)
 from aprebot.robot.go2.lowlevel import LowLevelDriver
@@ -515,10 +516,7 @@ class Go2Robot(Robot):
         if self._low is not None:
             self._low.close()  # its last commands damp the joints
         for sub in self._subs:
-            try:
-                sub.Close()
-            except Exception:  # noqa: BLE001 — closing on the way out
-                pass
+            close_channel(sub)
 
     # -- safety and the control thread ---------------------------------------------------------
 

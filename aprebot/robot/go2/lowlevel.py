@@ -43,6 +43,7 @@ import numpy as np
 
 from aprebot.core.log import get_logger
 from aprebot.core.skills import STAND_POSE_RAD, SkillCommand, plan_skill
+from aprebot.robot.go2.channels import close_channel
 from aprebot.robot.go2.gate import (MotorReadout, SafetyGate, joint_state_problem, remote_keys_of_lowstate,
                                     remote_stop_pressed)
 from aprebot.robot.interface import NO_SKILL, SkillState
@@ -436,8 +437,4 @@ class LowLevelDriver:
                 self._send_damping("bridge closed")
                 time.sleep(0.01)
         for end in (self._sub, self._pub):
-            if end is not None:
-                try:
-                    end.Close()
-                except Exception:  # noqa: BLE001 — closing on the way out
-                    pass
+            close_channel(end)
