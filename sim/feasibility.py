@@ -249,6 +249,15 @@ def rollout(robot, snap: Snapshot, prim: Primitive, primary: int, t_pass_s: floa
     """Play ``prim`` from ``snap`` on ``robot`` (see the module's doc) until the primary (index
     ``primary``) has passed: ``t_pass_s`` (s), then on while it closes in within 1 m, never past
     ``t_max_s``."""
+    w = robot.world
+    hook, w.substep_hook = w.substep_hook, None  # no sensors in a rollout: the LiDAR's scan clock stays where the mission left it
+    try:
+        return _rollout(robot, snap, prim, primary, t_pass_s, t_max_s)
+    finally:
+        w.substep_hook = hook
+
+
+def _rollout(robot, snap: Snapshot, prim: Primitive, primary: int, t_pass_s: float, t_max_s: float) -> RolloutResult:
     snap.restore(robot)
     w, loco, player, go2, d = robot.world, robot.loco, robot.skills, robot.go2, robot.world.data
     limits = (robot.config.sim.fall_height_m, robot.config.sim.fall_tilt_rad)

@@ -198,6 +198,35 @@ def test_a_ball_that_hits_the_standing_robot_is_dodged_by_a_step_aside(ball_robo
     snap.restore(robot)
 
 
+def test_a_rollout_on_a_robot_with_its_lidar_leaves_the_scan_clock_alone():
+    """With the MID-360 firing every substep (``--perception lidar``), a rollout from a snapshot
+    taken before the scan's newest point casts no rays (it would go back in time), and the LiDAR
+    fires again afterwards."""
+    import aprebot_sim.backend as backend
+
+    trial = load_trial("thrown_ball_any", None, 1)
+    robot = backend.SimRobot(trial, load_config())
+    try:
+        robot.enable_sensors(lidar=True, camera=False)
+        hook = robot.world.substep_hook
+        ball = robot.obstacles[robot.primary_index]
+        while robot.world.t_s < ball.start_s - 1e-9:
+            robot.loco.update(robot.world.data)
+            robot.world.step_tick()
+        snap = F.Snapshot.capture(robot)
+        for _ in range(10):  # the LiDAR scans on past the snapshot
+            robot.wait_tick()
+        assert robot.lidar() is not None
+        stand = next(p for p in F.reference_set("ref-v2").primitives if p.kind == "stand")
+        out = F.rollout(robot, snap, stand, robot.primary_index, snap.t_s + 0.5, trial.duration_s)
+        assert out.ticks >= 20 and robot.world.substep_hook is hook
+        for _ in range(5):  # on from where the rollout ended, past the scan's newest point
+            robot.wait_tick()
+        assert robot.lidar() is not None  # the scan goes on
+    finally:
+        robot.close()
+
+
 def test_the_trials_figures_are_the_same_with_and_without_the_oracle():
     cfg = load_config()
     trial = load_trial("thrown_ball_any", None, 1)
