@@ -220,6 +220,7 @@ def measure_motions(cfg: MotionsConfig, *, work_dir: Path, out_path: Path | None
     bins = [(vx, vy, w) for vx in cfg.vx_m_s for vy in cfg.vy_m_s for w in cfg.yaw_rate_rad_s]
     ident = {"config": asdict(cfg), "candidates": [c["name"] for c in cands],
              "skills_sha256": _sha(skill_params_path())}
+    ident = json.loads(json.dumps(ident))  # as the checkpoint holds it (tuples read back as lists)
     state_path = work_dir / "state.json"
     done: dict = {}
     if state_path.is_file():
@@ -229,6 +230,7 @@ def measure_motions(cfg: MotionsConfig, *, work_dir: Path, out_path: Path | None
         else:
             LOG.warning("motions_state_changed", path=str(state_path), action="measuring afresh")
     t0 = time.time()
+    reused = len(done)  # bins a checkpoint already holds
     jobs = [((b, cfg.seed * 1_000_003 + 7919 * i + e, cands, cfg.horizon_ticks), i)
             for i, b in enumerate(bins) if str(i) not in done for e in range(cfg.entries)]
     pool = get_context("spawn").Pool(cfg.workers) if cfg.workers > 1 and jobs else None
@@ -294,6 +296,7 @@ def measure_motions(cfg: MotionsConfig, *, work_dir: Path, out_path: Path | None
     wall = time.time() - t0
     card = {"model": path.name, "command": command, "seed": cfg.seed, "config": asdict(cfg),
             "skills_sha256": ident["skills_sha256"], "wall_s": round(wall, 1), "bins": len(bins),
+            "bins_measured": len(bins) - reused,
             "candidates": [c["name"] for c in cands],
             "fall_share_by_candidate": {c["name"]: round(float(arrays["fell"][k].mean()), 3) for k, c in enumerate(cands)},
             "energy_j_by_candidate": {c["name"]: round(float(arrays["energy_j"][k].mean()), 1)

@@ -44,6 +44,6 @@ def test_a_resumed_measurement_reuses_the_checkpoint(tmp_path):
     cfg = MotionsConfig.quick()
     a = measure_motions(cfg, work_dir=tmp_path / "w", out_path=tmp_path / "a.npz")
     b = measure_motions(cfg, work_dir=tmp_path / "w", out_path=tmp_path / "b.npz")
-    assert b["wall_s"] < max(1.0, a["wall_s"])  # nothing measured again
+    assert a["bins_measured"] == a["bins"] > 0 and b["bins_measured"] == 0  # nothing measured again
     ta, tb = MotionTable.load(tmp_path / "a.npz"), MotionTable.load(tmp_path / "b.npz")
     assert np.array_equal(ta.box, tb.box)
