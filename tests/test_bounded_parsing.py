@@ -251,7 +251,7 @@ def test_without_a_summary_the_reader_stops_at_the_damage_and_says_so(synthetic,
     cut = tmp_path / "cut.mcap"
     cut.write_bytes(synthetic.read_bytes()[: synthetic.stat().st_size * 2 // 3])
     rec, ticks, _ = _read_all(cut)
-    assert dict(rec.problems) == {"truncated": 1} and 50 < len(ticks) < 75
+    assert dict(rec.problems) == {"truncated": 1} and 50 < len(ticks) < 80  # schemas, index: the end
 
 
 def test_replay_of_a_garbled_recording_goes_to_the_end_and_reports_the_damage(synthetic, tmp_path, capsys):

@@ -133,7 +133,7 @@ def test_the_file_is_standard_mcap_with_ros2_types(recorded):
     assert channels["/Odometry"][:2] == ("cdr", "nav_msgs/msg/Odometry")
     assert channels["/cmd_vel"][:2] == ("cdr", "geometry_msgs/msg/Twist")
     assert channels["/tf_static"][:2] == ("cdr", "tf2_msgs/msg/TFMessage")
-    assert channels["/aprebot/tick"] == ("json", "aprebot/Tick", "jsonschema")
+    assert channels["/aprebot/tick"] == ("cdr", "aprebot_msgs/msg/Tick", "ros2msg")
     assert summary.statistics.message_count > 250 * 3
     assert "config_yaml" in meta["aprebot"] and meta["aprebot"]["method"] == "aprebot"
 
@@ -223,7 +223,7 @@ def test_unknown_topics_wrong_encodings_and_time_going_back_are_skipped_and_coun
         for c in summary.channels.values():
             chan[c.id] = w.register_channel(c.topic, c.message_encoding, ids[c.schema_id])
         junk = w.register_channel("/some/other/topic", "cdr", 0)
-        wrong = w.register_channel("/aprebot/tick", "cdr", 0)
+        wrong = w.register_channel("/aprebot/tick", "protobuf", 0)
         odom_id = next(c.id for c in summary.channels.values() if c.topic == "/Odometry")
         last_odom = None
         for k, (_, channel, message) in enumerate(reader.iter_messages(log_time_order=False)):

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import json
 
-from aprebot.cli.common import (UsageError, add_config_args, clear_errors, default_tree, load_cfg, require_extras, resolve,
+from aprebot.cli.common import (MissingExtra, UsageError, add_config_args, clear_errors, default_tree, load_cfg, require_extras, resolve,
                                 setup_logging)
 
 __all__ = ["add_parser", "HANDLERS"]
@@ -66,6 +66,9 @@ def add_parser(sub) -> None:
                     help="recording compression to measure (repeatable; default lz4)")
     bc.add_argument("--repeats", type=int, default=2, help="alternated runs of each (default 2)")
     bc.add_argument("--view", action="store_true", help="also measure the live view (--view FILE.rrd; needs aprebot[view])")
+    bc.add_argument("--foxglove", action="store_true",
+                    help="also measure the live Foxglove server (--foxglove) with one local WebSocket client subscribed "
+                         "to every channel (needs aprebot[foxglove] and websockets)")
     bc.add_argument("--json", action="store_true")
     add_config_args(bc)
     bk = bsub.add_parser("skills", help="each evasive skill at full intensity against its goals: time to the goal from "
@@ -236,14 +239,22 @@ def cmd_bench_skills(args) -> int:
 
 @clear_errors("sim")
 def cmd_bench_record(args) -> int:
-    require_extras("bench record", "sim", "ros", *(["view"] if args.view else []))
+    require_extras("bench record", "sim", "ros", *(["view"] if args.view else []),
+                   *(["foxglove"] if args.foxglove else []))
+    if args.foxglove:
+        import importlib.util
+
+        if importlib.util.find_spec("websockets") is None:
+            raise MissingExtra("aprebot bench record --foxglove needs a WebSocket client for its subscriber, which is "
+                               "not installed (no websockets): pip install websockets")
     from aprebot.eval.bench.record import bench_record, format_bench_record
 
     if not args.seconds > 0 or args.repeats < 1:
         raise UsageError("--seconds must be > 0 and --repeats >= 1")
     cfg, tree = resolve(args, tree=False)
     res = bench_record(cfg, tree, scenario=args.scenario, seconds=args.seconds,
-                       compressions=tuple(args.compression or ["lz4"]), repeats=args.repeats, view=args.view)
+                       compressions=tuple(args.compression or ["lz4"]), repeats=args.repeats, view=args.view,
+                       foxglove=args.foxglove)
     print(json.dumps(res) if args.json else format_bench_record(res))
     return 0
 

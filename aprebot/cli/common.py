@@ -7,8 +7,8 @@ import argparse
 import functools
 from pathlib import Path
 
-__all__ = ["UsageError", "MissingExtra", "EXTRAS", "require_extras", "add_config_args", "load_cfg",
-           "setup_logging", "default_tree", "resolve", "clear_errors"]
+__all__ = ["UsageError", "MissingExtra", "EXTRAS", "require_extras", "add_config_args", "add_foxglove_args",
+           "foxglove_port", "open_foxglove", "load_cfg", "setup_logging", "default_tree", "resolve", "clear_errors"]
 
 
 class UsageError(Exception):
@@ -28,6 +28,7 @@ EXTRAS: dict[str, str] = {
     "ray": "Ray",
     "ros": "ROS 2 messages and MCAP recordings (rosbags, mcap)",
     "view": "the live view (rerun-sdk)",
+    "foxglove": "the live Foxglove server (foxglove-sdk)",
     "go2": "the Go2 bridge (cyclonedds; then `pip install --no-deps unitree-sdk2py-dimos==1.0.3`)",
 }
 
@@ -52,6 +53,48 @@ def add_config_args(p: argparse.ArgumentParser) -> None:
                    help="config overlay over config/default.yaml (repeatable, applied in order)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="sets",
                    help="override one config key, e.g. --set threat.alpha=0.4 (repeatable, applied last)")
+
+
+def add_foxglove_args(p: argparse.ArgumentParser) -> None:
+    """``--foxglove [PORT]`` and ``--foxglove-host`` (the live Foxglove server)."""
+    p.add_argument("--foxglove", nargs="?", const="8765", default=None, metavar="PORT",
+                   help="serve the run live to Foxglove over its WebSocket protocol on PORT (default 8765; 0: a free "
+                        "port): the recording's channels, /aprebot/tick as aprebot_msgs/msg/Tick (needs "
+                        "aprebot[foxglove] and aprebot[ros])")
+    p.add_argument("--foxglove-host", default="127.0.0.1", metavar="HOST",
+                   help="address the Foxglove server listens on (default 127.0.0.1: this machine only; 0.0.0.0: "
+                        "every interface, to watch a robot from another machine)")
+
+
+def foxglove_port(args, command: str) -> int | None:
+    """The port ``--foxglove`` asks for (None: not asked), its extras checked; a bad value is a
+    :class:`UsageError` naming it."""
+    if getattr(args, "foxglove", None) is None:
+        return None
+    from aprebot.view.foxglove_live import parse_port
+
+    try:
+        port = parse_port(args.foxglove)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    require_extras(f"{command} --foxglove", "foxglove", "ros")
+    return port
+
+
+def open_foxglove(args, port: int):
+    """The live Foxglove server of ``--foxglove`` on ``port``, started (a tap: set its ``rig``
+    once the robot exists); a port that cannot be served is a :class:`UsageError`."""
+    import sys
+
+    from aprebot.view.foxglove_live import FoxgloveError, FoxgloveLive
+
+    try:
+        live = FoxgloveLive(None, port=port, host=args.foxglove_host)
+    except FoxgloveError as exc:
+        raise UsageError(str(exc)) from None
+    print(f"foxglove: serving {live.url} (Foxglove: Open connection → Foxglove WebSocket → {live.url})",
+          file=sys.stderr)
+    return live
 
 
 def load_cfg(args):

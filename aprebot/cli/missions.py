@@ -12,7 +12,8 @@ import json
 import sys
 from pathlib import Path
 
-from aprebot.cli.common import UsageError, add_config_args, clear_errors, require_extras, resolve
+from aprebot.cli.common import (UsageError, add_config_args, add_foxglove_args, clear_errors, foxglove_port,
+                                open_foxglove, require_extras, resolve)
 
 __all__ = ["add_parser", "HANDLERS"]
 
@@ -77,6 +78,7 @@ def add_parser(sub) -> None:
                      help="chunk compression of run.mcap (default lz4)")
     run.add_argument("--view", nargs="?", const="spawn", metavar="FILE.rrd",
                      help="live view in the rerun viewer (spawned), or saved to FILE.rrd (needs aprebot[view])")
+    add_foxglove_args(run)
     run.add_argument("--no-plot", action="store_true", help="skip the trajectory PNG")
 
     ev = sub.add_parser("eval", help="run N seeded trials of a suite in parallel (resumable) and print ASR, d_min, TNL, E")
@@ -124,20 +126,23 @@ def cmd_run(args) -> int:
         require_extras("run --record", "ros")
     if args.view:
         require_extras("run --view", "view")
+    port = foxglove_port(args, "run")
     mode, faults = _method_and_faults(args)  # before anything is printed or built
     _check_tree(args, cfg, tree)
     trial = load_trial(args.scenario, args.suite, args.seed, args.index)
     out = args.out or str(Path("runs") / f"{trial.scenario}-s{trial.seed}")
     meta = {"scenario": trial.scenario, "seed": trial.seed, "source": "simulator"}
-    options = TrialOptions(tree=tree, perception=mode, out_dir=out, video=args.video,
-                           plot=not args.no_plot, method=args.method, faults=faults,
-                           taps=_run_taps(args, Path(out), tree, mode, meta))
     who = f"tree {Path(tree).name}" if args.method == "aprebot" else f"method {args.method}"
-    print(f"trial: {trial.scenario} seed {trial.seed}, {trial.duration_s:.1f} s, primary threat from "
-          f"the {trial.direction}; perception {mode}; {who}"
-          + (f"; faults {faults.to_text()}" if faults else ""), file=sys.stderr)
-    with _removed_if_empty_on_failure(Path(out)):
-        metrics = run_trial(trial, cfg, options, progress=progress_line())
+    with contextlib.ExitStack() as stack:
+        live = None if port is None else stack.enter_context(open_foxglove(args, port))  # before the simulator
+        options = TrialOptions(tree=tree, perception=mode, out_dir=out, video=args.video,
+                               plot=not args.no_plot, method=args.method, faults=faults,
+                               taps=_run_taps(args, Path(out), tree, mode, meta, live))
+        print(f"trial: {trial.scenario} seed {trial.seed}, {trial.duration_s:.1f} s, primary threat from "
+              f"the {trial.direction}; perception {mode}; {who}"
+              + (f"; faults {faults.to_text()}" if faults else ""), file=sys.stderr)
+        with _removed_if_empty_on_failure(Path(out)):
+            metrics = run_trial(trial, cfg, options, progress=progress_line())
     if args.json:
         print(json.dumps(metrics))
     else:
@@ -183,10 +188,10 @@ def _removed_if_empty_on_failure(out: Path):
         raise
 
 
-def _run_taps(args, out: Path, tree: str, mode: str, meta: dict):
-    """The mission taps ``--record`` and ``--view`` ask for, built once the robot exists (None:
-    none asked)."""
-    if not (args.record or args.view):
+def _run_taps(args, out: Path, tree: str, mode: str, meta: dict, live=None):
+    """The mission taps ``--record``, ``--view`` and ``--foxglove`` (``live``: the server, started
+    already) ask for, built once the robot exists (None: none asked)."""
+    if not (args.record or args.view or live is not None):
         return None
 
     def build(robot, rig, config):
@@ -201,6 +206,9 @@ def _run_taps(args, out: Path, tree: str, mode: str, meta: dict):
 
             spawn = args.view == "spawn"
             taps.append(RerunView(config, rig, spawn=spawn, path=None if spawn else args.view))
+        if live is not None:
+            live.rig = rig
+            taps.append(live)
         return taps
 
     return build

@@ -20,7 +20,8 @@ import sys
 import time
 from pathlib import Path
 
-from aprebot.cli.common import MissingExtra, UsageError, add_config_args, require_extras, resolve
+from aprebot.cli.common import (MissingExtra, UsageError, add_config_args, add_foxglove_args, foxglove_port,
+                                open_foxglove, require_extras, resolve)
 
 __all__ = ["add_parser", "HANDLERS", "DEFAULT_SKILL_INTENSITY"]
 
@@ -67,6 +68,7 @@ def add_parser(sub) -> None:
                      "ROS 2 messages plus every tick's decisions (`aprebot replay`, `aprebot calib check`, Foxglove)")
     run.add_argument("--record-compression", choices=("lz4", "zstd", "none"), default="lz4",
                      help="chunk compression of run.mcap (default lz4)")
+    add_foxglove_args(run)
     add_config_args(run)
     sk = gsub.add_parser("skill", help="play one evasive skill on the joints under the bridge's gate (low level), "
                                        "for bring-up on a hung robot at a low intensity first; a dry run unless --live")
@@ -246,18 +248,30 @@ def _report_fault(fault: str) -> int:
 # -- go2 run ------------------------------------------------------------------------------------
 
 def _run(args) -> int:
-    from aprebot.methods import DEFAULT_METHOD, build_method, method_perception
+    from aprebot.methods import DEFAULT_METHOD, method_perception
     from aprebot.perception.modes import check_mode
-    from aprebot.robot.go2.bridge import Go2Robot
-    from aprebot.robot.interface import RobotError
-    from aprebot.robot.mission import run_mission
 
     cfg, tree = resolve(args)
     dry = _dry_run(args, cfg)
     _seconds("--duration", args.duration)
+    port = foxglove_port(args, "go2 run")
     mode = method_perception(args.method, args.perception)
     if args.method == DEFAULT_METHOD:
         check_mode(mode)
+    live = None if port is None else open_foxglove(args, port)  # a port that cannot be served: before the robot
+    try:
+        return _run_on_robot(args, cfg, tree, dry, mode, live)
+    finally:
+        if live is not None:
+            live.close()
+
+
+def _run_on_robot(args, cfg, tree, dry: bool, mode: str, live) -> int:
+    from aprebot.methods import build_method
+    from aprebot.robot.go2.bridge import Go2Robot
+    from aprebot.robot.interface import RobotError
+    from aprebot.robot.mission import run_mission
+
     out = Path(args.out or Path("runs") / time.strftime("go2-%Y%m%d-%H%M%S"))
     out.mkdir(parents=True, exist_ok=True)
     _announce("run", cfg, args, dry)
@@ -280,6 +294,9 @@ def _run(args) -> int:
                         out / "run.mcap", robot.rig, compression=args.record_compression,
                         meta=run_meta(cfg, tree, args.method, mode, robot.control_period_s, source="go2",
                                       interface=robot.interface, dry_run=bool(robot.dry_run)))))
+                if live is not None:
+                    live.rig = robot.rig
+                    taps.append(live)
                 try:
                     result = run_mission(robot, perception, controller, args.duration,
                                          stale_odometry_s=cfg.mission.stale_odometry_s,

@@ -7,7 +7,8 @@ streams the messages in file order, decoded into the runtime's frames by role (`
 :class:`~aprebot.core.frames.LidarFrame`, ``rgbd`` :class:`~aprebot.core.frames.RGBDFrame` once
 its colour, depth and camera info of one stamp have all come, ``odom``
 :class:`~aprebot.core.frames.Odometry`, ``cmd`` :class:`~aprebot.core.frames.VelocityCommand`,
-``masks`` (H, W) uint16, ``tick`` dict, ``tf_static`` the message). Problems never raise past
+``masks`` (H, W) uint16, ``tick`` dict — the ``aprebot_msgs/msg/Tick`` of the recording, or the
+JSON object of one made before the tick was a ROS 2 message —, ``tf_static`` the message). Problems never raise past
 the start: a truncated file is read up to the cut, a damaged chunk of an MCAP file is skipped by
 the summary's chunk index (``corrupt_chunk``; :mod:`aprebot.record.mcap_scan`), and messages on
 unknown topics, in an encoding other than CDR / JSON, that fail to decode or go back in time on
@@ -26,6 +27,7 @@ from typing import Iterator, NamedTuple
 
 from aprebot.core.log import get_logger
 from aprebot.record import topics as T
+from aprebot.record.topics import TICK_TYPE
 
 __all__ = ["RecordingError", "RecordedMessage", "Recording", "open_recording"]
 
@@ -206,10 +208,19 @@ class Recording:
 
     def _decode(self, cv, role, topic, typename, enc, data):
         if role == "tick":
-            if enc != "json":
-                self._problem("wrong_encoding", f"{topic}: encoding {enc!r}, expected json")
+            if enc == "json":  # recordings of tick format 1 and 2: one JSON object a tick
+                return _tick(json.loads(data))
+            if enc == "decoded" and typename == TICK_TYPE:  # a bag read through rosbags
+                from aprebot.record.tick_msg import tick_from_msg
+
+                return _tick(tick_from_msg(data))
+            if enc != "cdr" or (typename and typename != TICK_TYPE):
+                self._problem("wrong_encoding", f"{topic}: encoding {enc!r} of type {typename!r}, expected cdr of "
+                                                f"{TICK_TYPE} (or json)")
                 return None
-            return _tick(json.loads(data))
+            from aprebot.record.tick_msg import tick_from_cdr
+
+            return _tick(tick_from_cdr(data))
         if enc == "decoded":
             msg = data
         else:

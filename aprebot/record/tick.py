@@ -1,8 +1,9 @@
 """One control tick as data: what the robot consumed, what perception saw, what the tree decided.
 
 :func:`describe_tick` turns a :class:`aprebot.robot.mission.MissionTick` into one JSON object,
-the ``/aprebot/tick`` message of a recording (:mod:`aprebot.record.writer`) and the input of the
-live view and its offline picture. World frame W, SI units (m, m/s, rad, s)::
+the content of a recording's ``/aprebot/tick`` message (:mod:`aprebot.record.writer`; the ROS 2
+message ``aprebot_msgs/msg/Tick``, :mod:`aprebot.record.tick_msg`) and the input of the live
+views and the offline picture. World frame W, SI units (m, m/s, rad, s)::
 
     {"t": 1.24,                                   # robot clock, s (exact float)
      "stamps": {"odom": 1.24, "lidar": 1.2, "rgbd": null},   # exact stamps of the frames consumed
@@ -36,8 +37,10 @@ from aprebot.core import keys
 
 __all__ = ["describe_tick", "tree_snapshot", "tree_text", "camera_mask", "TICK_FORMAT"]
 
-#: Version of the tick object's layout (recorded in the file's metadata; 2: the target's measured state).
-TICK_FORMAT = 2
+#: Version of the tick object's layout and encoding (recorded in the file's metadata; 2: the
+#: target's measured state; 3: ``/aprebot/tick`` is the ROS 2 message ``aprebot_msgs/msg/Tick``
+#: in CDR, :mod:`aprebot.record.tick_msg`; before, JSON).
+TICK_FORMAT = 3
 
 
 def _r(x, digits: int = 4):

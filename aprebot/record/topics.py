@@ -1,11 +1,11 @@
 """The topics of a recording and their message types: the ROS 2 drivers' names for the sensors
 (Livox ROS 2 driver, realsense-ros ≥ 4.54 aligned depth, a LIO node's odometry), ``/cmd_vel`` for
-the command, and APREBot's own decision channel (JSON)."""
+the command, and APREBot's own decision channel (``aprebot_msgs/msg/Tick``)."""
 
 from __future__ import annotations
 
 __all__ = ["LIDAR", "COLOR", "DEPTH", "CAMERA_INFO", "ODOM", "CMD", "TF", "TF_STATIC", "MASKS", "TICK",
-           "ROS_TYPES", "SENSOR_TOPICS"]
+           "ROS_TYPES", "SENSOR_TOPICS", "TICK_TYPE"]
 
 LIDAR = "/livox/lidar"
 COLOR = "/camera/camera/color/image_raw"
@@ -17,6 +17,8 @@ TF = "/tf"
 TF_STATIC = "/tf_static"
 MASKS = "/aprebot/camera/masks"
 TICK = "/aprebot/tick"
+#: the message type of TICK (:mod:`aprebot.record.tick_msg`; recordings of tick format 1 and 2: JSON)
+TICK_TYPE = "aprebot_msgs/msg/Tick"
 
 #: topic → ROS 2 message type (CDR-encoded in the file)
 ROS_TYPES = {

@@ -5,11 +5,15 @@ drivers publish them — ``sensor_msgs/msg/PointCloud2`` (Livox layout), colour 
 aligned depth ``Image`` (32FC1, m: the dtype the perception read), ``CameraInfo``,
 ``nav_msgs/msg/Odometry`` — the ``geometry_msgs/msg/Twist`` sent, ``/tf`` (odom → base_link) and
 ``/tf_static`` (the sensor mounts from config), the depth masks (mono16 label image), and the
-decisions: ``/aprebot/tick``, one JSON object per control tick (:func:`aprebot.record.tick.describe_tick`:
+decisions: ``/aprebot/tick``, one ``aprebot_msgs/msg/Tick`` per control tick
+(:mod:`aprebot.record.tick_msg`: the tick object of :func:`aprebot.record.tick.describe_tick` —
 tracks with positions, velocities, radius and threat, the target, β, the behaviour, the tree's
-status). Every message's log time is the tick that consumed it (robot clock), its publish time
-the sensor stamp; a frame is written only on the tick that consumed it, so replay can hand each
-to perception on the same tick. The file's ``aprebot`` metadata holds the config, the tree and
+status). Every channel is CDR with its ``ros2msg`` schema, so readers that register types from
+the file (rosbags' ``AnyReader``, Foxglove, the ROS 2 bag tooling) decode all of it; the live
+Foxglove server (:mod:`aprebot.view.foxglove_live`) sends the same messages (:class:`TickEncoder`).
+Every message's log time is the tick that consumed it (robot clock), its publish time the sensor
+stamp; a frame is written only on the tick that consumed it, so replay can hand each to
+perception on the same tick. The file's ``aprebot`` metadata holds the config, the tree and
 the method, so replay runs the same controller.
 
 Chunks are lz4-compressed (``compression``) and written as they fill (``chunk_size``), so a
@@ -18,7 +22,6 @@ run that dies keeps all but its last chunk; the reader reads a truncated file up
 
 from __future__ import annotations
 
-import json
 import queue
 import threading
 import time
@@ -28,29 +31,11 @@ from aprebot.core.log import get_logger
 from aprebot.record import topics as T
 from aprebot.record.tick import TICK_FORMAT, camera_mask, describe_tick
 
-__all__ = ["McapRecorder", "RecordError", "TICK_SCHEMA", "run_meta"]
+__all__ = ["McapRecorder", "RecordError", "TickEncoder", "channel_types", "tick_item", "run_meta"]
 
 
 class RecordError(RuntimeError):
     """A recording cannot be written (path, missing extra)."""
-
-
-#: JSON schema of /aprebot/tick (Foxglove shows the fields with it)
-TICK_SCHEMA = {
-    "type": "object",
-    "title": "aprebot tick",
-    "properties": {
-        "t": {"type": "number", "description": "robot clock, s"},
-        "stamps": {"type": "object"},
-        "decision": {"type": "object"},
-        "command": {"type": "array"},
-        "target": {"type": ["object", "null"]},
-        "tracks": {"type": "array"},
-        "clusters": {"type": ["object", "null"]},
-        "camera": {"type": ["array", "null"]},
-        "tree": {"type": ["object", "null"]},
-    },
-}
 
 
 def run_meta(config, tree: str | None, method: str, perception: str | None, control_period_s: float,
@@ -79,6 +64,79 @@ def _ns(t_s: float) -> int:
     return max(0, int(round(float(t_s) * 1e9)))
 
 
+def channel_types() -> dict[str, tuple[str, str]]:
+    """topic → (ROS 2 message type, its ``ros2msg`` schema text) of every channel of a recording
+    (and of the live Foxglove server): :data:`aprebot.record.topics.ROS_TYPES` and the tick's
+    ``aprebot_msgs/msg/Tick``."""
+    from aprebot.record import tick_msg
+    from aprebot.ros import convert
+
+    out = {topic: (typename, convert.msgdef(typename)) for topic, typename in T.ROS_TYPES.items()}
+    out[T.TICK] = (tick_msg.TICK_TYPE, tick_msg.tick_msgdef())
+    return out
+
+
+def tick_item(tick) -> tuple:
+    """What only tick ``tick`` can give, read on the control thread (the next tick overwrites
+    perception's insides): ``(t_s, odom, lidar, rgbd, mask, command, record)`` for
+    :meth:`TickEncoder.messages`."""
+    mask = None if tick.rgbd is None else camera_mask(tick, tick.rgbd.depth_m.shape[:2])
+    return (tick.t_s, tick.odom, tick.lidar, tick.rgbd, mask, tick.command, describe_tick(tick))
+
+
+class TickEncoder:
+    """A tick's messages as CDR bytes: :meth:`messages` yields ``(topic, data, log ns, publish
+    ns)`` for each (``/tf_static`` of ``rig`` once, before the first tick's; none while ``rig``
+    is None). Log time: the tick (robot clock); publish time: the sensor stamp."""
+
+    def __init__(self, rig):
+        from aprebot.record import tick_msg
+        from aprebot.ros import convert
+
+        self._cv, self._tick, self.rig = convert, tick_msg, rig
+        self._wrote_static = False
+
+    def resend_static(self) -> None:
+        """Send ``/tf_static`` again with the next tick (a live client that connected later)."""
+        self._wrote_static = False
+
+    def _cdr(self, topic: str, msg) -> bytes:
+        return self._cv.serialize(msg, T.ROS_TYPES[topic])
+
+    def messages(self, t_s, odom, lidar, rgbd, mask, command, record, wanted=None):
+        """The messages of one tick (:func:`tick_item`'s tuple); ``wanted`` (a set of topics)
+        leaves the others out, unconverted."""
+        cv, now = self._cv, _ns(t_s)
+
+        def want(topic):
+            return wanted is None or topic in wanted
+
+        if not self._wrote_static and self.rig is not None and want(T.TF_STATIC):
+            yield T.TF_STATIC, self._cdr(T.TF_STATIC, cv.tf_static(self.rig, t_s)), now, now
+            self._wrote_static = True
+        if odom is not None:
+            stamp = _ns(odom.t_s)
+            if want(T.ODOM):
+                yield T.ODOM, self._cdr(T.ODOM, cv.odometry_to_msg(odom)), now, stamp
+            if want(T.TF):
+                yield T.TF, self._cdr(T.TF, cv.odometry_to_tf(odom)), now, stamp
+        if lidar is not None and want(T.LIDAR):
+            yield T.LIDAR, self._cdr(T.LIDAR, cv.lidar_to_pointcloud2(lidar)), now, _ns(lidar.t_s)
+        if rgbd is not None:
+            stamp = _ns(rgbd.t_s)
+            if want(T.COLOR) or want(T.DEPTH) or want(T.CAMERA_INFO):
+                image, depth, info = cv.rgbd_to_messages(rgbd)
+                for topic, msg in ((T.COLOR, image), (T.DEPTH, depth), (T.CAMERA_INFO, info)):
+                    if want(topic):
+                        yield topic, self._cdr(topic, msg), now, stamp
+            if mask is not None and want(T.MASKS):
+                yield T.MASKS, self._cdr(T.MASKS, cv.labels_to_image(mask, rgbd.t_s)), now, stamp
+        if want(T.CMD):
+            yield T.CMD, self._cdr(T.CMD, cv.command_to_twist(command)), now, now
+        if want(T.TICK):
+            yield T.TICK, self._tick.tick_to_cdr(record), now, now
+
+
 class McapRecorder:
     """A :class:`~aprebot.robot.mission.MissionTap` writing ``path`` (a context manager: the file
     is finished on exit, however the run ends). ``meta`` (str → str) goes into the file's
@@ -89,10 +147,10 @@ class McapRecorder:
         try:
             from mcap.writer import CompressionType, Writer
 
-            from aprebot.ros import convert
+            self._encoder = TickEncoder(rig)
+            types = channel_types()
         except ImportError as exc:
             raise RecordError(f"recording needs the ros extra ({exc}): pip install 'aprebot[ros]'") from None
-        self._cv = convert
         self.path = Path(path)
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
@@ -104,18 +162,13 @@ class McapRecorder:
             raise RecordError(f"recording compression must be one of {', '.join(kinds)}, found {compression!r}")
         self._w = Writer(self._f, chunk_size=chunk_size, compression=kinds[compression])
         self._w.start(profile="ros2", library="aprebot")
-        self._rig = rig
         self._channels: dict[str, int] = {}
         schemas: dict[str, int] = {}
-        for topic, typename in T.ROS_TYPES.items():
+        for topic, (typename, msgdef) in types.items():
             if typename not in schemas:
-                schemas[typename] = self._w.register_schema(name=typename, encoding="ros2msg",
-                                                            data=convert.msgdef(typename).encode())
+                schemas[typename] = self._w.register_schema(name=typename, encoding="ros2msg", data=msgdef.encode())
             self._channels[topic] = self._w.register_channel(topic=topic, message_encoding="cdr",
                                                              schema_id=schemas[typename])
-        tick_schema = self._w.register_schema(name="aprebot/Tick", encoding="jsonschema",
-                                              data=json.dumps(TICK_SCHEMA).encode())
-        self._channels[T.TICK] = self._w.register_channel(topic=T.TICK, message_encoding="json", schema_id=tick_schema)
         self._seq = {topic: 0 for topic in self._channels}
         self.meta = {k: str(v) for k, v in (meta or {}).items()}
         self.meta.setdefault("tick_format", str(TICK_FORMAT))
@@ -125,7 +178,6 @@ class McapRecorder:
         self.wall_s = 0.0  # time spent recording (s of wall clock)
         self.writer_s = 0.0  # time the writer spent converting and writing (s of wall clock)
         self._closed = False
-        self._wrote_static = False
         self._error: str | None = None
         self._warned_full = False
         self._queue = None
@@ -135,10 +187,6 @@ class McapRecorder:
             self._thread.start()
 
     # -- writing ---------------------------------------------------------------------------------
-    def _put(self, topic: str, msg, log_ns: int, publish_ns: int) -> None:
-        data = self._cv.serialize(msg, T.ROS_TYPES[topic])
-        self._write(topic, data, log_ns, publish_ns)
-
     def _write(self, topic: str, data: bytes, log_ns: int, publish_ns: int) -> None:
         self._w.add_message(channel_id=self._channels[topic], log_time=log_ns, data=data,
                             publish_time=publish_ns, sequence=self._seq[topic])
@@ -154,8 +202,7 @@ class McapRecorder:
         if self._error is not None:
             raise RecordError(f"{self.path}: the recording failed: {self._error}")
         start = time.perf_counter()
-        mask = None if tick.rgbd is None else camera_mask(tick, tick.rgbd.depth_m.shape[:2])
-        item = (tick.t_s, tick.odom, tick.lidar, tick.rgbd, mask, tick.command, describe_tick(tick))
+        item = tick_item(tick)
         if self._queue is None:
             self._write_tick(*item)
         else:
@@ -180,26 +227,8 @@ class McapRecorder:
 
     def _write_tick(self, t_s, odom, lidar, rgbd, mask, command, record) -> None:
         start = time.perf_counter()
-        cv, now = self._cv, _ns(t_s)
-        if not self._wrote_static:
-            self._put(T.TF_STATIC, cv.tf_static(self._rig, t_s), now, now)
-            self._wrote_static = True
-        if odom is not None:
-            stamp = _ns(odom.t_s)
-            self._put(T.ODOM, cv.odometry_to_msg(odom), now, stamp)
-            self._put(T.TF, cv.odometry_to_tf(odom), now, stamp)
-        if lidar is not None:
-            self._put(T.LIDAR, cv.lidar_to_pointcloud2(lidar), now, _ns(lidar.t_s))
-        if rgbd is not None:
-            stamp = _ns(rgbd.t_s)
-            image, depth, info = cv.rgbd_to_messages(rgbd)
-            self._put(T.COLOR, image, now, stamp)
-            self._put(T.DEPTH, depth, now, stamp)
-            self._put(T.CAMERA_INFO, info, now, stamp)
-            if mask is not None:
-                self._put(T.MASKS, cv.labels_to_image(mask, rgbd.t_s), now, stamp)
-        self._put(T.CMD, cv.command_to_twist(command), now, now)
-        self._write(T.TICK, json.dumps(record).encode(), now, now)
+        for topic, data, log_ns, publish_ns in self._encoder.messages(t_s, odom, lidar, rgbd, mask, command, record):
+            self._write(topic, data, log_ns, publish_ns)
         self.writer_s += time.perf_counter() - start
 
     # -- closing ---------------------------------------------------------------------------------

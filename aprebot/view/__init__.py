@@ -1,6 +1,8 @@
-"""Watching a run: the live view (:mod:`aprebot.view.rerun_view`, the ``view`` extra) and the
-drawing helpers it shares with the offline picture (:mod:`aprebot.eval.view_plot`) and the
-video overlay: tracks merged by id, colours by threat, height and behaviour.
+"""Watching a run: the live view (:mod:`aprebot.view.rerun_view`, the ``view`` extra), the live
+Foxglove server (:mod:`aprebot.view.foxglove_live`, the ``foxglove`` extra: a recording's channels
+over the Foxglove WebSocket protocol) and the drawing helpers the rerun view shares with the
+offline picture (:mod:`aprebot.eval.view_plot`) and the video overlay: tracks merged by id,
+colours by threat, height and behaviour.
 
 Everything here reads the per-tick JSON object of :func:`aprebot.record.tick.describe_tick`
 (W frame, SI units), so a live run and a recording draw the same way.
