@@ -410,6 +410,30 @@ def test_a_held_stick_reports_no_speed(params):
             assert np.linalg.norm(tracker._state(np.array([0]))[1][0]) < 0.5
 
 
+def test_a_ball_held_beside_a_person_then_thrown_is_fast_after_two_detections_of_its_flight(params):
+    """A ball seen on its own beside a person while held still (a track of its own, its fit still),
+    then thrown at 6 m/s (50 Hz frames): once the flight no longer fits the still rows the fit
+    restarts, and (beside a person) two detections after that, not three, make it a fast mover:
+    within 0.12 s of the release."""
+    rng = np.random.default_rng(11)
+    person_xy = np.array([4.0, 0.0])
+    release = 0.6
+    at = thrown((3.2, 0.0, 1.3), (-6.0, 0.0, 1.0), release)
+    tracker = BoxTracker(params)
+    flying = 0
+    for k in range(60):
+        t0 = k * FRAME_S
+        parts = [person_points(person_xy, t0, rng)] + ([ball_points(at, t0, rng, n=6)] if k >= 5 else [])
+        tracker.step(detection(parts), floor_z_m=FLOOR_M)  # (the person is tracked before the ball shows)
+        if t0 >= release:
+            flying += 1
+            if np.any(tracker.fast_run > 0):
+                break
+        else:
+            assert not np.any(tracker.fast_run > 0)
+    assert flying <= 6, flying
+
+
 # --------------------------------------------------------------------------- frames, rates, clusters
 
 

@@ -73,11 +73,13 @@ class FitParams:
     pole_tip_sigma_m: float   # σ of a pole end's position along its axis
     pole_sigma_margin: float  # a pole speed under this many σ is reported as 0
     pole_max_turn_rad: float  # an axis turned more than this from the last restarts the pole's fit
+    pole_max_speed_m_s: float  # an end that stepped along the axis faster than this restarts it
     fast_speed_m_s: float     # the fast-mover test (:meth:`TrackFits.fast`)
     fast_sigma_margin: float
     fast_sigma_margin_alone: float
     fast_min_detections: int
     fast_split_detections: int
+    fast_split_min_points: int
     fast_min_span_s: float
     fast_max_radius_m: float
     fast_away_cos: float
@@ -92,8 +94,8 @@ class FitParams:
             tp.ballistic_centroid_sigma_m, tp.ballistic_min_span_s, tp.ballistic_max_chi2, tp.ballistic_cv_margin,
             tp.ballistic_max_size_m, tp.fast_parent_min_height_m, tp.bounce_restitution, tp.bounce_pos_sigma_m,
             tp.bounce_vel_sigma_m_s, tp.bounce_min_speed_m_s, tp.pole_window_s, tp.pole_tip_sigma_m,
-            tp.pole_sigma_margin, float(np.radians(tp.pole_max_turn_deg)), tp.fast_speed_m_s, tp.fast_sigma_margin, tp.fast_sigma_margin_alone,
-            tp.fast_min_detections, tp.fast_split_detections, tp.fast_min_span_s, tp.fast_max_radius_m,
+            tp.pole_sigma_margin, float(np.radians(tp.pole_max_turn_deg)), tp.pole_max_speed_m_s, tp.fast_speed_m_s, tp.fast_sigma_margin, tp.fast_sigma_margin_alone,
+            tp.fast_min_detections, tp.fast_split_detections, tp.fast_split_min_points, tp.fast_min_span_s, tp.fast_max_radius_m,
             tp.fast_away_cos, tp.fast_split_clearance_m, tp.fast_max_chi2)
 
 
@@ -151,7 +153,11 @@ class TrackFits:
         if fit is None and det.airborne[di] and small and not self.was_pole:
             fit = BallisticFit(fp)
         if fit is not None:
+            held = fit.n >= 2 and not fit.prefer_fall and fit.speed_both < fp.fast_speed_m_s
             fit.add(q, tq)
+            if held and fit.restarted and fit.n == 1 and np.all(np.isfinite(self.parent_xy)):
+                fit.restarted = False  # a thing held beside a person, then thrown: the throw restarted it
+                fit.refit()
         self.ball = fit
 
     def stands(self, kalman_var_v: float) -> bool:
@@ -189,7 +195,8 @@ class TrackFits:
         1) is ``fast_speed_m_s`` or more. A track born beside a person (``parent_xy``), now
         ``fast_split_clearance_m`` or more from it (its centre: the fit plus ``offset_xy_m``, m)
         and moving away from it (its horizontal velocity within acos ``fast_away_cos`` of the
-        direction from it), needs only ``fast_split_detections`` and a margin of
+        direction from it), its fit holding ``fast_split_min_points`` points or more, needs only
+        ``fast_split_detections`` and a margin of
         ``fast_sigma_margin`` (a ball leaving the thrower's hand). A fast mover's fit is
         ballistic from then on (``prefer_fall``)."""
         fp, fit = self.fp, self.ball
@@ -201,7 +208,7 @@ class TrackFits:
         d = fit.p[:2] + np.asarray(offset_xy_m)[:2] - self.parent_xy
         dist = float(np.hypot(d[0], d[1])) if np.all(np.isfinite(d)) else 0.0
         away = float(v[:2] @ d) >= fp.fast_away_cos * float(np.hypot(v[0], v[1])) * dist
-        split = dist >= fp.fast_split_clearance_m and away
+        split = dist >= fp.fast_split_clearance_m and away and fit.points >= fp.fast_split_min_points
         need, margin = (fp.fast_split_detections, fp.fast_sigma_margin) if split else \
             (fp.fast_min_detections, fp.fast_sigma_margin_alone)
         # fast by either model (gravity forced on a still box makes it "fall" at g·T/2)
@@ -244,6 +251,11 @@ class BallisticFit:
     def n(self) -> int:
         """Detections the fit holds (a detection may hold several bursts)."""
         return len({int(r[6]) for r in self._rows})
+
+    @property
+    def points(self) -> int:
+        """Points the fit holds (over all its bursts)."""
+        return int(sum(r[1] for r in self._rows))
 
     @property
     def sigma_eff(self) -> float:
@@ -452,8 +464,13 @@ class PoleFit:
         p, t = np.asarray(pts, dtype=float)[new], np.asarray(times, dtype=float)[new]
         self.t_newest = max(self.t_newest, float(t.max()))
         k = int(np.argmax(p[:, :2] @ self.axis))
-        self._rows.append(np.r_[t[k], p[k]])
         fp = self.fp
+        if self._rows:  # the end jumped along the shaft (the scan missed its tip, or hit it again): start again
+            last = self._rows[-1]
+            step = abs(float((p[k, :2] - last[1:3]) @ self.axis))
+            if step > fp.pole_max_speed_m_s * max(float(t[k] - last[0]), 0.0) + 2.0 * fp.pole_tip_sigma_m:
+                self._rows.clear()
+        self._rows.append(np.r_[t[k], p[k]])
         while len(self._rows) > 2 and (self._rows[0][0] < self.t_newest - fp.pole_window_s
                                       or len(self._rows) > fp.max_detections):
             self._rows.pop(0)

@@ -378,7 +378,9 @@ class Clusters:
     ``axis`` (n, 2): a pole's long axis (horizontal unit vector in W, pointing to its reported
     end; zero for the others), ``end_t_s`` (n,): the time (s) of a pole's reported end point
     (``t_s`` for the others). The member points, when given: ``pts`` (K, 3) m and ``pts_t`` (K,) s,
-    cluster j's being rows ``pts_start[j]:pts_start[j + 1]`` (``pts_start`` (n + 1,))."""
+    cluster j's being rows ``pts_start[j]:pts_start[j + 1]`` (``pts_start`` (n + 1,)). ``split``
+    (n,) bool: cut off a person's cluster (:func:`~aprebot.perception.lidar.split.split_at_hand`:
+    the moving points a person just threw), which starts a track however few its points."""
 
     center: np.ndarray
     radius: np.ndarray
@@ -397,9 +399,10 @@ class Clusters:
     pts: np.ndarray | None = None
     pts_t: np.ndarray | None = None
     pts_start: np.ndarray | None = None
+    split: np.ndarray | None = None
 
     def __post_init__(self):
-        for name in ("airborne", "grounded", "elongated", "compact"):
+        for name in ("airborne", "grounded", "elongated", "compact", "split"):
             if getattr(self, name) is None:
                 object.__setattr__(self, name, np.zeros(self.center.shape[0], dtype=bool))
         if self.centroid is None:
@@ -429,7 +432,8 @@ class Clusters:
 
 
 def cluster_boxes(points: np.ndarray, times: np.ndarray, labels: np.ndarray, sensor_xy_m: np.ndarray,
-                  bp: BoxParams, static: np.ndarray | None = None, ground_touch_z_m: float = -np.inf) -> Clusters:
+                  bp: BoxParams, static: np.ndarray | None = None, ground_touch_z_m: float = -np.inf,
+                  split_from: int | None = None) -> Clusters:
     """Per cluster (label ≥ 0): box, effective radius r = half its width across the line of sight
     from ``sensor_xy_m`` + pad (clipped), and centre: across the line of sight the box middle,
     along it the mean distance of its points + ``surface_offset``·r, vertically the box middle.
@@ -443,7 +447,8 @@ def cluster_boxes(points: np.ndarray, times: np.ndarray, labels: np.ndarray, sen
     times, leave a residual of at most ``smear_max_residual_m`` (a fast ball's trail over the
     sliding window). Clusters with fewer than ``min_points`` points, wider than
     ``max_size_m``, or with at least ``static_fraction`` of their points flagged in ``static``
-    (N,) bool are dropped."""
+    (N,) bool are dropped. Labels ``split_from`` and up are flagged ``split`` (cut off a person's
+    cluster)."""
     keep = labels >= 0
     if not keep.any():
         return Clusters.empty()
@@ -533,4 +538,5 @@ def cluster_boxes(points: np.ndarray, times: np.ndarray, labels: np.ndarray, sen
     start = np.r_[0, np.cumsum(counts[ok])]
     return Clusters(center[ok], radius[ok], box_min[ok], box_max[ok], tmean[ok], counts[ok], airborne[ok],
                     grounded[ok], mean[ok], elong[ok], tmax[ok], (compact & ~elong)[ok], axis[ok], end_t[ok],
-                    p[rows], t[rows], start)
+                    p[rows], t[rows], start,
+                    None if split_from is None else (lab[starts] >= split_from)[ok])

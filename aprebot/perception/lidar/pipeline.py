@@ -32,6 +32,7 @@ from aprebot.perception.base import BadFrames, PerceptionSource, odometry_to_sta
 from aprebot.perception.lidar.frontend import (BoxParams, Clusters, FilterParams, PoseBuffer, StaticMap,
                                                cluster_boxes, dbscan, estimate_ground_z, filter_points,
                                                finite_in_range, register, voxel_downsample)
+from aprebot.perception.lidar.split import SplitParams, person_footprints, split_at_hand
 from aprebot.perception.lidar.tracker import BoxTracker, TrackerParams
 from aprebot.core.frames import LidarFrame, Odometry, RGBDFrame, SensorRig
 
@@ -63,6 +64,7 @@ class LidarPipeline:
         self.min_samples = lt.dbscan_min_samples
         self.filter = FilterParams.from_config(config)
         self.boxes = BoxParams.from_config(config)
+        self.split = SplitParams.from_config(config)
         # a box reaching this low above the ground sits on it
         self._touch_m = lt.ground_cut_m + lt.ground_touch_voxels * lt.voxel_m
         self.tracker = BoxTracker(TrackerParams.from_config(config))
@@ -161,9 +163,15 @@ class LidarPipeline:
                 if self.export_radius_m > 0 else np.zeros((0, 2))
         t4 = clock()
         labels = dbscan(vox, self.eps_m, self.min_samples)
+        split_from = None
+        if self.split.enabled and vox.shape[0]:  # what a person just threw is a cluster of its own
+            centres, radii, seen = person_footprints(self.tracker, float(np.mean(vt)), self.split.person_height_m)
+            split_from = int(labels.max()) + 1
+            labels = split_at_hand(vox, vt, labels, centres, radii, seen, ground_z + self._touch_m, self.split)
         t5 = clock()
         sensor_w = wfb.apply(self.rig.body_from_lidar.t)
-        det = cluster_boxes(vox, vt, labels, sensor_w[:2], self.boxes, static, ground_touch_z_m=ground_z + self._touch_m)
+        det = cluster_boxes(vox, vt, labels, sensor_w[:2], self.boxes, static, ground_touch_z_m=ground_z + self._touch_m,
+                            split_from=split_from)
         t6 = clock()
         self.tracker.step(det, floor_z_m=ground_z, robot_xy_m=odom.p[:2])
         t7 = clock()

@@ -76,6 +76,19 @@ register_section(
            "is its box middle", lo=0),
         float_param("ground_touch_voxels", 1.5, "voxels", "a box whose bottom is within ground_cut_m + this many voxel "
            "edges of the ground stands on the ground (a person, a rolling ball: not airborne)", 0, 20),
+        # cutting a person's cluster at the hand (what it holds, a ball, is a cluster of its own)
+        Param("split_at_hand", bool, True, "-", "split off a person-sized track's cluster the new points that stick out "
+              "beyond its radius and moved (a ball just thrown), as a cluster of their own"),
+        float_param("split_margin_m", 0.06, "m", "... points farther than the person's radius + this from its centre "
+           "(horizontal) stick out (a held ball's lie 0.06-0.19 m beyond it, the body's within 0.03) ...", 0, 2),
+        float_param("split_move_m", 0.12, "m", "... new points (none of the person's detections had them) farther than "
+           "this from every older point of the sliding window moved (a held ball, a box beside the person do not) ...",
+           0, 2, lo_open=True),
+        float_param("split_max_size_m", 0.6, "m", "... and a group of such points within dbscan_eps_m of each other, clear "
+           "of the ground, is split off when it spans at most this along every axis (a ball's path over one frame) ...",
+           0.05, 3),
+        int_param("split_min_points", 2, "points", "... and holds at least this many points (it starts a track even with "
+           "fewer than birth_min_points)", 1, 1000),
         # association and life cycle
         float_param("gate_m", 1.0, "m", "largest horizontal distance from a track's prediction to its detection ...", 0.05, 10),
         float_param("gate_slack_m", 0.4, "m", "... and at most this ...", 0, 10),
@@ -90,9 +103,10 @@ register_section(
            "prediction starts counting its hits again", lo=0, lo_open=True),
         float_param("confirm_s", 0.15, "s", "a new track is confirmed after consistent detections over this long (one at "
            "its start, then one per frame: 4 at 20 Hz)", 0, 5),
-        float_param("repeat_cost_m", 0.5, "m", "added to the association cost of a cluster with no point newer than "
+        float_param("repeat_cost_m", 2.5, "m", "added to the association cost of a cluster with no point newer than "
            "its track has had (the sliding window holds a fast ball where it was and where it is: the newer "
-           "cluster wins)", lo=0),
+           "cluster wins, even one a gate away; at 0.5 a young ball track kept its old points and its next "
+           "detection started another track)", lo=0),
         # fast movers (a thrown ball: never static clutter) are confirmed and dynamic at once
         float_param("fast_speed_m_s", 2.0, "m/s", "a track whose ballistic fit's 3-D speed less fast_sigma_margin of its "
            "standard error is at least this is a fast mover, confirmed and dynamic at once ...", lo=0),
@@ -103,6 +117,9 @@ register_section(
         int_param("fast_min_detections", 3, "detections", "... once its fit holds this many detections ...", 2, 50),
         int_param("fast_split_detections", 2, "detections", "... or this many when it was born beside a person-sized "
            "track and now moves away from it, clear of it (a ball leaving the thrower's hand) ...", 2, 50),
+        int_param("fast_split_min_points", 5, "points", "... with at least this many points in its fit (two "
+           "glimpses of 2 points each, which a cut at the hand may give, leave a velocity metres per second off) ...",
+           1, 1000),
         float_param("fast_min_span_s", 0.03, "s", "... spanning at least this ...", 0, 1),
         float_param("fast_max_chi2", 2.0, "-", "... with a χ² per degree of freedom of at most this (a ball's fits: "
            "median 0.6, p90 1.4) ...", lo=0, lo_open=True),
@@ -210,6 +227,10 @@ register_section(
         float_param("pole_tip_sigma_m", 0.05, "m", "σ of a pole end's position along its axis", lo=0, lo_open=True),
         float_param("pole_sigma_margin", 1.5, "σ", "a pole's speed along its axis under this many of its standard errors "
            "is reported as 0 (a held stick's end jitters along the shaft)", lo=0),
+        float_param("pole_max_speed_m_s", 5.0, "m/s", "a pole's end that stepped along its axis since the last "
+           "detection faster than this (+ 2 pole_tip_sigma_m) restarts its fit: the scan missed the tip, or found it "
+           "again, and the jump is no poke (1-3 m/s)",
+           lo=0, lo_open=True),
         float_param("pole_max_turn_deg", 20.0, "deg", "detections whose axis is turned more than this from the newest "
            "one's are left out of that fit", 0, 90),
     ],

@@ -71,8 +71,7 @@
   models run side by side on the same measurements — constant velocity (people, rolling balls,
   held sticks; low noise while the track stands on the ground) and ballistic (constant velocity
   plus gravity, bouncing off the ground with ``bounce_restitution``: a thrown ball) — and each
-  track reports the one whose
-  recent normalised innovations are clearly smaller (a two-model filter, the model chosen by its
+  track reports the one whose recent normalised innovations are clearly smaller (a two-model filter, the model chosen by its
   fit rather than by a class label the LiDAR does not have), unless the track's least-squares fit
   has judged whether it falls. So the state arrays have four axes:
   x, y, z (constant velocity), z (ballistic).
@@ -142,6 +141,7 @@ class TrackerParams:
     fast_speed_m_s: float
     fast_min_detections: int
     fast_split_detections: int
+    fast_split_min_points: int
     fast_min_span_s: float
     fast_sigma_margin: float
     fast_sigma_margin_alone: float
@@ -176,6 +176,7 @@ class TrackerParams:
     pole_tip_sigma_m: float
     pole_sigma_margin: float
     pole_max_turn_deg: float
+    pole_max_speed_m_s: float
 
     @staticmethod
     def from_config(cfg) -> "TrackerParams":
@@ -513,7 +514,7 @@ class BoxTracker:
             self.counts["deaths"] += int(dead.sum())
             self._keep(~dead)
         # Births from unmatched detections.
-        new = det.n_points >= p.birth_min_points  # a pair of stray points updates a track, never starts one
+        new = (det.n_points >= p.birth_min_points) | det.split  # stray points update a track, never start one
         new[matched_d] = False
         new[absorbed] = False
         if new.any():
@@ -778,11 +779,11 @@ class BoxTracker:
 
     def _parents(self, centres: np.ndarray) -> np.ndarray:
         """(k, 2): for new detections' centres (k, 3) m, the centre (m, W) of the nearest
-        person-sized track (box at least ``fast_parent_min_height_m`` tall) within
+        person-sized track (a box at least ``fast_parent_min_height_m`` tall, ever) within
         ``fast_parent_gate_m`` horizontally; NaN where none."""
         p = self.params
         old = np.arange(len(self) - centres.shape[0])
-        person = old[2.0 * self.half_h[old] >= p.fast_parent_min_height_m]
+        person = old[np.array([tf.max_h for tf in self._tf[:old.size]], dtype=float) >= p.fast_parent_min_height_m]
         return nearest_within(centres[:, :2], self.X[person, :2] + self.offset[person, :2], p.fast_parent_gate_m)
 
     def coast(self) -> None:
