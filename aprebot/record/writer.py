@@ -31,7 +31,7 @@ from aprebot.core.log import get_logger
 from aprebot.record import topics as T
 from aprebot.record.tick import TICK_FORMAT, camera_mask, describe_tick
 
-__all__ = ["McapRecorder", "RecordError", "TickEncoder", "channel_types", "tick_item", "run_meta"]
+__all__ = ["McapRecorder", "RecordError", "TickEncoder", "TickWorker", "channel_types", "tick_item", "run_meta"]
 
 
 class RecordError(RuntimeError):
@@ -74,6 +74,56 @@ def channel_types() -> dict[str, tuple[str, str]]:
     out = {topic: (typename, convert.msgdef(typename)) for topic, typename in T.ROS_TYPES.items()}
     out[T.TICK] = (tick_msg.TICK_TYPE, tick_msg.tick_msgdef())
     return out
+
+
+class TickWorker:
+    """``handle(item)`` for each item :meth:`put`, on a thread of its own (``threaded``; an
+    exception there goes to ``on_error(exc)``, and the thread goes on) or at once on the caller's
+    (an exception propagates). :meth:`close` lets the thread finish what is queued, then stops it.
+    The taps' converter: the recorder's writer and the live Foxglove server's."""
+
+    def __init__(self, handle, on_error, *, name: str, maxsize: int, threaded: bool = True):
+        self._handle, self._on_error = handle, on_error
+        self.maxsize = int(maxsize)
+        self._queue = queue.Queue(maxsize=self.maxsize) if threaded else None
+        self._thread = None
+        if threaded:
+            self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+            self._thread.start()
+
+    def full(self) -> bool:
+        """Whether a blocking :meth:`put` would wait now (never without a thread)."""
+        return self._queue is not None and self._queue.full()
+
+    def put(self, item, *, block: bool = True) -> bool:
+        """Hand ``item`` over; False when the queue is full and ``block`` is False (not taken)."""
+        if self._queue is None:
+            self._handle(item)
+        elif block:
+            self._queue.put(item)
+        else:
+            try:
+                self._queue.put_nowait(item)
+            except queue.Full:
+                return False
+        return True
+
+    def _run(self) -> None:
+        while True:
+            item = self._queue.get()
+            if item is None:
+                return
+            try:
+                self._handle(item)
+            except Exception as exc:  # noqa: BLE001 — the tap decides: reported later, or logged once
+                self._on_error(exc)
+
+    def close(self) -> None:
+        """Finish what is queued and stop the thread (idempotent)."""
+        if self._thread is not None:
+            self._queue.put(None)  # after everything queued: the thread drains, then stops
+            self._thread.join()
+            self._thread = None
 
 
 def tick_item(tick) -> tuple:
@@ -180,11 +230,8 @@ class McapRecorder:
         self._closed = False
         self._error: str | None = None
         self._warned_full = False
-        self._queue = None
-        if threaded:
-            self._queue = queue.Queue(maxsize=queue_ticks)
-            self._thread = threading.Thread(target=self._run, name="aprebot-mcap-writer", daemon=True)
-            self._thread.start()
+        self._worker = TickWorker(self._write_item, self._failed, name="aprebot-mcap-writer", maxsize=queue_ticks,
+                                  threaded=threaded)
 
     # -- writing ---------------------------------------------------------------------------------
     def _write(self, topic: str, data: bytes, log_ns: int, publish_ns: int) -> None:
@@ -203,27 +250,20 @@ class McapRecorder:
             raise RecordError(f"{self.path}: the recording failed: {self._error}")
         start = time.perf_counter()
         item = tick_item(tick)
-        if self._queue is None:
-            self._write_tick(*item)
-        else:
-            if self._queue.full() and not self._warned_full:
-                self._warned_full = True
-                get_logger("aprebot.record").warning("recorder_behind", path=str(self.path), queued=self._queue.maxsize,
-                                                     action="the control loop waits for the writer (nothing dropped)")
-            self._queue.put(item)
+        if self._worker.full() and not self._warned_full:
+            self._warned_full = True
+            get_logger("aprebot.record").warning("recorder_behind", path=str(self.path), queued=self._worker.maxsize,
+                                                 action="the control loop waits for the writer (nothing dropped)")
+        self._worker.put(item)
         self.ticks += 1
         self.wall_s += time.perf_counter() - start
 
-    def _run(self) -> None:
-        while True:
-            item = self._queue.get()
-            if item is None:
-                return
-            if self._error is None:
-                try:
-                    self._write_tick(*item)
-                except Exception as exc:  # noqa: BLE001 — reported on the next tick and at close
-                    self._error = f"{type(exc).__name__}: {exc}"
+    def _write_item(self, item) -> None:
+        if self._error is None:  # after a failure nothing more is written (reported on the next tick and at close)
+            self._write_tick(*item)
+
+    def _failed(self, exc: Exception) -> None:
+        self._error = f"{type(exc).__name__}: {exc}"
 
     def _write_tick(self, t_s, odom, lidar, rgbd, mask, command, record) -> None:
         start = time.perf_counter()
@@ -237,9 +277,7 @@ class McapRecorder:
         if self._closed:
             return
         self._closed = True
-        if self._queue is not None:
-            self._queue.put(None)  # after everything queued: the writer drains, then stops
-            self._thread.join()
+        self._worker.close()  # after everything queued: the writer drains, then stops
         try:
             self._w.finish()
         finally:

@@ -21,12 +21,10 @@ The ``foxglove`` extra (``foxglove-sdk``) is imported on first use: without it t
 
 from __future__ import annotations
 
-import queue
-import threading
 import time
 
 from aprebot.core.log import get_logger
-from aprebot.record.writer import TickEncoder, channel_types, tick_item
+from aprebot.record.writer import TickEncoder, TickWorker, channel_types, tick_item
 
 __all__ = ["FoxgloveLive", "FoxgloveError", "import_foxglove", "parse_port", "DEFAULT_PORT", "DEFAULT_HOST",
            "SUBPROTOCOLS"]
@@ -96,11 +94,8 @@ class FoxgloveLive:
         self._static_t: float | None = None
         self._error: str | None = None
         self._closed = False
-        self._queue = None
-        if threaded:
-            self._queue = queue.Queue(maxsize=queue_ticks)
-            self._thread = threading.Thread(target=self._run, name="aprebot-foxglove", daemon=True)
-            self._thread.start()
+        self._worker = TickWorker(lambda item: self._send(*item), self._failed, name="aprebot-foxglove",
+                                  maxsize=queue_ticks, threaded=threaded)
         get_logger("aprebot.view").info("foxglove_serving", url=self.url, channels=len(self._channels))
 
     @property
@@ -130,31 +125,18 @@ class FoxgloveLive:
             if self._static_t is None or tick.t_s - self._static_t >= STATIC_EVERY_S or tick.t_s < self._static_t:
                 self._encoder.resend_static()
                 self._static_t = tick.t_s
-            item = (tick_item(tick), wanted)
-            if self._queue is None:
-                self._send(*item)
-            else:
-                try:
-                    self._queue.put_nowait(item)
-                except queue.Full:
-                    self.dropped += 1
-                    if self.dropped == 1:
-                        get_logger("aprebot.view").warning("foxglove_behind", url=self.url, queued=self._queue.maxsize,
-                                                           action="ticks dropped from the live view (counted)")
+            if not self._worker.put((tick_item(tick), wanted), block=False):
+                self.dropped += 1
+                if self.dropped == 1:
+                    get_logger("aprebot.view").warning("foxglove_behind", url=self.url, queued=self._worker.maxsize,
+                                                       action="ticks dropped from the live view (counted)")
         self.wall_s += time.perf_counter() - start
 
-    def _run(self) -> None:
-        while True:
-            item = self._queue.get()
-            if item is None:
-                return
-            try:
-                self._send(*item)
-            except Exception as exc:  # noqa: BLE001 — a live view never stops the run: logged once
-                if self._error is None:
-                    self._error = f"{type(exc).__name__}: {exc}"
-                    get_logger("aprebot.view").warning("foxglove_failed", url=self.url, error=self._error,
-                                                       action="this tick is not served")
+    def _failed(self, exc: Exception) -> None:  # a live view never stops the run: logged once
+        if self._error is None:
+            self._error = f"{type(exc).__name__}: {exc}"
+            get_logger("aprebot.view").warning("foxglove_failed", url=self.url, error=self._error,
+                                               action="this tick is not served")
 
     def _send(self, item, wanted) -> None:
         start = time.perf_counter()
@@ -169,9 +151,7 @@ class FoxgloveLive:
         if self._closed:
             return
         self._closed = True
-        if self._queue is not None:
-            self._queue.put(None)
-            self._thread.join()
+        self._worker.close()
         for ch in self._channels.values():
             ch.close()
         self.server.stop()
