@@ -17,19 +17,9 @@ from aprebot.core.frames import rig_from_config
 from aprebot.perception.lidar.ballistic import G_M_S2
 from aprebot.perception.lidar.pipeline import LidarPerception
 from aprebot.perception.lidar.split import SplitParams, split_at_hand
-from test_lidar_perception import Box, Cylinder, Scene, Sphere, run_scene
+from test_lidar_perception import Box, Cylinder, Scene, Sphere, config, rig, run_scene  # noqa: F401 — config, rig: fixtures
 
 TOUCH_Z_M = 0.22  # ground cut + 1.5 voxels above the floor at z = 0
-
-
-@pytest.fixture(scope="module")
-def config():
-    return load_config()
-
-
-@pytest.fixture(scope="module")
-def rig(config):
-    return rig_from_config(config)
 
 
 @pytest.fixture(scope="module")
