@@ -73,6 +73,7 @@ reflex:
   plan_max_fall_share: 0.25              # [-] a motion that fell in more than this share of its measurements from the robot's entry state is not a candidate
   plan_poke_reach_m: 0.5                 # [m] a stick's predicted tip stops this far past its closest approach to the robot (it is held by someone: a poke has a reach)
   plan_bounce_restitution: 0.6           # [-] restitution of a ball's predicted floor bounce
+  plan_velocity_sigma_m_s: 0.5           # [m/s] each motion's robust clearance is the least over the target's perceived velocity and that velocity ± this along its horizontal direction, across it and (a ball) vertically; of the motions that clear as perceived, the planner takes the one that clears most so (a young ball track's velocity is ~0.5 m/s off; 0: the perceived velocity alone)
   horizon_s: 0.8                         # [s] a fast engagement: while the target's time to contact is below this (or a skill owns the legs), reorientation and tracking turns yield to the reflex (YieldToReflex; a 2 rad/s turn under a committed skill turns a dodge into a fall)
 
 # the fixed time-to-contact rule of the 'w/o threat' ablation
@@ -292,6 +293,11 @@ lidar_tracking:
   fast_parent_min_height_m: 1.0          # [m] ... that track's box being at least this tall
   fast_away_cos: 0.5                     # [-] moving away from that person: the cosine between its horizontal velocity and the direction from the person's centre is at least this
   fast_split_clearance_m: 0.45           # [m] clear of that person: at least this far from its centre (horizontal; a person's part seen alone is not)
+  poke_speed_m_s: 0.8                    # [m/s] a small track (never person-sized, radius at most fast_max_radius_m, clear of the person it was born beside by fast_split_clearance_m) coming at the robot this fast, less poke_sigma_margin of its velocity's standard error, is a poke: confirmed and dynamic at once ...
+  poke_sigma_margin: 2.0                 # [σ] ... (that margin: clearly that fast, not by the filter's noise) ...
+  poke_min_detections: 3                 # [detections] ... once it has this many detections ...
+  poke_cos: 0.8                          # [-] ... its horizontal velocity within acos of this of the direction to the robot ...
+  poke_range_m: 3.0                      # [m] ... within this of the robot (horizontal; 0: no poke test)
   tentative_coast_s: 0.1                 # [s] how long an unconfirmed track survives without a detection (a far ball is hit every 30-100 ms)
   max_coast_s: 0.3                       # [s] how long a confirmed track survives without a detection
   shape_gain: 0.3                        # [-] weight of a new detection in a track's smoothed radius and in its smoothed offset from the points' centroid to the object's centre (1: no smoothing)

@@ -216,3 +216,54 @@ def test_on_a_velocity_only_robot_it_never_waits_for_a_skill():
     assert "wait" not in modes and "commit" not in modes
     with_skills = _reflex({"hop_left": HOP})
     assert with_skills.act(_ball_obs(0.0, 4.5)).skill is None and with_skills.report["mode"] == "wait"
+
+
+def test_velocity_cases_span_the_perceived_velocity_along_across_and_vertically():
+    robust = _reflex({"hop_left": HOP}, velocity_sigma_m_s=0.5)
+    cases = robust.velocity_cases([3.0, 4.0, 1.0], vertical=True)
+    v = np.array([3.0, 4.0, 1.0])
+    assert cases.shape == (7, 3) and cases[0] == pytest.approx(v)
+    dev = cases[1:] - v
+    assert np.linalg.norm(dev, axis=1) == pytest.approx(np.full(6, 0.5))
+    assert dev[0] == pytest.approx([0.3, 0.4, 0.0]) and dev[2] == pytest.approx([-0.4, 0.3, 0.0])
+    assert dev[4] == pytest.approx([0.0, 0.0, 0.5])
+    assert robust.velocity_cases(v, vertical=False).shape == (5, 3)  # a stick, a person: no vertical case
+    assert _reflex({"hop_left": HOP}).velocity_cases(v, vertical=True) == pytest.approx(v[None])  # σ = 0
+
+
+def test_robust_clearances_are_never_more_optimistic_than_the_perceived_ones():
+    # passes 0.55 m left of the body's centre: clear by ~0.3 m as perceived, but 0.5 m/s across
+    # its line over its ~0.7 s flight puts it on the body
+    motions = {"hop_left": HOP, "hop_right": {**HOP, "dy_m": -0.45}}
+    obs = _ball_obs(0.0, 4.0, y_m=0.55)
+    nominal, robust = _reflex(motions), _reflex(motions, velocity_sigma_m_s=0.5)
+    clear_n, carry_n, _ = nominal.clearances(obs, 0.0)
+    clear_r, carry_r, _ = robust.clearances(obs, 0.0)
+    assert np.all(clear_r <= clear_n + 1e-12) and np.all(carry_r <= carry_n + 1e-12)
+    assert carry_n[-1] >= 0.08 > carry_r[-1]
+    cases, _, _ = robust.clearance_cases(obs, 0.0)
+    assert cases[0] == pytest.approx(clear_n)  # the perceived velocity is the first case
+    # away from the side it passes on clears whichever way it strays; toward it does not
+    assert clear_r[1, 0] > 0.08 > clear_r[0, 0]
+    # what to do is decided as perceived: it carries on
+    robust.act(obs)
+    assert robust.report["mode"] == "clear" and "robust_m" in robust.report
+
+
+def test_of_the_motions_that_clear_it_picks_the_one_that_clears_when_the_target_strays(monkeypatch):
+    # as perceived, both hops clear and tie (the cheaper left one would win); when the ball strays,
+    # only the right one still clears: the robust planner takes that one
+    motions = {"hop_left": {**HOP, "energy_j": 100.0}, "hop_right": {**HOP, "dy_m": -0.45}}
+    J = 16
+    cases = np.full((2, 2, J), -0.2)  # (case, motion, start): started later, neither clears any more
+    cases[:, :, 0] = [[0.30, 0.28], [-0.05, 0.20]]  # started now: as perceived, and the worst stray
+    carries = np.full((2, 41), -0.1)  # carrying on is hit
+    picks = {}
+    for sigma in (0.0, 0.5):
+        reflex = _reflex(motions, velocity_sigma_m_s=sigma)
+        used = cases if sigma else cases[:1]
+        monkeypatch.setattr(reflex, "clearance_cases", lambda obs, yaw_rate, c=used: (c, carries[:len(c)], 0))
+        plan = reflex.plan(_ball_obs(0.0, 1.5), 0.0)
+        assert plan["mode"] == "commit"
+        picks[sigma] = plan["choice"]
+    assert picks == {0.0: "hop_left", 0.5: "hop_right"}

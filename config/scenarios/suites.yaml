@@ -21,3 +21,9 @@ full:
 slow:
   description: slow, steady approaches - people at 0.15-0.5 m/s from any direction, some stopping short of the robot
   scenarios: [slow_human]
+sticks:
+  description: the paper's sticks alone - poked at leg and at body height from any direction
+  scenarios: [stick_leg, stick_body]
+balls:
+  description: the paper's balls alone - thrown from any direction, from behind and from the side
+  scenarios: [thrown_ball_any, rear_ball, lateral_ball]

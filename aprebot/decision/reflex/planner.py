@@ -57,7 +57,8 @@ class PlannerParams:
 
     def __init__(self, margin_m: float = 0.08, commit_lead_s: float = 0.04, tie_m: float = 0.05,
                  max_start_s: float = 0.3, max_fall_share: float = 0.25, bounce_restitution: float = 0.6,
-                 replan_after_s: float = 0.3, horizon_s: float = 1.6, poke_reach_m: float = 0.5):
+                 replan_after_s: float = 0.3, horizon_s: float = 1.6, poke_reach_m: float = 0.5,
+                 velocity_sigma_m_s: float = 0.0):
         self.margin_m = float(margin_m)
         self.commit_lead_s = float(commit_lead_s)
         self.tie_m = float(tie_m)
@@ -67,13 +68,15 @@ class PlannerParams:
         self.replan_after_s = float(replan_after_s)
         self.horizon_s = float(horizon_s)
         self.poke_reach_m = float(poke_reach_m)
+        self.velocity_sigma_m_s = float(velocity_sigma_m_s)
 
     @classmethod
     def from_config(cls, cfg) -> "PlannerParams":
         return cls(cfg.get("reflex.plan_margin_m"), cfg.get("reflex.plan_commit_lead_s"), cfg.get("reflex.plan_tie_m"),
                    cfg.get("reflex.plan_max_start_s"), cfg.get("reflex.plan_max_fall_share"),
                    cfg.get("reflex.plan_bounce_restitution"), horizon_s=cfg.get("reflex.plan_horizon_s"),
-                   poke_reach_m=cfg.get("reflex.plan_poke_reach_m"))
+                   poke_reach_m=cfg.get("reflex.plan_poke_reach_m"),
+                   velocity_sigma_m_s=cfg.get("reflex.plan_velocity_sigma_m_s"))
 
 
 def predict_path(p, v, r_m: float, t_s: np.ndarray, ballistic: bool, restitution: float = 0.6) -> np.ndarray:
@@ -199,10 +202,32 @@ class PlannedReflex:
             return ReflexAction(walk.v_body, walk.intensity, plan=plan)
         return ReflexAction(self.table.v_body[self._walk_index].copy(), 1.0, plan=plan)
 
+    def velocity_cases(self, v, vertical: bool) -> np.ndarray:
+        """(S, 3) m/s, W: the target velocities a motion's clearance is judged over (the least of
+        its clearances against each): the perceived ``v`` and, with ``velocity_sigma_m_s`` σ > 0,
+        ``v`` ± σ along its horizontal direction (where and when it arrives, where a ball
+        bounces), across it, and (``vertical``: a ball) up and down. A young fast track's velocity
+        is that far off (eval-perception: 0.5 m/s RMSE over a ball's first 0.3 s), and a dodge
+        along the target's own path only clears while it arrives as predicted."""
+        v = np.asarray(v, dtype=float)
+        sig = self.params.velocity_sigma_m_s
+        if sig <= 0:
+            return v[None, :]
+        h = float(np.hypot(v[0], v[1]))
+        along = np.array([v[0] / h, v[1] / h, 0.0]) if h > 1e-6 else np.array([1.0, 0.0, 0.0])
+        axes = [along, np.array([-along[1], along[0], 0.0])] + ([np.array([0.0, 0.0, 1.0])] if vertical else [])
+        return np.stack([v] + [v + sign * sig * e for e in axes for sign in (1.0, -1.0)])
+
     def clearances(self, obs: ReflexObservation, yaw_rate: float) -> tuple[np.ndarray, np.ndarray, int]:
         """(clear (C, J) m: each motion's predicted clearance started j ticks from now; carry (J+1,)
         m: the carried-on body's clearance up to each start (carry[-1]: over the whole horizon);
-        the entry bin)."""
+        the entry bin), each the least over the target velocities of :meth:`velocity_cases`."""
+        clear, carry, b = self.clearance_cases(obs, yaw_rate)
+        return clear.min(axis=0), carry.min(axis=0), b
+
+    def clearance_cases(self, obs: ReflexObservation, yaw_rate: float) -> tuple[np.ndarray, np.ndarray, int]:
+        """As :meth:`clearances`, per target velocity of :meth:`velocity_cases` (S of them, the
+        perceived one first): clear (S, C, J) m, carry (S, K+1) m, the entry bin."""
         tab, prm = self.table, self.params
         r, tg = obs.robot, obs.target
         dt = tab.dt_s
@@ -221,9 +246,6 @@ class PlannedReflex:
         ballistic = label == "ball" or (label in ("", "unknown") and float(np.hypot(v[0], v[1])) > 2.5
                                         and float(p0[2]) > float(tg.r) + 0.05)
         planar = label == "human"
-        P = predict_path(p0, v, float(tg.r), t, ballistic, prm.bounce_restitution)  # (K+1, 3)
-        if label == "stick":  # a held stick stops within reach past the robot: its tip goes no farther
-            P = _held_reach(P, v, r.p, prm.poke_reach_m)
         c, s = math.cos(r.yaw), math.sin(r.yaw)
         v_body = (c * float(r.v[0]) + s * float(r.v[1]), -s * float(r.v[0]) + c * float(r.v[1]))
         b = tab.bin_of(v_body, yaw_rate)
@@ -231,13 +253,7 @@ class PlannedReflex:
         bx = float(r.p[0]) + float(r.v[0]) * t
         by = float(r.p[1]) + float(r.v[1]) * t
         yaw = r.yaw + yaw_rate * t
-        # the target in the frame the robot has at each tick (for the carried-on body)
         ca, sa = np.cos(yaw), np.sin(yaw)
-        ex, ey = P[:, 0] - bx, P[:, 1] - by
-        q_now = np.stack([ca * ex + sa * ey, -sa * ex + ca * ey, P[:, 2]], axis=1)
-        carry_d = point_body_distance(q_now, tab.stand_support[None, :], tab.stand_box[None, :], planar) \
-            - float(tg.r)  # (K+1,)
-        carry = np.minimum.accumulate(carry_d)  # carry[j]: up to (and at) the start j
         # each start j: the target in the frame at j, the table's boxes after it
         js = np.arange(J)
         k_idx = np.arange(K + 1)
@@ -245,20 +261,32 @@ class PlannedReflex:
         valid = tau >= 0
         tau_c = np.clip(tau, 0, K)
         cj, sj = ca[js], sa[js]
-        ex = P[None, :, 0] - bx[js, None]
-        ey = P[None, :, 1] - by[js, None]
-        qx = cj[:, None] * ex + sj[:, None] * ey
-        qy = -sj[:, None] * ex + cj[:, None] * ey
         pose, boxes, support = self._extended(b, K + 1)
         pose, boxes, support = pose[:, tau_c], boxes[:, tau_c], support[:, tau_c]  # (C, J, K+1, 3 / 6 / D)
-        ux, uy = qx[None] - pose[..., 0], qy[None] - pose[..., 1]  # the target from the base, in S
         cp, sp = np.cos(pose[..., 2]), np.sin(pose[..., 2])
-        q = np.stack([cp * ux + sp * uy, -sp * ux + cp * uy, np.broadcast_to(P[None, None, :, 2], ux.shape)], axis=-1)
-        d = point_body_distance(q, support, boxes, planar) - float(tg.r)
-        d = np.where(valid[None], d, np.inf)
-        post = d.min(axis=2)  # (C, J)
-        clear = np.minimum(post, carry[js][None, :])
-        return clear, carry, b
+        clears, carries = [], []
+        for vk in self.velocity_cases(v, ballistic):
+            P = predict_path(p0, vk, float(tg.r), t, ballistic, prm.bounce_restitution)  # (K+1, 3)
+            if label == "stick":  # a held stick stops within reach past the robot: its tip goes no farther
+                P = _held_reach(P, vk, r.p, prm.poke_reach_m)
+            # the target in the frame the robot has at each tick (for the carried-on body)
+            ex, ey = P[:, 0] - bx, P[:, 1] - by
+            q_now = np.stack([ca * ex + sa * ey, -sa * ex + ca * ey, P[:, 2]], axis=1)
+            carry_d = point_body_distance(q_now, tab.stand_support[None, :], tab.stand_box[None, :], planar) \
+                - float(tg.r)  # (K+1,)
+            carry_k = np.minimum.accumulate(carry_d)  # carry[j]: up to (and at) the start j
+            ex = P[None, :, 0] - bx[js, None]
+            ey = P[None, :, 1] - by[js, None]
+            qx = cj[:, None] * ex + sj[:, None] * ey
+            qy = -sj[:, None] * ex + cj[:, None] * ey
+            ux, uy = qx[None] - pose[..., 0], qy[None] - pose[..., 1]  # the target from the base, in S
+            q = np.stack([cp * ux + sp * uy, -sp * ux + cp * uy, np.broadcast_to(P[None, None, :, 2], ux.shape)],
+                         axis=-1)
+            d = point_body_distance(q, support, boxes, planar) - float(tg.r)
+            d = np.where(valid[None], d, np.inf)
+            clears.append(np.minimum(d.min(axis=2), carry_k[js][None, :]))  # (C, J)
+            carries.append(carry_k)
+        return np.stack(clears), np.stack(carries), b
 
     def _extended(self, b: int, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Poses (C, n, 3), boxes (C, n, 6) and outlines (C, n, D) of bin ``b`` for n ticks: the
@@ -285,18 +313,27 @@ class PlannedReflex:
         now; 'wait': a skill still clears when started later; 'commit': a skill now; 'none'),
         ``commit`` (the motion's index when committing now), clearances (m). With a walk already
         committed (``committed_walk``, its index) a new commitment is made only when that walk no
-        longer clears by the margin: another step that does, or a skill."""
+        longer clears by the margin: another step that does, or a skill.
+
+        Whether to move, wait or commit is decided on the target's perceived velocity; which
+        motion, among those that clear, by its robust clearance (the least over
+        :meth:`velocity_cases`; ``robust_m`` in the report): the one that still clears most when
+        the target arrives a little off, the least energy among those within ``tie_m`` of it."""
         tab, prm = self.table, self.params
-        clear, carry, b = self.clearances(obs, yaw_rate)
+        cases, carries, b = self.clearance_cases(obs, yaw_rate)
         ok = tab.fell[:, b] <= prm.max_fall_share
         if not obs.skills_available:  # a velocity-only robot: the steps are all it has
             ok &= self._is_walk
-        clear = np.where(ok[:, None], clear, -np.inf)
-        carry_all = float(carry[-1])
+        clear = np.where(ok[:, None], cases[0], -np.inf)
+        robust = np.where(ok, cases[:, :, 0].min(axis=0), -np.inf)  # (C,) started now
+        carry_all = float(carries[0, -1])
         report = {"mode": "clear", "carry_on_m": round(carry_all, 3), "bin": b}
         now = clear[:, 0]
         report["candidates"] = {tab.names[i]: round(float(now[i]), 3) for i in np.argsort(-now)[:6]
                                 if np.isfinite(now[i])}
+        if len(cases) > 1:
+            report["robust_m"] = {tab.names[i]: round(float(robust[i]), 3) for i in np.argsort(-now)[:6]
+                                  if np.isfinite(now[i])}
         walk = self._is_walk
         if committed_walk is not None:
             carry_all = float(now[committed_walk])  # what the step it is taking clears
@@ -306,7 +343,7 @@ class PlannedReflex:
         m = prm.margin_m
         better = walk & (now >= max(m, carry_all + prm.tie_m))
         if np.any(better):  # a step clears: take it now (early is cheap), or change to one that does
-            pick = self._least_energy(np.flatnonzero(better), now, b)
+            pick = self._least_energy(np.flatnonzero(better), robust, b)
             report.update(mode="walk", commit=pick, choice=tab.names[pick], clear_m=round(float(now[pick]), 3))
             return report
         skills = ~walk
@@ -317,7 +354,7 @@ class PlannedReflex:
             report.update(mode="wait", latest_start_s=round(j_last * tab.dt_s, 3))
             return report
         if np.any(skills & (now >= m)):
-            pick = self._least_energy(np.flatnonzero(skills & (now >= m)), now, b)
+            pick = self._least_energy(np.flatnonzero(skills & (now >= m)), robust, b)
         else:
             options = now if committed_walk is None else np.where(skills, now, -np.inf)
             pick = int(np.argmax(options))
@@ -327,8 +364,10 @@ class PlannedReflex:
         report.update(mode="commit", commit=pick, choice=tab.names[pick], clear_m=round(float(now[pick]), 3))
         return report
 
-    def _least_energy(self, idx: np.ndarray, now: np.ndarray, b: int) -> int:
-        """Among motions ``idx``, the least energy of those within ``tie_m`` of the best clearance."""
-        best = float(now[idx].max())
-        near = idx[now[idx] >= best - self.params.tie_m]
+    def _least_energy(self, idx: np.ndarray, score: np.ndarray, b: int) -> int:
+        """Among motions ``idx``, the least energy of those whose ``score`` (C,) m (a clearance) lies
+        within ``tie_m`` of the best."""
+        best = float(score[idx].max())
+        near = idx[score[idx] >= best - self.params.tie_m]
         return int(near[np.argmin(self.table.energy_j[near, b])])
+

@@ -178,9 +178,13 @@ class TrackFits:
         return int(fit.falls) if fit.prefer_fall or (fit.valid and fit.n >= 3) else previous
 
     def pole_velocity(self) -> np.ndarray:
-        """(3,) m/s: the pole's end's velocity along its axis; 0 until measured and while within
-        ``pole_sigma_margin`` of its noise (a held stick's end jitters along the shaft)."""
+        """(3,) m/s: the pole's end's velocity along its axis; until measured, the velocity along
+        the axis the track had when it became a pole (:attr:`PoleFit.seed_v`; 0 after a restart);
+        0 while within ``pole_sigma_margin`` of its noise (a held stick's end jitters along the
+        shaft)."""
         pole = self.pole
+        if pole is not None and not pole.valid and pole.restarts == 0:
+            return np.r_[float(pole.seed_v[:2] @ pole.axis) * pole.axis, 0.0]
         if pole is None or not pole.valid or abs(pole.speed) < self.fp.pole_sigma_margin * pole.sigma:
             return np.zeros(3)
         return np.array([pole.speed * pole.axis[0], pole.speed * pole.axis[1], 0.0])
@@ -433,7 +437,7 @@ class PoleFit:
     ``valid`` (three or more detections: two of a sparsely hit shaft may hold its two ends),
     ``speed`` (m/s along ``axis``), ``sigma`` (m/s), ``p`` (3,) m at ``t_ref`` s (the end's
     along-axis position from the line, its across and height those of the newest end), ``n``
-    detections used."""
+    detections used; ``seed_v``, ``restarts``: see their comments."""
 
     def __init__(self, fp: FitParams):
         self.fp = fp
@@ -446,6 +450,10 @@ class PoleFit:
         self.p = np.zeros(3)
         self.t_ref = float("nan")
         self.n = 0
+        self.restarts = 0  # how often its rows were dropped (a turn, a jump of its end)
+        #: (3,) m/s, W: the velocity the track had measured when it became a pole, which stands for
+        #: the pole's own while it is too young to measure one (:attr:`valid`) and has not restarted
+        self.seed_v = np.zeros(3)
 
     def add(self, pts: np.ndarray, times: np.ndarray, axis: np.ndarray | None) -> bool:
         """Take a detection's points (k, 3) m with their stamps (k,) s, and its long axis (2,)
@@ -454,6 +462,7 @@ class PoleFit:
         if axis is not None and float(np.hypot(axis[0], axis[1])) > 0.5:
             if self._rows and abs(float(axis @ self.axis)) < np.cos(self.fp.pole_max_turn_rad):
                 self._rows.clear()  # the pole turned (or another one): start again
+                self.restarts += 1
             flip = bool(self._rows) and float(axis @ self.axis) < 0
             self.axis = np.asarray(axis, dtype=float) * (-1.0 if flip else 1.0)
         if not np.any(self.axis):
@@ -470,6 +479,7 @@ class PoleFit:
             step = abs(float((p[k, :2] - last[1:3]) @ self.axis))
             if step > fp.pole_max_speed_m_s * max(float(t[k] - last[0]), 0.0) + 2.0 * fp.pole_tip_sigma_m:
                 self._rows.clear()
+                self.restarts += 1
         self._rows.append(np.r_[t[k], p[k]])
         while len(self._rows) > 2 and (self._rows[0][0] < self.t_newest - fp.pole_window_s
                                       or len(self._rows) > fp.max_detections):

@@ -132,6 +132,15 @@ register_section(
            "and the direction from the person's centre is at least this", -1, 1),
         float_param("fast_split_clearance_m", 0.45, "m", "clear of that person: at least this far from its centre "
            "(horizontal; a person's part seen alone is not)", 0, 5),
+        float_param("poke_speed_m_s", 0.8, "m/s", "a small track (never person-sized, radius at most fast_max_radius_m, "
+           "clear of the person it was born beside by fast_split_clearance_m) coming at the robot this fast, less "
+           "poke_sigma_margin of its velocity's standard error, is a poke: confirmed and dynamic at once ...", 0, 20),
+        float_param("poke_sigma_margin", 2.0, "σ", "... (that margin: clearly that fast, not by the filter's noise) ...",
+           0, 10),
+        int_param("poke_min_detections", 3, "detections", "... once it has this many detections ...", 2, 50),
+        float_param("poke_cos", 0.8, "-", "... its horizontal velocity within acos of this of the direction to the "
+           "robot ...", -1, 1),
+        float_param("poke_range_m", 3.0, "m", "... within this of the robot (horizontal; 0: no poke test)", 0, 50),
         float_param("tentative_coast_s", 0.1, "s", "how long an unconfirmed track survives without a detection (a far "
            "ball is hit every 30-100 ms)", 0, 5),
         float_param("max_coast_s", 0.3, "s", "how long a confirmed track survives without a detection", 0, 10),

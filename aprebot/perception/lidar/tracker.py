@@ -82,8 +82,6 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
@@ -91,110 +89,12 @@ from aprebot.core.geometry import box_iou
 from aprebot.core.messages import TrackSet
 from aprebot.perception.lidar.ballistic import FitParams, TrackFits, nearest_within, same_object
 from aprebot.perception.lidar.frontend import Clusters
+from aprebot.perception.lidar.tracker_params import TrackerParams
 
 __all__ = ["TrackerParams", "BoxTracker", "association_cost"]
 
 _FORBIDDEN = 1e6
 _SAME_S = 1e-6  # a cluster whose newest point is no newer than this past a track's newest has no new point
-
-
-@dataclass(frozen=True)
-class TrackerParams:
-    """The ``lidar_tracking`` section (:meth:`from_config`; its meaning and units are in
-    ``config/default.yaml``), durations turned into frames (the ``*_frames`` fields,
-    ``confirm_hits`` and ``motion_speed_after_hits``), and ``inputs.max_track_speed_m_s``."""
-
-    gate_m: float
-    gate_slack_m: float
-    gate_speed_m_s: float
-    confirm_hits: int
-    max_coast_frames: int
-    tentative_coast_frames: int
-    birth_min_points: int
-    confirm_nis: float
-    motion_window_frames: int
-    motion_min_frames: int
-    motion_eps_p_m2: float
-    motion_eps_v_m_s: float
-    static_release_frames: int
-    accel_noise_xy_m_s2: float
-    accel_noise_z_m_s2: float
-    accel_noise_ballistic_m_s2: float
-    accel_noise_grounded_z_m_s2: float
-    meas_noise_xy_m: float
-    meas_noise_z_m: float
-    init_vel_sigma_m_s: float
-    maneuver_nis: float
-    absorb_dt_s: float
-    absorb_gate_m: float
-    max_speed_m_s: float
-    ballistic_fit_ratio: float
-    model_fit_decay: float
-    model_fit_nis_cap: float
-    shape_gain: float
-    motion_points_ratio_min: float
-    motion_points_ratio_max: float
-    motion_speed_after_hits: int
-    relabel_jump_m: float
-    relabel_start_speed_m_s: float
-    keep_still_radius_m: float
-    fast_speed_m_s: float
-    fast_min_detections: int
-    fast_split_detections: int
-    fast_split_min_points: int
-    fast_min_span_s: float
-    fast_sigma_margin: float
-    fast_sigma_margin_alone: float
-    fast_max_radius_m: float
-    fast_parent_gate_m: float
-    fast_parent_min_height_m: float
-    fast_away_cos: float
-    fast_split_clearance_m: float
-    fast_max_chi2: float
-    bounce_restitution: float
-    repeat_cost_m: float
-    keep_still_min_travel_m: float
-    keep_still_frames: int
-    slow_window_s: float
-    slow_end_s: float
-    slow_min_displacement_m: float
-    slow_steady_share: float
-    slow_min_height_m: float
-    ballistic_window_s: float
-    ballistic_burst_gap_s: float
-    ballistic_max_detections: int
-    ballistic_point_sigma_m: float
-    ballistic_centroid_sigma_m: float
-    ballistic_min_span_s: float
-    ballistic_max_chi2: float
-    ballistic_cv_margin: float
-    ballistic_max_size_m: float
-    bounce_pos_sigma_m: float
-    bounce_vel_sigma_m_s: float
-    bounce_min_speed_m_s: float
-    pole_window_s: float
-    pole_tip_sigma_m: float
-    pole_sigma_margin: float
-    pole_max_turn_deg: float
-    pole_max_speed_m_s: float
-
-    @staticmethod
-    def from_config(cfg) -> "TrackerParams":
-        """From the ``lidar_tracking`` section; its durations (s) become frames at ``lidar.rate_hz``."""
-        lt = cfg.lidar_tracking
-        rate = cfg.lidar.rate_hz
-        frames = {"max_coast_frames": max(0, round(lt.max_coast_s * rate)),
-                  "tentative_coast_frames": max(0, round(lt.tentative_coast_s * rate)),
-                  # consistent detections over confirm_s: one at its start and one per frame after
-                  "confirm_hits": max(2, round(lt.confirm_s * rate) + 1),
-                  "motion_window_frames": max(2, round(lt.motion_window_s * rate)),
-                  "motion_min_frames": max(2, round(lt.motion_min_s * rate)),
-                  "motion_speed_after_hits": max(0, round(lt.motion_speed_after_s * rate)),
-                  "static_release_frames": max(1, round(lt.static_release_s * rate)),
-                  "keep_still_frames": max(0, round(lt.keep_still_max_s * rate))}
-        names = [f for f in TrackerParams.__dataclass_fields__ if f != "max_speed_m_s" and f not in frames]
-        return TrackerParams(**{f: getattr(lt, f) for f in names}, **frames,
-                             max_speed_m_s=cfg.inputs.max_track_speed_m_s)
 
 
 def association_cost(pred_p: np.ndarray, pred_min: np.ndarray, pred_max: np.ndarray,
@@ -490,9 +390,11 @@ class BoxTracker:
                        key=lambda pair: float(det.t_s[pair[1]]))
         for ti, di in pairs:
             self._feed(ti, det, di)
+        poke = np.zeros(n, dtype=bool)
         if matched_t.size:
             going = self._fast(matched_t)
             self.fast_run[matched_t] = np.where(going, self.fast_run[matched_t] + 1, 0)
+            poke[matched_t] = self._poking(matched_t)
         missed = np.ones(n, dtype=bool)
         missed[matched_t] = False
         self.misses[missed] += 1
@@ -503,7 +405,7 @@ class BoxTracker:
         # A fast mover off the ground (a thrown ball: its ballistic fit clearly faster than
         # fast_speed_m_s, :meth:`_fast`) is never static clutter: confirmed and dynamic at once,
         # also when it was a still track before (a ball held still, then thrown).
-        fast = self.fast_run > 0
+        fast = (self.fast_run > 0) | poke
         newly = (~self.confirmed) & ((self.hits >= p.confirm_hits) | fast)
         self.counts["confirmed"] += int(np.sum(newly & ~dead))
         self.confirmed |= newly
@@ -530,6 +432,8 @@ class BoxTracker:
     def _sync(self, ti: int) -> None:
         tf = self._tf[ti]
         fit, pole = tf.ball, tf.pole
+        if pole is not None and not self.pole_on[ti] and self.fit_on[ti] and self.dynamic[ti]:
+            pole.seed_v = self.fit_v[ti].copy()  # a mover just seen as a pole: what its fit measured carries on
         self.fit_on[ti] = tf.stands(float(np.mean(self.P[ti, :2, 2])))
         if self.fit_on[ti]:
             self.fit_t[ti], self.fit_p[ti], self.fit_v[ti], self.fit_falls[ti] = fit.t_ref, fit.p, fit.v, fit.falls
@@ -556,6 +460,34 @@ class BoxTracker:
         out = np.array([self._tf[ti].fast(float(self.r[ti]), self.offset[ti, :2]) for ti in rows.tolist()], dtype=bool)
         for ti in rows[out].tolist():
             self._sync(ti)
+        return out
+
+    def _poking(self, rows: np.ndarray) -> np.ndarray:
+        """(k,) bool: which tracks ``rows`` are pokes now: small (radius at most
+        ``fast_max_radius_m``, never person-sized), ``poke_min_detections`` detections or more, within
+        ``poke_range_m`` of the robot and coming at it (horizontal velocity within acos ``poke_cos`` of
+        the direction to it) at ``poke_speed_m_s`` or more after ``poke_sigma_margin`` of its velocity's
+        σ is taken off (its least-squares fit's where that stands for it, else the filter's), and ``fast_split_clearance_m`` or more from the person they were
+        born beside (a stick's tip leaving the hand that holds it; a person's part seen alone is not)."""
+        p, out = self.params, np.zeros(len(rows), dtype=bool)
+        if self.robot_xy is None or p.poke_range_m <= 0 or not rows.size:
+            return out
+        pos, vel = self._state(rows)
+        to = self.robot_xy[None, :] - pos[:, :2]
+        dist = np.hypot(to[:, 0], to[:, 1])
+        vh = vel[:, :2]
+        closing = np.einsum("ij,ij->i", vh, to) / np.maximum(dist, 1e-6)
+        sigma_v = np.sqrt(np.maximum(self.P[rows, :2, 2].mean(axis=1), 0.0))  # the filter's: ~0.9 m/s at best
+        for k, ti in enumerate(rows.tolist()):
+            tf = self._tf[ti]
+            if self.fit_on[ti] and tf.ball is not None:  # its least-squares fit stands: that one's σ
+                sigma_v[k] = float(tf.ball.sigma_eff)
+            parent = np.hypot(*(pos[k, :2] - tf.parent_xy)) if np.all(np.isfinite(tf.parent_xy)) else np.inf
+            out[k] = (self.hits[ti] >= p.poke_min_detections and self.r[ti] <= p.fast_max_radius_m
+                      and tf.max_h < p.fast_parent_min_height_m and dist[k] <= p.poke_range_m
+                      and parent >= p.fast_split_clearance_m
+                      and closing[k] >= p.poke_cos * float(np.hypot(*vh[k]))
+                      and closing[k] - p.poke_sigma_margin * sigma_v[k] >= p.poke_speed_m_s)
         return out
 
     def _absorb(self, det: Clusters, matched_t: np.ndarray, matched_d: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

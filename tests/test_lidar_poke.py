@@ -1,0 +1,89 @@
+"""The poke test of the LiDAR tracker (:meth:`BoxTracker._poking`): a small track coming at the
+robot clearly fast is confirmed and dynamic at once, and a stick's tip that turns into a pole
+keeps the speed its fit measured; on generated detections (no simulator)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from aprebot.config import load_config
+from aprebot.perception.lidar.tracker import BoxTracker, TrackerParams
+from test_lidar_ballistic import FLOOR_M, detection
+
+ROBOT_XY = np.zeros(2)
+RATE_HZ = 20.0  # the shipped LiDAR rate
+FRAME_S = 1.0 / RATE_HZ
+
+
+@pytest.fixture(scope="module")
+def params() -> TrackerParams:
+    return TrackerParams.from_config(load_config(sets=[f"lidar.rate_hz={RATE_HZ}"]))
+
+
+def stick_points(tip_xy, u, t0: float, rng, n: int, height: float = 0.35, length: float = 1.2):
+    """``n`` points on a horizontal shaft whose tip is at ``tip_xy`` (m), lying along −u from it."""
+    t = np.sort(rng.uniform(t0, t0 + FRAME_S, n))
+    s = rng.uniform(0.0, length, n)
+    s[0] = rng.uniform(0.0, 0.05)
+    xy = np.asarray(tip_xy)[None, :] - s[:, None] * np.asarray(u)[None, :]
+    return np.column_stack([xy, np.full(n, height)]) + rng.normal(0, 0.015, (n, 3)), t
+
+
+def _tip(xy, t0: float, rng, n: int = 3, height: float = 0.35):
+    """A thin shaft seen end-on: ``n`` points around its tip at ``xy`` (m), 0.35 m up."""
+    t = np.sort(rng.uniform(t0, t0 + FRAME_S, n))
+    p = np.column_stack([np.tile(np.asarray(xy, float), (n, 1)), np.full(n, height)]) + rng.normal(0, 0.015, (n, 3))
+    return p, t
+
+
+def _run(params, velocity_m_s, start_xy=(1.6, 0.4), frames: int = 6, seed: int = 0) -> list[bool]:
+    """Per frame: whether the tip, moving at ``velocity_m_s`` (2,) from ``start_xy``, is reported."""
+    rng = np.random.default_rng(seed)
+    tracker = BoxTracker(params)
+    reported = []
+    for k in range(frames):
+        t0 = k * FRAME_S
+        xy = np.asarray(start_xy) + np.asarray(velocity_m_s) * (t0 + 0.5 * FRAME_S)
+        tracker.step(detection([_tip(xy, t0, rng)], radius=0.05), floor_z_m=FLOOR_M, robot_xy_m=ROBOT_XY)
+        reported.append(len(tracker.tracks(t0 + FRAME_S)) == 1)
+    return reported
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_a_tip_coming_at_the_robot_is_reported_after_three_detections(params, seed):
+    toward = -2.5 * np.array([1.6, 0.4]) / np.hypot(1.6, 0.4)  # 2.5 m/s at the robot
+    got = _run(params, toward, seed=seed)
+    k = got.index(True)
+    assert k + 1 <= params.poke_min_detections + 1, got  # three detections (four on a noisy start)
+    without = _run(dataclasses.replace(params, poke_range_m=0.0), toward, seed=seed)
+    assert not any(without[: k + 1]), without  # confirmation and the motion test alone take longer
+
+
+@pytest.mark.parametrize("velocity", [(2.5, 0.6), (0.6, -2.5), (-0.5, -0.1)])
+def test_a_tip_going_away_past_or_slowly_is_no_poke(params, velocity):
+    # away from the robot, across its line of sight, or at 0.5 m/s: the usual confirmation rules
+    assert not any(_run(params, velocity, frames=params.poke_min_detections + 1))
+
+
+def test_a_poke_that_turns_into_a_pole_keeps_its_speed(params):
+    # the tip seen end-on for four frames, then the shaft behind it as an elongated cluster:
+    # the new pole has too few ends to measure a speed, so the fit's carries on instead of 0
+    rng = np.random.default_rng(3)
+    u = -np.array([1.6, 0.4]) / np.hypot(1.6, 0.4)
+    speed = 2.5
+    tracker = BoxTracker(params)
+    for k in range(6):
+        t0 = k * FRAME_S
+        xy = np.array([1.6, 0.4]) + speed * u * (t0 + 0.5 * FRAME_S)
+        if k < 4:
+            det = detection([_tip(xy, t0, rng)], radius=0.05)
+        else:
+            pts, t = stick_points(xy, u, t0, rng, 8)
+            det = detection([(pts, t)], radius=0.05, elongated=[True], axis=[u])
+        tracker.step(det, floor_z_m=FLOOR_M, robot_xy_m=ROBOT_XY)
+    assert tracker.pole_on[0]
+    v = tracker.tracks(6 * FRAME_S).v[0]
+    assert float(v[:2] @ u) == pytest.approx(speed, abs=0.8)
