@@ -267,3 +267,20 @@ def test_of_the_motions_that_clear_it_picks_the_one_that_clears_when_the_target_
         assert plan["mode"] == "commit"
         picks[sigma] = plan["choice"]
     assert picks == {0.0: "hop_left", 0.5: "hop_right"}
+
+
+def test_it_waits_only_while_a_later_start_clears_robustly(monkeypatch):
+    # as perceived, the hop still clears when started 0.1 s later; robustly only started now:
+    # the nominal planner waits, the robust one commits now
+    J = 16
+    cases = np.full((2, 1, J), -0.2)
+    cases[0, 0, :6] = 0.25  # perceived: clears started within 0.1 s
+    cases[1, 0, 0] = 0.10   # strayed: clears only started now
+    carries = np.full((2, 41), -0.1)
+    modes = {}
+    for sigma in (0.0, 0.5):
+        reflex = _reflex({"hop_left": HOP}, velocity_sigma_m_s=sigma)
+        used = cases if sigma else cases[:1]
+        monkeypatch.setattr(reflex, "clearance_cases", lambda obs, yaw_rate, c=used: (c, carries[:len(c)], 0))
+        modes[sigma] = reflex.plan(_ball_obs(0.0, 2.0), 0.0)["mode"]
+    assert modes == {0.0: "wait", 0.5: "commit"}

@@ -315,10 +315,12 @@ class PlannedReflex:
         committed (``committed_walk``, its index) a new commitment is made only when that walk no
         longer clears by the margin: another step that does, or a skill.
 
-        Whether to move, wait or commit is decided on the target's perceived velocity; which
-        motion, among those that clear, by its robust clearance (the least over
-        :meth:`velocity_cases`; ``robust_m`` in the report): the one that still clears most when
-        the target arrives a little off, the least energy among those within ``tie_m`` of it."""
+        Whether carrying on clears, and which motions clear, is judged on the target's perceived
+        velocity; the rest on the robust clearance (the least over :meth:`velocity_cases`;
+        ``robust_m`` in the report): it waits only while some skill started later still clears
+        robustly (a later start bets that the target comes as predicted), and of the motions that
+        clear it takes the one that clears most robustly, the least energy among those within
+        ``tie_m`` of it."""
         tab, prm = self.table, self.params
         cases, carries, b = self.clearance_cases(obs, yaw_rate)
         ok = tab.fell[:, b] <= prm.max_fall_share
@@ -348,7 +350,8 @@ class PlannedReflex:
             return report
         skills = ~walk
         lead = max(1, int(math.ceil(prm.commit_lead_s / tab.dt_s - 1e-9)))
-        later = clear[skills, lead:]
+        # waiting bets that the target comes as predicted: only while a later start clears robustly
+        later = np.where(ok[:, None], cases.min(axis=0), -np.inf)[skills, lead:]
         if later.size and float(later.max()) >= m:  # a skill still clears when started later: wait
             j_last = int(np.flatnonzero((later >= m).any(axis=0)).max()) + lead
             report.update(mode="wait", latest_start_s=round(j_last * tab.dt_s, 3))
