@@ -32,7 +32,7 @@ from aprebot.perception.base import BadFrames, PerceptionSource, odometry_to_sta
 from aprebot.perception.lidar.frontend import (BoxParams, Clusters, FilterParams, PoseBuffer, StaticMap,
                                                cluster_boxes, dbscan, estimate_ground_z, filter_points,
                                                finite_in_range, register, voxel_downsample)
-from aprebot.perception.lidar.split import SplitParams, person_footprints, split_at_hand
+from aprebot.perception.lidar.split import SplitParams, split_at_hand
 from aprebot.perception.lidar.tracker import BoxTracker, TrackerParams
 from aprebot.core.frames import LidarFrame, Odometry, RGBDFrame, SensorRig
 
@@ -165,7 +165,7 @@ class LidarPipeline:
         labels = dbscan(vox, self.eps_m, self.min_samples)
         split_from = None
         if self.split.enabled and vox.shape[0]:  # what a person just threw is a cluster of its own
-            centres, radii, seen = person_footprints(self.tracker, float(np.mean(vt)), self.split.person_height_m)
+            centres, radii, seen = self.tracker.people(float(np.mean(vt)), self.split.person_height_m)
             split_from = int(labels.max()) + 1
             labels = split_at_hand(vox, vt, labels, centres, radii, seen, ground_z + self._touch_m, self.split)
         t5 = clock()

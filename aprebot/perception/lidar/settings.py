@@ -133,7 +133,7 @@ register_section(
         float_param("fast_split_clearance_m", 0.45, "m", "clear of that person: at least this far from its centre "
            "(horizontal; a person's part seen alone is not)", 0, 5),
         float_param("poke_speed_m_s", 0.8, "m/s", "a small track (never person-sized, radius at most fast_max_radius_m, "
-           "clear of the person it was born beside by fast_split_clearance_m) coming at the robot this fast, less "
+           "born farther than fast_parent_gate_m from every person-sized track) coming at the robot this fast, less "
            "poke_sigma_margin of its velocity's standard error, is a poke: confirmed and dynamic at once ...", 0, 20),
         float_param("poke_sigma_margin", 2.0, "σ", "... (that margin: clearly that fast, not by the filter's noise) ...",
            0, 10),

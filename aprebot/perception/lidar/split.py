@@ -3,8 +3,9 @@
 A ball held by a standing person touches the body, and after its release it stays within DBSCAN's
 ``dbscan_eps_m`` of the body (and of its own older points in the sliding window) for about 0.1 s:
 one cluster, person-sized, until it is far enough away. :func:`split_at_hand` cuts such a cluster
-"at the hand", for each confirmed person-sized track (:func:`person_footprints`: its centre
-predicted to the frame's time, its radius, and the newest point stamp its detections have had):
+"at the hand", for each confirmed person-sized track
+(:meth:`~aprebot.perception.lidar.tracker.BoxTracker.people`: its centre predicted to the frame's
+time, its radius, and the newest point stamp its detections have had):
 the cluster's *new* points (stamped after that) that
 
 - stick out: farther than the person's radius + ``split_margin_m`` from its centre horizontally
@@ -38,7 +39,7 @@ from scipy.sparse import coo_matrix
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
 
-__all__ = ["SplitParams", "split_at_hand", "person_footprints"]
+__all__ = ["SplitParams", "split_at_hand"]
 
 _NEW_S = 1e-6  # a point this little newer than a track's newest is no new point
 
@@ -60,17 +61,6 @@ class SplitParams:
         lt = config.lidar_tracking
         return SplitParams(bool(lt.split_at_hand), lt.split_margin_m, lt.split_move_m, lt.split_max_size_m,
                            lt.split_min_points, lt.dbscan_eps_m, lt.fast_parent_min_height_m)
-
-
-def person_footprints(tracker, t_s: float, min_height_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Centres (k, 2) m (W, predicted to ``t_s`` s), radii (k,) m and newest point stamps (k,) s
-    of ``tracker``'s (a :class:`~aprebot.perception.lidar.tracker.BoxTracker`) confirmed
-    person-sized tracks (last box at least ``min_height_m`` tall, not a pole)."""
-    sel = np.flatnonzero(tracker.confirmed & (2.0 * tracker.half_h >= min_height_m) & ~tracker.pole)
-    if not sel.size:
-        return np.zeros((0, 2)), np.zeros(0), np.zeros(0)
-    p, _ = tracker._state(sel, np.maximum(t_s - tracker.t_s[sel], 0.0))
-    return p[:, :2], tracker.r[sel].copy(), tracker.t_seen[sel].copy()
 
 
 def _groups(points: np.ndarray, eps_m: float) -> np.ndarray:

@@ -59,7 +59,9 @@
   ``fast_speed_m_s`` over ``fast_min_detections`` detections, or over ``fast_split_detections``
   when it split off a person-sized track and moves away from it, is confirmed and dynamic at
   once (:meth:`~aprebot.perception.lidar.ballistic.TrackFits.fast`: a thrown ball is never static
-  clutter; a ball held still, then thrown, too).
+  clutter; a ball held still, then thrown, too). So is a *poke* (:meth:`BoxTracker._poking`): a
+  small track clearly coming at the robot at ``poke_speed_m_s`` or more (a stick's tip seen
+  end-on returns 2–5 points a frame; the motion test alone took ~0.1 s longer).
 - **Kalman smoothing.** The filter follows the centroid of a cluster's points, which is steady
   from frame to frame; the reported position is that plus the smoothed offset to the object's
   centre (:func:`~aprebot.perception.lidar.frontend.cluster_boxes` places the centre behind the
@@ -467,8 +469,11 @@ class BoxTracker:
         ``fast_max_radius_m``, never person-sized), ``poke_min_detections`` detections or more, within
         ``poke_range_m`` of the robot and coming at it (horizontal velocity within acos ``poke_cos`` of
         the direction to it) at ``poke_speed_m_s`` or more after ``poke_sigma_margin`` of its velocity's
-        σ is taken off (its least-squares fit's where that stands for it, else the filter's), and ``fast_split_clearance_m`` or more from the person they were
-        born beside (a stick's tip leaving the hand that holds it; a person's part seen alone is not)."""
+        σ is taken off (its least-squares fit's where that stands for it, else the filter's), and born
+        clear of every person-sized track (farther than ``fast_parent_gate_m``): a held stick's shaft,
+        hit here and there along it, makes fragment tracks beside its holder whose centroids seem to
+        run along it at 2–3 m/s with a tight fit; a poked tip's first track is born a stick's length
+        or more from the hand."""
         p, out = self.params, np.zeros(len(rows), dtype=bool)
         if self.robot_xy is None or p.poke_range_m <= 0 or not rows.size:
             return out
@@ -482,10 +487,9 @@ class BoxTracker:
             tf = self._tf[ti]
             if self.fit_on[ti] and tf.ball is not None:  # its least-squares fit stands: that one's σ
                 sigma_v[k] = float(tf.ball.sigma_eff)
-            parent = np.hypot(*(pos[k, :2] - tf.parent_xy)) if np.all(np.isfinite(tf.parent_xy)) else np.inf
             out[k] = (self.hits[ti] >= p.poke_min_detections and self.r[ti] <= p.fast_max_radius_m
                       and tf.max_h < p.fast_parent_min_height_m and dist[k] <= p.poke_range_m
-                      and parent >= p.fast_split_clearance_m
+                      and not np.all(np.isfinite(tf.parent_xy))
                       and closing[k] >= p.poke_cos * float(np.hypot(*vh[k]))
                       and closing[k] - p.poke_sigma_margin * sigma_v[k] >= p.poke_speed_m_s)
         return out
@@ -643,6 +647,16 @@ class BoxTracker:
             return np.zeros((0, 2)), np.zeros(0)
         p, _ = self._state(sel, np.maximum(t_s - self.t_s[sel], 0.0))
         return p[:, :2], self.r[sel].copy()
+
+    def people(self, t_s: float, min_height_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Centres (k, 2) m (W, predicted to ``t_s`` s), radii (k,) m and newest point stamps (k,)
+        s of the confirmed person-sized tracks (last box at least ``min_height_m`` tall, not a
+        pole): where :func:`~aprebot.perception.lidar.split.split_at_hand` looks for a throw."""
+        sel = np.flatnonzero(self.confirmed & (2.0 * self.half_h >= min_height_m) & ~self.pole)
+        if not sel.size:
+            return np.zeros((0, 2)), np.zeros(0), np.zeros(0)
+        p, _ = self._state(sel, np.maximum(t_s - self.t_s[sel], 0.0))
+        return p[:, :2], self.r[sel].copy(), self.t_seen[sel].copy()
 
     _FIELDS = ("ids", "t_s", "t_seen", "X", "V", "P", "fit", "airborne_prior", "grounded", "compact", "offset",
                "n_points", "pole", "r", "half_h", "hits", "misses", "confirmed", "dynamic", "static_run", "travel",
