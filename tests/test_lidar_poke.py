@@ -11,7 +11,7 @@ import pytest
 
 from aprebot.config import load_config
 from aprebot.perception.lidar.tracker import BoxTracker, TrackerParams
-from test_lidar_ballistic import FLOOR_M, detection
+from test_lidar_ballistic import FLOOR_M, detection, person_points
 
 ROBOT_XY = np.zeros(2)
 RATE_HZ = 20.0  # the shipped LiDAR rate
@@ -39,16 +39,23 @@ def _tip(xy, t0: float, rng, n: int = 3, height: float = 0.35):
     return p, t
 
 
-def _run(params, velocity_m_s, start_xy=(1.6, 0.4), frames: int = 6, seed: int = 0) -> list[bool]:
-    """Per frame: whether the tip, moving at ``velocity_m_s`` (2,) from ``start_xy``, is reported."""
+def _run(params, velocity_m_s, start_xy=(1.6, 0.4), frames: int = 6, seed: int = 0,
+         person_xy=None) -> list[bool]:
+    """Per frame: whether the tip, moving at ``velocity_m_s`` (2,) from ``start_xy``, is reported
+    (with ``person_xy``: a person stands there, seen for three frames before the tip appears)."""
     rng = np.random.default_rng(seed)
     tracker = BoxTracker(params)
+    person = [] if person_xy is None else [lambda t0: person_points(person_xy, t0, rng)]
+    for k in range(3 if person else 0):  # the person first: a person-sized track
+        tracker.step(detection([f((k - 3) * FRAME_S) for f in person]), floor_z_m=FLOOR_M, robot_xy_m=ROBOT_XY)
     reported = []
     for k in range(frames):
         t0 = k * FRAME_S
         xy = np.asarray(start_xy) + np.asarray(velocity_m_s) * (t0 + 0.5 * FRAME_S)
-        tracker.step(detection([_tip(xy, t0, rng)], radius=0.05), floor_z_m=FLOOR_M, robot_xy_m=ROBOT_XY)
-        reported.append(len(tracker.tracks(t0 + FRAME_S)) == 1)
+        parts = [_tip(xy, t0, rng)] + [f(t0) for f in person]
+        tracker.step(detection(parts, radius=[0.05] + [0.28] * len(person)), floor_z_m=FLOOR_M, robot_xy_m=ROBOT_XY)
+        tip = [i for i, r in zip(tracker.ids, tracker.r) if r < 0.15]
+        reported.append(bool(set(tip) & set(tracker.tracks(t0 + FRAME_S).ids.tolist())))
     return reported
 
 
@@ -87,3 +94,13 @@ def test_a_poke_that_turns_into_a_pole_keeps_its_speed(params):
     assert tracker.pole_on[0]
     v = tracker.tracks(6 * FRAME_S).v[0]
     assert float(v[:2] @ u) == pytest.approx(speed, abs=0.8)
+
+
+def test_a_tip_born_beside_a_person_is_no_poke(params):
+    # a held stick's shaft fragments beside its holder seem to run along it: a track born within
+    # fast_parent_gate_m of a person-sized one goes the usual way
+    toward = -2.5 * np.array([1.6, 0.4]) / np.hypot(1.6, 0.4)
+    alone = _run(params, toward)
+    beside = _run(params, toward, person_xy=(2.4, 0.6))
+    k = alone.index(True)
+    assert not any(beside[: k + 1]), beside
