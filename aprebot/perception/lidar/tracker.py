@@ -434,7 +434,8 @@ class BoxTracker:
     def _sync(self, ti: int) -> None:
         tf = self._tf[ti]
         fit, pole = tf.ball, tf.pole
-        if pole is not None and not self.pole_on[ti] and self.fit_on[ti] and self.dynamic[ti]:
+        if pole is not None and not self.pole_on[ti] and self.fit_on[ti] and self.dynamic[ti] \
+                and float(np.hypot(*self.fit_v[ti, :2])) <= self.params.pole_max_speed_m_s:
             pole.seed_v = self.fit_v[ti].copy()  # a mover just seen as a pole: what its fit measured carries on
         self.fit_on[ti] = tf.stands(float(np.mean(self.P[ti, :2, 2])))
         if self.fit_on[ti]:
