@@ -73,7 +73,7 @@ reflex:
   plan_max_fall_share: 0.25              # [-] a motion that fell in more than this share of its measurements from the robot's entry state is not a candidate
   plan_poke_reach_m: 0.5                 # [m] a stick's predicted tip stops this far past its closest approach to the robot (it is held by someone: a poke has a reach)
   plan_bounce_restitution: 0.6           # [-] restitution of a ball's predicted floor bounce
-  plan_velocity_sigma_m_s: 0.5           # [m/s] each motion's robust clearance is the least over the target's perceived velocity and that velocity ± this along its horizontal direction, across it and (a ball) vertically; of the motions that clear as perceived, the planner takes the one that clears most so (a young ball track's velocity is ~0.5 m/s off; 0: the perceived velocity alone)
+  plan_velocity_sigma_m_s: 0.5           # [m/s] a motion's robust clearance is its clearance less how far the paths predicted from the target's velocity ± this (along its horizontal direction, across it, and for a ball vertically) stray from the perceived path; the planner waits only while a later start clears robustly, and of the motions that clear takes the one that clears most robustly (a young ball track's velocity is ~0.5 m/s off; 0: the perceived velocity alone)
   horizon_s: 0.8                         # [s] a fast engagement: while the target's time to contact is below this (or a skill owns the legs), reorientation and tracking turns yield to the reflex (YieldToReflex; a 2 rad/s turn under a committed skill turns a dodge into a fall)
 
 # the fixed time-to-contact rule of the 'w/o threat' ablation

@@ -30,6 +30,9 @@ Per tick, with the target's state (W) and the robot's:
    skill's clearance was predicted from.
    A skill is asked for once (the robot runs it to its end); a walk is held as the reflex
    command for the rest of the engagement. Until a commit the command is the analytic sidestep.
+   With ``velocity_sigma_m_s`` the waiting and the pick among the motions that clear use the
+   *robust* clearance (:meth:`PlannedReflex.clearance_cases`): a young track's velocity is
+   uncertain, and a later start (or a dodge along the target's own line) bets that it is right.
 
 Every tick's candidates, clearances and the choice are in :attr:`PlannedReflex.report` (and in
 the action, for the tree's log, the recorder, the live view and the video overlay).
@@ -203,8 +206,8 @@ class PlannedReflex:
         return ReflexAction(self.table.v_body[self._walk_index].copy(), 1.0, plan=plan)
 
     def velocity_cases(self, v, vertical: bool) -> np.ndarray:
-        """(S, 3) m/s, W: the target velocities a motion's clearance is judged over (the least of
-        its clearances against each): the perceived ``v`` and, with ``velocity_sigma_m_s`` σ > 0,
+        """(S, 3) m/s, W: the target velocities whose paths span the robust clearance's tube
+        (:meth:`clearance_cases`): the perceived ``v`` and, with ``velocity_sigma_m_s`` σ > 0,
         ``v`` ± σ along its horizontal direction (where and when it arrives, where a ball
         bounces), across it, and (``vertical``: a ball) up and down. A young fast track's velocity
         is that far off (eval-perception: 0.5 m/s RMSE over a ball's first 0.3 s), and a dodge
@@ -221,13 +224,17 @@ class PlannedReflex:
     def clearances(self, obs: ReflexObservation, yaw_rate: float) -> tuple[np.ndarray, np.ndarray, int]:
         """(clear (C, J) m: each motion's predicted clearance started j ticks from now; carry (J+1,)
         m: the carried-on body's clearance up to each start (carry[-1]: over the whole horizon);
-        the entry bin), each the least over the target velocities of :meth:`velocity_cases`."""
+        the entry bin), robustly (:meth:`clearance_cases`): no path of :meth:`velocity_cases`
+        comes nearer."""
         clear, carry, b = self.clearance_cases(obs, yaw_rate)
         return clear.min(axis=0), carry.min(axis=0), b
 
     def clearance_cases(self, obs: ReflexObservation, yaw_rate: float) -> tuple[np.ndarray, np.ndarray, int]:
-        """As :meth:`clearances`, per target velocity of :meth:`velocity_cases` (S of them, the
-        perceived one first): clear (S, C, J) m, carry (S, K+1) m, the entry bin."""
+        """As :meth:`clearances`, as perceived and robustly: clear (S, C, J) m, carry (S, K+1) m,
+        the entry bin; S = 1 (as perceived) without ``velocity_sigma_m_s``, else 2, the second
+        the *robust* clearance, the perceived one less the tube the paths of
+        :meth:`velocity_cases` span around the perceived path at each tick (a lower bound of the
+        clearance against each of them, for the cost of one)."""
         tab, prm = self.table, self.params
         r, tg = obs.robot, obs.target
         dt = tab.dt_s
@@ -264,27 +271,34 @@ class PlannedReflex:
         pose, boxes, support = self._extended(b, K + 1)
         pose, boxes, support = pose[:, tau_c], boxes[:, tau_c], support[:, tau_c]  # (C, J, K+1, 3 / 6 / D)
         cp, sp = np.cos(pose[..., 2]), np.sin(pose[..., 2])
-        clears, carries = [], []
+        paths = []
         for vk in self.velocity_cases(v, ballistic):
             P = predict_path(p0, vk, float(tg.r), t, ballistic, prm.bounce_restitution)  # (K+1, 3)
             if label == "stick":  # a held stick stops within reach past the robot: its tip goes no farther
                 P = _held_reach(P, vk, r.p, prm.poke_reach_m)
-            # the target in the frame the robot has at each tick (for the carried-on body)
-            ex, ey = P[:, 0] - bx, P[:, 1] - by
-            q_now = np.stack([ca * ex + sa * ey, -sa * ex + ca * ey, P[:, 2]], axis=1)
-            carry_d = point_body_distance(q_now, tab.stand_support[None, :], tab.stand_box[None, :], planar) \
-                - float(tg.r)  # (K+1,)
-            carry_k = np.minimum.accumulate(carry_d)  # carry[j]: up to (and at) the start j
-            ex = P[None, :, 0] - bx[js, None]
-            ey = P[None, :, 1] - by[js, None]
-            qx = cj[:, None] * ex + sj[:, None] * ey
-            qy = -sj[:, None] * ex + cj[:, None] * ey
-            ux, uy = qx[None] - pose[..., 0], qy[None] - pose[..., 1]  # the target from the base, in S
-            q = np.stack([cp * ux + sp * uy, -sp * ux + cp * uy, np.broadcast_to(P[None, None, :, 2], ux.shape)],
-                         axis=-1)
-            d = point_body_distance(q, support, boxes, planar) - float(tg.r)
-            d = np.where(valid[None], d, np.inf)
-            clears.append(np.minimum(d.min(axis=2), carry_k[js][None, :]))  # (C, J)
+            paths.append(P)
+        P = paths[0]  # as perceived
+        # the target in the frame the robot has at each tick (for the carried-on body)
+        ex, ey = P[:, 0] - bx, P[:, 1] - by
+        q_now = np.stack([ca * ex + sa * ey, -sa * ex + ca * ey, P[:, 2]], axis=1)
+        carry_d = point_body_distance(q_now, tab.stand_support[None, :], tab.stand_box[None, :], planar) \
+            - float(tg.r)  # (K+1,)
+        ex = P[None, :, 0] - bx[js, None]
+        ey = P[None, :, 1] - by[js, None]
+        qx = cj[:, None] * ex + sj[:, None] * ey
+        qy = -sj[:, None] * ex + cj[:, None] * ey
+        ux, uy = qx[None] - pose[..., 0], qy[None] - pose[..., 1]  # the target from the base, in S
+        q = np.stack([cp * ux + sp * uy, -sp * ux + cp * uy, np.broadcast_to(P[None, None, :, 2], ux.shape)], axis=-1)
+        d = point_body_distance(q, support, boxes, planar) - float(tg.r)
+        d = np.where(valid[None], d, np.inf)
+        clears, carries = [], []
+        # the tube: how far the other velocities' paths stray from the perceived one at each tick (m;
+        # horizontally for a person): less that, no target on any of them comes nearer (a lower bound)
+        tube = [np.zeros(K + 1)] + ([np.max([np.linalg.norm((Q - P)[:, :2] if planar else Q - P, axis=1)
+                                             for Q in paths[1:]], axis=0)] if len(paths) > 1 else [])
+        for e in tube:
+            carry_k = np.minimum.accumulate(carry_d - e)  # carry[j]: up to (and at) the start j
+            clears.append(np.minimum((d - e[None, None, :]).min(axis=2), carry_k[js][None, :]))  # (C, J)
             carries.append(carry_k)
         return np.stack(clears), np.stack(carries), b
 
@@ -316,8 +330,9 @@ class PlannedReflex:
         longer clears by the margin: another step that does, or a skill.
 
         Whether carrying on clears, and which motions clear, is judged on the target's perceived
-        velocity; the rest on the robust clearance (the least over :meth:`velocity_cases`;
-        ``robust_m`` in the report): it waits only while some skill started later still clears
+        velocity; the rest on the robust clearance (:meth:`clearance_cases`: less the tube the
+        paths of :meth:`velocity_cases` span; ``robust_m`` in the report): it waits only while some
+        skill started later still clears
         robustly (a later start bets that the target comes as predicted), and of the motions that
         clear it takes the one that clears most robustly, the least energy among those within
         ``tie_m`` of it."""
