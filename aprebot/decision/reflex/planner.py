@@ -291,15 +291,15 @@ class PlannedReflex:
         q = np.stack([cp * ux + sp * uy, -sp * ux + cp * uy, np.broadcast_to(P[None, None, :, 2], ux.shape)], axis=-1)
         d = point_body_distance(q, support, boxes, planar) - float(tg.r)
         d = np.where(valid[None], d, np.inf)
-        clears, carries = [], []
-        # the tube: how far the other velocities' paths stray from the perceived one at each tick (m;
-        # horizontally for a person): less that, no target on any of them comes nearer (a lower bound)
-        tube = [np.zeros(K + 1)] + ([np.max([np.linalg.norm((Q - P)[:, :2] if planar else Q - P, axis=1)
-                                             for Q in paths[1:]], axis=0)] if len(paths) > 1 else [])
-        for e in tube:
-            carry_k = np.minimum.accumulate(carry_d - e)  # carry[j]: up to (and at) the start j
-            clears.append(np.minimum((d - e[None, None, :]).min(axis=2), carry_k[js][None, :]))  # (C, J)
-            carries.append(carry_k)
+        carry = np.minimum.accumulate(carry_d)  # carry[j]: up to (and at) the start j
+        clears, carries = [np.minimum(d.min(axis=2), carry[js][None, :])], [carry]  # (C, J), (K+1,)
+        if len(paths) > 1:
+            # the tube: how far the other velocities' paths stray from the perceived one at each tick
+            # (m; horizontally for a person): less that, no target on any of them comes nearer
+            e = np.max([np.linalg.norm((Q - P)[:, :2] if planar else Q - P, axis=1) for Q in paths[1:]], axis=0)
+            carry = np.minimum.accumulate(carry_d - e)
+            clears.append(np.minimum((d - e).min(axis=2), carry[js][None, :]))
+            carries.append(carry)
         return np.stack(clears), np.stack(carries), b
 
     def _extended(self, b: int, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -332,10 +332,9 @@ class PlannedReflex:
         Whether carrying on clears, and which motions clear, is judged on the target's perceived
         velocity; the rest on the robust clearance (:meth:`clearance_cases`: less the tube the
         paths of :meth:`velocity_cases` span; ``robust_m`` in the report): it waits only while some
-        skill started later still clears
-        robustly (a later start bets that the target comes as predicted), and of the motions that
-        clear it takes the one that clears most robustly, the least energy among those within
-        ``tie_m`` of it."""
+        skill started later still clears robustly (a later start bets that the target comes as
+        predicted), and of the motions that clear it takes the one that clears most robustly, the
+        least energy among those within ``tie_m`` of it."""
         tab, prm = self.table, self.params
         cases, carries, b = self.clearance_cases(obs, yaw_rate)
         ok = tab.fell[:, b] <= prm.max_fall_share

@@ -35,9 +35,9 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 from scipy.spatial import cKDTree
+
+from aprebot.perception.lidar.frontend import dbscan
 
 __all__ = ["SplitParams", "split_at_hand"]
 
@@ -61,14 +61,6 @@ class SplitParams:
         lt = config.lidar_tracking
         return SplitParams(bool(lt.split_at_hand), lt.split_margin_m, lt.split_move_m, lt.split_max_size_m,
                            lt.split_min_points, lt.dbscan_eps_m, lt.fast_parent_min_height_m)
-
-
-def _groups(points: np.ndarray, eps_m: float) -> np.ndarray:
-    """Connected components (k,) of ``points`` (k, 3) m linked within ``eps_m``."""
-    k = points.shape[0]
-    pairs = cKDTree(points).query_pairs(eps_m, output_type="ndarray") if k > 1 else np.zeros((0, 2), dtype=int)
-    graph = coo_matrix((np.ones(pairs.shape[0]), (pairs[:, 0], pairs[:, 1])), shape=(k, k))
-    return connected_components(graph, directed=False)[1]
 
 
 def split_at_hand(points: np.ndarray, times: np.ndarray, labels: np.ndarray, centres_xy: np.ndarray,
@@ -115,7 +107,7 @@ def split_at_hand(points: np.ndarray, times: np.ndarray, labels: np.ndarray, cen
         # sticks out reaches the ground, however little of it moved
         part = np.flatnonzero(out_)
         g = np.full(p.shape[0], -1)
-        g[part] = _groups(p[part], sp.eps_m)
+        g[part] = dbscan(p[part], sp.eps_m, 1)  # one sample per core: the groups linked within eps
         for gi in np.unique(g[cand]).tolist():
             idx = cand[g[cand] == gi]
             if idx.size < sp.min_points or member.sum() - idx.size < sp.min_points:

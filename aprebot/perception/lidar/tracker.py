@@ -73,8 +73,9 @@
   models run side by side on the same measurements — constant velocity (people, rolling balls,
   held sticks; low noise while the track stands on the ground) and ballistic (constant velocity
   plus gravity, bouncing off the ground with ``bounce_restitution``: a thrown ball) — and each
-  track reports the one whose recent normalised innovations are clearly smaller (a two-model filter, the model chosen by its
-  fit rather than by a class label the LiDAR does not have), unless the track's least-squares fit
+  track reports the one whose recent normalised innovations are clearly smaller (a two-model
+  filter, the model chosen by its fit rather than by a class label the LiDAR does not have),
+  unless the track's least-squares fit
   has judged whether it falls. So the state arrays have four axes:
   x, y, z (constant velocity), z (ballistic).
 - **Manoeuvres.** An innovation far outside its predicted spread (a throw, the start of a poke,
@@ -484,14 +485,15 @@ class BoxTracker:
         vh = vel[:, :2]
         closing = np.einsum("ij,ij->i", vh, to) / np.maximum(dist, 1e-6)
         sigma_v = np.sqrt(np.maximum(self.P[rows, :2, 2].mean(axis=1), 0.0))  # the filter's: ~0.9 m/s at best
-        for k, ti in enumerate(rows.tolist()):
-            tf = self._tf[ti]
-            if self.fit_on[ti] and tf.ball is not None:  # its least-squares fit stands: that one's σ
+        # the array tests first (a frame holds people and clutter too); the fits only for what is left
+        maybe = (self.hits[rows] >= p.poke_min_detections) & (self.r[rows] <= p.fast_max_radius_m) \
+            & (dist <= p.poke_range_m) & (closing >= p.poke_cos * np.hypot(vh[:, 0], vh[:, 1])) \
+            & (closing >= p.poke_speed_m_s)
+        for k in np.flatnonzero(maybe).tolist():
+            tf = self._tf[int(rows[k])]
+            if self.fit_on[rows[k]] and tf.ball is not None:  # its least-squares fit stands: that one's σ
                 sigma_v[k] = float(tf.ball.sigma_eff)
-            out[k] = (self.hits[ti] >= p.poke_min_detections and self.r[ti] <= p.fast_max_radius_m
-                      and tf.max_h < p.fast_parent_min_height_m and dist[k] <= p.poke_range_m
-                      and not np.all(np.isfinite(tf.parent_xy))
-                      and closing[k] >= p.poke_cos * float(np.hypot(*vh[k]))
+            out[k] = (tf.max_h < p.fast_parent_min_height_m and not np.all(np.isfinite(tf.parent_xy))
                       and closing[k] - p.poke_sigma_margin * sigma_v[k] >= p.poke_speed_m_s)
         return out
 
