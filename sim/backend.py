@@ -6,7 +6,7 @@ control tick, with the MID-360, the RGB-D camera and odometry sampling on the wa
 controller only sees what a real Go2 would give it (frames, noisy odometry).
 
 It runs skills (``supports_skills``): a command's skill is played on the servos by a
-:class:`aprebot_sim.skill_player.SkillPlayer` in place of the walking policy until it completes;
+:class:`aprebot_sim.world.skill_player.SkillPlayer` in place of the walking policy until it completes;
 then the walking policy starts again from zero memory on the latest velocity command.
 
 Ground truth — :meth:`truth` for the metrics, :meth:`oracle_tracks` for the clearly named
@@ -24,12 +24,12 @@ from aprebot.robot.interface import NO_SKILL, CommandWatchdog, Robot, RobotError
 from aprebot.core.frames import LidarFrame, Odometry, RGBDFrame, SensorRig, VelocityCommand, rig_from_config
 from aprebot.core.transforms import Transform
 from aprebot.robot.envelope import SpeedEnvelope
-from aprebot_sim.faults import FaultInjector
-from aprebot_sim.go2 import Go2Params
-from aprebot_sim.locomotion import Locomotion, LocomotionParams, WalkingPolicy
-from aprebot_sim.odometry import OdometryModel
-from aprebot_sim.skill_player import SkillPlayer
-from aprebot_sim.world import LIDAR_SITE, RGBD_CAMERA, World, build_world
+from aprebot_sim.sensors.faults import FaultInjector
+from aprebot_sim.world.go2 import Go2Params
+from aprebot_sim.world.locomotion import Locomotion, LocomotionParams, WalkingPolicy
+from aprebot_sim.sensors.odometry import OdometryModel
+from aprebot_sim.world.skill_player import SkillPlayer
+from aprebot_sim.world.scene import LIDAR_SITE, RGBD_CAMERA, World, build_world
 
 __all__ = ["SimRobot", "Oracle", "VideoRecorder", "locomotion_params"]
 
@@ -64,7 +64,7 @@ class SimRobot(Robot):
     watchdog only zeroes the walking command); the tick it ends, the walking policy is reset and
     walks on the latest velocity command. ``skills_started`` and ``skills_refused`` count them.
 
-    ``faults`` (:class:`aprebot_sim.faults.FaultSpec`) are injected between the sensors and what
+    ``faults`` (:class:`aprebot_sim.sensors.faults.FaultSpec`) are injected between the sensors and what
     :meth:`lidar`, :meth:`rgbd` and :meth:`odometry` return, seeded from the trial seed;
     :meth:`fault_stats` counts what they did."""
 
@@ -119,7 +119,7 @@ class SimRobot(Robot):
         self._oracle = Oracle(self._oracle_now, [o for o in obstacles if not o.dynamic])
         self._fallen = RobotHealth()
         if chase_camera:
-            from aprebot_sim.camera import ChaseCamera
+            from aprebot_sim.sensors.camera import ChaseCamera
 
             self._chase = ChaseCamera(model, model.body(self.go2.base_body_id).name)
 
@@ -129,7 +129,7 @@ class SimRobot(Robot):
         """Build the sensors a perception mode reads (rendering only when a camera is needed)."""
         lc, cc, sc = self.config.lidar, self.config.camera, self.config.sim
         if lidar and self._lidar is None:
-            from aprebot_sim.lidar import Mid360
+            from aprebot_sim.sensors.lidar import Mid360
 
             self._lidar = Mid360(self.model, LIDAR_SITE, rate_hz=lc.rate_hz, points_per_frame=lc.points_per_frame,
                                  range_min_m=lc.range_min_m, range_max_m=lc.range_max_m,
@@ -139,7 +139,7 @@ class SimRobot(Robot):
             self._lidar.update(self.world.data, self.world.t_s)  # starts the scan clock now
             self.world.substep_hook = self._lidar_substep
         if camera and self._camera is None:
-            from aprebot_sim.camera import RGBDCamera
+            from aprebot_sim.sensors.camera import RGBDCamera
 
             k = self._rig.intrinsics
             self._camera = RGBDCamera(self.model, RGBD_CAMERA, width=k.width, height=k.height, rate_hz=cc.rate_hz,
@@ -236,7 +236,7 @@ class SimRobot(Robot):
         return self._fallen
 
     def fault_stats(self) -> dict:
-        """What the injected sensor faults did so far (:meth:`aprebot_sim.faults.FaultInjector.stats`:
+        """What the injected sensor faults did so far (:meth:`aprebot_sim.sensors.faults.FaultInjector.stats`:
         frames dropped per sensor, blackout frames, ...); zero counters without faults."""
         return self._faults.stats()
 
@@ -294,7 +294,7 @@ class SimRobot(Robot):
 
     @property
     def chase(self):
-        """The chase camera (:class:`aprebot_sim.camera.ChaseCamera`; None without ``chase_camera``)."""
+        """The chase camera (:class:`aprebot_sim.sensors.camera.ChaseCamera`; None without ``chase_camera``)."""
         return self._chase
 
 
@@ -343,7 +343,7 @@ class VideoRecorder:
     (camera|lidar)``) and as the forecast the tree acts on (cyan, ``forecast +0.37 s``, joined to
     the measured one by a line), each a circle of its radius with an arrow to where its velocity
     takes it in 0.5 s; and the other tracks faintly — while the chase camera keeps the measured
-    target in frame with the robot (:meth:`aprebot_sim.camera.ChaseCamera.focus`).
+    target in frame with the robot (:meth:`aprebot_sim.sensors.camera.ChaseCamera.focus`).
     ``last_items`` holds the last frame's drawn target items: (label, (u, v) px, distance m)."""
 
     def __init__(self, robot: SimRobot, path: str | Path, fps: float, *, overlay: bool = True):

@@ -81,7 +81,7 @@ def no_gl(message: str) -> None:
 
 @pytest.fixture(scope="session")
 def gl():
-    from aprebot_sim.camera import gl_available
+    from aprebot_sim.sensors.camera import gl_available
 
     ok, message = gl_available()
     if not ok:

@@ -119,7 +119,7 @@ def test_every_kind_of_project_file_refuses_aliases(tmp_path, capsys):
     problems = _bounded(lambda: check_tree(bad, load_config()), megabytes=60)
     assert len(problems) == 1 and "laughs.yaml:1:4" in problems[0] and "anchor" in problems[0]
     # scenario and suites file
-    from aprebot_sim.scenarios import ScenarioError, list_suites, load_scenario
+    from aprebot_sim.scenarios.catalog import ScenarioError, list_suites, load_scenario
 
     with pytest.raises(ScenarioError, match="anchor '&a'"):
         load_scenario(bad)
@@ -359,7 +359,7 @@ def _row(index: int, **over) -> dict:
 @pytest.fixture
 def fake_campaign(tmp_path, monkeypatch):
     """run_campaign with trials that only return a row (recording which ran)."""
-    import aprebot.eval.campaign as ev
+    import aprebot.eval.missions.campaign as ev
 
     ran: list[int] = []
 

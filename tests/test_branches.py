@@ -10,7 +10,7 @@ import pytest
 from aprebot.core import keys
 from aprebot.core.log import configure_logging
 from aprebot.core.messages import RobotState
-from aprebot.eval.rehearsal import IdealCamera, Rehearsal, ScriptedObstacle
+from aprebot.eval.rehearsal.scripted import IdealCamera, Rehearsal, ScriptedObstacle
 from conftest import TREES, controller, frame
 
 YAW_LIMIT = 2.0  # reorient.max_yaw_rate_rad_s in config/default.yaml

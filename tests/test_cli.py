@@ -11,10 +11,10 @@ from pathlib import Path
 
 import pytest
 
-import aprebot.eval.demo  # noqa: F401  imported before any capture: demo output must still follow sys.stdout
+import aprebot.eval.rehearsal.demo  # noqa: F401  imported before any capture: demo output must still follow sys.stdout
 from aprebot.cli.main import main
 from aprebot.config import load_config
-from aprebot.eval.rehearsal import SCENARIOS
+from aprebot.eval.rehearsal.scripted import SCENARIOS
 from aprebot.decision.tree.registry import REGISTRY, node_spec
 
 REPO = Path(__file__).resolve().parents[1]

@@ -1,4 +1,4 @@
-"""The dodgeability oracle (aprebot_sim.feasibility, ``aprebot eval --feasibility``): when each
+"""The dodgeability oracle (aprebot_sim.oracle.feasibility, ``aprebot eval --feasibility``): when each
 kind of threat forks, snapshots that replay to the bit, a ball that standing still does not
 survive but a step does, a trial whose figures do not depend on the oracle, the delays' parsing,
 the rows' check, the campaign's files and the summary."""
@@ -17,11 +17,11 @@ from aprebot.cli.main import main
 from aprebot.cli.missions import parse_delays
 from aprebot.cli.common import UsageError
 from aprebot.config import load_config
-from aprebot.eval.campaign import CampaignError, check_trial_row
-from aprebot.eval.metrics import format_feasibility, summarize, summarize_feasibility
-from aprebot.eval.trial import TrialOptions, load_trial, run_trial
-from aprebot_sim import feasibility as F
-from aprebot_sim.obstacles import Ball, Human, Static, Stick
+from aprebot.eval.missions.campaign import CampaignError, check_trial_row
+from aprebot.eval.missions.metrics import format_feasibility, summarize, summarize_feasibility
+from aprebot.eval.missions.trial import TrialOptions, load_trial, run_trial
+from aprebot_sim.oracle import feasibility as F
+from aprebot_sim.actors.obstacles import Ball, Human, Static, Stick
 
 from conftest import DEFAULT_TREE
 
@@ -319,7 +319,7 @@ def test_a_rows_feasibility_entry_is_checked():
 
 
 def test_a_feasibility_campaign_writes_its_file_and_names_its_set(tmp_path, monkeypatch):
-    import aprebot.eval.campaign as ev
+    import aprebot.eval.missions.campaign as ev
 
     seen = []
 
@@ -374,7 +374,7 @@ def test_the_oracle_leaves_the_robot_as_it_found_it(ball_robot):
 
 
 def test_cli_eval_prints_a_feasibility_block_naming_the_set(capsys, tmp_path, monkeypatch):
-    import aprebot.eval.campaign as ev
+    import aprebot.eval.missions.campaign as ev
 
     got = {}
 

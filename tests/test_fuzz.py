@@ -171,7 +171,7 @@ def _yaml_one(path: Path, kind: str, cfg) -> str:
             return "ConfigError"
     if kind == "tree":
         return "problems" if check_tree(path, cfg) else "ok"
-    from aprebot_sim.scenarios import ScenarioError, list_suites, load_scenario
+    from aprebot_sim.scenarios.catalog import ScenarioError, list_suites, load_scenario
 
     try:
         if kind == "suites":
@@ -450,7 +450,7 @@ def test_fuzz_model_loaders_short(tmp_path):
 def fuzz_cards_and_skills(tmp_path: Path, n: int, seed: int) -> Budget:
     """Mutated model cards beside an intact model, and mutated skill tables."""
     from aprebot.core.model_hash import check_model_hash, recorded_sha256
-    from aprebot.core.skills import _checked_params, default_skill_params
+    from aprebot.robot.skill_tables import _checked_params, default_skill_params
 
     rng = random.Random(f"cards-{seed}")
     model = tmp_path / "reflex.onnx"
@@ -517,7 +517,7 @@ def test_regression_a_control_character_in_a_project_file_is_a_located_error(tmp
     """yaml input 17 of seed 0 (lateral_human.yaml with a DEL byte): PyYAML's reader refused it
     before the loader's error handling began, so it surfaced as ``internal error: ReaderError``."""
     from aprebot.config import ConfigError, load_config
-    from aprebot_sim.scenarios import ScenarioError, load_scenario
+    from aprebot_sim.scenarios.catalog import ScenarioError, load_scenario
 
     bad = FUZZ_DATA / "scenario_control_character.yaml"
     with pytest.raises(ScenarioError, match=r"scenario_control_character\.yaml:1:28: YAML error: unacceptable "

@@ -1,4 +1,4 @@
-"""The Go2 bridge (aprebot.robot.go2.bridge) against the loopback stand-in (aprebot_sim.go2_standin)
+"""The Go2 bridge (aprebot.robot.go2.bridge) against the loopback stand-in (aprebot_sim.tools.go2_standin)
 on DDS over ``lo`` with a domain id of its own: the stand-in runs the simulator in a subprocess,
 the bridge runs here. Commands reach the simulated robot, the watchdog and the e-stop stop it,
 dry run sends nothing, the envelope and the geofence clip, sensor frames arrive and convert.
@@ -38,7 +38,7 @@ class StandIn:
         from unitree_sdk2py.core.channel import ChannelFactoryInitialize, ChannelSubscriber
         from unitree_sdk2py.idl.std_msgs.msg.dds_ import String_
 
-        args = [sys.executable, "-m", "aprebot_sim.go2_standin", "bench_room", str(DOMAIN), "120"]
+        args = [sys.executable, "-m", "aprebot_sim.tools.go2_standin", "bench_room", str(DOMAIN), "120"]
         args += ([] if camera else ["--no-camera"]) + (["--lowlevel"] if lowlevel else [])
         self.proc = subprocess.Popen(args, stdout=subprocess.PIPE, text=True)
         lines = []  # the SDK prints its own lines first
@@ -89,7 +89,7 @@ class StandIn:
 
 @pytest.fixture(scope="module")
 def camera_ok():
-    from aprebot_sim.camera import gl_available
+    from aprebot_sim.sensors.camera import gl_available
 
     return gl_available()
 

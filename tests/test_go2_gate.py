@@ -19,7 +19,7 @@ from conftest import on_ci
 
 from aprebot.config import ConfigError, load_config
 from aprebot.core.frames import LidarFrame, Odometry, VelocityCommand
-from aprebot.core.skills import SKILLS, STAND_POSE_RAD, SkillCommand, plan_skill
+from aprebot.robot.skill_tables import SKILLS, STAND_POSE_RAD, SkillCommand, plan_skill
 from aprebot.robot.envelope import SpeedEnvelope
 from aprebot.robot.go2.gate import (JOINT_LIMITS_RAD, JOINT_NAMES, MOTOR_TORQUE_LIMIT_NM, REMOTE_STOP_KEYS,
                                     MotorReadout, SafetyGate, fit_envelope, joint_state_problem, lidar_problem,

@@ -87,7 +87,7 @@ def statuses_for(standin, seconds: float) -> list[dict]:
 
 
 def test_sport_mode_walks_the_last_move_for_its_timeout_then_stands(standin):
-    from aprebot_sim.go2_standin import SPORT_MOVE_TIMEOUT_S
+    from aprebot_sim.tools.go2_standin import SPORT_MOVE_TIMEOUT_S
 
     proc = start_bridge(0.4)
     try:

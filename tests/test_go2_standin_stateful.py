@@ -4,7 +4,7 @@ walking to the geofence, a hop there (refused by the gate: it would leave the fe
 odometry (the robot stands, no damping), stale ``rt/lowstate`` (damped, then up again), the
 Unitree remote's stop (damped, latched, up again after the release).
 
-The stand-in's hooks (``aprebot_sim.go2_standin``: pause/resume a stream, a motor's temperature
+The stand-in's hooks (``aprebot_sim.tools.go2_standin``: pause/resume a stream, a motor's temperature
 and error flags, the remote's stop) are driven over its control topic; each request is repeated
 until the stand-in's status acknowledges it. Same domain and timing settings as
 tests/test_go2_lowlevel.py (one DDS domain per process).
@@ -43,7 +43,7 @@ class HookedStandIn(StandIn):
         from unitree_sdk2py.core.channel import ChannelPublisher
         from unitree_sdk2py.idl.std_msgs.msg.dds_ import String_
 
-        from aprebot_sim.go2_standin import CONTROL_TOPIC
+        from aprebot_sim.tools.go2_standin import CONTROL_TOPIC
 
         self._String = String_
         self._pub = ChannelPublisher(CONTROL_TOPIC, String_)

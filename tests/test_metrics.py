@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from aprebot.eval.metrics import (
+from aprebot.eval.missions.metrics import (
     METRIC_KEYS,
     MetricParams,
     TrialRecord,

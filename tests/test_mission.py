@@ -20,22 +20,22 @@ import numpy as np
 import pytest
 from structlog.testing import capture_logs
 
-from aprebot.eval.trial import TrialOptions, run_trial, trial_record
+from aprebot.eval.missions.trial import TrialOptions, run_trial, trial_record
 from aprebot.cli.main import main
 from aprebot.config import load_config
 from aprebot.decision.controller import Controller
-from aprebot.eval.campaign import read_results
+from aprebot.eval.missions.campaign import read_results
 from aprebot.core.messages import Decision, Perception, TrackSet
-from aprebot.eval.metrics import DIRECTIONS, compute_metrics
+from aprebot.eval.missions.metrics import DIRECTIONS, compute_metrics
 from aprebot.robot.mission import MissionTerminated, run_mission
 from aprebot.perception.base import PerceptionSource, odometry_to_state
 from aprebot.perception.modes import build_perception
 from aprebot.robot.interface import CommandWatchdog
 from aprebot.core.frames import VelocityCommand
 from aprebot_sim.backend import SimRobot
-from aprebot_sim.obstacles import Ball
+from aprebot_sim.actors.obstacles import Ball
 from conftest import FakeRobot
-from aprebot_sim.scenarios import RobotStart, Trial, load_scenario
+from aprebot_sim.scenarios.catalog import RobotStart, Trial, load_scenario
 
 REPO = Path(__file__).resolve().parents[1]
 TREE = REPO / "trees" / "aprebot.yaml"
@@ -172,17 +172,17 @@ def test_run_trial_video_is_an_mp4(gl, config, tmp_path):
 
 
 def test_a_run_that_fails_midway_still_leaves_a_playable_video(gl, config, tmp_path, monkeypatch):
-    import aprebot.eval.trial
+    import aprebot.eval.missions.trial
     import cv2
 
-    real = aprebot.eval.trial.run_mission
+    real = aprebot.eval.missions.trial.run_mission
 
     def crash_after_two_frames(robot, perception, controller, duration_s, **kwargs):
         every = round(1.0 / (config.mission.video_fps * robot.control_period_s))
         real(robot, perception, controller, 2 * every * robot.control_period_s, **kwargs)  # frames at ticks 0, every
         raise RuntimeError("controller crashed")
 
-    monkeypatch.setattr(aprebot.eval.trial, "run_mission", crash_after_two_frames)
+    monkeypatch.setattr(aprebot.eval.missions.trial, "run_mission", crash_after_two_frames)
     trial = load_scenario("front_human").sample(0)
     with pytest.raises(RuntimeError, match="controller crashed"):
         run_trial(trial, config, TrialOptions(tree=str(TREE), out_dir=str(tmp_path), video=True, plot=False))
@@ -796,7 +796,7 @@ def test_only_an_oracle_mode_is_handed_the_ground_truth(config, monkeypatch):
 
 
 def _dying_on_trial_1(job):  # module level: the process pool pickles it by name
-    import aprebot.eval.campaign as ev  # a fresh worker process: its _run_one is the real one
+    import aprebot.eval.missions.campaign as ev  # a fresh worker process: its _run_one is the real one
 
     if job["index"] == 1:
         os._exit(3)
@@ -806,7 +806,7 @@ def _dying_on_trial_1(job):  # module level: the process pool pickles it by name
 def test_eval_survives_a_worker_that_dies_and_resumes_the_rest(tmp_path, monkeypatch, capsys):
     """A worker killed mid-campaign (here: os._exit in trial 1) breaks the pool; the finished
     trials stay on disk, the summary says how many did not run, and the same command resumes."""
-    import aprebot.eval.campaign as ev
+    import aprebot.eval.missions.campaign as ev
 
     real = ev._run_one
     monkeypatch.setattr(ev, "_run_one", _dying_on_trial_1)

@@ -125,7 +125,7 @@ def test_a_damaged_omni_refuses_to_start(tmp_path):
 
 
 def test_damaged_skill_tables_fall_back_to_the_hand_set_ones(tmp_path, monkeypatch):
-    from aprebot.core import skills
+    from aprebot.robot import skill_tables as skills
 
     bad = _damaged_copy(tmp_path, "skills.json")
     monkeypatch.setattr(skills, "skill_params_path", lambda: bad)
@@ -137,7 +137,7 @@ def test_damaged_skill_tables_fall_back_to_the_hand_set_ones(tmp_path, monkeypat
     ({"hop": {"push_t": float("nan")}}, "outside its range"), ({"hop": {"push_t": 99.0}}, "outside its range"),
     ({"hop": {"push_t": "fast"}}, "must be a number"), ({"hop": [1, 2]}, "map each skill"), ([1], "map each skill")])
 def test_skill_tables_out_of_range_or_of_the_wrong_type_are_refused_whole(params, words):
-    from aprebot.core.skills import _checked_params, default_skill_params
+    from aprebot.robot.skill_tables import _checked_params, default_skill_params
 
     with pytest.raises((ValueError, TypeError), match=words):
         _checked_params(params, default_skill_params())

@@ -123,7 +123,7 @@ def test_registered_with_a_fixed_lidar_input():
 
 def test_a_campaign_names_the_omni_model_it_ran(tmp_path):
     """A campaign made with another model is another campaign (never resumed as this one)."""
-    from aprebot.eval.campaign import campaign_identity
+    from aprebot.eval.missions.campaign import campaign_identity
     from aprebot.paths import default_tree_path
 
     ids = []

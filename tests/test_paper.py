@@ -12,11 +12,11 @@ import math
 import numpy as np
 import pytest
 
-import aprebot.eval.campaign as campaign
+import aprebot.eval.missions.campaign as campaign
 import aprebot.methods as methods
 from aprebot.cli.main import main
-from aprebot.eval import paper
-from aprebot.eval.stats import bootstrap_mean_ci, campaign_stats, describe, wilson_interval
+from aprebot.eval.paper import tables as paper
+from aprebot.eval.paper.stats import bootstrap_mean_ci, campaign_stats, describe, wilson_interval
 
 # --------------------------------------------------------------------------- statistics
 

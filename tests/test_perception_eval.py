@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from aprebot.cli.main import main
-from aprebot.eval.campaign import read_results
+from aprebot.eval.missions.campaign import read_results
 from aprebot.core.messages import Perception, RobotState, TrackSet
 from aprebot.perception.base import PerceptionSource
-from aprebot.eval.perception import SPEED_BANDS_M_S, RecordingPerception, band_label, format_score, score
+from aprebot.eval.perception.tracks import SPEED_BANDS_M_S, RecordingPerception, band_label, format_score, score
 
 DT = 0.1  # s between the frames of these scripted rows (format-2 rows, as recorded at 10 Hz)
 TOP_KEYS = ("pos_rmse_m", "vel_rmse_m_s", "radius_err_m", "mota", "idf1", "false_tracks_per_min",
@@ -353,12 +353,12 @@ def test_cli_eval_perception_with_the_oracle_is_perfect(capsys, tmp_path):
 
 
 def test_cli_eval_perception_records_a_trial_that_raises(capsys, tmp_path, monkeypatch):
-    import aprebot.eval.trial
+    import aprebot.eval.missions.trial
 
     def broken(*a, **k):
         raise RuntimeError("simulator broke")
 
-    monkeypatch.setattr(aprebot.eval.trial, "run_trial", broken)
+    monkeypatch.setattr(aprebot.eval.missions.trial, "run_trial", broken)
     out = tmp_path / "evalperc"
     rc, printed, err = cli(capsys, "eval-perception", "--suite", "quick", "--trials", 1, "--workers", 1,
                            "--out", out, "--json")

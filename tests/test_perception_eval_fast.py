@@ -10,8 +10,8 @@ import math
 import numpy as np
 import pytest
 
-from aprebot.eval.perception import format_score, score
-from aprebot_sim.obstacles import Ball, Stick
+from aprebot.eval.perception.tracks import format_score, score
+from aprebot_sim.actors.obstacles import Ball, Stick
 
 TICK = 0.02  # s: every control tick is recorded
 ROBOT = (0.0, 0.0, 0.3)  # the true robot base, standing at the origin (m, W)
@@ -135,7 +135,7 @@ def test_a_stick_tip_forecast_is_straight():
 # -------------------------------------------------------------------------------------------- throwers
 
 
-THROWER = {1: entry(xy_m=[4.3, 0.0], yaw_rad=math.pi, holds_id=2)}  # as aprebot_sim.obstacles.Thrower.to_json
+THROWER = {1: entry(xy_m=[4.3, 0.0], yaw_rad=math.pi, holds_id=2)}  # as aprebot_sim.actors.obstacles.Thrower.to_json
 THROWER_GT = (1, (4.3, 0.0, 0.9), (0.0, 0.0, 0.0), 0.25)
 
 
@@ -246,8 +246,8 @@ def test_a_thrown_ball_with_the_oracle_is_tracked_from_the_first_tick_after_its_
     privileged (oracle) mode: matched at the first tick after the release, the forecast exact
     (the planner's ballistic model is the simulator's), and nothing else counted."""
     from aprebot.config import load_config
-    from aprebot.eval import campaign
-    from aprebot.eval.perception import _run_one
+    from aprebot.eval.missions import campaign
+    from aprebot.eval.perception.tracks import _run_one
     from aprebot.paths import default_tree_path
 
     monkeypatch.setitem(campaign._WORKER, "config", load_config([], []))

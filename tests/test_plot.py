@@ -9,8 +9,8 @@ import pytest
 
 pytest.importorskip("matplotlib")
 
-from aprebot.eval.metrics import TrialRecord  # noqa: E402
-from aprebot.eval.plot import plot_trajectory  # noqa: E402
+from aprebot.eval.missions.metrics import TrialRecord  # noqa: E402
+from aprebot.eval.missions.plot import plot_trajectory  # noqa: E402
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -67,7 +67,7 @@ def test_few_obstacles_and_one_tick(tmp_path, n_obstacles):
 
 def test_timeline_panel_under_the_map(tmp_path):
     from aprebot.core.messages import Decision
-    from aprebot.eval.view_plot import Timeline
+    from aprebot.eval.missions.view_plot import Timeline
     from aprebot.robot.mission import TargetView
 
     rec = small_record()
@@ -99,7 +99,7 @@ def test_the_timeline_distance_is_the_measured_one(tmp_path):
     from matplotlib.figure import Figure
 
     from engagement import FORECAST_M, MEASURED_M, engagement_ticks
-    from aprebot.eval.view_plot import Timeline, timeline_panel
+    from aprebot.eval.missions.view_plot import Timeline, timeline_panel
     from aprebot.view import horizon_of, target_dict
 
     ticks = engagement_ticks()
@@ -121,7 +121,7 @@ def test_the_mission_log_targets_carry_the_measured_state():
     """run_mission's TargetView (log.targets, what trial.py hands the plot) holds the measured
     state beside the forecast: the plot's distance is the measured one."""
     from engagement import FORECAST_M, HORIZON_S, MEASURED_M, engagement_ticks
-    from aprebot.eval.view_plot import Timeline
+    from aprebot.eval.missions.view_plot import Timeline
     from aprebot.record.tick import describe_tick
     from aprebot.robot.mission import forecast_horizon_s, target_view
 

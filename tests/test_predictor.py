@@ -268,7 +268,7 @@ def test_the_switch_off_gives_the_raw_states(monkeypatch):
 
 def _fake_record(path, scenario: str, seed: int):
     """A recording in record_trial's format: one obstacle of the scenario's kind, tracked with noise."""
-    from aprebot.eval.predictor_data import EVAL_SCENARIOS
+    from aprebot.eval.perception.predictor_data import EVAL_SCENARIOS
 
     rng = np.random.default_rng(seed)
     cls = EVAL_SCENARIOS[scenario]
@@ -296,7 +296,7 @@ def _fake_record(path, scenario: str, seed: int):
 def test_eval_predictor_json_shape_on_a_tiny_cached_set(tmp_path, capsys):
     pytest.importorskip("filterpy")
     from aprebot.cli.main import main
-    from aprebot.eval.predictor import CLASSES as EVAL_CLASSES, METHODS, eval_jobs
+    from aprebot.eval.perception.predictor import CLASSES as EVAL_CLASSES, METHODS, eval_jobs
 
     for name, seed in eval_jobs(1):
         _fake_record(tmp_path / f"{name}-s{seed}.npz", name, seed)
@@ -321,7 +321,7 @@ def test_eval_predictor_json_shape_on_a_tiny_cached_set(tmp_path, capsys):
 
 def test_kalman_baseline_knows_gravity_for_a_ball():
     pytest.importorskip("filterpy")
-    from aprebot.eval.predictor import kf_predict
+    from aprebot.eval.perception.predictor import kf_predict
 
     hp, hv, tp = _ballistic_histories(8, seed=5, noise_m=0.01, vel_noise=0.1)
     valid = np.ones(hp.shape[:2], dtype=bool)

@@ -17,8 +17,8 @@ import pytest
 
 ray = pytest.importorskip("ray")
 
-from aprebot.eval.campaign import CampaignError, pending_trials, read_results, run_campaign, run_jobs  # noqa: E402
-from aprebot.eval.ray_jobs import RayCampaignError, run_on_ray  # noqa: E402
+from aprebot.eval.missions.campaign import CampaignError, pending_trials, read_results, run_campaign, run_jobs  # noqa: E402
+from aprebot.eval.missions.ray_jobs import RayCampaignError, run_on_ray  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 TREE = REPO / "trees" / "aprebot.yaml"
@@ -32,7 +32,7 @@ os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
 # module level: Ray pickles them by name, and a worker imports this module
 def _fake_trial(job: dict) -> dict:
     """A trial that records what the worker saw: its config, environment and paths."""
-    from aprebot.eval.campaign import worker_config
+    from aprebot.eval.missions.campaign import worker_config
 
     cfg = worker_config()
     out = Path(job["out"])

@@ -44,7 +44,7 @@ class _Capture:
 @pytest.fixture(scope="module")
 def recorded(tmp_path_factory):
     from aprebot.cli.missions import _run_taps
-    from aprebot.eval.trial import TrialOptions, load_trial, run_trial
+    from aprebot.eval.missions.trial import TrialOptions, load_trial, run_trial
 
     out = tmp_path_factory.mktemp("rec")
     cfg = load_config()

@@ -88,7 +88,7 @@ def run(tmp_path_factory):
     """2 s of front_human with ``--record`` and ``--foxglove 0``, a client subscribed throughout."""
     from aprebot.cli.missions import _run_taps
     from aprebot.config import load_config
-    from aprebot.eval.trial import TrialOptions, load_trial, run_trial
+    from aprebot.eval.missions.trial import TrialOptions, load_trial, run_trial
     from aprebot.view.foxglove_live import FoxgloveLive
 
     out = tmp_path_factory.mktemp("ros2")
@@ -281,7 +281,7 @@ def _one_line(rc: int, err: str, *needles: str) -> None:
 @pytest.fixture
 def no_simulation(monkeypatch):
     """The errors below come before the simulator starts; a run that got that far fails at once."""
-    monkeypatch.setattr("aprebot.eval.trial.run_trial", lambda *a, **k: pytest.fail("the simulator was started"))
+    monkeypatch.setattr("aprebot.eval.missions.trial.run_trial", lambda *a, **k: pytest.fail("the simulator was started"))
 
 
 @pytest.mark.parametrize("value", ["abc", "70000", "-1", "80.5"])

@@ -207,7 +207,7 @@ def test_a_simulated_run_feeds_the_view_and_the_video_overlay(gl, tmp_path):
     from aprebot.methods import build_method
     from aprebot.robot.mission import run_mission
     from aprebot_sim.backend import SimRobot, VideoRecorder
-    from aprebot_sim.scenarios import load_scenario
+    from aprebot_sim.scenarios.catalog import load_scenario
 
     config = load_config()
     tree = str(Path(__file__).resolve().parents[1] / "trees" / "aprebot.yaml")
@@ -243,7 +243,7 @@ def test_aprebot_view_draws_a_recording(gl, tmp_path, capsys):
     from aprebot.cli import view as view_cli
     from aprebot.cli.common import UsageError
     from aprebot.config import load_config
-    from aprebot.eval.trial import TrialOptions, load_trial, run_trial
+    from aprebot.eval.missions.trial import TrialOptions, load_trial, run_trial
     from aprebot.record.writer import McapRecorder
 
     tree = str(Path(__file__).resolve().parents[1] / "trees" / "aprebot.yaml")

@@ -9,7 +9,7 @@ import pytest
 
 pytest.importorskip("matplotlib")
 
-from aprebot.eval.view_plot import Timeline, highest_threat_index, index_at_time, plot_view  # noqa: E402
+from aprebot.eval.missions.view_plot import Timeline, highest_threat_index, index_at_time, plot_view  # noqa: E402
 
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -110,7 +110,7 @@ def test_the_timeline_plots_the_measured_distance_beside_the_forecast():
     from matplotlib.figure import Figure
 
     from engagement import FORECAST_M, MEASURED_M
-    from aprebot.eval.view_plot import timeline_panel
+    from aprebot.eval.missions.view_plot import timeline_panel
 
     new, old = _engagement_records()
     tl = Timeline.from_records(new)
@@ -133,7 +133,7 @@ def test_the_timeline_plots_the_measured_distance_beside_the_forecast():
 def test_the_picture_rings_the_measured_target_and_its_forecast(tmp_path, monkeypatch):
     """The map's legend names both rings with their distances; an older recording's one ring
     is ``target (camera)``."""
-    from aprebot.eval import view_plot
+    from aprebot.eval.missions import view_plot
 
     new, old = _engagement_records()
     legends = []

@@ -128,7 +128,7 @@ def cmd_bench_sim(args) -> int:
 
 @clear_errors("sim")
 def cmd_bench_locomotion(args) -> int:
-    from aprebot.eval.trial import locomotion_bench
+    from aprebot.eval.missions.trial import locomotion_bench
 
     measure_tracking, format_report = locomotion_bench()
     res = measure_tracking()
@@ -204,7 +204,7 @@ def cmd_bench_reflex(args) -> int:
     for name in policies or ():
         if name not in REFLEX_POLICIES:
             raise UsageError(f"--policy: unknown reflex policy {name!r} (known: {', '.join(sorted(REFLEX_POLICIES))})")
-    from aprebot_sim.primitives import PrimitiveSetError
+    from aprebot_sim.oracle.primitives import PrimitiveSetError
 
     try:
         res = bench_reflex(cfg, policies, ceiling=not args.no_ceiling)

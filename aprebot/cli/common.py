@@ -133,13 +133,13 @@ def _sim_errors() -> tuple[type, ...]:
     """The errors a user causes or can mend in a simulated run: a bad scenario, no OpenGL, an
     unknown perception mode or method, a bad fault spec, a missing or broken detector model,
     another campaign in a folder."""
-    from aprebot.eval.campaign import CampaignError
-    from aprebot.eval.trial import scenario_error_type
+    from aprebot.eval.missions.campaign import CampaignError
+    from aprebot.eval.missions.trial import scenario_error_type
     from aprebot.perception.base import PerceptionModeError
     from aprebot.perception.camera.detector import DetectorError
     from aprebot.methods import MethodError
     from aprebot.robot.interface import RobotError
-    from aprebot_sim.faults import FaultSpecError
+    from aprebot_sim.sensors.faults import FaultSpecError
 
     return (CampaignError, scenario_error_type(), RobotError, PerceptionModeError, DetectorError, MethodError,
             FaultSpecError)

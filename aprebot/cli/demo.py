@@ -17,7 +17,7 @@ def add_parser(sub) -> None:
 
 
 def cmd_demo(args) -> int:
-    from aprebot.eval.demo import run_demo
+    from aprebot.eval.rehearsal.demo import run_demo
 
     cfg = load_cfg(args)
     setup_logging(args, cfg)

@@ -1,7 +1,7 @@
 """The simulated-mission commands of ``aprebot``: run, eval, eval-perception (the [sim] and [eval]
 extras) and scenarios (scenario files only: no MuJoCo).
 
-Everything here reaches the simulator lazily, through :mod:`aprebot.eval.trial` (which loads
+Everything here reaches the simulator lazily, through :mod:`aprebot.eval.missions.trial` (which loads
 MuJoCo with a clear error); each handler first checks that its extras are installed.
 """
 
@@ -31,7 +31,7 @@ def _method_help() -> str:
     return "controller: " + "; ".join(f"{k} = {v}" for k, v in available_methods().items())
 
 
-#: The fault keys (aprebot_sim.faults.FAULT_KEYS; not imported here: the parser stays light).
+#: The fault keys (aprebot_sim.sensors.faults.FAULT_KEYS; not imported here: the parser stays light).
 FAULTS_HELP = ("inject sensor faults in the simulator, e.g. lidar_drop=0.2,camera_drop=0.2,latency_s=0.1,"
                "noise_scale=2,odom_drift_m_s=0.02,camera_blackout_s=2 (any subset)")
 
@@ -97,7 +97,7 @@ def add_parser(sub) -> None:
                                                 "false tracks, detection delay")
     _add_campaign_args(ep, "campaign folder (default runs/evalperc-<suite>-<perception>)", "the scores",
                        methods=False)
-    # the defaults are aprebot.eval.perception.RANGE_M and MATCH_M (not imported here: no numpy to parse)
+    # the defaults are aprebot.eval.perception.tracks.RANGE_M and MATCH_M (not imported here: no numpy to parse)
     ep.add_argument("--range-m", type=float, default=8.0, metavar="R",
                     help="score obstacles within R m (xy) of the robot (default 8.0)")
     ep.add_argument("--match-m", type=float, default=0.5, metavar="M",
@@ -112,8 +112,8 @@ def add_parser(sub) -> None:
 
 @clear_errors("sim")
 def cmd_run(args) -> int:
-    from aprebot.eval.trial import TrialOptions, load_trial, progress_line, run_trial
-    from aprebot.eval.metrics import format_trial
+    from aprebot.eval.missions.trial import TrialOptions, load_trial, progress_line, run_trial
+    from aprebot.eval.missions.metrics import format_trial
 
     if not args.no_plot:
         require_extras("run (its trajectory plot; --no-plot skips it)", "eval")
@@ -217,7 +217,7 @@ def _run_taps(args, out: Path, tree: str, mode: str, meta: dict, live=None):
 def _method_and_faults(args):
     """The perception mode the method runs on, and the parsed ``--faults`` (None), checked
     before anything is built: a bad one is one line, exit 2."""
-    from aprebot.eval.trial import parse_faults
+    from aprebot.eval.missions.trial import parse_faults
     from aprebot.methods import method_perception
     from aprebot.perception.modes import check_mode
 
@@ -277,8 +277,8 @@ def _report_campaign(args, result: dict, text: str, where: str) -> int:
 
 @clear_errors("sim", "eval")
 def cmd_eval(args) -> int:
-    from aprebot.eval.campaign import run_campaign
-    from aprebot.eval.metrics import format_summary
+    from aprebot.eval.missions.campaign import run_campaign
+    from aprebot.eval.missions.metrics import format_summary
 
     delays = parse_delays(args.feasibility) if args.feasibility is not None else None
     cfg, tree = resolve(args)
@@ -286,7 +286,7 @@ def cmd_eval(args) -> int:
     mode, faults = _method_and_faults(args)
     _check_tree(args, cfg, tree)  # before the campaign folder is made
     if delays is not None:
-        from aprebot.eval.trial import feasibility_set
+        from aprebot.eval.missions.trial import feasibility_set
 
         try:
             feasibility_set(cfg)  # the reference set, checked before the campaign folder is made
@@ -305,7 +305,7 @@ def cmd_eval(args) -> int:
     text = format_summary(summary, f"{args.suite} x{args.trials}, perception {mode}, {what}")
     where = f"results: {out}/results.jsonl"
     if delays is not None:
-        from aprebot.eval.metrics import format_feasibility
+        from aprebot.eval.missions.metrics import format_feasibility
 
         text += "\n" + format_feasibility(summary["feasibility"])
         where += f"; per-trial oracle: {out}/feasibility.jsonl"
@@ -316,7 +316,7 @@ def cmd_eval(args) -> int:
 def cmd_eval_perception(args) -> int:
     import math
 
-    from aprebot.eval.perception import format_score, run_perception_campaign
+    from aprebot.eval.perception.tracks import format_score, run_perception_campaign
 
     from aprebot.methods import DEFAULT_PERCEPTION
 
@@ -341,7 +341,7 @@ def cmd_eval_perception(args) -> int:
 
 @clear_errors()
 def cmd_scenarios(args) -> int:
-    from aprebot.eval.trial import scenario_catalog
+    from aprebot.eval.missions.trial import scenario_catalog
 
     scenarios = scenario_catalog()
 

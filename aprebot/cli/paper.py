@@ -1,6 +1,6 @@
 """``aprebot paper``: the paper's Table I (methods) and Table II (ablations), and with
 ``--faults`` a sensor-fault table, run in the simulator as resumable campaigns
-(:mod:`aprebot.eval.paper`; the [sim] and [eval] extras)."""
+(:mod:`aprebot.eval.paper.tables`; the [sim] and [eval] extras)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from aprebot.cli.common import UsageError, add_config_args, clear_errors, resolv
 
 __all__ = ["add_parser", "HANDLERS"]
 
-# the row names are aprebot.eval.paper.row_names() (not imported here: the parser stays light)
+# the row names are aprebot.eval.paper.tables.row_names() (not imported here: the parser stays light)
 _ROWS_HELP = ("raycast, fapp, omni, aprebot_paper, aprebot, privileged (Table I); no_prediction, no_reorient, "
               "no_threat, full (Table II; full is the aprebot campaign); faults (the fault table alone)")
 
@@ -43,7 +43,7 @@ def _check(args) -> tuple[int, tuple[str, ...]]:
     """The worker count and the ``--only`` rows, checked (bad ones: one line, exit 2)."""
     import os
 
-    from aprebot.eval.paper import row_names
+    from aprebot.eval.paper.tables import row_names
 
     for name in ("trials", "fault_trials"):
         if getattr(args, name) < 1:
@@ -61,8 +61,8 @@ def _check(args) -> tuple[int, tuple[str, ...]]:
 
 @clear_errors("sim", "eval")
 def cmd_paper(args) -> int:
-    from aprebot.eval.paper import PaperOptions, json_view, run_paper
-    from aprebot.eval.trial import scenario_catalog
+    from aprebot.eval.paper.tables import PaperOptions, json_view, run_paper
+    from aprebot.eval.missions.trial import scenario_catalog
 
     resolve(args, tree=False)  # the user's --config and --set, checked once (each row loads its own)
     workers, only = _check(args)

@@ -34,7 +34,7 @@ def add_parser(sub) -> None:
 def cmd_eval_predictor(args) -> int:
     import os
 
-    from aprebot.eval import predictor as ep
+    from aprebot.eval.perception import predictor as ep
     from aprebot.perception.predict.model import LstmPredictor, PredictorModelError, builtin_model_path
 
     cfg, tree = resolve(args, tree=False)

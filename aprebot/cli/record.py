@@ -71,7 +71,7 @@ def cmd_replay(args) -> int:
     from aprebot.perception.camera.detector import DetectorError
     from aprebot.record.reader import RecordingError
     from aprebot.record.replay import ReplayError, recorded_setup, replay_recording
-    from aprebot.eval.trial import progress_line
+    from aprebot.eval.missions.trial import progress_line
 
     rec = _open(args)
     setup_logging(args, load_cfg(args))

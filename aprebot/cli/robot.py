@@ -1,7 +1,7 @@
 """The real-robot commands of ``aprebot``: ``go2 run`` (a mission on a Unitree Go2 through the
 bridge, :mod:`aprebot.robot.go2.bridge`; extra ``aprebot[go2]`` plus the SDK binding), ``go2 skill``
 (one evasive skill on the joints under the bridge's gate, for bring-up) and ``go2 standin`` (the
-loopback stand-in of a Go2, backed by the simulator: :mod:`aprebot_sim.go2_standin`).
+loopback stand-in of a Go2, backed by the simulator: :mod:`aprebot_sim.tools.go2_standin`).
 
 Both robot commands are dry runs unless ``--live`` is given: a live run names the interface and
 the mode before its first command. The bridge needs no simulator and no eval wing: ``go2 run``
@@ -409,7 +409,7 @@ def _play_skill(robot, cfg, command, plan_s: float, stand_s: float, outcome: dic
 
 
 def _skill(args) -> int:
-    from aprebot.core.skills import plan_skill
+    from aprebot.robot.skill_tables import plan_skill
     from aprebot.robot.go2.bridge import Go2Robot
     from aprebot.robot.interface import RobotError
 
@@ -458,8 +458,8 @@ def _skill(args) -> int:
 
 def _standin(args) -> int:
     require_extras("go2 standin", "sim")
-    from aprebot_sim.go2_standin import Go2StandIn, main_loop
-    from aprebot_sim.scenarios import DEFAULT_SCENARIO, ScenarioError, load_scenario
+    from aprebot_sim.tools.go2_standin import Go2StandIn, main_loop
+    from aprebot_sim.scenarios.catalog import DEFAULT_SCENARIO, ScenarioError, load_scenario
 
     cfg, _ = resolve(args, tree=False)
     if args.seed < 0:

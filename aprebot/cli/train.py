@@ -198,7 +198,7 @@ def _cmd_motions(args) -> int:
 def _cmd_reference_set(args) -> int:
     require_extras("train reference-set", "sim")
     from aprebot.core.skills import SKILLS
-    from aprebot_sim.primitives import PrimitiveSetError, freeze_primitive_set, load_primitive_set
+    from aprebot_sim.oracle.primitives import PrimitiveSetError, freeze_primitive_set, load_primitive_set
 
     skills = tuple((s, d) for s in SKILLS for d in ((1.0, -1.0) if s == "hop" else (1.0,)))
     try:
@@ -207,12 +207,12 @@ def _cmd_reference_set(args) -> int:
         ps = load_primitive_set(str(path))
     except PrimitiveSetError as exc:
         raise UsageError(str(exc)) from None
-    print(f"{path}: {len(ps)} primitives, sha256 {ps.sha256} (add it to aprebot_sim.primitives.KNOWN_SETS)")
+    print(f"{path}: {len(ps)} primitives, sha256 {ps.sha256} (add it to aprebot_sim.oracle.primitives.KNOWN_SETS)")
     return 0
 
 
 def _cmd_skills(args) -> int:
-    from aprebot.core.skills import skill_params_path
+    from aprebot.robot.skill_tables import skill_params_path
 
     require_extras("train skills", "sim")
     workers = _seed_and_workers(args)
@@ -362,7 +362,7 @@ def _cmd_predictor(args) -> int:
     require_extras("train predictor", "sim", "eval", "train")
     cfg, tree = resolve(args, tree=False)
     workers = _seed_and_workers(args)
-    from aprebot.eval.predictor import EVAL_DIR
+    from aprebot.eval.perception.predictor import EVAL_DIR
     from aprebot.train.predictor import run as tp
 
     settings = tp.QUICK if args.quick else tp.FULL
@@ -408,7 +408,7 @@ def _cmd_detector(args) -> int:
 
 def _train_detector(args, cfg, workers: int) -> int:
     from aprebot.train import detector as dt
-    from aprebot.eval.trial import render_detector_data
+    from aprebot.eval.missions.trial import render_detector_data
     from aprebot.perception.camera.detector import DetectorError, builtin_model_path
 
     def say(text: str) -> None:

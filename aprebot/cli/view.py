@@ -1,6 +1,6 @@
 """``aprebot view FILE.mcap``: a recording (``aprebot run --record``) as the live view shows it —
 ``--png OUT.png`` draws one tick with the project's own plotting (the map, the camera with its
-boxes and masks, the timeline; :mod:`aprebot.eval.view_plot`), ``--rrd OUT.rrd`` converts the
+boxes and masks, the timeline; :mod:`aprebot.eval.missions.view_plot`), ``--rrd OUT.rrd`` converts the
 whole run into a file the rerun viewer opens (:func:`aprebot.view.rerun_view.recording_to_rrd`)."""
 
 from __future__ import annotations
@@ -68,7 +68,7 @@ def cmd_view(args) -> int:
         require_extras("view --rrd", "view")
     rec, ticks = _open(args.recording)
     if args.png:
-        from aprebot.eval.view_plot import highest_threat_index, index_at_time, plot_view
+        from aprebot.eval.missions.view_plot import highest_threat_index, index_at_time, plot_view
         from aprebot.view.rerun_view import robot_radius_of
 
         at = highest_threat_index(ticks) if args.t_s is None else index_at_time(ticks, args.t_s)

@@ -268,7 +268,7 @@ class VelocityCommand:
     rad/s (counter-clockwise), tracked by the walking policy until the next command; and
     ``skill``, an evasive skill to start now (:class:`aprebot.core.skills.SkillCommand`, body
     frame: a hop's ``direction`` +1 is +y, left), or None. A started skill owns the legs for its
-    own duration (:attr:`aprebot.core.skills.SkillPlan.duration_s`, s), whatever later commands
+    own duration (:attr:`aprebot.robot.skill_tables.SkillPlan.duration_s`, s), whatever later commands
     say, then hands back to the walking policy on the latest (vx, vy, yaw_rate); a robot without
     skills (:attr:`aprebot.robot.interface.Robot.supports_skills`) ignores it."""
 

@@ -1,7 +1,7 @@
 """The speed envelope: the body-frame velocity commands the robot is allowed, declared once
 (config section ``envelope``) for every backend, pure numpy.
 
-The simulated Go2 (:mod:`aprebot_sim.locomotion`, through :func:`aprebot_sim.backend.locomotion_params`)
+The simulated Go2 (:mod:`aprebot_sim.world.locomotion`, through :func:`aprebot_sim.backend.locomotion_params`)
 and the real Go2's bridge (:mod:`aprebot.robot.go2.bridge`) both clip a command (vx, vy m/s,
 yaw rate rad/s, body frame) to these speeds and limit its change per control tick with these
 accelerations, so a result measured in simulation is what the robot is allowed to do.

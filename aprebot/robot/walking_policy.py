@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from aprebot.core.skills import STAND_POSE_RAD
+from aprebot.robot.skill_tables import STAND_POSE_RAD
 from aprebot.robot.interface import RobotError
 
 __all__ = ["WalkingPolicy", "ACTION_SCALE_RAD", "ANGVEL_SCALE", "JOINT_VEL_SCALE", "OBS_CLIP", "N_OBS", "N_ACTIONS",

@@ -62,7 +62,7 @@ def candidates(intensities, walk_scale: float = 0.9) -> list[dict]:
     """The motions measured: skills × direction × intensity, then steps in 8 directions at
     ``walk_scale`` of the envelope's speed, the diagonals at 1 m/s (at the envelope's corner,
     (−1, 1) m/s, the walking policy falls)."""
-    from aprebot_sim.primitives import WALK_DIRECTIONS
+    from aprebot_sim.oracle.primitives import WALK_DIRECTIONS
 
     out = []
     for skill in SKILLS:
@@ -87,9 +87,9 @@ def _rig():
     if not _RIG:
         import mujoco
 
-        from aprebot_sim.go2 import Go2, Go2Params, add_ground, body_hull_vertices, go2_spec
-        from aprebot_sim.locomotion import Locomotion, LocomotionParams, WalkingPolicy
-        from aprebot_sim.skill_player import SkillPlayer
+        from aprebot_sim.world.go2 import Go2, Go2Params, add_ground, body_hull_vertices, go2_spec
+        from aprebot_sim.world.locomotion import Locomotion, LocomotionParams, WalkingPolicy
+        from aprebot_sim.world.skill_player import SkillPlayer
 
         spec = go2_spec(Go2Params(body_hulls=False))
         add_ground(spec)
@@ -213,7 +213,7 @@ def measure_motions(cfg: MotionsConfig, *, work_dir: Path, out_path: Path | None
     """Measure the table (see the module's doc); returns what the card holds."""
     from multiprocessing import get_context
 
-    from aprebot.core.skills import skill_params_path
+    from aprebot.robot.skill_tables import skill_params_path
 
     work_dir.mkdir(parents=True, exist_ok=True)
     cands = candidates(cfg.intensities)
@@ -266,7 +266,7 @@ def measure_motions(cfg: MotionsConfig, *, work_dir: Path, out_path: Path | None
             pool.close()
             pool.join()
     order = [done[str(i)] for i in range(len(bins))]
-    from aprebot.core.skills import plan_skill
+    from aprebot.robot.skill_tables import plan_skill
 
     durations = [plan_skill(SkillCommand(c["skill"], c["direction"], c["intensity"])).duration_s
                  if c["kind"] == "skill" else cfg.horizon_ticks * DT_S for c in cands]

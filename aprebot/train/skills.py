@@ -3,7 +3,7 @@
 Each skill (:mod:`aprebot.core.skills`) is a parameterised joint-target trajectory; CMA-ES
 (the ``cmaes`` package) searches its parameters, normalised to [0, 1] between the bounds in
 ``SKILL_PARAMS``, in the MuJoCo Go2 with the motors' torque–speed limit. Every candidate of a
-generation is scored on the same starts (:class:`aprebot_sim.skill_player.SkillStart`): standing
+generation is scored on the same starts (:class:`aprebot_sim.world.skill_player.SkillStart`): standing
 ones at nominal dynamics, random entries (walking up to 1 m/s any way, turning up to ±2 rad/s,
 any gait phase and heading) at nominal dynamics, and random entries under random dynamics
 (friction 0.4–1.2, payload 0–3 kg, motor strength ×0.8–1.1, command delay 0–40 ms). What a
@@ -36,7 +36,7 @@ import numpy as np
 
 from aprebot.core.log import get_logger
 from aprebot.core.model_hash import stamp_model_hash
-from aprebot.core.skills import SKILL_PARAMS, SKILLS, SkillCommand, default_skill_params, skill_params_path
+from aprebot.robot.skill_tables import SKILL_PARAMS, SKILLS, SkillCommand, default_skill_params, skill_params_path
 
 __all__ = ["SkillTrainConfig", "score_outcome", "skill_metrics", "train_skills", "make_starts", "TRAIN_ORDER"]
 
@@ -45,7 +45,7 @@ CROUCH_M = 0.18
 CROUCH_FLOOR_M = 0.16
 JUMP_CLEAR_M = 0.15
 JUMP_MAX_CLEAR_M = 0.25
-#: Back to walking (base planar speed < 0.2 m/s, ``aprebot_sim.skill_player.SETTLE_SPEED_M_S``)
+#: Back to walking (base planar speed < 0.2 m/s, ``aprebot_sim.world.skill_player.SETTLE_SPEED_M_S``)
 #: within this, s, after the skill.
 SETTLE_GOAL_S = 0.6
 #: A fall costs this, more than any gain a skill can score.
@@ -96,7 +96,7 @@ def _directions(name: str) -> tuple[float, ...]:
 
 def score_outcome(name: str, outcome, direction: float = 1.0) -> float:
     """Higher is better; a fall costs :data:`FALL_COST` (more than any gain)."""
-    from aprebot_sim.skill_player import SKILL_GOALS, skill_metrics
+    from aprebot_sim.world.skill_player import SKILL_GOALS, skill_metrics
 
     mt = skill_metrics(name, outcome, direction)
     score = (-FALL_COST * mt["fallen"] - max(0.0, mt["max_tilt_rad"] - 0.5) - 0.3 * mt["drift_m"]
@@ -131,7 +131,7 @@ _RIG = None
 def _rig():
     global _RIG
     if _RIG is None:
-        from aprebot_sim.skill_player import SkillRig
+        from aprebot_sim.world.skill_player import SkillRig
 
         _RIG = SkillRig()
     return _RIG
@@ -139,7 +139,7 @@ def _rig():
 
 def _evaluate(job) -> tuple[float, list]:
     """(skill, full params of that skill, [(direction, SkillStart)]) → (mean score, metrics)."""
-    from aprebot_sim.skill_player import skill_metrics
+    from aprebot_sim.world.skill_player import skill_metrics
 
     name, values, starts = job
     params = default_skill_params()
@@ -156,7 +156,7 @@ def make_starts(name: str, seed, standing: int, entries: int, randomised: int) -
     """[(direction, SkillStart)]: ``standing`` nominal standing starts, ``entries`` random
     entries at nominal dynamics, ``randomised`` random entries under random dynamics, all from
     ``seed``; the hop's direction alternates."""
-    from aprebot_sim.skill_player import SkillStart
+    from aprebot_sim.world.skill_player import SkillStart
 
     rng = np.random.default_rng(seed)
     starts = [SkillStart.nominal() for _ in range(standing)]
@@ -167,8 +167,8 @@ def make_starts(name: str, seed, standing: int, entries: int, randomised: int) -
 
 
 def skill_metrics(name: str, outcome, direction: float = 1.0) -> dict:
-    """:func:`aprebot_sim.skill_player.skill_metrics` (the skill's figures from one outcome)."""
-    from aprebot_sim.skill_player import skill_metrics as metrics
+    """:func:`aprebot_sim.world.skill_player.skill_metrics` (the skill's figures from one outcome)."""
+    from aprebot_sim.world.skill_player import skill_metrics as metrics
 
     return metrics(name, outcome, direction)
 
@@ -185,7 +185,7 @@ def _norm(name: str, values: dict[str, float]) -> np.ndarray:
 
 def _initial(name: str) -> dict[str, float]:
     """Where the search starts: the shipped parameters (their defaults where missing)."""
-    from aprebot.core.skills import shipped_skill_params
+    from aprebot.robot.skill_tables import shipped_skill_params
 
     return dict(shipped_skill_params()[name])
 

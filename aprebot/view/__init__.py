@@ -1,7 +1,7 @@
 """Watching a run: the live view (:mod:`aprebot.view.rerun_view`, the ``view`` extra), the live
 Foxglove server (:mod:`aprebot.view.foxglove_live`, the ``foxglove`` extra: a recording's channels
 over the Foxglove WebSocket protocol) and the drawing helpers the rerun view shares with the
-offline picture (:mod:`aprebot.eval.view_plot`) and the video overlay: tracks merged by id,
+offline picture (:mod:`aprebot.eval.missions.view_plot`) and the video overlay: tracks merged by id,
 colours by threat, height and behaviour.
 
 Everything here reads the per-tick JSON object of :func:`aprebot.record.tick.describe_tick`
@@ -20,7 +20,7 @@ import numpy as np
 __all__ = ["BEHAVIOUR_RGB", "TARGET_RGB", "FORECAST_RGB", "behaviour_rgb", "threat_rgb", "height_rgb", "merged_tracks",
            "threat_of", "target_dict", "tick_target", "target_layers", "horizon_of", "forecast_label"]
 
-#: Colour (r, g, b) 0-255 per behaviour; the same hues as :data:`aprebot.eval.plot.BEHAVIOUR_COLOURS`.
+#: Colour (r, g, b) 0-255 per behaviour; the same hues as :data:`aprebot.eval.missions.plot.BEHAVIOUR_COLOURS`.
 BEHAVIOUR_RGB = {
     "scan": (127, 127, 127),
     "track": (31, 119, 180),

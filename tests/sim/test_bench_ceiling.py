@@ -11,7 +11,7 @@ from aprebot.config import load_config
 from aprebot.train.reflex import bench
 from aprebot.train.reflex.bench import case_ceiling, case_id, of_ceiling
 from aprebot.train.reflex.env import ReflexEnv, ReflexEnvConfig
-from aprebot_sim.primitives import load_primitive_set
+from aprebot_sim.oracle.primitives import load_primitive_set
 
 #: A ball at body height from the front, 4 m/s: standing is hit, a lateral hop clears it (seed 3).
 BODY_FRONT = {"kind": "ball", "speed_m_s": 4.0, "from": "front", "height": "body", "height_m": 0.3}

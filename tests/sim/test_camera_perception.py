@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from aprebot.eval.trial import TrialOptions, load_trial, run_trial
+from aprebot.eval.missions.trial import TrialOptions, load_trial, run_trial
 from aprebot.config import load_config
 from aprebot.core.messages import RobotState, TrackSet
 from aprebot.perception.camera.pipeline import CameraPipeline
@@ -24,8 +24,8 @@ from aprebot.core.codec import read_ticks
 from aprebot.core.frames import RGBDFrame, VelocityCommand, rig_from_config
 from aprebot.decision.threat import assess
 from aprebot_sim.backend import SimRobot
-from aprebot_sim.obstacles import Ball, Human
-from aprebot_sim.scenarios import RobotStart, Trial
+from aprebot_sim.actors.obstacles import Ball, Human
+from aprebot_sim.scenarios.catalog import RobotStart, Trial
 
 REPO = Path(__file__).resolve().parents[2]
 TREE = REPO / "trees" / "aprebot.yaml"

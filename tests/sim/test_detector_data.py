@@ -1,4 +1,4 @@
-"""Detector training data rendered in the simulator (aprebot_sim.detector_data): labels are the boxes of
+"""Detector training data rendered in the simulator (aprebot_sim.tools.detector_data): labels are the boxes of
 the visible pixels (projection, occlusion, truncation, out of view), sets are seeded and reused;
 `aprebot train detector` end to end on a tiny set; and the committed builtin model finds a
 rendered person and ball."""
@@ -15,12 +15,12 @@ from aprebot.core.frames import rig_from_config
 
 from aprebot.core.transforms import Transform
 
-BALL = 1  # class index of 'ball' (aprebot_sim.detector_data.CLASSES)
+BALL = 1  # class index of 'ball' (aprebot_sim.tools.detector_data.CLASSES)
 
 
 @pytest.fixture(scope="module")
 def renderer(cfg, gl):
-    from aprebot_sim.detector_data import SceneRenderer
+    from aprebot_sim.tools.detector_data import SceneRenderer
 
     r = SceneRenderer(rig_from_config(cfg), seed=0)
     yield r
@@ -40,7 +40,7 @@ def _projected_box(renderer, scene, center, radius):
 
 @pytest.mark.parametrize("big", [False, True])
 def test_a_ball_in_view_gets_the_box_of_its_projection(renderer, big):
-    from aprebot_sim.detector_data import CLASSES, Placed, Scene
+    from aprebot_sim.tools.detector_data import CLASSES, Placed, Scene
 
     center, radius = (3.0, 0.6, 0.5), 0.11
     scene = Scene(objects=(Placed.ball(center, radius, distance_m=2.8),), big=big)
@@ -55,7 +55,7 @@ def test_a_ball_in_view_gets_the_box_of_its_projection(renderer, big):
 
 
 def test_occluded_truncated_and_out_of_view_objects(renderer):
-    from aprebot_sim.detector_data import Placed, Scene
+    from aprebot_sim.tools.detector_data import Placed, Scene
 
     ball = Placed.ball((4.0, 0.0, 0.37), 0.15)
     _, free = renderer.render(Scene(objects=(ball,)))
@@ -96,7 +96,7 @@ def _weighted_cov(img: np.ndarray, background: np.ndarray) -> tuple[np.ndarray, 
 
 
 def test_a_moving_ball_is_smeared_along_its_image_velocity_and_a_still_one_is_not(renderer):
-    from aprebot_sim.detector_data import Placed, Scene
+    from aprebot_sim.tools.detector_data import Placed, Scene
 
     T = 0.02  # s of exposure
     centre, radius = (3.0, 0.3, 0.45), 0.11
@@ -144,7 +144,7 @@ def test_a_moving_ball_is_smeared_along_its_image_velocity_and_a_still_one_is_no
 
 
 def test_flight_scenes_are_seeded_fast_and_apart_from_the_default_stream(renderer, tmp_path):
-    from aprebot_sim.detector_data import EXPOSURE_S, render_dataset
+    from aprebot_sim.tools.detector_data import EXPOSURE_S, render_dataset
 
     scenes = [renderer.draw(i, 1, False, "flight") for i in range(40)]
     assert scenes[3] == renderer.draw(3, 1, False, "flight") and scenes[3] != renderer.draw(3, 1, False)
@@ -165,7 +165,7 @@ def test_flight_scenes_are_seeded_fast_and_apart_from_the_default_stream(rendere
 
 def test_sets_are_seeded_sized_and_reused(renderer, tmp_path):
     from aprebot.train.detector import load_dataset
-    from aprebot_sim.detector_data import render_dataset
+    from aprebot_sim.tools.detector_data import render_dataset
 
     assert renderer.draw(3, 1, False) == renderer.draw(3, 1, False)
     assert renderer.draw(3, 1, False) != renderer.draw(3, 0, False)
@@ -219,7 +219,7 @@ def test_train_detector_end_to_end_on_a_tiny_set(tmp_path, capsys):
 def test_the_builtin_model_finds_a_rendered_person_and_ball(renderer, cfg):
     from aprebot.core.geometry import iou_xyxy
     from aprebot.perception.camera.detector import build_detector
-    from aprebot_sim.detector_data import CLASSES, Placed, Scene
+    from aprebot_sim.tools.detector_data import CLASSES, Placed, Scene
 
     det = build_detector(cfg)  # the committed aprebot/models/detector.onnx
     for big in (False, True):

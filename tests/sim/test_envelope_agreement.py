@@ -12,7 +12,7 @@ from aprebot.core.frames import VelocityCommand
 from aprebot.paths import config_dir
 from aprebot.robot.envelope import SpeedEnvelope
 from aprebot_sim.backend import SimRobot, locomotion_params
-from aprebot_sim.scenarios import load_scenario
+from aprebot_sim.scenarios.catalog import load_scenario
 
 
 @pytest.mark.parametrize("overlay", [None, "bringup.yaml"])

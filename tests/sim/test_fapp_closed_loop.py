@@ -9,7 +9,7 @@ import dataclasses
 from pathlib import Path
 
 from aprebot.config import load_config
-from aprebot.eval.trial import TrialOptions, load_trial, run_trial
+from aprebot.eval.missions.trial import TrialOptions, load_trial, run_trial
 
 REPO = Path(__file__).resolve().parents[2]
 TREE = REPO / "trees" / "aprebot.yaml"  # unused by a baseline, but a trial names one

@@ -1,4 +1,4 @@
-"""Sensor faults in the simulator's sensor path (aprebot_sim.faults, SimRobot ``faults=``): strict
+"""Sensor faults in the simulator's sensor path (aprebot_sim.sensors.faults, SimRobot ``faults=``): strict
 parsing of ``--faults``; per trial reproducible draws, one stream per fault; the blackout timed on
 the primary's approach; and each fault seen on what SimRobot hands the controller, against a
 fault-free run of the same trial (the controller is not in the loop, so physics and the sensors'
@@ -15,9 +15,9 @@ from aprebot.cli.main import main
 from aprebot.config import load_config
 from aprebot.core.frames import LidarFrame, Odometry, VelocityCommand
 from aprebot_sim.backend import SimRobot
-from aprebot_sim.faults import FAULT_KEYS, NOISE_ATTRS, FaultInjector, FaultSpec, FaultSpecError, blackout_window_s
-from aprebot_sim.obstacles import Human, Static
-from aprebot_sim.scenarios import RobotStart, Trial
+from aprebot_sim.sensors.faults import FAULT_KEYS, NOISE_ATTRS, FaultInjector, FaultSpec, FaultSpecError, blackout_window_s
+from aprebot_sim.actors.obstacles import Human, Static
+from aprebot_sim.scenarios.catalog import RobotStart, Trial
 
 DT = 0.02  # s, the control tick
 

@@ -15,15 +15,15 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from aprebot.eval.trial import TrialOptions, load_trial, run_trial
+from aprebot.eval.missions.trial import TrialOptions, load_trial, run_trial
 from aprebot.config import load_config
 from aprebot.core.messages import Decision
 from aprebot.robot.mission import run_mission
 from aprebot.perception.base import PerceptionSource
 from aprebot.perception.modes import build_perception
 from aprebot_sim.backend import SimRobot
-from aprebot_sim.obstacles import Human, Static
-from aprebot_sim.scenarios import RobotStart, Trial
+from aprebot_sim.actors.obstacles import Human, Static
+from aprebot_sim.scenarios.catalog import RobotStart, Trial
 
 REPO = Path(__file__).resolve().parents[2]
 TREE = REPO / "trees" / "aprebot.yaml"

@@ -10,8 +10,8 @@ from aprebot.config import load_config
 from aprebot.core.frames import LidarFrame, VelocityCommand
 from aprebot.core.transforms import Transform
 from aprebot_sim.backend import SimRobot
-from aprebot_sim.obstacles import Ball
-from aprebot_sim.scenarios import RobotStart, Trial
+from aprebot_sim.actors.obstacles import Ball
+from aprebot_sim.scenarios.catalog import RobotStart, Trial
 
 
 def _trial(*obstacles) -> Trial:

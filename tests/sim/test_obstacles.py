@@ -1,4 +1,4 @@
-"""Scripted obstacle motion (aprebot_sim.obstacles): ballistic balls, walking humans, poked sticks,
+"""Scripted obstacle motion (aprebot_sim.actors.obstacles): ballistic balls, walking humans, poked sticks,
 static boxes, and the closest points metrics use for clearance."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from aprebot_sim.obstacles import G_M_S2, Ball, Geom, Human, SpeedProfile, Static, Stick
+from aprebot_sim.actors.obstacles import G_M_S2, Ball, Geom, Human, SpeedProfile, Static, Stick
 
 H = 1e-3  # finite-difference step, s
 

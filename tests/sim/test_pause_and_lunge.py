@@ -17,8 +17,8 @@ from pathlib import Path
 import pytest
 
 from aprebot.config import load_config
-from aprebot.eval.trial import TrialOptions, run_trial
-from aprebot_sim.scenarios import load_scenario
+from aprebot.eval.missions.trial import TrialOptions, run_trial
+from aprebot_sim.scenarios.catalog import load_scenario
 
 REPO = Path(__file__).resolve().parents[2]
 TREE = REPO / "trees" / "aprebot.yaml"

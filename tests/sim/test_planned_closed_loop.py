@@ -8,7 +8,7 @@ import json
 from pathlib import Path
 
 from aprebot.config import load_config
-from aprebot.eval.trial import TrialOptions, load_trial, run_trial
+from aprebot.eval.missions.trial import TrialOptions, load_trial, run_trial
 
 TREE = Path(__file__).resolve().parents[2] / "trees" / "aprebot.yaml"
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from aprebot.config import load_config
-from aprebot.eval.trial import TrialOptions, load_trial, run_trial
+from aprebot.eval.missions.trial import TrialOptions, load_trial, run_trial
 from aprebot.perception.base import PerceptionSource
 
 REPO = Path(__file__).resolve().parents[2]

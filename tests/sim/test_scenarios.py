@@ -1,4 +1,4 @@
-"""Scenario files and suites (aprebot_sim.scenarios): every shipped file loads and samples inside its
+"""Scenario files and suites (aprebot_sim.scenarios.catalog): every shipped file loads and samples inside its
 declared ranges, sampling is reproducible by seed, and broken files give FILE:LINE:COL errors."""
 
 from __future__ import annotations
@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from aprebot_sim.obstacles import Human, Static, Thrower
-from aprebot_sim.scenarios import (
+from aprebot_sim.actors.obstacles import Human, Static, Thrower
+from aprebot_sim.scenarios.catalog import (
     CLUTTER_MIN_CLEARANCE_M, DEFAULT_SCENARIO, DEFAULT_SUITE, SUITES_FILE, ScenarioError,
     direction_label, list_scenarios, list_suites, load_scenario, load_suite, scenario_dir,
     schema_table,

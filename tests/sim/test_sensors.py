@@ -11,8 +11,8 @@ import pytest
 
 from aprebot.robot.interface import RobotError
 from aprebot.core.transforms import quat_to_matrix, yaw_of_quat
-from aprebot_sim.lidar import Mid360, load_mid360_pattern, subtree_geom_ids
-from aprebot_sim.odometry import OdometryModel
+from aprebot_sim.sensors.lidar import Mid360, load_mid360_pattern, subtree_geom_ids
+from aprebot_sim.sensors.odometry import OdometryModel
 
 # ----------------------------------------------------------------------------------- LiDAR
 SPHERE_C = np.array([3.0, 0.0, 0.5])
@@ -245,7 +245,7 @@ def _red(rgb):
 
 @pytest.mark.parametrize("cam_name", ["front", "sensor"])
 def test_rgbd_depth_and_projection_match_the_geometry(camera_scene, cam_name):
-    from aprebot_sim.camera import RGBDCamera
+    from aprebot_sim.sensors.camera import RGBDCamera
 
     model, data = camera_scene
     with RGBDCamera(model, cam_name, hole_fraction=0.0, seed=3) as cam:
@@ -290,7 +290,7 @@ def test_rgbd_depth_and_projection_match_the_geometry(camera_scene, cam_name):
 
 
 def test_rgbd_holes_range_limits_and_rate(camera_scene):
-    from aprebot_sim.camera import RGBDCamera
+    from aprebot_sim.sensors.camera import RGBDCamera
 
     model, data = camera_scene
     with RGBDCamera(model, "front", hole_fraction=0.05, depth_noise_coeff=0.0, seed=5) as cam:
@@ -312,7 +312,7 @@ def test_rgbd_holes_range_limits_and_rate(camera_scene):
 
 
 def test_chase_camera_follows_the_body(camera_scene):
-    from aprebot_sim.camera import ChaseCamera
+    from aprebot_sim.sensors.camera import ChaseCamera
 
     model, _ = camera_scene
     data = mujoco.MjData(model)
@@ -333,7 +333,7 @@ def test_chase_camera_follows_the_body(camera_scene):
 
 
 def test_gl_failure_is_a_robot_error(camera_scene, monkeypatch):
-    import aprebot_sim.camera as camera
+    import aprebot_sim.sensors.camera as camera
 
     model, _ = camera_scene
 

@@ -9,9 +9,9 @@ import pytest
 
 from aprebot.config import load_config
 from aprebot.core.frames import VelocityCommand
-from aprebot.core.skills import SkillCommand, plan_skill
+from aprebot.robot.skill_tables import SkillCommand, plan_skill
 from aprebot_sim.backend import SimRobot
-from aprebot_sim.scenarios import load_scenario
+from aprebot_sim.scenarios.catalog import load_scenario
 
 
 @pytest.fixture(scope="module")

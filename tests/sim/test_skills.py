@@ -11,9 +11,9 @@ import math
 import numpy as np
 import pytest
 
-from aprebot.core.skills import SKILLS, SkillCommand, SkillError, SkillPlan, SkillPhase, plan_skill, shipped_skill_params
+from aprebot.robot.skill_tables import SKILLS, SkillCommand, SkillError, SkillPlan, SkillPhase, plan_skill, shipped_skill_params
 from aprebot.train.skills import skill_metrics
-from aprebot_sim.skill_player import SkillRig, SkillStart
+from aprebot_sim.world.skill_player import SkillRig, SkillStart
 
 #: Held-out random entries at nominal dynamics (the optimiser scored other seeds).
 STARTS = [SkillStart.random(np.random.default_rng(70_000 + k)) for k in range(3)]
@@ -113,7 +113,7 @@ def test_plans_end_in_the_standing_pose_and_intensity_scales_the_push():
 def test_an_older_parameter_file_plays_its_old_table():
     """A parameter added since (the hop's second-swing time, gains) defaults to what the table
     did before: one stride when the second push is shorter than 5 ms."""
-    from aprebot.core.skills import MIN_PUSH2_S, default_skill_params
+    from aprebot.robot.skill_tables import MIN_PUSH2_S, default_skill_params
 
     p = default_skill_params()
     p["backoff"]["push2_t"] = 0.0

@@ -1,4 +1,4 @@
-"""The people who hold balls and sticks (aprebot_sim.obstacles.Thrower): where they stand, that they
+"""The people who hold balls and sticks (aprebot_sim.actors.obstacles.Thrower): where they stand, that they
 never move, how scenarios add them (and ``thrower: false`` leaves them out), and that a world with
 one steps with the thrower standing still."""
 
@@ -10,8 +10,8 @@ import math
 import numpy as np
 import pytest
 
-from aprebot_sim.obstacles import THROWER_BALL_SINK_M, THROWER_HAND_M, Ball, Static, Stick, Thrower
-from aprebot_sim.scenarios import CLUTTER_MIN_CLEARANCE_M, SUITES_FILE, load_scenario, scenario_dir
+from aprebot_sim.actors.obstacles import THROWER_BALL_SINK_M, THROWER_HAND_M, Ball, Static, Stick, Thrower
+from aprebot_sim.scenarios.catalog import CLUTTER_MIN_CLEARANCE_M, SUITES_FILE, load_scenario, scenario_dir
 
 TIMES_S = np.linspace(0.0, 8.0, 81)
 HELD_XY_M = 0.25 + 0.11 + 0.05  # a held ball's centre lies within this of the thrower's axis (xy)
@@ -111,7 +111,7 @@ def test_bad_throwers_are_refused(bad, match):
 
 
 def test_only_a_ball_or_a_stick_is_held():
-    from aprebot_sim.obstacles import Human
+    from aprebot_sim.actors.obstacles import Human
 
     h = Human(id=1, start_xy_m=(3.0, 0.0), aim_xy_m=(0.0, 0.0), speed_m_s=1.0)
     with pytest.raises(TypeError, match="Ball or a Stick"):
@@ -181,7 +181,7 @@ def test_throwers_leave_the_entries_and_their_draws_unchanged(tmp_path, name):
 
 
 def test_the_thrower_field_is_in_the_schema_and_checked(tmp_path):
-    from aprebot_sim.scenarios import FIELDS, ScenarioError, schema_table
+    from aprebot_sim.scenarios.catalog import FIELDS, ScenarioError, schema_table
 
     for section in ("obstacles", "distractors"):
         for kind in ("ball", "stick"):
@@ -203,7 +203,7 @@ def test_a_world_with_a_thrower_steps_and_the_thrower_stands_still():
     pytest.importorskip("mujoco")
     from aprebot.config import load_config
     from aprebot.core.frames import rig_from_config
-    from aprebot_sim.world import OBSTACLE_PREFIX, World, build_world
+    from aprebot_sim.world.scene import OBSTACLE_PREFIX, World, build_world
 
     trial = load_scenario("rear_ball").sample(2)
     thrower = next(o for o in trial.obstacles if isinstance(o, Thrower))

@@ -1,4 +1,4 @@
-"""The Go2 world of a trial (aprebot_sim.world, aprebot_sim.backend.SimRobot) with real obstacles: standing up,
+"""The Go2 world of a trial (aprebot_sim.world.scene, aprebot_sim.backend.SimRobot) with real obstacles: standing up,
 LiDAR and RGB-D geometry against the true scene, contacts, joint energy and the oracle tracks."""
 
 from __future__ import annotations
@@ -14,10 +14,10 @@ from aprebot.core.frames import LidarFrame, RGBDFrame, VelocityCommand
 from aprebot.core.transforms import Transform
 import aprebot_sim.backend
 from aprebot_sim.backend import SimRobot
-from aprebot_sim.go2 import HULL_GEOM_GROUP, Go2Params
-from aprebot_sim.obstacles import Ball, Human, Static, Stick
-from aprebot_sim.scenarios import RobotStart, Trial, load_scenario
-from aprebot_sim.world import CLEARANCE_RANGE_M
+from aprebot_sim.world.go2 import HULL_GEOM_GROUP, Go2Params
+from aprebot_sim.actors.obstacles import Ball, Human, Static, Stick
+from aprebot_sim.scenarios.catalog import RobotStart, Trial, load_scenario
+from aprebot_sim.world.scene import CLEARANCE_RANGE_M
 
 HUMAN_XY = (3.0, 0.0)  # a person standing still 3 m in front of the robot's start
 HUMAN_R, HUMAN_H = 0.25, 1.7

@@ -92,7 +92,7 @@ def record_scene(config, scenario: str | None, frames: int, seed: int = 0,
                  command: tuple[float, float, float] = COMMAND) -> Recording:
     """Run ``scenario`` in the simulator, LiDAR on and camera off, commanding ``command`` every
     tick, until ``frames`` LiDAR frames have arrived (or the robot falls); keep every tick."""
-    from aprebot.eval.trial import _sim, load_trial
+    from aprebot.eval.missions.trial import _sim, load_trial
     from aprebot.core.frames import VelocityCommand
 
     backend, _ = _sim()
@@ -158,7 +158,7 @@ def replay_scene(config, rec: Recording, warmup: int) -> dict:
 def record_camera(config, scenario: str, frames: int, seed: int = 0) -> Recording:
     """Run ``scenario`` with the RGB-D camera on at :data:`CAMERA_SIZE` and the robot standing,
     until ``frames`` camera frames have arrived; ``ticks`` holds (t_s, Odometry, RGBDFrame)."""
-    from aprebot.eval.trial import _sim, load_trial
+    from aprebot.eval.missions.trial import _sim, load_trial
     from aprebot.core.frames import VelocityCommand
 
     backend, _ = _sim()
@@ -444,7 +444,7 @@ def record_stream(config, scenario: str | None, seconds: float, mode: str, tree:
     """Run ``scenario`` closed loop in the simulator for ``seconds`` (s) with the runtime in
     charge (``mode`` perception, the tree on ``tree``), sensors at the config's rates, and keep
     every tick's inputs and decision (the frames stay in memory)."""
-    from aprebot.eval.trial import _sim, load_trial
+    from aprebot.eval.missions.trial import _sim, load_trial
     from aprebot.robot.mission import run_mission
 
     backend, _ = _sim()

@@ -118,7 +118,7 @@ def bench_record(config, tree: str, *, scenario: str = "front_human", seed: int 
                  compressions=("lz4",), repeats: int = 2, view: bool = False, foxglove: bool = False) -> dict:
     import dataclasses
 
-    from aprebot.eval.trial import TrialOptions, load_trial, run_trial
+    from aprebot.eval.missions.trial import TrialOptions, load_trial, run_trial
     from aprebot.record.reader import open_recording
     from aprebot.record.replay import recorded_setup, replay_recording
     from aprebot.record.writer import McapRecorder, run_meta

@@ -29,7 +29,7 @@ def _measure(trial, config, tree: str, seconds: float, sensors: bool, mode: str 
     """One timed run of the mission loop (:func:`aprebot.robot.mission.run_mission`, no logs, no
     truth): its wall time split between the robot's tick (physics, policy, sensors) and the rest
     (odometry checks, perception, the tree)."""
-    from aprebot.eval.trial import _sim
+    from aprebot.eval.missions.trial import _sim
 
     backend, _ = _sim()
     controller = Controller(tree, config)
@@ -55,7 +55,7 @@ def _measure(trial, config, tree: str, seconds: float, sensors: bool, mode: str 
 
 
 def bench_sim(config, tree: str, scenario: str | None = None, seconds: float = 4.0, seed: int = 0) -> dict:
-    from aprebot.eval.trial import load_trial
+    from aprebot.eval.missions.trial import load_trial
 
     core = pin_one_core()
     trial = load_trial(scenario, None, seed)

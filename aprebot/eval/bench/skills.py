@@ -1,5 +1,5 @@
 """``aprebot bench skills``: what each evasive skill does at full intensity against the goals of
-issue 23, in the MuJoCo Go2 with the motors' torque–speed limit (:class:`aprebot_sim.skill_player.SkillRig`).
+issue 23, in the MuJoCo Go2 with the motors' torque–speed limit (:class:`aprebot_sim.world.skill_player.SkillRig`).
 
 For each of hop left, hop right, dash, back-off, crouch and jump:
 
@@ -18,7 +18,7 @@ For each of hop left, hop right, dash, back-off, crouch and jump:
   standing starts (a fall or never: infinite).
 
 The goals (:data:`TARGETS`) are printed beside the figures. The goal of each skill is
-:data:`aprebot_sim.skill_player.SKILL_GOALS` (hop 0.3 m to the side, dash 0.35 m forward,
+:data:`aprebot_sim.world.skill_player.SKILL_GOALS` (hop 0.3 m to the side, dash 0.35 m forward,
 back-off 0.3 m back, crouch base ≤ 0.18 m, jump feet ≥ 0.15 m clear).
 """
 
@@ -61,7 +61,7 @@ def _run(job) -> list[dict]:
     """(params or None, [(label, skill, direction, SkillStart, kind)]) → one figure dict each."""
     global _RIG
     from aprebot.core.skills import SkillCommand
-    from aprebot_sim.skill_player import SkillRig, skill_metrics
+    from aprebot_sim.world.skill_player import SkillRig, skill_metrics
 
     params, items = job
     if _RIG is None:
@@ -94,7 +94,7 @@ def bench_skills(entries: int = 100, seed: int = 0, params: dict | None = None, 
     the shipped tables by default) say which tables run; ``workers`` processes share the runs."""
     from multiprocessing import get_context
 
-    from aprebot_sim.skill_player import SkillStart
+    from aprebot_sim.world.skill_player import SkillStart
 
     if entries < 1:
         raise ValueError(f"entries must be >= 1, got {entries}")
@@ -190,7 +190,7 @@ def format_bench_skills(res: dict) -> str:
 def load_params(path: str) -> dict:
     """A skills parameter file's ``params`` (as ``aprebot/models/skills.json``), each skill's
     defaults where it lacks one, checked against the parameter ranges."""
-    from aprebot.core.skills import _checked_params, default_skill_params
+    from aprebot.robot.skill_tables import _checked_params, default_skill_params
 
     data = json.loads(Path(path).read_text())
     return _checked_params(data.get("params", data), default_skill_params())

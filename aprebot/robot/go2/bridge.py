@@ -64,7 +64,7 @@ import numpy as np
 
 from aprebot.core.frames import LidarFrame, Odometry, RGBDFrame, SensorRig, VelocityCommand, rig_from_config
 from aprebot.core.log import get_logger
-from aprebot.core.skills import plan_skill
+from aprebot.robot.skill_tables import plan_skill
 from aprebot.robot.go2 import dds_types as dt
 from aprebot.robot.go2.channels import close_channel
 from aprebot.robot.go2.gate import (QUAT_NORM_TOL, SafetyGate, fit_envelope, lidar_problem, odometry_problem,

@@ -70,7 +70,7 @@ JOINT_LIMITS_RAD = np.array([_HIP, _FRONT_THIGH, _CALF, _HIP, _FRONT_THIGH, _CAL
 #: ``ctrlrange``; Unitree's Go2 specification).
 MOTOR_TORQUE_LIMIT_NM = np.array([23.7, 23.7, 45.43] * 4)
 #: Largest joint stiffness a write may carry, N·m/rad: the skills' parameter bounds reach 150
-#: (``aprebot.core.skills.SKILL_PARAMS``, the jump's thrust), the walking policy uses 20.
+#: (``aprebot.robot.skill_tables.SKILL_PARAMS``, the jump's thrust), the walking policy uses 20.
 KP_MAX_NM_RAD = 150.0
 #: Largest joint damping a write may carry, N·m·s/rad (the ``go2.*_kd_*`` keys' upper bound).
 KD_MAX_NMS_RAD = 10.0
@@ -398,7 +398,7 @@ class SafetyGate:
 
     @staticmethod
     def plan_problem(plan) -> str | None:
-        """Why a :class:`aprebot.core.skills.SkillPlan`'s table must not be played, or None:
+        """Why a :class:`aprebot.robot.skill_tables.SkillPlan`'s table must not be played, or None:
         every phase's targets finite and inside the joint range, its gains finite and in range,
         its times finite and increasing."""
         t_prev = 0.0

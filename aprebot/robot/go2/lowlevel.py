@@ -13,7 +13,7 @@ a 50 Hz state stream is used as it comes) it computes the next command from the 
   IMU's gyroscope and quaternion, the motors' q and dq (Unitree motor order FR, FL, RR, RL = the
   policy's) and the latest velocity command (shaped by the bridge: envelope, geofence; zero when
   its watchdog tripped), at ``go2.walk_kp_nm_rad`` / ``walk_kd_nms_rad``;
-- **a skill** (:meth:`start_skill`): its :class:`aprebot.core.skills.SkillPlan` rows (targets,
+- **a skill** (:meth:`start_skill`): its :class:`aprebot.robot.skill_tables.SkillPlan` rows (targets,
   kp, kd) in place of the policy until the plan ends; then the policy again from zero memory;
 - **damping** (kp 0, kd ``go2.damping_kd_nms_rad``) while the e-stop is engaged or the newest
   state is older than ``go2.lowstate_stale_s``: no position target is trusted without a fresh
@@ -42,7 +42,7 @@ import time
 import numpy as np
 
 from aprebot.core.log import get_logger
-from aprebot.core.skills import STAND_POSE_RAD, SkillCommand, plan_skill
+from aprebot.robot.skill_tables import STAND_POSE_RAD, SkillCommand, plan_skill
 from aprebot.robot.go2.channels import close_channel
 from aprebot.robot.go2.gate import (MotorReadout, SafetyGate, joint_state_problem, remote_keys_of_lowstate,
                                     remote_stop_pressed)
@@ -219,7 +219,7 @@ class LowLevelDriver:
             self._velocity = np.where(np.isfinite(a), a, 0.0)
 
     def start_skill(self, command: SkillCommand, plan=None) -> bool:
-        """Play ``command``'s joint table (``plan``, else :func:`aprebot.core.skills.plan_skill`'s)
+        """Play ``command``'s joint table (``plan``, else :func:`aprebot.robot.skill_tables.plan_skill`'s)
         from now on, in place of the policy; refused (False, counted) while a skill runs, or while
         the robot is not walking (standing up, damping). The bridge's gate judged it before."""
         with self._lock:

@@ -1,6 +1,6 @@
 """Training, ONNX export and mAP of the project's own 2-D detector (``aprebot train detector``).
 
-Works on data-set folders rendered by :mod:`aprebot_sim.detector_data` (``meta.json`` and
+Works on data-set folders rendered by :mod:`aprebot_sim.tools.detector_data` (``meta.json`` and
 ``shard-*.npz``; the format is documented there) and never imports the simulator; torch is
 imported on first use. One concept a module: :mod:`.data` (the data set), :mod:`.augment`
 (letterbox and augmentation, px), :mod:`.model` (the network, 384×224 px input),

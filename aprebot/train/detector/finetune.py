@@ -1,7 +1,7 @@
 """Fine-tuning the shipped detector on motion-blurred fast movers (:func:`fine_tune`, and its command
 ``aprebot train detector-finetune``): render (or reuse) the original distribution and the
 simulator's ``'flight'`` variant (balls at 3–8 m/s and moving sticks smeared over the exposure,
-:mod:`aprebot_sim.detector_data`), train from the existing model on a mix of both with a
+:mod:`aprebot_sim.tools.detector_data`), train from the existing model on a mix of both with a
 checkpoint as it goes, and score the starting model and the fine-tuned one on a held-out set of
 each. With ``--ship`` the fine-tuned model replaces the builtin one, its model card written, only
 when :func:`ship_rule` holds: ball recall on the blurred set rises and no original-distribution
@@ -56,7 +56,7 @@ def fine_tune(args, command: str, say) -> dict:
     from aprebot.train.detector.init import onnx_architecture
     from aprebot.train.detector.latency import latency_images, measure_latency
     from aprebot.train.detector.loop import TrainSettings, train_model
-    from aprebot_sim.detector_data import render_dataset
+    from aprebot_sim.tools.detector_data import render_dataset
 
     t_all = time.perf_counter()
     rig = rig_from_config(load_config())
@@ -108,7 +108,7 @@ def fine_tune(args, command: str, say) -> dict:
         tmp.replace(out)
         data_info = {"train": sets["train"][1], "flight_train": sets["flight_train"][1], "val": sets["val"][1],
                      "flight_val": sets["flight_val"][1]}
-        from aprebot_sim.detector_data import FLIGHT_VERSION, GENERATOR_VERSION
+        from aprebot_sim.tools.detector_data import FLIGHT_VERSION, GENERATOR_VERSION
 
         data_info.update(generator=GENERATOR_VERSION, flight_generator=FLIGHT_VERSION)
         card = model_card(out, train, val, settings, info, scores["fine_tuned"]["original"]["full"], latency,

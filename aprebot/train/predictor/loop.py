@@ -42,7 +42,7 @@ class TrainSettings:
 
 def tensors(s, settings: TrainSettings, seed: int, label_known_p: float = LABEL_KNOWN_P,
             labels_known: bool | None = None) -> dict:
-    """Local-frame torch tensors of :class:`~aprebot.eval.predictor_data.Samples` ``s``.
+    """Local-frame torch tensors of :class:`~aprebot.eval.perception.predictor_data.Samples` ``s``.
     ``labels_known`` True/False shows every/no class; None: each with ``label_known_p``."""
     rng = np.random.default_rng(seed)
     H = settings.history_steps

@@ -1,6 +1,6 @@
 """``aprebot train predictor``: record trajectories in the simulator (as the LiDAR pipeline
 reports them), train the one-step LSTM, export it as ONNX, score it on the held-out set
-(:mod:`aprebot.eval.predictor`) and write the model card (``predictor.json`` and ``predictor.md``
+(:mod:`aprebot.eval.perception.predictor`) and write the model card (``predictor.json`` and ``predictor.md``
 beside the model). Every stage resumes: recorded trials are files, training checkpoints each
 epoch, so the same command picks up where it stopped."""
 
@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from aprebot.core.model_hash import file_sha256, md_hash_line, stamp_model_hash
-from aprebot.eval import predictor as ep
+from aprebot.eval.perception import predictor as ep
 from aprebot.train.predictor.export import export_onnx, set_card
 from aprebot.train.predictor.loop import LABEL_KNOWN_P, TrainSettings, tensors, train
 
@@ -33,7 +33,7 @@ class RunSettings:
     val_every: int = 10  # every this many-th training trial is validation
 
 
-#: What the training trials are (the card's words for :func:`aprebot.eval.predictor.train_jobs`).
+#: What the training trials are (the card's words for :func:`aprebot.eval.perception.predictor.train_jobs`).
 TRIALS_MIX = ("3/5 wanderer scenes (walk, turn, pause, speed up; with a ball and a stick half the time), 2/5 the "
               "full suite's scenario files, and 1/8 as many again accelerating_human; LiDAR pipeline tracks, tree in "
               "the loop")

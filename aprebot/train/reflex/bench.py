@@ -13,7 +13,7 @@
 
   **The grid's own ceiling** (design.md §7): from each case's trigger state (the same fork every
   policy starts from), every motion of the dodgeability oracle's reference set
-  (``feasibility.primitives``, :mod:`aprebot_sim.primitives`) is rolled out open loop; the case is
+  (``feasibility.primitives``, :mod:`aprebot_sim.oracle.primitives`) is rolled out open loop; the case is
   dodgeable when some motion is neither hit nor falls (the motions are tried in the set's order
   and the first that clears is named). A policy's ``of_ceiling`` is its dodge rate over the
   dodgeable cases; ``beyond_ceiling`` counts the cases it dodged that no reference motion did (a
@@ -121,7 +121,7 @@ def _run_case(env: ReflexEnv, policy, case: dict, seed: int) -> dict:
 
 
 def case_ceiling(env: ReflexEnv, case: dict, seed: int, primitives) -> dict:
-    """Whether some reference motion (an iterable of :class:`aprebot_sim.primitives.Primitive`)
+    """Whether some reference motion (an iterable of :class:`aprebot_sim.oracle.primitives.Primitive`)
     clears ``case`` from its trigger state (seed ``seed``): each is rolled out from a fresh reset
     (:meth:`ReflexEnv.run_primitive`) until one is neither hit nor falls. Returns
     ``{"dodgeable", "cleared_by" (its name or None), "rollouts", "sim_s"}``."""
@@ -137,7 +137,7 @@ def case_ceiling(env: ReflexEnv, case: dict, seed: int, primitives) -> dict:
 
 
 def dodge_ceiling(env: ReflexEnv, cases: Sequence[dict], primitive_set, seed: int = 0) -> dict:
-    """The grid's own ceiling under ``primitive_set`` (:class:`aprebot_sim.primitives.PrimitiveSet`):
+    """The grid's own ceiling under ``primitive_set`` (:class:`aprebot_sim.oracle.primitives.PrimitiveSet`):
     case ``k`` forked with seed ``seed + k``, as the policies' rollouts are. ``dodgeable`` is the
     share of dodgeable cases, ``by_case`` that share per kind and height (the keys of a policy's
     ``dodge_rate_by_case``), ``cases`` each case's clearing motion (None: not dodgeable)."""
@@ -198,7 +198,7 @@ def bench_reflex(config, policies: Sequence[str] | None = None, seed: int = 0, c
         out["skipped"] = skipped
     dodgeable = None
     if ceiling:
-        from aprebot_sim.primitives import load_primitive_set
+        from aprebot_sim.oracle.primitives import load_primitive_set
 
         out["ceiling"] = dodge_ceiling(env, cases, load_primitive_set(config.get("feasibility.primitives")), seed)
         dodgeable = [out["ceiling"]["cases"][case_id(c)] is not None for c in cases]

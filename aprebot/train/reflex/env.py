@@ -41,15 +41,15 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 
-from aprebot.core.skills import SkillCommand, SkillPlan
+from aprebot.robot.skill_tables import SkillCommand, SkillPlan
 from aprebot.decision.reflex.analytic import AnalyticSidestepReflex
 from aprebot.decision.reflex.base import ReflexObservation
 from aprebot.decision.reflex.features import N_OBS, ReflexPlan, decode_action, reflex_features, resolve_skill
 from aprebot.decision.threat import beta_schedule, closing_speed, threat_level, time_to_contact
 from aprebot.core.messages import RobotState, Target
-from aprebot_sim.go2 import HULL_PREFIX, OBSTACLE_CONTACT_BIT, Go2, Go2Params, add_ground, go2_spec
-from aprebot_sim.locomotion import Locomotion, LocomotionParams, WalkingPolicy
-from aprebot_sim.skill_player import SkillPlayer
+from aprebot_sim.world.go2 import HULL_PREFIX, OBSTACLE_CONTACT_BIT, Go2, Go2Params, add_ground, go2_spec
+from aprebot_sim.world.locomotion import Locomotion, LocomotionParams, WalkingPolicy
+from aprebot_sim.world.skill_player import SkillPlayer
 
 __all__ = ["ReflexEnvConfig", "ReflexEnv", "Engagement", "sample_engagement", "bare_physics_rtf"]
 
@@ -522,7 +522,7 @@ class ReflexEnv:
         self.loco.set_command(0.0, 0.0, 0.0)
 
     def run_primitive(self, primitive, recover_s: float = 0.5) -> dict:
-        """Roll out one reference motion (:class:`aprebot_sim.primitives.Primitive`) from the
+        """Roll out one reference motion (:class:`aprebot_sim.oracle.primitives.Primitive`) from the
         current state, taken as the fork (call right after :meth:`reset`), open loop, no noise:
 
         - ``skill``: the walking policy keeps the command it has for ``offset_s``, then the

@@ -1,0 +1,1 @@
+"""Closed-loop missions measured: trial wiring, campaigns (local or Ray), the paper's metrics, their plots."""

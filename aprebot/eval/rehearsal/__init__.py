@@ -1,0 +1,1 @@
+"""Without the simulator: the scripted point-robot rehearsal and the demo command."""

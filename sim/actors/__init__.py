@@ -1,0 +1,1 @@
+"""The obstacles a trial scripts: people, throwers, balls, sticks and static boxes."""
