@@ -8,7 +8,7 @@
 # Each line reads `key: value  # [unit] description`; [-] means dimensionless.
 # Generated from the schema: `python -m aprebot.config` rewrites it.
 
-# threat level of a track, Eq. 1 with closing speed c = max(0, -v_rel·d) (design.md §2)
+# threat level of a track, Eq. 1 with closing speed c = max(0, -v_rel·d) (docs/design.md §2)
 threat:
   alpha: 0.5                             # [-] weight of the closing-speed term against the proximity prior
   gamma: 2.0                             # [-] exponent of the proximity prior
@@ -19,7 +19,7 @@ threat:
 # β = g(T): blend of navigation and reflex commands, a = (1-β)·a_nav + β·a_reflex
 beta:
   schedule: smoothstep                   # [-] shape of g between the thresholds
-  threat_low: 0.25                       # [-] threat at which β starts to rise from 0 (tuned in the simulator: see docs/missions.md)
+  threat_low: 0.25                       # [-] threat at which β starts to rise from 0 (tuned in the simulator: see docs/decision.md)
   threat_high: 0.6                       # [-] threat at which β reaches 1
 
 # target selection and switching hysteresis
@@ -51,7 +51,6 @@ retreat:
   still_speed_m_s: 0.15                  # [m/s] an obstacle slower than this (planar, W) is still: stand-off, and escaped straight away from
   moving_speed_m_s: 0.3                  # [m/s] an obstacle faster than this is escaped from sideways only; in between, the side step is blended with away (smoothstep). 0.3, not 0.6: a person walking steadily at 0.2-0.3 m/s was otherwise walked away from along their own path until the trial ended
   horizon_s: 1.0                         # [s] an escape direction is checked for static obstacles over horizon_s × the retreat speed
-  robot_radius_m: 0.35                   # [m] radius of the robot's footprint in the static check
   clearance_m: 0.15                      # [m] kept between the robot's footprint and a static occupied cell
   candidate_step_rad: 0.2618             # [rad] spacing of the escape directions tried around the preferred one (15°)
   max_deviation_rad: 1.5708              # [rad] farthest an escape direction turns from the preferred one (90°), on each side of the obstacle's path

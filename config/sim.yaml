@@ -26,4 +26,4 @@ sim:
 
 # the dodgeability oracle (`aprebot eval --feasibility`): which reference motions it tries
 feasibility:
-  primitives: ref-v2            # [-] reference set of motions rolled out at each fork: a set shipped in aprebot_sim/primitive_sets (NAME.json: ref-v1 the issue-13 skills without a dash, ref-v2 the CMA-ES skills with the dash) or a path to one; every figure names it
+  primitives: ref-v2            # [-] reference set of motions rolled out at each fork: a set shipped in aprebot_sim/oracle/primitive_sets (NAME.json: ref-v1 the CEM skills without a dash, ref-v2 the CMA-ES skills with the dash) or a path to one; every figure names it

@@ -25,25 +25,25 @@ from aprebot.core.frames import LidarFrame, Odometry, RGBDFrame, SensorRig, Velo
 from aprebot.core.transforms import Transform
 from aprebot.robot.envelope import SpeedEnvelope
 from aprebot_sim.sensors.faults import FaultInjector
-from aprebot_sim.world.go2 import Go2Params
-from aprebot_sim.world.locomotion import Locomotion, LocomotionParams, WalkingPolicy
+from aprebot_sim.world.go2 import Go2Settings
+from aprebot_sim.world.locomotion import Locomotion, LocomotionSettings, WalkingPolicy
 from aprebot_sim.sensors.odometry import OdometryModel
 from aprebot_sim.world.skill_player import SkillPlayer
 from aprebot_sim.world.scene import LIDAR_SITE, RGBD_CAMERA, World, build_world
 
-__all__ = ["SimRobot", "Oracle", "VideoRecorder", "locomotion_params"]
+__all__ = ["SimRobot", "Oracle", "VideoRecorder", "locomotion_settings"]
 
 #: Seconds the robot stands under the policy (obstacles frozen) before the trial clock starts.
 SETTLE_S = 1.5  # the walking policy turns ~0.1 rad at zero command until its yaw trim settles (~1 s)
 _POLICY_CACHE: dict = {}  # the loaded ONNX policy, shared by every robot of the process
 
 
-def locomotion_params(config) -> LocomotionParams:
+def locomotion_settings(config) -> LocomotionSettings:
     """The walking stack's limits: the config's speed envelope (section ``envelope``, the same
     :class:`aprebot.robot.envelope.SpeedEnvelope` the real Go2's bridge applies) at the control
     period."""
-    env = SpeedEnvelope.from_config(config, LocomotionParams.control_dt_s)
-    return LocomotionParams(command_min=env.command_min, command_max=env.command_max,
+    env = SpeedEnvelope(config.envelope, LocomotionSettings.control_dt_s)
+    return LocomotionSettings(command_min=env.command_min, command_max=env.command_max,
                             slew_per_tick=env.slew_per_tick)
 
 
@@ -76,9 +76,9 @@ class SimRobot(Robot):
         self.seed = trial.seed if seed is None else int(seed)
         self._faults = FaultInjector(faults, trial, seed=self.seed)  # between the sensors and the controller
         self._rig = rig_from_config(config)
-        model, obstacles = build_world(trial, self._rig, go2_params=Go2Params())
+        model, obstacles = build_world(trial, self._rig, go2_params=Go2Settings())
         self.model = model
-        loco_params = locomotion_params(config)
+        loco_params = locomotion_settings(config)
         self.world = World(model, obstacles, loco_params.substeps)
         self.go2 = self.world.go2
         self.loco = Locomotion(model, self.go2, loco_params, _policy())
@@ -364,11 +364,10 @@ class VideoRecorder:
         """Add a frame on every ``1/(fps·period)``-th tick (``tick.k``), aimed and drawn from ``tick``."""
         if tick.k % self._every:
             return
-        from aprebot.record.tick import describe_tick
         from aprebot.view import target_layers, tick_target
 
         chase = self._robot.chase
-        layers = target_layers(tick_target(tick, describe_tick(tick)))  # measured first: the ball where it is
+        layers = target_layers(tick_target(tick, tick.record))  # measured first: the ball where it is
         if chase is not None:
             chase.focus(layers[0]["p"] if layers else None, layers[0]["r"] if layers else 0.0)
         rgb = self._robot.chase_frame()
@@ -389,13 +388,12 @@ class VideoRecorder:
 
     def _draw(self, rgb: np.ndarray, tick, world_from_cam: Transform, k) -> np.ndarray:
         """``rgb`` with the decision and the tracks drawn on (RGB colours; a new array)."""
-        from aprebot.record.tick import describe_tick
         from aprebot.view import behaviour_rgb, merged_tracks, target_layers, threat_rgb, tick_target
 
         cv2 = self._cv2
         font = cv2.FONT_HERSHEY_SIMPLEX
         img = np.ascontiguousarray(rgb)
-        record = describe_tick(tick)
+        record = tick.record
         cam_from_world = world_from_cam.inverse()
         faint = img.copy()
         target_id = tick.decision.target_id

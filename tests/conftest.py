@@ -1,31 +1,38 @@
-"""Shared helpers: the default config, controllers on shipped trees, scripted frames."""
+"""Fixtures and hooks for every test: the default config (``cfg``), aprebot's command line in this
+process (``run_cli``), controllers on the shipped trees, the rendering rule (``gl``). What tests
+import by name (scripted frames, the fake robot, ``on_ci``) is in testkit.py; tests/sim/conftest.py
+adds the simulator's."""
 
 from __future__ import annotations
 
-import math
-import os
-from pathlib import Path
-
-import numpy as np
 import pytest
 
 from aprebot.config import load_config
-from aprebot.decision.controller import Controller
-from aprebot.core.frames import CameraIntrinsics, Odometry, SensorRig, VelocityCommand
-from aprebot.core.messages import Perception, RobotState, TrackSet
-from aprebot.core.transforms import Transform
-from aprebot.robot.interface import Robot
+from testkit import controller, no_gl, on_ci
 
 pytest_plugins = ["pytester"]  # tests/test_rendering_rule.py runs pytest on a generated test
-
-ROOT = Path(__file__).resolve().parents[1]
-TREES = ROOT / "trees"
-DEFAULT_TREE = TREES / "aprebot.yaml"
 
 
 @pytest.fixture(scope="session")
 def cfg():
+    """The default effective config (config/default.yaml and each wing's defaults), loaded once: a
+    Config is immutable, so every test may share it. A test that needs overlays or ``--set``s
+    calls ``load_config`` itself."""
     return load_config()
+
+
+@pytest.fixture
+def run_cli(capsys):
+    """``run_cli(*argv)`` runs ``aprebot`` in this process with ``argv`` (each made a str) and
+    returns (exit code, stdout, stderr) of that call."""
+    from aprebot.cli.main import main
+
+    def run(*argv) -> tuple[int, str, str]:
+        rc = main([str(a) for a in argv])
+        out, err = capsys.readouterr()
+        return rc, out, err
+
+    return run
 
 
 @pytest.fixture(autouse=True)
@@ -36,22 +43,6 @@ def _default_logging():
 
     configure_logging()
     yield
-
-
-def tracks(*rows) -> TrackSet:
-    """TrackSet from (id, p, v, r) rows."""
-    if not rows:
-        return TrackSet.empty()
-    ids, p, v, r = zip(*rows)
-    return TrackSet.from_arrays(ids, p, v, r)
-
-
-def frame(t=0.0, robot=None, lidar=(), camera=()) -> Perception:
-    return Perception(t, robot or RobotState.at_rest(), tracks(*lidar), tracks(*camera))
-
-
-def controller(tree=DEFAULT_TREE, sets=()):
-    return Controller(tree, load_config(sets=list(sets)))
 
 
 @pytest.fixture
@@ -66,18 +57,6 @@ def make_controller():
 # install; under CI=true it FAILS instead, so a CI without rendering never goes green with the
 # camera path untested. A test that meets the simulator's "no OpenGL context" error without the
 # fixture gets the same treatment (pytest_runtest_makereport below).
-
-def on_ci() -> bool:
-    return os.environ.get("CI", "").strip().lower() in ("1", "true", "yes")
-
-
-def no_gl(message: str) -> None:
-    """Skip (locally) or fail (under CI=true) a test that cannot render, with ``message``."""
-    if on_ci():
-        pytest.fail(f"CI=true and no OpenGL rendering, so the camera path would go untested: {message}",
-                    pytrace=False)
-    pytest.skip(f"no OpenGL rendering: {message}")
-
 
 @pytest.fixture(scope="session")
 def gl():
@@ -101,42 +80,3 @@ def pytest_runtest_makereport(item, call):
     if isinstance(exc, RobotError) and "could not open an OpenGL context" in str(exc):  # opengl_error's text
         rep.outcome = "skipped"
         rep.longrepr = (str(item.path), item.location[1] or 0, f"Skipped: no OpenGL rendering: {exc}")
-
-
-class FakeRobot(Robot):
-    """A robot standing at the origin whose odometry goes stale (frozen clock) from
-    ``stale_from_s`` and non-finite from ``nan_from_s``; it records every command."""
-
-    def __init__(self, stale_from_s: float = math.inf, nan_from_s: float = math.inf):
-        self.k = 0
-        self.stale_from_s, self.nan_from_s = stale_from_s, nan_from_s
-        self.sent: list[VelocityCommand] = []
-        self._rig = SensorRig(Transform(), Transform.mount(0.3, 0.0, 0.05, optical=True),
-                              CameraIntrinsics.from_hfov(424, 240, math.radians(69.0)))
-
-    @property
-    def rig(self):
-        return self._rig
-
-    def now_s(self) -> float:
-        return round(self.k * self.control_period_s, 9)
-
-    def odometry(self) -> Odometry:
-        t = self.now_s()
-        p = np.array([0.0, 0.0, 0.3])
-        if t >= self.nan_from_s - 1e-9:
-            p = np.array([np.nan, 0.0, 0.3])
-        return Odometry(min(t, self.stale_from_s), p, np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3),
-                        np.zeros(3))
-
-    def lidar(self):
-        return None
-
-    def rgbd(self):
-        return None
-
-    def send(self, command: VelocityCommand) -> None:
-        self.sent.append(command)
-
-    def wait_tick(self) -> None:
-        self.k += 1

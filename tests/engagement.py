@@ -7,9 +7,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from aprebot.config import load_config
 from aprebot.core.frames import Odometry, VelocityCommand
 from aprebot.core.messages import Decision, Perception, RobotState, TrackSet
-from aprebot.perception.predict.source import PredictingSource, PredictParams
+from aprebot.perception.predict.source import PredictingSource
 from aprebot.robot.mission import MissionTick, target_view
 
 BALL_ID = 7
@@ -18,7 +19,7 @@ SPEED_M_S = 5.0
 BALL_NOW = np.array([1.0, 0.1, 0.3])
 MEASURED_M = float(np.hypot(1.0, 0.1))  # horizontal, robot base to ball centre
 FORECAST_M = 0.1  # its closest approach: where the forecast stops
-HORIZON_S = PredictParams().latency_s
+HORIZON_S = load_config().prediction.latency_s
 
 
 class ScriptedSource:
@@ -46,7 +47,7 @@ def engagement_ticks(n: int = 5, dt: float = 0.02) -> list[MissionTick]:
     """``n`` MissionTicks of the engagement through a PredictingSource; the last has the ball at
     :data:`BALL_NOW`, engaged by the camera (target ``BALL_ID``), the reflex triggered."""
     t_end = (n - 1) * dt
-    src = PredictingSource(ScriptedSource(t_end), None, PredictParams())
+    src = PredictingSource(ScriptedSource(t_end), None, load_config())
     out = []
     for k in range(n):
         t = k * dt

@@ -148,6 +148,7 @@ print(json.dumps(res))
 """
 
 
+@pytest.mark.integration
 def test_the_runtime_alone_runs_the_tree_tools_and_names_the_missing_extras(tmp_path):
     """With only what `pip install .` installs on sys.path (no torch, no MuJoCo, no matplotlib):
     tree validate / show / replay and config show work, the simulator's config keys are accepted

@@ -20,6 +20,7 @@ BLOCK_KEYS = ("frames", "median_ms", "p95_ms", "max_ms", "stages_median_ms", "po
               "points_roi_median", "voxels_median", "clusters_median")
 
 
+@pytest.mark.integration
 def test_bench_perception_json_on_a_tiny_run(gl):
     # in a subprocess: the bench pins its process (every thread of it) to one core
     proc = subprocess.run([sys.executable, "-m", "aprebot.cli.main", "bench", "perception", "--scenario", "clutter_walk",
@@ -51,6 +52,7 @@ def test_bench_perception_json_on_a_tiny_run(gl):
     assert cam["frames_with_detections"] == 3 and cam["detections_median"] >= 2
 
 
+@pytest.mark.integration
 def test_bench_perception_bad_arguments_are_exit_2():
     for argv, flag in ((["--frames", "0"], "--frames"), (["--runtime-only", "--runtime-s", "0.3"], "--runtime-s"),
                        (["--lidar-hz", "0"], "--lidar-hz"), (["--perception", "sonar"], "--perception")):
@@ -65,6 +67,7 @@ RUNTIME_KEYS = ("runtime_core_share", "runtime_wall_share", "budget_core_share",
                 "decisions_matching")
 
 
+@pytest.mark.integration
 def test_bench_perception_whole_runtime_on_a_short_stream(gl):
     """``--runtime-only`` on a 1.5 s stream (1 s after the warm-up) at LiDAR 50 Hz, camera 30 Hz:
     the whole runtime's share of one core is positive and finite, its components add up to it,

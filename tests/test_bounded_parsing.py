@@ -1,4 +1,4 @@
-"""Hostile files cannot hurt the host (issue 22, "Bounded parsing" and the file-robustness items):
+"""Hostile files cannot hurt the host (bounded parsing and file robustness):
 YAML aliases are refused in every kind of project file and in a recording's embedded config and
 tree; a recording with a damaged chunk is read past it; a resumed campaign checks its rows; a
 folder that is not a bag and a broken tree are refused before anything is made."""
@@ -107,7 +107,8 @@ def test_no_shipped_yaml_uses_anchors_or_aliases_and_each_loads():
             load_yaml_file(f)
 
 
-def test_every_kind_of_project_file_refuses_aliases(tmp_path, capsys):
+@pytest.mark.integration
+def test_every_kind_of_project_file_refuses_aliases(tmp_path, capsys, cfg):
     bad = tmp_path / "laughs.yaml"
     bad.write_text(billion_laughs())
     # config overlay
@@ -116,7 +117,7 @@ def test_every_kind_of_project_file_refuses_aliases(tmp_path, capsys):
     # tree
     from aprebot.decision.tree.loader import check_tree
 
-    problems = _bounded(lambda: check_tree(bad, load_config()), megabytes=60)
+    problems = _bounded(lambda: check_tree(bad, cfg), megabytes=60)
     assert len(problems) == 1 and "laughs.yaml:1:4" in problems[0] and "anchor" in problems[0]
     # scenario and suites file
     from aprebot_sim.scenarios.catalog import ScenarioError, list_suites, load_scenario
@@ -143,6 +144,7 @@ def _recording_with(tmp_path: Path, **meta) -> Path:
     return write_recording(tmp_path / "run.mcap", ticks=20, meta=meta)
 
 
+@pytest.mark.integration
 def test_a_recordings_embedded_config_and_tree_go_through_the_same_loader(tmp_path, capsys):
     rec = _recording_with(tmp_path, config_yaml=billion_laughs())
     rc = _bounded(lambda: main(["replay", str(rec), "--out", str(tmp_path / "a")]), seconds=20, megabytes=200)
@@ -254,6 +256,7 @@ def test_without_a_summary_the_reader_stops_at_the_damage_and_says_so(synthetic,
     assert dict(rec.problems) == {"truncated": 1} and 50 < len(ticks) < 80  # schemas, index: the end
 
 
+@pytest.mark.integration
 def test_replay_of_a_garbled_recording_goes_to_the_end_and_reports_the_damage(synthetic, tmp_path, capsys):
     bad = _garble(synthetic, tmp_path / "bad.mcap", 0.5, 2000)
     rc = main(["replay", str(bad), "--out", str(tmp_path / "out"), "--perception", "lidar", "--json"])
@@ -357,7 +360,7 @@ def _row(index: int, **over) -> dict:
 
 
 @pytest.fixture
-def fake_campaign(tmp_path, monkeypatch):
+def fake_campaign(tmp_path, monkeypatch, cfg):
     """run_campaign with trials that only return a row (recording which ran)."""
     import aprebot.eval.missions.campaign as ev
 
@@ -368,7 +371,6 @@ def fake_campaign(tmp_path, monkeypatch):
         return _row(job["index"])
 
     monkeypatch.setattr(ev, "_run_one", fake)
-    cfg = load_config()
 
     def run(trials: int = 4):
         stream = io.StringIO()

@@ -11,7 +11,7 @@ from aprebot.core import keys
 from aprebot.core.log import configure_logging
 from aprebot.core.messages import RobotState
 from aprebot.eval.rehearsal.scripted import IdealCamera, Rehearsal, ScriptedObstacle
-from conftest import TREES, controller, frame
+from testkit import TREES, controller, frame
 
 YAW_LIMIT = 2.0  # reorient.max_yaw_rate_rad_s in config/default.yaml
 

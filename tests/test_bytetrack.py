@@ -2,15 +2,22 @@
 
 from __future__ import annotations
 
-from types import SimpleNamespace
-
 import numpy as np
 import pytest
 
+from aprebot.config import load_config
 from aprebot.core.geometry import iou_xyxy
-from aprebot.perception.camera.bytetrack import BoxTrack, ByteTrackParams, ByteTracker
+from aprebot.perception.camera.bytetrack import BoxTrack, ByteTracker
 
-P = ByteTrackParams()
+RATE_HZ = 15.0
+#: ByteTrack's own settings: plain IoU, a velocity noise of 1/160 of the box height per frame, 1 s of buffer
+CT = load_config(sets=["camera_tracking.buffer_scale=0.0", "camera_tracking.buffer_s=1.0",
+                       f"camera_tracking.velocity_diffusion={RATE_HZ ** 1.5 / 160!r}"]).camera_tracking
+BUFFER_FRAMES = 15  # 1 s at 15 Hz
+
+
+def tracker() -> ByteTracker:
+    return ByteTracker(CT, RATE_HZ)
 
 
 def box(cx: float, cy: float, w: float = 40.0, h: float = 80.0) -> list[float]:
@@ -30,7 +37,7 @@ def ids(out: list[BoxTrack]) -> list[int]:
 
 
 def test_constant_velocity_one_id_and_filtered_box_close():
-    tr = ByteTracker(P)
+    tr = tracker()
     rng = np.random.default_rng(0)
     seen = set()
     for k in range(30):
@@ -48,9 +55,9 @@ def test_constant_velocity_one_id_and_filtered_box_close():
     assert np.abs(pred - np.array(box(100 + 4.0 * 30, 200 + 1.5 * 30))).max() < 2.0
 
 
-@pytest.mark.parametrize("gap", [1, 3, P.buffer_frames])
+@pytest.mark.parametrize("gap", [1, 3, BUFFER_FRAMES])
 def test_id_survives_gap_within_buffer(gap):
-    tr = ByteTracker(P)
+    tr = tracker()
     x = lambda k: 100 + 3.0 * k  # noqa: E731
     for k in range(10):
         assert ids(step(tr, [box(x(k), 200)])) == [1]
@@ -65,10 +72,10 @@ def test_id_survives_gap_within_buffer(gap):
 
 
 def test_gap_longer_than_buffer_gives_new_id_never_reused():
-    tr = ByteTracker(P)
+    tr = tracker()
     for _ in range(5):
         assert ids(step(tr, [box(100, 200)])) == [1]
-    for _ in range(P.buffer_frames + 1):
+    for _ in range(BUFFER_FRAMES + 1):
         step(tr, [])
     assert tr.predicted() == [] and tr.counts["tracks_removed"] == 1
     assert step(tr, [box(100, 200)]) == []  # a new track: unconfirmed on its first frame
@@ -79,7 +86,7 @@ def test_gap_longer_than_buffer_gives_new_id_never_reused():
 
 
 def test_low_score_box_continues_but_never_starts_a_track():
-    tr = ByteTracker(P)
+    tr = tracker()
     for k in range(5):
         step(tr, [box(100 + 2 * k, 200)])
     for k in range(5, 10):
@@ -91,14 +98,14 @@ def test_low_score_box_continues_but_never_starts_a_track():
     # ... but is by a high one
     assert ids(step(tr, [box(124, 200)])) == [1]
 
-    fresh = ByteTracker(P)
+    fresh = tracker()
     for _ in range(10):
         assert step(fresh, [box(100, 200)], scores=[0.3]) == []
     assert fresh.counts["tracks_started"] == 0 and fresh.predicted() == []
 
 
 def test_new_box_needs_new_track_score():
-    tr = ByteTracker(P)
+    tr = tracker()
     for _ in range(5):  # high (>= 0.5) but under new_track_score 0.6: never a track
         assert step(tr, [box(100, 200)], scores=[0.55]) == []
     assert tr.counts["tracks_started"] == 0
@@ -107,7 +114,7 @@ def test_new_box_needs_new_track_score():
 
 
 def test_spurious_box_is_removed_unconfirmed():
-    tr = ByteTracker(P)
+    tr = tracker()
     assert ids(step(tr, [box(100, 200)])) == [1]  # first frame: confirmed at once
     assert ids(step(tr, [box(100, 200), box(400, 200)])) == [1]  # spurious one unconfirmed
     assert ids(step(tr, [box(100, 200)])) == [1]
@@ -120,7 +127,7 @@ def test_spurious_box_is_removed_unconfirmed():
 
 
 def test_crossing_boxes_keep_ids():
-    tr = ByteTracker(P)
+    tr = tracker()
     rng = np.random.default_rng(1)
     first = None
     for k in range(40):
@@ -136,7 +143,7 @@ def test_crossing_boxes_keep_ids():
 
 
 def test_class_is_the_highest_summed_score():
-    tr = ByteTracker(P)
+    tr = tracker()
     for _ in range(4):
         out = step(tr, [box(100, 200)], scores=[0.9], classes=[2])
     for _ in range(3):
@@ -148,7 +155,7 @@ def test_class_is_the_highest_summed_score():
 
 
 def test_bad_input_is_counted_not_raised():
-    tr = ByteTracker(P)
+    tr = tracker()
     assert tr.update(np.empty((0, 4)), np.empty(0), np.empty(0, int)) == []
     assert tr.update([], [], []) == []
     rows = [box(100, 200), [np.nan, 1, 2, 3], [50, 50, 40, 60], [10, 10, 12, 30],
@@ -165,38 +172,31 @@ def test_bad_input_is_counted_not_raised():
 
 
 def test_mismatched_arrays_raise():
-    tr = ByteTracker(P)
+    tr = tracker()
     with pytest.raises(ValueError, match="lengths differ"):
         tr.update(np.zeros((2, 4)), np.zeros(3), np.zeros(2, int))
     with pytest.raises(ValueError, match=r"\(n, 4\)"):
         tr.update(np.zeros((2, 3)), np.zeros(2), np.zeros(2, int))
 
 
-def test_from_config(cfg):
-    p = ByteTrackParams.from_config(cfg)
+def test_settings_from_the_config(cfg):
     ct = cfg.camera_tracking
     assert cfg.camera.rate_hz == 15 and ct.buffer_s == 1.0
-    assert p.buffer_frames == 15
-    assert (p.high_score, p.low_score, p.new_track_score) == (ct.high_score, ct.low_score,
-                                                              ct.new_track_score)
-    assert (p.match_iou, p.low_match_iou, p.unconfirmed_match_iou, p.min_box_px) == (
-        ct.match_iou, ct.low_match_iou, ct.unconfirmed_match_iou, ct.min_box_px)
-    assert p.velocity_noise == pytest.approx(ct.velocity_diffusion * 15 ** -1.5)
-    fake = SimpleNamespace(camera_tracking=SimpleNamespace(**{**vars(p), "buffer_s": 0.01,
-                                                              "velocity_diffusion": ct.velocity_diffusion}),
-                           camera=SimpleNamespace(rate_hz=15.0))
-    assert ByteTrackParams.from_config(fake).buffer_frames == 1
+    tr = ByteTracker(ct, cfg.camera.rate_hz)
+    assert tr.buffer_frames == 15
+    assert tr.velocity_noise == pytest.approx(ct.velocity_diffusion * 15 ** -1.5)
+    assert ByteTracker(cfg.with_sets(["camera_tracking.buffer_s=0.01"]).camera_tracking, 15.0).buffer_frames == 1
+    assert ByteTracker(CT, RATE_HZ).velocity_noise == pytest.approx(1 / 160)
 
 
-def test_durations_keep_their_meaning_in_seconds_at_30_hz():
-    from aprebot.config import load_config
-    from aprebot.perception.fusion import FusionParams
+def test_durations_keep_their_meaning_in_seconds_at_30_hz(cfg):
+    from aprebot.perception.fusion import Fusion
 
-    slow, fast = load_config(), load_config(sets=["camera.rate_hz=30"])
-    b15, b30 = ByteTrackParams.from_config(slow), ByteTrackParams.from_config(fast)
+    slow, fast = cfg, load_config(sets=["camera.rate_hz=30"])
+    b15, b30 = (ByteTracker(c.camera_tracking, c.camera.rate_hz) for c in (slow, fast))
     assert (b15.buffer_frames, b30.buffer_frames) == (15, 30)  # 1 s
     # the box velocity's random walk: the same spread after 1 s of frames
     assert b15.velocity_noise * 15 ** 0.5 * 15 == pytest.approx(b30.velocity_noise * 30 ** 0.5 * 30)
-    f15, f30 = FusionParams.from_config(slow), FusionParams.from_config(fast)
+    f15, f30 = (Fusion(c.fusion, c.camera.rate_hz) for c in (slow, fast))
     assert (f15.confirm_frames, f30.confirm_frames) == (2, 4)
     assert (f15.camera_only_min_frames, f30.camera_only_min_frames) == (3, 6)

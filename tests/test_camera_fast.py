@@ -10,9 +10,10 @@ import math
 import numpy as np
 import pytest
 
-from aprebot.perception.camera.state import (G_M_S2, BallisticFit, ConstantVelocityFit, MotionParams, TrackMotion,
-                                             VelocityEstimator, line_fit)
-from aprebot.perception.fusion import NoiseModel, camera_state_covariance, fuse_per_axis, los_frame
+from aprebot.config import load_config
+from aprebot.core.physics import GRAVITY_M_S2 as G_M_S2
+from aprebot.perception.camera.state import BallisticFit, ConstantVelocityFit, TrackMotion, VelocityEstimator, line_fit
+from aprebot.perception.fusion import camera_sigma, camera_state_covariance, fuse_per_axis, lidar_sigma, los_frame
 
 R_BALL = 0.11  # m
 RESTITUTION = 0.7
@@ -78,6 +79,7 @@ def test_noise_free_fit_is_exact_from_the_second_measurement_and_after_the_bounc
     assert len(after) >= 5 and max(after) < 1e-6
 
 
+@pytest.mark.integration
 def test_velocity_error_of_a_7_m_s_throw_after_2_3_5_measurements_through_a_bounce():
     """σ 3 cm per axis at 30 Hz: the RMS velocity error (3-D) after 2, 3 and 5 measurements of
     each flight, with its theory for the first (σ·√3/√Σ(t − t̄)²: 2.2, 1.1, 0.49 m/s)."""
@@ -157,7 +159,9 @@ def test_line_fit_covariance_factors():
 
 
 def test_track_motion_uses_the_model_of_the_class():
-    m = TrackMotion(MotionParams(velocity_window_s=0.3, ballistic_window_s=0.5, stick_window_s=0.2))
+    cs = load_config(sets=["camera_state.velocity_window_s=0.3", "camera_state.ballistic_window_s=0.5",
+                           "camera_state.stick_window_s=0.2"]).camera_state
+    m = TrackMotion(cs)
     for k in range(6):
         t = k / 30
         p, _ = throw(t)
@@ -189,12 +193,12 @@ def test_per_axis_fusion_beats_each_sensor_on_its_weak_axis():
     0.11 m, across 0.02 m; the LiDAR 0.03 m in range, 0.065 m across. Fused, the range error is
     smaller than the camera's and the lateral error smaller than the LiDAR's."""
     rng = np.random.default_rng(3)
-    noise = NoiseModel()
+    fs = load_config().fusion
     origin = np.array([0.0, 0.0, 0.35])
     truth = origin + 5.0 * np.array([math.cos(math.radians(30)), math.sin(math.radians(30)), 0.1])
     R = los_frame(truth - origin)
     d = float(np.linalg.norm(truth - origin))
-    s_cam, s_lid = noise.camera_sigma(d), noise.lidar_sigma(d)
+    s_cam, s_lid = camera_sigma(fs, d), lidar_sigma(fs, d)
     assert s_cam[0] > 3 * s_lid[0] and s_cam[1] < 0.5 * s_lid[1]
     err = {"camera": [], "lidar": [], "fused": []}
     for _ in range(4000):

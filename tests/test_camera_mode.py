@@ -14,7 +14,7 @@ from aprebot.config import load_config
 from aprebot.core.messages import Perception, RobotState, TrackSet
 from aprebot.perception.camera.pipeline import CameraPipeline, LidarCameraPerception
 from aprebot.perception.camera.detector import Detections, Detector
-from aprebot.perception.fusion import FusionParams, los_frame
+from aprebot.perception.fusion import Fusion, los_frame
 from aprebot.core.frames import Odometry, RGBDFrame, SensorRig
 from aprebot.core.transforms import Transform
 from camera_scenes import CAM_H, INTR, WORLD_FROM_CAM, scene, sphere_box
@@ -59,20 +59,15 @@ def frame_of(t, centre):
     return RGBDFrame(t, np.zeros((INTR.height, INTR.width, 3), np.uint8), depth, INTR)
 
 
-@pytest.fixture(scope="module")
-def config():
-    return load_config()
-
-
 def test_world_pose_of_the_camera_matches_the_test_scene():
     assert np.allclose(odom(0).world_from_body.compose(BODY_FROM_CAMERA).R, WORLD_FROM_CAM.R)
     assert np.allclose(odom(0).world_from_body.compose(BODY_FROM_CAMERA).t, WORLD_FROM_CAM.t)
 
 
-def test_pipeline_measures_a_moving_ball_and_its_velocity(config):
+def test_pipeline_measures_a_moving_ball_and_its_velocity(cfg):
     times = [k / 15 for k in range(8)]
     boxes = [[(sphere_box(ball_at(t), BALL_R), 0.9, "ball")] for t in times]
-    pipe = CameraPipeline(config, RIG, ScriptedDetector(boxes))
+    pipe = CameraPipeline(cfg, RIG, ScriptedDetector(boxes))
     for t in times:
         obs = pipe.process(frame_of(t, ball_at(t)), WORLD_FROM_CAM, 0.0)
         assert len(obs) == 1 and np.linalg.norm(obs[0].p - ball_at(t)) < 0.02
@@ -121,9 +116,9 @@ def run_ticks(mode, n_ticks, frame_every=3, frame_fn=None):
     return outs
 
 
-def test_the_camera_reports_under_the_right_lidar_id_and_replaces_its_state(config):
+def test_the_camera_reports_under_the_right_lidar_id_and_replaces_its_state(cfg):
     boxes = [[(sphere_box(ball_at(k * 0.06), BALL_R), 0.9, "ball")] for k in range(20)]
-    mode = mode_with(config, boxes, two_tracks)
+    mode = mode_with(cfg, boxes, two_tracks)
     outs = run_ticks(mode, 30)
     assert len(outs[0].camera) == 0  # one frame is not enough to hand over (fusion.confirm_frames 2)
     last = outs[-1]
@@ -135,7 +130,7 @@ def test_the_camera_reports_under_the_right_lidar_id_and_replaces_its_state(conf
     assert s["camera_frames_used"] == 10 and s["fusion_binds"] == 1 and s["camera_frames_bad"] == 0
 
 
-def test_a_bound_track_combines_the_sensors_per_axis_of_the_line_of_sight(config):
+def test_a_bound_track_combines_the_sensors_per_axis_of_the_line_of_sight(cfg):
     """The LiDAR's track 15 cm off to the side and 10 cm off in range (the ray runs along +x):
     the reported lateral position is the camera's, the range lies between the two, weighted
     by their variances; ``fusion.per_axis: false`` reports the camera's own state."""
@@ -145,7 +140,7 @@ def test_a_bound_track_combines_the_sensors_per_axis_of_the_line_of_sight(config
         return TrackSet.from_arrays([4], [ball_at(t) + off], [(-2.0, 0.0, 0.0)], [0.2])
 
     boxes = [[(sphere_box(ball_at(k * 0.06), BALL_R), 0.9, "ball")] for k in range(20)]
-    fused = run_ticks(mode_with(config, boxes, lidar), 30)[-1]
+    fused = run_ticks(mode_with(cfg, boxes, lidar), 30)[-1]
     alone = run_ticks(mode_with(load_config(sets=["fusion.per_axis=false"]), boxes, lidar), 30)[-1]
     assert fused.camera.ids.tolist() == alone.camera.ids.tolist() == [4]
     truth = ball_at(fused.t)
@@ -158,22 +153,22 @@ def test_a_bound_track_combines_the_sensors_per_axis_of_the_line_of_sight(config
     assert 0.05 * lidar_along < along < 0.6 * lidar_along  # range: between, the LiDAR weighed in
 
 
-def test_a_missed_detection_keeps_the_camera_track(config):
+def test_a_missed_detection_keeps_the_camera_track(cfg):
     boxes = [[(sphere_box(ball_at(k * 0.06), BALL_R), 0.9, "ball")] for k in range(20)]
     boxes[4] = []  # the detector misses the ball in frame 4
-    mode = mode_with(config, boxes, two_tracks)
+    mode = mode_with(cfg, boxes, two_tracks)
     outs = run_ticks(mode, 24)
     ids = [o.camera.ids.tolist() for o in outs[3:]]
     assert all(i == [4] for i in ids)  # bound from frame 1 on, through the miss
     assert len(mode.camera.tracks) == 1 and mode.camera.counts["tracks"] == 1
 
 
-def test_the_camera_track_ends_after_the_gap(config):
+def test_the_camera_track_ends_after_the_gap(cfg):
     boxes = [[(sphere_box(ball_at(k * 0.06), BALL_R), 0.9, "ball")] for k in range(4)] + [[]] * 20
-    mode = mode_with(config, boxes, two_tracks)
+    mode = mode_with(cfg, boxes, two_tracks)
     outs = run_ticks(mode, 60)
     assert outs[10].camera.ids.tolist() == [4]
-    gap = config.camera_state.max_gap_s
+    gap = cfg.camera_state.max_gap_s
     assert all(len(o.camera) == 0 for o in outs if o.t > 0.18 + gap + 0.02)
 
 
@@ -184,12 +179,12 @@ def test_the_camera_track_ends_after_the_gap(config):
     (lambda f: RGBDFrame(f.t_s - 1.0, f.rgb, f.depth_m, INTR), "stale"),
     (lambda f: RGBDFrame(math.nan, f.rgb, f.depth_m, INTR), "non-finite"),
 ])
-def test_bad_frames_are_counted_logged_once_and_skipped(config, bad, why, capsys):
+def test_bad_frames_are_counted_logged_once_and_skipped(cfg, bad, why, capsys):
     from aprebot.core.log import configure_logging
 
     configure_logging(level="info")
     boxes = [[(sphere_box(ball_at(k * 0.06), BALL_R), 0.9, "ball")] for k in range(20)]
-    mode = mode_with(config, boxes, two_tracks)
+    mode = mode_with(cfg, boxes, two_tracks)
     run_ticks(mode, 30, frame_fn=lambda t: bad(frame_of(t, ball_at(t))) if 0.2 < t < 0.5 else frame_of(t, ball_at(t)))
     s = mode.stats()
     assert s["camera_frames_bad"] == 5 and s["camera_frames_used"] == 5
@@ -197,9 +192,9 @@ def test_bad_frames_are_counted_logged_once_and_skipped(config, bad, why, capsys
     assert err.count("camera_frame_skipped") == 1 and why in err
 
 
-def test_an_out_of_order_frame_and_nan_depth(config):
+def test_an_out_of_order_frame_and_nan_depth(cfg):
     boxes = [[(sphere_box(ball_at(k * 0.06), BALL_R), 0.9, "ball")] for k in range(20)]
-    mode = mode_with(config, boxes, two_tracks)
+    mode = mode_with(cfg, boxes, two_tracks)
     f0 = frame_of(0.0, ball_at(0.0))
     mode.update(0.0, odom(0.0), None, f0)
     mode.update(0.02, odom(0.02), None, f0)  # the same frame again
@@ -217,13 +212,13 @@ def far_track_only(t):
     return TrackSet.from_arrays([8], [b + (0.0, 1.0, 0.0)], [(0.0, 0.0, 0.0)], [0.3])
 
 
-def test_a_camera_track_the_lidar_misses_is_reported_under_its_own_id(config):
+def test_a_camera_track_the_lidar_misses_is_reported_under_its_own_id(cfg):
     from aprebot.perception.fusion import camera_only_id, is_camera_only_id
 
     boxes = [[(sphere_box(ball_at(k * 0.06), BALL_R), 0.9, "ball")] for k in range(20)]
-    mode = mode_with(config, boxes, far_track_only)
+    mode = mode_with(cfg, boxes, far_track_only)
     outs = run_ticks(mode, 30)
-    need = FusionParams.from_config(config).camera_only_min_frames  # 3-D measurements before it is reported
+    need = Fusion(cfg.fusion, cfg.camera.rate_hz).camera_only_min_frames  # 3-D measurements before it is reported
     first = next(k for k, o in enumerate(outs) if len(o.camera))
     assert first == 3 * (need - 1)  # a frame every 3 ticks: reported at its need-th measurement
     (cid,) = mode.camera.tracks
@@ -237,9 +232,9 @@ def test_a_camera_track_the_lidar_misses_is_reported_under_its_own_id(config):
     assert s["camera_only_ticks"] == len(outs) - first and s["fusion_binds"] == 0
 
 
-def test_a_camera_track_with_a_lidar_partner_is_not_reported_twice(config):
+def test_a_camera_track_with_a_lidar_partner_is_not_reported_twice(cfg):
     boxes = [[(sphere_box(ball_at(k * 0.06), BALL_R), 0.9, "ball")] for k in range(20)]
-    mode = mode_with(config, boxes, two_tracks)
+    mode = mode_with(cfg, boxes, two_tracks)
     outs = run_ticks(mode, 30)
     assert all(np.all(o.camera.ids > 0) for o in outs)  # pairing, then bound: never under a camera-only id
     assert mode.stats()["camera_only_ticks"] == 0
@@ -252,9 +247,9 @@ def test_camera_only_tracks_can_be_switched_off():
     assert all(len(o.camera) == 0 for o in outs)
 
 
-def test_a_camera_only_track_becomes_the_lidar_id_once_the_lidar_finds_it(config):
+def test_a_camera_only_track_becomes_the_lidar_id_once_the_lidar_finds_it(cfg):
     boxes = [[(sphere_box(ball_at(k * 0.06), BALL_R), 0.9, "ball")] for k in range(20)]
-    mode = mode_with(config, boxes, lambda t: far_track_only(t) if t < 0.25 else two_tracks(t))
+    mode = mode_with(cfg, boxes, lambda t: far_track_only(t) if t < 0.25 else two_tracks(t))
     outs = run_ticks(mode, 30)
     ids = [o.camera.ids.tolist() for o in outs]
     assert ids[10][0] < 0 and ids[-1] == [4]  # camera-only, then bound to the LiDAR's track 4

@@ -12,7 +12,7 @@ import numpy as np
 from aprebot.cli.main import main
 from aprebot.decision.threat import assess
 from aprebot.core.messages import RobotState
-from conftest import DEFAULT_TREE, controller, frame, tracks
+from testkit import DEFAULT_TREE, controller, frame, tracks
 
 
 def row(i, p, v, r=0.05, label=""):

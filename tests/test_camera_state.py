@@ -13,19 +13,21 @@ import pytest
 
 from aprebot.config import load_config
 from aprebot.core.messages import TrackSet
-from aprebot.perception.camera.state import StateParams, VelocityEstimator, measure, parse_label_values
-from aprebot.perception.camera.depth_segment import Floor, SegmentParams, choose_seed, segment_box, valid_depth
-from aprebot.perception.fusion import CameraObservation, Fusion, FusionParams
+from aprebot.perception.camera.state import VelocityEstimator, measure, parse_label_values, surface_offsets
+from aprebot.perception.camera.depth_segment import Floor, choose_seed, segment_box, valid_depth
+from aprebot.perception.fusion import CameraObservation, Fusion
 from camera_scenes import CAM_H, INTR, WORLD_FROM_CAM, box_of, scene, sphere_box  # noqa: F401
 
-SEG = SegmentParams()
-STATE = StateParams()
+CFG = load_config()
+SEG = CFG.camera_state  # the segmentation's and the 3-D measurement's settings
+OFFSETS = surface_offsets(SEG)
+RATE_HZ = CFG.camera.rate_hz  # 15 Hz: fusion.confirm_s is 2 frames
 
 
 def _measure(depth, box, label, ground=0.0):
     seg = segment_box(depth, box, SEG)
     assert seg is not None
-    return seg, measure(seg, label, 0.0, INTR, WORLD_FROM_CAM, ground, STATE)
+    return seg, measure(seg, label, 0.0, INTR, WORLD_FROM_CAM, ground, SEG, OFFSETS)
 
 
 @pytest.mark.parametrize("centre", [(2.0, 0.0, 0.6), (4.0, 0.8, 1.2), (6.0, -1.0, 0.11), (1.2, 0.2, 0.3)])
@@ -100,7 +102,7 @@ def test_person_centre_from_the_silhouette_tangents_at_any_range(distance):
                   [INTR.width - 1, INTR.height - 1, INTR.width - 1, INTR.height - 1])
     floor = Floor(WORLD_FROM_CAM.R, WORLD_FROM_CAM.t, (INTR.fx, INTR.fy, INTR.cx, INTR.cy), 0.04)
     seg = segment_box(depth, box, SEG, floor)
-    m = measure(seg, "human", 0.0, INTR, WORLD_FROM_CAM, 0.0, STATE)
+    m = measure(seg, "human", 0.0, INTR, WORLD_FROM_CAM, 0.0, SEG, OFFSETS)
     assert np.linalg.norm(m.p[:2] - xy) < 0.012
     assert abs(m.r - r) < 0.012
     assert not seg.touches[0] and not seg.touches[2]  # the floor did not take the fill to the sides
@@ -164,13 +166,13 @@ def test_velocity_by_smoothed_differencing():
     assert np.allclose(VelocityEstimator(0.3).velocity(), 0)
 
 
-def test_surface_offset_entries_are_checked():
+def test_surface_offset_entries_are_checked(cfg):
     assert parse_label_values(["ball:0.5", "human:1"], "x") == {"ball": 0.5, "human": 1.0}
     with pytest.raises(ValueError, match="'ball'"):
         parse_label_values(["ball"], "camera_state.surface_offset")
     with pytest.raises(ValueError, match="ball:x"):
         parse_label_values(["ball:x"], "camera_state.surface_offset")
-    StateParams.from_config(load_config())
+    surface_offsets(cfg.camera_state)
 
 
 def _project(points_w):
@@ -183,7 +185,7 @@ def test_fusion_binds_the_camera_track_to_the_right_lidar_track():
     lidar = TrackSet.from_arrays([7, 9], [[3.0, 0.45, 0.6], [3.0, -0.45, 0.6]], np.zeros((2, 3)), [0.1, 0.1])
     ball = np.array([3.05, -0.42, 0.62])
     obs = CameraObservation(1, sphere_box(ball, 0.11), ball)
-    fusion = Fusion(FusionParams(confirm_frames=2))
+    fusion = Fusion(CFG.fusion, RATE_HZ)
     assert fusion.update([obs], lidar, _project) == {}  # pairing held one frame: not yet
     assert fusion.update([obs], lidar, _project) == {1: 9}
     # LiDAR track 9 dies: the camera keeps the id; a new LiDAR track on it takes over
@@ -198,7 +200,7 @@ def test_fusion_binds_the_camera_track_to_the_right_lidar_track():
 def test_fusion_gates_on_projection_and_distance():
     ball = np.array([3.0, 0.0, 0.6])
     obs = CameraObservation(1, sphere_box(ball, 0.11), ball)
-    fusion = Fusion(FusionParams(confirm_frames=1))
+    fusion = Fusion(CFG.with_sets(["fusion.confirm_s=0.0"]).fusion, RATE_HZ)  # binds at once
     behind = TrackSet.from_arrays([3], [[-3.0, 0.0, 0.6]], np.zeros((1, 3)), [0.1])  # behind the camera
     assert fusion.update([obs], behind, _project) == {}
     along_ray = TrackSet.from_arrays([4], [[5.0, 0.0, 0.6 + 0.25 * 2 / 3]], np.zeros((1, 3)), [0.1])  # in the box, 2 m farther
@@ -211,7 +213,7 @@ def test_fusion_gates_on_projection_and_distance():
 def test_a_new_camera_track_on_the_object_takes_over_the_lidar_id():
     ball = np.array([3.0, 0.0, 0.6])
     lidar = TrackSet.from_arrays([5], [[3.1, 0.0, 0.6]], np.zeros((1, 3)), [0.1])
-    fusion = Fusion(FusionParams(confirm_frames=2))
+    fusion = Fusion(CFG.fusion, RATE_HZ)
     first = CameraObservation(1, sphere_box(ball, 0.11), ball)
     fusion.update([first], lidar, _project)
     assert fusion.update([first], lidar, _project) == {1: 5}

@@ -13,19 +13,12 @@ import pytest
 
 import aprebot.eval.rehearsal.demo  # noqa: F401  imported before any capture: demo output must still follow sys.stdout
 from aprebot.cli.main import main
-from aprebot.config import load_config
 from aprebot.eval.rehearsal.scripted import SCENARIOS
 from aprebot.decision.tree.registry import REGISTRY, node_spec
 
 REPO = Path(__file__).resolve().parents[1]
 TREES = sorted((REPO / "trees").glob("*.yaml"))
 SCRIPT = Path(sys.executable).parent / "aprebot"
-
-
-def run(capsys, *argv) -> tuple[int, str, str]:
-    rc = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return rc, out, err
 
 
 def write(tmp_path: Path, name: str, text: str) -> Path:
@@ -68,16 +61,16 @@ BROKEN_TREE = """
 # ------------------------------------------------------------------------------ tree validate
 
 
-def test_validate_all_shipped_trees(capsys):
-    rc, out, err = run(capsys, "tree", "validate", *TREES)
+def test_validate_all_shipped_trees(run_cli):
+    rc, out, err = run_cli("tree", "validate", *TREES)
     assert rc == 0, err
     assert out.splitlines() == [f"{t}: ok" for t in TREES]
     assert err == ""
 
 
-def test_validate_broken_tree_reports_every_problem_at_file_line_col(tmp_path, capsys):
+def test_validate_broken_tree_reports_every_problem_at_file_line_col(tmp_path, run_cli):
     bad = write(tmp_path, "broken.yaml", BROKEN_TREE)
-    rc, out, err = run(capsys, "tree", "validate", bad)
+    rc, out, err = run_cli("tree", "validate", bad)
     assert rc == 2
     assert out == ""
     lines = err.splitlines()
@@ -94,7 +87,7 @@ def test_validate_broken_tree_reports_every_problem_at_file_line_col(tmp_path, c
     assert "Traceback" not in err
 
 
-def test_validate_unknown_config_key_in_tree(tmp_path, capsys):
+def test_validate_unknown_config_key_in_tree(tmp_path, run_cli):
     bad = write(tmp_path, "cfgkey.yaml", """
         root:
           type: YawRateSaturation
@@ -102,27 +95,27 @@ def test_validate_unknown_config_key_in_tree(tmp_path, capsys):
           child:
             type: Scan
     """)
-    rc, _, err = run(capsys, "tree", "validate", bad)
+    rc, _, err = run_cli("tree", "validate", bad)
     assert rc == 2
     ln, col = line_col(bad, "$reorient")
     assert f"{bad}:{ln}:{col}: " in err
     assert "unknown config key 'reorient.max_yaw_rate'" in err
 
 
-def test_validate_many_files_one_broken(tmp_path, capsys):
+def test_validate_many_files_one_broken(tmp_path, run_cli):
     bad = write(tmp_path, "broken.yaml", BROKEN_TREE)
     good = TREES[0]
-    rc, out, err = run(capsys, "tree", "validate", good, bad, TREES[-1])
+    rc, out, err = run_cli("tree", "validate", good, bad, TREES[-1])
     assert rc == 2
     assert out.splitlines() == [f"{good}: ok", f"{TREES[-1]}: ok"]
     assert str(bad) in err and str(good) not in err
     assert f"{bad}: ok" not in out
 
 
-def test_validate_honours_set(capsys):
+def test_validate_honours_set(run_cli):
     """A tree reading $reflex.policy is re-checked against the overridden value, at that parameter."""
     tree = REPO / "trees" / "aprebot.yaml"
-    rc, _, err = run(capsys, "tree", "validate", tree, "--set", "reflex.policy=nope")
+    rc, _, err = run_cli("tree", "validate", tree, "--set", "reflex.policy=nope")
     assert rc == 2
     ln, col = line_col(tree, "$reflex.policy")
     assert f"{tree}:{ln}:{col}: " in err
@@ -133,8 +126,8 @@ def test_validate_honours_set(capsys):
 # ------------------------------------------------------------------------------ tree types / show
 
 
-def test_tree_types_lists_every_type_with_its_params(capsys):
-    rc, out, err = run(capsys, "tree", "types")
+def test_tree_types_lists_every_type_with_its_params(run_cli):
+    rc, out, err = run_cli("tree", "types")
     assert rc == 0, err
     node_spec("Subtree")  # imports the built-in node modules
     blocks = {}
@@ -156,19 +149,19 @@ def test_tree_types_lists_every_type_with_its_params(capsys):
     assert "max_rate_rad_s [rad/s]: " in blocks["YawRateSaturation"]
 
 
-def test_tree_show_reports_param_source_and_follows_set(capsys):
+def test_tree_show_reports_param_source_and_follows_set(run_cli):
     tree = REPO / "trees" / "aprebot.yaml"
-    rc, out, _ = run(capsys, "tree", "show", tree)
+    rc, out, _ = run_cli("tree", "show", tree)
     assert rc == 0
     assert re.search(r"max_rate_rad_s = 2\.0 rad/s  \(config \$reorient\.max_yaw_rate_rad_s, from .*default\.yaml:\d+:\d+\)", out)
-    rc, out, _ = run(capsys, "tree", "show", tree, "--set", "reorient.max_yaw_rate_rad_s=0.75")
+    rc, out, _ = run_cli("tree", "show", tree, "--set", "reorient.max_yaw_rate_rad_s=0.75")
     assert rc == 0
     assert "max_rate_rad_s = 0.75 rad/s  (config $reorient.max_yaw_rate_rad_s, from --set reorient.max_yaw_rate_rad_s=0.75)" in out
 
 
-def test_tree_show_broken_tree_is_exit_2(tmp_path, capsys):
+def test_tree_show_broken_tree_is_exit_2(tmp_path, run_cli):
     bad = write(tmp_path, "broken.yaml", BROKEN_TREE)
-    rc, out, err = run(capsys, "tree", "show", bad)
+    rc, out, err = run_cli("tree", "show", bad)
     assert rc == 2 and out == ""
     assert f"{bad}:" in err and "Traceback" not in err
 
@@ -179,10 +172,9 @@ def test_tree_show_broken_tree_is_exit_2(tmp_path, capsys):
 SIM_MISSION = {"mission.recover_speed_m_s", "mission.recover_hold_s", "mission.video_fps"}
 
 
-def test_config_show_prints_every_key_with_unit_and_source(capsys):
-    rc, out, err = run(capsys, "config", "show")
+def test_config_show_prints_every_key_with_unit_and_source(run_cli, cfg):
+    rc, out, err = run_cli("config", "show")
     assert rc == 0, err
-    cfg = load_config()
     section = None
     seen = set()
     for line in out.splitlines():
@@ -191,16 +183,17 @@ def test_config_show_prints_every_key_with_unit_and_source(capsys):
         elif m := re.match(r"^  (\w+): (.+?)\s+# \[([^\]]+)\] .+ \(from (.+)\)$", line):
             key = f"{section}.{m.group(1)}"
             assert m.group(3) == cfg.param(key).unit, key
-            owner = "sim" if cfg.param(key) is not None and "sim.yaml" in cfg.source(key) else "default"
-            assert owner == ("sim" if key.startswith(("sim.", "locomotion.", "feasibility.")) or key in SIM_MISSION else "default"), key
+            owner = next((w for w in ("sim", "train") if f"{w}.yaml" in cfg.source(key)), "default")
+            assert owner == ("sim" if key.startswith(("sim.", "locomotion.", "feasibility.")) or key in SIM_MISSION
+                             else "train" if key.startswith("train_") else "default"), key
             assert re.search(rf"{owner}\.yaml:\d+:\d+$", m.group(4)), line
             seen.add(key)
     assert seen == set(cfg.keys())
     assert re.search(r"^  max_yaw_rate_rad_s: 2\.0 +# \[rad/s\] ", out, re.M)
 
 
-def test_config_show_set_is_reflected_with_its_source(capsys):
-    rc, out, err = run(capsys, "config", "show", "--set", "threat.alpha=0.3")
+def test_config_show_set_is_reflected_with_its_source(run_cli):
+    rc, out, err = run_cli("config", "show", "--set", "threat.alpha=0.3")
     assert rc == 0, err
     alpha = [ln for ln in out.splitlines() if ln.startswith("  alpha:")]
     assert len(alpha) == 1
@@ -209,8 +202,8 @@ def test_config_show_set_is_reflected_with_its_source(capsys):
     assert "(from --set" not in gamma
 
 
-def test_config_show_out_of_range_set_is_exit_2(capsys):
-    rc, out, err = run(capsys, "config", "show", "--set", "threat.alpha=2")
+def test_config_show_out_of_range_set_is_exit_2(run_cli):
+    rc, out, err = run_cli("config", "show", "--set", "threat.alpha=2")
     assert rc == 2 and out == ""
     assert "threat.alpha" in err and "found 2" in err and "[0, 1]" in err
     assert "Traceback" not in err
@@ -221,16 +214,16 @@ def test_config_show_out_of_range_set_is_exit_2(capsys):
     (["threat.alpha"], ["expected dotted.key=value"]),
     (["reorient.max_yaw_rate_rad_s=fast"], ["reorient.max_yaw_rate_rad_s", "'fast'"]),
 ])
-def test_config_show_bad_set_is_exit_2(capsys, sets, words):
+def test_config_show_bad_set_is_exit_2(run_cli, sets, words):
     argv = ["config", "show"] + [a for s in sets for a in ("--set", s)]
-    rc, _, err = run(capsys, *argv)
+    rc, _, err = run_cli(*argv)
     assert rc == 2
     for w in words:
         assert w in err
     assert "Traceback" not in err
 
 
-def test_config_bad_overlay_is_exit_2_with_file_line_col(tmp_path, capsys):
+def test_config_bad_overlay_is_exit_2_with_file_line_col(tmp_path, run_cli):
     ov = write(tmp_path, "mine.yaml", """
         threat:
           alpha: 0.4
@@ -238,7 +231,7 @@ def test_config_bad_overlay_is_exit_2_with_file_line_col(tmp_path, capsys):
         beta:
           threat_low: -1
     """)
-    rc, out, err = run(capsys, "config", "show", "--config", ov)
+    rc, out, err = run_cli("config", "show", "--config", ov)
     assert rc == 2 and out == ""
     lines = err.splitlines()
     ln, col = line_col(ov, "bogus")
@@ -247,27 +240,27 @@ def test_config_bad_overlay_is_exit_2_with_file_line_col(tmp_path, capsys):
     assert any(re.search(rf"mine\.yaml:{ln}:{col}: beta\.threat_low: .*found -1", m) for m in lines), err
 
 
-def test_config_overlay_yaml_syntax_error(tmp_path, capsys):
+def test_config_overlay_yaml_syntax_error(tmp_path, run_cli):
     ov = write(tmp_path, "syntax.yaml", "threat: [1\n")
-    rc, _, err = run(capsys, "config", "show", "--config", ov)
+    rc, _, err = run_cli("config", "show", "--config", ov)
     assert rc == 2
     assert re.search(r"syntax\.yaml:\d+:\d+: YAML error", err), err
 
 
-def test_config_overlay_applies(tmp_path, capsys):
+def test_config_overlay_applies(tmp_path, run_cli):
     ov = write(tmp_path, "mine.yaml", "threat:\n  alpha: 0.25\n")
-    rc, out, _ = run(capsys, "config", "show", "--config", ov)
+    rc, out, _ = run_cli("config", "show", "--config", ov)
     assert rc == 0
     alpha = next(ln for ln in out.splitlines() if ln.startswith("  alpha:"))
     assert re.match(r"^  alpha: 0\.25 .*\(from .*mine\.yaml:2:10\)$", alpha), alpha
 
 
-def test_config_check(tmp_path, capsys):
+def test_config_check(tmp_path, run_cli):
     good = write(tmp_path, "good.yaml", "threat:\n  alpha: 0.25\n")
     bad = write(tmp_path, "bad.yaml", "threat:\n  alpha: 7\n")
-    rc, out, _ = run(capsys, "config", "check", good)
+    rc, out, _ = run_cli("config", "check", good)
     assert rc == 0 and out.strip() == f"{good}: ok"
-    rc, _, err = run(capsys, "config", "check", good, bad)
+    rc, _, err = run_cli("config", "check", good, bad)
     assert rc == 2
     assert re.search(r"bad\.yaml:2:10: threat\.alpha: .*found 7", err), err
 
@@ -275,6 +268,7 @@ def test_config_check(tmp_path, capsys):
 # ------------------------------------------------------------------------------ bench
 
 
+@pytest.mark.integration
 def test_bench_tick_json_console_script(tmp_path):
     """Run as a user would, from outside the checkout (a subprocess: the bench pins its process to one core)."""
     res = console("bench", "tick", "--ticks", "50", "--tracks", "5", "--json", cwd=tmp_path)
@@ -290,12 +284,13 @@ def test_bench_tick_json_console_script(tmp_path):
     assert sum(obj["behaviours"].values()) == 50
 
 
-def test_bench_tick_bad_counts_are_exit_2(capsys):
-    rc, _, err = run(capsys, "bench", "tick", "--ticks", "0")
+def test_bench_tick_bad_counts_are_exit_2(run_cli):
+    rc, _, err = run_cli("bench", "tick", "--ticks", "0")
     assert rc == 2
     assert "--ticks" in err
 
 
+@pytest.mark.integration
 def test_bench_tick_zero_tracks(tmp_path):
     res = console("bench", "tick", "--ticks", "5", "--tracks", "0", "--json", cwd=tmp_path)
     assert res.returncode == 0, res.stderr
@@ -306,8 +301,8 @@ def test_bench_tick_zero_tracks(tmp_path):
 # ------------------------------------------------------------------------------ demo
 
 
-def test_demo_rear_walker_reorients(capsys):
-    rc, out, err = run(capsys, "demo", "--scenario", "rear_walker")
+def test_demo_rear_walker_reorients(run_cli):
+    rc, out, err = run_cli("demo", "--scenario", "rear_walker")
     assert rc == 0, err
     for t in TREES:
         assert f"tree {t.name}: ok" in out
@@ -318,15 +313,16 @@ def test_demo_rear_walker_reorients(capsys):
     assert json.loads(out.strip().splitlines()[-1]) == {"trees_ok": len(TREES), "scenarios": 1}
 
 
-def test_demo_unknown_scenario_is_exit_2(capsys):
-    rc, _, err = run(capsys, "demo", "--scenario", "moonwalk")
+def test_demo_unknown_scenario_is_exit_2(run_cli):
+    rc, _, err = run_cli("demo", "--scenario", "moonwalk")
     assert rc == 2
     assert "moonwalk" in err and "rear_walker" in err
 
 
-def test_demo_write_ticks_then_replay(tmp_path, capsys):
+@pytest.mark.integration
+def test_demo_write_ticks_then_replay(tmp_path, run_cli):
     out_dir = tmp_path / "ticks"
-    rc, out, err = run(capsys, "demo", "--write-ticks", out_dir)
+    rc, out, err = run_cli("demo", "--write-ticks", out_dir)
     assert rc == 0, err
     files = sorted(out_dir.glob("*.jsonl"))
     assert [f.stem for f in files] == sorted(SCENARIOS)
@@ -337,7 +333,7 @@ def test_demo_write_ticks_then_replay(tmp_path, capsys):
     tree = REPO / "trees" / "aprebot.yaml"
     for f in files:
         n_in = sum(1 for ln in f.read_text(encoding="utf-8").splitlines() if ln.strip())
-        rc, rout, rerr = run(capsys, "tree", "replay", "--tree", tree, "--ticks", f)
+        rc, rout, rerr = run_cli("tree", "replay", "--tree", tree, "--ticks", f)
         assert rc == 0, rerr
         decisions = [json.loads(ln) for ln in rout.splitlines()]
         assert len(decisions) == n_in > 0
@@ -349,10 +345,10 @@ def test_demo_write_ticks_then_replay(tmp_path, capsys):
         assert " -> ".join(f"{b}@{t:.2f}s" for b, t in changes) == timelines[f.stem], f.stem
 
 
-def test_demo_write_ticks_onto_a_file_is_exit_2(tmp_path, capsys):
+def test_demo_write_ticks_onto_a_file_is_exit_2(tmp_path, run_cli):
     blocker = tmp_path / "taken"
     blocker.write_text("x", encoding="utf-8")
-    rc, _, err = run(capsys, "demo", "--scenario", "empty", "--write-ticks", blocker)
+    rc, _, err = run_cli("demo", "--scenario", "empty", "--write-ticks", blocker)
     assert rc == 2
     assert "--write-ticks" in err and str(blocker) in err
     assert "internal error" not in err and "Traceback" not in err
@@ -368,23 +364,23 @@ def test_demo_write_ticks_onto_a_file_is_exit_2(tmp_path, capsys):
     ["bench", "tick", "--tree", "{missing}", "--ticks", "5"],
     ["demo", "--tree", "{missing}", "--scenario", "empty"],
 ], ids=lambda a: " ".join(a[:2]))
-def test_missing_tree_file_is_exit_2_with_a_clear_message(tmp_path, capsys, argv):
+def test_missing_tree_file_is_exit_2_with_a_clear_message(tmp_path, run_cli, argv):
     missing = tmp_path / "no_such_tree.yaml"
-    rc, _, err = run(capsys, *[a.format(missing=missing) for a in argv])
+    rc, _, err = run_cli(*[a.format(missing=missing) for a in argv])
     assert rc == 2
     assert f"{missing}: file not found" in err
     assert "Traceback" not in err and "internal error" not in err
 
 
-def test_missing_ticks_file_is_exit_2(tmp_path, capsys):
-    rc, _, err = run(capsys, "tree", "replay", "--tree", TREES[0], "--ticks", tmp_path / "nope.jsonl")
+def test_missing_ticks_file_is_exit_2(tmp_path, run_cli):
+    rc, _, err = run_cli("tree", "replay", "--tree", TREES[0], "--ticks", tmp_path / "nope.jsonl")
     assert rc == 2
     assert f"{tmp_path / 'nope.jsonl'}: cannot read" in err
     assert "Traceback" not in err
 
 
-def test_missing_config_overlay_is_exit_2(tmp_path, capsys):
-    rc, _, err = run(capsys, "config", "show", "--config", tmp_path / "nope.yaml")
+def test_missing_config_overlay_is_exit_2(tmp_path, run_cli):
+    rc, _, err = run_cli("config", "show", "--config", tmp_path / "nope.yaml")
     assert rc == 2
     assert "nope.yaml" in err and "not found" in err
 
@@ -399,6 +395,7 @@ def test_usage_errors_exit_2(capsys):
 # ------------------------------------------------------------------------------ as a user runs it
 
 
+@pytest.mark.integration
 def test_console_script_validates_and_reports_broken_tree(tmp_path):
     bad = write(tmp_path, "broken.yaml", BROKEN_TREE)
     ok = console("tree", "validate", *TREES, cwd=tmp_path)
@@ -442,16 +439,16 @@ def without(monkeypatch):
     (["train", "detector"], ("torch",), "aprebot[train]"),
     (["train", "detector", "--eval-only"], ("mujoco",), "aprebot[sim]"),
 ])
-def test_a_command_whose_extra_is_missing_says_which_in_one_line(capsys, without, argv, hidden, needs):
+def test_a_command_whose_extra_is_missing_says_which_in_one_line(run_cli, without, argv, hidden, needs):
     without(*hidden)
-    rc, out, err = run(capsys, *argv)
+    rc, out, err = run_cli(*argv)
     assert rc == 2 and out == "" and err.count("\n") == 1, err
     assert f"pip install '{needs}'" in err and "not installed" in err and hidden[0] in err
 
 
-def test_train_eval_only_does_not_need_torch(capsys, without, tmp_path):
+def test_train_eval_only_does_not_need_torch(run_cli, without, tmp_path):
     without("torch", "onnx")
-    rc, out, err = run(capsys, "train", "detector", "--eval-only", "--model", tmp_path / "none.onnx")
+    rc, out, err = run_cli("train", "detector", "--eval-only", "--model", tmp_path / "none.onnx")
     assert rc == 2 and "aprebot[" not in err and "none.onnx" in err, err
 
 

@@ -10,10 +10,12 @@ import yaml
 
 from aprebot.config import (
     CONSTRAINTS,
+    RENAMED,
     SCHEMA,
     Config,
     ConfigError,
     load_config,
+    register_renamed,
     register_section,
     render_config,
     render_defaults,
@@ -24,10 +26,11 @@ from aprebot.paths import default_config_path
 REPO = Path(__file__).resolve().parents[1]
 DEFAULT = REPO / "config" / "default.yaml"
 SIM = REPO / "config" / "sim.yaml"
+TRAIN = REPO / "config" / "train.yaml"
 FLAT = {f"{s.name}.{k}": p for s in SCHEMA.values() for k, p in s.params.items()}
 #: the keys each shipped defaults file owns, in schema order
 OWNED = {path: {f"{s.name}.{k}": s.params[k] for s in SCHEMA.values() for k in s.keys_in(path.name)}
-         for path in (DEFAULT, SIM)}
+         for path in (DEFAULT, SIM, TRAIN)}
 KEY_LINE = re.compile(r"^  (\w+): (.+?)\s+# \[([^\]]+)\] (\S.*)$")
 
 
@@ -51,11 +54,13 @@ def shipped_base(tmp_path: Path, transform=lambda text: text) -> str:
 
 @pytest.fixture
 def restore_schema():
-    saved, constraints = dict(SCHEMA), list(CONSTRAINTS)
+    saved, constraints, renamed = dict(SCHEMA), list(CONSTRAINTS), dict(RENAMED)
     yield
     SCHEMA.clear()
     SCHEMA.update(saved)
     CONSTRAINTS[:] = constraints
+    RENAMED.clear()
+    RENAMED.update(renamed)
 
 
 # ---------------------------------------------------------------- the shipped default.yaml
@@ -86,7 +91,7 @@ def test_the_simulator_owns_its_sections_and_part_of_mission():
     assert not any(k.startswith(("sim.", "locomotion.")) for k in OWNED[DEFAULT])
 
 
-@pytest.mark.parametrize("path", [DEFAULT, SIM], ids=["default.yaml", "sim.yaml"])
+@pytest.mark.parametrize("path", [DEFAULT, SIM, TRAIN], ids=["default.yaml", "sim.yaml", "train.yaml"])
 def test_every_key_line_of_the_defaults_has_unit_comment(path):
     lines = path.read_text(encoding="utf-8").splitlines()
     assert lines[0].startswith("#")
@@ -109,7 +114,7 @@ def test_every_key_line_of_the_defaults_has_unit_comment(path):
     assert seen == list(OWNED[path])
 
 
-@pytest.mark.parametrize("path", [DEFAULT, SIM], ids=["default.yaml", "sim.yaml"])
+@pytest.mark.parametrize("path", [DEFAULT, SIM, TRAIN], ids=["default.yaml", "sim.yaml", "train.yaml"])
 def test_render_defaults_matches_shipped_file(path):
     assert render_defaults(path.name) == path.read_text(encoding="utf-8")
 
@@ -447,11 +452,35 @@ def test_config_is_immutable():
     assert cfg.threat.alpha == 0.5
 
 
+def test_sections_are_typed_frozen_dataclasses():
+    import dataclasses
+    import pickle
+
+    cfg = load_config()
+    threat = cfg.threat
+    assert dataclasses.is_dataclass(threat) and type(threat).__name__ == "ThreatSettings"
+    assert type(threat).__doc__ == SCHEMA["threat"].description
+    assert [f.name for f in dataclasses.fields(threat)] == list(SCHEMA["threat"].params)
+    assert dataclasses.fields(threat)[0].type is float and dataclasses.fields(threat)[0].metadata["param"].unit == "-"
+    assert type(cfg.threat) is type(load_config().threat)  # generated once per section
+    for section in cfg.sections():  # every value is the one get() gives
+        body = getattr(cfg, section)
+        assert {f.name: getattr(body, f.name) for f in dataclasses.fields(body)} == {
+            k.split(".", 1)[1]: cfg.get(k) for k in cfg.keys() if k.split(".", 1)[0] == section}
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        threat.alpha = 0.9
+    changed = dataclasses.replace(threat, alpha=0.25)
+    assert changed.alpha == 0.25 and changed.gamma == threat.gamma and threat.alpha == 0.5
+    assert pickle.loads(pickle.dumps(threat)) == threat and pickle.loads(pickle.dumps(cfg)) == cfg
+    assert pickle.loads(pickle.dumps(cfg)).threat == threat and hash(changed) != hash(threat)
+    assert "alpha" in threat and "alhpa" not in threat
+
+
 def test_to_dict_is_plain_and_matches_the_file():
     cfg = load_config()
     d = cfg.to_dict()
     files = {}
-    for path in (DEFAULT, SIM):  # the runtime's file, then the simulator's (which adds to `mission`)
+    for path in (DEFAULT, SIM, TRAIN):  # the runtime's file, then the simulator's (which adds to `mission`), training's
         for section, body in yaml.safe_load(path.read_text(encoding="utf-8")).items():
             files.setdefault(section, {}).update(body)
     assert d == files
@@ -481,7 +510,10 @@ def test_render_config_round_trips_and_names_sources(tmp_path):
     cfg = load_config(files=[f], sets=["threat.alpha=0.4", "threat.epsilon_m=0.00001"])
     text = render_config(cfg)
     assert yaml.safe_load(text) == cfg.to_dict()
-    lines = {m.group(1): line for line in text.splitlines() if (m := KEY_LINE.match(line))}
+    lines = {}
+    for line in text.splitlines():
+        if m := KEY_LINE.match(line):
+            lines.setdefault(m.group(1), line)  # the first section's (threat.gamma, not train_omni.gamma)
     assert lines["alpha"].endswith(
         "# [-] weight of the closing-speed term against the proximity prior "
         "(from --set threat.alpha=0.4)"
@@ -504,6 +536,34 @@ def test_register_section_identical_is_noop_different_raises(restore_schema):
         register_section("keys", "clashes with Config.keys", [])
     with pytest.raises(ValueError, match="default"):
         register_section("bad", "bad default", [Param("x", float, 2.0, lo=0, hi=1)])
+
+
+def test_a_renamed_key_is_refused_with_its_new_name(tmp_path, restore_schema):
+    register_renamed("threat.old_alpha", "threat.alpha")
+    register_renamed("threat.old_alpha", "threat.alpha")  # the same pair again: a no-op
+    with pytest.raises(ValueError, match="already renamed"):
+        register_renamed("threat.old_alpha", "threat.gamma")
+    with pytest.raises(ValueError, match="declared key"):
+        register_renamed("threat.gamma", "threat.alpha")
+    with pytest.raises(ValueError, match="was renamed"):
+        register_section("threat", "a renamed key declared again", [Param("old_alpha", float, 0.5)])
+    register_renamed("gone.key_m", "threat.r_safe_m")  # a section that is gone altogether
+    f = write(tmp_path, "mine.yaml", "threat:\n  old_alpha: 0.3\ngone:\n  key_m: 1.0\n  other: 2\n")
+    assert errors_of(files=[f]) == [
+        f"{f}:2:3: threat.old_alpha was renamed: use threat.alpha",
+        f"{f}:4:3: gone.key_m was renamed: use threat.r_safe_m",
+        f"{f}:5:3: unknown key 'gone.other'",
+    ]
+    assert errors_of(sets=["threat.old_alpha=0.3"]) == [
+        "--set threat.old_alpha=0.3: threat.old_alpha was renamed: use threat.alpha"]
+    cfg = load_config()
+    with pytest.raises(KeyError, match="threat.old_alpha was renamed: use threat.alpha"):
+        cfg.get("threat.old_alpha")
+
+
+def test_every_renamed_key_names_a_declared_key():
+    for old, new in RENAMED.items():
+        assert new in FLAT and old not in FLAT, (old, new)
 
 
 def test_registered_section_is_required_in_base_and_loaded(tmp_path, restore_schema):
@@ -540,6 +600,7 @@ def test_a_section_can_be_extended_from_another_defaults_file(tmp_path, restore_
     (home / "config").mkdir(parents=True)
     (home / "config" / "default.yaml").write_text(DEFAULT.read_text(encoding="utf-8"), encoding="utf-8")
     (home / "config" / "sim.yaml").write_text(SIM.read_text(encoding="utf-8"), encoding="utf-8")
+    (home / "config" / "train.yaml").write_text(TRAIN.read_text(encoding="utf-8"), encoding="utf-8")
     monkeypatch.setenv("APREBOT_HOME", str(home))
     (msg,) = errors_of()
     assert "wing.yaml" in msg and msg.endswith("file not found"), msg
@@ -557,6 +618,7 @@ def test_dormant_keys_are_checked_but_not_loaded(tmp_path, monkeypatch):
     home = tmp_path / "home"
     (home / "config").mkdir(parents=True)
     (home / "config" / "default.yaml").write_text(DEFAULT.read_text(encoding="utf-8"), encoding="utf-8")
+    (home / "config" / "train.yaml").write_text(TRAIN.read_text(encoding="utf-8"), encoding="utf-8")
     monkeypatch.setenv("APREBOT_HOME", str(home))  # no sim.yaml there
     f = write(tmp_path, "mine.yaml", "sim:\n  fall_height_m: 0.2\nthreat:\n  gamma: 3.0\n")
     cfg = load_config(files=[f], sets=["sim.odom_drift_m_per_m=0.01"])

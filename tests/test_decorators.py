@@ -1,4 +1,4 @@
-"""Each decorator alone, over a scripted child, on a scripted blackboard."""
+"""Each decorator alone, over a scripted child, on a scripted blackboard (β blending with its schedule leaves)."""
 
 import itertools
 
@@ -9,7 +9,8 @@ import pytest
 from aprebot.core import keys
 from aprebot.core.messages import Target, ThreatTable, TrackSet
 from aprebot.decision.threat import beta_schedule
-from aprebot.decision.tree.decorators import BetaBlend, TargetHysteresis, TTCBlend, YawRateSaturation, YieldToReflex
+from aprebot.decision.tree.behaviours import BetaSchedule, TTCSchedule
+from aprebot.decision.tree.decorators import BetaBlend, TargetHysteresis, YawRateSaturation, YieldToReflex
 from aprebot.decision.tree.registry import BuildContext
 
 S = py_trees.common.Status
@@ -122,21 +123,41 @@ def test_yield_to_reflex_does_not_count_the_yielded_leaf_as_engaged(cfg):
     assert not child.engaged
 
 
-# ---------------------------------------------------------------- beta blending
+# ---------------------------------------------------------------- beta schedules and blending
 
 
-def _blend_params(cfg):
+def _schedule_params(cfg):
     return {"schedule": "smoothstep", "threat_low": cfg.beta.threat_low, "threat_high": cfg.beta.threat_high}
 
 
+def _evade(ctx, cfg, child, schedule=None):
+    """BetaBlend over Sequence [schedule leaf, ``child``]: the schedule writes β before the child reads it."""
+    schedule = schedule or BetaSchedule("Beta", _schedule_params(cfg), ctx)
+    seq = py_trees.composites.Sequence("Evade", memory=False, children=[schedule, child])
+    return BetaBlend("Beta blend", {}, ctx, [seq])
+
+
 @pytest.mark.parametrize("threat", [0.0, 0.6, 0.85, 1.1, 3.0])
-def test_beta_blend_publishes_beta_before_the_child_and_blends_after(cfg, threat):
+def test_beta_schedule_writes_g_of_the_targets_threat(cfg, threat):
+    ctx = _ctx(cfg)
+    _put(ctx, keys.TARGET, _target(threat))
+    node = BetaSchedule("Beta", _schedule_params(cfg), ctx)
+    node.tick_once()
+    assert node.status == S.SUCCESS
+    assert _get(ctx, keys.BETA) == pytest.approx(beta_schedule(threat, cfg.beta.threat_low, cfg.beta.threat_high))
+    _put(ctx, keys.TARGET, None)
+    node.tick_once()
+    assert node.status == S.SUCCESS and _get(ctx, keys.BETA) == 0.0
+
+
+@pytest.mark.parametrize("threat", [0.0, 0.6, 0.85, 1.1, 3.0])
+def test_beta_blend_weighs_by_the_beta_the_schedule_wrote_before_the_child(cfg, threat):
     ctx = _ctx(cfg)
     _put(ctx, keys.TARGET, _target(threat))
     nav, reflex = np.array([-0.4, 0.0]), np.array([0.0, 1.0])
     child = Scripted(ctx.namespace, [S.SUCCESS], [{keys.NAV_CMD: nav, keys.REFLEX_CMD: reflex}],
                      observe=(keys.BETA,))
-    node = BetaBlend("Beta blend", _blend_params(cfg), ctx, [child])
+    node = _evade(ctx, cfg, child)
     node.tick_once()
     beta = beta_schedule(threat, cfg.beta.threat_low, cfg.beta.threat_high)
     assert child.seen[0][keys.BETA] == pytest.approx(beta)  # the child saw this tick's beta
@@ -150,7 +171,7 @@ def test_beta_blend_without_target_is_idle_success_with_a_zero_command(cfg):
     ctx = _ctx(cfg)
     _put(ctx, keys.TARGET, None)
     child = Scripted(ctx.namespace, [S.FAILURE], [{keys.NAV_CMD: np.ones(2), keys.REFLEX_CMD: np.ones(2)}])
-    node = BetaBlend("Beta blend", _blend_params(cfg), ctx, [child])
+    node = _evade(ctx, cfg, child)
     node.tick_once()
     assert child.k == 1  # the child still ticked (its leaves reset their engagement)
     assert _get(ctx, keys.BETA) == 0.0
@@ -162,7 +183,7 @@ def test_beta_blend_with_a_target_and_a_failing_child_commands_nothing_and_fails
     ctx = _ctx(cfg)
     _put(ctx, keys.TARGET, _target(1.0))
     child = Scripted(ctx.namespace, [S.FAILURE], [{keys.NAV_CMD: np.ones(2), keys.REFLEX_CMD: np.ones(2)}])
-    node = BetaBlend("Beta blend", _blend_params(cfg), ctx, [child])
+    node = _evade(ctx, cfg, child)
     node.tick_once()
     assert _get(ctx, keys.BETA) == 1.0
     np.testing.assert_array_equal(_get(ctx, keys.V_CMD), [0.0, 0.0])
@@ -187,7 +208,7 @@ def test_beta_blend_weighs_the_reflex_policys_own_command_by_beta_once(cfg, thre
     _put(ctx, keys.TARGET, target)
     nav = np.array([-0.5, 0.0])
     child = Scripted(ctx.namespace, [S.SUCCESS], [{keys.NAV_CMD: nav, keys.REFLEX_CMD: action.v_body}])
-    node = BetaBlend("Beta blend", _blend_params(cfg), ctx, [child])
+    node = _evade(ctx, cfg, child)
     node.tick_once()
     v = _get(ctx, keys.V_CMD)
     np.testing.assert_allclose(v, (1 - beta) * nav + beta * action.v_body)
@@ -196,19 +217,18 @@ def test_beta_blend_weighs_the_reflex_policys_own_command_by_beta_once(cfg, thre
     assert abs(v[1]) > beta * beta * abs(action.v_body[1]) + 1e-3
 
 
-def test_beta_blend_refuses_inverted_thresholds(cfg):
+def test_beta_schedule_refuses_inverted_thresholds(cfg):
     from aprebot.decision.tree.loader import NodeParamError
 
     with pytest.raises(NodeParamError, match="must exceed"):
-        BetaBlend("b", {"schedule": "linear", "threat_low": 1.0, "threat_high": 0.5}, _ctx(cfg),
-                  [Scripted("/x", [S.SUCCESS])])
+        BetaSchedule("b", {"schedule": "linear", "threat_low": 1.0, "threat_high": 0.5}, _ctx(cfg))
 
 
-def test_ttc_blend_switches_fully_to_the_reflex_under_the_ttc_threshold(cfg):
+def test_ttc_schedule_switches_fully_to_the_reflex_under_the_ttc_threshold(cfg):
     ctx = _ctx(cfg)
     nav, reflex = np.array([-0.5, 0.0]), np.array([0.0, 1.0])
     child = Scripted(ctx.namespace, [S.SUCCESS] * 2, [{keys.NAV_CMD: nav, keys.REFLEX_CMD: reflex}] * 2)
-    node = TTCBlend("TTC switch", {"reflex_ttc_s": 1.0}, ctx, [child])
+    node = _evade(ctx, cfg, child, TTCSchedule("TTC switch", {"reflex_ttc_s": 1.0}, ctx))
     _put(ctx, keys.TARGET, _target(ttc=2.5))
     node.tick_once()
     assert _get(ctx, keys.BETA) == 0.0

@@ -18,6 +18,7 @@ def builtin():
     return builtin_model_path()
 
 
+@pytest.mark.integration
 def test_a_network_started_from_the_onnx_export_computes_what_it_does(builtin):
     import onnxruntime as ort
     import torch
@@ -52,19 +53,21 @@ def _tiny_set():
     return DetectionSet(images, boxes, classes, ("human", "ball", "stick"), {})
 
 
+@pytest.mark.integration
 def test_an_interrupted_fine_tune_resumes_from_its_checkpoint_to_the_same_weights(builtin, tmp_path, monkeypatch):
     import torch
 
     import aprebot.train.detector.loop as loop
     from aprebot.train.detector.init import onnx_architecture
+    from aprebot.train.settings import DetectorTrainSettings
 
     arch = onnx_architecture(builtin)
     arch.pop("classes")
     data = _tiny_set()
 
     def settings(ck):
-        return loop.TrainSettings(epochs=2, batch=4, lr=1e-4, warmup_iters=1, threads=1, bf16=False, init=str(builtin),
-                                  checkpoint=str(ck) if ck else "", checkpoint_every=1, **arch)
+        return DetectorTrainSettings(epochs=2, batch=4, lr=1e-4, warmup_iters=1, threads=1, bf16=False,
+                                     init=str(builtin), checkpoint=str(ck) if ck else "", checkpoint_every=1, **arch)
 
     whole, info = loop.train_model(data, settings(None))
     assert info["batchnorm_frozen"] and info["iterations"] == 4

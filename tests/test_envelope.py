@@ -3,6 +3,7 @@ limits that the simulator's walking stack and the real Go2's bridge both apply."
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -14,8 +15,14 @@ from aprebot.robot.envelope import EnvelopeError, SpeedEnvelope
 from aprebot.paths import config_dir
 
 
+def limits(**changes):
+    """The ``envelope`` settings with (0.8, 0.4, 0.3, 1.5) speeds and the given changes."""
+    speeds = dict(max_vx_forward_m_s=0.8, max_vx_backward_m_s=0.4, max_vy_m_s=0.3, max_yaw_rate_rad_s=1.5)
+    return dataclasses.replace(load_config().envelope, **{**speeds, **changes})
+
+
 def envelope(dt=0.02, ax=2.0, ay=1.0, yaw_accel=6.0):
-    return SpeedEnvelope(0.8, 0.4, 0.3, 1.5, ax, ay, yaw_accel, dt)
+    return SpeedEnvelope(limits(max_accel_x_m_s2=ax, max_accel_y_m_s2=ay, max_yaw_accel_rad_s2=yaw_accel), dt)
 
 
 def test_envelope_clips_each_axis_and_counts():
@@ -45,18 +52,19 @@ def test_envelope_slew_limits_each_component_per_tick():
 
 def test_envelope_rejects_bad_limits_naming_the_key():
     with pytest.raises(EnvelopeError, match="envelope.max_accel_y_m_s2"):
-        SpeedEnvelope(0.8, 0.4, 0.3, 1.5, 2.0, 0.0, 6.0, 0.02)
+        SpeedEnvelope(limits(max_accel_y_m_s2=0.0), 0.02)
     with pytest.raises(EnvelopeError, match="envelope.max_vy_m_s"):
-        SpeedEnvelope(0.8, 0.4, -1.0, 1.5, 2.0, 2.0, 6.0, 0.02)
+        SpeedEnvelope(limits(max_vy_m_s=-1.0), 0.02)
     with pytest.raises(EnvelopeError, match="envelope.max_yaw_rate_rad_s"):
-        SpeedEnvelope(0.8, 0.4, 0.3, math.nan, 2.0, 2.0, 6.0, 0.02)
+        SpeedEnvelope(limits(max_yaw_rate_rad_s=math.nan), 0.02)
+    with pytest.raises(EnvelopeError, match="envelope.dt_s"):
+        SpeedEnvelope(limits(), 0.0)
 
 
-def test_defaults_cover_what_the_tree_commands():
+def test_defaults_cover_what_the_tree_commands(cfg):
     """The tree's own limits fit inside the envelope, so a simulated result is never one the robot
     would clip: the turn (reorient), retreat and reflex speeds."""
-    cfg = load_config()
-    e = SpeedEnvelope.from_config(cfg, 0.02)
+    e = cfg.envelope
     assert cfg.reorient.max_yaw_rate_rad_s <= e.max_yaw_rate_rad_s
     assert cfg.retreat.max_speed_m_s <= min(e.max_vx_backward_m_s, e.max_vy_m_s)
     assert cfg.reflex.max_speed_m_s <= min(e.max_vx_backward_m_s, e.max_vy_m_s)
@@ -64,7 +72,7 @@ def test_defaults_cover_what_the_tree_commands():
 
 def test_bringup_overlay_is_the_tighter_envelope():
     cfg = load_config(files=[config_dir() / "bringup.yaml"])
-    e = SpeedEnvelope.from_config(cfg, 0.02)
+    e = SpeedEnvelope(cfg.envelope, 0.02)
     assert e.command_max == (0.8, 0.4, 1.5) and e.command_min == (-0.4, -0.4, -1.5)
 
 

@@ -1,20 +1,22 @@
-"""Escape instead of retreat (issue 12 item 2) and the stand-off from a still obstacle (item 3):
-the geometry of :mod:`aprebot.decision.escape` and the NavigateRetreat leaf in the shipped tree,
-on scripted blackboards."""
+"""Escape instead of radial retreat and the stand-off from a still obstacle: the geometry of
+:mod:`aprebot.decision.escape` and the NavigateRetreat leaf in the shipped tree, on scripted
+blackboards."""
 
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from aprebot.core import keys
 from aprebot.core.messages import Perception, RobotState
-from aprebot.decision.escape import EscapeParams, escape_direction
-from conftest import controller, tracks
+from aprebot.decision.escape import EscapeSettings, escape_direction
+from testkit import controller, tracks
 
-P = EscapeParams()
+P = EscapeSettings(horizon_s=1.0, robot_radius_m=0.35, clearance_m=0.15, still_speed_m_s=0.15, moving_speed_m_s=0.3,
+                 step_rad=math.radians(15.0), max_deviation_rad=math.radians(90.0))
 # β band high, so these threats stay below the reflex and the retreat's own command is what is sent
 BAND = ["beta.threat_low=2.0", "beta.threat_high=3.0", "reflex.trigger_beta=0.9"]
 
@@ -170,3 +172,34 @@ def test_at_the_standoff_with_the_default_band_the_whole_command_is_zero():
     the reflex adds nothing, the robot settles."""
     d = tick(controller(), 0.0, (6, [1.55, 0.0, 0.5], [0.0, 0.0, 0.0], 0.03))
     assert d.target_id == 6 and d.beta == 0.0 and np.all(d.v_cmd == 0.0)
+
+
+# ---------------------------------------------------------------- every setting a parameter of the leaf
+
+
+def _retreat_leaf(ctrl):
+    return next(n for n in ctrl.root.iterate() if type(n).__name__ == "NavigateRetreat")
+
+
+def test_the_retreat_leaf_takes_its_escape_settings_from_its_params(tmp_path):
+    """By default the config's (the robot's radius is robot.radius_m); a tree file can set each."""
+    leaf = _retreat_leaf(controller(sets=["robot.radius_m=0.5", "retreat.clearance_m=0.2",
+                                          "retreat.standoff_hysteresis_m=0.1"]))
+    assert leaf._escape == EscapeSettings(horizon_s=1.0, robot_radius_m=0.5, clearance_m=0.2, still_speed_m_s=0.15,
+                                        moving_speed_m_s=0.3, step_rad=0.2618, max_deviation_rad=1.5708)
+    assert leaf._hysteresis_m == 0.1 and leaf._still2 == pytest.approx(0.15 ** 2)
+    f = tmp_path / "t.yaml"
+    f.write_text("extends: " + str(Path(__file__).resolve().parents[1] / "trees" / "aprebot.yaml") + "\n"
+                 "subtrees:\n"
+                 "  retreat: {type: NavigateRetreat, robot_radius_m: 0.25, still_speed_m_s: 0.05, horizon_s: 2.0}\n")
+    leaf = _retreat_leaf(controller(tree=f))
+    assert (leaf._escape.robot_radius_m, leaf._escape.still_speed_m_s, leaf._escape.horizon_s) == (0.25, 0.05, 2.0)
+    assert leaf._still2 == pytest.approx(0.05 ** 2)
+
+
+def test_the_old_robot_radius_key_is_refused_naming_the_one_robot_radius(cfg):
+    from aprebot.config import ConfigError, load_config
+
+    with pytest.raises(ConfigError, match=r"retreat\.robot_radius_m was renamed: use robot\.radius_m"):
+        load_config(sets=["retreat.robot_radius_m=0.3"])
+    assert not cfg.has("retreat.robot_radius_m") and cfg.robot.radius_m == 0.35

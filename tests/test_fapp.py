@@ -18,21 +18,15 @@ from dataclasses import dataclass, replace
 import numpy as np
 import pytest
 
-from aprebot.config import load_config
 from aprebot.core.frames import LidarFrame, Odometry, rig_from_config
 from aprebot.core.messages import Perception, RobotState
 from aprebot.methods import check_method
-from aprebot.methods.fapp import ConstantVelocityKF, Fapp, FappParams, FappTracker, _Track, closest_approach
+from aprebot.methods.fapp import ConstantVelocityKF, Fapp, FappTracker, _Track, closest_approach
 
 TICK_S = 0.02      # control period (50 Hz)
 FRAME_S = 0.05     # LiDAR period (lidar.rate_hz 20)
 ROBOT_Z_M = 0.30   # base height: the ground is at z = 0 (lidar_tracking.base_height_m)
 SENSOR_W = np.array([0.0, 0.0, ROBOT_Z_M + 0.10])  # robot.lidar_mount_xyz_m, no rotation
-
-
-@pytest.fixture(scope="module")
-def config():
-    return load_config()
 
 
 def make(config) -> Fapp:
@@ -103,14 +97,14 @@ def nearest_track(perception: Perception, p: np.ndarray):
 # -- a ball on a collision course -----------------------------------------------------------
 
 
-def test_a_ball_on_a_collision_course_is_tracked_and_evaded_inside_the_ttc_across_its_path(config):
-    ttc = config.fapp.trigger_ttc_s
+def test_a_ball_on_a_collision_course_is_tracked_and_evaded_inside_the_ttc_across_its_path(cfg):
+    ttc = cfg.fapp.trigger_ttc_s
     ball = Ball((3.8, 0.35, 0.6), (-2.0, 0.0, 0.0))  # its path runs 0.35 m left of the robot (miss < 0.7 m)
     t_ca_true = lambda t: 1.9 - t  # noqa: E731  it passes x = 0 at 1.9 s
     # it comes within reach (robot radius + ball radius + margin) sqrt(reach² − 0.35²)/2 s earlier
-    reach = config.robot.radius_m + ball.radius_m + config.fapp.trigger_margin_m
+    reach = cfg.robot.radius_m + ball.radius_m + cfg.fapp.trigger_margin_m
     t_contact_true = lambda t: t_ca_true(t) - np.sqrt(reach ** 2 - 0.35 ** 2) / 2.0  # noqa: E731
-    source = make(config)
+    source = make(cfg)
     ticks = list(run(source, [ball], 2.8))
 
     # tracked with the right velocity (FAPP's loose Q follows the centroid's noisy finite
@@ -139,11 +133,11 @@ def test_a_ball_on_a_collision_course_is_tracked_and_evaded_inside_the_ttc_acros
             break
         assert d.beta == 1.0 and d.threat >= 0.45 and d.yaw_rate == 0.0
         (row,) = np.flatnonzero(perception.lidar.ids == d.target_id)
-        assert np.hypot(*d.v_cmd) == pytest.approx(config.fapp.max_speed_m_s, rel=1e-6)
+        assert np.hypot(*d.v_cmd) == pytest.approx(cfg.fapp.max_speed_m_s, rel=1e-6)
         # across the target's path (the robot's yaw is 0: body = W): its estimated one exactly,
         # the true one (along −x) within the estimate's direction error
         assert np.dot(d.v_cmd, perception.lidar.v[row, :2]) == pytest.approx(0.0, abs=1e-9)
-        assert abs(d.v_cmd[0]) < 0.3 * config.fapp.max_speed_m_s
+        assert abs(d.v_cmd[0]) < 0.3 * cfg.fapp.max_speed_m_s
         assert d.v_cmd[1] < 0  # the robot is right of the path (y = 0 < 0.35): it steps right
     # still stepping just after the ball went by (the hold), idle once it is well past
     assert any(d.behaviour == "retreat" for t, _, d in ticks if 1.95 <= t <= 2.0)
@@ -151,8 +145,8 @@ def test_a_ball_on_a_collision_course_is_tracked_and_evaded_inside_the_ttc_acros
     assert all(d.threat < 0.5 for t, _, d in ticks if t < t_trig)
 
 
-def test_the_side_follows_the_path_and_head_on_is_the_robots_left(config):
-    source = make(config)
+def test_the_side_follows_the_path_and_head_on_is_the_robots_left(cfg):
+    source = make(cfg)
     path_v = np.array([-2.0, 0.0])  # coming along −x
     u = path_v / np.linalg.norm(path_v)
 
@@ -175,12 +169,12 @@ def track(track_id: int, p_xy, v_xy, t_s: float, r_m: float = 0.25) -> _Track:
     return _Track(track_id, kf, t_s, kf.x[:3].copy(), t_s, r_m, hits=5)
 
 
-def test_the_engagement_holds_and_a_takeover_never_turns_back_across_the_path(config):
+def test_the_engagement_holds_and_a_takeover_never_turns_back_across_the_path(cfg):
     """Track 1 (path 0.3 m left of the robot) triggers: the robot steps right. It then vanishes
     and track 2, a second track of the same walker whose path runs 0.25 m to the robot's right,
     triggers during the hold: the robot goes on stepping right. Alone, later, track 2 sends it left."""
-    hold = config.fapp.hold_s
-    source = make(config)
+    hold = cfg.fapp.hold_s
+    source = make(cfg)
     still = Perception(0.0, RobotState.at_rest())
 
     def at(t: float):
@@ -217,8 +211,8 @@ def test_closest_approach():
     (Ball((0.9, 0.0, 0.6), (2.0, 0.0, 0.0)), True),    # leaves
     (Ball((1.0, 0.1, 0.3), (0.0, 0.0, 0.0)), False),   # stands in front of the robot
 ], ids=["miss", "receding", "static"])
-def test_a_ball_that_misses_recedes_or_stands_still_is_tracked_but_not_evaded(config, ball, moving):
-    source = make(config)
+def test_a_ball_that_misses_recedes_or_stands_still_is_tracked_but_not_evaded(cfg, ball, moving):
+    source = make(cfg)
     speeds = []
     for t, perception, d in run(source, [ball], 1.6):
         assert d.behaviour == "scan" and not np.any(d.v_cmd) and d.target_id is None, t
@@ -229,15 +223,15 @@ def test_a_ball_that_misses_recedes_or_stands_still_is_tracked_but_not_evaded(co
     if moving:
         assert speeds == pytest.approx([2.0] * len(speeds), abs=0.3)
     else:  # the centroid's jitter alone: now and then over fapp.dynamic_speed_m_s, never a trigger
-        assert np.median(speeds) < 0.5 * config.fapp.dynamic_speed_m_s
+        assert np.median(speeds) < 0.5 * cfg.fapp.dynamic_speed_m_s
 
 
 # -- track life cycle and association -------------------------------------------------------
 
 
-def test_a_track_is_deleted_twenty_frames_after_its_last_update(config):
-    n = config.fapp.delete_after_frames
-    source = make(config)
+def test_a_track_is_deleted_twenty_frames_after_its_last_update(cfg):
+    n = cfg.fapp.delete_after_frames
+    source = make(cfg)
     rng = np.random.default_rng(1)
     ball = Ball((2.0, 1.0, 0.5))
     for j in range(10):
@@ -260,18 +254,18 @@ def test_a_track_is_deleted_twenty_frames_after_its_last_update(config):
             else:
                 break
         j += 1
-    assert last_update <= 10 + round(config.lidar_tracking.accumulate_s / FRAME_S)
+    assert last_update <= 10 + round(cfg.lidar_tracking.accumulate_s / FRAME_S)
     assert len(out.lidar) == 0  # the 20th frame without an update
     # frames that never come count by time: 20 frame periods (and half one) after the last update
-    source = make(config)
+    source = make(cfg)
     source.update(0.0, odom(0.0), frame_of(0.0, [ball], rng), None)
     assert len(source.update(n * FRAME_S, odom(n * FRAME_S), None, None).lidar) == 1
     assert len(source.update((n + 1) * FRAME_S, odom((n + 1) * FRAME_S), None, None).lidar) == 0
 
 
-def test_two_balls_keep_their_own_tracks(config):
+def test_two_balls_keep_their_own_tracks(cfg):
     balls = [Ball((2.0, 1.5, 0.6), (0.0, -1.0, 0.0)), Ball((3.5, 1.5, 0.6), (0.0, -1.0, 0.0))]
-    source = make(config)
+    source = make(cfg)
     ids_at = {}
     for t, perception, _ in run(source, balls, 1.5):
         if t >= 0.2:
@@ -285,7 +279,7 @@ def test_two_balls_keep_their_own_tracks(config):
 
 def static_tracker(config, p_xy) -> FappTracker:
     """A tracker that has seen detections at the points ``p_xy`` (list of (x, y), z 0.5) for six frames."""
-    tracker = FappTracker(FappParams.from_config(config))
+    tracker = FappTracker(config)
     c = np.array([[x, y, 0.5] for x, y in p_xy])
     for j in range(6):
         tracker.step(j * FRAME_S, c, np.full(len(c), 0.2))
@@ -293,10 +287,10 @@ def static_tracker(config, p_xy) -> FappTracker:
 
 
 @pytest.mark.parametrize("jump_m, same", [(0.5, True), (0.75, True), (0.85, False), (1.2, False)])
-def test_the_association_gate(config, jump_m, same):
+def test_the_association_gate(cfg, jump_m, same):
     """A detection within the 0.8 m gate of a track's prediction updates it; beyond, it starts a
     new track and the old one coasts on."""
-    tracker = static_tracker(config, [(2.0, 2.0)])
+    tracker = static_tracker(cfg, [(2.0, 2.0)])
     (old,) = [tr.id for tr in tracker.tracks]
     tracker.step(6 * FRAME_S, np.array([[2.0 + jump_m, 2.0, 0.5]]), np.array([0.2]))
     ids = [tr.id for tr in tracker.tracks]
@@ -308,11 +302,11 @@ def test_the_association_gate(config, jump_m, same):
         assert tracker.tracks[1].kf.x[0] == pytest.approx(2.0 + jump_m)
 
 
-def test_association_is_greedy_nearest_first(config):
+def test_association_is_greedy_nearest_first(cfg):
     """Tracks A (x 0) and B (x 1); detections at x 0.6 and 1.75. The nearest pair (B, 0.6) goes
     first, so 1.75 is left to start a track (0.75 from B, which is taken) and A misses; an
     optimal assignment would have paired A-0.6 and B-1.75."""
-    tracker = static_tracker(config, [(0.0, 3.0), (1.0, 3.0)])
+    tracker = static_tracker(cfg, [(0.0, 3.0), (1.0, 3.0)])
     a, b = (tr.id for tr in tracker.tracks)
     tracker.step(6 * FRAME_S, np.array([[0.6, 3.0, 0.5], [1.75, 3.0, 0.5]]), np.array([0.2, 0.2]))
     by_id = {tr.id: tr for tr in tracker.tracks}
@@ -325,8 +319,8 @@ def test_association_is_greedy_nearest_first(config):
 # -- robustness -----------------------------------------------------------------------------
 
 
-def test_bad_or_missing_frames_never_raise_and_tracks_coast(config):
-    source = make(config)
+def test_bad_or_missing_frames_never_raise_and_tracks_coast(cfg):
+    source = make(cfg)
     rng = np.random.default_rng(3)
     ball = Ball((3.0, 0.0, 0.6), (-1.0, 0.0, 0.0))
     for j in range(8):
@@ -349,6 +343,7 @@ def test_bad_or_missing_frames_never_raise_and_tracks_coast(config):
     assert d.behaviour == "scan" and not np.any(d.v_cmd)
 
 
+@pytest.mark.integration
 def test_the_runtime_module_imports_neither_filterpy_nor_matplotlib():
     code = ("import sys, aprebot.methods.fapp; "
             "bad = [m for m in ('filterpy', 'matplotlib') if m in sys.modules]; assert not bad, bad")
@@ -362,7 +357,7 @@ def kalman():
     return pytest.importorskip("filterpy.kalman")
 
 
-def filterpy_kf(kalman, p: FappParams, z0: np.ndarray):
+def filterpy_kf(kalman, p, z0: np.ndarray):
     kf = kalman.KalmanFilter(dim_x=6, dim_z=6)
     kf.x = np.r_[z0, 0.0, 0.0, 0.0]
     kf.P = np.diag([p.meas_noise_pos_m2] * 3 + [p.init_vel_sigma_m_s ** 2] * 3)
@@ -379,19 +374,19 @@ def detections(n: int, seed: int):
     return t, c + rng.normal(0.0, 0.01, c.shape)
 
 
-def _beside_filterpy(kalman, tracker_params, reference_params, t, c) -> list:
-    """Feed one detection a frame to a FappTracker (``tracker_params``) and to filterpy's 6-state
-    filter (``reference_params``' Q and R) with the measurement [centroid, finite-difference
-    velocity]; (frame index, the track's state x and covariance P, filterpy's x and P) after
-    each frame from the second."""
-    tracker = FappTracker(tracker_params)
+def _beside_filterpy(kalman, tracker_config, reference_config, t, c) -> list:
+    """Feed one detection a frame to a FappTracker (of ``tracker_config``) and to filterpy's
+    6-state filter (``reference_config``'s Q and R) with the measurement [centroid,
+    finite-difference velocity]; (frame index, the track's state x and covariance P, filterpy's x
+    and P) after each frame from the second."""
+    tracker = FappTracker(tracker_config)
     tracker.step(t[0], c[:1], np.array([0.2]))
-    p = reference_params
+    p, frame_period_s = reference_config.fapp, 1.0 / reference_config.lidar.rate_hz
     kf = filterpy_kf(kalman, p, c[0])
     out = []
     for k in range(1, len(t)):
         dt = t[k] - t[k - 1]
-        kf.predict(F=ConstantVelocityKF.transition(dt), Q=p.process_noise * dt / p.frame_period_s * np.eye(6))
+        kf.predict(F=ConstantVelocityKF.transition(dt), Q=p.process_noise * dt / frame_period_s * np.eye(6))
         kf.update(np.r_[c[k], (c[k] - c[k - 1]) / dt])
         tracker.step(t[k], c[k:k + 1], np.array([0.2]))
         (tr,) = tracker.tracks
@@ -400,12 +395,11 @@ def _beside_filterpy(kalman, tracker_params, reference_params, t, c) -> list:
 
 
 @pytest.mark.parametrize("seed", [0, 1])
-def test_the_trackers_filter_is_filterpys_on_the_same_measurements(config, kalman, seed):
+def test_the_trackers_filter_is_filterpys_on_the_same_measurements(cfg, kalman, seed):
     """FappTracker on one detection a frame, against filterpy's 6-state filter fed the same
     measurement [centroid, finite-difference velocity] with Q = q·I·dt/T and R = FAPP's."""
-    p = FappParams.from_config(config)
     t, c = detections(30, seed)
-    for k, x, P, ref_x, ref_P in _beside_filterpy(kalman, p, p, t, c):
+    for k, x, P, ref_x, ref_P in _beside_filterpy(kalman, cfg, cfg, t, c):
         assert x == pytest.approx(ref_x, abs=1e-9), k
         assert P == pytest.approx(ref_P, abs=1e-12, rel=1e-9), k
     assert x[3:5] == pytest.approx([-1.2 + 0.2 * t[-1], 0.5 * np.cos(t[-1])], abs=0.35)
@@ -428,10 +422,9 @@ def test_the_position_only_update_is_filterpys(kalman):
         assert mine.x == pytest.approx(ref.x.ravel(), abs=1e-10) and mine.P == pytest.approx(ref.P, abs=1e-12)
 
 
-def test_the_comparison_would_catch_a_wrong_noise(config, kalman):
+def test_the_comparison_would_catch_a_wrong_noise(cfg, kalman):
     """Doubling R's velocity term makes the tracker part from filterpy: the check above can fail."""
-    p = FappParams.from_config(config)
-    wrong = FappParams(**{**p.__dict__, "meas_noise_vel_m2_s2": 2 * p.meas_noise_vel_m2_s2})
+    wrong = cfg.with_sets([f"fapp.meas_noise_vel_m2_s2={2 * cfg.fapp.meas_noise_vel_m2_s2}"])
     t, c = detections(15, 0)
-    *_, (_, x, _, ref_x, _) = _beside_filterpy(kalman, wrong, p, t, c)
+    *_, (_, x, _, ref_x, _) = _beside_filterpy(kalman, wrong, cfg, t, c)
     assert np.abs(x - ref_x).max() > 1e-3

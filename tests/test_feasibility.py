@@ -16,14 +16,13 @@ import pytest
 from aprebot.cli.main import main
 from aprebot.cli.missions import parse_delays
 from aprebot.cli.common import UsageError
-from aprebot.config import load_config
 from aprebot.eval.missions.campaign import CampaignError, check_trial_row
 from aprebot.eval.missions.metrics import format_feasibility, summarize, summarize_feasibility
 from aprebot.eval.missions.trial import TrialOptions, load_trial, run_trial
 from aprebot_sim.oracle import feasibility as F
 from aprebot_sim.actors.obstacles import Ball, Human, Static, Stick
 
-from conftest import DEFAULT_TREE
+from testkit import DEFAULT_TREE
 
 
 # ---------------------------------------------------------------- when a threat forks
@@ -140,13 +139,13 @@ def test_the_controllers_response_is_named_as_a_reference_motion_is():
 
 
 @pytest.fixture(scope="module")
-def ball_robot():
+def ball_robot(cfg):
     """A front ball (thrown_ball_any seed 1) with the robot standing until the release: standing
     on is hit, a step to the left is not."""
     import aprebot_sim.backend as backend
 
     trial = load_trial("thrown_ball_any", None, 1)
-    robot = backend.SimRobot(trial, load_config())
+    robot = backend.SimRobot(trial, cfg)
     ball = robot.obstacles[robot.primary_index]
     while robot.world.t_s < ball.start_s - 1e-9:
         robot.loco.update(robot.world.data)
@@ -198,14 +197,14 @@ def test_a_ball_that_hits_the_standing_robot_is_dodged_by_a_step_aside(ball_robo
     snap.restore(robot)
 
 
-def test_a_rollout_on_a_robot_with_its_lidar_leaves_the_scan_clock_alone():
+def test_a_rollout_on_a_robot_with_its_lidar_leaves_the_scan_clock_alone(cfg):
     """With the MID-360 firing every substep (``--perception lidar``), a rollout from a snapshot
     taken before the scan's newest point casts no rays (it would go back in time), and the LiDAR
     fires again afterwards."""
     import aprebot_sim.backend as backend
 
     trial = load_trial("thrown_ball_any", None, 1)
-    robot = backend.SimRobot(trial, load_config())
+    robot = backend.SimRobot(trial, cfg)
     try:
         robot.enable_sensors(lidar=True, camera=False)
         hook = robot.world.substep_hook
@@ -227,8 +226,8 @@ def test_a_rollout_on_a_robot_with_its_lidar_leaves_the_scan_clock_alone():
         robot.close()
 
 
-def test_the_trials_figures_are_the_same_with_and_without_the_oracle():
-    cfg = load_config()
+@pytest.mark.integration
+def test_the_trials_figures_are_the_same_with_and_without_the_oracle(cfg):
     trial = load_trial("thrown_ball_any", None, 1)
     base = dict(tree=str(DEFAULT_TREE), perception="privileged", plot=False, log_ticks=False)
     plain = run_trial(trial, cfg, TrialOptions(**base))
@@ -318,7 +317,8 @@ def test_a_rows_feasibility_entry_is_checked():
     assert "'dodgeable'" in check_trial_row(bad)
 
 
-def test_a_feasibility_campaign_writes_its_file_and_names_its_set(tmp_path, monkeypatch):
+@pytest.mark.integration
+def test_a_feasibility_campaign_writes_its_file_and_names_its_set(tmp_path, monkeypatch, cfg):
     import aprebot.eval.missions.campaign as ev
 
     seen = []
@@ -329,7 +329,6 @@ def test_a_feasibility_campaign_writes_its_file_and_names_its_set(tmp_path, monk
         return {**r, "index": job["index"], "t_trig_s": None}
 
     monkeypatch.setattr(ev, "_run_one", fake)
-    cfg = load_config()
     kw = dict(suite="quick", base_seed=0, workers=1, perception="privileged", tree=str(DEFAULT_TREE),
               config=cfg, out_dir=str(tmp_path / "eval"), stream=io.StringIO())
     summary = ev.run_campaign(trials=4, feasibility=(0.1, 0.0), **kw)

@@ -220,6 +220,7 @@ def fuzz_yaml(tmp_path: Path, n: int, seed: int) -> Budget:
     return budget
 
 
+@pytest.mark.integration
 def test_fuzz_yaml_short(tmp_path):
     budget = fuzz_yaml(tmp_path, 80, seed=0)
     assert budget.n == 80 and any(k.endswith(":ok") for k in budget.outcomes)  # not all refused
@@ -296,6 +297,7 @@ def fuzz_codec(tmp_path: Path, n: int, seed: int) -> Budget:
     return budget
 
 
+@pytest.mark.integration
 def test_fuzz_codec_short(tmp_path):
     budget = fuzz_codec(tmp_path, 1500, seed=0)
     assert budget.outcomes.get("ok", 0) > 0 and budget.outcomes.get("problem", 0) > 0
@@ -363,6 +365,7 @@ def fuzz_mcap(tmp_path: Path, data: bytes, n: int, seed: int) -> Budget:
     return budget
 
 
+@pytest.mark.integration
 def test_fuzz_mcap_short(tmp_path, small_mcap):
     budget = fuzz_mcap(tmp_path, small_mcap, 40, seed=0)
     assert budget.outcomes.get("read, problems counted", 0) > 0
@@ -437,6 +440,7 @@ def fuzz_models(tmp_path: Path, plan: list[tuple[str, int, int, bool]]) -> list[
     return results
 
 
+@pytest.mark.integration
 def test_fuzz_model_loaders_short(tmp_path):
     names = ("reflex.onnx", "predictor.onnx", "omni.onnx", "detector.onnx")
     plan = [(name, 10, 0, True) for name in names] + [("reflex.onnx", 25, 0, False), ("predictor.onnx", 10, 0, False)]
@@ -486,6 +490,7 @@ def fuzz_cards_and_skills(tmp_path: Path, n: int, seed: int) -> Budget:
     return budget
 
 
+@pytest.mark.integration
 def test_fuzz_cards_and_skill_tables_short(tmp_path):
     budget = fuzz_cards_and_skills(tmp_path, 400, seed=0)
     assert budget.outcomes.get("skills: fallback", 0) > 0

@@ -17,7 +17,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import on_ci
+from testkit import on_ci
 
 if not on_ci():
     pytest.importorskip("cyclonedds")
@@ -162,6 +162,7 @@ def test_raw_byte_members_encode_as_ros_sequences():
     assert dt.ros_topic("/livox/lidar") == "rt/livox/lidar"
 
 
+@pytest.mark.integration
 def test_commands_reach_the_robot_and_the_watchdog_stops_it(standin):
     robot = bridge()
     try:
@@ -185,6 +186,7 @@ def test_commands_reach_the_robot_and_the_watchdog_stops_it(standin):
         robot.close()
 
 
+@pytest.mark.integration
 def test_estop_from_the_topic_holds_the_robot_until_released(standin):
     from unitree_sdk2py.core.channel import ChannelPublisher
 
@@ -215,6 +217,7 @@ def test_estop_from_the_topic_holds_the_robot_until_released(standin):
         robot.close()
 
 
+@pytest.mark.integration
 def test_dry_run_sends_nothing(standin):
     robot = bridge(dry_run=True)
     try:
@@ -232,6 +235,7 @@ def test_dry_run_sends_nothing(standin):
         robot.close()
 
 
+@pytest.mark.integration
 def test_envelope_and_geofence_clip_what_is_sent(standin):
     robot = bridge("go2.geofence_radius_m=0.3", "envelope.max_vx_forward_m_s=0.6")
     try:
@@ -249,6 +253,7 @@ def test_envelope_and_geofence_clip_what_is_sent(standin):
         robot.close()
 
 
+@pytest.mark.integration
 def test_sensor_frames_arrive_and_convert(standin, camera_ok):
     robot = bridge()
     try:
@@ -278,6 +283,7 @@ def test_sensor_frames_arrive_and_convert(standin, camera_ok):
         robot.close()
 
 
+@pytest.mark.integration
 def test_cli_dry_run_writes_the_log(standin, tmp_path):
     import argparse
 
@@ -311,6 +317,7 @@ def test_missing_sdk_is_one_line_naming_the_pip_command(monkeypatch):
         cli._require_sdk("go2 run")
 
 
+@pytest.mark.integration
 def test_sport_mode_runs_no_skills(standin):
     """Sport mode is velocity-only: a skill is dropped (counted), the velocity still sent."""
     from aprebot.core.skills import SkillCommand

@@ -13,7 +13,7 @@ import sys
 
 import pytest
 
-from conftest import on_ci
+from testkit import on_ci
 
 if not on_ci():
     pytest.importorskip("cyclonedds")
@@ -71,6 +71,7 @@ def stress(mode: str, n: int, hang_s: float) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, timeout=hang_s + 30)
 
 
+@pytest.mark.integration
 def test_closing_a_subscriber_while_messages_arrive_never_hangs():
     done = stress("guarded", 150, hang_s=40.0)
     assert done.returncode == 0 and "closed 150" in done.stdout, done.stdout[-2000:] + done.stderr[-4000:]

@@ -20,7 +20,7 @@ import textwrap
 
 import pytest
 
-from conftest import on_ci
+from testkit import on_ci
 
 if not on_ci():
     pytest.importorskip("cyclonedds")
@@ -72,6 +72,7 @@ def test_duration_must_be_a_finite_positive_number(capsys, value):
     one_line_usage_error(rc, err, "--duration", "finite", str(float(value)))
 
 
+@pytest.mark.integration
 def test_skill_options_are_checked_with_one_line_each(capsys):
     rc, _, err = aprebot(capsys, "go2", "skill", "hopp")
     one_line_usage_error(rc, err, "unknown skill 'hopp'", "did you mean 'hop'?", "crouch")
@@ -110,21 +111,20 @@ def test_the_gate_answer_comes_from_the_bridge_counters():
         (False, ["refused by the low level in phase 'ramp'"])
 
 
-def test_cyclonedds_uri_errors_are_usage_errors(monkeypatch, tmp_path):
-    from aprebot.config import load_config
-
+def test_cyclonedds_uri_errors_are_usage_errors(monkeypatch, tmp_path, cfg):
     args = argparse.Namespace(interface="lo", domain=DOMAIN)
     monkeypatch.setenv("CYCLONEDDS_URI", f"file://{tmp_path}/missing.xml")
     with pytest.raises(UsageError, match=r"missing\.xml: No such file"):
-        cli._init_dds(args, load_config())
+        cli._init_dds(args, cfg)
     other = tmp_path / "eth9.xml"
     other.write_text('<CycloneDDS><Domain><General><Interfaces><NetworkInterface name="eth9"/></Interfaces>'
                      '</General></Domain></CycloneDDS>')
     monkeypatch.setenv("CYCLONEDDS_URI", f"file://{other}")
     with pytest.raises(UsageError, match=r"binds DDS to eth9, but the robot's interface is lo"):
-        cli._init_dds(args, load_config())
+        cli._init_dds(args, cfg)
 
 
+@pytest.mark.integration
 def test_cyclonedds_uri_reaches_the_participant(tmp_path):
     """In a process of its own (DDS starts once per process): a file without interfaces is
     layered over the SDK's binding to --interface (its AllowMulticast and peers apply, its trace
@@ -159,6 +159,7 @@ def test_cyclonedds_uri_reaches_the_participant(tmp_path):
     assert "usage: CYCLONEDDS_URI" in proc.stdout and "refused this configuration" in proc.stdout, proc.stdout
 
 
+@pytest.mark.integration
 def test_the_robot_commands_import_no_simulator():
     probe = textwrap.dedent("""
         import sys
@@ -181,6 +182,7 @@ def go2_run(capsys, tmp_path, *extra, level: str = "info") -> tuple[int, str, di
     return rc, err, summary
 
 
+@pytest.mark.integration
 def test_run_without_live_is_a_dry_run(standin, capsys, tmp_path):
     s0 = standin.fresh_status()
     rc, err, summary = go2_run(capsys, tmp_path, level="debug")
@@ -192,6 +194,7 @@ def test_run_without_live_is_a_dry_run(standin, capsys, tmp_path):
     assert standin.fresh_status()["moves"] == s0["moves"]
 
 
+@pytest.mark.integration
 def test_a_live_run_names_interface_and_mode_before_it_sends(standin, capsys, tmp_path):
     s0 = standin.fresh_status()
     rc, err, summary = go2_run(capsys, tmp_path, "--live")
@@ -207,6 +210,7 @@ def test_a_live_run_names_interface_and_mode_before_it_sends(standin, capsys, tm
     assert standin.fresh_status()["moves"] > s0["moves"]
 
 
+@pytest.mark.integration
 def test_a_bridge_fault_exits_1_and_is_recorded(standin, capsys, tmp_path):
     """A start outside the fence (a polygon far from the robot) refuses the run: a fault."""
     rc, err, summary = go2_run(capsys, tmp_path, "--set", "go2.geofence_polygon_xy_m=[50, 50, 51, 50, 51, 51]")
@@ -221,6 +225,7 @@ def skill(capsys, tmp_path, *extra) -> tuple[int, str, str, dict]:
     return rc, out, err, json.loads((tmp_path / "skill.json").read_text())
 
 
+@pytest.mark.integration
 def test_skill_dry_run_plays_under_the_gate_and_sends_nothing(standin, capsys, tmp_path):
     s0 = standin.fresh_status()
     rc, out, err, outcome = skill(capsys, tmp_path, "crouch")
@@ -233,6 +238,7 @@ def test_skill_dry_run_plays_under_the_gate_and_sends_nothing(standin, capsys, t
     assert standin.fresh_status()["lowcmds"] == s0["lowcmds"]
 
 
+@pytest.mark.integration
 def test_a_live_skill_the_gate_refuses_says_why_and_exits_1(standin, capsys, tmp_path):
     s0 = standin.fresh_status()
     rc, out, err, outcome = skill(capsys, tmp_path, "hop", "--intensity", "1", "--live",

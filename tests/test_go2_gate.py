@@ -15,7 +15,7 @@ from types import SimpleNamespace as NS
 import numpy as np
 import pytest
 
-from conftest import on_ci
+from testkit import on_ci
 
 from aprebot.config import ConfigError, load_config
 from aprebot.core.frames import LidarFrame, Odometry, VelocityCommand
@@ -39,7 +39,7 @@ def gate(**kw) -> SafetyGate:
     return SafetyGate(stale_s=kw.get("stale_s", 0.5), robot_radius_m=0.35, motor_temp_limit_c=75.0)
 
 
-ENV = SpeedEnvelope(1.5, 1.0, 1.0, 2.5, 2.5, 2.0, 5.0, 0.02)
+ENV = SpeedEnvelope(load_config().envelope, 0.02)  # the default envelope at 50 Hz
 
 
 # -- the joint limits and motor limits against the Go2 MJCF ----------------------------------
@@ -123,7 +123,7 @@ def test_motor_readout_and_remote_keys():
 
 def test_velocity_gate_rejects_nan_stale_outside_envelope_and_fence():
     g = gate()
-    fence = Geofence(radius_m=1.0)
+    fence = Geofence(radius_m=1.0, lookahead_s=0.5)
     here = odom(t=10.0)
     assert g.velocity_problem([0.5, 0.0, 0.0], here, 10.0, 10.1, ENV, fence) is None
     assert g.velocity_problem([math.nan, 0.0, 0.0], here, 10.0, 10.1, ENV, fence)[0] == "bad_command"
@@ -142,7 +142,7 @@ def test_velocity_gate_rejects_nan_stale_outside_envelope_and_fence():
 
 def test_the_fence_allows_no_motion_for_a_nan_heading():
     """The old order (envelope NaN guard, then the fence's limit_body) let a NaN yaw through."""
-    fence = Geofence(radius_m=1.0)
+    fence = Geofence(radius_m=1.0, lookahead_s=0.5)
     assert np.array_equal(fence.limit_body([0.0, 0.0], math.nan, [0.5, 0.0]), [0.0, 0.0])
     assert np.array_equal(fence.limit([math.nan, 0.0], [0.5, 0.0]), [0.0, 0.0])
 
@@ -179,7 +179,7 @@ def test_joint_writes_clip_targets_scale_torque_and_reject_nan_or_bad_gains():
 
 def test_skill_gate_fence_odometry_and_motors():
     g = gate()
-    fence = Geofence(radius_m=3.0)
+    fence = Geofence(radius_m=3.0, lookahead_s=0.5)
     cool = MotorReadout([40] * 12, [0] * 12, [0] * 12)
     hop_left = plan_skill(SkillCommand("hop", 1.0, 1.0))
     here = odom(t=5.0)
@@ -236,6 +236,7 @@ def test_config_check_refuses_a_bad_fence_at_file_line_col(tmp_path):
     assert load_config(sets=["go2.geofence_polygon_xy_m=[0, 0, 3, 0, 0, 3]"]).go2.geofence_polygon_xy_m
 
 
+@pytest.mark.integration
 def test_aprebot_config_check_exits_2_on_a_bow_tie(tmp_path):
     import subprocess
     import sys
@@ -278,14 +279,14 @@ def test_auto_takes_sport_after_the_window_and_fixed_modes_never_switch():
     s = OdometrySelector("auto", stale_s=0.5, start_window_s=1.0)
     s.offer("sport", odom(1.1), 1.1, 1.1)
     assert s.select(1.1)["source"] == "sport"
-    fixed = OdometrySelector("lio", stale_s=0.5)
+    fixed = OdometrySelector("lio", stale_s=0.5, start_window_s=2.0)
     fixed.offer("lio", odom(0.0), 0.0, 0.0)
     fixed.offer("sport", odom(2.0), 2.0, 2.0)
     assert fixed.select(2.0) is None and fixed.active == "lio" and fixed.current()[1] == 0.0
 
 
 def test_out_of_order_and_jumping_odometry_is_rejected():
-    s = OdometrySelector("lio", stale_s=0.5)
+    s = OdometrySelector("lio", stale_s=0.5, start_window_s=2.0)
     assert s.offer("lio", odom(1.0), 1.0, 1.0) is None
     assert "out of order" in s.offer("lio", odom(0.9), 1.01, 0.9)
     assert "out of order" in s.offer("lio", odom(1.0), 1.02, 1.0)
@@ -636,7 +637,7 @@ def test_the_velocity_gate_fails_closed_on_a_nan_position():
     """Written as conditions that must hold: a NaN anywhere fails them (found by mutating the
     bridge's message checks away: a NaN position passed the old 'reject if' fence test)."""
     g = gate()
-    fence = Geofence(radius_m=1.0)
+    fence = Geofence(radius_m=1.0, lookahead_s=0.5)
     bad = Odometry(10.0, np.array([math.nan, 0.0, 0.3]), np.array([1.0, 0, 0, 0]), np.zeros(3), np.zeros(3))
     g.pose_problem = lambda *a: None  # as if the pose checks were missing
     assert g.velocity_problem([0.0, 0.0, 0.0], bad, 10.0, 10.0, ENV, fence)[0] == "fence"

@@ -26,6 +26,7 @@ import pytest
 from hypothesis import HealthCheck, given, seed, settings
 from hypothesis import strategies as st
 
+from aprebot.config import load_config
 from aprebot.core.frames import Odometry, VelocityCommand
 from aprebot.core.skills import SKILLS, SkillCommand
 from aprebot.robot.envelope import SpeedEnvelope
@@ -288,7 +289,7 @@ def check_lowlevel_sequence(config, events) -> dict:
 _FAST = dict(deadline=None, derandomize=True, database=None, suppress_health_check=[HealthCheck.too_slow,
                                                                                       HealthCheck.data_too_large])
 
-#: Examples per target in the default run (the closing note of issue 22 reports them).
+#: Examples per target in the default run.
 N_FAST = {"sport": 300, "lowlevel": 100, "selector": 600, "gate": 2000}
 
 
@@ -300,12 +301,14 @@ def configs():
                                        "go2.stand_ramp_s=0.2", mode="lowlevel")}
 
 
+@pytest.mark.integration
 @settings(max_examples=N_FAST["sport"], **_FAST)
 @given(events=st.lists(SPORT_EVENT, min_size=5, max_size=60))
 def test_sport_mode_never_sends_a_bad_move(configs, events):
     check_sport_sequence(configs["sport"], events)
 
 
+@pytest.mark.integration
 @settings(max_examples=N_FAST["lowlevel"], **_FAST)
 @given(events=st.lists(LOW_EVENT, min_size=5, max_size=40))
 def test_lowlevel_never_writes_a_bad_lowcmd(configs, events):
@@ -346,13 +349,14 @@ def check_selector(mode, items) -> None:
         assert s.active not in s.discontinuous or now - arrival >= 0  # a jumped source is only ever stale
 
 
+@pytest.mark.integration
 @settings(max_examples=N_FAST["selector"], **_FAST)
 @given(mode=st.sampled_from(["auto", "lio", "sport"]), items=st.lists(ODOM, max_size=25))
 def test_the_odometry_selector_only_returns_good_poses(mode, items):
     check_selector(mode, items)
 
 
-ENV = SpeedEnvelope(1.5, 1.0, 1.0, 2.5, 2.5, 2.0, 5.0, 0.02)
+ENV = SpeedEnvelope(load_config().envelope, 0.02)  # the default envelope at 50 Hz
 
 
 def check_gate(v, p, yaw, scale, age, radius):
@@ -361,8 +365,8 @@ def check_gate(v, p, yaw, scale, age, radius):
     breaks an invariant."""
     from aprebot.robot.go2.gate import fit_envelope
 
-    g = SafetyGate(stale_s=0.5, robot_radius_m=0.35)
-    fence = Geofence(radius_m=radius)
+    g = SafetyGate(stale_s=0.5, robot_radius_m=0.35, motor_temp_limit_c=75.0)
+    fence = Geofence(radius_m=radius, lookahead_s=0.5)
     o = Odometry(10.0, np.array([p[0], p[1], 0.3]), np.array(_quat(yaw, scale)), np.zeros(3), np.zeros(3))
     problem = g.velocity_problem(v, o, 10.0, 10.0 + age, ENV, fence)
     if problem is None:
@@ -376,6 +380,7 @@ def check_gate(v, p, yaw, scale, age, radius):
         assert g.velocity_problem(shaped, o, 10.0, 10.0 + age, ENV, fence) is None, (shaped, o.p)
 
 
+@pytest.mark.integration
 @settings(max_examples=N_FAST["gate"], **_FAST)
 @given(v=st.tuples(speed, speed, speed), p=st.tuples(st.floats(-4, 4), st.floats(-4, 4)), yaw=st.floats(-7, 7),
        scale=quat_scale, age=st.sampled_from([0.0, 0.1, 0.49, 0.6, -0.7, 5.0]), radius=st.floats(0.2, 3.0))

@@ -21,7 +21,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import on_ci
+from testkit import on_ci
 
 if not on_ci():
     pytest.importorskip("cyclonedds")
@@ -86,6 +86,7 @@ def statuses_for(standin, seconds: float) -> list[dict]:
     return out
 
 
+@pytest.mark.integration
 def test_sport_mode_walks_the_last_move_for_its_timeout_then_stands(standin):
     from aprebot_sim.tools.go2_standin import SPORT_MOVE_TIMEOUT_S
 
@@ -113,6 +114,7 @@ def test_sport_mode_walks_the_last_move_for_its_timeout_then_stands(standin):
         assert late[-1]["p"][2] > 0.22
 
 
+@pytest.mark.integration
 def test_lowlevel_servos_hold_the_last_lowcmd_after_the_kill(standin):
     proc = start_bridge(0.0, *LOW)  # standing on the walking policy
     try:

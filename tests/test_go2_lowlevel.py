@@ -11,7 +11,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import on_ci
+from testkit import on_ci
 
 if not on_ci():
     pytest.importorskip("cyclonedds")
@@ -44,6 +44,7 @@ def walking(robot, timeout_s: float = 5.0) -> None:
         robot.wait_tick()
 
 
+@pytest.mark.integration
 def test_forward_command_walks_the_robot_forward_upright(standin):
     robot = bridge(*LOW)
     try:
@@ -69,6 +70,7 @@ def test_forward_command_walks_the_robot_forward_upright(standin):
         robot.close()
 
 
+@pytest.mark.integration
 def test_a_crouch_skill_plays_on_the_joints_and_the_policy_takes_over(standin):
     robot = bridge(*LOW)
     try:
@@ -100,6 +102,7 @@ def test_a_crouch_skill_plays_on_the_joints_and_the_policy_takes_over(standin):
         robot.close()
 
 
+@pytest.mark.integration
 def test_estop_damps_the_joints(standin):
     robot = bridge(*LOW)
     try:
@@ -118,6 +121,7 @@ def test_estop_damps_the_joints(standin):
         robot.close()
 
 
+@pytest.mark.integration
 def test_dry_run_publishes_no_lowcmd(standin):
     robot = bridge(*LOW, dry_run=True)
     try:
@@ -134,6 +138,7 @@ def test_dry_run_publishes_no_lowcmd(standin):
     assert standin.fresh_status()["lowcmds"] == s0["lowcmds"]  # not even the closing damping
 
 
+@pytest.mark.integration
 def test_the_standin_rejects_a_lowcmd_with_a_bad_crc(standin):
     from unitree_sdk2py.core.channel import ChannelPublisher
     from unitree_sdk2py.idl.unitree_go.msg.dds_ import LowCmd_

@@ -10,7 +10,6 @@ import threading
 import numpy as np
 import pytest
 
-from aprebot.config import load_config
 from aprebot.robot.go2.safety import EStop, Geofence, SafetyError, SpeedEnvelope
 
 
@@ -54,11 +53,11 @@ def test_polygon_fence_and_body_frame():
     vb = f.limit_body([2.0, 1.9], math.pi / 2, [1.0, 0.0])
     assert np.allclose(vb, [0.2, 0.0])
     with pytest.raises(SafetyError, match="go2.geofence_polygon_xy_m"):
-        Geofence(polygon_xy_m=[0, 0, 1, 1, 2])
+        Geofence(polygon_xy_m=[0, 0, 1, 1, 2], lookahead_s=0.5)
     with pytest.raises(SafetyError, match="at least 3"):
-        Geofence(polygon_xy_m=[0, 0, 1, 1])
+        Geofence(polygon_xy_m=[0, 0, 1, 1], lookahead_s=0.5)
     with pytest.raises(SafetyError, match="go2.geofence_radius_m"):
-        Geofence(radius_m=0.0)
+        Geofence(radius_m=0.0, lookahead_s=0.5)
 
 
 def test_estop_latches_until_released_explicitly():
@@ -78,22 +77,17 @@ def test_estop_latches_until_released_explicitly():
     assert e.engagements == 2  # eight concurrent engages are one transition
 
 
-def test_go2_config_defaults_build_the_limits():
-    cfg = load_config()
+def test_go2_config_defaults_build_the_limits(cfg):
     g = cfg.go2
     assert g.mode == "sport" and g.dry_run is False and g.interface == "eth0"
-    e = SpeedEnvelope.from_config(cfg, 1.0 / g.control_rate_hz)
-    assert e.max_vx_forward_m_s == cfg.envelope.max_vx_forward_m_s
-    f = Geofence.from_config(g, (1.0, 2.0))
-    assert f.radius_m == g.geofence_radius_m and f.polygon is None
-    poly = load_config(sets=["go2.geofence_polygon_xy_m=[0, 0, 3, 0, 0, 3]"]).go2
-    assert Geofence.from_config(poly, (9.0, 9.0)).polygon.shape == (3, 2)
+    e = SpeedEnvelope(cfg.envelope, 1.0 / g.control_rate_hz)
+    assert e.command_max[0] == cfg.envelope.max_vx_forward_m_s
 
 
 def test_a_body_command_the_fence_leaves_alone_comes_back_bit_for_bit():
     """Well inside the fence, limit_body returns the command itself: no body→world→body round
     trip whose last bits the bridge would read as a fence correction."""
-    f = Geofence(radius_m=3.0, center_xy_m=(0.0, 0.0))
+    f = Geofence(radius_m=3.0, center_xy_m=(0.0, 0.0), lookahead_s=0.5)
     rng = np.random.default_rng(0)
     for _ in range(200):
         v = rng.uniform(-0.5, 0.5, 2)

@@ -17,7 +17,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import on_ci
+from testkit import on_ci
 
 if not on_ci():
     pytest.importorskip("cyclonedds")
@@ -96,6 +96,7 @@ def refused(robot, skill: SkillCommand, reason: str) -> None:
     assert after["lowlevel_phase"] == "walk"
 
 
+@pytest.mark.integration
 def test_lowlevel_states_against_the_standin(standin):
     robot = bridge(*LOW, *FENCE)
     try:

@@ -11,19 +11,16 @@ and the tracker must give the same states and covariances to float precision. fi
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 import pytest
 
-from aprebot.config import load_config
+from aprebot.core.physics import GRAVITY_M_S2 as G_M_S2
 from aprebot.perception.lidar.frontend import Clusters
-from aprebot.perception.lidar.tracker import BoxTracker, TrackerParams
+from test_lidar_perception import box_tracker
 
 kalman = pytest.importorskip("filterpy.kalman")
 common = pytest.importorskip("filterpy.common")
 
-G_M_S2 = 9.81
 
 
 def detection(z: np.ndarray, t_s: float) -> Clusters:
@@ -66,16 +63,16 @@ def measurements(n: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 @pytest.fixture(scope="module")
-def params() -> TrackerParams:
+def params(cfg):
     # no manoeuvre reopening: that is the tracker's own addition to the textbook filter
-    return dataclasses.replace(TrackerParams.from_config(load_config()), maneuver_nis=1e12)
+    return cfg.with_sets(["lidar_tracking.maneuver_nis=1.0e+12"])
 
 
-def lockstep_cv(tracker_params: TrackerParams, filter_params: TrackerParams, t, z):
-    """Run a tracker with ``tracker_params`` and filterpy's constant-velocity filter with
-    ``filter_params``'s noises on the same measurements; yield (k, tracker, kf) after each update."""
-    tracker = BoxTracker(tracker_params)
-    fp = filter_params
+def lockstep_cv(tracker_cfg, filter_cfg, t, z):
+    """Run a tracker with the settings of ``tracker_cfg`` and filterpy's constant-velocity filter
+    with ``filter_cfg``'s noises on the same measurements; yield (k, tracker, kf) after each update."""
+    tracker = box_tracker(tracker_cfg)
+    fp = filter_cfg.lidar_tracking
     q = np.array([fp.accel_noise_xy_m_s2, fp.accel_noise_xy_m_s2, fp.accel_noise_z_m_s2]) ** 2
     r = np.array([fp.meas_noise_xy_m, fp.meas_noise_xy_m, fp.meas_noise_z_m]) ** 2
     kf = filterpy_cv(q, r, z[0], fp.init_vel_sigma_m_s)
@@ -114,11 +111,12 @@ def test_the_ballistic_height_filter_matches_filterpy_with_gravity_as_a_control_
     t = np.cumsum(np.r_[0.0, rng.uniform(0.04, 0.06, 14)])
     true = np.column_stack([-5.0 + 6.0 * t, 1.0 + 0.5 * t, 1.5 + 3.0 * t - 0.5 * G_M_S2 * t ** 2])
     z = true + rng.normal(0.0, [0.05, 0.05, 0.08], true.shape)
-    tracker = BoxTracker(params)
-    qb, rz = params.accel_noise_ballistic_m_s2 ** 2, params.meas_noise_z_m ** 2
+    tracker = box_tracker(params)
+    lt = params.lidar_tracking
+    qb, rz = lt.accel_noise_ballistic_m_s2 ** 2, lt.meas_noise_z_m ** 2
     kf = kalman.KalmanFilter(dim_x=2, dim_z=1, dim_u=1)
     kf.x = np.array([z[0, 2], 0.0])
-    kf.P = np.diag([rz, params.init_vel_sigma_m_s ** 2])
+    kf.P = np.diag([rz, lt.init_vel_sigma_m_s ** 2])
     kf.H = np.array([[1.0, 0.0]])
     kf.R = np.array([[rz]])
     tracker.step(detection(z[0], t[0]))
@@ -139,7 +137,7 @@ def test_the_comparison_would_catch_a_wrong_process_noise(params):
     """The same run with the tracker's process noise doubled parts from filterpy's: the check above
     compares something that can differ."""
     t, z = measurements(20, 0)
-    noisy = dataclasses.replace(params, accel_noise_xy_m_s2=2 * params.accel_noise_xy_m_s2)
+    noisy = params.with_sets([f"lidar_tracking.accel_noise_xy_m_s2={2 * params.lidar_tracking.accel_noise_xy_m_s2!r}"])
     for k, tracker, kf in lockstep_cv(noisy, params, t, z):
         pass
     assert abs(tracker.P[0, 0, 2] - kf.P[1, 1]) > 0.05 * kf.P[1, 1]

@@ -148,11 +148,9 @@ def test_learned_is_registered_and_reads_the_config(tmp_path):
     assert policy.path == path and policy.act(_obs()).skill.name == "jump"
 
 
-def test_fixed_skill_reflexes_plan_their_skill():
-    from aprebot.config import load_config
+def test_fixed_skill_reflexes_plan_their_skill(cfg):
     from aprebot.decision.reflex import FixedSkillReflex
 
-    cfg = load_config()
     crouch = REFLEX_POLICIES["fixed_crouch"](cfg)
     assert crouch.act(_obs(ttc=0.5)).skill is None  # planned, not yet
     assert crouch.act(_obs(ttc=0.3)).skill == SkillCommand("crouch", 1.0, 1.0)

@@ -6,7 +6,6 @@ plus the pipeline's pieces (deskew, DBSCAN, voxels, IoU, gate, Kalman) against s
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -16,10 +15,10 @@ from structlog.testing import capture_logs
 
 from aprebot.config import load_config
 from aprebot.perception.lidar.pipeline import LidarPerception
-from aprebot.perception.lidar.frontend import (Clusters, FilterParams, PoseBuffer, dbscan, filter_points, register,
+from aprebot.perception.lidar.frontend import (Clusters, PoseBuffer, dbscan, filter_points, register,
                                                voxel_downsample)
 from aprebot.core.geometry import box_iou
-from aprebot.perception.lidar.tracker import BoxTracker, TrackerParams, association_cost
+from aprebot.perception.lidar.tracker import BoxTracker, association_cost
 from aprebot.core.frames import LidarFrame, Odometry, rig_from_config
 from aprebot.core.transforms import yaw_to_quat
 
@@ -29,13 +28,8 @@ RANGE_NOISE_M = 0.02   # σ of the point noise (the simulator's MID-360 range no
 
 
 @pytest.fixture(scope="module")
-def config():
-    return load_config()
-
-
-@pytest.fixture(scope="module")
-def rig(config):
-    return rig_from_config(config)
+def rig(cfg):
+    return rig_from_config(cfg)
 
 
 def odom_at(t_s: float, yaw_rad: float = 0.0, yaw_rate: float = 0.0) -> Odometry:
@@ -239,11 +233,11 @@ def walker(y: float = 3.0, x0: float = -1.5, v: float = 1.0) -> Cylinder:
 # ------------------------------------------------------------------------ moving objects
 
 
-def test_a_walking_person_gives_one_track_with_its_velocity_position_and_radius(config, rig):
+def test_a_walking_person_gives_one_track_with_its_velocity_position_and_radius(cfg, rig):
     person = walker()
-    perception = LidarPerception(config, rig)
+    perception = LidarPerception(cfg, rig)
     seen = []  # (t, id, p, v, r) at every tick from 1 s on
-    for t, out, _ in run_scene(perception, Scene(config, [person]), 3.0):
+    for t, out, _ in run_scene(perception, Scene(cfg, [person]), 3.0):
         if t >= 1.0 - 1e-9:
             assert len(out.lidar) == 1, f"t={t:.2f}: {len(out.lidar)} tracks reported"
             seen.append((t, int(out.lidar.ids[0]), out.lidar.p[0], out.lidar.v[0], float(out.lidar.r[0])))
@@ -262,13 +256,13 @@ def test_a_walking_person_gives_one_track_with_its_velocity_position_and_radius(
     assert abs(v[:, 0].mean() - 1.0) < 0.1 and abs(v[:, 1].mean()) < 0.1
     stats = perception.stats()
     assert stats["tracks_births"] == 1 and stats["tracks_confirmed"] == 1
-    assert stats["lidar_frames_used"] == frames_in(config, 3.0) and stats["lidar_frames_bad"] == 0
+    assert stats["lidar_frames_used"] == frames_in(cfg, 3.0) and stats["lidar_frames_bad"] == 0
 
 
-def test_a_person_is_confirmed_within_half_a_second_of_the_first_frame(config, rig):
-    perception = LidarPerception(config, rig)
-    first = next(t for t, out, _ in run_scene(perception, Scene(config, [walker()]), 2.0) if len(out.lidar))
-    assert first <= 1.0 / config.lidar.rate_hz + 0.5  # from the first frame: a few hits and the motion test
+def test_a_person_is_confirmed_within_half_a_second_of_the_first_frame(cfg, rig):
+    perception = LidarPerception(cfg, rig)
+    first = next(t for t, out, _ in run_scene(perception, Scene(cfg, [walker()]), 2.0) if len(out.lidar))
+    assert first <= 1.0 / cfg.lidar.rate_hz + 0.5  # from the first frame: a few hits and the motion test
 
 
 CROSSINGS = {
@@ -314,10 +308,11 @@ def check_ids_kept_through_a_crossing(config, rig, objects, dims: int, seed: int
             assert d < 0.25
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("case", sorted(CROSSINGS))
-def test_two_obstacles_crossing_keep_their_ids(config, rig, case):
+def test_two_obstacles_crossing_keep_their_ids(cfg, rig, case):
     for seed in (1, 2, 3):  # a few noise draws: an association that swaps now and then fails here
-        check_ids_kept_through_a_crossing(config, rig, CROSSINGS[case](), 3 if case == "different_heights" else 2,
+        check_ids_kept_through_a_crossing(cfg, rig, CROSSINGS[case](), 3 if case == "different_heights" else 2,
                                           seed=seed)
 
 
@@ -343,6 +338,7 @@ STATIC_BOXES = (lambda: cube(), lambda: Box(c=(2.0, -1.5), size=(0.5, 0.5, 0.5),
                 lambda: Box(c=(-1.6, 1.7), size=(0.6, 0.6, 0.6), n=240))
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("sets", [[], ["lidar_tracking.static_map=false"]], ids=["default", "motion_filter_alone"])
 def test_a_static_box_is_never_reported(rig, sets):
     config = load_config(sets=sets)
@@ -359,31 +355,35 @@ def test_the_static_box_scene_would_catch_a_broken_motion_filter(rig):
     assert n > 150  # reported from its confirmation on: the scene tests the filter, not the detector
 
 
-def test_a_long_wall_is_never_reported(config, rig):
+@pytest.mark.integration
+def test_a_long_wall_is_never_reported(cfg, rig):
     wall = Box(c=(0.0, 3.0), size=(6.0, 0.15, 1.2), n=1500)  # 6 m long, 3 m in front
-    n, _ = reported_ticks(config, rig, [wall], 5.0)
+    n, _ = reported_ticks(cfg, rig, [wall], 5.0)
     assert n == 0, f"the wall was reported on {n} ticks"
 
 
-def test_a_short_wall_panel_is_never_reported(config, rig):
+@pytest.mark.integration
+def test_a_short_wall_panel_is_never_reported(cfg, rig):
     # a 1.5 m panel, shorter than max_cluster_size_m and long and thin enough for the elongation
     # rule (which reports a cluster by its point nearest the sensor: a poked stick's tip)
     panel = Box(c=(0.0, 3.0), size=(1.5, 0.15, 1.2), n=475)
-    n, _ = reported_ticks(config, rig, [panel], 5.0)
+    n, _ = reported_ticks(cfg, rig, [panel], 5.0)
     assert n == 0, f"the panel was reported on {n} ticks"
 
 
-def test_random_clutter_points_are_never_reported(config, rig):
-    n, perception = reported_ticks(config, rig, [], 5.0, noise_points=200)
+@pytest.mark.integration
+def test_random_clutter_points_are_never_reported(cfg, rig):
+    n, perception = reported_ticks(cfg, rig, [], 5.0, noise_points=200)
     assert n == 0, f"noise was reported on {n} ticks"
-    assert perception.stats()["lidar_frames_used"] == frames_in(config, 5.0)
+    assert perception.stats()["lidar_frames_used"] == frames_in(cfg, 5.0)
 
 
-def test_random_clutter_points_leave_the_person_as_the_only_track(config, rig):
+@pytest.mark.integration
+def test_random_clutter_points_leave_the_person_as_the_only_track(cfg, rig):
     person = walker()
-    perception = LidarPerception(config, rig)
+    perception = LidarPerception(cfg, rig)
     ids = set()
-    for t, out, _ in run_scene(perception, Scene(config, [person], noise_points=200), 3.0):
+    for t, out, _ in run_scene(perception, Scene(cfg, [person], noise_points=200), 3.0):
         if t >= 1.0:
             assert len(out.lidar) == 1, f"t={t:.2f}: {len(out.lidar)} tracks"
             # (a stray point joining the person's cluster may shift it a little)
@@ -422,8 +422,9 @@ def run_pause(config, rig, t_end_s: float = 9.0):
     return objects, rows
 
 
-def test_a_person_who_stops_near_the_robot_keeps_one_id_and_is_reported_all_along(config, rig):
-    objects, rows = run_pause(config, rig)
+@pytest.mark.integration
+def test_a_person_who_stops_near_the_robot_keeps_one_id_and_is_reported_all_along(cfg, rig):
+    objects, rows = run_pause(cfg, rig)
     person = objects[0]
     assert np.hypot(*person.center(4.0)[:2]) < 2.0  # the pause is within 2 m of the robot
     first = next(t for t, out in rows if len(out.lidar))
@@ -444,6 +445,7 @@ def test_a_person_who_stops_near_the_robot_keeps_one_id_and_is_reported_all_alon
     assert out.lidar.v[0, 0] > 0.5
 
 
+@pytest.mark.integration
 def test_the_pause_scene_would_catch_a_tracker_that_drops_a_still_person(rig):
     """Without the keep (the behaviour before it) the person is lost while standing and comes back
     under a new id: the scene tests the keep, not luck."""
@@ -453,30 +455,30 @@ def test_the_pause_scene_would_catch_a_tracker_that_drops_a_still_person(rig):
     assert len({int(i) for _, out in rows for i in out.lidar.ids}) >= 2
 
 
-def test_a_person_who_stops_far_from_the_robot_is_let_go(config, rig):
+@pytest.mark.integration
+def test_a_person_who_stops_far_from_the_robot_is_let_go(cfg, rig):
     """The keep is for what stands near the robot: a person who stops 5 m away is dropped (as
     static as a box once it stands) and is reported again only when it walks on."""
     person = Pauser(p0=(-3.0, 5.0), v=(1.0, 0.0), r=0.25, h=1.7, t_stop=2.5, t_go=7.5)
-    perception = LidarPerception(config, rig)
-    seen = {round(t, 2): len(out.lidar) for t, out, _ in run_scene(perception, Scene(config, [person], seed=2), 8.5)}
+    perception = LidarPerception(cfg, rig)
+    seen = {round(t, 2): len(out.lidar) for t, out, _ in run_scene(perception, Scene(cfg, [person], seed=2), 8.5)}
     assert seen[2.0] == 1 and seen[7.0] == 0
 
 
-def test_a_track_that_never_moved_far_is_not_kept(config):
+def test_a_track_that_never_moved_far_is_not_kept(cfg):
     """Clutter that flickered into a track (confirmed and dynamic, but it never went anywhere) is no
     person who walked in: the keep needs keep_still_min_travel_m of travel from where it was born."""
-    params = TrackerParams.from_config(config)
-    tracker = BoxTracker(params)
+    tracker = box_tracker(cfg)
     rng = np.random.default_rng(3)
     for k in range(12):  # jitters in place by ±0.1 m
         tracker.step(clusters([[1.0 + rng.uniform(-0.1, 0.1), 1.0, 0.9]], t_s=0.05 * k), robot_xy_m=[0.0, 0.0])
     tracker.confirmed[:], tracker.dynamic[:] = True, True
     assert not tracker.kept_still().any()
-    walked = BoxTracker(params)
+    walked = box_tracker(cfg)
     for k in range(12):  # walks 1.1 m toward the robot at 2 m/s
         walked.step(clusters([[3.0 - 0.1 * k, 1.0, 0.9]], t_s=0.05 * k), robot_xy_m=[0.0, 0.0])
     assert walked.confirmed.all() and walked.dynamic.all() and walked.kept_still().all()
-    far = BoxTracker(params)
+    far = box_tracker(cfg)
     for k in range(12):
         far.step(clusters([[5.0 - 0.1 * k, 3.0, 0.9]], t_s=0.05 * k), robot_xy_m=[0.0, 0.0])
     assert far.dynamic.all() and not far.kept_still().any()  # 4.6 m away: beyond keep_still_radius_m
@@ -515,14 +517,15 @@ def person_coverage(config, rig, objects, t_end_s: float, seed: int = 0):
 MATCH_SLOW_M = 0.5  # a track this close (xy) to the person's centre is the person's (eval-perception's match)
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("speed", [0.15, 0.3])
-def test_a_slow_walker_from_behind_is_tracked_within_1_5_s_of_coming_within_4_m_and_never_dropped(config, rig, speed):
+def test_a_slow_walker_from_behind_is_tracked_within_1_5_s_of_coming_within_4_m_and_never_dropped(cfg, rig, speed):
     """A person standing 4.6 m behind the robot (its cells age meanwhile) walks straight at it from
     t = 1 s: reported within 1.5 s of coming within 4 m, and from then on at every tick, under one
     id, at about its speed, with no other track."""
     person = Stroller(p0=(-4.6, 0.15), v=(speed, 0.0), t_start=1.0)
     t_near = 1.0 + 0.6 / speed  # within 4 m from here
-    rows = person_coverage(config, rig, [person], t_near + 3.0)
+    rows = person_coverage(cfg, rig, [person], t_near + 3.0)
     first = next((t for t, on, *_ in rows if on), math.inf)
     assert first <= t_near + 1.5, f"first tracked at {first:.2f} s, within 4 m at {t_near:.2f} s"
     after = [r for r in rows if r[0] >= first]
@@ -534,12 +537,13 @@ def test_a_slow_walker_from_behind_is_tracked_within_1_5_s_of_coming_within_4_m_
     assert abs(np.mean(v[:, 0]) - speed) < 0.1 and abs(np.mean(v[:, 1])) < 0.1, np.mean(v, axis=0)
 
 
-def test_a_slow_walker_crossing_beside_the_robot_is_never_dropped(config, rig):
+@pytest.mark.integration
+def test_a_slow_walker_crossing_beside_the_robot_is_never_dropped(cfg, rig):
     """The hardest case for the static map: a person at 0.15 m/s walking across the line of sight
     2.5 m from the robot, whose seen side slides along itself (a cell stays under it for ~4 s):
     tracked within 2 s and never dropped after."""
     person = Stroller(p0=(-0.6, 2.5), v=(0.15, 0.0))
-    rows = person_coverage(config, rig, [person], 8.0, seed=1)
+    rows = person_coverage(cfg, rig, [person], 8.0, seed=1)
     first = next((t for t, on, *_ in rows if on), math.inf)
     assert first <= 2.0, f"first tracked at {first:.2f} s"
     dropped = [round(t, 2) for t, on, *_ in rows if t >= first and not on]
@@ -547,6 +551,7 @@ def test_a_slow_walker_crossing_beside_the_robot_is_never_dropped(config, rig):
     assert all(other == 0 for _, _, other, *_ in rows)
 
 
+@pytest.mark.integration
 def test_the_slow_walker_scene_would_catch_a_tracker_without_the_slow_test(rig):
     """With the slow test off (its displacement out of reach) the 0.15 m/s walker is not reported
     for most of the time: the scene tests the slow test, not the 0.5 s one."""
@@ -556,13 +561,14 @@ def test_the_slow_walker_scene_would_catch_a_tracker_without_the_slow_test(rig):
     assert sum(on for _, on, *_ in rows) < 0.5 * len(rows)
 
 
-def test_a_box_partly_hidden_by_a_passer_by_is_never_reported(config, rig):
+@pytest.mark.integration
+def test_a_box_partly_hidden_by_a_passer_by_is_never_reported(cfg, rig):
     """A person walking past between the robot and a box hides a part of it that slides across it
     (the box's centroid shifts with the shadow): the person is reported, the box never."""
     box = Box(c=(3.5, 0.3), size=(0.8, 0.8, 0.8), n=400)
     person = Stroller(p0=(2.0, -2.5), v=(0.0, 0.6), t_start=0.5)
-    perception = LidarPerception(config, rig)
-    for t, out, _ in run_scene(perception, Scene(config, [box, person], seed=5), 9.0):
+    perception = LidarPerception(cfg, rig)
+    for t, out, _ in run_scene(perception, Scene(cfg, [box, person], seed=5), 9.0):
         for p in out.lidar.p:
             assert np.hypot(*(p[:2] - box.center(t)[:2])) > 0.6, f"t={t:.2f}: the box was reported at {p}"
 
@@ -570,16 +576,17 @@ def test_a_box_partly_hidden_by_a_passer_by_is_never_reported(config, rig):
 # ------------------------------------------------------------------------ the static map, exported
 
 
-def test_the_static_map_exports_low_background_near_the_robot(config, rig):
+@pytest.mark.integration
+def test_the_static_map_exports_low_background_near_the_robot(cfg, rig):
     near = Box(c=(1.5, 0.0), size=(0.4, 0.4, 0.5), n=200)
     far = Box(c=(-5.0, 0.0), size=(0.6, 0.6, 0.6), n=200)       # beyond static_export_radius_m
     shelf = Box(c=(0.0, -1.8), size=(0.6, 0.4, 0.2), n=150, z0=1.0)  # above static_export_max_height_m
     person = walker(y=2.0)                                         # walks past: never background
-    lt = config.lidar_tracking
+    lt = cfg.lidar_tracking
     assert np.hypot(*far.c) > lt.static_export_radius_m and shelf.z0 > lt.static_export_max_height_m
-    perception = LidarPerception(config, rig)
+    perception = LidarPerception(cfg, rig)
     out_at = {}
-    for t, out, _ in run_scene(perception, Scene(config, [near, far, shelf, person], seed=1), 4.0):
+    for t, out, _ in run_scene(perception, Scene(cfg, [near, far, shelf, person], seed=1), 4.0):
         out_at[round(t, 2)] = out
     assert len(out_at[1.0].static_xy) == 0  # nothing has stood long enough yet
     cells = out_at[3.98].static_xy
@@ -592,6 +599,7 @@ def test_the_static_map_exports_low_background_near_the_robot(config, rig):
     assert len(np.unique(cells, axis=0)) == len(cells)  # each column once
 
 
+@pytest.mark.integration
 def test_the_static_map_export_follows_its_radius_and_height(rig):
     near = Box(c=(1.5, 0.0), size=(0.4, 0.4, 0.5), n=200)
     shelf = Box(c=(0.0, -1.8), size=(0.6, 0.4, 0.2), n=150, z0=1.0)
@@ -614,7 +622,7 @@ def test_the_static_map_export_follows_its_radius_and_height(rig):
 # ------------------------------------------------------------------------ fast movers
 
 
-def test_a_fast_ball_is_reported_within_a_tenth_of_a_second_of_its_first_frame(config, rig):
+def test_a_fast_ball_is_reported_within_a_tenth_of_a_second_of_its_first_frame(cfg, rig):
     """A ball flying at 6 m/s 1.2 m up: three detections on one path, off the ground and quick,
     confirm it and make it dynamic (the person's way — four hits, then the motion test over
     four more — takes 0.3 s)."""
@@ -626,19 +634,19 @@ def test_a_fast_ball_is_reported_within_a_tenth_of_a_second_of_its_first_frame(c
                 return t, float(np.linalg.norm(out.lidar.v[0] - np.asarray(ball.v)))
         return math.inf, math.inf
 
-    period = 1.0 / config.lidar.rate_hz
+    period = 1.0 / cfg.lidar.rate_hz
     first_frame = period  # the first frame comes on the first tick after its scan
-    t, err = first_report(config)
+    t, err = first_report(cfg)
     assert t <= first_frame + 2 * period + 0.03, t
     assert err < 2.0  # its velocity is already about right
     slow, _ = first_report(load_config(sets=["lidar_tracking.fast_speed_m_s=100"]))
     assert slow > t + 0.1  # without the fast rule it waits for the motion test
 
 
-def test_the_ballistic_height_follows_a_bounce(config):
+def test_the_ballistic_height_follows_a_bounce(cfg):
     """A ball dropping from 1.5 m with 4 m/s forward, bouncing with restitution 0.6, seen at 20 Hz
     (noise-free centres): the reported vertical velocity follows it through the bounce."""
-    e, g, r = config.lidar_tracking.bounce_restitution, 9.81, 0.12
+    e, g, r = cfg.lidar_tracking.bounce_restitution, 9.81, 0.12
 
     def truth(t: float) -> tuple[float, float]:
         t_hit = math.sqrt(2 * (1.5 - r) / g)
@@ -648,7 +656,7 @@ def test_the_ballistic_height_follows_a_bounce(config):
         s = t - t_hit
         return r + vo * s - 0.5 * g * s * s, vo - g * s
 
-    tracker = BoxTracker(TrackerParams.from_config(config))
+    tracker = box_tracker(cfg)
     errs = []
     for k in range(14):
         t = 0.05 * k
@@ -719,12 +727,12 @@ def run_with_bad_frames(config, rig, bad: dict, t_end_s: float = 2.5):
 
 
 @pytest.mark.parametrize("kind", sorted(BAD_FRAMES))
-def test_a_bad_frame_is_survived_counted_logged_and_the_track_coasts(config, rig, kind):
+def test_a_bad_frame_is_survived_counted_logged_and_the_track_coasts(cfg, rig, kind):
     make, reason = BAD_FRAMES[kind]
-    period = 1.0 / config.lidar.rate_hz
+    period = 1.0 / cfg.lidar.rate_hz
     j_bad = int(round(1.5 / period))  # a frame once the person is tracked
     with capture_logs() as logs:
-        perception, person, scene, rows = run_with_bad_frames(config, rig, {j_bad: make})
+        perception, person, scene, rows = run_with_bad_frames(cfg, rig, {j_bad: make})
     k_bad = next(k for k, r in enumerate(rows) if r[2] == j_bad)
     k_next = next(k for k, r in enumerate(rows) if r[2] == j_bad + 1)
     before = rows[k_bad - 1][1].lidar
@@ -751,18 +759,18 @@ def test_a_bad_frame_is_survived_counted_logged_and_the_track_coasts(config, rig
         assert skipped[0]["log_level"] == "warning"
 
 
-def test_the_tracker_misses_once_per_bad_frame_and_is_updated_on_the_next_good_one(config, rig):
-    period = 1.0 / config.lidar.rate_hz
+def test_the_tracker_misses_once_per_bad_frame_and_is_updated_on_the_next_good_one(cfg, rig):
+    period = 1.0 / cfg.lidar.rate_hz
     j_bad = int(round(1.5 / period))
     bad = {j_bad: _empty, j_bad + 1: _nan}
-    scene = Scene(config, [walker()])
-    perception = LidarPerception(config, rig)
+    scene = Scene(cfg, [walker()])
+    perception = LidarPerception(cfg, rig)
     misses = {}  # frame index -> misses of the confirmed tracks right after it
     delivered = []
 
     def replace(j, t, frame):
         delivered.append(j)
-        return bad[j](frame, j, period, config) if j in bad else frame
+        return bad[j](frame, j, period, cfg) if j in bad else frame
 
     for _, _, got in run_scene(perception, scene, 2.0, replace=replace):
         if got:
@@ -773,15 +781,15 @@ def test_the_tracker_misses_once_per_bad_frame_and_is_updated_on_the_next_good_o
     assert misses[j_bad + 2] == [0]  # the next good frame updates it
 
 
-def test_partly_non_finite_points_are_dropped_and_the_frame_is_used(config, rig):
+def test_partly_non_finite_points_are_dropped_and_the_frame_is_used(cfg, rig):
     def some_nan(frame, j, period, cfg):
         pts = frame.points.copy()
         pts[::3] = np.nan  # a third of the returns
         pts[1::7, 2] = np.inf
         return LidarFrame(frame.t_s, pts, frame.t_offset_s, frame.intensity)
 
-    j_bad = int(round(1.5 * config.lidar.rate_hz))
-    perception, person, _, rows = run_with_bad_frames(config, rig, {j_bad: some_nan}, 2.0)
+    j_bad = int(round(1.5 * cfg.lidar.rate_hz))
+    perception, person, _, rows = run_with_bad_frames(cfg, rig, {j_bad: some_nan}, 2.0)
     stats = perception.stats()
     assert stats["lidar_frames_bad"] == 0 and stats["lidar_points_nonfinite"] > 0
     assert perception.pipeline.tracker.misses.min() == 0
@@ -789,17 +797,18 @@ def test_partly_non_finite_points_are_dropped_and_the_frame_is_used(config, rig)
     assert len(ids) == 1 and len(next(iter(ids))) == 1
 
 
-def test_a_run_of_bad_frames_up_to_the_coast_limit_is_survived_and_beyond_it_the_track_dies(config, rig):
-    period = 1.0 / config.lidar.rate_hz
+@pytest.mark.integration
+def test_a_run_of_bad_frames_up_to_the_coast_limit_is_survived_and_beyond_it_the_track_dies(cfg, rig):
+    period = 1.0 / cfg.lidar.rate_hz
     j0 = int(round(1.5 / period))
     # out of order right after a frame that moved the last stamp on (the truncated one)
     kinds = [BAD_FRAMES[k][0] for k in ("all_nan", "empty", "truncated", "out_of_order", "stale", "nan_stamp")]
-    limit = LidarPerception(config, rig).pipeline.tracker.params.max_coast_frames
+    limit = LidarPerception(cfg, rig).pipeline.tracker.frames.max_coast_frames
     assert limit >= 1
 
     def ids_after(n_bad: int) -> tuple[set, set, dict]:
         bad = {j0 + i: kinds[i % len(kinds)] for i in range(n_bad)}
-        perception, _, _, rows = run_with_bad_frames(config, rig, bad, 1.5 + n_bad * period + 1.0)
+        perception, _, _, rows = run_with_bad_frames(cfg, rig, bad, 1.5 + n_bad * period + 1.0)
         k_first = next(k for k, r in enumerate(rows) if r[2] == j0)
         before = {int(i) for t, out, _ in rows[:k_first] if t >= 1.0 for i in out.lidar.ids}
         after = {int(i) for t, out, _ in rows[-10:] for i in out.lidar.ids}
@@ -950,14 +959,14 @@ def test_voxel_downsample_keeps_one_centroid_and_mean_time_per_voxel():
 
 
 @pytest.mark.parametrize("yaw", [0.0, 0.6, -2.4])
-def test_a_self_box_larger_than_a_metre_removes_every_point_inside_it(yaw):
+def test_a_self_box_larger_than_a_metre_removes_every_point_inside_it(yaw, cfg):
     """The self box is the configured one, however large: points inside it but more than 1 m from
     the body horizontally are the robot's too (a ±1 m pre-filter used to keep them), and points
     just outside it stay; with the body yawed as well."""
     config = load_config(sets=["lidar_tracking.self_box_min_m=[-1.6, -1.3, -0.45]",
                                "lidar_tracking.self_box_max_m=[1.8, 1.3, 0.2]"])
-    fp = FilterParams.from_config(config)
-    assert fp.self_box_min_m == (-1.6, -1.3, -0.45) and fp.self_box_max_m == (1.8, 1.3, 0.2)
+    lt = config.lidar_tracking
+    assert lt.self_box_min_m == (-1.6, -1.3, -0.45) and lt.self_box_max_m == (1.8, 1.3, 0.2)
     odom = odom_at(0.0, yaw)
     wfb = odom.world_from_body
     inside_b = np.array([[1.7, 0.0, 0.0], [-1.5, 1.2, 0.1], [1.2, -1.25, -0.1], [0.5, 0.5, 0.0]])
@@ -965,10 +974,10 @@ def test_a_self_box_larger_than_a_metre_removes_every_point_inside_it(yaw):
     pts_w = wfb.apply(np.r_[inside_b, outside_b])
     far = np.maximum(np.abs(pts_w[:, 0] - odom.p[0]), np.abs(pts_w[:, 1] - odom.p[1])) > 1.0
     assert far[:3].all()  # beyond what the old ±1 m pre-filter looked at
-    keep = filter_points(pts_w, np.asarray(odom.p, dtype=float), wfb, 0.0, fp)
+    keep = filter_points(pts_w, np.asarray(odom.p, dtype=float), wfb, 0.0, lt)
     assert keep.tolist() == [False] * 4 + [True] * 4
     # the default box (0.40 m ahead of the body origin) removes a point inside it, keeps one just ahead of it
-    default = FilterParams.from_config(load_config())
+    default = cfg.lidar_tracking
     keep = filter_points(wfb.apply(np.array([[0.3, 0.1, 0.0], [0.5, 0.0, 0.0]])), np.asarray(odom.p, dtype=float),
                          wfb, 0.0, default)
     assert keep.tolist() == [False, True]
@@ -982,6 +991,11 @@ def test_box_iou_identical_disjoint_touching_and_half_overlapping():
     assert iou.shape == (1, 4)
     assert iou[0].tolist() == pytest.approx([1.0, 0.0, 0.0, 1.0 / 3.0])  # half overlap: 0.5 / 1.5
     assert box_iou(b_min, b_max, a_min, a_max)[:, 0].tolist() == pytest.approx(iou[0].tolist())  # symmetric
+
+
+def box_tracker(cfg) -> BoxTracker:
+    """A tracker with the settings of ``cfg`` (its ``lidar_tracking`` at ``lidar.rate_hz``)."""
+    return BoxTracker(cfg.lidar_tracking, cfg.lidar.rate_hz, cfg.inputs.max_track_speed_m_s)
 
 
 def clusters(centers, radius=0.25, half_h=0.8, t_s=0.0) -> Clusters:
@@ -1004,14 +1018,13 @@ def test_association_cost_is_the_paper_cost_and_forbids_pairs_beyond_the_gate():
     assert cost[0, 3] == pytest.approx(-1.0)  # the same box: −IoU only
 
 
-def test_a_detection_beyond_the_gate_starts_a_new_track_instead_of_moving_the_old_one(config):
-    params = TrackerParams.from_config(config)
-    tracker = BoxTracker(params)
+def test_a_detection_beyond_the_gate_starts_a_new_track_instead_of_moving_the_old_one(cfg):
+    tracker = box_tracker(cfg)
     for k in range(5):
         tracker.step(clusters([[0.0, 3.0, 0.9]], t_s=0.1 * k))
     assert len(tracker) == 1 and tracker.confirmed.all()
     first = int(tracker.ids[0])
-    tracker.step(clusters([[params.gate_m + 0.2, 3.0, 0.9]], t_s=0.5))
+    tracker.step(clusters([[cfg.lidar_tracking.gate_m + 0.2, 3.0, 0.9]], t_s=0.5))
     assert len(tracker) == 2
     old = tracker.ids.tolist().index(first)
     assert tracker.misses[old] == 1 and tracker.x_p[old][:2] == pytest.approx([0.0, 3.0], abs=0.05)
@@ -1036,14 +1049,14 @@ def steady_state_velocity_var(q: float, r: float, dt: float) -> tuple[float, flo
     return float(P[1, 1]), float(E[1, 1])
 
 
-def test_kalman_converges_to_the_true_velocity_of_a_noisy_constant_velocity_target(config):
+def test_kalman_converges_to_the_true_velocity_of_a_noisy_constant_velocity_target(cfg):
     v_true = np.array([1.2, -0.6, 0.0])
     rng = np.random.default_rng(7)
     rate, sigma = 10.0, 0.05  # detections at 10 Hz, 5 cm of noise on every centre (the configured σ)
     n_frames = 60
 
-    def run(params: TrackerParams) -> tuple[np.ndarray, BoxTracker]:
-        tracker = BoxTracker(params)
+    def run(config) -> tuple[np.ndarray, BoxTracker]:
+        tracker = box_tracker(config)
         est = []
         for k in range(n_frames):
             t = k / rate
@@ -1053,8 +1066,8 @@ def test_kalman_converges_to_the_true_velocity_of_a_noisy_constant_velocity_targ
             est.append(tracker.x_v[0].copy())
         return np.array(est), tracker
 
-    params = TrackerParams.from_config(config)
-    est, tracker = run(params)
+    params = cfg.lidar_tracking
+    est, tracker = run(cfg)
     assert tracker.confirmed[0] and tracker.dynamic[0]
     late = est[20:]
     assert np.abs(late.mean(axis=0) - v_true).max() < 0.1  # unbiased once settled
@@ -1067,9 +1080,9 @@ def test_kalman_converges_to_the_true_velocity_of_a_noisy_constant_velocity_targ
     assert np.all(spread > 0.6 * math.sqrt(actual)) and np.all(spread < 1.5 * math.sqrt(actual)), \
         (spread, math.sqrt(actual))
     # with little process noise it settles tightly on the true velocity
-    quiet = dataclasses.replace(params, accel_noise_xy_m_s2=0.2, accel_noise_z_m_s2=0.2)
+    quiet = cfg.with_sets(["lidar_tracking.accel_noise_xy_m_s2=0.2", "lidar_tracking.accel_noise_z_m_s2=0.2"])
     est, tracker = run(quiet)
-    claimed, _ = steady_state_velocity_var(0.2 ** 2, quiet.meas_noise_xy_m ** 2, 1.0 / rate)
+    claimed, _ = steady_state_velocity_var(0.2 ** 2, quiet.lidar_tracking.meas_noise_xy_m ** 2, 1.0 / rate)
     assert tracker.P[0, 0, 2] == pytest.approx(claimed, rel=0.05)
     assert np.abs(est[-1] - v_true).max() < 0.1
     assert np.abs(est[40:].mean(axis=0) - v_true).max() < 0.05

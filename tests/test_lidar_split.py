@@ -7,24 +7,24 @@ past clutter or swinging a hand make no fast track."""
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
 
 from aprebot.config import load_config
 from aprebot.core.frames import rig_from_config
-from aprebot.perception.lidar.ballistic import G_M_S2
+from aprebot.core.physics import GRAVITY_M_S2 as G_M_S2
 from aprebot.perception.lidar.pipeline import LidarPerception
-from aprebot.perception.lidar.split import SplitParams, split_at_hand
-from test_lidar_perception import Box, Cylinder, Scene, Sphere, config, rig, run_scene  # noqa: F401 — config, rig: fixtures
+from aprebot.perception.lidar.split import split_at_hand
+from test_lidar_perception import Box, Cylinder, Scene, Sphere, rig, run_scene  # noqa: F401 — rig: a fixture
 
 TOUCH_Z_M = 0.22  # ground cut + 1.5 voxels above the floor at z = 0
 
 
 @pytest.fixture(scope="module")
-def sp(config) -> SplitParams:
-    return SplitParams.from_config(config)
+def sp(cfg):
+    return cfg.lidar_tracking
 
 
 # ------------------------------------------------------------------------ split_at_hand alone
@@ -62,7 +62,7 @@ def test_the_moving_points_of_a_ball_thrown_from_the_hand_are_cut_off(sp):
     moved = np.arange(len(t)) >= len(t) - 5
     assert np.all(out[moved] == 1) and np.all(out[~moved] == 0)
     assert np.all(lab == 0)  # the input is left alone
-    off = split_at_hand(pts, t, lab, *PERSON, TOUCH_Z_M, replace(sp, enabled=False))
+    off = split_at_hand(pts, t, lab, *PERSON, TOUCH_Z_M, load_config(sets=["lidar_tracking.split_at_hand=false"]).lidar_tracking)
     assert np.all(off == 0)
 
 
@@ -133,12 +133,13 @@ def first_fast(cfg, rig, bearing_deg, speed, seed=0, t_end=1.9):
     return math.inf, math.inf, early
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("bearing", [0.0, 90.0, 180.0, 250.0])
-def test_a_ball_thrown_from_a_person_s_hand_is_fast_within_two_frames(config, rig, bearing):
+def test_a_ball_thrown_from_a_person_s_hand_is_fast_within_two_frames(cfg, rig, bearing):
     """Rear, lateral, front: 7 m/s. A frame arrives one period after its scan starts; the split's
     first detection is the first frame after the release, the fit's second the next one."""
-    period = 1.0 / config.lidar.rate_hz
-    dt, err, early = first_fast(config, rig, bearing, 7.0)
+    period = 1.0 / cfg.lidar.rate_hz
+    dt, err, early = first_fast(cfg, rig, bearing, 7.0)
     assert early == 0
     assert dt <= 3 * period + 0.02, dt
     assert err < 1.5, err
@@ -146,8 +147,8 @@ def test_a_ball_thrown_from_a_person_s_hand_is_fast_within_two_frames(config, ri
     assert dt <= off  # the split never makes it later
 
 
-def test_a_slow_lob_from_the_hand_is_fast_too(config, rig):
-    dt, err, early = first_fast(config, rig, 135.0, 3.5)
+def test_a_slow_lob_from_the_hand_is_fast_too(cfg, rig):
+    dt, err, early = first_fast(cfg, rig, 135.0, 3.5)
     assert early == 0 and dt <= 0.3 and err < 1.5, (dt, err)
 
 
@@ -187,8 +188,9 @@ def fast_reports(cfg, rig, objects, t_end, seed=0) -> int:
     return n
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("seed", [0, 1])
-def test_people_walking_past_clutter_and_swinging_a_hand_make_no_fast_track(config, rig, seed):
+def test_people_walking_past_clutter_and_swinging_a_hand_make_no_fast_track(cfg, rig, seed):
     """A walker passing 0.1 m from a box on a table and from a standing person, another swinging a
     hand (0.4 m out, ± 0.25 m at 1 Hz: up to 1.6 m/s beside its 1.2 m/s walk)."""
     walker = Cylinder(p0=(-3.0, 2.2), v=(1.2, 0.0), r=0.25, h=1.7)
@@ -196,4 +198,4 @@ def test_people_walking_past_clutter_and_swinging_a_hand_make_no_fast_track(conf
     stander = Cylinder(p0=(1.5, 1.7), r=0.25, h=1.7)
     swinger = Cylinder(p0=(3.0, -2.5), v=(-1.2, 0.0), r=0.25, h=1.7)
     hand = Hand(p0=(0.0, 0.0, 0.0), r=0.06, n=25, person=swinger, amp=0.25, freq=1.0)
-    assert fast_reports(config, rig, [walker, shelf, stander, swinger, hand], 5.0, seed=seed) == 0
+    assert fast_reports(cfg, rig, [walker, shelf, stander, swinger, hand], 5.0, seed=seed) == 0

@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from aprebot.config import load_config
 from aprebot.core.frames import LidarFrame, Odometry, rig_from_config
 from aprebot.methods import (DEFAULT_METHOD, MethodError, available_methods, build_method, check_method,
                              method_perception)
@@ -29,10 +28,9 @@ def test_only_aprebot_takes_a_perception_mode():
             method_perception(name, "privileged")
 
 
-def test_build_method_gives_aprebot_a_tree_and_its_mode(tmp_path):
+def test_build_method_gives_aprebot_a_tree_and_its_mode(tmp_path, cfg):
     from aprebot.paths import default_tree_path
 
-    cfg = load_config()
     source, controller = build_method("aprebot", cfg, rig_from_config(cfg), perception="lidar",
                                       tree=str(default_tree_path()))
     assert source.needs_lidar and not source.needs_camera
@@ -52,9 +50,8 @@ def _odom(t: float) -> Odometry:
     return Odometry(t, np.array([0.0, 0.0, 0.3]), np.array([1.0, 0.0, 0.0, 0.0]), np.zeros(3), np.zeros(3))
 
 
-def test_the_baseline_base_cleans_frames_accumulates_and_clips():
-    cfg = load_config()
-    b = _Still(cfg, rig_from_config(cfg))
+def test_the_baseline_base_cleans_frames_accumulates_and_clips(cfg):
+    b = _Still(cfg, rig_from_config(cfg), max_speed_m_s=1.0)
     pts = np.array([[2.0, 0.0, 0.2], [np.nan, 0, 0], [0.05, 0.0, 0.0], [3.0, 0.0, -0.38]], dtype=np.float32)
     z = np.zeros(len(pts), dtype=np.float32)
     frame = b.update(0.05, _odom(0.05), LidarFrame(0.05, pts, z, z), None)

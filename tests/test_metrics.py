@@ -1,4 +1,4 @@
-"""Metrics on constructed trajectories with hand-computed answers (design.md §5)."""
+"""Metrics on constructed trajectories with hand-computed answers (docs/design.md §5)."""
 
 from __future__ import annotations
 
@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
+from aprebot.config import ConfigError, load_config
 from aprebot.eval.missions.metrics import (
     METRIC_KEYS,
-    MetricParams,
     TrialRecord,
     compute_metrics,
     format_summary,
@@ -23,7 +23,8 @@ DT = 0.1
 K = 61  # t = 0.0 .. 6.0 s
 T = np.arange(K) * DT
 Z = 0.3  # robot base and obstacle axis at the same height, so 3-D distance = planar distance
-EPS = MetricParams().ttc_epsilon_m_s  # the paper's ε in TTC = ‖Δp‖/(max(0, c) + ε), m/s
+CFG = load_config()
+EPS = CFG.threat.ttc_epsilon_m_s  # the paper's ε in TTC = ‖Δp‖/(max(0, c) + ε), m/s
 
 
 def ttc(dist, closing):
@@ -72,7 +73,7 @@ def triggered_at(k, then="reorient"):
 def test_d_min_of_a_passing_obstacle_is_its_miss_distance():
     # Along y = 1 m at 1 m/s from x = −3 m: centre distance 1 m at t = 3 s, radii 0.2 + 0.3 m.
     p, v = linear([-3.0, 1.0, Z], [1.0, 0.0, 0.0])
-    m = compute_metrics(record(p, v))
+    m = compute_metrics(record(p, v), CFG)
     assert m["d_min_m"] == pytest.approx(0.5, abs=1e-12)
     assert m["t_closest_s"] == pytest.approx(3.0, abs=1e-12)
 
@@ -82,15 +83,15 @@ def test_d_min_uses_dynamic_obstacles_only_and_3d_distance():
     clutter = np.tile([0.5, 0.0, Z], (K, 1))[:, None, :]  # 0.5 m away: clearance 0.5 − 0.4 = 0.1 m
     rec = record(np.concatenate([p, clutter], 1), np.concatenate([v, np.zeros((K, 1, 3))], 1),
                  radius=(0.2, 0.1), dynamic=(True, False))
-    assert compute_metrics(rec)["d_min_m"] == pytest.approx(0.5, abs=1e-12)
+    assert compute_metrics(rec, CFG)["d_min_m"] == pytest.approx(0.5, abs=1e-12)
     assert safety_gap_m(rec)[0, 1] == pytest.approx(0.1, abs=1e-12)
     # 0.6 m above and 0.8 m beside the base: a 1.0 m distance.
     high, hv = linear([-3.0, 0.8, Z + 0.6], [1.0, 0.0, 0.0])
-    assert compute_metrics(record(high, hv))["d_min_m"] == pytest.approx(0.5, abs=1e-12)
+    assert compute_metrics(record(high, hv), CFG)["d_min_m"] == pytest.approx(0.5, abs=1e-12)
 
 
 def test_no_obstacle_at_all():
-    m = compute_metrics(record(radius=(), dynamic=(), primary=None, behaviour=triggered_at(10)))
+    m = compute_metrics(record(radius=(), dynamic=(), primary=None, behaviour=triggered_at(10)), CFG)
     assert m["d_min_m"] is None and m["t_closest_s"] is None and m["tnl"] is None
     assert m["success"] and m["t_trig_s"] == pytest.approx(1.0)
     assert m["energy_j"] == pytest.approx(0.0)  # at rest: recovered at the trigger tick
@@ -105,7 +106,7 @@ def test_tnl_head_on_obstacle_that_stops():
     p = np.stack([x, np.zeros(K), np.full(K, Z)], 1)[:, None, :]
     v = np.zeros((K, 1, 3))
     v[x > 1.0, 0, 0] = -1.0
-    m = compute_metrics(record(p, v, behaviour=triggered_at(10)))
+    m = compute_metrics(record(p, v, behaviour=triggered_at(10)), CFG)
     # At t_trig = 1 s: ‖Δp‖ = 4 m, c = 1 m/s, TTC = 4/(1 + ε) s; t_closest = 4 s; TNL = 3/TTC.
     assert m["t_trig_s"] == pytest.approx(1.0)
     assert m["ttc_trig_s"] == pytest.approx(ttc(4.0, 1.0)) and m["ttc_trig_s"] == pytest.approx(4.0, rel=2e-3)
@@ -116,7 +117,7 @@ def test_tnl_head_on_obstacle_that_stops():
 def test_tnl_oblique_pass():
     # From (5, 0.8) at −1 m/s in x. At t = 1 s: Δp = (4, 0.8), c = 4/‖Δp‖, TTC = ‖Δp‖²/4 = 4.16 s.
     p, v = linear([5.0, 0.8, Z], [-1.0, 0.0, 0.0])
-    m = compute_metrics(record(p, v, behaviour=triggered_at(10, "retreat")))
+    m = compute_metrics(record(p, v, behaviour=triggered_at(10, "retreat")), CFG)
     d = math.sqrt(16.64)
     assert m["ttc_trig_s"] == pytest.approx(ttc(d, 4.0 / d))
     assert m["t_closest_s"] == pytest.approx(5.0)
@@ -131,7 +132,7 @@ def test_ttc_uses_the_relative_velocity():
     v[:, 0, 0] = -1.0
     rv = np.zeros((K, 3))
     rv[:, 0] = -0.5
-    m = compute_metrics(record(p, v, robot_v=rv, behaviour=triggered_at(10, "reflex")))
+    m = compute_metrics(record(p, v, robot_v=rv, behaviour=triggered_at(10, "reflex")), CFG)
     assert m["ttc_trig_s"] == pytest.approx(ttc(4.0, 0.5))
     assert m["tnl"] == pytest.approx((4.0 - 1.0) / ttc(4.0, 0.5))
 
@@ -139,7 +140,7 @@ def test_ttc_uses_the_relative_velocity():
 def test_a_receding_obstacle_at_trigger_has_the_papers_regularised_ttc():
     # Moving away from the robot from the start: closest at t = 0, trigger at t = 1 s, 2 m away.
     p, v = linear([1.0, 0.0, Z], [1.0, 0.0, 0.0])
-    m = compute_metrics(record(p, v, behaviour=triggered_at(10)))
+    m = compute_metrics(record(p, v, behaviour=triggered_at(10)), CFG)
     assert m["t_trig_s"] == pytest.approx(1.0) and m["t_closest_s"] == 0.0
     assert m["ttc_trig_s"] == pytest.approx(2.0 / EPS)  # c = 0: TTC = ‖Δp‖/ε
     assert m["tnl"] == pytest.approx(-1.0 * EPS / 2.0) and m["tnl"] < 0.0
@@ -149,7 +150,7 @@ def test_a_receding_obstacle_at_trigger_has_the_papers_regularised_ttc():
 def test_trigger_shortly_before_the_closest_approach():
     p, v = linear([-3.0, 1.0, Z], [1.0, 0.0, 0.0])  # closest at t = 3 s
     # Trigger at t = 2.5 s, still approaching: Δp = (−0.5, 1), c = 0.5/√1.25, TTC ≈ 2.5 s.
-    m = compute_metrics(record(p, v, behaviour=triggered_at(25)))
+    m = compute_metrics(record(p, v, behaviour=triggered_at(25)), CFG)
     d = math.sqrt(1.25)
     assert m["tnl"] == pytest.approx(0.5 / ttc(d, 0.5 / d)) and m["tnl"] == pytest.approx(0.2, rel=1e-2)
     assert m["late_trigger"] is False
@@ -159,15 +160,15 @@ def test_late_trigger_gives_a_defined_tnl_at_most_zero():
     p, v = linear([-3.0, 1.0, Z], [1.0, 0.0, 0.0])  # closest at t = 3 s, then receding
     # Track is no trigger; the reflex at t = 4 s comes a second after the closest approach, the
     # obstacle receding (Δp = (1, 1), c = 0): TTC = √2/ε, TNL = −1 s/TTC ≤ 0, and it is counted.
-    late = compute_metrics(record(p, v, behaviour=["track"] * 20 + ["scan"] * 20 + ["reflex"] * 21))
+    late = compute_metrics(record(p, v, behaviour=["track"] * 20 + ["scan"] * 20 + ["reflex"] * 21), CFG)
     assert late["t_trig_s"] == pytest.approx(4.0) and late["late_trigger"] is True
     assert late["ttc_trig_s"] == pytest.approx(math.sqrt(2.0) / EPS)
     assert late["tnl"] == pytest.approx(-1.0 / (math.sqrt(2.0) / EPS)) and late["tnl"] <= 0.0
     # reacting exactly at the closest approach is late too, with TNL = 0
-    at = compute_metrics(record(p, v, behaviour=triggered_at(30)))
+    at = compute_metrics(record(p, v, behaviour=triggered_at(30)), CFG)
     assert at["late_trigger"] is True and at["tnl"] == 0.0
     # a late trial stays in the TNL mean, counted
-    on_time = compute_metrics(record(p, v, behaviour=triggered_at(10)))
+    on_time = compute_metrics(record(p, v, behaviour=triggered_at(10)), CFG)
     s = summarize([late, on_time])
     assert s["tnl"]["n"] == 2 and s["tnl"]["late"] == 1
     assert s["tnl"]["mean"] == pytest.approx(0.5 * (late["tnl"] + on_time["tnl"]))
@@ -177,7 +178,7 @@ def test_late_trigger_gives_a_defined_tnl_at_most_zero():
 
 def test_no_trigger_means_no_tnl_and_no_energy():
     p, v = linear([-3.0, 1.0, Z], [1.0, 0.0, 0.0])
-    m = compute_metrics(record(p, v, behaviour=["scan"] * 30 + ["track"] * 31))
+    m = compute_metrics(record(p, v, behaviour=["scan"] * 30 + ["track"] * 31), CFG)
     assert m["t_trig_s"] is None and m["tnl"] is None and m["energy_j"] is None
     assert m["late_trigger"] is None
     assert m["success"]  # reacting is not required to succeed
@@ -197,7 +198,7 @@ def test_energy_sums_from_trigger_to_recovery():
     inc = 0.1 * np.arange(K)
     # Trigger at k = 10, moving until k = 30, settled from k = 30 on (and before k = 10, which
     # does not count: the recovery is sought from the closest approach on).
-    m = compute_metrics(record(p, v, robot_v=moving_until(30), behaviour=triggered_at(10), energy=inc))
+    m = compute_metrics(record(p, v, robot_v=moving_until(30), behaviour=triggered_at(10), energy=inc), CFG)
     assert m["t_closest_s"] == pytest.approx(2.0)
     assert m["t_recover_s"] == pytest.approx(3.0)
     assert m["energy_j"] == pytest.approx(0.1 * sum(range(10, 30)))  # 39.0 J
@@ -207,7 +208,7 @@ def test_energy_sums_from_trigger_to_recovery():
 def test_energy_runs_to_the_end_without_recovery():
     inc = 0.1 * np.arange(K)
     p, v = linear([-2.0, 1.5, Z], [1.0, 0.0, 0.0])
-    m = compute_metrics(record(p, v, robot_v=moving_until(K), behaviour=triggered_at(10), energy=inc))
+    m = compute_metrics(record(p, v, robot_v=moving_until(K), behaviour=triggered_at(10), energy=inc), CFG)
     assert m["t_recover_s"] is None
     assert m["energy_j"] == pytest.approx(0.1 * sum(range(10, K)))
     assert not m["recovered"] and not m["success"]
@@ -216,16 +217,16 @@ def test_energy_runs_to_the_end_without_recovery():
 def test_recovery_hold_boundary():
     p, v = linear([-2.0, 1.5, Z], [1.0, 0.0, 0.0])
     # Settled for the last 0.5 s (ticks 55..60): recovered. Last 0.4 s only (56..60): not.
-    assert compute_metrics(record(p, v, robot_v=moving_until(55)))["success"]
-    m = compute_metrics(record(p, v, robot_v=moving_until(56)))
+    assert compute_metrics(record(p, v, robot_v=moving_until(55)), CFG)["success"]
+    m = compute_metrics(record(p, v, robot_v=moving_until(56)), CFG)
     assert not m["recovered"] and not m["success"] and not m["collision"] and not m["fell"]
     # Just at the threshold is not below it.
-    at = compute_metrics(record(p, v, robot_v=moving_until(K, speed=0.3, k_start=0)))
+    at = compute_metrics(record(p, v, robot_v=moving_until(K, speed=0.3, k_start=0)), CFG)
     assert not at["success"]
-    below = compute_metrics(record(p, v, robot_v=moving_until(K, speed=0.29, k_start=0)))
+    below = compute_metrics(record(p, v, robot_v=moving_until(K, speed=0.29, k_start=0)), CFG)
     assert below["success"]
     # A longer hold asks for more.
-    strict = MetricParams(recover_hold_s=1.0)
+    strict = CFG.with_sets(["mission.recover_hold_s=1.0"])
     assert not compute_metrics(record(p, v, robot_v=moving_until(55)), strict)["success"]
 
 
@@ -233,7 +234,7 @@ def test_contact_is_a_collision_and_not_a_success():
     p, v = linear([-3.0, 1.0, Z], [1.0, 0.0, 0.0])
     contact = np.zeros((K, 1), bool)
     contact[30, 0] = True
-    m = compute_metrics(record(p, v, contact=contact))
+    m = compute_metrics(record(p, v, contact=contact), CFG)
     assert m["collision"] and not m["success"] and m["recovered"]
 
 
@@ -241,17 +242,17 @@ def test_contact_with_static_clutter_counts():
     clutter = np.tile([0.5, 0.0, Z], (K, 1))[:, None, :]
     contact = np.zeros((K, 1), bool)
     contact[5, 0] = True
-    m = compute_metrics(record(clutter, radius=(0.1,), dynamic=(False,), contact=contact))
+    m = compute_metrics(record(clutter, radius=(0.1,), dynamic=(False,), contact=contact), CFG)
     assert m["collision"] and not m["success"] and m["d_min_m"] is None
 
 
 def test_fall():
     fallen = np.zeros(K, bool)
     fallen[40:] = True
-    m = compute_metrics(record(fallen=fallen))
+    m = compute_metrics(record(fallen=fallen), CFG)
     assert m["fell"] and not m["recovered"] and not m["success"]
     # Fallen ticks never count as settled, even at zero speed: no recovery after the trigger.
-    m = compute_metrics(record(fallen=fallen, behaviour=triggered_at(45)))
+    m = compute_metrics(record(fallen=fallen, behaviour=triggered_at(45)), CFG)
     assert m["t_recover_s"] is None and m["energy_j"] == pytest.approx(K - 45)
 
 
@@ -261,19 +262,19 @@ def test_fall():
 def test_output_keys_and_json_safety():
     p, v = linear([5.0, 0.8, Z], [-1.0, 0.0, 0.0])
     for rec in (record(p, v, behaviour=triggered_at(10)), record(p, v), record(radius=(), dynamic=(), primary=None)):
-        m = compute_metrics(rec)
+        m = compute_metrics(rec, CFG)
         assert tuple(m) == METRIC_KEYS
         json.dumps(m, allow_nan=False)
         for val in m.values():
             assert val is None or type(val) in (bool, int, float, str)
-    assert compute_metrics(record(p, v, seed=None))["seed"] is None
+    assert compute_metrics(record(p, v, seed=None), CFG)["seed"] is None
 
 
 def test_save_and_load_round_trip(tmp_path):
     p, v = linear([5.0, 0.8, Z], [-1.0, 0.0, 0.0])
     rec = record(p, v, behaviour=triggered_at(10), energy=0.1 * np.arange(K))
     back = TrialRecord.load_npz(rec.save_npz(tmp_path / "trial.npz"))
-    assert compute_metrics(back) == compute_metrics(rec)
+    assert compute_metrics(back, CFG) == compute_metrics(rec, CFG)
     assert back.behaviour == rec.behaviour and back.direction == "front" and back.seed == 7
     empty = record(radius=(), dynamic=(), primary=None, seed=None)
     back = TrialRecord.load_npz(empty.save_npz(tmp_path / "empty.npz"))
@@ -307,13 +308,11 @@ def test_malformed_records_are_refused(change, field):
         record(**change)
 
 
-def test_bad_params_are_refused():
-    with pytest.raises(ValueError, match="recover_hold_s"):
-        MetricParams(recover_hold_s=-1.0)
-    with pytest.raises(ValueError, match="trigger_behaviours"):
-        MetricParams(trigger_behaviours="reflex")
-    with pytest.raises(ValueError, match="ttc_epsilon_m_s"):
-        MetricParams(ttc_epsilon_m_s=0.0)
+def test_bad_thresholds_are_refused():
+    with pytest.raises(ConfigError, match="recover_hold_s"):
+        CFG.with_sets(["mission.recover_hold_s=-1.0"])
+    with pytest.raises(ConfigError, match="ttc_epsilon_m_s"):
+        CFG.with_sets(["threat.ttc_epsilon_m_s=0.0"])
 
 
 # ----------------------------------------------------------------------------- campaign
@@ -368,8 +367,8 @@ def test_summarize_end_to_end_from_records():
     p, v = linear([-3.0, 1.0, Z], [1.0, 0.0, 0.0])
     contact = np.zeros((K, 1), bool)
     contact[30] = True
-    results = [compute_metrics(record(p, v, direction="left")),
-               compute_metrics(record(p, v, direction="left", contact=contact))]
+    results = [compute_metrics(record(p, v, direction="left"), CFG),
+               compute_metrics(record(p, v, direction="left", contact=contact), CFG)]
     s = summarize(results)
     assert s["asr"] == 0.5 and s["asr_by_direction"] == {"left": 0.5}
     assert s["d_min_m"] == {"mean": pytest.approx(0.5), "std": 0.0, "n": 1}
@@ -377,7 +376,7 @@ def test_summarize_end_to_end_from_records():
 
 def test_format_trial():
     p, v = linear([5.0, 0.8, Z], [-1.0, 0.0, 0.0])
-    m = compute_metrics(record(p, v, behaviour=triggered_at(10), direction="rear", scenario="rear_ball"))
+    m = compute_metrics(record(p, v, behaviour=triggered_at(10), direction="rear", scenario="rear_ball"), CFG)
     m["perception"] = "oracle"  # extra keys (added by the app) are ignored
     text = format_trial(m)
     assert text.splitlines()[0] == "rear_ball seed 7, from the rear"
@@ -385,7 +384,7 @@ def test_format_trial():
     assert "SUCCESS" in text and "t = 1.00 s, TTC = 4.16 s" in text and f"{4.0 / ttc(d, 4.0 / d):.3f}" in text
     contact = np.zeros((K, 1), bool)
     contact[50] = True
-    text = format_trial(compute_metrics(record(p, v, contact=contact, robot_v=moving_until(K))))
+    text = format_trial(compute_metrics(record(p, v, contact=contact, robot_v=moving_until(K)), CFG))
     assert "FAILED (collision, not recovered)" in text and "none" in text
 
 
@@ -406,10 +405,10 @@ def test_clearance_is_the_smallest_distance_to_the_real_body_over_moving_obstacl
     body[:, 1] = 0.02  # clutter nearer still: not a moving obstacle, as for d_min
     rec = record(np.concatenate([p, clutter], 1), np.concatenate([v, np.zeros((K, 1, 3))], 1),
                  radius=(0.2, 0.1), dynamic=(True, False), body_clearance_m=body)
-    m = compute_metrics(rec)
+    m = compute_metrics(rec, CFG)
     assert m["clearance_m"] == pytest.approx(0.07) and m["d_min_m"] == pytest.approx(0.5)
     assert "0.070 m  (to the real-size body)" in format_trial(m)
-    assert compute_metrics(record(p, v))["clearance_m"] is None  # not measured
+    assert compute_metrics(record(p, v), CFG)["clearance_m"] is None  # not measured
     with pytest.raises(ValueError, match="body_clearance_m"):
         record(p, v, body_clearance_m=-np.ones((K, 1)))
     with pytest.raises(ValueError, match="body_clearance_m"):
@@ -421,7 +420,7 @@ def test_clearance_round_trips_and_is_summarised_with_its_minimum(tmp_path):
     rec = record(p, v, body_clearance_m=np.linspace(1.0, 0.1, K)[:, None])
     back = TrialRecord.load_npz(rec.save_npz(tmp_path / "trial.npz"))
     assert np.array_equal(back.body_clearance_m, rec.body_clearance_m)
-    assert compute_metrics(back) == compute_metrics(rec)
+    assert compute_metrics(back, CFG) == compute_metrics(rec, CFG)
     s = summarize([trial(True, "front", 0.5, 1.0, 10.0, clearance=0.3),
                    trial(True, "front", 0.5, 1.0, 10.0, clearance=0.1),
                    trial(False, "front", 0.5, 1.0, 10.0, clearance=0.0, collision=True)])

@@ -34,7 +34,7 @@ from aprebot.robot.interface import CommandWatchdog
 from aprebot.core.frames import VelocityCommand
 from aprebot_sim.backend import SimRobot
 from aprebot_sim.actors.obstacles import Ball
-from conftest import FakeRobot
+from testkit import FakeRobot
 from aprebot_sim.scenarios.catalog import RobotStart, Trial, load_scenario
 
 REPO = Path(__file__).resolve().parents[1]
@@ -42,17 +42,6 @@ TREE = REPO / "trees" / "aprebot.yaml"
 RUN_KEYS = ("success", "collision", "fell", "d_min_m", "tnl", "energy_j", "t_trig_s", "direction",
             "scenario", "seed")
 SUMMARY_KEYS = ("asr", "d_min_m", "tnl", "energy_j", "asr_by_direction", "trials")
-
-
-@pytest.fixture(scope="module")
-def config():
-    return load_config()
-
-
-def cli(capsys, *argv) -> tuple[int, str, str]:
-    rc = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return rc, out, err
 
 
 def read_jsonl(path: Path) -> list[dict]:
@@ -79,14 +68,15 @@ def check_metric_values(m: dict) -> None:
 
 
 @pytest.fixture(scope="module")
-def stick_run(gl, config, tmp_path_factory):
+def stick_run(gl, cfg, tmp_path_factory):
     out = tmp_path_factory.mktemp("stick_body")
     trial = load_scenario("stick_body").sample(1)
-    metrics = run_trial(trial, config, TrialOptions(tree=str(TREE), out_dir=str(out)))
+    metrics = run_trial(trial, cfg, TrialOptions(tree=str(TREE), out_dir=str(out)))
     return trial, metrics, out
 
 
-def test_run_trial_writes_metrics_log_replay_and_plot(stick_run, config):
+@pytest.mark.integration
+def test_run_trial_writes_metrics_log_replay_and_plot(stick_run, cfg):
     trial, metrics, out = stick_run
     saved = json.loads((out / "metrics.json").read_text())
     assert saved == metrics
@@ -105,11 +95,12 @@ def test_run_trial_writes_metrics_log_replay_and_plot(stick_run, config):
     assert json.loads((out / "trial.json").read_text())["seed"] == 1
 
 
-def test_perception_log_replays_to_the_same_decisions(stick_run, capsys):
+@pytest.mark.integration
+def test_perception_log_replays_to_the_same_decisions(stick_run, run_cli):
     _, _, out = stick_run
     replay = out / "perception.jsonl"
     n = len(replay.read_text().splitlines())
-    rc, stdout, err = cli(capsys, "tree", "replay", "--tree", TREE, "--ticks", replay)
+    rc, stdout, err = run_cli("tree", "replay", "--tree", TREE, "--ticks", replay)
     assert rc == 0, err
     decisions = [json.loads(line) for line in stdout.splitlines()]
     logged = [row["decision"] for row in read_jsonl(out / "log.jsonl")]
@@ -120,14 +111,15 @@ def test_perception_log_replays_to_the_same_decisions(stick_run, capsys):
     assert len({d["behaviour"] for d in decisions}) > 1  # the stick made it react
 
 
-def test_rear_approach_reorients_until_the_camera_takes_over(config, tmp_path):
+@pytest.mark.integration
+def test_rear_approach_reorients_until_the_camera_takes_over(cfg, tmp_path):
     trial = load_scenario("rear_human").sample(5)
     assert trial.direction == "rear"
     # the turn is what is tested: the paper's radial retreat keeps the person behind-then-in-front
     # (the default escape steps aside and lets them walk past, which ends the engagement early)
-    config = config.with_sets(["retreat.direction=radial"])
+    cfg = cfg.with_sets(["retreat.direction=radial"])
     # the oracle: its camera list is what an ideal detector sees
-    run_trial(trial, config, TrialOptions(tree=str(TREE), perception="privileged", out_dir=str(tmp_path), plot=False))
+    run_trial(trial, cfg, TrialOptions(tree=str(TREE), perception="privileged", out_dir=str(tmp_path), plot=False))
     rows = read_jsonl(tmp_path / "log.jsonl")
     behaviour = [r["decision"]["behaviour"] for r in rows]
     assert "reorient" in behaviour and "track" in behaviour
@@ -145,7 +137,7 @@ def test_rear_approach_reorients_until_the_camera_takes_over(config, tmp_path):
     # the camera took over because the robot turned, not because the person walked into view
     yaw = [r["truth"]["robot_yaw"] for r in rows]
     assert abs(wrap_deg(yaw[k_track] - yaw[0])) > 90
-    assert abs(person_error_deg(k_track)) < 0.5 * config.camera.hfov_deg + 5
+    assert abs(person_error_deg(k_track)) < 0.5 * cfg.camera.hfov_deg + 5
     assert rows[k_track]["tracks"]["camera"] == [trial.primary_id]
     tr = rows[k_track]["truth"]
     p, o = tr["robot_p"], tr["obstacle_p"][trial.primary_id - 1]
@@ -153,10 +145,11 @@ def test_rear_approach_reorients_until_the_camera_takes_over(config, tmp_path):
     assert abs(wrap_deg(yaw[-1] - bearing_at_takeover)) < 60
 
 
-def test_run_trial_video_is_an_mp4(gl, config, tmp_path):
+@pytest.mark.integration
+def test_run_trial_video_is_an_mp4(gl, cfg, tmp_path):
     trial = dataclasses.replace(load_scenario("front_human").sample(0), duration_s=1.0)
-    metrics = run_trial(trial, config, TrialOptions(tree=str(TREE), out_dir=str(tmp_path), video=True,
-                                                    plot=False))
+    metrics = run_trial(trial, cfg, TrialOptions(tree=str(TREE), out_dir=str(tmp_path), video=True,
+                                                 plot=False))
     assert metrics["ticks"] == 50
     video = tmp_path / "video.mp4"
     head = video.read_bytes()[:64]
@@ -168,24 +161,25 @@ def test_run_trial_video_is_an_mp4(gl, config, tmp_path):
         frames = int(cap.get(cv2.CAP_PROP_FRAME_COUNT))
     finally:
         cap.release()
-    assert abs(frames - round(1.0 * config.mission.video_fps)) <= 1
+    assert abs(frames - round(1.0 * cfg.mission.video_fps)) <= 1
 
 
-def test_a_run_that_fails_midway_still_leaves_a_playable_video(gl, config, tmp_path, monkeypatch):
+@pytest.mark.integration
+def test_a_run_that_fails_midway_still_leaves_a_playable_video(gl, cfg, tmp_path, monkeypatch):
     import aprebot.eval.missions.trial
     import cv2
 
     real = aprebot.eval.missions.trial.run_mission
 
     def crash_after_two_frames(robot, perception, controller, duration_s, **kwargs):
-        every = round(1.0 / (config.mission.video_fps * robot.control_period_s))
+        every = round(1.0 / (cfg.mission.video_fps * robot.control_period_s))
         real(robot, perception, controller, 2 * every * robot.control_period_s, **kwargs)  # frames at ticks 0, every
         raise RuntimeError("controller crashed")
 
     monkeypatch.setattr(aprebot.eval.missions.trial, "run_mission", crash_after_two_frames)
     trial = load_scenario("front_human").sample(0)
     with pytest.raises(RuntimeError, match="controller crashed"):
-        run_trial(trial, config, TrialOptions(tree=str(TREE), out_dir=str(tmp_path), video=True, plot=False))
+        run_trial(trial, cfg, TrialOptions(tree=str(TREE), out_dir=str(tmp_path), video=True, plot=False))
     cap = cv2.VideoCapture(str(tmp_path / "video.mp4"))
     try:
         assert int(cap.get(cv2.CAP_PROP_FRAME_COUNT)) == 2  # the writer was finished, not dropped
@@ -193,6 +187,7 @@ def test_a_run_that_fails_midway_still_leaves_a_playable_video(gl, config, tmp_p
         cap.release()
 
 
+@pytest.mark.integration
 def test_bench_sim_reports_both_loops():
     # in a subprocess: the bench pins its process to one core
     proc = subprocess.run([sys.executable, "-m", "aprebot.cli.main", "bench", "sim", "--seconds", "0.3", "--json"],
@@ -217,22 +212,24 @@ class Frozen:
         return Decision.hold_still(frame.t)
 
 
-def test_a_robot_that_does_not_react_is_hit_by_a_thrown_ball(config):
+@pytest.mark.integration
+def test_a_robot_that_does_not_react_is_hit_by_a_thrown_ball(cfg):
     ball = Ball(id=1, start_m=(3.0, 0.0, 0.4), aim_m=(0.0, 0.0, 0.3), speed_m_s=5.0, start_s=0.5)
     trial = Trial("thrown_at", 0, 2.0, RobotStart(0.0, 0.0, 0.0), [ball], 1, "front", 0.0, {1: {}})
-    with SimRobot(trial, config) as robot:
-        perception = build_perception("privileged", config, robot.rig, oracle=robot.oracle_tracks)
+    with SimRobot(trial, cfg) as robot:
+        perception = build_perception("privileged", cfg, robot.rig, oracle=robot.oracle_tracks)
         result = run_mission(robot, perception, Frozen(), trial.duration_s, truth=robot,
-                             stale_odometry_s=config.mission.stale_odometry_s)
-        record = trial_record(trial, robot, result, config.robot.radius_m)
+                             stale_odometry_s=cfg.mission.stale_odometry_s)
+        record = trial_record(trial, robot, result, cfg.robot.radius_m)
     assert result.ticks > 40  # it ran until the hit (which may knock it over)
-    metrics = compute_metrics(record)
+    metrics = compute_metrics(record, cfg)
     assert metrics["collision"] is True
     assert metrics["success"] is False
     assert metrics["t_trig_s"] is None  # it never reacted
     assert metrics["d_min_m"] < 0
 
 
+@pytest.mark.integration
 def test_a_fall_that_ends_the_mission_is_scored_as_a_fall():
     # a fall height above the standing trunk (~0.3 m): the first tick ends the mission in a fall
     config = load_config(sets=["sim.fall_height_m=0.9"])
@@ -245,16 +242,17 @@ def test_a_fall_that_ends_the_mission_is_scored_as_a_fall():
     assert result.log.final_truth is not None and result.log.final_truth.fallen
     assert record.fallen.tolist() == [True]
     assert record.energy_increment_j[-1] > 0.0  # the last tick's work is not dropped
-    metrics = compute_metrics(record)
+    metrics = compute_metrics(record, config)
     assert metrics["fell"] is True and metrics["success"] is False
 
 
-def test_a_trial_is_reproducible_from_its_seed(gl, config, tmp_path):
+@pytest.mark.integration
+def test_a_trial_is_reproducible_from_its_seed(gl, cfg, tmp_path):
     trial = dataclasses.replace(load_scenario("thrown_ball_any").sample(3), duration_s=2.0)
     runs = []
     for name in ("a", "b"):
         out = tmp_path / name
-        metrics = run_trial(trial, config, TrialOptions(tree=str(TREE), out_dir=str(out), plot=False))
+        metrics = run_trial(trial, cfg, TrialOptions(tree=str(TREE), out_dir=str(out), plot=False))
         metrics.pop("rtf")
         runs.append((metrics, (out / "log.jsonl").read_bytes(), (out / "perception.jsonl").read_bytes()))
     assert runs[0] == runs[1]
@@ -286,9 +284,10 @@ def moving(c: VelocityCommand) -> bool:
     return bool(np.any(np.abs(c.as_array()) > 1e-6))
 
 
-def test_stale_odometry_holds_the_robot_still(config):
+@pytest.mark.integration
+def test_stale_odometry_holds_the_robot_still(cfg):
     robot = FakeRobot(stale_from_s=0.2)
-    result = run_mission(robot, PersonBehind(), Controller(str(TREE), config), 1.0, stale_odometry_s=0.1)
+    result = run_mission(robot, PersonBehind(), Controller(str(TREE), cfg), 1.0, stale_odometry_s=0.1)
     assert result.end == "duration" and result.ticks == 50
     t = np.array(result.log.t_s)
     stale = t - 0.2 > 0.1 + 1e-9
@@ -297,10 +296,11 @@ def test_stale_odometry_holds_the_robot_still(config):
     assert result.counters["held_odometry"] == int(stale.sum()) > 0
 
 
-def test_non_finite_odometry_holds_the_robot_still(config):
+@pytest.mark.integration
+def test_non_finite_odometry_holds_the_robot_still(cfg):
     robot = FakeRobot(nan_from_s=0.3)
     with capture_logs() as logs:
-        result = run_mission(robot, PersonBehind(), Controller(str(TREE), config), 0.6)
+        result = run_mission(robot, PersonBehind(), Controller(str(TREE), cfg), 0.6)
     assert result.ticks == 30
     bad = np.array(result.log.t_s) >= 0.3 - 1e-9
     assert all(moving(c) for c, b in zip(robot.sent, bad) if not b)
@@ -310,11 +310,12 @@ def test_non_finite_odometry_holds_the_robot_still(config):
     assert len(held) == 1 and "non-finite" in held[0]["reason"]  # logged once per episode
 
 
-def test_a_failing_perception_source_holds_still_and_the_loop_goes_on(config, tmp_path):
+@pytest.mark.integration
+def test_a_failing_perception_source_holds_still_and_the_loop_goes_on(cfg, tmp_path):
     robot = FakeRobot()
     fail_at = range(10, 15)
     with capture_logs() as logs:
-        result = run_mission(robot, PersonBehind(fail_at), Controller(str(TREE), config), 1.0,
+        result = run_mission(robot, PersonBehind(fail_at), Controller(str(TREE), cfg), 1.0,
                              log_path=tmp_path / "log.jsonl")
     assert result.end == "duration" and result.ticks == 50
     assert result.counters["perception_errors"] == 5
@@ -341,11 +342,12 @@ class FailingController:
         return self.inner.step(frame)
 
 
-def test_a_controller_exception_holds_still_that_tick_and_the_loop_goes_on(config):
+@pytest.mark.integration
+def test_a_controller_exception_holds_still_that_tick_and_the_loop_goes_on(cfg):
     robot = FakeRobot()
     fail_at = range(10, 15)
     with capture_logs() as logs:
-        result = run_mission(robot, PersonBehind(), FailingController(config, fail_at), 1.0)
+        result = run_mission(robot, PersonBehind(), FailingController(cfg, fail_at), 1.0)
     assert result.end == "duration" and result.ticks == 50
     assert result.counters["controller_errors"] == 5 and result.counters["perception_errors"] == 0
     for k, c in enumerate(robot.sent[:-1]):
@@ -360,9 +362,10 @@ def _last_is_stop(robot) -> bool:
     return len(robot.sent) > 0 and not moving(robot.sent[-1])
 
 
-def test_the_mission_ends_with_a_zero_command(config):
+@pytest.mark.integration
+def test_the_mission_ends_with_a_zero_command(cfg):
     robot = FakeRobot()
-    result = run_mission(robot, PersonBehind(), Controller(str(TREE), config), 0.4)
+    result = run_mission(robot, PersonBehind(), Controller(str(TREE), cfg), 0.4)
     assert result.end == "duration" and result.ticks == 20
     assert len(robot.sent) == 21 and moving(robot.sent[-2])  # it was turning at the end ...
     assert _last_is_stop(robot)  # ... and was told to stop
@@ -399,24 +402,27 @@ class BrokenRobot(FakeRobot):
             raise ConnectionError("cannot send")
 
 
-def test_a_fall_ends_with_a_zero_command(config):
+@pytest.mark.integration
+def test_a_fall_ends_with_a_zero_command(cfg):
     robot = FallingRobot(at=5)
-    result = run_mission(robot, PersonBehind(), Controller(str(TREE), config), 1.0)
+    result = run_mission(robot, PersonBehind(), Controller(str(TREE), cfg), 1.0)
     assert result.end == "fell" and result.ticks == 6
     assert moving(robot.sent[-2]) and _last_is_stop(robot)
 
 
-def test_an_exception_propagates_after_a_zero_command(config):
+@pytest.mark.integration
+def test_an_exception_propagates_after_a_zero_command(cfg):
     robot = BrokenRobot(at=5)
     with pytest.raises(ConnectionError, match="bridge lost"):
-        run_mission(robot, PersonBehind(), Controller(str(TREE), config), 1.0)
+        run_mission(robot, PersonBehind(), Controller(str(TREE), cfg), 1.0)
     assert len(robot.sent) == 7 and moving(robot.sent[-2]) and _last_is_stop(robot)
 
 
-def test_a_robot_that_cannot_take_the_stop_does_not_hide_the_first_error(config):
+@pytest.mark.integration
+def test_a_robot_that_cannot_take_the_stop_does_not_hide_the_first_error(cfg):
     robot = BrokenRobot(at=5, send_fails=True)
     with capture_logs() as logs, pytest.raises(ConnectionError, match="cannot send"):
-        run_mission(robot, PersonBehind(), Controller(str(TREE), config), 1.0)
+        run_mission(robot, PersonBehind(), Controller(str(TREE), cfg), 1.0)
     assert _last_is_stop(robot)  # it was tried
     assert [e["error"] for e in logs if e["event"] == "stop_not_sent"] == ["ConnectionError: cannot send"]
 
@@ -432,17 +438,19 @@ class _AtTick:
             self.action()
 
 
-def test_ctrl_c_stops_with_a_zero_command_and_returns_what_ran(config):
+@pytest.mark.integration
+def test_ctrl_c_stops_with_a_zero_command_and_returns_what_ran(cfg):
     def interrupt():
         raise KeyboardInterrupt
 
     robot = FakeRobot()
-    result = run_mission(robot, PersonBehind(), Controller(str(TREE), config), 1.0, taps=[_AtTick(5, interrupt)])
+    result = run_mission(robot, PersonBehind(), Controller(str(TREE), cfg), 1.0, taps=[_AtTick(5, interrupt)])
     assert result.end == "stopped" and result.ticks == 6
     assert len(robot.sent) == 7 and _last_is_stop(robot)
 
 
-def test_sigterm_is_a_clean_stop_and_the_old_handler_comes_back(config, tmp_path):
+@pytest.mark.integration
+def test_sigterm_is_a_clean_stop_and_the_old_handler_comes_back(cfg, tmp_path):
     import signal
 
     def previous(signum, frame):  # the process's handler before the mission
@@ -455,7 +463,7 @@ def test_sigterm_is_a_clean_stop_and_the_old_handler_comes_back(config, tmp_path
     old = signal.signal(signal.SIGTERM, previous)
     try:
         with pytest.raises(MissionTerminated) as info:
-            run_mission(robot, PersonBehind(), Controller(str(TREE), config), 1.0, taps=[_AtTick(5, terminate)],
+            run_mission(robot, PersonBehind(), Controller(str(TREE), cfg), 1.0, taps=[_AtTick(5, terminate)],
                         log_path=tmp_path / "log.jsonl")
         assert signal.getsignal(signal.SIGTERM) is previous  # restored
     finally:
@@ -467,15 +475,17 @@ def test_sigterm_is_a_clean_stop_and_the_old_handler_comes_back(config, tmp_path
     assert isinstance(info.value, KeyboardInterrupt)  # the CLI ends as interrupted (exit status 130)
 
 
-def test_sigterm_outside_a_mission_keeps_the_default_handling(config):
+@pytest.mark.integration
+def test_sigterm_outside_a_mission_keeps_the_default_handling(cfg):
     import signal
 
     before = signal.getsignal(signal.SIGTERM)
-    run_mission(FakeRobot(), PersonBehind(), Controller(str(TREE), config), 0.1)
+    run_mission(FakeRobot(), PersonBehind(), Controller(str(TREE), cfg), 0.1)
     assert signal.getsignal(signal.SIGTERM) is before
 
 
-def test_a_mission_in_another_thread_runs_without_touching_signals(config):
+@pytest.mark.integration
+def test_a_mission_in_another_thread_runs_without_touching_signals(cfg):
     import signal
     import threading
 
@@ -483,7 +493,7 @@ def test_a_mission_in_another_thread_runs_without_touching_signals(config):
     out = {}
     robot = FakeRobot()
     th = threading.Thread(target=lambda: out.update(
-        r=run_mission(robot, PersonBehind(), Controller(str(TREE), config), 0.2)))
+        r=run_mission(robot, PersonBehind(), Controller(str(TREE), cfg), 0.2)))
     th.start()
     th.join(60)
     assert out["r"].end == "duration" and _last_is_stop(robot)
@@ -539,17 +549,18 @@ def test_the_watchdog_refuses_a_bad_timeout_naming_the_key():
             CommandWatchdog(bad)
 
 
-def test_a_mission_feeds_the_watchdog_every_tick(config):
-    robot = WatchdogRobot(timeout_s=config.robot.command_timeout_s)
-    run_mission(robot, PersonBehind(), Controller(str(TREE), config), 1.0)
+@pytest.mark.integration
+def test_a_mission_feeds_the_watchdog_every_tick(cfg):
+    robot = WatchdogRobot(timeout_s=cfg.robot.command_timeout_s)
+    run_mission(robot, PersonBehind(), Controller(str(TREE), cfg), 1.0)
     assert robot.watchdog.trips == 0
     assert sum(moving(c) for c in robot.history) == 50  # it was never stopped by the watchdog
 
 
-def test_the_simulated_go2_stops_when_commands_stop(config):
+def test_the_simulated_go2_stops_when_commands_stop(cfg):
     trial = load_scenario("front_human").sample(0)
-    timeout = config.robot.command_timeout_s
-    with SimRobot(trial, config) as robot:
+    timeout = cfg.robot.command_timeout_s
+    with SimRobot(trial, cfg) as robot:
         robot.send(VelocityCommand(0.4, 0.0, 0.5))
         sent_at = robot.now_s()
         commands = []
@@ -572,9 +583,10 @@ def test_the_simulated_go2_stops_when_commands_stop(config):
 # ----------------------------------------------------------------------------------- the CLI
 
 
-def test_cli_run_json_prints_one_metrics_object(capsys, tmp_path):
-    rc, out, err = cli(capsys, "run", "--scenario", "stick_body", "--seed", 1, "--out", tmp_path,
-                       "--no-plot", "--json")
+@pytest.mark.integration
+def test_cli_run_json_prints_one_metrics_object(run_cli, tmp_path):
+    rc, out, err = run_cli("run", "--scenario", "stick_body", "--seed", 1, "--out", tmp_path,
+                           "--no-plot", "--json")
     assert rc == 0, err
     lines = out.splitlines()
     assert len(lines) == 1
@@ -584,8 +596,8 @@ def test_cli_run_json_prints_one_metrics_object(capsys, tmp_path):
     assert json.loads((tmp_path / "metrics.json").read_text()) == metrics
 
 
-def test_cli_run_unknown_scenario_lists_the_scenarios(capsys):
-    rc, out, err = cli(capsys, "run", "--scenario", "nope")
+def test_cli_run_unknown_scenario_lists_the_scenarios(run_cli):
+    rc, out, err = run_cli("run", "--scenario", "nope")
     assert rc == 2 and out == ""
     assert "nope" in err and "available" in err
     for name in ("rear_human", "front_human", "stick_body"):
@@ -593,50 +605,51 @@ def test_cli_run_unknown_scenario_lists_the_scenarios(capsys):
     assert "Traceback" not in err
 
 
-def test_cli_run_broken_scenario_file_names_file_line_col(capsys, tmp_path):
+def test_cli_run_broken_scenario_file_names_file_line_col(run_cli, tmp_path):
     text = (REPO / "config" / "scenarios" / "stick_body.yaml").read_text()
     assert "    retract:" in text
     broken = tmp_path / "broken.yaml"
     broken.write_text(text.replace("    retract:", "    colour: red\n    retract:"))
     line = next(i for i, s in enumerate(broken.read_text().splitlines(), 1) if "colour:" in s)
-    rc, out, err = cli(capsys, "run", "--scenario", broken, "--out", tmp_path / "out")
+    rc, out, err = run_cli("run", "--scenario", broken, "--out", tmp_path / "out")
     assert rc == 2
     assert re.search(rf"broken\.yaml:{line}:5: .*colour", err), err
     assert not (tmp_path / "out").exists()
 
 
-def test_cli_run_unknown_perception_lists_the_modes(capsys, tmp_path):
-    rc, out, err = cli(capsys, "run", "--scenario", "stick_body", "--perception", "nope", "--out", tmp_path)
+def test_cli_run_unknown_perception_lists_the_modes(run_cli, tmp_path):
+    rc, out, err = run_cli("run", "--scenario", "stick_body", "--perception", "nope", "--out", tmp_path)
     assert rc == 2
     assert "nope" in err and "privileged" in err
     assert "Traceback" not in err
 
 
-def test_cli_run_default_folder_is_named_by_the_trial_seed(capsys, tmp_path, monkeypatch):
+@pytest.mark.integration
+def test_cli_run_default_folder_is_named_by_the_trial_seed(run_cli, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
-    rc, out, err = cli(capsys, "run", "--suite", "quick", "--index", 5, "--seed", 0, "--no-plot", "--json")
+    rc, out, err = run_cli("run", "--suite", "quick", "--index", 5, "--seed", 0, "--no-plot", "--json")
     assert rc == 0, err
     metrics = json.loads(out)
     assert (metrics["scenario"], metrics["seed"]) == ("rear_human", 5)  # trial 5: scenario 5 mod 4, seed 0 + 5
     assert (tmp_path / "runs" / "rear_human-s5" / "metrics.json").is_file()
 
 
-def test_cli_run_into_an_unwritable_folder_names_it(capsys, tmp_path):
+def test_cli_run_into_an_unwritable_folder_names_it(run_cli, tmp_path):
     blocker = tmp_path / "a_file"
     blocker.write_text("")
-    rc, out, err = cli(capsys, "run", "--scenario", "stick_body", "--out", blocker / "out", "--no-plot")
+    rc, out, err = run_cli("run", "--scenario", "stick_body", "--out", blocker / "out", "--no-plot")
     assert rc == 2 and out == ""
     assert "a_file" in err and "internal error" not in err
 
 
-def test_cli_scenarios_with_a_broken_file_names_file_line_col(capsys, tmp_path, monkeypatch):
+def test_cli_scenarios_with_a_broken_file_names_file_line_col(run_cli, tmp_path, monkeypatch):
     home = tmp_path / "home"
     shutil.copytree(REPO / "config", home / "config")
     shutil.copytree(REPO / "trees", home / "trees")
     with open(home / "config" / "scenarios" / "rear_human.yaml", "a") as f:
         f.write("colour: red\n")
     monkeypatch.setenv("APREBOT_HOME", str(home))
-    rc, out, err = cli(capsys, "scenarios")
+    rc, out, err = run_cli("scenarios")
     assert rc == 2
     assert re.search(r"rear_human\.yaml:\d+:1: .*colour", err), err
     assert "internal error" not in err
@@ -649,15 +662,15 @@ def test_cli_scenarios_with_a_broken_file_names_file_line_col(capsys, tmp_path, 
     (("run", "--suite", "quick", "--index", -1), "--index"),
     (("run", "--scenario", "stick_body", "--index", 3), "--suite"),
 ])
-def test_cli_refuses_bad_numbers_before_running(capsys, tmp_path, argv, needle):
-    rc, out, err = cli(capsys, *argv, "--out", tmp_path / "out")
+def test_cli_refuses_bad_numbers_before_running(run_cli, tmp_path, argv, needle):
+    rc, out, err = run_cli(*argv, "--out", tmp_path / "out")
     assert rc == 2 and needle in err, err
     assert "internal error" not in err
     assert not (tmp_path / "out").exists()
 
 
-def test_cli_scenarios_json_lists_suites_and_scenarios(capsys):
-    rc, out, err = cli(capsys, "scenarios", "--json")
+def test_cli_scenarios_json_lists_suites_and_scenarios(run_cli):
+    rc, out, err = run_cli("scenarios", "--json")
     assert rc == 0, err
     data = json.loads(out)
     assert "paper" in data["suites"] and "quick" in data["suites"]
@@ -687,6 +700,7 @@ def copy_of(campaign, tmp_path: Path) -> Path:
     return Path(shutil.copytree(out, tmp_path / "eval"))
 
 
+@pytest.mark.integration
 def test_cli_eval_runs_a_campaign(campaign):
     rc, out, err, folder = campaign
     assert rc == 0, err
@@ -707,11 +721,12 @@ def test_cli_eval_runs_a_campaign(campaign):
         check_metric_values(r)
 
 
-def test_cli_eval_resumed_runs_nothing_new(campaign, capsys, tmp_path):
+@pytest.mark.integration
+def test_cli_eval_resumed_runs_nothing_new(campaign, run_cli, tmp_path):
     folder = copy_of(campaign, tmp_path)
     results = folder / "results.jsonl"
     before = results.read_text()
-    rc, out, err = cli(capsys, *eval_args(folder))
+    rc, out, err = run_cli(*eval_args(folder))
     assert rc == 0, err
     assert results.read_text() == before  # still the same 2 lines: nothing ran again
     assert "resuming: 2 of 2" in err and "trial " not in err
@@ -724,10 +739,11 @@ def _truncate_last_line(results: Path) -> int:
     return json.loads(lines[-1])["index"]
 
 
-def test_cli_eval_reruns_a_trial_whose_line_was_cut_short(campaign, capsys, tmp_path):
+@pytest.mark.integration
+def test_cli_eval_reruns_a_trial_whose_line_was_cut_short(campaign, run_cli, tmp_path):
     folder = copy_of(campaign, tmp_path)
     cut = _truncate_last_line(folder / "results.jsonl")
-    rc, out, err = cli(capsys, *eval_args(folder))
+    rc, out, err = run_cli(*eval_args(folder))
     assert rc == 0, err
     assert "1 unreadable line" in err and "resuming: 1 of 2" in err
     assert re.search(rf"trial +{cut} ", err)  # that trial ran again ...
@@ -735,38 +751,42 @@ def test_cli_eval_reruns_a_trial_whose_line_was_cut_short(campaign, capsys, tmp_
     assert json.loads(out) == json.loads(campaign[1])  # ... to the same result (seeded)
 
 
-def test_cli_eval_after_a_cut_short_line_the_file_is_whole_again(campaign, capsys, tmp_path):
+@pytest.mark.integration
+def test_cli_eval_after_a_cut_short_line_the_file_is_whole_again(campaign, run_cli, tmp_path):
     folder = copy_of(campaign, tmp_path)
     results = folder / "results.jsonl"
     _truncate_last_line(results)
-    assert cli(capsys, *eval_args(folder))[0] == 0
+    assert run_cli(*eval_args(folder))[0] == 0
     done, bad = read_results(results)
     assert sorted(done) == [0, 1] and all("error" not in r for r in done.values())
-    rc, _, err = cli(capsys, *eval_args(folder))
+    rc, _, err = run_cli(*eval_args(folder))
     assert rc == 0 and "resuming: 2 of 2" in err  # nothing runs a third time
 
 
-def test_cli_eval_refuses_a_different_campaign_in_the_same_folder(campaign, capsys, tmp_path):
+@pytest.mark.integration
+def test_cli_eval_refuses_a_different_campaign_in_the_same_folder(campaign, run_cli, tmp_path):
     folder = copy_of(campaign, tmp_path)
     results = (folder / "results.jsonl").read_text()
     tree = tmp_path / "ablation_no_reorient.yaml"
     shutil.copy(REPO / "trees" / "ablation_no_reorient.yaml", tree)
-    rc, out, err = cli(capsys, *eval_args(folder, "--tree", tree))
+    shutil.copy(REPO / "trees" / "aprebot.yaml", tmp_path / "aprebot.yaml")  # the tree it extends
+    rc, out, err = run_cli(*eval_args(folder, "--tree", tree))
     assert rc == 2 and out == ""
     assert "different campaign" in err and "tree" in err
-    rc, out, err = cli(capsys, *eval_args(folder, "--seed", 99))
+    rc, out, err = run_cli(*eval_args(folder, "--seed", 99))
     assert rc == 2 and out == ""
     assert "different campaign" in err and "base_seed" in err
     assert (folder / "results.jsonl").read_text() == results  # nothing ran
 
 
-def test_cli_eval_unknown_perception_is_refused_before_any_trial(capsys, tmp_path):
-    rc, out, err = cli(capsys, "eval", "--suite", "quick", "--trials", 1, "--workers", 1,
-                       "--perception", "nope", "--out", tmp_path / "eval", "--json")
+def test_cli_eval_unknown_perception_is_refused_before_any_trial(run_cli, tmp_path):
+    rc, out, err = run_cli("eval", "--suite", "quick", "--trials", 1, "--workers", 1,
+                           "--perception", "nope", "--out", tmp_path / "eval", "--json")
     assert rc == 2 and "privileged" in err
     assert not (tmp_path / "eval" / "results.jsonl").exists()
 
 
+@pytest.mark.integration
 def test_cli_run_with_a_bogus_gl_backend_says_what_to_install(tmp_path):
     env = {k: v for k, v in os.environ.items() if k != "APREBOT_DEBUG"}
     env["MUJOCO_GL"] = "bogus"
@@ -779,7 +799,7 @@ def test_cli_run_with_a_bogus_gl_backend_says_what_to_install(tmp_path):
     assert "internal error" not in proc.stderr
 
 
-def test_only_an_oracle_mode_is_handed_the_ground_truth(config, monkeypatch):
+def test_only_an_oracle_mode_is_handed_the_ground_truth(cfg, monkeypatch):
     from aprebot.perception import base
 
     seen = {}
@@ -790,9 +810,9 @@ def test_only_an_oracle_mode_is_handed_the_ground_truth(config, monkeypatch):
 
     monkeypatch.setitem(base.MODES, "test_lidar", (factory, "a non-oracle mode", False))
     truth = object()
-    build_perception("test_lidar", config, FakeRobot().rig, oracle=truth)
+    build_perception("test_lidar", cfg, FakeRobot().rig, oracle=truth)
     assert seen["oracle"] is None
-    assert build_perception("privileged", config, FakeRobot().rig, oracle=lambda: None).oracle
+    assert build_perception("privileged", cfg, FakeRobot().rig, oracle=lambda: None).oracle
 
 
 def _dying_on_trial_1(job):  # module level: the process pool pickles it by name
@@ -803,7 +823,8 @@ def _dying_on_trial_1(job):  # module level: the process pool pickles it by name
     return ev._run_one(job)
 
 
-def test_eval_survives_a_worker_that_dies_and_resumes_the_rest(tmp_path, monkeypatch, capsys):
+@pytest.mark.integration
+def test_eval_survives_a_worker_that_dies_and_resumes_the_rest(tmp_path, monkeypatch, run_cli):
     """A worker killed mid-campaign (here: os._exit in trial 1) breaks the pool; the finished
     trials stay on disk, the summary says how many did not run, and the same command resumes."""
     import aprebot.eval.missions.campaign as ev
@@ -812,11 +833,11 @@ def test_eval_survives_a_worker_that_dies_and_resumes_the_rest(tmp_path, monkeyp
     monkeypatch.setattr(ev, "_run_one", _dying_on_trial_1)
     out = tmp_path / "eval"
     args = ["eval", "--suite", "quick", "--trials", 2, "--workers", 2, "--out", out, "--json"]
-    rc, printed, err = cli(capsys, *args)
+    rc, printed, err = run_cli(*args)
     assert rc == 1 and "worker process died" in err
     summary = json.loads(printed)
     assert summary["not_run"] >= 1 and summary["trials"] + summary["not_run"] == 2
     monkeypatch.setattr(ev, "_run_one", real)
-    rc, printed, err = cli(capsys, *args)
+    rc, printed, err = run_cli(*args)
     assert rc == 0 and json.loads(printed)["trials"] == 2 and json.loads(printed)["not_run"] == 0
     assert len(read_results(out / "results.jsonl")[0]) == 2

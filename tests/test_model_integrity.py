@@ -57,18 +57,16 @@ def test_a_damaged_detector_is_refused_naming_the_file_and_both_hashes(tmp_path)
     _mismatch_line(str(info.value), bad)
 
 
-def test_a_damaged_builtin_detector_refuses_the_camera_mode(tmp_path, monkeypatch):
-    from aprebot.config import load_config
+def test_a_damaged_builtin_detector_refuses_the_camera_mode(tmp_path, monkeypatch, cfg):
     from aprebot.perception.camera import detector as mod
 
     bad = _damaged_copy(tmp_path, "detector.onnx")
     monkeypatch.setattr(mod, "builtin_model_path", lambda: bad)
     with pytest.raises(mod.DetectorError, match="does not match"):
-        mod.build_detector(load_config())
+        mod.build_detector(cfg)
 
 
-def test_a_builtin_model_whose_card_lost_its_hash_is_refused(tmp_path, monkeypatch):
-    from aprebot.config import load_config
+def test_a_builtin_model_whose_card_lost_its_hash_is_refused(tmp_path, monkeypatch, cfg):
     from aprebot.perception.camera import detector as mod
 
     model = tmp_path / "detector.onnx"
@@ -78,7 +76,7 @@ def test_a_builtin_model_whose_card_lost_its_hash_is_refused(tmp_path, monkeypat
     model.with_suffix(".json").write_text(json.dumps(card))
     monkeypatch.setattr(mod, "builtin_model_path", lambda: model)
     with pytest.raises(mod.DetectorError, match=r"records no sha256"):
-        mod.build_detector(load_config())
+        mod.build_detector(cfg)
 
 
 def test_a_users_model_without_a_card_is_not_checked(tmp_path):

@@ -78,8 +78,7 @@ class _FakeSession:
         return [self.action[None, :]]
 
 
-def test_omni_method_holds_each_decision_two_ticks_and_labels_evasion():
-    cfg = load_config()
+def test_omni_method_holds_each_decision_two_ticks_and_labels_evasion(cfg):
     sess = _FakeSession([0.0, 0.8])
     base = OmniBaseline(cfg, rig_from_config(cfg), sess)
     base.history.add(0.0, np.array([[1.0, 0.0, 0.3]]))

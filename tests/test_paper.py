@@ -14,7 +14,6 @@ import pytest
 
 import aprebot.eval.missions.campaign as campaign
 import aprebot.methods as methods
-from aprebot.cli.main import main
 from aprebot.eval.paper import tables as paper
 from aprebot.eval.paper.stats import bootstrap_mean_ci, campaign_stats, describe, wilson_interval
 
@@ -195,12 +194,6 @@ def fake(monkeypatch):
     return CALLS
 
 
-def cli(capsys, *argv):
-    rc = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return rc, out, err
-
-
 def _strip_times(view: dict) -> dict:
     """The JSON view without what changes between runs (times, what ran now)."""
     text = json.dumps(view)
@@ -211,10 +204,11 @@ def _strip_times(view: dict) -> dict:
     return obj
 
 
-def test_paper_end_to_end_files_json_resume(capsys, tmp_path, fake):
+@pytest.mark.integration
+def test_paper_end_to_end_files_json_resume(run_cli, tmp_path, fake):
     out = tmp_path / "paper"
     args = ["paper", "--trials", 4, "--workers", 1, "--out", out, "--json"]
-    rc, printed, err = cli(capsys, *args)
+    rc, printed, err = run_cli(*args)
     assert rc == 1  # omni did not run
     view = json.loads(printed)
     assert set(view) == {"table1", "table2", "ordering"}
@@ -248,23 +242,24 @@ def test_paper_end_to_end_files_json_resume(capsys, tmp_path, fake):
 
     # resume: everything is read, nothing runs, the same figures come out
     fake.clear()
-    rc2, printed2, err2 = cli(capsys, *args)
+    rc2, printed2, err2 = run_cli(*args)
     assert rc2 == 1 and fake == []
     assert _strip_times(json.loads(printed2)) == _strip_times(view)
     assert "(read, nothing to run)" in err2
     assert json.loads(printed2)["table1"]["aprebot"]["run_wall_s"] == ours["run_wall_s"]  # kept, not reset
 
     # the Markdown output names the row that did not run and the files
-    rc3, text, _ = cli(capsys, *args[:-1])
+    rc3, text, _ = run_cli(*args[:-1])
     assert rc3 == 1 and fake == []
     assert "not run: MethodError" in text and "## Table II: ablations" in text
     assert "ordering on ASR" in text and f"wrote {out}/" in text
 
 
-def test_only_runs_those_rows_and_reads_the_rest(capsys, tmp_path, fake):
+@pytest.mark.integration
+def test_only_runs_those_rows_and_reads_the_rest(run_cli, tmp_path, fake):
     out = tmp_path / "p"
-    rc, printed, err = cli(capsys, "paper", "--trials", 2, "--workers", 1, "--out", out, "--json",
-                           "--only", "aprebot", "--only", "privileged")
+    rc, printed, err = run_cli("paper", "--trials", 2, "--workers", 1, "--out", out, "--json",
+                               "--only", "aprebot", "--only", "privileged")
     assert rc == 0  # omni was not asked for
     view = json.loads(printed)
     assert sorted({j["perception"] for j in fake}) == ["lidar+camera", "privileged"] and len(fake) == 4
@@ -274,7 +269,7 @@ def test_only_runs_those_rows_and_reads_the_rest(capsys, tmp_path, fake):
     assert "[2/2]" in err and "[3/" not in err
 
     fake.clear()
-    rc, printed, _ = cli(capsys, "paper", "--trials", 2, "--workers", 1, "--out", out, "--json", "--only", "no_threat")
+    rc, printed, _ = run_cli("paper", "--trials", 2, "--workers", 1, "--out", out, "--json", "--only", "no_threat")
     view = json.loads(printed)
     assert rc == 0 and len(fake) == 2 and {j["tree"].rsplit("/", 1)[-1] for j in fake} == {"ablation_no_threat.yaml"}
     assert view["table1"]["aprebot"]["read_only"] is True and view["table1"]["aprebot"]["asr"] == 1.0
@@ -283,21 +278,23 @@ def test_only_runs_those_rows_and_reads_the_rest(capsys, tmp_path, fake):
                                                            "no_threat": False}
 
 
-def test_a_row_with_crashed_trials_is_flagged(capsys, tmp_path, fake, monkeypatch):
+@pytest.mark.integration
+def test_a_row_with_crashed_trials_is_flagged(run_cli, tmp_path, fake, monkeypatch):
     monkeypatch.setattr(campaign, "_run_one", crashing_trial)
-    rc, printed, _ = cli(capsys, "paper", "--trials", 4, "--workers", 1, "--out", tmp_path / "c", "--json",
-                         "--only", "raycast")
+    rc, printed, _ = run_cli("paper", "--trials", 4, "--workers", 1, "--out", tmp_path / "c", "--json",
+                             "--only", "raycast")
     e = json.loads(printed)["table1"]["raycast"]
     assert rc == 1 and e["status"] == "ok" and e["errors"] == 1 and e["trials"] == 3
     assert e["flags"] == ["1 trial(s) crashed"]
 
 
-def test_faults_reuse_the_reference_and_flag_drops(capsys, tmp_path, fake):
+@pytest.mark.integration
+def test_faults_reuse_the_reference_and_flag_drops(run_cli, tmp_path, fake):
     out = tmp_path / "f"
-    cli(capsys, "paper", "--trials", 4, "--workers", 1, "--out", out, "--json", "--only", "aprebot", "--only", "fapp")
+    run_cli("paper", "--trials", 4, "--workers", 1, "--out", out, "--json", "--only", "aprebot", "--only", "fapp")
     fake.clear()
-    rc, printed, err = cli(capsys, "paper", "--trials", 4, "--workers", 1, "--out", out, "--json", "--only", "faults",
-                           "--fault-trials", 4)
+    rc, printed, err = run_cli("paper", "--trials", 4, "--workers", 1, "--out", out, "--json", "--only", "faults",
+                               "--fault-trials", 4)
     assert rc == 0
     faults = json.loads(printed)["faults"]
     assert len(fake) == 2 * len(paper.FAULTS) * 4  # the references are the Table I campaigns' trials
@@ -325,7 +322,7 @@ def test_faults_reuse_the_reference_and_flag_drops(capsys, tmp_path, fake):
     (["--only", "bogus"], "--only bogus: no such row"),
     (["--suite", "nope"], "unknown suite"),
 ])
-def test_bad_arguments_are_one_line_exit_2(capsys, tmp_path, argv, words):
-    rc, out, err = cli(capsys, "paper", "--out", tmp_path / "bad", *argv)
+def test_bad_arguments_are_one_line_exit_2(run_cli, tmp_path, argv, words):
+    rc, out, err = run_cli("paper", "--out", tmp_path / "bad", *argv)
     assert rc == 2 and out == "" and words in err and len(err.strip().splitlines()) == 1
     assert not (tmp_path / "bad").exists()

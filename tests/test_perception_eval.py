@@ -9,7 +9,6 @@ import math
 import numpy as np
 import pytest
 
-from aprebot.cli.main import main
 from aprebot.eval.missions.campaign import read_results
 from aprebot.core.messages import Perception, RobotState, TrackSet
 from aprebot.perception.base import PerceptionSource
@@ -18,12 +17,6 @@ from aprebot.eval.perception.tracks import SPEED_BANDS_M_S, RecordingPerception,
 DT = 0.1  # s between the frames of these scripted rows (format-2 rows, as recorded at 10 Hz)
 TOP_KEYS = ("pos_rmse_m", "vel_rmse_m_s", "radius_err_m", "mota", "idf1", "false_tracks_per_min",
             "detect_delay_s")
-
-
-def cli(capsys, *argv) -> tuple[int, str, str]:
-    rc = main([str(a) for a in argv])
-    out, err = capsys.readouterr()
-    return rc, out, err
 
 
 def tracks_json(rows) -> list:
@@ -325,11 +318,12 @@ def test_the_recorder_can_record_every_fifth_tick():
 # --------------------------------------------------------------------------------- the command
 
 
-def test_cli_eval_perception_with_the_oracle_is_perfect(capsys, tmp_path):
+@pytest.mark.integration
+def test_cli_eval_perception_with_the_oracle_is_perfect(run_cli, tmp_path):
     out = tmp_path / "evalperc"
     args = ["eval-perception", "--suite", "quick", "--trials", 1, "--perception", "privileged",
             "--workers", 1, "--out", out, "--json"]
-    rc, printed, err = cli(capsys, *args)
+    rc, printed, err = run_cli(*args)
     assert rc == 0, err
     s = json.loads(printed)
     for k in TOP_KEYS:
@@ -344,15 +338,15 @@ def test_cli_eval_perception_with_the_oracle_is_perfect(capsys, tmp_path):
     assert json.loads((out / "campaign.json").read_text())["command"] == "eval-perception"
     # resumed: nothing runs again; other thresholds rescore the same frames
     before = (out / "frames.jsonl").read_text()
-    rc, printed2, err = cli(capsys, *args, "--match-m", 0.3)
+    rc, printed2, err = run_cli(*args, "--match-m", 0.3)
     assert rc == 0 and "resuming: 1 of 1" in err
     assert (out / "frames.jsonl").read_text() == before
     assert json.loads(printed2)["match_m"] == 0.3 and json.loads(printed2)["mota"] == pytest.approx(1.0)
-    rc, table, err = cli(capsys, *args[:-1])  # without --json: a table
+    rc, table, err = run_cli(*args[:-1])  # without --json: a table
     assert rc == 0 and "MOTA 1.000" in table and "frames.jsonl" in table
 
 
-def test_cli_eval_perception_records_a_trial_that_raises(capsys, tmp_path, monkeypatch):
+def test_cli_eval_perception_records_a_trial_that_raises(run_cli, tmp_path, monkeypatch):
     import aprebot.eval.missions.trial
 
     def broken(*a, **k):
@@ -360,8 +354,8 @@ def test_cli_eval_perception_records_a_trial_that_raises(capsys, tmp_path, monke
 
     monkeypatch.setattr(aprebot.eval.missions.trial, "run_trial", broken)
     out = tmp_path / "evalperc"
-    rc, printed, err = cli(capsys, "eval-perception", "--suite", "quick", "--trials", 1, "--workers", 1,
-                           "--out", out, "--json")
+    rc, printed, err = run_cli("eval-perception", "--suite", "quick", "--trials", 1, "--workers", 1,
+                               "--out", out, "--json")
     assert rc == 1 and "simulator broke" in err
     assert json.loads(printed)["errors"] == 1 and json.loads(printed)["trials"] == 0
     assert "error" in read_results(out / "frames.jsonl")[0][0]
@@ -373,9 +367,9 @@ def test_cli_eval_perception_records_a_trial_that_raises(capsys, tmp_path, monke
     (("--every-ticks", 0), "--every-ticks"),
     (("--suite", "nope"), "nope"),
 ])
-def test_cli_eval_perception_refuses_bad_options(capsys, tmp_path, extra, needle):
+def test_cli_eval_perception_refuses_bad_options(run_cli, tmp_path, extra, needle):
     opts = {"--suite": "quick", "--trials": 1, "--out": tmp_path / "out", extra[0]: extra[1]}
-    rc, out, err = cli(capsys, "eval-perception", *[x for kv in opts.items() for x in kv])
+    rc, out, err = run_cli("eval-perception", *[x for kv in opts.items() for x in kv])
     assert rc == 2 and needle in err, err
     assert "internal error" not in err
     assert not (tmp_path / "out" / "frames.jsonl").exists()

@@ -241,6 +241,7 @@ def test_fast_false_tracks_are_counted_apart_and_tracks_on_throwers_are_not_fals
 # ------------------------------------------------------------------------------- one closed-loop trial
 
 
+@pytest.mark.integration
 def test_a_thrown_ball_with_the_oracle_is_tracked_from_the_first_tick_after_its_release(monkeypatch):
     """``quick`` trial 2 (``thrown_ball_any``) recorded as eval-perception records it, with the
     privileged (oracle) mode: matched at the first tick after the release, the forecast exact

@@ -4,10 +4,13 @@ scripted observations with a synthetic table (no simulator)."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
+
+from aprebot.config import load_config
 
 from aprebot.core.messages import RobotState, Target
 from aprebot.decision.reflex import REFLEX_POLICIES
@@ -15,7 +18,7 @@ from aprebot.decision.reflex.analytic import AnalyticSidestepReflex
 from aprebot.decision.reflex.base import ReflexObservation
 from aprebot.decision.reflex.motions import (SUPPORT_DIRECTIONS, MotionTable, MotionTableError, point_body_distance,
                                              point_box_distance)
-from aprebot.decision.reflex.planner import PlannedReflex, PlannerParams, predict_path
+from aprebot.decision.reflex.planner import PlannedReflex, predict_path
 from aprebot.core.skills import SkillCommand
 
 DT = 0.02
@@ -59,8 +62,15 @@ HOP = {"command": SkillCommand("hop", 1.0, 1.0), "dy_m": 0.45, "rise_s": 0.3, "e
 CROUCH = {"command": SkillCommand("crouch", 1.0, 1.0), "top_m": 0.18, "energy_j": 30.0}
 
 
-def _reflex(motions, **params) -> PlannedReflex:
-    return PlannedReflex(AnalyticSidestepReflex(1.0, 0.3), 0.3, PlannerParams(**params), table=_table(motions))
+def _settings(**plan):
+    """The ``reflex`` settings with a trigger at β 0.3, the perceived velocity alone
+    (``plan_velocity_sigma_m_s`` 0) and the given ``plan_*`` keys (named without the prefix)."""
+    changes = {"trigger_beta": 0.3, "plan_velocity_sigma_m_s": 0.0, **{f"plan_{k}": v for k, v in plan.items()}}
+    return dataclasses.replace(load_config().reflex, **changes)
+
+
+def _reflex(motions, **plan) -> PlannedReflex:
+    return PlannedReflex(AnalyticSidestepReflex(1.0, 0.3), _settings(**plan), table=_table(motions))
 
 
 def _ball_obs(t_s: float, x_m: float, z_m: float = 0.3, speed_m_s: float = 6.0, y_m: float = 0.0,
@@ -179,7 +189,7 @@ def test_below_the_trigger_it_is_the_analytic_sidestep():
 
 
 def test_a_missing_table_falls_back_to_the_sidestep(tmp_path, cfg):
-    reflex = PlannedReflex(AnalyticSidestepReflex(1.0, 0.3), 0.3, table=tmp_path / "none.npz")
+    reflex = PlannedReflex(AnalyticSidestepReflex(1.0, 0.3), _settings(), table=tmp_path / "none.npz")
     assert reflex.table is None
     act = reflex.act(_ball_obs(0.0, 1.0))
     assert act.skill is None

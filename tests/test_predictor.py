@@ -16,7 +16,13 @@ from aprebot.perception.base import PerceptionSource
 from aprebot.perception.predict.features import (CLASSES, N_FEATURES, LocalFrame, class_onehot, step_features)
 from aprebot.perception.predict.history import TrackHistory
 from aprebot.perception.predict.model import LstmPredictor, PredictorModelError, builtin_model_path, constant_velocity
-from aprebot.perception.predict.source import PredictingSource, PredictParams, load_predictor
+from aprebot.perception.predict.source import PredictingSource, load_predictor
+
+
+def predicting(*sets: str):
+    """The default configuration with ``prediction.KEY=VALUE`` overrides (``sets``: "KEY=VALUE")."""
+    return load_config(sets=[f"prediction.{s}" for s in sets])
+
 
 G = 9.81
 
@@ -166,7 +172,7 @@ def test_an_unusable_model_is_logged_once_and_the_source_predicts_at_constant_ve
 
     assert load_predictor(str(tmp_path / "none.onnx"), logger=_Log()) is None
     assert len(logs) == 1 and logs[0][0] == "predictor_model_unusable" and "none.onnx" in logs[0][1]["reason"]
-    src = PredictingSource(_Scripted(), None, PredictParams(latency_s=0.2))
+    src = PredictingSource(_Scripted(), None, predicting("latency_s=0.2"))
     out = _run(src, 5)[-1]
     raw = _Scripted().update(out.t, None, None, None)
     np.testing.assert_allclose(out.lidar.p, raw.lidar.p + 0.2 * raw.lidar.v)
@@ -204,8 +210,7 @@ def _run(source, ticks, frame_every=1, dt=0.02):
 
 
 def test_predicting_source_forwards_by_the_latency_and_passes_everything_else_through():
-    params = PredictParams(latency_s=0.2, min_history_steps=3)
-    src = PredictingSource(_Scripted(), None, params)  # no model: constant velocity
+    src = PredictingSource(_Scripted(), None, predicting("latency_s=0.2", "min_history_steps=3"))  # no model: constant velocity
     out = _run(src, 10)[-1]
     raw = _Scripted().update(out.t, None, None, None)
     np.testing.assert_allclose(out.lidar.p, raw.lidar.p + raw.lidar.v * 0.2, atol=1e-9)
@@ -222,7 +227,7 @@ def test_predicting_source_forwards_by_the_latency_and_passes_everything_else_th
 
 
 def test_predicting_source_predicts_once_per_frame_and_interpolates_between():
-    src = PredictingSource(_Scripted(), None, PredictParams(latency_s=0.1))
+    src = PredictingSource(_Scripted(), None, predicting("latency_s=0.1"))
     outs = _run(src, 9, frame_every=3)
     assert src.counts["predict_frames"] == 3
     # between frames the rollout made at the frame is read at t + latency: the same track states
@@ -233,7 +238,7 @@ def test_predicting_source_predicts_once_per_frame_and_interpolates_between():
 @pytest.mark.skipif(not builtin_model_path().is_file(), reason="no builtin predictor model")
 def test_predicting_source_uses_the_lstm_once_the_history_is_long_enough():
     pred = LstmPredictor(builtin_model_path())
-    src = PredictingSource(_Scripted(), pred, PredictParams(latency_s=0.2, min_history_steps=3))
+    src = PredictingSource(_Scripted(), pred, predicting("latency_s=0.2", "min_history_steps=3"))
     _run(src, 2)
     assert src.counts["predict_lstm"] == 0  # 2 ticks: too short a history -> constant velocity
     _run(src, 1)
@@ -244,13 +249,13 @@ def test_predicting_source_uses_the_lstm_once_the_history_is_long_enough():
     assert np.linalg.norm(out.lidar.p[0, :2] - (raw.lidar.p[0, :2] + raw.lidar.v[0, :2] * 0.2)) < 0.25
 
 
-def test_the_switch_off_gives_the_raw_states(monkeypatch):
+def test_the_switch_off_gives_the_raw_states(monkeypatch, cfg):
     from aprebot.core.frames import rig_from_config
     from aprebot.perception import base
     from aprebot.perception.modes import build_perception
 
     monkeypatch.setitem(base.MODES, "test_scripted", (lambda cfg, rig, oracle: _Scripted(), "scripted", False))
-    on = load_config()
+    on = cfg
     off = load_config(files=["config/ablations/no_prediction.yaml"])
     assert on.prediction.enabled and not off.prediction.enabled
     rig = rig_from_config(on)
@@ -293,6 +298,7 @@ def _fake_record(path, scenario: str, seed: int):
     np.savez_compressed(path, **rec)
 
 
+@pytest.mark.integration
 def test_eval_predictor_json_shape_on_a_tiny_cached_set(tmp_path, capsys):
     pytest.importorskip("filterpy")
     from aprebot.cli.main import main
@@ -365,7 +371,7 @@ class _Incoming(PerceptionSource):
 
 def test_a_prediction_stops_at_the_closest_approach_never_past_the_robot():
     # 0.37 s at 6 m/s is 2.2 m: the ball would be predicted 0.7 m behind the robot, leaving
-    src = PredictingSource(_Incoming(), None, PredictParams(latency_s=0.37))
+    src = PredictingSource(_Incoming(), None, predicting("latency_s=0.37"))
     out = src.update(0.0, None, object(), None)
     ball, person = out.lidar.p
     assert np.linalg.norm(ball - [0.0, 0.0, 0.3]) < 0.02  # at the robot, where it will hit
@@ -378,7 +384,7 @@ def test_a_prediction_stops_at_the_closest_approach_never_past_the_robot():
 
 @pytest.mark.skipif(not builtin_model_path().is_file(), reason="no builtin predictor model")
 def test_the_lstm_rollout_also_stops_at_the_closest_approach():
-    src = PredictingSource(_Incoming(), LstmPredictor(builtin_model_path()), PredictParams(latency_s=0.37))
+    src = PredictingSource(_Incoming(), LstmPredictor(builtin_model_path()), predicting("latency_s=0.37"))
     for k in range(6):
         out = src.update(0.05 * k - 0.25, None, object(), None)
     assert src.counts["predict_lstm"] > 0

@@ -93,6 +93,7 @@ def test_the_cli_refuses_a_ray_address_it_cannot_use_in_one_line(address, says, 
     assert not results.exists() or not results.read_text().strip()  # no trial ran
 
 
+@pytest.mark.integration
 def test_a_real_campaign_on_a_local_ray_gives_the_rows_of_local_processes(tmp_path, cfg):
     """`ray="local"` with 2 CPUs and the local single process run the same seeded trials to the
     same rows; the Ray it started is shut down after, and the workers wrote the trial folders."""
@@ -122,6 +123,7 @@ def local_ray():
     ray.shutdown()
 
 
+@pytest.mark.integration
 def test_rows_stream_into_the_results_file_with_the_workers_config(local_ray, tmp_path, monkeypatch, cfg):
     monkeypatch.chdir(tmp_path)
     monkeypatch.delenv("MUJOCO_GL", raising=False)  # a worker started now does not inherit one
@@ -142,6 +144,7 @@ def test_rows_stream_into_the_results_file_with_the_workers_config(local_ray, tm
     assert worker_gl <= {"egl", os.environ.get("MUJOCO_GL")} and None not in worker_gl
 
 
+@pytest.mark.integration
 def test_a_failed_task_is_reported_not_recorded_and_resumed_alone(local_ray, tmp_path, cfg):
     """Trial 1 raises, trial 2's worker dies: both are reported, neither is in the file; the
     same campaign again sends only those two, and the file ends whole."""
@@ -165,6 +168,7 @@ def test_a_failed_task_is_reported_not_recorded_and_resumed_alone(local_ray, tmp
     assert sorted(order[:2]) == [0, 3] and sorted(order[2:]) == [1, 2]  # appended, nothing rewritten
 
 
+@pytest.mark.integration
 def test_ctrl_c_cancels_the_outstanding_tasks(local_ray, tmp_path):
     """Ctrl-C (a SIGINT while the tasks run) cancels the outstanding tasks, says how many, and
     goes on up (the CLI exits 130); nothing is recorded."""

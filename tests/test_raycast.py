@@ -15,7 +15,7 @@ from aprebot.core.frames import LidarFrame, Odometry, rig_from_config
 from aprebot.core.transforms import yaw_to_quat
 from aprebot.methods import RAW_LIDAR, available_methods, build_method, check_method
 from aprebot.methods.base import Cloud
-from aprebot.methods.raycast import RaycastBaseline, RaycastParams, nearest_rays, ray_rmp, resolve
+from aprebot.methods.raycast import RaycastBaseline, nearest_rays, ray_rmp, resolve
 
 TICK_S = 0.02   # the mission loop's control period
 BASE_Z_M = 0.30  # base height: the ground is z = 0 with the default lidar_tracking.base_height_m
@@ -23,13 +23,8 @@ LIDAR_Z_M = 0.10  # robot.lidar_mount_xyz_m z: L = B shifted up by this
 
 
 @pytest.fixture(scope="module")
-def config():
-    return load_config()
-
-
-@pytest.fixture(scope="module")
-def rig(config):
-    return rig_from_config(config)
+def rig(cfg):
+    return rig_from_config(cfg)
 
 
 def make(config, rig) -> RaycastBaseline:
@@ -71,67 +66,67 @@ def run(b: RaycastBaseline, ticks: int, points_b=None, t0: float = 0.0, **odom_k
 # ------------------------------------------------------------------ registry and config
 
 
-def test_raycast_is_registered_with_raw_lidar_input(config, rig):
+def test_raycast_is_registered_with_raw_lidar_input(cfg, rig):
     info = check_method("raycast")
     assert info.perception == RAW_LIDAR and info.factory is not None
     assert "raycast" in available_methods()
-    source, controller = build_method("raycast", config, rig)
+    source, controller = build_method("raycast", cfg, rig)
     assert source is controller and isinstance(source, RaycastBaseline)
     assert source.needs_lidar and not source.needs_camera
 
 
-def test_config_has_the_published_defaults(config):
-    rc = config.raycast
+def test_config_has_the_published_defaults(cfg, rig):
+    rc = cfg.raycast
     assert (rc.eta_rep, rc.eta_damp, rc.nu_rep_m, rc.nu_damp_m) == (88.0, 140.0, 1.2, 1.2)
     assert (rc.epsilon_damp, rc.c_softmax, rc.radius_m) == (0.1, 0.2, 2.4)
     for key in ("rays", "rest_metric", "rest_time_s", "evade_speed_m_s", "max_speed_m_s"):
         assert key in rc
-    assert RaycastParams.from_config(config) == RaycastParams()  # the dataclass defaults are the config's
+    assert make(cfg, rig).params is rc  # the baseline reads its section itself
 
 
 # ------------------------------------------------------------------ direction of the command
 
 
-def test_wall_ahead_backs_away(config, rig):
-    d = run(make(config, rig), 5, wall(1.2))
+def test_wall_ahead_backs_away(cfg, rig):
+    d = run(make(cfg, rig), 5, wall(1.2))
     v = d[-1].v_cmd
     assert v[0] < -0.3 and abs(v[1]) < 0.05 * abs(v[0])
     assert d[-1].behaviour == "retreat" and d[-1].yaw_rate == 0.0 and d[-1].skill is None
 
 
-def test_points_on_the_left_push_right(config, rig):
-    v = run(make(config, rig), 5, wall(1.0, 0.5, axis=1))[-1].v_cmd
+def test_points_on_the_left_push_right(cfg, rig):
+    v = run(make(cfg, rig), 5, wall(1.0, 0.5, axis=1))[-1].v_cmd
     assert v[1] < -0.3 and abs(v[0]) < 0.05 * abs(v[1])
 
 
-def test_points_behind_push_forward(config, rig):
-    v = run(make(config, rig), 5, wall(-1.0, 0.5))[-1].v_cmd
+def test_points_behind_push_forward(cfg, rig):
+    v = run(make(cfg, rig), 5, wall(-1.0, 0.5))[-1].v_cmd
     assert v[0] > 0.3
 
 
-def test_the_command_is_in_the_body_frame(config, rig):
+def test_the_command_is_in_the_body_frame(cfg, rig):
     # yawed +90°: a wall on the robot's right (body -y) lies at W +x; the push is to body +y
-    v = run(make(config, rig), 5, wall(-1.0, 0.5, axis=1), yaw=math.pi / 2)[-1].v_cmd
+    v = run(make(cfg, rig), 5, wall(-1.0, 0.5, axis=1), yaw=math.pi / 2)[-1].v_cmd
     assert v[1] > 0.3 and abs(v[0]) < 0.05 * v[1]
 
 
-def test_symmetric_walls_cancel_sideways(config, rig):
+def test_symmetric_walls_cancel_sideways(cfg, rig):
     both = np.vstack([wall(1.0, 0.5, axis=1), wall(-1.0, 0.5, axis=1)])
-    v = run(make(config, rig), 5, both)[-1].v_cmd
+    v = run(make(cfg, rig), 5, both)[-1].v_cmd
     assert np.all(np.abs(v) < 1e-6)
 
 
 # ------------------------------------------------------------------ nothing near: zero, never raise
 
 
-def test_nothing_within_the_radius_is_zero_and_scan(config, rig):
+def test_nothing_within_the_radius_is_zero_and_scan(cfg, rig):
     ring = np.array([[3.0 * math.cos(a), 3.0 * math.sin(a), 0.3] for a in np.linspace(0, 2 * math.pi, 72)])
-    for d in run(make(config, rig), 10, np.vstack([ring, wall(2.6)])):
+    for d in run(make(cfg, rig), 10, np.vstack([ring, wall(2.6)])):
         assert np.all(d.v_cmd == 0.0) and d.behaviour == "scan" and d.yaw_rate == 0.0
 
 
-def test_no_cloud_empty_and_bad_frames_give_zero(config, rig):
-    b = make(config, rig)
+def test_no_cloud_empty_and_bad_frames_give_zero(cfg, rig):
+    b = make(cfg, rig)
     d = b.step(b.update(0.0, odom(0.0), None, None))  # no frame yet
     assert b.cloud is None and np.all(d.v_cmd == 0.0) and d.behaviour == "scan"
     d = b.step(b.update(0.02, odom(0.02), LidarFrame.empty(0.02), None))  # an empty frame
@@ -142,8 +137,8 @@ def test_no_cloud_empty_and_bad_frames_give_zero(config, rig):
     assert b.stats()["lidar_frames_skipped"] == 1  # the empty one; the NaN frame cleans to nothing
 
 
-def test_a_cloud_set_directly_with_nans_is_safe(config, rig):
-    b = make(config, rig)
+def test_a_cloud_set_directly_with_nans_is_safe(cfg, rig):
+    b = make(cfg, rig)
     pw = np.array([[np.nan, 0.0, 0.5], [1.0, np.nan, 0.5], [1.0, 0.0, 0.5]])
     b.cloud = Cloud(0.0, pw, pw, odom(0.0))
     d = b.step(b.update(0.0, odom(0.0), None, None))
@@ -160,14 +155,14 @@ def first_tick_speed(config, rig, x_m: float, **odom_kw) -> float:
     return float(np.hypot(*run(make(config, rig), 1, wall(x_m, 0.3), **odom_kw)[0].v_cmd))
 
 
-def test_the_command_grows_as_the_hit_comes_closer(config, rig):
-    speeds = [first_tick_speed(config, rig, x) for x in (2.3, 2.0, 1.6, 1.2, 0.8)]
+def test_the_command_grows_as_the_hit_comes_closer(cfg, rig):
+    speeds = [first_tick_speed(cfg, rig, x) for x in (2.3, 2.0, 1.6, 1.2, 0.8)]
     assert speeds[0] > 0 and all(a < b for a, b in zip(speeds, speeds[1:]))
 
 
-def test_an_approaching_point_grows_the_command(config, rig):
+def test_an_approaching_point_grows_the_command(cfg, rig):
     # a small cluster walks in from 2.3 m at 1 m/s, one frame every 50 ms
-    b = make(config, rig)
+    b = make(cfg, rig)
     blob = np.array([[0.0, dy, dz] for dy in (-0.1, 0.0, 0.1) for dz in (0.0, 0.3)])
     speeds, behaviours = [], []
     for k in range(60):
@@ -182,15 +177,15 @@ def test_an_approaching_point_grows_the_command(config, rig):
     assert "retreat" in behaviours and behaviours.index("retreat") > 0
 
 
-def test_the_damper_brakes_motion_toward_the_hit_only(config, rig):
-    still = first_tick_speed(config, rig, 1.2)
-    toward = first_tick_speed(config, rig, 1.2, v=(0.6, 0.0))
-    away = first_tick_speed(config, rig, 1.2, v=(-0.6, 0.0))
+def test_the_damper_brakes_motion_toward_the_hit_only(cfg, rig):
+    still = first_tick_speed(cfg, rig, 1.2)
+    toward = first_tick_speed(cfg, rig, 1.2, v=(0.6, 0.0))
+    away = first_tick_speed(cfg, rig, 1.2, v=(-0.6, 0.0))
     assert toward > still * 1.2
     assert away == pytest.approx(still)
 
 
-def test_rays_follow_the_robot_between_frames(config, rig):
+def test_rays_follow_the_robot_between_frames(cfg, rig):
     # the odometry moves the robot 0.8 m toward a wall seen once at 2.2 m: the rays come closer
     b = make(load_config(sets=["raycast.max_speed_m_s=3"]), rig)  # no clipping in the comparison
     b.step(b.update(0.0, odom(0.0), frame(0.0, wall(2.2, 0.3)), None))
@@ -201,13 +196,13 @@ def test_rays_follow_the_robot_between_frames(config, rig):
     assert b.n_rays >= n_far and a_near[0] < a_far[0] < 0  # more braking per tick once closer
 
 
-def test_speed_is_limited(config, rig):
-    for d in run(make(config, rig), 20, wall(0.5, 0.5)):
-        assert np.hypot(*d.v_cmd) <= config.raycast.max_speed_m_s + 1e-9
+def test_speed_is_limited(cfg, rig):
+    for d in run(make(cfg, rig), 20, wall(0.5, 0.5)):
+        assert np.hypot(*d.v_cmd) <= cfg.raycast.max_speed_m_s + 1e-9
 
 
-def test_the_command_decays_to_zero_once_the_hit_is_gone(config, rig):
-    b = make(config, rig)
+def test_the_command_decays_to_zero_once_the_hit_is_gone(cfg, rig):
+    b = make(cfg, rig)
     run(b, 10, wall(1.2))
     assert np.hypot(*b.v_cmd) > 0.5
     d = run(b, 200, wall(3.0), t0=10 * TICK_S)  # a new frame: nothing within 2.4 m
@@ -215,13 +210,13 @@ def test_the_command_decays_to_zero_once_the_hit_is_gone(config, rig):
     assert all(a >= b for a, b in zip(speeds, speeds[1:]))
     assert speeds[-1] == 0.0 and d[-1].behaviour == "scan"
     assert d[0].behaviour == "retreat"  # the decaying command still counts until under evade_speed_m_s
-    k = next(i for i, s in enumerate(speeds) if s < config.raycast.evade_speed_m_s)
+    k = next(i for i, s in enumerate(speeds) if s < cfg.raycast.evade_speed_m_s)
     assert all(x.behaviour == "scan" for x in d[k:])
-    tau = config.raycast.rest_time_s  # the rest policy alone: v ← v·(1 - dt/τ) each tick
+    tau = cfg.raycast.rest_time_s  # the rest policy alone: v ← v·(1 - dt/τ) each tick
     assert speeds[25] / speeds[0] == pytest.approx((1 - TICK_S / tau) ** 25, rel=1e-9)
 
 
-def test_evading_uses_the_speed_threshold(config, rig):
+def test_evading_uses_the_speed_threshold(cfg, rig):
     high = load_config(sets=["raycast.evade_speed_m_s=0.5"])
     d = run(make(high, rig), 6, wall(2.1, 0.3))
     speeds = [float(np.hypot(*x.v_cmd)) for x in d]
@@ -232,8 +227,8 @@ def test_evading_uses_the_speed_threshold(config, rig):
 # ------------------------------------------------------------------ the formulas
 
 
-def test_one_ray_matches_the_rmp_formulas():
-    p = RaycastParams()
+def test_one_ray_matches_the_rmp_formulas(cfg):
+    p = cfg.raycast
     d, v_toward = 1.0, 0.5
     ray = np.array([[d * math.cos(0.3), d * math.sin(0.3), 0.0]])
     u = ray[0, :2] / d

@@ -16,7 +16,6 @@ import numpy as np
 import pytest
 
 from aprebot.cli.main import main
-from aprebot.config import load_config
 from aprebot.core.frames import rig_from_config
 from aprebot.core.transforms import Transform
 
@@ -42,12 +41,11 @@ class _Capture:
 
 
 @pytest.fixture(scope="module")
-def recorded(tmp_path_factory):
+def recorded(tmp_path_factory, cfg):
     from aprebot.cli.missions import _run_taps
     from aprebot.eval.missions.trial import TrialOptions, load_trial, run_trial
 
     out = tmp_path_factory.mktemp("rec")
-    cfg = load_config()
     trial = dataclasses.replace(load_trial("front_human", None, 3), duration_s=5.0)
     capture = _Capture()
     args = types.SimpleNamespace(record=True, view=None, record_compression="lz4", method="aprebot")
@@ -61,6 +59,7 @@ def _log(path: Path) -> list[dict]:
     return [json.loads(line) for line in path.read_text().splitlines()]
 
 
+@pytest.mark.integration
 def test_replay_gives_the_live_decisions_tick_for_tick(recorded, tmp_path):
     from aprebot.record.reader import open_recording
     from aprebot.record.replay import recorded_setup, replay_recording
@@ -84,6 +83,7 @@ def test_replay_gives_the_live_decisions_tick_for_tick(recorded, tmp_path):
     assert summary["problems"] == {}
 
 
+@pytest.mark.integration
 def test_the_file_holds_exactly_what_the_run_consumed(recorded):
     from aprebot.record.reader import open_recording
     from aprebot.record.replay import _exact
@@ -116,6 +116,7 @@ def test_the_file_holds_exactly_what_the_run_consumed(recorded):
         assert np.allclose(a.v, b.v, atol=1e-12) and np.allclose(a.omega_body, b.omega_body, atol=1e-12)
 
 
+@pytest.mark.integration
 def test_the_file_is_standard_mcap_with_ros2_types(recorded):
     from mcap.reader import make_reader
 
@@ -138,6 +139,7 @@ def test_the_file_is_standard_mcap_with_ros2_types(recorded):
     assert "config_yaml" in meta["aprebot"] and meta["aprebot"]["method"] == "aprebot"
 
 
+@pytest.mark.integration
 def test_tick_messages_carry_tracks_target_and_tree(recorded):
     from aprebot.record.reader import open_recording
     from aprebot.record.tick import tree_text
@@ -154,6 +156,7 @@ def test_tick_messages_carry_tracks_target_and_tree(recorded):
     assert any(t["clusters"] for t in ticks) and any(t["camera"] for t in ticks)
 
 
+@pytest.mark.integration
 def test_a_truncated_recording_replays_up_to_the_cut(recorded, tmp_path, capsys):
     data = recorded.mcap.read_bytes()
     cut = tmp_path / "cut.mcap"
@@ -167,6 +170,7 @@ def test_a_truncated_recording_replays_up_to_the_cut(recorded, tmp_path, capsys)
     assert len(_log(tmp_path / "out" / "log.jsonl")) == summary["ticks"]
 
 
+@pytest.mark.integration
 def test_a_recording_garbled_mid_file_skips_the_damaged_chunk_and_goes_on(recorded, tmp_path, capsys):
     """20 KB of random bytes over the middle of the file: the chunk(s) they hit are skipped by the
     summary's chunk index and counted, and the replay goes on to the end (it used to stop there,
@@ -201,6 +205,7 @@ def test_unreadable_recordings_are_one_line(tmp_path, capsys, content, expected)
         assert expected in err and "\n" not in err and "Traceback" not in err
 
 
+@pytest.mark.integration
 def test_unknown_topics_wrong_encodings_and_time_going_back_are_skipped_and_counted(recorded, tmp_path):
     """A file rebuilt from the recording with an unknown topic, a tick channel in the wrong
     encoding and an odometry message whose log time goes back: all skipped, counted."""
@@ -244,6 +249,7 @@ def test_unknown_topics_wrong_encodings_and_time_going_back_are_skipped_and_coun
     assert rec.problems["out_of_order"] > 0
 
 
+@pytest.mark.integration
 def test_a_rosbag2_folder_without_aprebot_ticks_replays(recorded, tmp_path):
     """A bag recorded elsewhere (here: the sensor topics copied into a rosbag2 folder with
     rosbags' writer) replays on the control period from its first odometry."""
@@ -276,6 +282,7 @@ def test_a_rosbag2_folder_without_aprebot_ticks_replays(recorded, tmp_path):
     assert any(t["decision"]["behaviour"] != "scan" for t in log)  # it sees the walker and reacts
 
 
+@pytest.mark.integration
 def test_a_ros1_bag_replays(recorded, tmp_path):
     """A ROS 1 bag (ROS 1 serialisation, CameraInfo's upper-case K and D) replays through rosbags'
     reader: here the recording's LiDAR, odometry and camera info re-encoded with rosbags' writer."""
@@ -307,6 +314,7 @@ def test_a_ros1_bag_replays(recorded, tmp_path):
     assert any(t["decision"]["behaviour"] != "scan" for t in _log(tmp_path / "out" / "log.jsonl"))
 
 
+@pytest.mark.integration
 def test_calib_check_passes_the_true_rig_and_flags_a_wrong_one(recorded):
     from aprebot.record.calib import calib_check
     from aprebot.record.reader import open_recording
@@ -325,7 +333,7 @@ def test_calib_check_passes_the_true_rig_and_flags_a_wrong_one(recorded):
     assert "extrinsics" in bad["verdict"] or "yaw" in bad["verdict"]
 
 
-def test_tree_export_groot_has_every_node_and_port(tmp_path, capsys):
+def test_tree_export_groot_has_every_node_and_port(tmp_path, capsys, cfg):
     import xml.etree.ElementTree as ET
 
     from aprebot.decision.controller import Controller
@@ -336,7 +344,7 @@ def test_tree_export_groot_has_every_node_and_port(tmp_path, capsys):
     root = ET.parse(out).getroot()
     assert root.get("BTCPP_format") == "4" and root.get("main_tree_to_execute") == "APREBot"
     names = {el.get("name") for el in root.iter() if el.get("name") and el.tag not in ("input_port", "output_port")}
-    info = Controller(TREE, load_config()).tree.info
+    info = Controller(TREE, cfg).tree.info
 
     def walk(i):
         yield i

@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
-from conftest import no_gl
+from testkit import no_gl
 
 
 @pytest.mark.parametrize("ci", ["true", "1", "TRUE"])
@@ -26,9 +28,7 @@ def test_without_rendering_a_test_skips_locally_with_the_reason(monkeypatch, ci)
 
 def test_a_gl_error_without_the_fixture_gets_the_same_rule(pytester, monkeypatch):
     """A test that meets the simulator's 'no OpenGL context' error skips locally, fails on CI."""
-    import conftest
-
-    pytester.makeconftest(open(conftest.__file__, encoding="utf-8").read())
+    pytester.makeconftest((Path(__file__).parent / "conftest.py").read_text(encoding="utf-8"))
     pytester.makepyfile(test_gl="""
 from aprebot.robot.interface import opengl_error
 

@@ -13,7 +13,6 @@ from pathlib import Path
 import pytest
 
 from aprebot.cli.main import main
-from aprebot.config import load_config
 
 REPO = Path(__file__).resolve().parents[1]
 TICKS = REPO / "tests" / "data" / "ticks"
@@ -269,6 +268,7 @@ def test_ticks_dash_reads_a_text_only_stdin(monkeypatch, capsys):
     assert rc == 0 and len(out) == 1
 
 
+@pytest.mark.integration
 def test_console_script_replays_stdin(tmp_path):
     assert SCRIPT.is_file(), f"{SCRIPT} missing: run `pip install -e . --no-deps` in the checkout"
     data = (TICKS / "behind_3m.jsonl").read_text(encoding="utf-8") + "[]\n"
@@ -295,10 +295,10 @@ def _behind(tmp_path: Path, dist: float, speed: float) -> Path:
     return write_jsonl(tmp_path / f"behind_{dist}_{speed}.jsonl", rows)
 
 
-def test_track_behind_3m_reorients_within_the_yaw_limit(capsys):
+def test_track_behind_3m_reorients_within_the_yaw_limit(capsys, cfg):
     """[-3, 0, 0.5] closing at 1 m/s, no camera track: the robot turns toward it ('reorient',
     which outranks the retreat that runs meanwhile on the LiDAR estimate), at most at the limit."""
-    limit = load_config().get("reorient.max_yaw_rate_rad_s")
+    limit = cfg.get("reorient.max_yaw_rate_rad_s")
     assert limit == 2.0
     f = TICKS / "behind_3m.jsonl"
     rc, out, err = replay(capsys, f)
@@ -356,3 +356,43 @@ def test_camera_on_target_tracks_instead_of_reorienting(tmp_path, capsys):
     assert [d["behaviour"] for d in out] == ["track"] * 5
     assert all(d["target_id"] == 3 and math.isfinite(d["yaw_rate"]) for d in out)
     assert all(d["yaw_rate"] > 0 for d in out)  # the walker is left of the heading: turn left
+
+
+def test_a_recorded_ablation_keeps_the_tree_it_extends(tmp_path):
+    """An ablation tree extends the shipped one: the recording keeps both files' text, and a
+    replay whose files changed since rebuilds the recorded tree from them, not from today's base."""
+    import shutil
+    from types import SimpleNamespace
+
+    from aprebot.config import load_config
+    from aprebot.decision.tree.loader import check_tree
+    from aprebot.record.replay import recorded_setup
+    from aprebot.record.writer import run_meta
+
+    repo = Path(__file__).resolve().parents[1]
+    here = tmp_path / "trees"
+    here.mkdir()
+    for name in ("aprebot.yaml", "ablation_no_reorient.yaml"):
+        shutil.copy(repo / "trees" / name, here / name)
+    cfg = load_config()
+    meta = run_meta(cfg, str(here / "ablation_no_reorient.yaml"), "aprebot", "lidar", 0.02)
+    assert set(json.loads(meta["tree_extends_yaml"])) == {"aprebot.yaml"}
+    rec = SimpleNamespace(meta=meta)
+    _, same = recorded_setup(rec, tmp_path / "r1")
+    assert same == str(here / "ablation_no_reorient.yaml")  # unchanged files: replayed in place
+    (here / "aprebot.yaml").write_text("root: {type: NotANode}\n")  # today's base is another tree
+    _, tree = recorded_setup(rec, tmp_path / "r2")
+    assert Path(tree).is_relative_to(tmp_path / "r2")
+    assert check_tree(tree, cfg) == []  # the recorded base, not today's broken one
+
+
+def test_a_recorded_tree_extending_an_absolute_path_is_refused_by_name(tmp_path):
+    from types import SimpleNamespace
+
+    from aprebot.record.reader import RecordingError
+    from aprebot.record.replay import recorded_setup
+
+    rec = SimpleNamespace(meta={"tree_yaml": "extends: /etc/x.yaml\n", "tree_path": str(tmp_path / "gone.yaml"),
+                                "tree_extends_yaml": json.dumps({"/etc/x.yaml": "root: {}\n"})})
+    with pytest.raises(RecordingError, match="absolute path"):
+        recorded_setup(rec, tmp_path / "r")

@@ -84,10 +84,9 @@ class _Client:
 
 
 @pytest.fixture(scope="module")
-def run(tmp_path_factory):
+def run(tmp_path_factory, cfg):
     """2 s of front_human with ``--record`` and ``--foxglove 0``, a client subscribed throughout."""
     from aprebot.cli.missions import _run_taps
-    from aprebot.config import load_config
     from aprebot.eval.missions.trial import TrialOptions, load_trial, run_trial
     from aprebot.view.foxglove_live import FoxgloveLive
 
@@ -97,7 +96,7 @@ def run(tmp_path_factory):
     with FoxgloveLive(None, port=0) as live:
         client = _Client(live.url)
         build = _run_taps(args, out, TREE, "lidar+camera", {"scenario": trial.scenario, "seed": trial.seed}, live)
-        run_trial(trial, load_config(), TrialOptions(tree=TREE, out_dir=str(out), plot=False, taps=build))
+        run_trial(trial, cfg, TrialOptions(tree=TREE, out_dir=str(out), plot=False, taps=build))
     client.close()  # the server stopped with the run: the client has all it was sent
     return types.SimpleNamespace(mcap=out / "run.mcap", client=client, live=live)
 
@@ -111,6 +110,7 @@ def test_the_msg_files_are_the_definitions_the_recorder_embeds():
     assert "<name>aprebot_msgs</name>" in (MSG_DIR.parent / "package.xml").read_text()
 
 
+@pytest.mark.integration
 def test_rosbags_anyreader_decodes_every_message_of_every_channel(run):
     from mcap.reader import make_reader
     from rosbags.highlevel import AnyReader
@@ -145,6 +145,7 @@ def test_rosbags_anyreader_decodes_every_message_of_every_channel(run):
     assert any(len(m.tracks) for m in ticks) and any(m.has_camera for m in ticks) and all(len(m.tree) for m in ticks)
 
 
+@pytest.mark.integration
 def test_the_live_server_serves_every_channel_decoded_by_its_advertised_schema(run):
     from rosbags.typesys import Stores, get_types_from_msg, get_typestore
 
@@ -200,6 +201,7 @@ def _as_json_recording(src: Path, dst: Path) -> None:
         w.finish()
 
 
+@pytest.mark.integration
 def test_a_recording_with_json_ticks_still_replays(tmp_path):
     sys.path.insert(0, str(REPO / "tests"))
     from recordings import write_recording

@@ -400,6 +400,7 @@ def test_msgdef_is_the_concatenated_ros2msg_schema():
     assert rc.msgdef("sensor_msgs/PointCloud2") == text
 
 
+@pytest.mark.integration
 def test_the_runtime_imports_without_rosbags():
     code = ("import sys; import aprebot.core.frames, aprebot.perception.camera.pipeline, aprebot.decision.controller, "
             "aprebot.ros, aprebot.ros.clock; bad = [m for m in sys.modules if m.split('.')[0] in ('rosbags', 'mcap')]; "

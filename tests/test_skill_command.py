@@ -27,7 +27,7 @@ from aprebot.decision.tree.registry import BuildContext
 from aprebot.perception.base import PerceptionSource, odometry_to_state
 from aprebot.robot.interface import SkillState
 from aprebot.robot.mission import run_mission
-from conftest import DEFAULT_TREE, FakeRobot, frame
+from testkit import DEFAULT_TREE, FakeRobot, frame
 
 S = py_trees.common.Status
 _ns = itertools.count()
@@ -200,6 +200,7 @@ class BallFromTheLeft(PerceptionSource):
         return Perception(t_s, odometry_to_state(odometry), TrackSet.from_arrays(ids, p, v, r))
 
 
+@pytest.mark.integration
 def test_the_mission_sends_the_skill_tells_the_tree_it_runs_and_logs_it(cfg, tmp_path):
     robot, policy = WithSkills(ticks=5), Stub(HOP)
     log, replay = tmp_path / "log.jsonl", tmp_path / "perception.jsonl"
@@ -219,6 +220,7 @@ def test_the_mission_sends_the_skill_tells_the_tree_it_runs_and_logs_it(cfg, tmp
     assert [f.skill_active for f in frames] == [k % 5 != 0 for k in range(12)]
 
 
+@pytest.mark.integration
 def test_on_a_velocity_only_robot_the_mission_logs_no_skill_started(cfg, tmp_path):
     robot = VelocityOnly()
     log = tmp_path / "log.jsonl"

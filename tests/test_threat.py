@@ -7,7 +7,7 @@ import pytest
 
 from aprebot.core.messages import RobotState
 from aprebot.decision.threat import assess, beta_schedule, closing_speed, threat_level, time_to_contact
-from conftest import tracks
+from testkit import tracks
 
 ROBOT = RobotState.at_rest(z=0.0)
 
@@ -89,3 +89,28 @@ def test_beta_schedule_is_monotone_into_unit_interval(shape):
 def test_beta_schedule_rejects_an_unknown_shape():
     with pytest.raises(ValueError, match="unknown beta schedule"):
         beta_schedule(1.0, 0.5, 1.2, "cubic")
+
+
+def test_the_assessment_leaf_takes_eq1s_constants_from_its_params(tmp_path, cfg):
+    """By default the config's ``threat`` keys; a tree file sets each (shown with its source)."""
+    from aprebot.config import load_config
+    from aprebot.core import keys
+    from aprebot.core.messages import Perception
+    from aprebot.decision.tree.loader import load_tree
+    from aprebot.decision.tree.registry import BuildContext
+
+    f = tmp_path / "t.yaml"
+    f.write_text("root:\n  type: Sequence\n  children:\n    - type: ReadPerception\n"
+                 "    - {type: ThreatAssessment, name: Threat, alpha: 1.0}\n")
+    frame = Perception(0.0, ROBOT, tracks((1, [4, 0, 0], [-2, 0, 0], 0.3)))
+    ctx = BuildContext(config=load_config(sets=["threat.r_safe_m=2.0"]), perception=lambda: frame,
+                       namespace="/test_threat")
+    tree = load_tree(f, ctx, outputs=())
+    node = tree.root.children[1]
+    params = tree.info.children[1].params
+    assert params["alpha"] == (1.0, f"literal at {f}:5:53")
+    assert params["r_safe_m"][0] == 2.0 and params["r_safe_m"][1].startswith("config threat.r_safe_m, from --set")
+    assert params["gamma"][0] == cfg.threat.gamma
+    tree.root.tick_once()
+    table = node.read(keys.THREATS)
+    assert table.lidar_threat[0] == pytest.approx(2.0 / (4.0 + cfg.threat.epsilon_m))  # alpha 1: closing term only

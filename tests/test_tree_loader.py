@@ -293,6 +293,83 @@ def test_subtree_used_twice_builds_and_ticks():
     assert check_tree(path, CONFIG, outputs=()) == []
 
 
+# ----------------------------------------------------------------------------- extends: one tree file on another
+
+BASE = """
+    root:
+      type: Sequence
+      name: Base
+      children:
+        - {type: Subtree, tree: first}
+        - {type: Subtree, tree: second}
+    subtrees:
+      first: {type: TestLeaf, name: One, gain: 1.0}
+      second:
+        type: TestYawRateSaturation
+        name: Limit
+        max_rate_rad_s: $limits.yaw_rate
+        child: {type: Subtree, tree: first}
+    """
+
+
+def test_extends_replaces_the_named_subtrees_everywhere_the_base_uses_them(tmp_path):
+    write(tmp_path, BASE, "base.yaml")
+    (tmp_path / "variants").mkdir()
+    p = write(tmp_path, """
+        # a variant of base.yaml
+        extends: ../base.yaml
+        name: Variant
+        subtrees:
+          first: {type: TestLeaf, name: Two, gain: 2.0}
+        """, "variants/v.yaml")
+    tree = load_tree(p, ctx(), outputs=())
+    assert tree.path == p and tree.description == "a variant of base.yaml"
+    assert tree.files == (p, str(tmp_path / "variants" / "../base.yaml"))
+    root = tree.root
+    assert root.name == "Variant" and tree.info.name == "Variant"
+    leaves = [n for n in root.iterate() if isinstance(n, _Leaf)]
+    assert [(n.name, n.params["gain"]) for n in leaves] == [("Two", 2.0), ("Two", 2.0)]
+    limit = root.children[1]
+    assert limit.name == "Limit" and limit.params["max_rate_rad_s"] == 1.5
+    text = render_tree(tree)
+    assert f"literal at {p}:5:" in text  # the replacement's value, in the file that gives it
+    assert f"literal at {tmp_path / 'variants' / '../base.yaml'}:" in text  # the base's own, in the base
+    root.tick_once()
+    assert root.status == Status.SUCCESS
+
+
+def test_extends_reports_each_problem_in_the_file_it_is_written_in(tmp_path):
+    base = write(tmp_path, BASE.replace("max_rate_rad_s: $limits.yaw_rate", "max_rate_rad_s: $limits.bad"),
+                 "base.yaml")
+    p = write(tmp_path, """
+        extends: base.yaml
+        subtrees:
+          first: {type: TestLeaf, gian: 2.0}
+          frist: {type: TestLeaf}
+        """)
+    assert problems(p) == [
+        f"{p}:3:27: node 'TestLeaf' (TestLeaf): unknown parameter 'gian' (did you mean 'gain'?)",
+        f"{tmp_path / 'base.yaml'}:12:21: node 'Limit' (TestYawRateSaturation): parameter 'max_rate_rad_s':"
+        " config key 'limits.bad': expected a number > 0, found -2.0",
+        f"{p}:4:3: subtree 'frist' replaces none of {tmp_path / 'base.yaml'}'s subtrees and nothing uses it"
+        " (did you mean 'first'?)",
+    ]
+    assert base
+
+
+def test_extends_problems_name_the_extends_value(tmp_path):
+    p = write(tmp_path, "extends: nowhere.yaml\n")
+    (msg,) = problems(p)
+    assert msg.startswith(f"{p}:1:10: extends 'nowhere.yaml': ") and "file not found" in msg
+    p = write(tmp_path, "extends: [a.yaml]\n", "list.yaml")
+    assert problems(p) == [f"{p}:1:10: 'extends' must be a non-empty string, found a list of 1",
+                           f"{p}:1:1: missing 'root' (the tree's top node)"]
+    write(tmp_path, "extends: b.yaml\nroot: {type: TestLeaf}\n", "a.yaml")
+    write(tmp_path, "extends: a.yaml\n", "b.yaml")
+    a, b = tmp_path / "a.yaml", tmp_path / "b.yaml"
+    assert problems(str(a)) == [f"{b}:1:10: 'extends' makes a cycle: {a} -> {b} -> {tmp_path / 'a.yaml'}"]
+
+
 # ----------------------------------------------------------------------------- config references
 
 
@@ -344,9 +421,9 @@ def test_top_level_problems(tmp_path):
         """)
     assert problems(p) == [
         f"{p}:2:1: unknown top-level key 'descripton' (did you mean 'description'?)"
-        " (allowed: description, root, subtrees)",
+        " (allowed: description, name, extends, root, subtrees)",
         f"{p}:3:1: unknown top-level key 'subtree' (did you mean 'subtrees'?)"
-        " (allowed: description, root, subtrees)",
+        " (allowed: description, name, extends, root, subtrees)",
         f"{p}:2:1: missing 'root' (the tree's top node)",
     ]
     q = write(tmp_path, "- a\n- b\n", "list.yaml")
@@ -424,12 +501,6 @@ class _Filter(py_trees.decorators.Decorator):
 register(_Filter, type_name="TestFilter")
 
 
-def _real_config():
-    from aprebot.config import load_config
-
-    return load_config()
-
-
 def _mark(path: Path, needle: str, nth: int = 0) -> str:
     """``FILE:LINE:COL`` of the ``nth`` node of type ``needle`` (block ``- type:`` or flow ``{type:``)."""
     hits = []
@@ -439,22 +510,22 @@ def _mark(path: Path, needle: str, nth: int = 0) -> str:
     return hits[nth]
 
 
-def test_heading_leaves_under_a_parallel_are_refused_naming_both_nodes_and_the_key():
+def test_heading_leaves_under_a_parallel_are_refused_naming_both_nodes_and_the_key(cfg):
     p = DATA / "parallel_heading.yaml"
     track, reorient, scan = (_mark(p, t) for t in ("Track", "Reorient", "Scan"))
     tail = ("both write 'command/yaw_request' and can run in the same tick under node 'Heading' (Parallel)"
             " (only alternatives under a Selector may write the same key)")
-    assert check_tree(p, _real_config()) == [
+    assert check_tree(p, cfg) == [
         f"{reorient}: node 'Reorient' (Reorient) and node 'Track' (Track) at {track} {tail}",
         f"{scan}: node 'Scan' (Scan) and node 'Track' (Track) at {track} {tail}",
     ]
     with pytest.raises(TreeError):
-        load_tree(p, BuildContext(config=_real_config(), reflex_policies={}))
+        load_tree(p, BuildContext(config=cfg, reflex_policies={}))
 
 
-def test_writers_in_different_parallel_branches_are_refused_at_any_depth():
+def test_writers_in_different_parallel_branches_are_refused_at_any_depth(cfg):
     p = DATA / "two_yaw_limits.yaml"
-    messages = check_tree(p, _real_config())
+    messages = check_tree(p, cfg)
     assert len(messages) == 2, messages
     first, second = _mark(p, "YawRateSaturation", 0), _mark(p, "YawRateSaturation", 1)
     assert messages[0].startswith(
@@ -465,26 +536,26 @@ def test_writers_in_different_parallel_branches_are_refused_at_any_depth():
     assert "'command/yaw_request'" in messages[1]
 
 
-def test_a_sequence_whose_children_overwrite_each_other_is_refused():
+def test_a_sequence_whose_children_overwrite_each_other_is_refused(cfg):
     p = DATA / "sequence_overwrites.yaml"
-    (msg,) = check_tree(p, _real_config())
+    (msg,) = check_tree(p, cfg)
     assert msg.startswith(f"{_mark(p, 'Scan')}: node 'Scan' (Scan) and node 'Reorient' (Reorient) at "
                           f"{_mark(p, 'Reorient')} both write 'command/yaw_request'")
     assert "under node 'Turn then scan' (Sequence)" in msg
 
 
-def test_a_subtree_used_twice_under_a_parallel_writes_every_key_twice():
+def test_a_subtree_used_twice_under_a_parallel_writes_every_key_twice(cfg):
     p = DATA / "evade_twice.yaml"
-    messages = check_tree(p, _real_config())
+    messages = check_tree(p, cfg)
     written_twice = sorted(re.search(r"writes '([^']+)' twice", m).group(1) for m in messages)
     assert written_twice == ["command/beta", "command/nav", "command/reflex", "command/reflex_plan", "command/skill",
                              "command/v_cmd"]
     assert all("subtree used twice under node 'Act' (Parallel)" in m for m in messages)
 
 
-def test_a_tree_that_writes_no_velocity_command_is_refused():
+def test_a_tree_that_writes_no_velocity_command_is_refused(cfg):
     p = DATA / "no_velocity_command.yaml"
-    assert check_tree(p, _real_config()) == [
+    assert check_tree(p, cfg) == [
         f"{p}:4:3: node 'Turn only' (Sequence): no node in this tree writes 'command/v_cmd',"
         " the planar velocity command (body, m/s) the robot reads"
     ]
@@ -548,7 +619,7 @@ def test_many_problems_all_reported():
     p = str(DATA / "many_problems.yaml")
     assert check_tree(p, CONFIG, outputs=()) == [
         f"{p}:2:1: unknown top-level key 'descripton' (did you mean 'description'?)"
-        " (allowed: description, root, subtrees)",
+        " (allowed: description, name, extends, root, subtrees)",
         f"{p}:6:13: unknown node type 'TestLef' (did you mean 'TestLeaf'?)",
         f"{p}:9:23: node 'Yaw limit' (TestYawRateSaturation): parameter 'max_rate_rad_s':"
         " expected a number > 0, found -1",

@@ -1,4 +1,4 @@
-"""The turn-direction latch near ±π (issue 12 item 5): a target straight behind is turned to one
+"""The turn-direction latch near ±π: a target straight behind is turned to one
 way, not dithered at; a target clearly on the other side, a new target or a lost one turn the
 short way again. Unit tests of :class:`TurnLatch`, then the shipped tree on scripted frames."""
 
@@ -11,7 +11,7 @@ import pytest
 
 from aprebot.core.messages import RobotState
 from aprebot.decision.turn import TurnLatch
-from conftest import controller, frame
+from testkit import controller, frame
 
 LATCH = 0.3  # reorient.turn_latch_rad in config/default.yaml
 
@@ -75,7 +75,7 @@ def test_a_target_alternating_between_179_and_minus_179_deg_is_turned_to_one_way
 
 
 def test_without_the_latch_the_same_frames_dither():
-    """The baseline the latch fixes (issue 12: +2 rad/s at 179°, −2 rad/s at −179°)."""
+    """The baseline the latch fixes (+2 rad/s at 179°, −2 rad/s at −179°)."""
     c = controller(sets=["reorient.turn_latch_rad=0.0"])
     rates = np.array([c.step(f).yaw_rate for f in alternating(6)])
     assert np.all(np.sign(rates) == [1, -1, 1, -1, 1, -1])

@@ -134,9 +134,7 @@ def test_rerun_view_writes_an_rrd_with_every_entity(tmp_path):
 
 def test_tracks_merge_by_id_and_colours_follow_threat():
     tick = synthetic_ticks(12)[11]
-    from aprebot.record.tick import describe_tick
-
-    rec = describe_tick(tick)
+    rec = tick.record
     merged = merged_tracks(rec)
     assert [t["id"] for t in merged] == [3, 7]
     assert merged[1]["source"] == "camera"  # the camera's state of the ball wins
@@ -156,11 +154,9 @@ class FakeRecording:
     logged at their ticks (with one stray message at a time no tick has)."""
 
     def __init__(self, ticks):
-        from aprebot.record.tick import camera_mask, describe_tick
-
         self.meta = {"config_yaml": "robot:\n  radius_m: 0.4\n"}
         self.rig = RIG
-        self._ticks = [describe_tick(t) for t in ticks]
+        self._ticks = [t.record for t in ticks]
         msgs = []
 
         def add(role, t_s, value):
@@ -172,7 +168,7 @@ class FakeRecording:
                 add("lidar", t.t_s, t.lidar)
             if t.rgbd is not None:
                 add("rgbd", t.t_s, t.rgbd)
-                add("masks", t.t_s, camera_mask(t, (K.height, K.width)))
+                add("masks", t.t_s, t.masks)
             if t.k == 4:
                 add("lidar", t.t_s + 0.01, t.lidar)
         self._msgs = msgs
@@ -198,31 +194,30 @@ def test_a_recording_converts_tick_by_tick(tmp_path):
     assert robot_radius_of(rec.meta) == pytest.approx(0.4) and robot_radius_of({}) == pytest.approx(0.35)
 
 
-def test_a_simulated_run_feeds_the_view_and_the_video_overlay(gl, tmp_path):
+@pytest.mark.integration
+def test_a_simulated_run_feeds_the_view_and_the_video_overlay(gl, tmp_path, cfg):
     """A thrown ball at the simulated Go2: the view gets real clouds, images and tracks, and the
     video's chase camera keeps the engaged ball in frame with the decision drawn on."""
     import cv2
 
-    from aprebot.config import load_config
     from aprebot.methods import build_method
     from aprebot.robot.mission import run_mission
     from aprebot_sim.backend import SimRobot, VideoRecorder
     from aprebot_sim.scenarios.catalog import load_scenario
 
-    config = load_config()
     tree = str(Path(__file__).resolve().parents[1] / "trees" / "aprebot.yaml")
     trial = dataclasses.replace(load_scenario("thrown_ball_any").sample(3), duration_s=3.0)
-    with SimRobot(trial, config, chase_camera=True) as robot:
-        perception, controller = build_method("aprebot", config, robot.rig, perception="lidar+camera", tree=tree,
+    with SimRobot(trial, cfg, chase_camera=True) as robot:
+        perception, controller = build_method("aprebot", cfg, robot.rig, perception="lidar+camera", tree=tree,
                                               oracle=robot.oracle_tracks)
         robot.enable_sensors(lidar=perception.needs_lidar, camera=perception.needs_camera)
-        with VideoRecorder(robot, tmp_path / "video.mp4", config.mission.video_fps) as video, \
-                RerunView(config, robot.rig, path=tmp_path / "run.rrd") as view:
+        with VideoRecorder(robot, tmp_path / "video.mp4", cfg.mission.video_fps) as video, \
+                RerunView(cfg, robot.rig, path=tmp_path / "run.rrd") as view:
             result = run_mission(robot, perception, controller, trial.duration_s, truth=robot, taps=[view, video])
     assert result.counters["tap_errors"] == 0
     engaged = sum(t is not None for t in result.log.targets[:: video._every])
     assert engaged > 0, "the ball was never engaged: pick another seed"
-    assert video.frames == 3 * round(config.mission.video_fps)
+    assert video.frames == 3 * round(cfg.mission.video_fps)
     assert video.target_in_frame >= 0.8 * engaged  # the chase camera keeps the engaged ball in the picture
     cap = cv2.VideoCapture(str(tmp_path / "video.mp4"))
     try:
@@ -235,21 +230,21 @@ def test_a_simulated_run_feeds_the_view_and_the_video_overlay(gl, tmp_path):
             "/plots/target_forecast_distance_m", "/tree"} <= got  # the ball as measured, and as forecast
 
 
-def test_aprebot_view_draws_a_recording(gl, tmp_path, capsys):
+@pytest.mark.integration
+def test_aprebot_view_draws_a_recording(gl, tmp_path, capsys, cfg):
     """`aprebot view FILE.mcap --png --rrd` on a 3-s simulator recording; bad input is one line."""
     pytest.importorskip("mcap")
     import argparse
 
     from aprebot.cli import view as view_cli
     from aprebot.cli.common import UsageError
-    from aprebot.config import load_config
     from aprebot.eval.missions.trial import TrialOptions, load_trial, run_trial
     from aprebot.record.writer import McapRecorder
 
     tree = str(Path(__file__).resolve().parents[1] / "trees" / "aprebot.yaml")
     trial = dataclasses.replace(load_trial("rear_human", None, 0), duration_s=3.0)
     mcap = tmp_path / "run.mcap"
-    run_trial(trial, load_config(), TrialOptions(tree=tree, out_dir=str(tmp_path), plot=False,
+    run_trial(trial, cfg, TrialOptions(tree=tree, out_dir=str(tmp_path), plot=False,
                                                   taps=lambda robot, rig, config: [McapRecorder(mcap, rig)]))
     ap = argparse.ArgumentParser()
     ap.add_argument("--log-level")
@@ -330,12 +325,11 @@ def test_a_recording_without_the_measured_state_draws_one_target():
     import rerun as rr
 
     from engagement import engagement_ticks
-    from aprebot.record.tick import describe_tick
     from aprebot.view import tick_target
     from aprebot.view.rerun_view import RerunLogger
 
     tick = engagement_ticks()[-1]
-    new = {**describe_tick(tick), "target": tick_target(tick)}
+    new = {**tick.record, "target": tick_target(tick)}
     old = {**new, "target": {k: new["target"][k] for k in ("id", "source", "p", "v", "r", "distance_m")}}
     stream = CapturingStream()
     logger = RerunLogger(rr, stream, RIG)
@@ -376,10 +370,11 @@ def test_the_forecast_horizon_is_the_sources():
     """``prediction.latency_s`` for a sensing source, ``prediction.oracle_latency_s`` over an
     oracle; a source that does not forecast has none."""
     from engagement import ScriptedSource
-    from aprebot.perception.predict.source import PredictingSource, PredictParams
+    from aprebot.config import load_config
+    from aprebot.perception.predict.source import PredictingSource
     from aprebot.view import forecast_label, horizon_of
 
-    params = PredictParams(latency_s=0.37, oracle_latency_s=0.2)
+    params = load_config(sets=["prediction.latency_s=0.37", "prediction.oracle_latency_s=0.2"])
     oracle = ScriptedSource(0.0)
     oracle.oracle = True
     assert horizon_of(PredictingSource(ScriptedSource(0.0), None, params)) == pytest.approx(0.37)

@@ -7,8 +7,13 @@ import json
 
 from aprebot.cli.common import (MissingExtra, UsageError, add_config_args, clear_errors, default_tree, load_cfg, require_extras, resolve,
                                 setup_logging)
+from aprebot.cli.missions import add_results_arg, check_results, config_tag, write_results
 
 __all__ = ["add_parser", "HANDLERS"]
+
+#: What a bench's results key leaves out: how it runs or prints, not what it measures.
+_NOT_MEASURED = frozenset({"command", "bench_command", "json", "results", "log_level", "log_json", "config", "sets",
+                           "workers", "argv"})
 
 
 def add_parser(sub) -> None:
@@ -89,6 +94,8 @@ def add_parser(sub) -> None:
                     help="skip the ceiling (every reference motion of feasibility.primitives from each case's fork)")
     br.add_argument("--json", action="store_true")
     add_config_args(br)
+    for p in (bt, bs, bl, bp, be, bc, bk, br):
+        add_results_arg(p)
 
 
 def cmd_bench_tick(args) -> int:
@@ -113,6 +120,7 @@ def cmd_bench_tick(args) -> int:
                   f"{res['predict_median_ms']:.3f} ms, p95 {res['predict_p95_ms']:.3f} ms "
                   f"({'LSTM' if res['predict_model'] else 'constant velocity: no model'})")
         print("behaviours: " + ", ".join(f"{k} {v}" for k, v in sorted(res["behaviours"].items())))
+    _results(args, res)
     return 0
 
 
@@ -123,6 +131,7 @@ def cmd_bench_sim(args) -> int:
     cfg, tree = resolve(args, tree=False)
     res = bench_sim(cfg, tree, scenario=args.scenario, seconds=args.seconds)
     print(json.dumps(res) if args.json else format_bench_sim(res))
+    _results(args, res)
     return 0
 
 
@@ -133,6 +142,7 @@ def cmd_bench_locomotion(args) -> int:
     measure_tracking, format_report = locomotion_bench()
     res = measure_tracking()
     print(json.dumps(res) if args.json else format_report(res))
+    _results(args, res, lambda: format_report(res))
     return 0
 
 
@@ -178,6 +188,7 @@ def cmd_bench_perception(args) -> int:
     res = bench_perception(cfg, scenarios=args.scenario, frames=args.frames, warmup=args.warmup, seed=args.seed,
                            stages=not args.runtime_only, runtime=runtime)
     print(json.dumps(res) if args.json else format_bench_perception(res))
+    _results(args, res)
     return 0
 
 
@@ -190,6 +201,7 @@ def cmd_bench_train_env(args) -> int:
         raise UsageError(f"--seconds must be > 0, found {args.seconds}")
     res = bench_train_env(args.seconds)
     print(json.dumps(res) if args.json else format_bench_train_env(res))
+    _results(args, res, lambda: format_bench_train_env(res))
     return 0
 
 
@@ -215,6 +227,7 @@ def cmd_bench_reflex(args) -> int:
         print(json.dumps(slim))
     else:
         print(format_bench_reflex(res))
+    _results(args, res, lambda: format_bench_reflex(res))
     return 0
 
 
@@ -234,6 +247,7 @@ def cmd_bench_skills(args) -> int:
             raise UsageError(f"--params {args.params}: {exc}") from exc
     res = bench_skills(args.entries, args.seed, params, args.workers, params_file=args.params)
     print(json.dumps(res) if args.json else format_bench_skills(res))
+    _results(args, res, lambda: format_bench_skills(res))
     return 0
 
 
@@ -256,6 +270,7 @@ def cmd_bench_record(args) -> int:
                        compressions=tuple(args.compression or ["lz4"]), repeats=args.repeats, view=args.view,
                        foxglove=args.foxglove)
     print(json.dumps(res) if args.json else format_bench_record(res))
+    _results(args, res, lambda: format_bench_record(res))
     return 0
 
 
@@ -263,7 +278,27 @@ _BENCHES = {"skills": cmd_bench_skills, "record": cmd_bench_record, "train-env":
             "perception": cmd_bench_perception}
 
 
+def _results(args, res: dict, text=None) -> None:
+    """The bench's figures into ``--results`` (none asked: nothing); ``text()``: the lines it
+    prints without ``--json``. The section's key is the bench and the options that set what it
+    measures."""
+    if not args.results:
+        return
+    from aprebot.eval.results import bench_markdown
+
+    what = args.bench_command
+    opts = []
+    for name, value in vars(args).items():
+        if name in _NOT_MEASURED or value is None or value is False or value == []:
+            continue
+        flag = name.replace("_", "-")
+        opts.append(flag if value is True else f"{flag}={','.join(map(str, value)) if isinstance(value, list) else value}")
+    key = " ".join(["bench", what, *opts]) + config_tag(args)
+    write_results(args, key, f"bench {what}", lambda: bench_markdown(what, res, text() if text else ""))
+
+
 def cmd_bench(args) -> int:
+    check_results(args)  # before anything is measured
     return _BENCHES[args.bench_command](args)
 
 

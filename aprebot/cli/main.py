@@ -41,6 +41,7 @@ def main(argv: list[str] | None = None) -> int:
 
     parser = _parser()
     args, extra = parser.parse_known_args(argv)
+    args.argv = list(sys.argv[1:] if argv is None else argv)  # the command line, for --results stamps
     if getattr(args, "train_command", None) == "detector-finetune":
         args.finetune_args = extra  # its own options, parsed by its own parser
     elif extra:

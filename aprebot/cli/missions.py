@@ -15,7 +15,7 @@ from pathlib import Path
 from aprebot.cli.common import (UsageError, add_config_args, add_foxglove_args, clear_errors, foxglove_port,
                                 open_foxglove, require_extras, resolve)
 
-__all__ = ["add_parser", "HANDLERS"]
+__all__ = ["add_parser", "HANDLERS", "add_results_arg", "check_results", "write_results", "config_tag"]
 
 
 def _perception_help() -> str:
@@ -53,12 +53,61 @@ def _add_trial_args(p, seed_help: str, out_help: str, printed: str, methods: boo
     add_config_args(p)
 
 
+def add_results_arg(p) -> None:
+    """``--results FILE``: the command's figures also go into FILE as its section."""
+    p.add_argument("--results", metavar="FILE",
+                   help="also write the figures, as Markdown tables, into FILE as this command's section (replaced "
+                        "when the same measurement runs again; `make results` makes docs/results.md)")
+
+
+def check_results(args) -> None:
+    """Refuse a ``--results`` file that could not take a section (broken markers, not a results
+    file) before anything is measured: one line, exit 2."""
+    if getattr(args, "results", None):
+        from aprebot.eval.results import ResultsFileError, check_file
+
+        try:
+            check_file(args.results)
+        except ResultsFileError as exc:
+            raise UsageError(f"--results {exc}") from None
+
+
+def write_results(args, key: str, title: str, render) -> None:
+    """Write ``render()`` (Markdown) into the ``--results`` file as the section ``key`` (none
+    asked: nothing), and say so on stderr."""
+    if not getattr(args, "results", None):
+        return
+    from aprebot.eval.results import ResultsFileError, write_section
+
+    try:
+        path = write_section(args.results, key, title, render(), getattr(args, "argv", None))
+    except (ResultsFileError, OSError) as exc:
+        raise UsageError(f"--results {exc}") from None
+    print(f"--results: section {key!r} written to {path}", file=sys.stderr)
+
+
+def config_tag(args) -> str:
+    """The config overlays and ``--set`` overrides of a results section's key ('' when none)."""
+    tag = ""
+    if getattr(args, "config", None):
+        tag += " config=" + ",".join(Path(c).name for c in args.config)
+    if getattr(args, "sets", None):
+        tag += " set=" + ",".join(args.sets)
+    return tag
+
+
+#: eval-perception's defaults (aprebot.eval.perception.tracks.RANGE_M and MATCH_M; not imported here: no numpy to
+#: parse), named in the key of its results section when they differ.
+_PERCEPTION_DEFAULTS = {"range_m": 8.0, "match_m": 0.5, "every_ticks": 1}
+
+
 def _add_campaign_args(p, out_help: str, printed: str, methods: bool = True) -> None:
     """The options ``eval`` and ``eval-perception`` share: suite, trials, workers and the trial options."""
     p.add_argument("--suite", required=True, metavar="S", help="scenario suite (`aprebot scenarios` lists them)")
     p.add_argument("--trials", type=int, required=True, metavar="N", help="number of trials: 0 .. N-1")
     _add_trial_args(p, "base seed: trial i uses seed+i (default 0)", out_help, printed, methods=methods)
     p.add_argument("--workers", type=int, default=None, metavar="W", help="parallel processes (default: CPU count)")
+    add_results_arg(p)
 
 
 def add_parser(sub) -> None:
@@ -97,12 +146,11 @@ def add_parser(sub) -> None:
                                                 "false tracks, detection delay")
     _add_campaign_args(ep, "campaign folder (default runs/evalperc-<suite>-<perception>)", "the scores",
                        methods=False)
-    # the defaults are aprebot.eval.perception.tracks.RANGE_M and MATCH_M (not imported here: no numpy to parse)
-    ep.add_argument("--range-m", type=float, default=8.0, metavar="R",
+    ep.add_argument("--range-m", type=float, default=_PERCEPTION_DEFAULTS["range_m"], metavar="R",
                     help="score obstacles within R m (xy) of the robot (default 8.0)")
-    ep.add_argument("--match-m", type=float, default=0.5, metavar="M",
+    ep.add_argument("--match-m", type=float, default=_PERCEPTION_DEFAULTS["match_m"], metavar="M",
                     help="a track matches an obstacle within M m (xy) (default 0.5)")
-    ep.add_argument("--every-ticks", type=int, default=1, metavar="K",
+    ep.add_argument("--every-ticks", type=int, default=_PERCEPTION_DEFAULTS["every_ticks"], metavar="K",
                     help="record (and score) every K-th 20 ms control tick (default 1: every tick; "
                          "a larger K makes frames.jsonl K times smaller)")
 
@@ -283,6 +331,7 @@ def cmd_eval(args) -> int:
     delays = parse_delays(args.feasibility) if args.feasibility is not None else None
     cfg, tree = resolve(args)
     workers = _campaign_workers(args)
+    check_results(args)
     mode, faults = _method_and_faults(args)
     _check_tree(args, cfg, tree)  # before the campaign folder is made
     if delays is not None:
@@ -302,14 +351,23 @@ def cmd_eval(args) -> int:
                            faults=None if faults is None else faults.to_text(), ray=args.ray, feasibility=delays)
     what = f"tree {Path(tree).name}" if args.method == "aprebot" else f"method {args.method}"
     what += "" if faults is None else f", faults {faults.to_text()}"
-    text = format_summary(summary, f"{args.suite} x{args.trials}, perception {mode}, {what}")
+    title = f"{args.suite} x{args.trials}, perception {mode}, {what}"
+    text = format_summary(summary, title)
     where = f"results: {out}/results.jsonl"
     if delays is not None:
         from aprebot.eval.missions.metrics import format_feasibility
 
         text += "\n" + format_feasibility(summary["feasibility"])
         where += f"; per-trial oracle: {out}/feasibility.jsonl"
-    return _report_campaign(args, summary, text, where)
+    rc = _report_campaign(args, summary, text, where)
+    key = (f"eval {args.suite} {who}" + ("" if Path(tree).stem == "aprebot" else f" tree={Path(tree).stem}")
+           + ("" if faults is None else f" faults={faults.slug()}")
+           + ("" if delays is None else " feasibility=" + ",".join(f"{d:g}" for d in delays))
+           + f" s{args.seed} x{args.trials}" + config_tag(args))
+    from aprebot.eval.results import eval_markdown
+
+    write_results(args, key, f"eval: {title} (seed {args.seed})", lambda: eval_markdown(summary))
+    return rc
 
 
 @clear_errors("sim", "eval")
@@ -329,14 +387,23 @@ def cmd_eval_perception(args) -> int:
             raise UsageError(f"{name} must be a number > 0, found {value}")
     if args.every_ticks < 1:
         raise UsageError(f"--every-ticks must be >= 1, found {args.every_ticks}")
+    check_results(args)
     out = args.out or str(Path("runs") / f"evalperc-{args.suite}-{args.perception}")
     scores = run_perception_campaign(suite=args.suite, trials=args.trials, base_seed=args.seed, workers=workers,
                                      perception=args.perception, tree=tree, config=cfg,
                                      config_files=args.config, sets=args.sets, out_dir=out,
                                      range_m=args.range_m, match_m=args.match_m, every_ticks=args.every_ticks)
-    return _report_campaign(args, scores, format_score(scores, f"perception {args.perception} on {args.suite} "
-                                                                f"x{args.trials} (seed {args.seed}), tree {Path(tree).name}"),
-                            f"frames: {out}/frames.jsonl")
+    title = f"perception {args.perception} on {args.suite} x{args.trials} (seed {args.seed}), tree {Path(tree).name}"
+    rc = _report_campaign(args, scores, format_score(scores, title), f"frames: {out}/frames.jsonl")
+    extra = "".join(f" {name.split('_')[0]}={getattr(args, name):g}" for name, default in _PERCEPTION_DEFAULTS.items()
+                    if getattr(args, name) != default)
+    key = (f"eval-perception {args.suite} {args.perception}"
+           + ("" if Path(tree).stem == "aprebot" else f" tree={Path(tree).stem}")
+           + f" s{args.seed} x{args.trials}{extra}" + config_tag(args))
+    from aprebot.eval.results import perception_markdown
+
+    write_results(args, key, f"eval-perception: {title}", lambda: perception_markdown(scores))
+    return rc
 
 
 @clear_errors()

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from aprebot.cli.common import UsageError, add_config_args, clear_errors, resolve
+from aprebot.cli.missions import add_results_arg, check_results, config_tag, write_results
 
 __all__ = ["add_parser", "HANDLERS"]
 
@@ -37,6 +38,7 @@ def add_parser(sub) -> None:
     p.add_argument("--only", action="append", default=[], metavar="ROW",
                    help=f"run only this row (repeatable; the others are read from OUT when there): {_ROWS_HELP}")
     add_config_args(p)
+    add_results_arg(p)
 
 
 def _check(args) -> tuple[int, tuple[str, ...]]:
@@ -66,6 +68,7 @@ def cmd_paper(args) -> int:
 
     resolve(args, tree=False)  # the user's --config and --set, checked once (each row loads its own)
     workers, only = _check(args)
+    check_results(args)
     scenario_catalog().load_suite(args.suite)  # an unknown suite: one line, before any folder is made
     out = Path(args.out or Path("runs") / f"paper-{args.suite}-x{args.trials}-s{args.seed}")
     if out.exists() and not out.is_dir():
@@ -76,12 +79,18 @@ def cmd_paper(args) -> int:
     result = run_paper(opts)
     if args.json:
         print(json.dumps(json_view(result)))
-        return result["exit_code"]
-    for name in ("table1.md", "table2.md", "faults.md"):
-        if name in result["files"]:
-            print((out / name).read_text(encoding="utf-8"))
-    print(result["ordering"]["line"])
-    print(f"wrote {out}/: {', '.join(result['files'])} (total {result['wall_s']['total']:.1f} s)")
+    else:
+        for name in ("table1.md", "table2.md", "faults.md"):
+            if name in result["files"]:
+                print((out / name).read_text(encoding="utf-8"))
+        print(result["ordering"]["line"])
+        print(f"wrote {out}/: {', '.join(result['files'])} (total {result['wall_s']['total']:.1f} s)")
+    from aprebot.eval.results import paper_markdown
+
+    key = (f"paper {args.suite} s{args.seed} x{args.trials}" + (f" faults x{args.fault_trials}" if args.faults else "")
+           + "".join(f" only={r}" for r in only) + config_tag(args))
+    write_results(args, key, f"paper: {args.suite} x{args.trials} (seed {args.seed})"
+                  + (f", faults x{args.fault_trials}" if args.faults else ""), lambda: paper_markdown(out, result))
     return result["exit_code"]
 
 

@@ -1,5 +1,10 @@
 """``aprebot train``: the project's learned parts, trained on data the simulator renders
-(the 2-D detector; the [sim] extra renders, the [train] extra trains)."""
+(the 2-D detector; the [sim] extra renders, the [train] extra trains).
+
+Every run's hyper-parameters are config sections (``config/train.yaml``,
+:mod:`aprebot.train.settings`): ``--config FILE`` and ``--set KEY=VALUE`` reach them, ``--quick``
+replaces the shipped defaults, and a command's own options (``--epochs``, ``--steps``, …) override
+both."""
 
 from __future__ import annotations
 
@@ -7,12 +12,12 @@ import json
 import sys
 from pathlib import Path
 
-from aprebot.cli.common import UsageError, add_config_args, clear_errors, require_extras, resolve
+from aprebot.cli.common import UsageError, add_config_args, clear_errors, load_cfg, require_extras, resolve
 
 __all__ = ["add_parser", "HANDLERS"]
 
-#: ``aprebot train detector`` defaults: about 23 minutes on a 2-core machine
-DETECTOR_TRAIN_IMAGES, DETECTOR_VAL_IMAGES, DETECTOR_EPOCHS = 10000, 1000, 11
+#: ``aprebot train detector`` defaults (with train_detector.epochs): about 23 minutes on a 2-core machine
+DETECTOR_TRAIN_IMAGES, DETECTOR_VAL_IMAGES = 10000, 1000
 DETECTOR_DATA_DIR = "runs/detector-data"
 PREDICTOR_DATA_DIR = "runs/predictor-data"
 PREDICTOR_QUICK_DIR = "runs/predictor-quick"
@@ -32,8 +37,8 @@ def add_parser(sub) -> None:
                     help=f"training renders (default {DETECTOR_TRAIN_IMAGES})")
     td.add_argument("--val-images", type=int, default=DETECTOR_VAL_IMAGES, metavar="N",
                     help=f"held-out renders for mAP@0.5 (default {DETECTOR_VAL_IMAGES})")
-    td.add_argument("--epochs", type=int, default=DETECTOR_EPOCHS, metavar="E",
-                    help=f"passes over the training renders (default {DETECTOR_EPOCHS})")
+    td.add_argument("--epochs", type=int, default=None, metavar="E",
+                    help="passes over the training renders (default: the config's train_detector.epochs, 11)")
     td.add_argument("--seed", type=int, default=0, help="seed of the renders and the training (default 0)")
     td.add_argument("--data", default=DETECTOR_DATA_DIR, metavar="DIR",
                     help=f"where the renders go, reused when present for the same seed (default {DETECTOR_DATA_DIR})")
@@ -76,6 +81,7 @@ def add_parser(sub) -> None:
     ts.add_argument("--out", metavar="PATH", help="parameter file to write (default aprebot/models/skills.json)")
     ts.add_argument("--workers", type=int, default=None, metavar="W", help="processes (default: CPU count)")
     ts.add_argument("--json", action="store_true", help="print the result as one JSON object")
+    add_config_args(ts)
     tmo = tsub.add_parser("motions", help="measure the body trajectories of the evasive motions (each skill, direction "
                                           "and intensity, and full-speed walks) from many entry states in the MuJoCo "
                                           "Go2, for the planned reflex; writes aprebot/models/motions.npz and its cards "
@@ -86,8 +92,9 @@ def add_parser(sub) -> None:
     tmo.add_argument("--work", metavar="DIR", help=f"checkpoints (default {MOTIONS_DIR}-s<seed>)")
     tmo.add_argument("--workers", type=int, default=None, metavar="W", help="processes (default: CPU count)")
     tmo.add_argument("--json", action="store_true", help="print the card as one JSON object")
+    add_config_args(tmo)
     tset = tsub.add_parser("reference-set", help="freeze the dodgeability oracle's reference set NAME from the skill "
-                                                 "library as it is now (aprebot_sim/primitive_sets/NAME.json; a set "
+                                                 "library as it is now (aprebot_sim/oracle/primitive_sets/NAME.json; a set "
                                                  "never changes once written)")
     tset.add_argument("name", help="the new set's name (e.g. ref-v3)")
     tset.add_argument("--description", default="", help="what the set is (its skills' provenance)")
@@ -95,7 +102,7 @@ def add_parser(sub) -> None:
                                          "(balls and sticks from any direction, domain randomisation), export ONNX, "
                                          "model card and learning curve (resumes when run again)")
     _add_ppo_args(trf, "reflex", REFLEX_QUICK_DIR, REFLEX_DIR, quick="~1.5 min", minutes="60",
-                  steps="env steps (decisions) to train (default 400000)",
+                  steps="env steps (decisions) to train (default: the config's train_reflex.total_steps)",
                   envs="environment processes (default one per CPU: the vectorised step waits for the slowest env, "
                        "and a skill simulates ~12 times longer than a walking decision)")
     trf.add_argument("--teacher", choices=("planned",), default=None,
@@ -106,10 +113,12 @@ def add_parser(sub) -> None:
                                        "cloud, planar velocity commands) in the MuJoCo Go2; export ONNX, model card "
                                        "and learning curve (resumes when run again)")
     _add_ppo_args(tom, "omni", OMNI_QUICK_DIR, OMNI_DIR, quick="~20 s", minutes="60; the project's limit is 75",
-                  steps="PPO steps (40 ms decisions, default 2000000)", envs="environment processes (default one per CPU)")
+                  steps="PPO steps (40 ms decisions; default: the config's train_omni.total_steps)",
+                  envs="environment processes (default one per CPU)")
     tom.add_argument("--distractors", type=float, default=None, metavar="F",
                      help="share of the episodes with a person who is no threat in view (walking past, standing; "
-                          "default 0)")
+                          "default: the config's train_omni_env.distractor_fraction, 0)")
+    add_config_args(tom)
 
 
 def _add_ppo_args(p, name: str, quick_dir: str, run_prefix: str, *, quick: str, minutes: str, steps: str,
@@ -118,7 +127,8 @@ def _add_ppo_args(p, name: str, quick_dir: str, run_prefix: str, *, quick: str, 
     p.add_argument("--quick", action="store_true", help=f"a tiny run ({quick}) into {quick_dir}/")
     p.add_argument("--seed", type=int, default=0, help="seed of the environments and of PPO (default 0)")
     p.add_argument("--minutes", type=float, default=None, metavar="M",
-                   help=f"wall-time budget over all resumptions (default {minutes}; a larger one continues a run)")
+                   help=f"wall-time budget over all resumptions (default: the config's train_{name}.budget_s, {minutes} "
+                        "min; a larger one continues a run)")
     p.add_argument("--steps", type=int, default=None, metavar="N", help=steps)
     p.add_argument("--envs", type=int, default=None, metavar="N", help=envs)
     p.add_argument("--out", metavar="PATH", help=f"model file to write (default aprebot/models/{name}.onnx); "
@@ -127,12 +137,16 @@ def _add_ppo_args(p, name: str, quick_dir: str, run_prefix: str, *, quick: str, 
     p.add_argument("--json", action="store_true", help="print the model card as one JSON object")
 
 
-def _detector_command(args) -> str:
+def _detector_command(args, epochs: int) -> str:
     """The canonical command line of a training run (what the model card records)."""
     parts = ["aprebot", "train", "detector", "--images", str(args.images), "--val-images", str(args.val_images),
-             "--epochs", str(args.epochs), "--seed", str(args.seed)]
-    parts += [x for f in args.config for x in ("--config", f)] + [x for kv in args.sets for x in ("--set", kv)]
-    return " ".join(parts)
+             "--epochs", str(epochs), "--seed", str(args.seed)]
+    return " ".join(parts) + _config_words(args)
+
+
+def _config_words(args) -> str:
+    """`` --config FILE`` and `` --set KEY=VALUE`` of a command line, in order ('' when none)."""
+    return "".join(f" --config {f}" for f in args.config) + "".join(f" --set {kv}" for kv in args.sets)
 
 
 def _seed_and_workers(args) -> int:
@@ -172,16 +186,19 @@ def cmd_train(args) -> int:
 
 def _cmd_motions(args) -> int:
     require_extras("train motions", "sim")
-    from aprebot.train.motions import MotionsConfig, measure_motions
+    from aprebot.train.motions import measure_motions
+    from aprebot.train.settings import MotionsSettings
 
     workers = _seed_and_workers(args)
-    cfg = MotionsConfig.quick(args.seed) if args.quick else MotionsConfig(seed=args.seed, workers=workers)
+    cfg = MotionsSettings.from_config(load_cfg(args), quick=args.quick, seed=args.seed,
+                                      **({} if args.quick else {"workers": workers}))
     if args.quick:
         out = Path(args.out) if args.out else Path(MOTIONS_QUICK_DIR) / "motions.npz"
     else:
         out = Path(args.out) if args.out else None
     work = Path(args.work) if args.work else Path(f"{MOTIONS_QUICK_DIR if args.quick else MOTIONS_DIR}-s{args.seed}")
     command = " ".join(["aprebot", "train", "motions", *(["--quick"] if args.quick else []), "--seed", str(args.seed)])
+    command += _config_words(args)
 
     def progress(done: int, total: int, wall_s: float) -> None:
         print(f"  bins {done}/{total}  {wall_s:6.0f} s", file=sys.stderr, flush=True)
@@ -216,10 +233,10 @@ def _cmd_skills(args) -> int:
 
     require_extras("train skills", "sim")
     workers = _seed_and_workers(args)
-    from aprebot.train.skills import SkillTrainConfig, train_skills
+    from aprebot.train.settings import SkillTrainSettings
+    from aprebot.train.skills import train_skills
 
-    cfg = SkillTrainConfig.quick(args.seed) if args.quick else SkillTrainConfig(seed=args.seed)
-    cfg = SkillTrainConfig(**{**cfg.__dict__, "workers": workers})
+    cfg = SkillTrainSettings.from_config(load_cfg(args), quick=args.quick, seed=args.seed, workers=workers)
     if args.quick:
         out = Path(args.out) if args.out else Path(SKILLS_QUICK_DIR) / "skills.json"
         run_dir = Path(args.run_dir) if args.run_dir else Path(SKILLS_QUICK_DIR) / f"state-s{args.seed}"
@@ -227,7 +244,7 @@ def _cmd_skills(args) -> int:
         out = Path(args.out) if args.out else skill_params_path()
         run_dir = Path(args.run_dir) if args.run_dir else Path(SKILLS_DIR + f"-s{args.seed}")
     command = " ".join(["aprebot", "train", "skills", *(["--quick"] if args.quick else []), "--seed", str(args.seed),
-                        "--workers", str(workers)])
+                        "--workers", str(workers)]) + _config_words(args)
     res = train_skills(run_dir, cfg, model_path=out, command=command)
     if args.json:
         print(json.dumps(res))
@@ -247,17 +264,17 @@ def _cmd_reflex(args) -> int:
     require_extras("train reflex", "sim", "eval", "train")
     cfg_app, _ = resolve(args, tree=False)
     _seed_and_workers(args)
-    from aprebot.train.reflex.env import ReflexEnvConfig
-    from aprebot.train.reflex.ppo import ReflexTrainConfig, train_reflex
+    from aprebot.train.reflex.ppo import train_reflex
+    from aprebot.train.settings import ReflexEnvSettings, ReflexTrainSettings
 
-    base = ReflexTrainConfig.quick(args.seed) if args.quick else ReflexTrainConfig(
-        seed=args.seed, n_envs=os.cpu_count() or 1)
+    base = ReflexTrainSettings.from_config(cfg_app, quick=args.quick, seed=args.seed,
+                                           **({} if args.quick else {"n_envs": os.cpu_count() or 1}))
     cfg = _run_budget(args, base)
     out, run_dir, command = _ppo_run(args, "reflex", REFLEX_QUICK_DIR, REFLEX_DIR, builtin_reflex_path())
-    command += "".join(f" --config {f}" for f in args.config) + "".join(f" --set {kv}" for kv in args.sets)
+    command += _config_words(args)
     if args.teacher:
-        return _distill_reflex(args, out, run_dir, command)
-    card = train_reflex(run_dir, cfg, model_path=out, env_cfg=ReflexEnvConfig.from_config(cfg_app),
+        return _distill_reflex(args, cfg_app, out, run_dir, command)
+    card = train_reflex(run_dir, cfg, model_path=out, env_cfg=ReflexEnvSettings.from_config(cfg_app),
                         command=command, say=_say)
     if args.json:
         print(json.dumps(card))
@@ -269,14 +286,16 @@ def _cmd_reflex(args) -> int:
     return 0
 
 
-def _distill_reflex(args, out: Path, run_dir: Path, command: str) -> int:
+def _distill_reflex(args, cfg_app, out: Path, run_dir: Path, command: str) -> int:
     """``train reflex --teacher planned``: behaviour cloning of the planner (aprebot.train.reflex.distill)."""
-    from aprebot.train.reflex.distill import DistillConfig, distill_reflex
+    from aprebot.train.reflex.distill import distill_reflex
+    from aprebot.train.settings import DistillSettings
 
     if args.teacher != "planned":
         raise UsageError(f"--teacher: only 'planned' can teach the chooser, found {args.teacher!r}")
     workers = args.envs if args.envs else 2
-    cfg = DistillConfig.quick(args.seed) if args.quick else DistillConfig(seed=args.seed, workers=workers)
+    cfg = DistillSettings.from_config(cfg_app, quick=args.quick, seed=args.seed,
+                                      **({} if args.quick else {"workers": workers}))
     command = command.replace("aprebot train reflex", "aprebot train reflex --teacher planned", 1)
     card = distill_reflex(Path(str(run_dir) + "-distill"), cfg, model_path=out, config_files=args.config,
                           sets=args.sets, command=command, say=_say)
@@ -289,7 +308,9 @@ def _distill_reflex(args, out: Path, run_dir: Path, command: str) -> int:
 
 
 def _run_budget(args, base):
-    """``base`` (a training config dataclass) with ``--minutes``, ``--steps`` and ``--envs`` applied (checked)."""
+    """``base`` (PPO settings) with ``--minutes``, ``--steps`` and ``--envs`` applied (checked)."""
+    import dataclasses
+
     changes = {}
     if args.minutes is not None:
         if not args.minutes > 0:
@@ -303,7 +324,7 @@ def _run_budget(args, base):
         if args.envs < 1:
             raise UsageError(f"--envs must be >= 1, found {args.envs}")
         changes["n_envs"] = args.envs
-    return type(base)(**{**base.__dict__, **changes})
+    return dataclasses.replace(base, **changes)
 
 
 def _say(text: str) -> None:
@@ -331,21 +352,24 @@ def _cmd_omni(args) -> int:
 
     require_extras("train omni", "sim", "eval", "train")
     _seed_and_workers(args)
-    from aprebot.train.omni.ppo import OmniTrainConfig, train_omni
+    from aprebot.train.omni.ppo import train_omni
+    from aprebot.train.settings import OmniEnvSettings, OmniTrainSettings, ReflexEnvSettings
 
-    base = OmniTrainConfig.quick(args.seed) if args.quick else OmniTrainConfig(seed=args.seed,
-                                                                               n_envs=os.cpu_count() or 1)
+    cfg_app = load_cfg(args)
+    base = OmniTrainSettings.from_config(cfg_app, quick=args.quick, seed=args.seed,
+                                         **({} if args.quick else {"n_envs": os.cpu_count() or 1}))
     cfg = _run_budget(args, base)
     out, run_dir, command = _ppo_run(args, "omni", OMNI_QUICK_DIR, OMNI_DIR, builtin_omni_path())
-    from aprebot.train.omni.env import OmniEnvConfig
-
-    env_cfg = OmniEnvConfig()
+    env_changes = {}
     if args.distractors is not None:
         if not 0.0 <= args.distractors < 1.0:
             raise UsageError(f"--distractors must be in [0, 1), found {args.distractors}")
-        env_cfg = OmniEnvConfig(distractor_fraction=args.distractors)
+        env_changes["distractor_fraction"] = args.distractors
         command += f" --distractors {args.distractors:g}"
-    card = train_omni(run_dir, cfg, model_path=out, command=command, say=_say, env_cfg=env_cfg)
+    command += _config_words(args)
+    env_cfg = OmniEnvSettings.from_config(cfg_app, **env_changes)
+    card = train_omni(run_dir, cfg, model_path=out, command=command, say=_say, env_cfg=env_cfg,
+                      reflex=ReflexEnvSettings.from_config(cfg_app))
     if args.json:
         print(json.dumps(card))
     else:
@@ -364,8 +388,9 @@ def _cmd_predictor(args) -> int:
     workers = _seed_and_workers(args)
     from aprebot.eval.perception.predictor import EVAL_DIR
     from aprebot.train.predictor import run as tp
+    from aprebot.train.settings import PredictorRunSettings
 
-    settings = tp.QUICK if args.quick else tp.FULL
+    settings = PredictorRunSettings.from_config(cfg, quick=args.quick)
     if args.quick:
         out = Path(args.out) if args.out else Path(PREDICTOR_QUICK_DIR) / "predictor.onnx"
         data = Path(args.data) if args.data else Path(PREDICTOR_QUICK_DIR) / f"data-s{args.seed}"
@@ -373,11 +398,10 @@ def _cmd_predictor(args) -> int:
         out = Path(args.out) if args.out else builtin_model_path()
         data = Path(args.data) if args.data else Path(PREDICTOR_DATA_DIR) / f"train-s{args.seed}"
     parts = ["aprebot", "train", "predictor", *(["--quick"] if args.quick else []), "--seed", str(args.seed)]
-    parts += [x for f in args.config for x in ("--config", f)] + [x for kv in args.sets for x in ("--set", kv)]
     say = lambda text: print(text, file=sys.stderr, flush=True)  # noqa: E731
     card = tp.train_predictor(out=out, data_dir=data, eval_dir=EVAL_DIR, run=settings, seed=args.seed, config=cfg,
                               config_files=args.config, sets=args.sets, tree=tree, workers=workers,
-                              command=" ".join(parts), progress=say)
+                              command=" ".join(parts) + _config_words(args), progress=say)
     if args.json:
         print(json.dumps(card))
     else:
@@ -395,7 +419,7 @@ def _cmd_detector(args) -> int:
     cfg, _ = resolve(args, tree=False)
     for name, value, low in (("--images", args.images, 1), ("--val-images", args.val_images, 1),
                              ("--epochs", args.epochs, 1), ("--seed", args.seed, 0)):
-        if value < low:
+        if value is not None and value < low:
             raise UsageError(f"{name} must be >= {low}, found {value}")
     if args.model and not args.eval_only:
         raise UsageError("--model goes with --eval-only (training writes --out)")
@@ -443,12 +467,15 @@ def _train_detector(args, cfg, workers: int) -> int:
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     out = Path(args.out) if args.out else builtin_model_path()
-    settings = dt.TrainSettings(epochs=args.epochs, seed=args.seed)
+    from aprebot.train.settings import DetectorTrainSettings
+
+    settings = DetectorTrainSettings.from_config(cfg, seed=args.seed,
+                                                 **({} if args.epochs is None else {"epochs": args.epochs}))
     data_info = {"train": {k: train_info[k] for k in ("folder", "images", "rendered", "seconds")},
                  "val": {k: val_info[k] for k in ("folder", "images", "rendered", "seconds")},
                  "generator": train_info["meta"]["generator"]}
-    card = dt.train_detector(train, val, out, settings=settings, command=_detector_command(args), data_info=data_info,
-                             progress=say, nms_iou=cfg.detector.nms_iou)
+    card = dt.train_detector(train, val, out, settings=settings, command=_detector_command(args, settings.epochs),
+                             data_info=data_info, progress=say, nms_iou=cfg.detector.nms_iou)
     if args.json:
         print(json.dumps(card))
     else:

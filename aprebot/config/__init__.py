@@ -8,8 +8,14 @@ simulator parameter; they are loaded first, then overlay files (``--config FILE`
 ``--set dotted.key=value`` overrides, in that order.
 
 Every problem found in any layer (unknown key or section, wrong type, out-of-range value, YAML
-syntax, unsafe tag, missing file, cross-field constraint) is collected and raised together as one
-:class:`ConfigError`, each message prefixed with ``FILE:LINE:COL`` or the ``--set`` text.
+syntax, unsafe tag, missing file, cross-field constraint, a renamed key: see
+:func:`register_renamed`) is collected and raised together as one :class:`ConfigError`, each
+message prefixed with ``FILE:LINE:COL`` or the ``--set`` text.
+
+``cfg.<section>`` is a typed, frozen dataclass generated from the section's declarations
+(:mod:`aprebot.config.sections`): components read their settings from it directly
+(``cfg.fapp.gate_m``), and tests change them with ``cfg.with_sets([...])`` (validated) or
+``dataclasses.replace(cfg.fapp, gate_m=0.5)``.
 
 Units follow the key suffixes: ``_m`` metres, ``_s`` seconds, ``_m_s`` m/s, ``_rad`` radians,
 ``_rad_s`` rad/s, ``_1_s`` 1/s; ``[-]`` is dimensionless. :meth:`Config.param` gives the unit of
@@ -22,22 +28,26 @@ from aprebot.config.loader import Config, ConfigError, load_config
 from aprebot.config.render import render_config, render_defaults
 from aprebot.config.schema import (
     CONSTRAINTS,
+    RENAMED,
     SCHEMA,
     Section,
     defaults_files,
     discover,
     register_constraints,
+    register_renamed,
     register_section,
 )
 
 __all__ = [
     "SCHEMA",
     "CONSTRAINTS",
+    "RENAMED",
     "Section",
     "Config",
     "ConfigError",
     "register_section",
     "register_constraints",
+    "register_renamed",
     "load_config",
     "render_config",
     "render_defaults",

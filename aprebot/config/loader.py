@@ -13,7 +13,9 @@ from typing import Any, Mapping, Sequence
 
 
 from aprebot.config.params import Param, did_you_mean, describe_value
-from aprebot.config.schema import _OPS, CONSTRAINTS, DEFAULTS_FILE, SCHEMA, defaults_files, discover, dormant_keys, flat_schema
+from aprebot.config.schema import (_OPS, CONSTRAINTS, DEFAULTS_FILE, MOVED_KEYS, RENAMED, SCHEMA, defaults_files,
+                                   discover, dormant_keys, flat_schema, renamed_text, unknown_key_text)
+from aprebot.config.sections import UnknownKey, section_object
 from aprebot.config.yamlpos import (Located, ProblemsError, YamlFileError, display_path, load_yaml_file,
                                     load_yaml_text)
 
@@ -28,69 +30,8 @@ class ConfigError(ProblemsError):
     """All problems found while loading; ``messages`` lists them, ``str()`` joins them by lines."""
 
 
-class _UnknownKey(KeyError):
-    """KeyError whose ``str()`` is the plain message (KeyError's own repr-quotes it)."""
-
-    def __str__(self) -> str:
-        return str(self.args[0])
-
-
-#: Keys that moved to another section: the old name's error names the new one.
-MOVED_KEYS = {
-    **{f"go2.{k}": f"envelope.{k}" for k in ("max_vx_forward_m_s", "max_vx_backward_m_s", "max_vy_m_s",
-                                             "max_yaw_rate_rad_s", "max_yaw_accel_rad_s2")},
-    "go2.max_accel_m_s2": "envelope.max_accel_x_m_s2 and envelope.max_accel_y_m_s2",
-    "locomotion.max_command": "envelope.max_vx_forward_m_s, max_vy_m_s and max_yaw_rate_rad_s",
-    "locomotion.min_vx_m_s": "envelope.max_vx_backward_m_s (a positive speed)",
-    "locomotion.slew_per_tick": "envelope.max_accel_x_m_s2, max_accel_y_m_s2 and max_yaw_accel_rad_s2 (per second)",
-}
-
-
-def _unknown_key_text(dotted: str, keys: Sequence[str]) -> str:
-    if dotted in MOVED_KEYS:
-        return (f"unknown key '{dotted}': it moved to {MOVED_KEYS[dotted]} (one speed envelope for the simulator "
-                "and the robot)")
-    return f"unknown key '{dotted}'{did_you_mean(dotted, list(keys))}"
-
-
 # --------------------------------------------------------------------------------------------
 # The loaded configuration
-
-
-class _SectionView:
-    """Read-only attribute view of one section: ``cfg.threat.alpha``."""
-
-    __slots__ = ("_name", "_values")
-
-    def __init__(self, name: str, values: Mapping[str, Any]):
-        object.__setattr__(self, "_name", name)
-        object.__setattr__(self, "_values", MappingProxyType(dict(values)))
-
-    def __getattr__(self, key: str) -> Any:
-        if key.startswith("__"):
-            raise AttributeError(key)
-        try:
-            return self._values[key]
-        except KeyError:
-            dotted = [f"{self._name}.{k}" for k in self._values]
-            raise AttributeError(_unknown_key_text(f"{self._name}.{key}", dotted)) from None
-
-    def __getitem__(self, key: str) -> Any:
-        try:
-            return self._values[key]
-        except KeyError:
-            dotted = [f"{self._name}.{k}" for k in self._values]
-            raise _UnknownKey(_unknown_key_text(f"{self._name}.{key}", dotted)) from None
-
-    def __setattr__(self, key: str, value: Any) -> None:
-        raise AttributeError(f"config section '{self._name}' is read-only")
-
-    def __contains__(self, key: object) -> bool:
-        return key in self._values
-
-    def __repr__(self) -> str:
-        body = ", ".join(f"{k}={v!r}" for k, v in self._values.items())
-        return f"<config {self._name}: {body}>"
 
 
 class Config:
@@ -98,10 +39,11 @@ class Config:
 
     Values are stored coerced by :meth:`Param.coerce` (floats as ``float`` even when written as
     integers, lists as tuples), in the units :meth:`param` declares. ``source(key)`` tells which
-    layer set each value.
+    layer set each value. ``cfg.<section>`` is the section's typed, frozen settings object
+    (:mod:`aprebot.config.sections`): ``cfg.threat.alpha``.
     """
 
-    __slots__ = ("_params", "_values", "_sources", "_layers")
+    __slots__ = ("_params", "_values", "_sources", "_layers", "_sections")
 
     def __init__(
         self,
@@ -115,6 +57,12 @@ class Config:
         object.__setattr__(self, "_values", MappingProxyType({k: values[k] for k in order}))
         object.__setattr__(self, "_sources", MappingProxyType({k: sources[k] for k in order}))
         object.__setattr__(self, "_layers", MappingProxyType({k: layers[k] for k in order}))
+        by_section: dict[str, dict[str, Param]] = {}
+        for dotted, param in self._params.items():
+            by_section.setdefault(dotted.split(".", 1)[0], {})[dotted.split(".", 1)[1]] = param
+        sections = {name: section_object(name, table, {k: self._values[f"{name}.{k}"] for k in table})
+                    for name, table in by_section.items()}
+        object.__setattr__(self, "_sections", MappingProxyType(sections))
 
     def __setattr__(self, name: str, value: Any) -> None:
         raise AttributeError("Config is immutable; use with_sets() for a changed copy")
@@ -128,7 +76,7 @@ class Config:
 
     def _require(self, dotted: str) -> None:
         if dotted not in self._values:
-            raise _UnknownKey(_unknown_key_text(dotted, list(self._values)))
+            raise UnknownKey(unknown_key_text(dotted, list(self._values)))
 
     def get(self, dotted: str) -> Any:
         """The value of ``section.key``; an unknown key raises ``KeyError`` with a suggestion."""
@@ -157,7 +105,7 @@ class Config:
 
     def sections(self) -> list[str]:
         """Section names in schema order."""
-        return list(dict.fromkeys(k.split(".", 1)[0] for k in self._values))
+        return list(self._sections)
 
     def to_dict(self) -> dict:
         """Nested plain dict ``{section: {key: value}}``; tuples become lists."""
@@ -178,14 +126,13 @@ class Config:
             builder.apply_set(s)
         return builder.finish()
 
-    def __getattr__(self, section: str) -> _SectionView:
+    def __getattr__(self, section: str) -> Any:
         if section.startswith("_"):
             raise AttributeError(section)
-        prefix = section + "."
-        values = {k[len(prefix):]: v for k, v in self._values.items() if k.startswith(prefix)}
-        if not values:
-            raise AttributeError(f"unknown section '{section}'{did_you_mean(section, self.sections())}")
-        return _SectionView(section, values)
+        try:
+            return self._sections[section]
+        except KeyError:
+            raise AttributeError(f"unknown section '{section}'{did_you_mean(section, self.sections())}") from None
 
     def __eq__(self, other: object) -> bool:
         return isinstance(other, Config) and dict(self._values) == dict(other._values)
@@ -275,6 +222,13 @@ class _Builder:
             return seen
         for sec, body in data.items():
             sec_name = str(sec)
+            if sec_name not in self.sections and isinstance(body, dict) and any(
+                    f"{sec_name}.{key}" in RENAMED for key in body):
+                for key in body:  # a section that is gone: each renamed key names its new name
+                    dotted = f"{sec_name}.{key}"
+                    text = renamed_text(dotted) if dotted in RENAMED else f"unknown key '{dotted}'"
+                    self.errors.append(f"{doc.key_mark((sec, key))}: {text}")
+                continue
             if sec_name not in self.sections:
                 moved = sorted({v.split(".")[0] for k, v in MOVED_KEYS.items() if k.startswith(f"{sec_name}.")})
                 hint = (f": its keys moved to the section '{moved[0]}' (one speed envelope for the simulator and the "
@@ -293,7 +247,8 @@ class _Builder:
                 if dotted not in self.params:
                     siblings = [f"{sec_name}.{k}" for k in self.sections[sec_name]]
                     hint = did_you_mean(dotted, siblings) or did_you_mean(dotted, list(self.params))
-                    text = _unknown_key_text(dotted, []) if dotted in MOVED_KEYS else f"unknown key '{dotted}'{hint}"
+                    known = dotted in MOVED_KEYS or dotted in RENAMED
+                    text = unknown_key_text(dotted, []) if known else f"unknown key '{dotted}'{hint}"
                     self.errors.append(f"{doc.key_mark((sec, key))}: {text}")
                     continue
                 seen.add(dotted)
@@ -311,7 +266,7 @@ class _Builder:
             self.errors.append(f"{prefix}: expected dotted.key=value")
             return
         if key not in self.params:
-            self.errors.append(f"{prefix}: {_unknown_key_text(key, list(self.params))}")
+            self.errors.append(f"{prefix}: {unknown_key_text(key, list(self.params))}")
             return
         try:  # the loader of files (bounded: no aliases), not yaml.safe_load
             raw = load_yaml_text(value_text, "--set").data

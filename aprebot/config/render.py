@@ -1,6 +1,6 @@
 """Rendering configurations as commented YAML: the effective config, and the defaults files.
 
-``config/default.yaml`` and ``config/sim.yaml`` are generated from the schema by
+``config/default.yaml``, ``config/sim.yaml`` and ``config/train.yaml`` are generated from the schema by
 :func:`render_defaults` (a test keeps them equal); ``python -m aprebot.config`` rewrites them.
 """
 
@@ -66,9 +66,12 @@ _DEFAULTS_HEADER = [
     "# Generated from the schema: `python -m aprebot.config` rewrites it.",
 ]
 
+#: A wing's defaults file: (what it configures, who reads it, its extra).
+_WINGS = {"sim.yaml": ("simulator", "the MuJoCo world", "sim"),
+          "train.yaml": ("training", "`aprebot train`", "train")}
 _WING_HEADER = [
-    "# APREBot simulator configuration ({name}): the parameters only the MuJoCo world reads",
-    "# (installed with the [sim] extra; a runtime-only install neither needs nor refuses them).",
+    "# APREBot {title} configuration ({name}): the parameters only {reader} reads",
+    "# (installed with the [{extra}] extra; a runtime-only install neither needs nor refuses them).",
     "#",
     "# Loaded after config/default.yaml and validated the same way; override with --config or",
     "# --set like any other key. Each line reads `key: value  # [unit] description`.",
@@ -88,5 +91,7 @@ def render_defaults(defaults: str = DEFAULTS_FILE) -> str:
                  f"[{section.params[k].unit}] {section.params[k].description}") for k in keys]
         note = section.notes.get(defaults, section.description)
         groups.append((Section(section.name, note, {}), rows))
-    header = _DEFAULTS_HEADER if defaults == DEFAULTS_FILE else [h.format(name=defaults) for h in _WING_HEADER]
+    title, reader, extra = _WINGS.get(defaults, ("wing", "its wing", defaults.removesuffix(".yaml")))
+    header = _DEFAULTS_HEADER if defaults == DEFAULTS_FILE else [
+        h.format(name=defaults, title=title, reader=reader, extra=extra) for h in _WING_HEADER]
     return _render(groups, header)

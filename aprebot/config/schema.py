@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 from typing import Sequence
 
 from aprebot.config.extras import missing_requirements
-from aprebot.config.params import Param
+from aprebot.config.params import Param, did_you_mean
 
 __all__ = [
     "SCHEMA",
@@ -32,6 +32,10 @@ __all__ = [
     "Section",
     "register_section",
     "register_constraints",
+    "register_renamed",
+    "RENAMED",
+    "MOVED_KEYS",
+    "unknown_key_text",
     "float_param",
     "int_param",
     "vec3_param",
@@ -73,6 +77,37 @@ _OPS = {"<": operator.lt, "<=": operator.le}
 #: constraint on a key that is not in the schema, or is dormant, is skipped).
 CONSTRAINTS: list[tuple[str, str, str]] = []
 
+#: Renamed keys, old dotted key to new dotted key: a file or ``--set`` naming the old key is
+#: refused with an error naming the new one (see :func:`register_renamed`).
+RENAMED: dict[str, str] = {}
+
+#: Keys that moved to another section: the old name's error names the new one.
+MOVED_KEYS = {
+    **{f"go2.{k}": f"envelope.{k}" for k in ("max_vx_forward_m_s", "max_vx_backward_m_s", "max_vy_m_s",
+                                             "max_yaw_rate_rad_s", "max_yaw_accel_rad_s2")},
+    "go2.max_accel_m_s2": "envelope.max_accel_x_m_s2 and envelope.max_accel_y_m_s2",
+    "locomotion.max_command": "envelope.max_vx_forward_m_s, max_vy_m_s and max_yaw_rate_rad_s",
+    "locomotion.min_vx_m_s": "envelope.max_vx_backward_m_s (a positive speed)",
+    "locomotion.slew_per_tick": "envelope.max_accel_x_m_s2, max_accel_y_m_s2 and max_yaw_accel_rad_s2 (per second)",
+}
+
+
+def renamed_text(dotted: str) -> str:
+    """The error text for a renamed key: ``old was renamed: use new``."""
+    return f"{dotted} was renamed: use {RENAMED[dotted]}"
+
+
+def unknown_key_text(dotted: str, keys: Sequence[str]) -> str:
+    """The error text for a key that is not declared: its new name when it was renamed or moved,
+    else a did-you-mean among ``keys``."""
+    if dotted in RENAMED:
+        return renamed_text(dotted)
+    if dotted in MOVED_KEYS:
+        return (f"unknown key '{dotted}': it moved to {MOVED_KEYS[dotted]} (one speed envelope for the simulator "
+                "and the robot)")
+    return f"unknown key '{dotted}'{did_you_mean(dotted, list(keys))}"
+
+
 _RESERVED = {"get", "has", "param", "source", "keys", "sections", "to_dict", "with_sets"}
 
 _DORMANT: set[str] = set()
@@ -98,6 +133,8 @@ def register_section(name: str, description: str, params: Sequence[Param], *,
             raise ValueError(f"{name}.{p.name}: key names must be identifiers")
         if p.name in table:
             raise ValueError(f"{name}.{p.name}: declared twice")
+        if f"{name}.{p.name}" in RENAMED:
+            raise ValueError(f"{name}.{p.name}: was renamed to {RENAMED[f'{name}.{p.name}']}; it cannot be declared")
         problem = p.check(p.default)
         if problem:
             raise ValueError(f"{name}.{p.name}: default {problem}")
@@ -125,6 +162,27 @@ def register_constraints(*constraints: tuple[str, str, str]) -> None:
             raise ValueError(f"constraint {a} {op} {b}: the operator must be '<' or '<='")
         if (a, op, b) not in CONSTRAINTS:
             CONSTRAINTS.append((a, op, b))
+
+
+def register_renamed(old: str, new: str) -> None:
+    """Record that the dotted key ``old`` is now ``new``: a config file, ``--set`` or
+    :meth:`aprebot.config.Config.get` naming ``old`` is refused with ``old was renamed: use new``.
+
+    Registering the same pair again is a no-op; ``old`` must not be a declared key, and may not be
+    renamed to two different keys (``ValueError``).
+    """
+    for key in (old, new):
+        parts = key.split(".")
+        if len(parts) != 2 or not all(p.isidentifier() for p in parts):
+            raise ValueError(f"renamed key {key!r} must be a dotted section.key")
+    if old == new:
+        raise ValueError(f"{old}: renamed to itself")
+    if RENAMED.get(old, new) != new:
+        raise ValueError(f"{old}: already renamed to {RENAMED[old]}, not {new}")
+    section, key = old.split(".")
+    if section in SCHEMA and key in SCHEMA[section].params:
+        raise ValueError(f"{old}: is a declared key; remove its declaration to rename it to {new}")
+    RENAMED[old] = new
 
 
 def float_param(name, default, unit, description, lo=None, hi=None, lo_open=False, hi_open=False) -> Param:

@@ -1,6 +1,6 @@
 """Where a retreat goes: out of the obstacle's predicted path, clear of static obstacles.
 
-The paper's retreat is radial, straight away from the obstacle (design.md §2). That walks ahead
+The paper's retreat is radial, straight away from the obstacle (docs/design.md §2). That walks ahead
 of a person whose path runs along that line, and into walls it does not know about. The escape
 direction here is built in the horizontal plane of W in three steps:
 
@@ -33,26 +33,21 @@ from functools import lru_cache
 
 import numpy as np
 
-__all__ = ["EscapeParams", "Escape", "escape_direction", "radial_direction"]
+__all__ = ["EscapeSettings", "Escape", "escape_direction", "radial_direction"]
 
 
 @dataclass(frozen=True)
-class EscapeParams:
-    """Parameters of :func:`escape_direction` (the config's ``retreat`` section)."""
+class EscapeSettings:
+    """Parameters of :func:`escape_direction`: ``NavigateRetreat``'s (by default the config's
+    ``retreat`` keys and ``robot.radius_m``)."""
 
-    horizon_s: float = 1.0  # s: how far ahead (at the retreat speed) a direction is checked
-    robot_radius_m: float = 0.35  # m: the robot's footprint radius
-    clearance_m: float = 0.15  # m: kept between the footprint and an occupied cell
-    still_speed_m_s: float = 0.15  # m/s: slower obstacles are walked straight away from
-    moving_speed_m_s: float = 0.3  # m/s: faster obstacles are stepped aside from (no "away" share)
-    step_rad: float = math.radians(15.0)  # rad: spacing of the candidate directions
-    max_deviation_rad: float = math.radians(90.0)  # rad: farthest a candidate turns from its base
-
-    @staticmethod
-    def from_config(config) -> "EscapeParams":
-        r = config.retreat
-        return EscapeParams(r.horizon_s, r.robot_radius_m, r.clearance_m, r.still_speed_m_s,
-                            r.moving_speed_m_s, r.candidate_step_rad, r.max_deviation_rad)
+    horizon_s: float  # s: how far ahead (at the retreat speed) a direction is checked
+    robot_radius_m: float  # m: the robot's footprint radius
+    clearance_m: float  # m: kept between the footprint and an occupied cell
+    still_speed_m_s: float  # m/s: slower obstacles are walked straight away from
+    moving_speed_m_s: float  # m/s: faster obstacles are stepped aside from (no "away" share)
+    step_rad: float  # rad: spacing of the candidate directions
+    max_deviation_rad: float  # rad: farthest a candidate turns from its base
 
 
 @dataclass(frozen=True)
@@ -96,7 +91,7 @@ def _fan(step_rad: float, max_deviation_rad: float) -> tuple[np.ndarray, np.ndar
 
 
 def escape_direction(robot_xy, yaw: float, obstacle_xy, obstacle_v_xy, obstacle_r_m: float,
-                     static_xy: np.ndarray, speed_m_s: float, params: EscapeParams) -> Escape:
+                     static_xy: np.ndarray, speed_m_s: float, params: EscapeSettings) -> Escape:
     """The escape direction (W) for a robot at ``robot_xy`` (m, W, heading ``yaw`` rad) from an
     obstacle at ``obstacle_xy`` moving at ``obstacle_v_xy`` (m/s, W; radius ``obstacle_r_m``),
     retreating at ``speed_m_s`` among the occupied cells ``static_xy`` (m, 2) m, W. See the

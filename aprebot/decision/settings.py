@@ -5,11 +5,11 @@ sanity limits on perception inputs (``config/default.yaml``)."""
 from __future__ import annotations
 
 from aprebot.config.params import Param
-from aprebot.config.schema import float_param, register_constraints, register_section
+from aprebot.config.schema import float_param, register_constraints, register_renamed, register_section
 
 register_section(
     "threat",
-    "threat level of a track, Eq. 1 with closing speed c = max(0, -v_rel·d) (design.md §2)",
+    "threat level of a track, Eq. 1 with closing speed c = max(0, -v_rel·d) (docs/design.md §2)",
     [
         float_param("alpha", 0.5, "-", "weight of the closing-speed term against the proximity prior", 0, 1),
         float_param("gamma", 2.0, "-", "exponent of the proximity prior", lo=1),
@@ -25,7 +25,7 @@ register_section(
     [
         Param("schedule", str, "smoothstep", "-", "shape of g between the thresholds",
               choices=("smoothstep", "linear")),
-        float_param("threat_low", 0.25, "-", "threat at which β starts to rise from 0 (tuned in the simulator: see docs/missions.md)", lo=0),
+        float_param("threat_low", 0.25, "-", "threat at which β starts to rise from 0 (tuned in the simulator: see docs/decision.md)", lo=0),
         float_param("threat_high", 0.6, "-", "threat at which β reaches 1", lo=0, lo_open=True),
     ],
 )
@@ -84,7 +84,6 @@ register_section(
            lo_open=True),
         float_param("horizon_s", 1.0, "s", "an escape direction is checked for static obstacles over horizon_s × "
            "the retreat speed", lo=0, lo_open=True),
-        float_param("robot_radius_m", 0.35, "m", "radius of the robot's footprint in the static check", lo=0),
         float_param("clearance_m", 0.15, "m", "kept between the robot's footprint and a static occupied cell", lo=0),
         float_param("candidate_step_rad", 0.2618, "rad", "spacing of the escape directions tried around the preferred "
            "one (15°)", 0.01, 3.1416),
@@ -92,6 +91,8 @@ register_section(
            "(90°), on each side of the obstacle's path", 0, 3.1416),
     ],
 )
+# the escape's static check uses the one robot radius
+register_renamed("retreat.robot_radius_m", "robot.radius_m")
 register_section(
     "reflex",
     "reflex evasion: the policy and its trigger",

@@ -1,6 +1,6 @@
 """Threat level (paper Eq. 1), time to contact and the β schedule g(T), vectorised over tracks.
 
-Conventions (design.md §2): Δp = p_O − p_R points from the robot to the obstacle (W, m),
+Conventions (docs/design.md §2): Δp = p_O − p_R points from the robot to the obstacle (W, m),
 v_rel = v_O − v_R (W, m/s) and d̂ = Δp/‖Δp‖. An approaching obstacle has v_rel·d̂ < 0, so the
 closing speed is c = max(0, −v_rel·d̂) (m/s) and
 

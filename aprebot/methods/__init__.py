@@ -84,9 +84,16 @@ def _load() -> None:
 
 
 def available_methods() -> dict[str, str]:
-    """{method name: description}."""
+    """{method name: description}: APREBot's tree, then the baselines in :data:`_BASELINE_MODULES`
+    order, then any other registered method, whatever order their modules were imported in."""
     _load()
-    return {n: m.description for n, m in METHODS.items()}
+
+    def rank(m: MethodInfo) -> tuple[int, str]:
+        module = getattr(m.factory, "__module__", "") if m.factory is not None else ""
+        base = next((i for i, b in enumerate(_BASELINE_MODULES) if module.startswith(b)), len(_BASELINE_MODULES))
+        return (-1 if m.factory is None else base, m.name)
+
+    return {m.name: m.description for m in sorted(METHODS.values(), key=rank)}
 
 
 def check_method(name: str) -> MethodInfo:

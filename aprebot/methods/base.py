@@ -28,7 +28,7 @@ from aprebot.core.frames import LidarFrame, Odometry, RGBDFrame, SensorRig
 from aprebot.core.log import get_logger
 from aprebot.core.messages import Decision, Perception, TrackSet
 from aprebot.perception.base import BadFrames, PerceptionSource, odometry_to_state
-from aprebot.perception.lidar.frontend import FilterParams, filter_points, finite_in_range
+from aprebot.perception.lidar.frontend import filter_points, finite_in_range
 
 __all__ = ["LidarBaseline", "Cloud", "Action"]
 
@@ -74,12 +74,12 @@ class LidarBaseline(PerceptionSource, abc.ABC):
     needs_lidar = True
     needs_camera = False
 
-    def __init__(self, config, rig: SensorRig, *, max_speed_m_s: float = 1.0):
+    def __init__(self, config, rig: SensorRig, *, max_speed_m_s: float):
         self.config = config
         self.rig = rig
         self.max_speed_m_s = float(max_speed_m_s)
-        self._fp = FilterParams.from_config(config)
         lt = config.lidar_tracking
+        self._lidar, self._lt = config.lidar, lt  # the range limits; the self box, ground cut and ROI
         self._base_height_m = float(lt.base_height_m)
         self._max_age_s = float(lt.max_frame_age_s)
         self._log = get_logger(f"aprebot.methods.{self.name}")
@@ -112,12 +112,12 @@ class LidarBaseline(PerceptionSource, abc.ABC):
         """The frame's points, finite and in range, registered with ``odometry``'s pose, without
         the ground and the robot's own body (see the module's doc)."""
         pts = np.asarray(lidar.points, dtype=np.float64)
-        _, ok = finite_in_range(pts, self._fp)
+        _, ok = finite_in_range(pts, self._lidar)
         world_from_body = odometry.world_from_body
         world_from_lidar = world_from_body.compose(self.rig.body_from_lidar)
         pw = world_from_lidar.apply(pts[ok])
         ground = float(odometry.p[2]) - self._base_height_m
-        keep = filter_points(pw, np.asarray(odometry.p, dtype=float), world_from_body, ground, self._fp)
+        keep = filter_points(pw, np.asarray(odometry.p, dtype=float), world_from_body, ground, self._lt)
         pw = pw[keep]
         pb = world_from_body.inverse().apply(pw) if len(pw) else np.zeros((0, 3))
         return Cloud(float(lidar.t_s), pw, pb, odometry)

@@ -64,49 +64,7 @@ from aprebot.methods import register_method
 from aprebot.methods.base import Action, Cloud, LidarBaseline
 from aprebot.perception.lidar.frontend import dbscan, voxel_downsample
 
-__all__ = ["FappParams", "ConstantVelocityKF", "FappTracker", "Fapp", "detect_clusters", "closest_approach"]
-
-
-@dataclass(frozen=True)
-class FappParams:
-    """The ``fapp`` config section (units in the names; see aprebot/methods/settings.py), with the
-    LiDAR frame period (s, from ``lidar.rate_hz``), the robot's radius (m, ``robot.radius_m``)
-    and the ground's depth under the base (m, ``lidar_tracking.base_height_m``)."""
-
-    max_speed_m_s: float
-    roi_xy_m: float
-    roi_height_m: float
-    voxel_m: float
-    dbscan_eps_m: float
-    dbscan_min_samples: int
-    max_cluster_size_m: float
-    gate_m: float
-    delete_after_frames: int
-    process_noise: float
-    meas_noise_pos_m2: float
-    meas_noise_vel_m2_s2: float
-    init_vel_sigma_m_s: float
-    min_updates: int
-    dynamic_speed_m_s: float
-    trigger_ttc_s: float
-    trigger_margin_m: float
-    hold_s: float
-    head_on_miss_m: float
-    frame_period_s: float
-    robot_radius_m: float
-    base_height_m: float
-
-    @staticmethod
-    def from_config(config) -> "FappParams":
-        f = config.fapp
-        return FappParams(
-            float(f.max_speed_m_s), float(f.roi_xy_m), float(f.roi_height_m), float(f.voxel_m),
-            float(f.dbscan_eps_m), int(f.dbscan_min_samples), float(f.max_cluster_size_m), float(f.gate_m),
-            int(f.delete_after_frames), float(f.process_noise), float(f.meas_noise_pos_m2),
-            float(f.meas_noise_vel_m2_s2), float(f.init_vel_sigma_m_s), int(f.min_updates),
-            float(f.dynamic_speed_m_s), float(f.trigger_ttc_s), float(f.trigger_margin_m), float(f.hold_s),
-            float(f.head_on_miss_m), 1.0 / float(config.lidar.rate_hz), float(config.robot.radius_m),
-            float(config.lidar_tracking.base_height_m))
+__all__ = ["ConstantVelocityKF", "FappTracker", "Fapp", "detect_clusters", "closest_approach"]
 
 
 # -- Kalman filter ----------------------------------------------------------------------------
@@ -154,9 +112,10 @@ class ConstantVelocityKF:
 
 
 def detect_clusters(points_w: np.ndarray, points_b: np.ndarray, ground_z_m: float,
-                    p: FappParams) -> tuple[np.ndarray, np.ndarray]:
-    """FAPP's front end on one cleaned cloud: ROI crop (square of edge ``roi_xy_m`` around the
-    robot in B, up to ``roi_height_m`` above ``ground_z_m`` in W), ``voxel_m`` voxels, DBSCAN.
+                    p) -> tuple[np.ndarray, np.ndarray]:
+    """FAPP's front end on one cleaned cloud, ``p`` the ``fapp`` settings (``config.fapp``): ROI
+    crop (square of edge ``roi_xy_m`` around the robot in B, up to ``roi_height_m`` above
+    ``ground_z_m`` in W), ``voxel_m`` voxels, DBSCAN.
     Returns the clusters' centroids (n, 3) m in W and radii (n,) m (largest horizontal distance
     of a point from its centroid, at least half a voxel); clusters wider than
     ``max_cluster_size_m`` are dropped."""
@@ -211,10 +170,13 @@ class _Track:
 class FappTracker:
     """FAPP's multi-object tracker: per frame predict, greedy nearest-neighbour association within
     ``gate_m``, Kalman update with the [centroid, finite-difference velocity] measurement, birth
-    of unmatched clusters, deletion ``delete_after_frames`` frames after the last update."""
+    of unmatched clusters, deletion ``delete_after_frames`` frames after the last update. Reads
+    the ``fapp`` section of ``config`` and its LiDAR frame period ``frame_period_s`` (s, one over
+    ``lidar.rate_hz``)."""
 
-    def __init__(self, p: FappParams):
-        self.p = p
+    def __init__(self, config):
+        self.p = p = config.fapp
+        self.frame_period_s = 1.0 / config.lidar.rate_hz
         self._tracks: list[_Track] = []
         self._next_id = 1
         self.born = 0
@@ -237,7 +199,7 @@ class FappTracker:
         for tr in self._tracks:
             dt = t_s - tr.t_s
             if dt > 0:
-                tr.kf.predict(dt, p.process_noise * dt / p.frame_period_s)
+                tr.kf.predict(dt, p.process_noise * dt / self.frame_period_s)
                 tr.t_s = t_s
         c = np.asarray(centroids, dtype=float).reshape(-1, 3)
         r = np.asarray(radii, dtype=float).reshape(-1)
@@ -278,7 +240,7 @@ class FappTracker:
     def expire(self, t_s: float) -> None:
         """Delete the tracks ``delete_after_frames`` frames past their last update: missed frames
         counted, or, when frames stopped coming, that many frame periods (and half one) of time."""
-        n, T = self.p.delete_after_frames, self.p.frame_period_s
+        n, T = self.p.delete_after_frames, self.frame_period_s
         self._tracks = [tr for tr in self._tracks
                         if tr.misses < n and t_s - tr.last_det_t <= (n + 0.5) * T]
 
@@ -314,9 +276,11 @@ class Fapp(LidarBaseline):
     name = "fapp"
 
     def __init__(self, config, rig):
-        self.params = FappParams.from_config(config)
+        self.params = config.fapp
+        self.robot_radius_m = config.robot.radius_m
+        self.base_height_m = config.lidar_tracking.base_height_m  # the ground's depth under the base
         super().__init__(config, rig, max_speed_m_s=self.params.max_speed_m_s)
-        self.tracker = FappTracker(self.params)
+        self.tracker = FappTracker(config)
         self._target: int | None = None   # track being evaded
         self._side = 1.0                  # +1: step to the left of the target's velocity, -1: right
         self._last_trigger_t = -math.inf  # last tick the trigger held (s)
@@ -334,7 +298,7 @@ class Fapp(LidarBaseline):
         return replace(out, lidar=self.tracks(t_s))
 
     def _ingest(self, cloud: Cloud) -> None:
-        ground_z = float(cloud.odometry.p[2]) - self.params.base_height_m
+        ground_z = float(cloud.odometry.p[2]) - self.base_height_m
         centroids, radii = detect_clusters(cloud.points_w, cloud.points_b, ground_z, self.params)
         self.tracker.step(cloud.t_s, centroids, radii)
 
@@ -363,7 +327,7 @@ class Fapp(LidarBaseline):
             r = np.array([tr.r for tr in cand])
             t_ca, miss, w = closest_approach(robot_xy - pos_xy, v_xy)
             dynamic = np.hypot(v_xy[:, 0], v_xy[:, 1]) > p.dynamic_speed_m_s
-            reach = p.robot_radius_m + r + p.trigger_margin_m
+            reach = self.robot_radius_m + r + p.trigger_margin_m
             on_course = dynamic & (t_ca > 0) & (miss < reach)
             # time to contact: when the track first comes within reach of the robot (not its
             # closest approach, which for a 0.6 m/s walker is ~1 s after contact)

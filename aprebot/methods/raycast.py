@@ -52,21 +52,19 @@ cloud or only far hits give a zero command (and the rest policy's decay of an ea
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-
 import numpy as np
 
 from aprebot.core.frames import SensorRig
+from aprebot.core.physics import CONTROL_PERIOD_S
 from aprebot.core.messages import Perception
 from aprebot.core.transforms import world_to_body
 from aprebot.methods import register_method
 from aprebot.methods.base import Action, LidarBaseline
 
-__all__ = ["RaycastParams", "RaycastBaseline", "nearest_rays", "ray_rmp", "resolve"]
+__all__ = ["RaycastBaseline", "nearest_rays", "ray_rmp", "resolve"]
 
-#: Control period (s) assumed for the first tick, before two tick times give it (the mission
-#: loop runs at 50 Hz).
-FIRST_TICK_S = 0.02
+#: Step (s) the first tick integrates, before two tick times give it: the control period.
+FIRST_TICK_S = CONTROL_PERIOD_S
 #: Longest step (s) one tick integrates: after a gap in ticks the command moves by at most this
 #: much of the acceleration.
 MAX_TICK_S = 0.1
@@ -78,32 +76,6 @@ MIN_RAY_M = 1e-3
 #: On a new cloud, the points within ``radius_m`` + this (m) of the robot are kept for the ticks
 #: until the next one (re-cropped if the robot moves farther than this from where it was).
 CROP_MARGIN_M = 0.5
-
-
-@dataclass(frozen=True)
-class RaycastParams:
-    """The ``raycast`` config section (units in the names; see aprebot/methods/settings.py)."""
-
-    radius_m: float = 2.4
-    eta_rep: float = 88.0
-    nu_rep_m: float = 1.2
-    eta_damp: float = 140.0
-    nu_damp_m: float = 1.2
-    epsilon_damp: float = 0.1
-    c_softmax: float = 0.2
-    rays: int = 360
-    rest_metric: float = 0.001
-    rest_time_s: float = 0.5
-    evade_speed_m_s: float = 0.05
-    max_speed_m_s: float = 1.0
-
-    @staticmethod
-    def from_config(config) -> "RaycastParams":
-        rc = config.raycast
-        return RaycastParams(float(rc.radius_m), float(rc.eta_rep), float(rc.nu_rep_m), float(rc.eta_damp),
-                             float(rc.nu_damp_m), float(rc.epsilon_damp), float(rc.c_softmax), int(rc.rays),
-                             float(rc.rest_metric), float(rc.rest_time_s), float(rc.evade_speed_m_s),
-                             float(rc.max_speed_m_s))
 
 
 def nearest_rays(points_w: np.ndarray, robot_p_w: np.ndarray, yaw_rad: float, radius_m: float,
@@ -137,10 +109,11 @@ def nearest_rays(points_w: np.ndarray, robot_p_w: np.ndarray, yaw_rad: float, ra
     return q.take(order[first], axis=0)
 
 
-def ray_rmp(rays: np.ndarray, v_xy: np.ndarray, p: RaycastParams) -> tuple[np.ndarray, np.ndarray]:
+def ray_rmp(rays: np.ndarray, v_xy: np.ndarray, p) -> tuple[np.ndarray, np.ndarray]:
     """``(M, b)``: the rays' RMPs pulled back to the plane and summed, ``M = Σ A_i`` (2, 2) and
     ``b = Σ A_i f_i`` (2,) m/s² (metric units), for rays (n, 3) m in the planar frame and the
-    robot's planar velocity ``v_xy`` (2,) m/s in that frame (module doc for the formulas)."""
+    robot's planar velocity ``v_xy`` (2,) m/s in that frame, ``p`` the ``raycast`` settings
+    (``config.raycast``; module doc for the formulas)."""
     if rays.shape[0] == 0:
         return np.zeros((2, 2)), np.zeros(2)
     d = np.sqrt(np.einsum("ij,ij->i", rays, rays))
@@ -156,9 +129,10 @@ def ray_rmp(rays: np.ndarray, v_xy: np.ndarray, p: RaycastParams) -> tuple[np.nd
     return m, b
 
 
-def resolve(m: np.ndarray, b: np.ndarray, v_cmd: np.ndarray, p: RaycastParams) -> np.ndarray:
+def resolve(m: np.ndarray, b: np.ndarray, v_cmd: np.ndarray, p) -> np.ndarray:
     """(2,) m/s²: the rays' summed RMP ``(m, b)`` combined with the return-to-rest policy
-    (``f = -v_cmd/rest_time_s``, metric ``rest_metric·I``) by RMP algebra, ``(ΣA)⁻¹ Σ A f``."""
+    (``f = -v_cmd/rest_time_s``, metric ``rest_metric·I``; ``p`` the ``raycast`` settings) by RMP
+    algebra, ``(ΣA)⁻¹ Σ A f``."""
     a_tot = m + p.rest_metric * np.eye(2)
     b_tot = b - (p.rest_metric / p.rest_time_s) * v_cmd
     return np.linalg.solve(a_tot, b_tot)  # positive definite: rest_metric > 0
@@ -171,7 +145,7 @@ class RaycastBaseline(LidarBaseline):
     name = "raycast"
 
     def __init__(self, config, rig: SensorRig):
-        self.params = RaycastParams.from_config(config)
+        self.params = config.raycast
         super().__init__(config, rig, max_speed_m_s=self.params.max_speed_m_s)
         self.v_cmd = np.zeros(2)
         self.n_rays = 0

@@ -1,4 +1,4 @@
-"""Which LiDAR track a camera track is (the hand-over of Sec. IV-B, design.md §2).
+"""Which LiDAR track a camera track is (the hand-over of Sec. IV-B, docs/design.md §2).
 
 At every camera frame, each camera track with a 3-D measurement is paired with the LiDAR tracks
 (predicted to the frame's time) that pass two gates: the LiDAR track's position projects into
@@ -22,9 +22,9 @@ camera (:func:`los_frame`: range along the ray from the camera, lateral horizont
 vertical across it in the vertical plane), each estimate weighted by its inverse variance
 (:func:`fuse_per_axis`): the camera's depth is noisy along its ray (σ growing with the range
 squared, a stereo camera's) and good across it (about a pixel), the LiDAR good in range
-(:class:`NoiseModel`). The camera's variances come from its track model's fit
+(:func:`camera_sigma`, :func:`lidar_sigma`). The camera's variances come from its track model's fit
 (:class:`~aprebot.perception.camera.state.MotionFit`), the LiDAR's from the σ of
-:class:`NoiseModel` (the LiDAR tracker does not report its covariance).
+:func:`lidar_sigma` (the LiDAR tracker does not report its covariance).
 """
 
 from __future__ import annotations
@@ -36,7 +36,7 @@ from scipy.optimize import linear_sum_assignment
 
 from aprebot.core.messages import TrackSet
 
-__all__ = ["FusionParams", "NoiseModel", "CameraObservation", "Fusion", "camera_only_id", "is_camera_only_id",
+__all__ = ["camera_sigma", "lidar_sigma", "CameraObservation", "Fusion", "camera_only_id", "is_camera_only_id",
            "los_frame", "fuse_per_axis", "camera_state_covariance"]
 
 
@@ -53,55 +53,20 @@ def is_camera_only_id(track_id: int) -> bool:
     return int(track_id) < 0
 
 
-@dataclass(frozen=True)
-class NoiseModel:
-    """Position noise σ of each sensor in the line-of-sight frame at distance d (m) from the
-    camera: along the ray ``*_range_m`` + ``camera_range_per_m2``·d² (the camera's), across it
-    ``*_across_m`` + ``*_across_rad``·d; the LiDAR track's velocity σ per axis (m/s), and the σ
-    (m/s) of a camera velocity not yet measured (one measurement)."""
-
-    camera_range_m: float = 0.01
-    camera_range_per_m2: float = 0.004
-    camera_across_m: float = 0.005
-    camera_across_rad: float = 0.003
-    lidar_range_m: float = 0.03
-    lidar_across_m: float = 0.04
-    lidar_across_rad: float = 0.005
-    lidar_velocity_m_s: float = 0.3
-    unknown_velocity_m_s: float = 5.0
-
-    def camera_sigma(self, d_m: float) -> np.ndarray:
-        """(range, lateral, vertical) σ (m) of one camera measurement at ``d_m``."""
-        across = self.camera_across_m + self.camera_across_rad * d_m
-        return np.array([self.camera_range_m + self.camera_range_per_m2 * d_m * d_m, across, across])
-
-    def lidar_sigma(self, d_m: float) -> np.ndarray:
-        """(range, lateral, vertical) σ (m) of a LiDAR track's position at ``d_m``."""
-        across = self.lidar_across_m + self.lidar_across_rad * d_m
-        return np.array([self.lidar_range_m, across, across])
+def camera_sigma(fs, d_m: float) -> np.ndarray:
+    """(range, lateral, vertical) σ (m) of one camera measurement at ``d_m`` (m) from the camera:
+    along the ray ``camera_range_m`` + ``camera_range_per_m2``·d², across it ``camera_across_m`` +
+    ``camera_across_rad``·d (``fs``: the ``fusion`` section)."""
+    across = fs.camera_across_m + fs.camera_across_rad * d_m
+    return np.array([fs.camera_range_m + fs.camera_range_per_m2 * d_m * d_m, across, across])
 
 
-@dataclass(frozen=True)
-class FusionParams:
-    """The ``fusion`` section; ``confirm_s`` and ``camera_only_min_s`` become frames at
-    ``camera.rate_hz`` (:meth:`from_config`)."""
-
-    gate_m: float = 0.8
-    box_margin: float = 0.25
-    confirm_frames: int = 2
-    release_gate_m: float = 1.2
-    camera_only: bool = True
-    camera_only_min_frames: int = 3
-    per_axis: bool = True
-    noise: NoiseModel = NoiseModel()
-
-    @staticmethod
-    def from_config(config) -> "FusionParams":
-        f = config.fusion
-        rate = config.camera.rate_hz
-        noise = NoiseModel(**{k: getattr(f, k) for k in NoiseModel.__dataclass_fields__})
-        return FusionParams(f.gate_m, f.box_margin, max(1, round(f.confirm_s * rate)), f.release_gate_m, f.camera_only,
-                            max(1, round(f.camera_only_min_s * rate)), f.per_axis, noise)
+def lidar_sigma(fs, d_m: float) -> np.ndarray:
+    """(range, lateral, vertical) σ (m) of a LiDAR track's position at ``d_m`` (m) from the camera:
+    ``lidar_range_m`` along the ray, ``lidar_across_m`` + ``lidar_across_rad``·d across it (``fs``:
+    the ``fusion`` section)."""
+    across = fs.lidar_across_m + fs.lidar_across_rad * d_m
+    return np.array([fs.lidar_range_m, across, across])
 
 
 def los_frame(ray: np.ndarray) -> np.ndarray:
@@ -159,10 +124,15 @@ class CameraObservation:
 
 
 class Fusion:
-    """The camera-track → LiDAR-id bindings, updated at each camera frame."""
+    """The camera-track → LiDAR-id bindings, updated at each camera frame. Settings: the
+    ``fusion`` section ``fs`` at ``rate_hz`` (Hz, ``camera.rate_hz``), which makes ``confirm_s``
+    and ``camera_only_min_s`` camera frames (:attr:`confirm_frames`,
+    :attr:`camera_only_min_frames`: at least 1)."""
 
-    def __init__(self, params: FusionParams):
-        self.params = params
+    def __init__(self, fs, rate_hz: float):
+        self.fs = fs
+        self.confirm_frames = max(1, round(fs.confirm_s * rate_hz))
+        self.camera_only_min_frames = max(1, round(fs.camera_only_min_s * rate_hz))
         self.bound: dict[int, int] = {}  # camera track id -> LiDAR track id
         self._pending: dict[int, tuple[int, int]] = {}  # camera id -> (LiDAR id, frames held)
         self.counts = {"binds": 0, "unbinds": 0, "rebinds": 0}
@@ -176,7 +146,7 @@ class Fusion:
         """Update the bindings from this frame's ``observations`` and the LiDAR tracks at the frame's
         time; ``project(p_world (n, 3)) -> (uv (n, 2) px, in_front (n,) bool)``. Returns the
         bindings {camera id: LiDAR id}."""
-        prm = self.params
+        prm = self.fs
         lidar_alive = set(lidar.ids.tolist())
         obs_by_id = {o.id: o for o in observations}
         for cid, lid in list(self.bound.items()):  # drifting pairs come apart
@@ -197,7 +167,7 @@ class Fusion:
             prev_lid, held = self._pending.get(o.id, (None, 0))
             held = held + 1 if prev_lid == lid else 1
             self._pending[o.id] = (lid, held)
-            if held >= prm.confirm_frames:
+            if held >= self.confirm_frames:
                 self.counts["rebinds" if o.id in self.bound else "binds"] += 1
                 for other in [c for c, b in self.bound.items() if b == lid and c != o.id]:
                     del self.bound[other]  # the id passes to the camera track that sees the object now
@@ -223,13 +193,13 @@ class Fusion:
         d = lidar.p - np.asarray(p, dtype=float)
         if not z_measured:
             d = d[:, :2]
-        return bool(np.einsum("ij,ij->i", d, d).min() <= self.params.gate_m ** 2)
+        return bool(np.einsum("ij,ij->i", d, d).min() <= self.fs.gate_m ** 2)
 
     def _assign(self, obs: list[CameraObservation], lidar: TrackSet, rows: list[int], project):
         """Gated Hungarian assignment of observations to LiDAR rows: [(observation, row)]."""
         if not obs or not rows:
             return []
-        prm = self.params
+        prm = self.fs
         p = lidar.p[rows]
         uv, front = project(p)
         cost = np.full((len(obs), len(rows)), np.inf)

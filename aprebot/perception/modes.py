@@ -10,7 +10,7 @@ from aprebot.perception import privileged  # noqa: F401  (registers its mode)
 from aprebot.perception.base import MODES, PerceptionModeError, PerceptionSource
 from aprebot.perception.camera import pipeline as _camera  # noqa: F401  (registers its mode)
 from aprebot.perception.lidar import pipeline as _lidar  # noqa: F401  (registers its mode)
-from aprebot.perception.predict.source import PredictingSource, PredictParams, load_predictor
+from aprebot.perception.predict.source import PredictingSource, load_predictor
 
 __all__ = ["available_modes", "check_mode", "build_perception", "PerceptionModeError"]
 
@@ -41,4 +41,4 @@ def build_perception(mode: str, config, rig: SensorRig, oracle=None, predict: bo
     if not predict:
         return source
     pc = config.prediction
-    return PredictingSource(source, load_predictor(pc.model, pc.threads), PredictParams.from_config(config))
+    return PredictingSource(source, load_predictor(pc.model, pc.threads), config)

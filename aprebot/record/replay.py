@@ -17,6 +17,8 @@ from __future__ import annotations
 from dataclasses import replace
 
 from aprebot.core.frames import SensorRig, VelocityCommand
+from aprebot.core.physics import CONTROL_PERIOD_S
+from aprebot.record.reader import RecordingError
 from aprebot.robot.interface import NO_SKILL, Robot, SkillState
 
 __all__ = ["RecordingRobot", "ReplayError"]
@@ -35,7 +37,7 @@ class RecordingRobot(Robot):
     recording's own when it has one, else the config's); ``control_period_s`` the tick period
     for bags without APREBot ticks."""
 
-    def __init__(self, recording, rig: SensorRig, *, control_period_s: float = 0.02):
+    def __init__(self, recording, rig: SensorRig, *, control_period_s: float = CONTROL_PERIOD_S):
         self._rig = rig
         self.control_period_s = float(control_period_s)
         self.recording = recording
@@ -194,13 +196,57 @@ def recorded_setup(recording, out_dir, *, config_files=(), sets=(), tree=None):
     cfg = load_config(files=files + list(config_files), sets=list(sets))
     if tree is None and meta.get("tree_yaml"):
         path = Path(meta.get("tree_path", ""))
-        if _same_text(path, meta["tree_yaml"]):
+        based = _recorded_bases(meta)
+        if _same_text(path, meta["tree_yaml"]) and all(_same_text(path.parent / n, v) for n, v in based.items()):
             tree = str(path)
         else:
-            out.mkdir(parents=True, exist_ok=True)
-            (out / "recorded_tree.yaml").write_text(meta["tree_yaml"])
-            tree = str(out / "recorded_tree.yaml")
+            tree = str(_write_recorded_tree(out, meta["tree_yaml"], based))
     return cfg, tree
+
+
+def _recorded_bases(meta) -> dict[str, str]:
+    """The recorded files the tree extends (name relative to the tree file → text), {} if none;
+    a damaged entry is a :class:`~aprebot.record.reader.RecordingError` naming it."""
+    import json
+
+    raw = meta.get("tree_extends_yaml")
+    if not raw:
+        return {}
+    try:
+        based = json.loads(raw)
+    except ValueError as exc:
+        raise RecordingError(f"the recording's tree_extends_yaml is not JSON: {exc}") from None
+    if not isinstance(based, dict) or not all(isinstance(k, str) and isinstance(v, str) for k, v in based.items()):
+        raise RecordingError("the recording's tree_extends_yaml must map file names to their text")
+    return based
+
+
+def _write_recorded_tree(out, text: str, based: dict[str, str]):
+    """The recorded tree file and the files it extends, written under ``out/recorded_tree/`` with
+    the relative names the files use (nested as deep as their ``..`` need); the tree file's path.
+    A name that is absolute is refused (:class:`~aprebot.record.reader.RecordingError`)."""
+    from pathlib import Path, PurePosixPath
+
+    names = [PurePosixPath(n.replace("\\", "/")) for n in based]
+    if any(n.is_absolute() for n in names):
+        raise RecordingError("the recorded tree extends a file by an absolute path; replay it with --tree")
+    if not based:
+        Path(out).mkdir(parents=True, exist_ok=True)
+        main = Path(out) / "recorded_tree.yaml"
+        main.write_text(text)
+        return main
+    depth = max(sum(1 for part in n.parts if part == "..") for n in names)
+    home = Path(out) / "recorded_tree" / Path(*(["d"] * depth)) if depth else Path(out) / "recorded_tree"
+    home.mkdir(parents=True, exist_ok=True)
+    main = home / "recorded_tree.yaml"
+    main.write_text(text)
+    for name, body in based.items():
+        dest = (home / name).resolve()
+        if Path(out).resolve() not in dest.parents:
+            raise RecordingError(f"the recorded tree extends {name!r}, outside the replay's folder")
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        dest.write_text(body)
+    return main
 
 
 def _same_text(path, text: str) -> bool:
@@ -214,12 +260,12 @@ def _same_text(path, text: str) -> bool:
 
 def control_period_of(meta: dict) -> float:
     """The recording's control period (s): its ``control_period_s`` when a number within
-    0.001–1 s, else the default 0.02 s."""
+    0.001–1 s, else the control period :data:`aprebot.core.physics.CONTROL_PERIOD_S`."""
     try:
-        period = float(meta.get("control_period_s") or 0.02)
+        period = float(meta.get("control_period_s") or CONTROL_PERIOD_S)
     except (TypeError, ValueError):
-        return 0.02
-    return period if 0.001 <= period <= 1.0 else 0.02
+        return CONTROL_PERIOD_S
+    return period if 0.001 <= period <= 1.0 else CONTROL_PERIOD_S
 
 
 def compare_decisions(recorded: list[dict], replayed: list, digits: int = 6) -> dict:

@@ -5,7 +5,7 @@ workspace builds it as it builds any message package; ``tests/test_ros2_tools.py
 agree). :func:`typestore` is the rosbags ROS 2 Humble type store with them registered;
 :func:`tick_msgdef` the ``ros2msg`` schema a recording embeds (the definitions concatenated,
 each after a line of 80 '=' and ``MSG: pkg/Type``, as rosbag2 writes them); :func:`tick_to_cdr`
-turns a tick object (:func:`aprebot.record.tick.describe_tick`'s layout) into CDR bytes and
+turns a tick object (:func:`aprebot.robot.tick.describe_tick`'s layout) into CDR bytes and
 :func:`tick_from_cdr` back.
 
 The message has no null: an absent float is NaN, an absent string "", an optional value a
@@ -368,7 +368,7 @@ def _target_dict(t) -> dict:
 
 
 def tick_from_msg(msg) -> dict:
-    """An ``aprebot_msgs/msg/Tick`` → the tick object (:func:`aprebot.record.tick.describe_tick`'s layout)."""
+    """An ``aprebot_msgs/msg/Tick`` → the tick object (:func:`aprebot.robot.tick.describe_tick`'s layout)."""
     robot = msg.robot[0] if len(msg.robot) else None
     cl = msg.clusters
     return {

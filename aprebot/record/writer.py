@@ -6,7 +6,7 @@ aligned depth ``Image`` (32FC1, m: the dtype the perception read), ``CameraInfo`
 ``nav_msgs/msg/Odometry`` — the ``geometry_msgs/msg/Twist`` sent, ``/tf`` (odom → base_link) and
 ``/tf_static`` (the sensor mounts from config), the depth masks (mono16 label image), and the
 decisions: ``/aprebot/tick``, one ``aprebot_msgs/msg/Tick`` per control tick
-(:mod:`aprebot.record.tick_msg`: the tick object of :func:`aprebot.record.tick.describe_tick` —
+(:mod:`aprebot.record.tick_msg`: the tick's record, :attr:`aprebot.robot.tick.MissionTick.record` —
 tracks with positions, velocities, radius and threat, the target, β, the behaviour, the tree's
 status). Every channel is CDR with its ``ros2msg`` schema, so readers that register types from
 the file (rosbags' ``AnyReader``, Foxglove, the ROS 2 bag tooling) decode all of it; the live
@@ -22,6 +22,8 @@ run that dies keeps all but its last chunk; the reader reads a truncated file up
 
 from __future__ import annotations
 
+import json
+import os
 import queue
 import threading
 import time
@@ -29,7 +31,7 @@ from pathlib import Path
 
 from aprebot.core.log import get_logger
 from aprebot.record import topics as T
-from aprebot.record.tick import TICK_FORMAT, camera_mask, describe_tick
+from aprebot.record.tick import TICK_FORMAT
 
 __all__ = ["McapRecorder", "RecordError", "TickEncoder", "TickWorker", "channel_types", "tick_item", "run_meta"]
 
@@ -56,8 +58,42 @@ def run_meta(config, tree: str | None, method: str, perception: str | None, cont
             meta["tree_yaml"] = Path(tree).read_text()
         except OSError:
             pass
+        based = extended_tree_files(tree)
+        if based:
+            meta["tree_extends_yaml"] = json.dumps(based)
     meta.update({k: str(v) for k, v in extra.items()})
     return meta
+
+
+def extended_tree_files(tree) -> dict[str, str]:
+    """The files the tree file ``tree`` ``extends`` (directly or through one another), each by its
+    path relative to the tree file's folder as the files name it, with its text; empty when it
+    extends none or a file cannot be read (the recording then keeps the tree file alone, and
+    loading the tree reports the problem)."""
+    import yaml
+
+    from aprebot.decision.tree.loader import MAX_EXTENDS
+
+    root = Path(tree).resolve().parent
+    out: dict[str, str] = {}
+    here = Path(tree).resolve()
+    for _ in range(MAX_EXTENDS):
+        try:
+            doc = yaml.safe_load(here.read_text())
+        except (OSError, yaml.YAMLError, UnicodeDecodeError):
+            return {}
+        base = doc.get("extends") if isinstance(doc, dict) else None
+        if not isinstance(base, str):
+            break
+        here = (here.parent / base).resolve()
+        name = os.path.relpath(here, root)
+        if name in out:
+            break
+        try:
+            out[name] = here.read_text()
+        except (OSError, UnicodeDecodeError):
+            return {}
+    return out
 
 
 def _ns(t_s: float) -> int:
@@ -129,9 +165,8 @@ class TickWorker:
 def tick_item(tick) -> tuple:
     """What only tick ``tick`` can give, read on the control thread (the next tick overwrites
     perception's insides): ``(t_s, odom, lidar, rgbd, mask, command, record)`` for
-    :meth:`TickEncoder.messages`."""
-    mask = None if tick.rgbd is None else camera_mask(tick, tick.rgbd.depth_m.shape[:2])
-    return (tick.t_s, tick.odom, tick.lidar, tick.rgbd, mask, tick.command, describe_tick(tick))
+    :meth:`TickEncoder.messages` (the tick's depth masks and its record, as it holds them)."""
+    return (tick.t_s, tick.odom, tick.lidar, tick.rgbd, tick.masks, tick.command, tick.record)
 
 
 class TickEncoder:

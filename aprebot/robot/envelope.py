@@ -1,13 +1,13 @@
 """The speed envelope: the body-frame velocity commands the robot is allowed, declared once
 (config section ``envelope``) for every backend, pure numpy.
 
-The simulated Go2 (:mod:`aprebot_sim.world.locomotion`, through :func:`aprebot_sim.backend.locomotion_params`)
+The simulated Go2 (:mod:`aprebot_sim.world.locomotion`, through :func:`aprebot_sim.backend.locomotion_settings`)
 and the real Go2's bridge (:mod:`aprebot.robot.go2.bridge`) both clip a command (vx, vy m/s,
 yaw rate rad/s, body frame) to these speeds and limit its change per control tick with these
 accelerations, so a result measured in simulation is what the robot is allowed to do.
 
 The values are what this project's walking policy is shown to track in the simulator
-(``aprebot bench locomotion``; ``LocomotionParams``' doc: vx −1.3…1.5 m/s, vy saturating near
+(``aprebot bench locomotion``; ``aprebot_sim.world.locomotion``'s doc: vx −1.3…1.5 m/s, vy saturating near
 1.05 m/s, ω_z 2.5 rad/s, falls beyond) with the slew the Go2's sport-mode driver applies (2.5 and
 2.0 m/s², 5 rad/s²). A tighter envelope for a first bring-up on a real robot is an overlay
 (``config/bringup.yaml``); the simulator then runs under the same limits, so
@@ -20,8 +20,6 @@ it: each component moves towards its target by at most ``max_accel·dt`` per tic
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
-
 import numpy as np
 
 __all__ = ["EnvelopeError", "SpeedEnvelope"]
@@ -36,58 +34,44 @@ def _finite3(v) -> np.ndarray:
     return np.where(np.isfinite(a), a, 0.0)  # a non-finite component is no motion, never a jump
 
 
-@dataclass
 class SpeedEnvelope:
-    """Clip a body-frame command (vx, vy m/s, yaw rate rad/s) to the allowed speeds and limit the
-    change of each component per tick of ``dt_s`` (s) to ``max_accel_x_m_s2``,
-    ``max_accel_y_m_s2`` and ``max_yaw_accel_rad_s2`` times ``dt_s``. ``clipped`` counts commands
-    the clip changed; :meth:`slew` keeps the last output as its state (:meth:`reset` to zero,
-    e.g. after a stop)."""
+    """Clip a body-frame command (vx, vy m/s, yaw rate rad/s) to the allowed speeds of ``limits``
+    (the ``envelope`` settings, ``config.envelope``) and limit the change of each component per
+    tick of ``dt_s`` (s) to ``max_accel_x_m_s2``, ``max_accel_y_m_s2`` and
+    ``max_yaw_accel_rad_s2`` times ``dt_s``. ``clipped`` counts commands the clip changed;
+    :meth:`slew` keeps the last output as its state (:meth:`reset` to zero, e.g. after a stop)."""
 
-    max_vx_forward_m_s: float
-    max_vx_backward_m_s: float
-    max_vy_m_s: float
-    max_yaw_rate_rad_s: float
-    max_accel_x_m_s2: float
-    max_accel_y_m_s2: float
-    max_yaw_accel_rad_s2: float
-    dt_s: float
-
-    def __post_init__(self):
+    def __init__(self, limits, dt_s: float):
         for name in ("max_vx_forward_m_s", "max_vx_backward_m_s", "max_vy_m_s", "max_yaw_rate_rad_s"):
-            v = getattr(self, name)
+            v = getattr(limits, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
                 raise EnvelopeError(f"envelope.{name} must be a number >= 0, got {v!r}")
-        for name in ("max_accel_x_m_s2", "max_accel_y_m_s2", "max_yaw_accel_rad_s2", "dt_s"):
-            v = getattr(self, name)
+        for name, v in [(k, getattr(limits, k)) for k in ("max_accel_x_m_s2", "max_accel_y_m_s2",
+                                                            "max_yaw_accel_rad_s2")] + [("dt_s", dt_s)]:
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
                 raise EnvelopeError(f"envelope.{name} must be a number > 0, got {v!r}")
+        self.limits = limits
+        self.dt_s = dt_s
         self.clipped = 0
         self._last = np.zeros(3)
-
-    @classmethod
-    def from_config(cls, config, dt_s: float) -> "SpeedEnvelope":
-        """The envelope of the config's ``envelope`` section at the control period ``dt_s`` (s);
-        ``config`` is the full config or the section itself."""
-        e = getattr(config, "envelope", config)
-        return cls(e.max_vx_forward_m_s, e.max_vx_backward_m_s, e.max_vy_m_s, e.max_yaw_rate_rad_s,
-                   e.max_accel_x_m_s2, e.max_accel_y_m_s2, e.max_yaw_accel_rad_s2, dt_s)
 
     @property
     def command_min(self) -> tuple[float, float, float]:
         """The most negative allowed (vx, vy, yaw rate)."""
-        return (-float(self.max_vx_backward_m_s), -float(self.max_vy_m_s), -float(self.max_yaw_rate_rad_s))
+        e = self.limits
+        return (-float(e.max_vx_backward_m_s), -float(e.max_vy_m_s), -float(e.max_yaw_rate_rad_s))
 
     @property
     def command_max(self) -> tuple[float, float, float]:
         """The largest allowed (vx, vy, yaw rate)."""
-        return (float(self.max_vx_forward_m_s), float(self.max_vy_m_s), float(self.max_yaw_rate_rad_s))
+        e = self.limits
+        return (float(e.max_vx_forward_m_s), float(e.max_vy_m_s), float(e.max_yaw_rate_rad_s))
 
     @property
     def slew_per_tick(self) -> tuple[float, float, float]:
         """The most each of (vx m/s, vy m/s, yaw rate rad/s) changes in one tick of ``dt_s``."""
-        return (self.max_accel_x_m_s2 * self.dt_s, self.max_accel_y_m_s2 * self.dt_s,
-                self.max_yaw_accel_rad_s2 * self.dt_s)
+        e = self.limits
+        return (e.max_accel_x_m_s2 * self.dt_s, e.max_accel_y_m_s2 * self.dt_s, e.max_yaw_accel_rad_s2 * self.dt_s)
 
     def contains(self, cmd, tol: float = 1e-9) -> bool:
         """Whether ``cmd`` (3,) is finite and inside the allowed speeds (within ``tol``)."""

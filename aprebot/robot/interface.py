@@ -22,6 +22,7 @@ import numpy as np
 
 from aprebot.core.log import get_logger
 from aprebot.core.frames import LidarFrame, Odometry, RGBDFrame, SensorRig, VelocityCommand
+from aprebot.core.physics import CONTROL_PERIOD_S
 
 __all__ = ["Robot", "RobotHealth", "RobotError", "SkillState", "NO_SKILL", "opengl_error", "CommandWatchdog",
            "TruthSample", "TruthSource"]
@@ -116,7 +117,7 @@ class Robot(abc.ABC):
     """
 
     #: Control period of the mission loop, s (the walking policy runs at 50 Hz).
-    control_period_s: float = 0.02
+    control_period_s: float = CONTROL_PERIOD_S
     #: Whether the backend runs the skills commands carry (else they are dropped, velocity sent).
     supports_skills: bool = False
     #: Skills dropped because this backend has none (velocity-only backends).

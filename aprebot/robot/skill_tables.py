@@ -22,7 +22,7 @@ The hop, the dash and the back-off make one or two strides (a second push when i
 
 Every skill ends in the standing pose at rest (:data:`STAND_POSE_RAD`) for the walking policy to
 take over. The motors' torque–speed limit bounds what the servos deliver (in the simulator it is
-modelled in MuJoCo; see ``aprebot_sim.world.go2.Go2Params``), so the same table runs on a real Go2's
+modelled in MuJoCo; see ``aprebot_sim.world.go2.Go2Settings``), so the same table runs on a real Go2's
 low-level interface: each row is (time s, joint targets rad, kp N·m/rad, kd N·m·s/rad).
 
 Joint order is the policy's (FR, FL, RR, RL legs; hip, thigh, calf each). Hip abduction is a

@@ -37,7 +37,7 @@ OBS_CLIP = 100.0
 N_OBS, N_ACTIONS = 45, 12
 #: The policy's default (standing) pose, rad, policy order: the skills' stand pose.
 DEFAULT_POSE_RAD = STAND_POSE_RAD
-#: The servo gains the policy was trained with (the simulator's ``Go2Params.kp_nm_rad``/``kd_nms_rad``).
+#: The servo gains the policy was trained with (the simulator's ``Go2Settings.kp_nm_rad``/``kd_nms_rad``).
 WALK_KP_NM_RAD = 20.0
 WALK_KD_NMS_RAD = 0.5
 #: The rate the policy was trained at (one action per 20 ms).

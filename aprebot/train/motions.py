@@ -25,37 +25,21 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
 
 from aprebot.core.log import get_logger
 from aprebot.core.model_hash import stamp_model_hash
+from aprebot.core.physics import CONTROL_PERIOD_S
 from aprebot.core.skills import SKILLS, SkillCommand
 from aprebot.decision.reflex.motions import SUPPORT_DIRECTIONS, TABLE_VERSION, builtin_motions_path
+from aprebot.train.settings import MotionsSettings
 
-__all__ = ["MotionsConfig", "measure_motions", "candidates"]
+__all__ = ["measure_motions", "candidates"]
 
 LOG = get_logger("aprebot.train.motions")
-DT_S = 0.02
-
-
-@dataclass(frozen=True)
-class MotionsConfig:
-    seed: int = 0
-    vx_m_s: tuple[float, ...] = (-0.5, 0.0, 0.5, 1.0)
-    vy_m_s: tuple[float, ...] = (-0.5, 0.0, 0.5)
-    yaw_rate_rad_s: tuple[float, ...] = (-1.5, 0.0, 1.5)
-    entries: int = 3
-    intensities: tuple[float, ...] = (0.6, 1.0)
-    horizon_ticks: int = 50
-    workers: int = 2
-
-    @classmethod
-    def quick(cls, seed: int = 0) -> "MotionsConfig":
-        return cls(seed=seed, vx_m_s=(0.0,), vy_m_s=(0.0,), yaw_rate_rad_s=(0.0,), entries=1, intensities=(1.0,),
-                   horizon_ticks=20, workers=1)
 
 
 def candidates(intensities, walk_scale: float = 0.9) -> list[dict]:
@@ -87,11 +71,11 @@ def _rig():
     if not _RIG:
         import mujoco
 
-        from aprebot_sim.world.go2 import Go2, Go2Params, add_ground, body_hull_vertices, go2_spec
-        from aprebot_sim.world.locomotion import Locomotion, LocomotionParams, WalkingPolicy
+        from aprebot_sim.world.go2 import Go2, Go2Settings, add_ground, body_hull_vertices, go2_spec
+        from aprebot_sim.world.locomotion import Locomotion, LocomotionSettings, WalkingPolicy
         from aprebot_sim.world.skill_player import SkillPlayer
 
-        spec = go2_spec(Go2Params(body_hulls=False))
+        spec = go2_spec(Go2Settings(body_hulls=False))
         add_ground(spec)
         model = spec.compile()
         data = mujoco.MjData(model)
@@ -99,7 +83,7 @@ def _rig():
         hulls = body_hull_vertices()
         bodies = [model.body(name).id for name in hulls]
         _RIG.update(mujoco=mujoco, model=model, data=data, go2=go2,
-                    loco=Locomotion(model, go2, LocomotionParams(), WalkingPolicy()),
+                    loco=Locomotion(model, go2, LocomotionSettings(), WalkingPolicy()),
                     player=SkillPlayer(model, go2), bodies=np.array(bodies),
                     verts=[np.asarray(v, dtype=float) for v in hulls.values()],
                     state_kind=mujoco.mjtState.mjSTATE_INTEGRATION)
@@ -131,7 +115,7 @@ def _measure_entry(job) -> dict:
     for _ in range(40):  # stand up
         loco.step(d)
     loco.set_command(*cmd)
-    for _ in range(int(round(rng.uniform(0.8, 1.3) / DT_S))):
+    for _ in range(int(round(rng.uniform(0.8, 1.3) / CONTROL_PERIOD_S))):
         loco.step(d)
     size = mj.mj_stateSize(m, r["state_kind"])
     state = np.empty(size)
@@ -161,8 +145,8 @@ def _measure_entry(job) -> dict:
         for _ in range(horizon):
             drove = player.drive(d, t, loco, (0.0, 0.0, 0.0))
             mj.mj_step(m, d, nstep=loco.substeps)
-            t += DT_S
-            e += go2.mechanical_power_w(d) * DT_S if drove or cand["kind"] == "walk" else 0.0
+            t += CONTROL_PERIOD_S
+            e += go2.mechanical_power_w(d) * CONTROL_PERIOD_S if drove or cand["kind"] == "walk" else 0.0
             base = go2.base_position(d)
             yaw = go2.base_yaw(d)
             dxy = rot @ (base[:2] - p0[:2])
@@ -208,7 +192,7 @@ def _body_box(points: np.ndarray, xy: np.ndarray) -> tuple:
     return (xy[:, 0].min(), xy[:, 0].max(), xy[:, 1].min(), xy[:, 1].max(), points[:, 2].min(), points[:, 2].max())
 
 
-def measure_motions(cfg: MotionsConfig, *, work_dir: Path, out_path: Path | None = None,
+def measure_motions(cfg: MotionsSettings, *, work_dir: Path, out_path: Path | None = None,
                     command: str = "aprebot train motions", progress=None) -> dict:
     """Measure the table (see the module's doc); returns what the card holds."""
     from multiprocessing import get_context
@@ -269,7 +253,7 @@ def measure_motions(cfg: MotionsConfig, *, work_dir: Path, out_path: Path | None
     from aprebot.robot.skill_tables import plan_skill
 
     durations = [plan_skill(SkillCommand(c["skill"], c["direction"], c["intensity"])).duration_s
-                 if c["kind"] == "skill" else cfg.horizon_ticks * DT_S for c in cands]
+                 if c["kind"] == "skill" else cfg.horizon_ticks * CONTROL_PERIOD_S for c in cands]
     arrays = {
         "version": np.array(TABLE_VERSION),
         "names": np.array([c["name"] for c in cands]),
@@ -287,7 +271,7 @@ def measure_motions(cfg: MotionsConfig, *, work_dir: Path, out_path: Path | None
         "energy_j": np.array([o["energy"] for o in order], dtype=float).T,
         "duration_s": np.array(durations, dtype=float),
         "stand_box": np.mean([o["stand"] for o in order], axis=0),
-        "dt_s": np.array(DT_S),
+        "dt_s": np.array(CONTROL_PERIOD_S),
     }
     path = out_path or builtin_motions_path()
     path.parent.mkdir(parents=True, exist_ok=True)

@@ -29,16 +29,17 @@ import json
 import math
 import pickle
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from aprebot.core.log import get_logger
 from aprebot.core.model_hash import stamp_model_hash
+from aprebot.core.physics import CONTROL_PERIOD_S
 from aprebot.robot.skill_tables import SKILL_PARAMS, SKILLS, SkillCommand, default_skill_params, skill_params_path
+from aprebot.train.settings import SkillTrainSettings
 
-__all__ = ["SkillTrainConfig", "score_outcome", "skill_metrics", "train_skills", "make_starts", "TRAIN_ORDER"]
+__all__ = ["score_outcome", "skill_metrics", "train_skills", "make_starts", "TRAIN_ORDER"]
 
 LOG = get_logger("aprebot.train.skills")
 CROUCH_M = 0.18
@@ -55,39 +56,6 @@ TRAIN_ORDER = ("hop", "dash", "backoff", "crouch", "jump")
 #: The most a mover may go past its goal at the skill's end, m (the gate's fence check takes the
 #: skills' displacement as known: ``aprebot.robot.go2.gate.SKILL_DISPLACEMENT_M``).
 OVERSHOOT_M = 0.15
-
-
-@dataclass(frozen=True)
-class SkillTrainConfig:
-    """CMA-ES per skill: ``generations`` (``hop_generations``, ``dash_generations``,
-    ``backoff_generations`` for the movers) of ``population`` candidates, each scored on ``standing`` standing starts,
-    ``entries`` random entries at nominal dynamics and ``randomised`` under random dynamics
-    (the hop alternates its direction); ``sigma0`` is the first step size in the normalised
-    [0, 1] space."""
-
-    seed: int = 0
-    generations: int = 6
-    hop_generations: int = 34
-    dash_generations: int = 36
-    backoff_generations: int = 12
-    population: int = 12
-    standing: int = 2
-    entries: int = 5
-    randomised: int = 5
-    sigma0: float = 0.18
-    workers: int = 2
-    #: validation starts per option (the shipped, the best seen, the final mean), then held out
-    validation: int = 24
-    held_out: int = 40
-
-    @classmethod
-    def quick(cls, seed: int = 0) -> "SkillTrainConfig":
-        return cls(seed=seed, generations=2, hop_generations=2, dash_generations=2, backoff_generations=2,
-                   population=3, standing=1, entries=1, randomised=0, validation=1, held_out=1)
-
-    def generations_of(self, name: str) -> int:
-        return {"hop": self.hop_generations, "dash": self.dash_generations,
-                "backoff": self.backoff_generations}.get(name, self.generations)
 
 
 def _directions(name: str) -> tuple[float, ...]:
@@ -114,7 +82,7 @@ def score_outcome(name: str, outcome, direction: float = 1.0) -> float:
         score -= 2.0 * max(0.0, mt["end_m"] - goal - OVERSHOOT_M)
     elif name == "crouch":
         low = outcome.trace[:, 3] <= CROUCH_M
-        held = float(low.sum()) * 0.02
+        held = float(low.sum()) * CONTROL_PERIOD_S
         score += (-2.0 * t if t is not None else -1.5 - 5.0 * (mt["reach"] - CROUCH_M))
         score -= 10.0 * max(0.0, CROUCH_FLOOR_M - mt["reach"]) + max(0.0, 0.15 - held)
     else:
@@ -190,7 +158,7 @@ def _initial(name: str) -> dict[str, float]:
     return dict(shipped_skill_params()[name])
 
 
-def train_skills(out_dir: Path, cfg: SkillTrainConfig, *, skills=TRAIN_ORDER, model_path: Path | None = None,
+def train_skills(out_dir: Path, cfg: SkillTrainSettings, *, skills=TRAIN_ORDER, model_path: Path | None = None,
                  command: str = "aprebot train skills") -> dict:
     """CMA-ES per skill; resumes from ``out_dir`` (``state.json`` + ``cma-<skill>.pkl``, saved
     every generation); writes ``skills.json`` + ``skills.md`` (and ``skills_curve.png``)."""

@@ -4,7 +4,7 @@ over the Foxglove WebSocket protocol) and the drawing helpers the rerun view sha
 offline picture (:mod:`aprebot.eval.missions.view_plot`) and the video overlay: tracks merged by id,
 colours by threat, height and behaviour.
 
-Everything here reads the per-tick JSON object of :func:`aprebot.record.tick.describe_tick`
+Everything here reads the per-tick JSON object of :attr:`aprebot.robot.tick.MissionTick.record`
 (W frame, SI units), so a live run and a recording draw the same way.
 
 The target is drawn twice (:func:`target_layers`): as measured at the tick (``p_now``, ``v_now``:

@@ -26,7 +26,7 @@ robot saw and decided —
   planned reflex: the motion, its predicted clearance and the best candidates'); ``tree`` (TextDocument of the tree's status, on
   a change).
 
-Everything is drawn from the tick's JSON object (:func:`aprebot.record.tick.describe_tick`), so
+Everything is drawn from the tick's record (:attr:`aprebot.robot.tick.MissionTick.record`), so
 :func:`recording_to_rrd` draws a recording (``aprebot view FILE.mcap --rrd OUT.rrd``) exactly as
 the live run was drawn. rerun is imported on first use: without the ``view`` extra the view
 raises :class:`ViewError`, one line naming the pip command.
@@ -40,7 +40,7 @@ from pathlib import Path
 import numpy as np
 
 from aprebot.core.transforms import Transform, yaw_to_quat
-from aprebot.record.tick import camera_mask, describe_tick, tree_text
+from aprebot.record.tick import tree_text
 from aprebot.view import behaviour_rgb, height_rgb, merged_tracks, target_layers, threat_of, threat_rgb, tick_target
 
 __all__ = ["RerunView", "RerunLogger", "ViewError", "import_rerun", "lidar_in_world", "world_from_body_of",
@@ -315,7 +315,7 @@ class RerunView:
 
     def on_mission_tick(self, tick) -> None:
         """Log the tick (the cloud only on a new LiDAR frame, the image only on a new RGB-D one)."""
-        record = describe_tick(tick)
+        record = tick.record
         target = tick_target(tick, record)
         if target is not record.get("target"):  # the measured state from the tick (the record is shared: a copy)
             record = {**record, "target": target}
@@ -326,7 +326,7 @@ class RerunView:
         rgb = mask = None
         if tick.rgbd is not None:
             rgb = tick.rgbd.rgb
-            mask = camera_mask(tick, rgb.shape[:2])
+            mask = tick.masks
         self.logger.log(record, k=tick.k, cloud_w=cloud, rgb=rgb, mask=mask, world_from_body=pose)
 
     def close(self) -> None:

@@ -3,7 +3,7 @@
 A trial's ceiling ("could any motion of the robot have avoided this obstacle?") is only worth
 comparing across commits if the motions tried do not change when the skill library does. So the
 oracle (:mod:`aprebot_sim.oracle.feasibility`) never reads the live skill tables: it rolls out a
-**reference set**, a JSON file in ``aprebot_sim/primitive_sets/NAME.json`` that holds every
+**reference set**, a JSON file in ``aprebot_sim/oracle/primitive_sets/NAME.json`` that holds every
 primitive with its skill's phase table written out in full (time s, 12 joint targets rad, kp
 N·m/rad, kd N·m·s/rad, as :class:`aprebot.robot.skill_tables.SkillPhase`). The config key
 ``feasibility.primitives`` names the set; every figure the oracle reports carries that name,
@@ -96,7 +96,7 @@ class PrimitiveSet:
 
 
 def primitive_sets_dir() -> Path:
-    """``aprebot_sim/primitive_sets`` (shipped with the package)."""
+    """``aprebot_sim/oracle/primitive_sets`` (shipped with the package)."""
     return Path(__file__).resolve().parent / "primitive_sets"
 
 

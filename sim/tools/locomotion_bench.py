@@ -16,8 +16,8 @@ import time
 import mujoco
 import numpy as np
 
-from aprebot_sim.world.go2 import Go2, Go2Params, add_ground, go2_spec
-from aprebot_sim.world.locomotion import Locomotion, LocomotionParams, WalkingPolicy
+from aprebot_sim.world.go2 import Go2, Go2Settings, add_ground, go2_spec
+from aprebot_sim.world.locomotion import Locomotion, LocomotionSettings, WalkingPolicy
 
 __all__ = [
     "TRACKING_STEPS", "LATERAL_STEPS_M_S", "FAST_SLEW_PER_TICK", "measure_tracking",
@@ -44,7 +44,7 @@ PEAK_WINDOW_S = 0.25
 class _Rig:
     """One compiled Go2 on a floor, its locomotion stack and the wall-clock spent in it."""
 
-    def __init__(self, go2_params: Go2Params, params: LocomotionParams, policy: WalkingPolicy):
+    def __init__(self, go2_params: Go2Settings, params: LocomotionSettings, policy: WalkingPolicy):
         spec = go2_spec(go2_params)
         add_ground(spec)
         self.model = spec.compile()
@@ -57,7 +57,7 @@ class _Rig:
         self.physics_s = 0.0
         self.ticks = 0
 
-    def with_params(self, params: LocomotionParams) -> None:
+    def with_params(self, params: LocomotionSettings) -> None:
         self.loco = Locomotion(self.model, self.go2, params, self.loco.policy)
 
     def trial(self, command: tuple[float, float, float], rng: np.random.Generator,
@@ -156,7 +156,7 @@ def _step_row(rig: _Rig, axis_name: str, value: float, rng, settle_s, step_s, av
     }
 
 
-def _lateral_sweep(rig: _Rig, params: LocomotionParams, rng, settle_s, step_s, average_s):
+def _lateral_sweep(rig: _Rig, params: LocomotionSettings, rng, settle_s, step_s, average_s):
     rig.with_params(params)
     rows = []
     for vy in LATERAL_STEPS_M_S:
@@ -177,7 +177,7 @@ def _lateral_sweep(rig: _Rig, params: LocomotionParams, rng, settle_s, step_s, a
 
 
 def measure_tracking(
-    seed: int = 0, go2_params: Go2Params = Go2Params(), params: LocomotionParams | None = None,
+    seed: int = 0, go2_params: Go2Settings = Go2Settings(), params: LocomotionSettings | None = None,
     *, step_s: float = 3.0, settle_s: float = 1.0, average_s: float = 1.5, lateral: bool = True,
 ) -> dict:
     """Step-response tracking, the sidestep sweep and the real-time factor, as a JSON-able dict.
@@ -189,10 +189,10 @@ def measure_tracking(
     :data:`FAST_SLEW_PER_TICK` and limits raised (``raised``), each with the largest step
     tracked within 20 % without falling. ``real_time_factor``: simulated s per wall s, on one
     core (physics and policy; single-threaded). ``params`` defaults to
-    ``LocomotionParams`` at ``go2_params``' physics step.
+    ``LocomotionSettings`` at ``go2_params``' physics step.
     """
     if params is None:
-        params = LocomotionParams(physics_dt_s=go2_params.physics_dt_s)
+        params = LocomotionSettings(physics_dt_s=go2_params.physics_dt_s)
     rng = np.random.default_rng(seed)
     policy = WalkingPolicy()
     rig = _Rig(go2_params, params, policy)

@@ -21,10 +21,11 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from aprebot.core.physics import CONTROL_PERIOD_S
 from aprebot.robot.walking_policy import ACTION_SCALE_RAD, WalkingPolicy
-from aprebot_sim.world.go2 import Go2, Go2Params
+from aprebot_sim.world.go2 import Go2, Go2Settings
 
-__all__ = ["WalkingPolicy", "LocomotionParams", "Locomotion", "ACTION_SCALE_RAD"]
+__all__ = ["WalkingPolicy", "LocomotionSettings", "Locomotion", "ACTION_SCALE_RAD"]
 
 
 def _triple(value, name: str) -> tuple[float, float, float]:
@@ -35,7 +36,7 @@ def _triple(value, name: str) -> tuple[float, float, float]:
 
 
 @dataclass(frozen=True)
-class LocomotionParams:
+class LocomotionSettings:
     """Limits and gains of the locomotion stack; triples are (vx m/s, vy m/s, ω_z rad/s).
 
     ``command_min``/``command_max``: the accepted command, body frame. ``slew_per_tick``: the
@@ -58,8 +59,8 @@ class LocomotionParams:
     trim_tau_s: float = 0.3
     trim_ki: tuple[float, float, float] = (1.5, 1.5, 2.0)
     trim_limit: tuple[float, float, float] = (0.4, 0.3, 0.6)
-    control_dt_s: float = 0.02
-    physics_dt_s: float = Go2Params.physics_dt_s
+    control_dt_s: float = CONTROL_PERIOD_S
+    physics_dt_s: float = Go2Settings.physics_dt_s
 
     def __post_init__(self) -> None:
         for name in ("command_min", "command_max", "slew_per_tick", "trim_ki", "trim_limit"):
@@ -90,12 +91,12 @@ class Locomotion:
     """
 
     def __init__(
-        self, model: mujoco.MjModel, go2: Go2, params: LocomotionParams = LocomotionParams(),
+        self, model: mujoco.MjModel, go2: Go2, params: LocomotionSettings = LocomotionSettings(),
         policy: WalkingPolicy | None = None,
     ) -> None:
         if abs(model.opt.timestep - params.physics_dt_s) > 1e-9:
             raise ValueError(f"model timestep {model.opt.timestep} s differs from "
-                             f"LocomotionParams.physics_dt_s {params.physics_dt_s} s")
+                             f"LocomotionSettings.physics_dt_s {params.physics_dt_s} s")
         self.model = model
         self.go2 = go2
         self.params = params

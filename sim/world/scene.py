@@ -27,7 +27,7 @@ import mujoco
 import numpy as np
 
 from aprebot.core.frames import SensorRig
-from aprebot_sim.world.go2 import BASE_BODY, HULL_PREFIX, OBSTACLE_CONTACT_BIT, Go2, Go2Params, add_ground, go2_spec
+from aprebot_sim.world.go2 import BASE_BODY, HULL_PREFIX, OBSTACLE_CONTACT_BIT, Go2, Go2Settings, add_ground, go2_spec
 
 __all__ = ["World", "build_world", "LIDAR_SITE", "RGBD_CAMERA", "OBSTACLE_PREFIX", "CLEARANCE_RANGE_M"]
 
@@ -51,7 +51,7 @@ def _mat_to_quat(R: np.ndarray) -> np.ndarray:
 
 
 def build_world(trial, rig: SensorRig, *, offscreen_wh: tuple[int, int] = (640, 480),
-                go2_params: Go2Params = Go2Params()) -> tuple[mujoco.MjModel, list]:
+                go2_params: Go2Settings = Go2Settings()) -> tuple[mujoco.MjModel, list]:
     """The compiled model of ``trial`` and the obstacles, in model order (mocap ids follow it)."""
     spec = go2_spec(go2_params)
     add_ground(spec)

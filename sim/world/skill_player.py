@@ -1,4 +1,4 @@
-"""Plays an evasive skill (:mod:`aprebot.core.skills`) on the simulated Go2's servos.
+"""Plays an evasive skill (:mod:`aprebot.robot.skill_tables`) on the simulated Go2's servos.
 
 While a skill runs, :meth:`SkillPlayer.update` writes its joint targets into ``data.ctrl`` and
 its gains into the model's servos (kp, kd; the motor's back-EMF term stays, so the torque–speed
@@ -251,15 +251,15 @@ class SkillRig:
     under the start's dynamics (restored after every run)."""
 
     def __init__(self, go2_params=None, loco_params=None, policy=None):
-        from aprebot_sim.world.go2 import Go2Params, add_ground, go2_spec
-        from aprebot_sim.world.locomotion import Locomotion, LocomotionParams, WalkingPolicy
+        from aprebot_sim.world.go2 import Go2Settings, add_ground, go2_spec
+        from aprebot_sim.world.locomotion import Locomotion, LocomotionSettings, WalkingPolicy
 
-        spec = go2_spec(go2_params or Go2Params(body_hulls=False))
+        spec = go2_spec(go2_params or Go2Settings(body_hulls=False))
         add_ground(spec)
         self.model = spec.compile()
         self.data = mujoco.MjData(self.model)
         self.go2 = Go2(self.model)
-        self.loco = Locomotion(self.model, self.go2, loco_params or LocomotionParams(),
+        self.loco = Locomotion(self.model, self.go2, loco_params or LocomotionSettings(),
                                policy or WalkingPolicy())
         self.player = SkillPlayer(self.model, self.go2)
         m, g = self.model, self.go2

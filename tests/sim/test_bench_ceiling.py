@@ -7,10 +7,10 @@ import json
 
 import pytest
 
-from aprebot.config import load_config
 from aprebot.train.reflex import bench
 from aprebot.train.reflex.bench import case_ceiling, case_id, of_ceiling
-from aprebot.train.reflex.env import ReflexEnv, ReflexEnvConfig
+from aprebot.train.reflex.env import ReflexEnv
+from aprebot.train.settings import ReflexEnvSettings
 from aprebot_sim.oracle.primitives import load_primitive_set
 
 #: A ball at body height from the front, 4 m/s: standing is hit, a lateral hop clears it (seed 3).
@@ -23,8 +23,9 @@ def ref():
     return {p.name: p for p in load_primitive_set("ref-v1").primitives}
 
 
+@pytest.mark.integration
 def test_a_case_standing_is_hit_by_and_a_hop_clears_is_dodgeable(ref):
-    env = ReflexEnv(ReflexEnvConfig(randomise=False), seed=0)
+    env = ReflexEnv(ReflexEnvSettings(randomise=False), seed=0)
     alone = case_ceiling(env, BODY_FRONT, 3, [ref["stand"]])
     assert (alone["dodgeable"], alone["cleared_by"], alone["rollouts"]) == (False, None, 1)
     assert alone["sim_s"] < 0.8  # the rollout stopped at the hit, not at the engagement's end
@@ -33,10 +34,11 @@ def test_a_case_standing_is_hit_by_and_a_hop_clears_is_dodgeable(ref):
     assert both["rollouts"] == 2  # the first motion that clears ends the search
 
 
+@pytest.mark.integration
 def test_the_fork_is_the_same_for_every_motion(ref):
     """Each motion starts from a fresh reset to the case's trigger state: the result of a motion
     does not depend on what was tried before it."""
-    env = ReflexEnv(ReflexEnvConfig(randomise=False), seed=0)
+    env = ReflexEnv(ReflexEnvSettings(randomise=False), seed=0)
     first = case_ceiling(env, BODY_FRONT, 3, [ref["hop_left_i1_t0"]])
     after = case_ceiling(env, BODY_FRONT, 3, [ref["walk_front"], ref["stand"], ref["hop_left_i1_t0"]])
     assert first["cleared_by"] == after["cleared_by"] == "hop_left_i1_t0"
@@ -52,6 +54,7 @@ def test_of_ceiling_is_the_dodge_rate_over_the_dodgeable_cases():
         of_ceiling([True, True], [True])
 
 
+@pytest.mark.integration
 def test_bench_reflex_reports_the_ceiling_and_of_ceiling(monkeypatch, capsys):
     from aprebot.cli.main import main
 
@@ -74,12 +77,13 @@ def test_bench_reflex_reports_the_ceiling_and_of_ceiling(monkeypatch, capsys):
     assert "ceiling:" in out and "ref-v2" in out and "of ceil" in out
 
 
-def test_an_unregistered_default_is_skipped_but_an_asked_for_one_is_an_error(monkeypatch, capsys):
+@pytest.mark.integration
+def test_an_unregistered_default_is_skipped_but_an_asked_for_one_is_an_error(monkeypatch, capsys, cfg):
     monkeypatch.setattr(bench, "dodge_grid", lambda: [dict(BODY_FRONT)])
     monkeypatch.setattr(bench, "DEFAULT_POLICIES", ("not_written_yet", "analytic_sidestep"))
-    res = bench.bench_reflex(load_config(), ceiling=False)
+    res = bench.bench_reflex(cfg, ceiling=False)
     assert list(res["policies"]) == ["analytic_sidestep"] and res["skipped"] == ["not_written_yet"]
     assert "'not_written_yet' is not registered" in capsys.readouterr().err
     assert "ceiling" not in res and "of_ceiling" not in res["policies"]["analytic_sidestep"]
     with pytest.raises(ValueError, match="unknown reflex policy 'not_written_yet'"):
-        bench.bench_reflex(load_config(), ["not_written_yet"], ceiling=False)
+        bench.bench_reflex(cfg, ["not_written_yet"], ceiling=False)

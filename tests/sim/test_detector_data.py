@@ -143,6 +143,7 @@ def test_a_moving_ball_is_smeared_along_its_image_velocity_and_a_still_one_is_no
     assert partly(img) > 3 * partly(img_still)
 
 
+@pytest.mark.integration
 def test_flight_scenes_are_seeded_fast_and_apart_from_the_default_stream(renderer, tmp_path):
     from aprebot_sim.tools.detector_data import EXPOSURE_S, render_dataset
 
@@ -163,6 +164,7 @@ def test_flight_scenes_are_seeded_fast_and_apart_from_the_default_stream(rendere
         renderer.draw(0, 1, False, "blur")
 
 
+@pytest.mark.integration
 def test_sets_are_seeded_sized_and_reused(renderer, tmp_path):
     from aprebot.train.detector import load_dataset
     from aprebot_sim.tools.detector_data import render_dataset
@@ -185,6 +187,7 @@ def test_sets_are_seeded_sized_and_reused(renderer, tmp_path):
     assert other_seed["rendered"] == 2 and len(list((tmp_path / "val").glob("shard-*.npz"))) == 2
 
 
+@pytest.mark.integration
 def test_train_detector_end_to_end_on_a_tiny_set(tmp_path, capsys):
     from aprebot.cli.main import main
     from aprebot.perception.camera.detector import YoloOnnxDetector

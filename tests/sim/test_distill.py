@@ -7,13 +7,15 @@ from __future__ import annotations
 import json
 
 import numpy as np
+import pytest
 
 from aprebot.core.messages import RobotState, Target
 from aprebot.decision.reflex.analytic import AnalyticSidestepReflex
 from aprebot.decision.reflex.base import ReflexObservation
 from aprebot.decision.reflex.features import CHOICES, TIMING_RANGE_S
 from aprebot.decision.reflex.learned import LearnedReflex
-from aprebot.train.reflex.distill import DistillConfig, _label, distill_reflex
+from aprebot.train.reflex.distill import _label, distill_reflex
+from aprebot.train.settings import DistillSettings
 from aprebot.core.skills import SkillCommand
 
 
@@ -26,8 +28,9 @@ def test_labels_make_a_hop_relative_to_the_sidestep():
     assert CHOICES[_label(SkillCommand("dash"), 0.0, 9.0)[0]] == ("dash", 1.0)
 
 
+@pytest.mark.integration
 def test_the_distilled_chooser_loads_and_plans(tmp_path):
-    cfg = DistillConfig(seed=1, episodes=12, epochs=3, workers=1)
+    cfg = DistillSettings(seed=1, episodes=12, epochs=3, workers=1)
     card = distill_reflex(tmp_path / "run", cfg, model_path=tmp_path / "reflex.onnx", command="test")
     assert card["samples"] >= 4 and sum(card["teacher_choices"].values()) == card["samples"]
     assert json.loads((tmp_path / "reflex.json").read_text())["sha256"] == card["sha256"]

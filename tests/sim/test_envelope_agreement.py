@@ -11,15 +11,15 @@ from aprebot.config import load_config
 from aprebot.core.frames import VelocityCommand
 from aprebot.paths import config_dir
 from aprebot.robot.envelope import SpeedEnvelope
-from aprebot_sim.backend import SimRobot, locomotion_params
+from aprebot_sim.backend import SimRobot, locomotion_settings
 from aprebot_sim.scenarios.catalog import load_scenario
 
 
 @pytest.mark.parametrize("overlay", [None, "bringup.yaml"])
 def test_the_simulators_limits_are_the_envelope(overlay):
     cfg = load_config(files=[config_dir() / overlay] if overlay else [])
-    params = locomotion_params(cfg)
-    env = SpeedEnvelope.from_config(cfg, params.control_dt_s)
+    params = locomotion_settings(cfg)
+    env = SpeedEnvelope(cfg.envelope, params.control_dt_s)
     assert params.command_min == env.command_min and params.command_max == env.command_max
     assert params.slew_per_tick == env.slew_per_tick
 
@@ -28,7 +28,7 @@ def test_a_simulated_command_is_shaped_as_the_bridge_shapes_it():
     """Under the bring-up envelope (vy 0.4 m/s, yaw 1.5 rad/s) a 1 m/s sidestep with a 2 rad/s turn
     is clipped and slewed tick for tick as the bridge's envelope does it, and the body follows."""
     cfg = load_config(files=[config_dir() / "bringup.yaml"])
-    env = SpeedEnvelope.from_config(cfg, 0.02)
+    env = SpeedEnvelope(cfg.envelope, 0.02)
     commands = [VelocityCommand(1.2, 1.0, 2.0)] * 40 + [VelocityCommand(-1.0, -1.0, -2.0)] * 40
     with SimRobot(load_scenario("front_human").sample(1), cfg) as robot:
         lateral = []

@@ -8,7 +8,8 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
-from aprebot.config import load_config
+import pytest
+
 from aprebot.eval.missions.trial import TrialOptions, load_trial, run_trial
 
 REPO = Path(__file__).resolve().parents[2]
@@ -16,13 +17,14 @@ TREE = REPO / "trees" / "aprebot.yaml"  # unused by a baseline, but a trial name
 DURATION_S = 5.0
 
 
-def test_fapp_triggers_on_a_person_walking_at_the_robot():
+@pytest.mark.integration
+def test_fapp_triggers_on_a_person_walking_at_the_robot(cfg):
     trial = dataclasses.replace(load_trial("front_human", None, 0), duration_s=DURATION_S)
-    metrics = run_trial(trial, load_config(), TrialOptions(tree=str(TREE), method="fapp", perception=None,
-                                                           out_dir=None))
+    metrics = run_trial(trial, cfg, TrialOptions(tree=str(TREE), method="fapp", perception=None,
+                                                 out_dir=None))
     assert metrics["method"] == "fapp" and metrics["perception"] == "lidar-raw"
     assert metrics["ticks"] == round(DURATION_S * 50)
-    assert metrics["lidar_frames_used"] > 0.8 * DURATION_S * load_config().lidar.rate_hz
+    assert metrics["lidar_frames_used"] > 0.8 * DURATION_S * cfg.lidar.rate_hz
     assert metrics["fapp_tracks_born"] >= 1 and metrics["fapp_engagements"] >= 1
     assert metrics["t_trig_s"] is not None
     assert metrics["t_trig_s"] < metrics["t_closest_s"]  # it reacted before the person was nearest

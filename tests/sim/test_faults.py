@@ -12,24 +12,12 @@ import numpy as np
 import pytest
 
 from aprebot.cli.main import main
-from aprebot.config import load_config
 from aprebot.core.frames import LidarFrame, Odometry, VelocityCommand
 from aprebot_sim.backend import SimRobot
 from aprebot_sim.sensors.faults import FAULT_KEYS, NOISE_ATTRS, FaultInjector, FaultSpec, FaultSpecError, blackout_window_s
 from aprebot_sim.actors.obstacles import Human, Static
-from aprebot_sim.scenarios.catalog import RobotStart, Trial
 
 DT = 0.02  # s, the control tick
-
-
-@pytest.fixture(scope="module")
-def config():
-    return load_config()
-
-
-def make_trial(*obstacles, seed: int = 0, duration_s: float = 5.0) -> Trial:
-    return Trial("test_faults", seed, duration_s, RobotStart(0.0, 0.0, 0.0), list(obstacles),
-                 obstacles[0].id, "front", 0.0, {o.id: {} for o in obstacles})
 
 
 def walker() -> Human:
@@ -106,18 +94,19 @@ def test_cli_bad_faults_is_one_line_exit_2(argv, capsys, tmp_path):
 # --------------------------------------------------------------------- the injector, no physics
 
 
-def _drop_pattern(spec: str, seed: int, n: int = 200) -> list[bool]:
+def _drop_pattern(make_trial, spec: str, seed: int, n: int = 200) -> list[bool]:
     inj = FaultInjector(FaultSpec.parse(spec), make_trial(walker()), seed=seed)
     return [inj.lidar_frames([k], k * 0.05) == [] for k in range(n)]
 
 
-def test_faults_are_reproducible_per_seed_and_each_has_its_own_stream():
-    pattern = _drop_pattern("lidar_drop=0.5", seed=3)
-    assert pattern == _drop_pattern("lidar_drop=0.5", seed=3)
-    assert pattern != _drop_pattern("lidar_drop=0.5", seed=4)
+def test_faults_are_reproducible_per_seed_and_each_has_its_own_stream(make_trial):
+    pattern = _drop_pattern(make_trial, "lidar_drop=0.5", seed=3)
+    assert pattern == _drop_pattern(make_trial, "lidar_drop=0.5", seed=3)
+    assert pattern != _drop_pattern(make_trial, "lidar_drop=0.5", seed=4)
     assert 60 < sum(pattern) < 140  # ~half of 200
     # other faults draw from their own streams: the LiDAR's losses do not move
-    assert pattern == _drop_pattern("lidar_drop=0.5,camera_drop=0.3,odom_drift_m_s=0.1,camera_blackout_s=1", seed=3)
+    assert pattern == _drop_pattern(make_trial, "lidar_drop=0.5,camera_drop=0.3,odom_drift_m_s=0.1,camera_blackout_s=1",
+                                    seed=3)
     a = FaultInjector(FaultSpec(odom_drift_m_s=0.1), make_trial(walker()), seed=3).drift_velocity_m_s
     b = FaultInjector(FaultSpec(odom_drift_m_s=0.1), make_trial(walker()), seed=3).drift_velocity_m_s
     c = FaultInjector(FaultSpec(odom_drift_m_s=0.1), make_trial(walker()), seed=5).drift_velocity_m_s
@@ -125,7 +114,7 @@ def test_faults_are_reproducible_per_seed_and_each_has_its_own_stream():
     assert np.linalg.norm(a) == pytest.approx(0.1) and not np.allclose(a, c)
 
 
-def test_no_fault_passes_everything_through():
+def test_no_fault_passes_everything_through(make_trial):
     inj = FaultInjector(None, make_trial(walker()), seed=0)
     frame, odom = object(), Odometry(0.5, np.ones(3), np.array([1.0, 0, 0, 0]), np.zeros(3), np.zeros(3))
     assert inj.lidar_frames([frame], 0.5) == [frame] and inj.rgbd(frame, 0.5) is frame and inj.odometry(odom, 0.5) is odom
@@ -134,7 +123,7 @@ def test_no_fault_passes_everything_through():
     assert not any(inj.stats().values())
 
 
-def test_blackout_covers_the_primary_approach():
+def test_blackout_covers_the_primary_approach(make_trial):
     rng = np.random.default_rng(0)
     trial = make_trial(walker())  # aims at 2.4 s
     assert blackout_window_s(trial, 0.5, rng) == pytest.approx((1.4, 1.9))  # 1.0 to 0.5 s before
@@ -171,19 +160,20 @@ N_TICKS = 80  # 1.6 s: 32 LiDAR frames at 20 Hz (the scan clock starts with the 
 
 
 @pytest.fixture(scope="module")
-def baseline(config):
+def baseline(cfg, make_trial):
     """The fault-free run, and the unscaled noise σ of its sensors."""
-    with SimRobot(make_trial(walker()), config) as robot:
+    with SimRobot(make_trial(walker()), cfg) as robot:
         ticks = record(robot, N_TICKS)
         sigmas = {n: getattr(s, n) for s in (robot._odom_model, robot._lidar) for n in NOISE_ATTRS if hasattr(s, n)}
         assert not any(robot.fault_stats().values())
     return ticks, sigmas
 
 
-def test_lidar_drop_latency_and_odometry_drift_on_the_robots_outputs(config, baseline):
+@pytest.mark.integration
+def test_lidar_drop_latency_and_odometry_drift_on_the_robots_outputs(cfg, baseline, make_trial):
     base, _ = baseline
     spec = FaultSpec.parse("lidar_drop=0.5,latency_s=0.1,odom_drift_m_s=0.5")
-    with SimRobot(make_trial(walker()), config, faults=spec) as robot:
+    with SimRobot(make_trial(walker()), cfg, faults=spec) as robot:
         ticks = record(robot, N_TICKS)
         stats = robot.fault_stats()
         drift_v = robot._faults.drift_velocity_m_s
@@ -220,16 +210,16 @@ def test_lidar_drop_latency_and_odometry_drift_on_the_robots_outputs(config, bas
     assert stats["odom_drift_m"] == pytest.approx(0.5 * ticks[-1].t_s, abs=1e-3)
 
     # the same seed and spec: the same faults
-    with SimRobot(make_trial(walker()), config, faults=spec) as again:
+    with SimRobot(make_trial(walker()), cfg, faults=spec) as again:
         ticks2 = record(again, N_TICKS)
         assert again.fault_stats() == stats
     assert [k.lidar.t_s for k in ticks2 if k.lidar is not None] == [k.lidar.t_s for k in got]
 
 
-def test_noise_scale_multiplies_every_sensor_noise(config, baseline):
+def test_noise_scale_multiplies_every_sensor_noise(cfg, baseline, make_trial):
     base, sigmas = baseline
     n = 20
-    with SimRobot(make_trial(walker()), config, faults=FaultSpec(noise_scale=3.0)) as robot:
+    with SimRobot(make_trial(walker()), cfg, faults=FaultSpec(noise_scale=3.0)) as robot:
         ticks = record(robot, n)
         scaled = {name: getattr(s, name) for s in (robot._odom_model, robot._lidar) for name in NOISE_ATTRS
                   if hasattr(s, name)}
@@ -243,7 +233,7 @@ def test_noise_scale_multiplies_every_sensor_noise(config, baseline):
     assert np.abs(err_base).max() > 1e-4
 
 
-def camera_stamps(config, spec: FaultSpec, n: int) -> tuple[np.ndarray, dict]:
+def camera_stamps(config, make_trial, spec: FaultSpec, n: int) -> tuple[np.ndarray, dict]:
     """Stamps (s) of the RGB-D frames the controller gets over ``n`` ticks, and the fault stats."""
     stamps = []
     with SimRobot(make_trial(walker()), config, faults=spec) as robot:
@@ -258,24 +248,26 @@ def camera_stamps(config, spec: FaultSpec, n: int) -> tuple[np.ndarray, dict]:
         return np.array(stamps), robot.fault_stats()
 
 
-def test_camera_blackout_covers_the_approach(gl, config):
+@pytest.mark.integration
+def test_camera_blackout_covers_the_approach(gl, cfg, make_trial):
     """A 1 s blackout on a person aiming at 2.4 s: no frame produced in [0.4, 1.4) s reaches the
     controller, every other one does (and the depth noise is scaled by noise_scale)."""
-    stamps, stats = camera_stamps(config, FaultSpec(camera_blackout_s=1.0, noise_scale=2.0), 90)  # 1.8 s
-    period = 1.0 / config.camera.rate_hz
+    stamps, stats = camera_stamps(cfg, make_trial, FaultSpec(camera_blackout_s=1.0, noise_scale=2.0), 90)  # 1.8 s
+    period = 1.0 / cfg.camera.rate_hz
     assert (stats["camera_blackout_start_s"], stats["camera_blackout_end_s"]) == pytest.approx((0.4, 1.4))
     inside = (stamps >= 0.4 - 1e-6) & (stamps < 1.4 - 1e-6)
     assert not inside.any()
     before, after = stamps[stamps < 0.4].max(), stamps[stamps >= 1.4].min()
     assert before > 0.4 - period - DT and after < 1.4 + period + DT  # the gap is the blackout, no more
     assert np.all(np.diff(stamps[stamps < 0.4]) < period + DT)  # frames at the camera's rate outside it
-    assert stats["rgbd_frames_blacked_out"] == pytest.approx(1.0 * config.camera.rate_hz, abs=1)
-    assert len(stamps) + stats["rgbd_frames_blacked_out"] == pytest.approx(1.8 * config.camera.rate_hz, abs=1)
+    assert stats["rgbd_frames_blacked_out"] == pytest.approx(1.0 * cfg.camera.rate_hz, abs=1)
+    assert len(stamps) + stats["rgbd_frames_blacked_out"] == pytest.approx(1.8 * cfg.camera.rate_hz, abs=1)
 
 
-def test_camera_drop_loses_a_share_of_the_frames(gl, config):
-    stamps, stats = camera_stamps(config, FaultSpec(camera_drop=0.5), 75)  # 1.5 s: ~22 frames
+@pytest.mark.integration
+def test_camera_drop_loses_a_share_of_the_frames(gl, cfg, make_trial):
+    stamps, stats = camera_stamps(cfg, make_trial, FaultSpec(camera_drop=0.5), 75)  # 1.5 s: ~22 frames
     produced = len(stamps) + stats["rgbd_frames_dropped"]
-    assert produced == pytest.approx(1.5 * config.camera.rate_hz, abs=1)
+    assert produced == pytest.approx(1.5 * cfg.camera.rate_hz, abs=1)
     assert 0.2 * produced < stats["rgbd_frames_dropped"] < 0.8 * produced
     assert "camera_blackout_start_s" not in stats and stats["rgbd_frames_blacked_out"] == 0

@@ -92,6 +92,7 @@ def person_track(rows, ticks, index: int) -> tuple[int, int]:
     raise AssertionError("no LiDAR track ever came near the person")
 
 
+@pytest.mark.integration
 def test_lidar_only_run_uses_its_own_frames_and_no_camera_tracks(rear_run):
     trial, metrics, rows, _ = rear_run
     assert metrics["perception"] == "lidar" and metrics["end"] == "duration"
@@ -103,6 +104,7 @@ def test_lidar_only_run_uses_its_own_frames_and_no_camera_tracks(rear_run):
     assert not metrics["fell"]
 
 
+@pytest.mark.integration
 def test_the_person_is_tracked_while_still_behind_the_robot(rear_run):
     trial, _, rows, ticks = rear_run
     index = [o.id for o in trial.obstacles].index(trial.primary_id)
@@ -124,6 +126,7 @@ def test_the_person_is_tracked_while_still_behind_the_robot(rear_run):
     assert near > 50 and on >= 0.9 * near, f"on the person {on} of {near} ticks"
 
 
+@pytest.mark.integration
 def test_the_tree_reacts_on_the_lidar_track(rear_run):
     trial, metrics, rows, ticks = rear_run
     index = [o.id for o in trial.obstacles].index(trial.primary_id)
@@ -138,7 +141,7 @@ def test_the_tree_reacts_on_the_lidar_track(rear_run):
     assert metrics["t_trig_s"] is not None
 
 
-SLOW_M_S = 0.3  # the issue's slow rear walker
+SLOW_M_S = 0.3  # a slow rear walker
 SLOW_START_M = 4.4  # straight behind the robot; within 4 m once it has walked 0.4 m
 
 
@@ -153,8 +156,9 @@ def slow_rear_run(tmp_path_factory):
     return (trial, *_run_lidar(trial, config, tmp_path_factory.mktemp("slow_rear_lidar")))
 
 
+@pytest.mark.integration
 def test_a_slow_walker_from_behind_is_tracked_and_the_robot_turns_to_it(slow_rear_run):
-    """The issue's case: over 20 s the tree stayed in scan and the person walked into the robot."""
+    """Without slow-mover tracking the tree stays in scan for 20 s and the person walks into the robot."""
     trial, metrics, rows, ticks = slow_rear_run
     assert metrics["end"] == "duration" and not metrics["fell"]
     dist = [math.hypot(o[0] - r[0], o[1] - r[1]) for o, r in
@@ -179,17 +183,17 @@ class Frozen:
         return Decision.hold_still(frame.t)
 
 
-def test_static_clutter_seen_by_the_simulated_lidar_is_never_reported():
+@pytest.mark.integration
+def test_static_clutter_seen_by_the_simulated_lidar_is_never_reported(cfg):
     """``clutter_walk``'s wall and boxes (seed 0) without its person, the robot standing still:
     the simulated MID-360 sees them every frame, and none may become a reported track (the
     scenario's own promise: "the boxes must not become tracks")."""
-    config = load_config()
     clutter = [o for o in load_trial("clutter_walk", None, 0, 0).obstacles if isinstance(o, Static)]
     assert len(clutter) >= 3
     trial = Trial("static_clutter", 0, 4.0, RobotStart(0.0, 0.0, 0.0), clutter, clutter[0].id, "front", 0.0,
                   {o.id: {} for o in clutter})
-    with SimRobot(trial, config) as robot:
-        perception = build_perception("lidar", config, robot.rig)
+    with SimRobot(trial, cfg) as robot:
+        perception = build_perception("lidar", cfg, robot.rig)
         robot.enable_sensors(lidar=True, camera=False)
         recorder = Recorder(perception)
         result = run_mission(robot, recorder, Frozen(), trial.duration_s, truth=robot)

@@ -11,12 +11,6 @@ from aprebot.core.frames import LidarFrame, VelocityCommand
 from aprebot.core.transforms import Transform
 from aprebot_sim.backend import SimRobot
 from aprebot_sim.actors.obstacles import Ball
-from aprebot_sim.scenarios.catalog import RobotStart, Trial
-
-
-def _trial(*obstacles) -> Trial:
-    return Trial("test_lidar_rate", 0, 5.0, RobotStart(0.0, 0.0, 0.0), list(obstacles), obstacles[0].id, "front",
-                 0.0, {o.id: {} for o in obstacles})
 
 
 def test_merge_keeps_every_point_at_its_own_time():
@@ -32,11 +26,11 @@ def test_merge_keeps_every_point_at_its_own_time():
 
 
 @pytest.mark.parametrize("rate_hz", [20.0, 50.0, 100.0])
-def test_a_fast_rate_gives_the_same_points_per_second_each_stamped_between_ticks(rate_hz):
+def test_a_fast_rate_gives_the_same_points_per_second_each_stamped_between_ticks(rate_hz, make_trial):
     per_frame = int(200000 / rate_hz)
     config = load_config(sets=[f"lidar.rate_hz={rate_hz:g}", f"lidar.points_per_frame={per_frame}"])
     ball = Ball(id=1, start_m=(3.0, 0.0, 1.0), aim_m=(0.0, 0.0, 0.3), speed_m_s=3.0, start_s=1e3)
-    with SimRobot(_trial(ball), config) as robot:
+    with SimRobot(make_trial(ball), config) as robot:
         robot.enable_sensors(lidar=True, camera=False)
         stamps, n_frames = [], 0
         for _ in range(25):  # 0.5 s
@@ -59,10 +53,10 @@ def test_a_fast_rate_gives_the_same_points_per_second_each_stamped_between_ticks
     assert np.mean(np.abs(steps - 0.0025) < 2e-5) > 0.6
 
 
-def test_a_fast_ball_is_seen_where_it_was_at_each_points_own_time():
+def test_a_fast_ball_is_seen_where_it_was_at_each_points_own_time(make_trial):
     config = load_config(sets=["lidar.rate_hz=50", "lidar.points_per_frame=4000"])
     ball = Ball(id=1, start_m=(2.5, 1.5, 0.9), aim_m=(2.5, -3.0, 0.9), speed_m_s=8.0, start_s=0.05)
-    with SimRobot(_trial(ball), config) as robot:
+    with SimRobot(make_trial(ball), config) as robot:
         robot.enable_sensors(lidar=True, camera=False)
         errors = []
         for _ in range(30):

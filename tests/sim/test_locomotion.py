@@ -15,9 +15,9 @@ import aprebot_sim.world.assets
 from aprebot.robot.interface import RobotError
 from aprebot_sim.world.go2 import (
     DEFAULT_POSE_RAD, FLOOR_GEOM, FOOT_GEOMS, HULL_GEOM_GROUP, HULL_PREFIX, JOINT_NAMES, OBSTACLE_CONTACT_BIT, Go2,
-    Go2Params, add_ground, body_hull_vertices, go2_spec,
+    Go2Settings, add_ground, body_hull_vertices, go2_spec,
 )
-from aprebot_sim.world.locomotion import Locomotion, LocomotionParams, WalkingPolicy
+from aprebot_sim.world.locomotion import Locomotion, LocomotionSettings, WalkingPolicy
 from aprebot_sim.tools.locomotion_bench import format_report, measure_tracking
 
 DT = 0.02  # control tick, s
@@ -40,7 +40,7 @@ def robot(model, policy):
     """(data, go2, locomotion), standing at the origin."""
     data = mujoco.MjData(model)
     go2 = Go2(model)
-    loco = Locomotion(model, go2, LocomotionParams(), policy)
+    loco = Locomotion(model, go2, LocomotionSettings(), policy)
     go2.reset(data)
     loco.reset()
     return data, go2, loco
@@ -67,7 +67,7 @@ def test_model_is_collision_only_and_fitted(model):
     assert model.opt.cone == mujoco.mjtCone.mjCONE_ELLIPTIC
     assert model.opt.impratio == pytest.approx(100.0)
     go2 = Go2(model)
-    p = Go2Params()
+    p = Go2Settings()
     robot = sorted(go2.robot_geom_ids - set(hulls))
     assert (model.geom_rgba[robot, 3] > 0).all() and (model.geom_group[robot] <= 2).all()
     assert (model.geom_contype[robot] > 0).all()  # still colliding
@@ -83,7 +83,7 @@ def test_servo_is_the_pd_law_with_lagged_target(model):
     data = mujoco.MjData(model)
     go2 = Go2(model)
     go2.reset(data)
-    p = Go2Params()
+    p = Go2Settings()
     target = DEFAULT_POSE_RAD + 0.1
     go2.set_joint_targets(data, target)
     act_before = data.act[go2.act_adr].copy()
@@ -106,7 +106,7 @@ def test_motor_torque_speed_limit_is_unitrees_line():
     """At full voltage the torque a motor gives falls linearly from its stall torque to zero at
     its no-load speed (hip/thigh 23.7 N·m, 30.1 rad/s; knee 45.43 N·m, 15.7 rad/s); inside
     that band the servo is the PD law."""
-    model = go2_spec(Go2Params(body_hulls=False, actuator_lag_s=0.0)).compile()
+    model = go2_spec(Go2Settings(body_hulls=False, actuator_lag_s=0.0)).compile()
     data = mujoco.MjData(model)
     go2 = Go2(model)
     assert np.allclose(go2.back_emf_nms_rad, [23.7 / 30.1, 23.7 / 30.1, 45.43 / 15.7] * 4, rtol=1e-3)
@@ -117,11 +117,11 @@ def test_motor_torque_speed_limit_is_unitrees_line():
         go2.set_joint_targets(data, go2.joint_pos(data) + 10.0)  # demand far beyond the stall torque
         mujoco.mj_forward(model, data)
         total = data.actuator_force[go2.actuator_ids] - model.dof_damping[go2.dof_adr] * qd
-        passive = Go2Params().joint_damping_nms_rad * qd
+        passive = Go2Settings().joint_damping_nms_rad * qd
         assert np.allclose(go2.joint_torque(data), go2.torque_limit_nm * (1 - speed_frac), rtol=1e-3)
         assert np.allclose(total + passive, go2.joint_torque(data), atol=1e-6)
     # the limit off: the MJCF's constant torque at any speed
-    plain = go2_spec(Go2Params(body_hulls=False, actuator_lag_s=0.0, motor_speed_limit=False)).compile()
+    plain = go2_spec(Go2Settings(body_hulls=False, actuator_lag_s=0.0, motor_speed_limit=False)).compile()
     d2, g2 = mujoco.MjData(plain), Go2(plain)
     g2.reset(d2)
     d2.qvel[g2.dof_adr] = 0.9 * np.array([30.1, 30.1, 15.7] * 4)
@@ -166,7 +166,7 @@ def test_body_hulls_are_real_size_and_meet_only_obstacles(model):
     assert 2 * box[1] == pytest.approx(0.094, abs=1e-3) and 2 * box[2] == pytest.approx(0.114, abs=1e-3)
     assert width > 2 * (2 * box[1]) and height > 1.6 * (2 * box[2])
     # a hull adds no mass: the bodies keep the MJCF's explicit inertia
-    bare = go2_spec(Go2Params(body_hulls=False))
+    bare = go2_spec(Go2Settings(body_hulls=False))
     add_ground(bare)
     bare = bare.compile()
     assert bare.nmesh == 0 and bare.ngeom == model.ngeom - 13
@@ -177,12 +177,12 @@ def test_body_hulls_are_real_size_and_meet_only_obstacles(model):
 def test_body_hulls_leave_the_walk_unchanged(model, policy):
     """The same command sequence from the same start walks the same base trajectory with and
     without the hulls (nothing touches them; they carry no mass)."""
-    bare = go2_spec(Go2Params(body_hulls=False))
+    bare = go2_spec(Go2Settings(body_hulls=False))
     add_ground(bare)
     paths = []
     for m in (model, bare.compile()):
         data, go2 = mujoco.MjData(m), Go2(m)
-        loco = Locomotion(m, go2, LocomotionParams(), policy.clone())
+        loco = Locomotion(m, go2, LocomotionSettings(), policy.clone())
         go2.reset(data)
         loco.reset()
         path = []
@@ -237,7 +237,7 @@ def test_command_is_clipped_and_slew_limited(robot):
     data, go2, loco = robot
     loco.set_command(5.0, -5.0, 9.0)
     loco.update(data)
-    slew = np.array(LocomotionParams().slew_per_tick)
+    slew = np.array(LocomotionSettings().slew_per_tick)
     assert np.allclose(loco.applied_command, slew * [1, -1, 1])
     for _ in range(100):
         loco.update(data)

@@ -11,13 +11,14 @@ import numpy as np
 import pytest
 
 from aprebot.decision.reflex.motions import MotionTable
-from aprebot.train.motions import MotionsConfig, measure_motions
+from aprebot.train.motions import measure_motions
+from aprebot.train.settings import MotionsSettings
 
 
 @pytest.fixture(scope="module")
 def table(tmp_path_factory):
     out = tmp_path_factory.mktemp("motions")
-    cfg = MotionsConfig(vx_m_s=(0.0,), vy_m_s=(0.0,), yaw_rate_rad_s=(0.0,), entries=1, intensities=(1.0,),
+    cfg = MotionsSettings(vx_m_s=(0.0,), vy_m_s=(0.0,), yaw_rate_rad_s=(0.0,), entries=1, intensities=(1.0,),
                         horizon_ticks=25, workers=1)
     card = measure_motions(cfg, work_dir=out / "work", out_path=out / "motions.npz", command="test")
     assert json.loads((out / "motions.json").read_text())["sha256"] == card["sha256"]
@@ -28,6 +29,7 @@ def _index(table, name):
     return table.names.index(name)
 
 
+@pytest.mark.integration
 def test_the_hop_moves_the_body_to_its_side_and_the_crouch_lowers_it(table):
     left, right = _index(table, "hop_left_i1"), _index(table, "hop_right_i1")
     assert table.pose[left, 0, -1, 1] > 0.15 and table.pose[right, 0, -1, 1] < -0.15
@@ -40,8 +42,9 @@ def test_the_hop_moves_the_body_to_its_side_and_the_crouch_lowers_it(table):
     assert np.all(table.box[..., 0] < 0) and np.all(table.box[..., 1] > 0)
 
 
+@pytest.mark.integration
 def test_a_resumed_measurement_reuses_the_checkpoint(tmp_path):
-    cfg = MotionsConfig.quick()
+    cfg = MotionsSettings.quick()
     a = measure_motions(cfg, work_dir=tmp_path / "w", out_path=tmp_path / "a.npz")
     b = measure_motions(cfg, work_dir=tmp_path / "w", out_path=tmp_path / "b.npz")
     assert a["bins_measured"] == a["bins"] > 0 and b["bins_measured"] == 0  # nothing measured again

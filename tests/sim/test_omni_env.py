@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from aprebot.methods.omni_features import K_PROX, N_OBS, SCALE_M
-from aprebot.train.omni.env import OmniEnv, OmniEnvConfig, cast_rays, sample_omni_engagement
+from aprebot.train.omni.env import OmniEnv, cast_rays, sample_omni_engagement
+from aprebot.train.settings import OmniEnvSettings
 
 
 def test_cast_rays_hits_a_sphere_at_its_surface():
@@ -26,7 +27,7 @@ def test_cast_rays_hits_a_sphere_at_its_surface():
 
 
 def test_the_reduced_lidar_sees_the_obstacle_where_it_is():
-    env = OmniEnv(OmniEnvConfig(randomise=False), seed=3)
+    env = OmniEnv(OmniEnvSettings(randomise=False), seed=3)
     env.reset(3, engagement=lambda r, xy, yaw, c: sample_omni_engagement(r, xy, yaw, c, env.cfg, from_rad=0.0,
                                                                           kind="human"))
     eng = env.env.eng
@@ -58,6 +59,7 @@ def _oracle_side_step(env: OmniEnv) -> np.ndarray:
     return np.array([c * side[0] + s * side[1], -s * side[0] + c * side[1]])
 
 
+@pytest.mark.integration
 def test_standing_is_hit_and_stepping_aside_is_not():
     """The task is hard to ignore and possible to solve with velocity commands."""
     env = OmniEnv(seed=11)
@@ -75,6 +77,7 @@ def test_standing_is_hit_and_stepping_aside_is_not():
     assert hits["oracle"] <= 1
 
 
+@pytest.mark.integration
 def test_train_omni_quick_resumes_and_makes_a_usable_method(tmp_path):
     from aprebot.cli.main import main
     from aprebot.config import load_config
@@ -97,9 +100,10 @@ def test_train_omni_quick_resumes_and_makes_a_usable_method(tmp_path):
     assert method.name == "omni"
 
 
+@pytest.mark.integration
 def test_a_distractor_rewards_standing_still():
     """A person who is no threat: fleeing it costs, standing costs nothing, nobody is hit."""
-    env = OmniEnv(OmniEnvConfig(distractor_fraction=1.0), seed=5)
+    env = OmniEnv(OmniEnvSettings(distractor_fraction=1.0), seed=5)
     returns = {}
     for name, a in (("stand", np.zeros(2)), ("flee", np.array([-1.0, 0.0]))):
         total = 0.0

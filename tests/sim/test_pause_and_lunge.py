@@ -1,4 +1,4 @@
-"""A person who stops near the robot and then lunges (issue 12), in the closed loop with the real
+"""A person who stops near the robot and then lunges, in the closed loop with the real
 LiDAR perception (``--perception lidar``: MID-360 → Alg. 1 → predictor → tree; no oracle):
 
 - through the pause the person keeps one track id and a threat > 0 (Eq. 1's proximity prior sees
@@ -16,7 +16,6 @@ from pathlib import Path
 
 import pytest
 
-from aprebot.config import load_config
 from aprebot.eval.missions.trial import TrialOptions, run_trial
 from aprebot_sim.scenarios.catalog import load_scenario
 
@@ -25,10 +24,10 @@ TREE = REPO / "trees" / "aprebot.yaml"
 LUNGE_FROM_3M = REPO / "tests" / "data" / "scenarios" / "lunge_from_3m.yaml"
 
 
-def _run(scenario, seed: int, tmp_path: Path):
+def _run(config, scenario, seed: int, tmp_path: Path):
     trial = load_scenario(scenario).sample(seed)
-    metrics = run_trial(trial, load_config(), TrialOptions(tree=str(TREE), perception="lidar",
-                                                           out_dir=str(tmp_path), plot=False))
+    metrics = run_trial(trial, config, TrialOptions(tree=str(TREE), perception="lidar", out_dir=str(tmp_path),
+                                                    plot=False))
     rows = [json.loads(line) for line in (tmp_path / "log.jsonl").read_text().splitlines()]
     return trial, metrics, rows
 
@@ -43,11 +42,11 @@ def _pause_ticks(rows, obstacle: int) -> list[int]:
             and k < moved[-1]]
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("scenario, seed", [("pause_and_lunge", 1), (str(LUNGE_FROM_3M), 0)],
                          ids=["pause_and_lunge-s1", "lunge_from_3m-s0"])
-def test_a_person_who_pauses_stays_the_target_the_robot_settles_and_the_lunge_is_evaded(scenario, seed, tmp_path):
-    config = load_config()
-    trial, metrics, rows = _run(scenario, seed, tmp_path)
+def test_a_person_who_pauses_stays_the_target_the_robot_settles_and_the_lunge_is_evaded(scenario, seed, tmp_path, cfg):
+    trial, metrics, rows = _run(cfg, scenario, seed, tmp_path)
     pause = _pause_ticks(rows, trial.primary_id - 1)
     assert len(pause) * 0.02 >= 1.9, "the scenario's person must stand for about 2 s or more"
     # the LiDAR still reports them under the one id they had when they stopped, and T^L_max > 0
@@ -62,7 +61,7 @@ def test_a_person_who_pauses_stays_the_target_the_robot_settles_and_the_lunge_is
     for k in settled:
         r = rows[k]
         gap = math.dist(r["truth"]["robot_p"][:2], r["truth"]["obstacle_p"][trial.primary_id - 1][:2])
-        assert gap >= config.retreat.standoff_m - 0.1, (r["t"], gap)
+        assert gap >= cfg.retreat.standoff_m - 0.1, (r["t"], gap)
         assert math.hypot(*r["decision"]["v_cmd"]) < 0.05, (r["t"], r["decision"])
         assert math.hypot(*r["odom"]["v"][:2]) < 0.2, (r["t"], r["odom"])
     # ... and the lunge that follows is evaded

@@ -7,18 +7,19 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from aprebot.config import load_config
+import pytest
+
 from aprebot.eval.missions.trial import TrialOptions, load_trial, run_trial
 
 TREE = Path(__file__).resolve().parents[2] / "trees" / "aprebot.yaml"
 
 
-def test_the_planned_reflex_commits_by_clearance_and_the_rear_ball_misses(tmp_path):
-    config = load_config()
-    assert config.reflex.policy == "planned"
+@pytest.mark.integration
+def test_the_planned_reflex_commits_by_clearance_and_the_rear_ball_misses(tmp_path, cfg):
+    assert cfg.reflex.policy == "planned"
     trial = load_trial("rear_ball", None, 2001)
-    metrics = run_trial(trial, config, TrialOptions(tree=str(TREE), perception="privileged", out_dir=str(tmp_path),
-                                                    plot=False))
+    metrics = run_trial(trial, cfg, TrialOptions(tree=str(TREE), perception="privileged", out_dir=str(tmp_path),
+                                                 plot=False))
     assert metrics["success"] and not metrics["collision"] and not metrics["fell"]
     plans = [json.loads(line)["decision"].get("reflex_plan") for line in open(tmp_path / "log.jsonl")]
     plans = [p for p in plans if p]
@@ -26,7 +27,7 @@ def test_the_planned_reflex_commits_by_clearance_and_the_rear_ball_misses(tmp_pa
     assert commits, "the planner never committed a motion"
     first = commits[0]
     # the choice is the best predicted clearance, or within plan_tie_m of it (then the least energy)
-    assert first["clear_m"] >= max(first["candidates"].values()) - config.reflex.plan_tie_m - 1e-9
+    assert first["clear_m"] >= max(first["candidates"].values()) - cfg.reflex.plan_tie_m - 1e-9
     assert first["carry_on_m"] < 0.08  # it commits only when carrying on would not clear by the margin
     # every engaged tick says what the planner saw: a mode, and the clearances when it planned
     assert all("mode" in p for p in plans)

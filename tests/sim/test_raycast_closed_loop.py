@@ -9,8 +9,8 @@ import dataclasses
 from pathlib import Path
 
 import numpy as np
+import pytest
 
-from aprebot.config import load_config
 from aprebot.eval.missions.trial import TrialOptions, load_trial, run_trial
 from aprebot.perception.base import PerceptionSource
 
@@ -36,7 +36,8 @@ class OdometryTap(PerceptionSource):
         return self.inner.stats()
 
 
-def test_raycast_backs_away_from_a_person_walking_at_it():
+@pytest.mark.integration
+def test_raycast_backs_away_from_a_person_walking_at_it(cfg):
     trial = dataclasses.replace(load_trial("front_human", None, 0), duration_s=DURATION_S)
     assert trial.direction == "front"
     taps: list[OdometryTap] = []
@@ -47,11 +48,10 @@ def test_raycast_backs_away_from_a_person_walking_at_it():
 
     options = TrialOptions(tree=str(TREE), method="raycast", perception=None, out_dir=None,
                            perception_tap=tap)
-    config = load_config()
-    metrics = run_trial(trial, config, options)
+    metrics = run_trial(trial, cfg, options)
     assert metrics["method"] == "raycast" and metrics["perception"] == "lidar-raw"
     assert metrics["end"] == "duration" and not metrics["fell"]
-    assert metrics["lidar_frames_used"] > 0.5 * DURATION_S * config.lidar.rate_hz  # it read the raw frames
+    assert metrics["lidar_frames_used"] > 0.5 * DURATION_S * cfg.lidar.rate_hz  # it read the raw frames
     assert metrics["t_trig_s"] is not None and 1.0 < metrics["t_trig_s"] < 3.5  # it reacted, not at once
     p = np.array(taps[0].p)
     assert np.allclose(p[:10, :2], p[0, :2], atol=0.1)  # standing still while nobody is near

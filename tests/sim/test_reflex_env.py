@@ -11,7 +11,8 @@ import pytest
 
 from aprebot.core.skills import SkillCommand
 from aprebot.decision.reflex.features import N_ACTIONS, N_OBS
-from aprebot.train.reflex.env import ReflexEnv, ReflexEnvConfig, sample_engagement
+from aprebot.train.reflex.env import ReflexEnv, sample_engagement
+from aprebot.train.settings import ReflexEnvSettings
 
 
 def _fixed(**kw):
@@ -31,7 +32,7 @@ def _play(env, seed, engagement, skill_first):
 
 
 def test_ball_is_ballistic_and_arrives_when_asked():
-    cfg = ReflexEnvConfig()
+    cfg = ReflexEnvSettings()
     eng = sample_engagement(np.random.default_rng(3), np.array([1.0, 2.0]), 0.3, cfg, kind="ball", speed_m_s=6.0,
                             from_rad=math.pi / 2, height_m=0.3, offset_m=0.0, ttc_s=0.6)
     p, v = eng.state(0.6)
@@ -48,12 +49,13 @@ def test_ball_is_ballistic_and_arrives_when_asked():
     assert stick.state(stick.t_stop_s + 0.3)[1][0] > 0  # pulled back
 
 
+@pytest.mark.integration
 def test_skills_solve_their_cases_where_standing_still_does_not():
     """A ball over the robot's back (0.5 m) is ducked, a ball at body height from the front is
     hopped out of; standing (walking at zero) is hit by both. (A ball from the side at body
     height cannot be sidestepped — the hop moves along its path — and backing off 0.4 m in 0.6 s
     is beyond the back-off: the learned reflex has to find what works where.)"""
-    env = ReflexEnv(ReflexEnvConfig(randomise=False), seed=0)
+    env = ReflexEnv(ReflexEnvSettings(randomise=False), seed=0)
     high = _fixed(kind="ball", speed_m_s=6.0, from_rad=0.0, height_m=0.5, radius_m=0.1)
     body = _fixed(kind="ball", speed_m_s=4.0, from_rad=0.0, height_m=0.3, radius_m=0.1)
     assert _play(env, 1, high, None)["hit"]
@@ -64,7 +66,7 @@ def test_skills_solve_their_cases_where_standing_still_does_not():
 
 
 def test_env_rewards_are_the_composite_terms():
-    env = ReflexEnv(ReflexEnvConfig(), seed=5)
+    env = ReflexEnv(ReflexEnvSettings(), seed=5)
     env.reset(5)
     rng = np.random.default_rng(0)
     done, total = False, 0.0
@@ -76,6 +78,7 @@ def test_env_rewards_are_the_composite_terms():
     assert "engagement" in info and info["engagement"]["energy_j"] > 0
 
 
+@pytest.mark.integration
 def test_train_reflex_quick_resumes_and_exports(tmp_path):
     from aprebot.cli.main import main
 
@@ -103,6 +106,7 @@ def test_train_reflex_quick_resumes_and_exports(tmp_path):
     assert LearnedReflex(out, AnalyticSidestepReflex(1.0, 0.3)).loaded
 
 
+@pytest.mark.integration
 def test_bench_train_env_reports_the_ratio(capsys):
     from aprebot.cli.main import main
 
@@ -113,6 +117,7 @@ def test_bench_train_env_reports_the_ratio(capsys):
     assert 0 < res["ratio"] < 1.5
 
 
+@pytest.mark.integration
 def test_bench_reflex_grid_and_keys(capsys):
     from aprebot.cli.main import main
     from aprebot.train.reflex.bench import dodge_grid

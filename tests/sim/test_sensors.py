@@ -289,6 +289,7 @@ def test_rgbd_depth_and_projection_match_the_geometry(camera_scene, cam_name):
         assert not np.any((c[..., 0] > 200) & (c[..., 2] > 200) & (c[..., 1] < 80))
 
 
+@pytest.mark.integration
 def test_rgbd_holes_range_limits_and_rate(camera_scene):
     from aprebot_sim.sensors.camera import RGBDCamera
 
@@ -311,6 +312,7 @@ def test_rgbd_holes_range_limits_and_rate(camera_scene):
         assert np.all(d[100:140, 250:400] == 0.0)  # the wall is nearer than depth_min
 
 
+@pytest.mark.integration
 def test_chase_camera_follows_the_body(camera_scene):
     from aprebot_sim.sensors.camera import ChaseCamera
 

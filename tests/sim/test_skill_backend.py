@@ -7,16 +7,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from aprebot.config import load_config
 from aprebot.core.frames import VelocityCommand
 from aprebot.robot.skill_tables import SkillCommand, plan_skill
 from aprebot_sim.backend import SimRobot
 from aprebot_sim.scenarios.catalog import load_scenario
-
-
-@pytest.fixture(scope="module")
-def config():
-    return load_config()
 
 
 def make_robot(config) -> SimRobot:
@@ -29,8 +23,8 @@ def base_z(robot: SimRobot) -> float:
     return float(robot.go2.base_position(robot.world.data)[2])
 
 
-def test_a_skill_owns_the_legs_until_it_completes_and_then_the_walking_policy_resumes(config):
-    with make_robot(config) as robot:
+def test_a_skill_owns_the_legs_until_it_completes_and_then_the_walking_policy_resumes(cfg):
+    with make_robot(cfg) as robot:
         d, g = robot.world.data, robot.go2
         z0 = base_z(robot)
         crouch = SkillCommand("crouch")
@@ -81,11 +75,11 @@ def test_a_skill_owns_the_legs_until_it_completes_and_then_the_walking_policy_re
         assert np.hypot(*(truth.obstacle_p[0, :2] - truth.robot_p[:2])) > 2.0  # the person never came near
 
 
-def test_the_watchdog_stops_the_walking_command_but_not_a_running_skill(config):
-    with make_robot(config) as robot:
+def test_the_watchdog_stops_the_walking_command_but_not_a_running_skill(cfg):
+    with make_robot(cfg) as robot:
         crouch = SkillCommand("crouch", intensity=0.0)
         duration = plan_skill(crouch).duration_s
-        assert duration > config.robot.command_timeout_s + 0.1  # the watchdog trips during the skill
+        assert duration > cfg.robot.command_timeout_s + 0.1  # the watchdog trips during the skill
         robot.send(VelocityCommand(0.4, 0.0, 0.0, skill=crouch))
         n = int(np.ceil(duration / robot.control_period_s))
         for _ in range(n):  # no command at all after the first

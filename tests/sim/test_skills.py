@@ -42,6 +42,7 @@ def entries(rig):
                    for k, start in enumerate(STARTS)] for name in SKILLS}
 
 
+@pytest.mark.integration
 @pytest.mark.parametrize("name", SKILLS)
 def test_no_skill_falls_from_standing_or_entries_and_each_hands_back_upright(standing, entries, name):
     for d, o in [(1.0, standing[name])] + entries[name]:
@@ -50,6 +51,7 @@ def test_no_skill_falls_from_standing_or_entries_and_each_hands_back_upright(sta
         assert tail[:, 5].max() < 0.5 and tail[:, 3].min() > 0.2, (name, d)
 
 
+@pytest.mark.integration
 def test_shipped_hop_goes_025_m_to_the_commanded_side_and_dash_03_m_forward(standing):
     for key, d in (("hop", 1.0), ("hop_right", -1.0)):
         m = skill_metrics("hop", standing[key], d)
@@ -60,6 +62,7 @@ def test_shipped_hop_goes_025_m_to_the_commanded_side_and_dash_03_m_forward(stan
     assert not m["fallen"] and m["reach"] >= 0.25, m
 
 
+@pytest.mark.integration
 def test_crouch_lowers_the_base_to_018_m_fast_and_jump_clears_015_m(standing):
     m = skill_metrics("crouch", standing["crouch"])
     assert 0.15 < m["reach"] <= 0.18 and m["t_reach_s"] is not None and m["t_reach_s"] <= 0.25, m
@@ -67,6 +70,7 @@ def test_crouch_lowers_the_base_to_018_m_fast_and_jump_clears_015_m(standing):
     assert 0.15 <= m["reach"] <= 0.30 and m["t_reach_s"] is not None and m["t_reach_s"] <= 0.30, m
 
 
+@pytest.mark.integration
 def test_hop_moves_sideways_faster_than_the_walking_policy(rig, standing):
     """From standing, the walking policy asked for its fastest sidestep (1 m/s) against the hop
     at full intensity: the hop is further 0.36 s in."""
@@ -171,6 +175,7 @@ def test_skill_start_random_ranges():
         SkillStart(delay_s=math.nan)
 
 
+@pytest.mark.integration
 def test_dynamics_randomisation_changes_the_model_and_is_restored(rig):
     m, g = rig.model, rig.go2
     ids = g.actuator_ids
@@ -230,19 +235,22 @@ def test_a_command_delay_reaches_the_servos_late(rig):
     assert t0 is not None and t40 is not None and t40 >= t0 + 2
 
 
+@pytest.mark.integration
 def test_settle_time_is_measured_after_the_skill(standing):
     s = standing["crouch"].settle_s()
     assert s is not None and 0.0 <= s <= 0.6
 
 
+@pytest.mark.integration
 def test_cma_es_search_checkpoints_every_generation_and_resumes(tmp_path):
     """One skill, a tiny search: two generations, then two more from the checkpoint."""
     import json
     from dataclasses import replace
 
-    from aprebot.train.skills import SkillTrainConfig, train_skills
+    from aprebot.train.settings import SkillTrainSettings
+    from aprebot.train.skills import train_skills
 
-    cfg = replace(SkillTrainConfig.quick(), workers=1, generations=2)
+    cfg = replace(SkillTrainSettings.quick(), workers=1, generations=2)
     out, run_dir = tmp_path / "skills.json", tmp_path / "ckpt"
     res = train_skills(run_dir, cfg, skills=("jump",), model_path=out)
     state = json.loads((run_dir / "state.json").read_text())

@@ -199,16 +199,15 @@ def test_the_thrower_field_is_in_the_schema_and_checked(tmp_path):
 # ------------------------------------------------------------------------------ world
 
 
-def test_a_world_with_a_thrower_steps_and_the_thrower_stands_still():
+def test_a_world_with_a_thrower_steps_and_the_thrower_stands_still(cfg):
     pytest.importorskip("mujoco")
-    from aprebot.config import load_config
     from aprebot.core.frames import rig_from_config
     from aprebot_sim.world.scene import OBSTACLE_PREFIX, World, build_world
 
     trial = load_scenario("rear_ball").sample(2)
     thrower = next(o for o in trial.obstacles if isinstance(o, Thrower))
     ball = trial.obstacle(thrower.holds_id)
-    model, obstacles = build_world(trial, rig_from_config(load_config()))
+    model, obstacles = build_world(trial, rig_from_config(cfg))
     body = model.body(f"{OBSTACLE_PREFIX}{thrower.id}")
     assert model.body_mocapid[body.id] >= 0  # a mocap body like the walking people
     world = World(model, obstacles, substeps=4)

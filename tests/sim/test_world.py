@@ -14,23 +14,13 @@ from aprebot.core.frames import LidarFrame, RGBDFrame, VelocityCommand
 from aprebot.core.transforms import Transform
 import aprebot_sim.backend
 from aprebot_sim.backend import SimRobot
-from aprebot_sim.world.go2 import HULL_GEOM_GROUP, Go2Params
+from aprebot_sim.world.go2 import HULL_GEOM_GROUP, Go2Settings
 from aprebot_sim.actors.obstacles import Ball, Human, Static, Stick
-from aprebot_sim.scenarios.catalog import RobotStart, Trial, load_scenario
+from aprebot_sim.scenarios.catalog import load_scenario
 from aprebot_sim.world.scene import CLEARANCE_RANGE_M
 
 HUMAN_XY = (3.0, 0.0)  # a person standing still 3 m in front of the robot's start
 HUMAN_R, HUMAN_H = 0.25, 1.7
-
-
-@pytest.fixture(scope="module")
-def config():
-    return load_config()
-
-
-def make_trial(*obstacles, duration_s: float = 5.0) -> Trial:
-    return Trial("test_world", 0, duration_s, RobotStart(0.0, 0.0, 0.0), list(obstacles),
-                 obstacles[0].id, "front", 0.0, {o.id: {} for o in obstacles})
 
 
 def standing_human(oid: int = 1) -> Human:
@@ -99,9 +89,9 @@ def latest_lidar_frame(robot: SimRobot, ticks: int = 15) -> LidarFrame | None:
 # --------------------------------------------------------------------------------- standing
 
 
-def test_robot_stands_up_from_a_real_scenario(config):
+def test_robot_stands_up_from_a_real_scenario(cfg):
     trial = load_scenario("front_human").sample(3)
-    with SimRobot(trial, config) as robot:
+    with SimRobot(trial, cfg) as robot:
         d = robot.world.data
         assert robot.control_period_s == pytest.approx(0.02)
         assert robot.now_s() == 0.0  # the trial clock starts after the settle
@@ -127,14 +117,14 @@ def test_robot_stands_up_from_a_real_scenario(config):
 
 
 @pytest.fixture(scope="module")
-def sensed(gl, config):
+def sensed(gl, cfg, make_trial):
     """A standing robot with a person 3 m ahead, a box to its left and a held ball, sensors on:
     the latest LiDAR frame and RGB-D frame after 0.3 s, and the robot (still at that instant)."""
     box = Static(id=2, center_m=(0.5, 2.5, 0.3), size_m=(0.6, 0.6, 0.6))
     ball = Ball(id=3, start_m=(-3.0, -3.0, 1.0), aim_m=(0.0, 0.0, 0.3), speed_m_s=3.0, start_s=1e3)
     # a 10 Hz frame sweeps the whole field of view (at 20 Hz a frame holds part of the elevation sweep)
-    config = config.with_sets(["lidar.rate_hz=10", "lidar.points_per_frame=20000"])
-    robot = SimRobot(make_trial(standing_human(1), box, ball), config)
+    cfg = cfg.with_sets(["lidar.rate_hz=10", "lidar.points_per_frame=20000"])
+    robot = SimRobot(make_trial(standing_human(1), box, ball), cfg)
     robot.enable_sensors(lidar=True, camera=True)
     lidar = rgbd = None
     for _ in range(15):  # 0.3 s: two LiDAR frames (10 Hz) and a few RGB-D frames (15 Hz)
@@ -167,7 +157,8 @@ def test_lidar_frame_hits_the_scene_never_the_robot(sensed):
     assert not inside_box.any()
 
 
-def test_lidar_pitched_down_sees_past_its_body_never_onto_it():
+@pytest.mark.integration
+def test_lidar_pitched_down_sees_past_its_body_never_onto_it(make_trial):
     # pitched down 0.5 rad, the MID-360's lowest rays (−7° − 29°) sweep the trunk and the legs
     config = load_config(sets=["robot.lidar_mount_rpy_rad=[0.0, 0.5, 0.0]", "lidar.rate_hz=10",
                                "lidar.points_per_frame=20000"])  # a frame sweeps all elevations
@@ -200,10 +191,10 @@ def test_lidar_points_lie_on_the_human_capsule(sensed):
                   < np.linalg.norm(np.array(HUMAN_XY) - sensor[:2]) + 0.05)
 
 
-def test_rgbd_depth_at_the_human_is_the_true_distance(sensed, config):
+def test_rgbd_depth_at_the_human_is_the_true_distance(sensed, cfg):
     robot, _, frame = sensed
     assert isinstance(frame, RGBDFrame)
-    h, w = config.camera.height_px, config.camera.width_px
+    h, w = cfg.camera.height_px, cfg.camera.width_px
     assert frame.rgb.shape == (h, w, 3) and frame.rgb.dtype == np.uint8
     assert frame.depth_m.shape == (h, w)
     k = frame.intrinsics
@@ -212,7 +203,7 @@ def test_rgbd_depth_at_the_human_is_the_true_distance(sensed, config):
     assert (rk.width, rk.height) == (w, h)
     assert k.fx == pytest.approx(rk.fx, rel=1e-4) and k.cx == pytest.approx(rk.cx, abs=0.01)
     assert k.fy == pytest.approx(rk.fy, rel=1e-4) and k.cy == pytest.approx(rk.cy, abs=0.01)
-    assert k.hfov_rad == pytest.approx(math.radians(config.camera.hfov_deg), rel=1e-3)
+    assert k.hfov_rad == pytest.approx(math.radians(cfg.camera.hfov_deg), rel=1e-3)
 
     world_from_cam = world_from_body(robot).compose(robot.rig.body_from_camera)
     cam = world_from_cam.t
@@ -238,7 +229,7 @@ def test_rgbd_depth_at_the_human_is_the_true_distance(sensed, config):
 # ------------------------------------------------------------------------ contacts and energy
 
 
-def _ball_trial_contacts(config, aim_y: float) -> tuple[list[bool], bool]:
+def _ball_trial_contacts(config, make_trial, aim_y: float) -> tuple[list[bool], bool]:
     ball = Ball(id=1, start_m=(2.5, aim_y, 0.35), aim_m=(0.0, aim_y, 0.3), speed_m_s=4.0, start_s=0.1)
     with SimRobot(make_trial(ball), config) as robot:
         robot.truth()  # clear what the settle left
@@ -247,24 +238,25 @@ def _ball_trial_contacts(config, aim_y: float) -> tuple[list[bool], bool]:
         return [bool(s.contact[0]) for s in samples], passed
 
 
-def test_a_ball_thrown_at_the_base_contacts_the_robot(config):
-    contacts, passed = _ball_trial_contacts(config, 0.0)
+def test_a_ball_thrown_at_the_base_contacts_the_robot(cfg, make_trial):
+    contacts, passed = _ball_trial_contacts(cfg, make_trial, 0.0)
     assert passed
     assert any(contacts)
     first = contacts.index(True)
     assert 0.45 < 0.02 * first < 0.85  # when the ball reaches the trunk, not at the start
 
 
-def test_a_ball_passing_two_metres_aside_never_contacts(config):
-    contacts, passed = _ball_trial_contacts(config, 2.0)
+def test_a_ball_passing_two_metres_aside_never_contacts(cfg, make_trial):
+    contacts, passed = _ball_trial_contacts(cfg, make_trial, 2.0)
     assert passed
     assert not any(contacts)
 
 
-def test_walking_into_a_wall_contacts_it_with_every_moving_obstacle_far(config):
+@pytest.mark.integration
+def test_walking_into_a_wall_contacts_it_with_every_moving_obstacle_far(cfg, make_trial):
     far = Human(id=1, start_xy_m=(8.0, 8.0), aim_xy_m=(9.0, 8.0), speed_m_s=1.0, start_s=1e3)
     wall = Static(id=2, center_m=(1.2, 0.0, 0.5), size_m=(0.2, 3.0, 1.0))  # its face at x = 1.1 m
-    with SimRobot(make_trial(far, wall), config) as robot:
+    with SimRobot(make_trial(far, wall), cfg) as robot:
         robot.truth()
         samples = tick(robot, 150, VelocityCommand(0.6, 0.0, 0.0))
     assert samples[-1].robot_p[0] < 0.9  # the wall stopped it
@@ -272,11 +264,11 @@ def test_walking_into_a_wall_contacts_it_with_every_moving_obstacle_far(config):
     assert any(s.contact[1] for s in samples)
 
 
-def _stick_at_the_waist(config, monkeypatch, hulls: bool) -> list:
+def _stick_at_the_waist(config, make_trial, monkeypatch, hulls: bool) -> list:
     """A stick poked at the side of the standing robot's waist (x = −0.07 m, between the hips, at
     trunk height), stopping with its rounded end 0.08 m from the centre line: inside the real
     trunk (0.097 m half-width), 0.033 m outside the trunk's collision box (0.047 m)."""
-    monkeypatch.setattr(aprebot_sim.backend, "Go2Params", lambda: Go2Params(body_hulls=hulls))
+    monkeypatch.setattr(aprebot_sim.backend, "Go2Settings", lambda: Go2Settings(body_hulls=hulls))
     with SimRobot(make_trial(standing_human()), config) as probe:
         z = float(probe.go2.base_position(probe.world.data)[2])  # the standing trunk's height
     stick = Stick(id=1, start_xy_m=(-0.07, 1.2), aim_xy_m=(-0.07, 0.6), height_m=z, speed_m_s=1.0,
@@ -286,20 +278,22 @@ def _stick_at_the_waist(config, monkeypatch, hulls: bool) -> list:
         return tick(robot, 100)
 
 
-def test_obstacles_hit_the_real_size_body_not_just_the_collision_primitives(config, monkeypatch):
-    real = _stick_at_the_waist(config, monkeypatch, hulls=True)
+@pytest.mark.integration
+def test_obstacles_hit_the_real_size_body_not_just_the_collision_primitives(cfg, make_trial, monkeypatch):
+    real = _stick_at_the_waist(cfg, make_trial, monkeypatch, hulls=True)
     assert any(s.contact[0] for s in real)
     assert min(s.body_clearance_m[0] for s in real) == 0.0
-    bare = _stick_at_the_waist(config, monkeypatch, hulls=False)  # what the walking model alone has
+    bare = _stick_at_the_waist(cfg, make_trial, monkeypatch, hulls=False)  # what the walking model alone has
     assert not any(s.contact[0] for s in bare)
     assert 0.02 < min(s.body_clearance_m[0] for s in bare) < 0.045
 
 
-def test_clearance_to_the_body_and_the_base_orientation_are_sampled(config):
+@pytest.mark.integration
+def test_clearance_to_the_body_and_the_base_orientation_are_sampled(cfg, make_trial):
     # a person walking past 1.0 m from the robot's centre line, and a box 3 m behind it
     walker = Human(id=1, start_xy_m=(3.5, 1.0), aim_xy_m=(0.0, 1.0), speed_m_s=1.5, start_s=0.0)
     box = Static(id=2, center_m=(-3.0, 0.0, 0.25), size_m=(0.5, 0.5, 0.5))
-    with SimRobot(make_trial(walker, box), config) as robot:
+    with SimRobot(make_trial(walker, box), cfg) as robot:
         robot.truth()
         samples = tick(robot, 250)
     clear = np.array([s.body_clearance_m for s in samples])
@@ -319,9 +313,9 @@ def test_clearance_to_the_body_and_the_base_orientation_are_sampled(config):
         assert math.remainder(yaw - s.robot_yaw, 2 * math.pi) == pytest.approx(0.0, abs=1e-9)
 
 
-def test_energy_is_positive_and_larger_when_walking(config):
+def test_energy_is_positive_and_larger_when_walking(cfg, make_trial):
     far = Human(id=1, start_xy_m=(8.0, 8.0), aim_xy_m=(9.0, 8.0), speed_m_s=1.0, start_s=1e3)
-    with SimRobot(make_trial(far), config) as robot:
+    with SimRobot(make_trial(far), cfg) as robot:
         robot.truth()
         standing = [s.energy_increment_j for s in tick(robot, 50)]
         walking = [s.energy_increment_j for s in tick(robot, 75, VelocityCommand(0.5, 0.0, 0.0))]
@@ -336,12 +330,12 @@ def test_energy_is_positive_and_larger_when_walking(config):
 # ---------------------------------------------------------------------------------- oracle
 
 
-def test_oracle_tracks_are_the_true_moving_obstacles(config):
+def test_oracle_tracks_are_the_true_moving_obstacles(cfg, make_trial):
     walker = Human(id=1, start_xy_m=(4.0, 3.0), aim_xy_m=(4.0, -3.0), speed_m_s=1.0, start_s=0.0,
                    ramp_s=0.0)
     box = Static(id=2, center_m=(-2.0, 0.0, 0.25), size_m=(0.5, 0.5, 0.5))
     ball = Ball(id=3, start_m=(2.0, 2.0, 0.5), aim_m=(0.0, 0.0, 0.3), speed_m_s=3.0, start_s=1e3)
-    with SimRobot(make_trial(walker, box, ball), config) as robot:
+    with SimRobot(make_trial(walker, box, ball), cfg) as robot:
         tick(robot, 25)
         t = robot.now_s()
         tracks, near_cam = robot.oracle_tracks()
@@ -362,9 +356,9 @@ def test_oracle_tracks_are_the_true_moving_obstacles(config):
     assert 0.28 < cam[2] < 0.42  # the camera rides on the standing trunk
 
 
-def test_oracle_tracks_without_moving_obstacles_are_empty(config):
+def test_oracle_tracks_without_moving_obstacles_are_empty(cfg, make_trial):
     box = Static(id=1, center_m=(2.0, 0.0, 0.25), size_m=(0.5, 0.5, 0.5))
-    with SimRobot(make_trial(box), config) as robot:
+    with SimRobot(make_trial(box), cfg) as robot:
         tracks, near_cam = robot.oracle_tracks()
         sample = robot.truth()
     assert len(tracks) == 0 and near_cam.shape == (0, 3)
@@ -374,7 +368,8 @@ def test_oracle_tracks_without_moving_obstacles_are_empty(config):
 # ------------------------------------------------------------------------- independent robots
 
 
-def test_robots_alive_at_once_walk_independently(config):
+@pytest.mark.integration
+def test_robots_alive_at_once_walk_independently(cfg, make_trial):
     """Robots share the process's loaded walking policy but not its memory (the last action):
     a second robot standing up and walking must not change the first one's gait."""
 
@@ -383,28 +378,28 @@ def test_robots_alive_at_once_walk_independently(config):
         return robot.go2.base_position(robot.world.data)
 
     trial = make_trial(standing_human())
-    with SimRobot(trial, config) as alone:
+    with SimRobot(trial, cfg) as alone:
         expected = walk(alone, 30)
-    with SimRobot(trial, config) as first:
+    with SimRobot(trial, cfg) as first:
         walk(first, 15)
-        with SimRobot(trial, config) as second:
+        with SimRobot(trial, cfg) as second:
             walk(second, 1)
             got = walk(first, 15)
     np.testing.assert_array_equal(got, expected)
 
 
-def test_privileged_static_occupancy_is_the_clutter_around_the_robot(config):
+def test_privileged_static_occupancy_is_the_clutter_around_the_robot(cfg):
     """The oracle's Perception.static_xy on clutter_walk: cells of the static map's grid that the
     wall and the boxes cover, within the export radius of the robot; no cell elsewhere."""
     from aprebot.perception.modes import build_perception
 
-    lt = config.lidar_tracking
+    lt = cfg.lidar_tracking
     cell, radius = lt.static_cell_m, lt.static_export_radius_m
     assert radius > 0
     trial = load_scenario("clutter_walk").sample(0)
     boxes = [o for o in trial.obstacles if isinstance(o, Static)]
-    with SimRobot(trial, config) as robot:
-        perception = build_perception("privileged", config, robot.rig, oracle=robot.oracle_tracks)
+    with SimRobot(trial, cfg) as robot:
+        perception = build_perception("privileged", cfg, robot.rig, oracle=robot.oracle_tracks)
         frame = perception.update(robot.now_s(), robot.odometry(), None, None)
         odom = robot.odometry()
         far = robot.oracle_tracks.static_xy(odom.p[:2], 50.0, cell)  # every clutter cell

@@ -15,7 +15,7 @@ from typing import Callable
 from aprebot.decision.reflex.analytic import AnalyticSidestepReflex
 from aprebot.decision.reflex.base import ReflexAction, ReflexObservation, ReflexPolicy
 from aprebot.decision.reflex.learned import SKILLS, FixedSkillReflex, LearnedReflex
-from aprebot.decision.reflex.planner import PlannedReflex, PlannerParams
+from aprebot.decision.reflex.planner import PlannedReflex
 
 __all__ = ["ReflexObservation", "ReflexAction", "ReflexPolicy", "AnalyticSidestepReflex", "LearnedReflex",
            "FixedSkillReflex", "PlannedReflex", "REFLEX_POLICIES"]
@@ -29,8 +29,7 @@ def _analytic(cfg) -> AnalyticSidestepReflex:
 #: Reflex policies by the name a tree or config gives: factories taking the validated Config.
 REFLEX_POLICIES: dict[str, Callable[[object], ReflexPolicy]] = {
     "analytic_sidestep": _analytic,
-    "planned": lambda cfg: PlannedReflex(_analytic(cfg), cfg.get("reflex.trigger_beta"),
-                                         PlannerParams.from_config(cfg), cfg.get("reflex.motion_table")),
+    "planned": lambda cfg: PlannedReflex(_analytic(cfg), cfg.reflex),
     "learned": lambda cfg: LearnedReflex(cfg.get("reflex.learned_model"), _analytic(cfg),
                                          cfg.get("reflex.trigger_beta")),
 }

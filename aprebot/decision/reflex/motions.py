@@ -1,5 +1,5 @@
 """The body trajectories of the robot's evasive motions, measured once, for the planner to
-predict clearances with (design.md §7).
+predict clearances with (docs/design.md §7).
 
 :class:`MotionTable` reads ``aprebot/models/motions.npz`` (made by ``aprebot train motions``
 in the MuJoCo Go2 from many entry states; its card ``motions.md`` holds its sha256, checked

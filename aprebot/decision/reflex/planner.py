@@ -1,16 +1,16 @@
 """The model-predictive reflex (``reflex.policy: planned``): every tick while the reflex is
 engaged, predict the target's path, predict each evasive motion's clearance at each start
 time, and commit to the best motion at the latest start that still clears with margin
-(design.md §7: the goalkeeper's planner).
+(docs/design.md §7: the goalkeeper's planner).
 
 Per tick, with the target's state (W) and the robot's:
 
-1. **The target's path** over ``horizon_s`` (and not much past its time to contact) at the
+1. **The target's path** over ``plan_horizon_s`` (and not much past its time to contact) at the
    control period, from its state as perceived now (``Target.p_now``, not the state the tree
    sees predicted ahead): ballistic under gravity with floor bounces (restitution
-   ``bounce_restitution``) for a ball (label ``ball``, or an unlabelled fast mover off the
+   ``plan_bounce_restitution``) for a ball (label ``ball``, or an unlabelled fast mover off the
    floor), straight at constant velocity otherwise (sticks, people); a stick is held by
-   someone, so its tip stops ``poke_reach_m`` past its closest approach to the robot. A person
+   someone, so its tip stops ``plan_poke_reach_m`` past its closest approach to the robot. A person
    spans every height the body has, so its clearance is planar.
 2. **Each motion's clearance** from the measured body trajectories
    (:class:`aprebot.decision.reflex.motions.MotionTable`, the entry bin nearest the robot's body
@@ -18,19 +18,19 @@ Per tick, with the target's state (W) and the robot's:
    as it does now (the standing box carried at the current velocity and yaw rate), from s on it
    is the table's box sequence in the frame the robot has at s. Clearance = the smallest distance
    from the target's centre to the box over the horizon, less the target's radius (m). A motion
-   that fell in more than ``max_fall_share`` of its measurements from that bin is not a
+   that fell in more than ``plan_max_fall_share`` of its measurements from that bin is not a
    candidate.
 3. **The choice.** "Carry on" (no motion: the robot as it moves now) that clears by
-   ``margin_m`` needs nothing. Otherwise, while some motion still clears by the margin when
-   started ``commit_lead_s`` or more from now, wait (an early commit spends the robot, and a
+   ``plan_margin_m`` needs nothing. Otherwise, while some motion still clears by the margin when
+   started ``plan_commit_lead_s`` or more from now, wait (an early commit spends the robot, and a
    later look sees the target better). When none would any more, commit now to the motion
-   with the largest clearance, the least energy among those within ``tie_m`` of it; if no
+   with the largest clearance, the least energy among those within ``plan_tie_m`` of it; if no
    motion clears by the margin, the one that clears most, when that beats carrying on. While it
    waits the reflex commands a stop: walking on would take the robot out of the entry state the
    skill's clearance was predicted from.
    A skill is asked for once (the robot runs it to its end); a walk is held as the reflex
    command for the rest of the engagement. Until a commit the command is the analytic sidestep.
-   With ``velocity_sigma_m_s`` the waiting and the pick among the motions that clear use the
+   With ``plan_velocity_sigma_m_s`` the waiting and the pick among the motions that clear use the
    *robust* clearance (:meth:`PlannedReflex.clearance_cases`): a young track's velocity is
    uncertain, and a later start (or a dodge along the target's own line) bets that it is right.
 
@@ -45,41 +45,17 @@ import math
 import numpy as np
 
 from aprebot.core.log import get_logger
+from aprebot.core.physics import GRAVITY_M_S2
 from aprebot.decision.reflex.analytic import AnalyticSidestepReflex
 from aprebot.decision.reflex.base import ReflexAction, ReflexObservation
 from aprebot.decision.reflex.motions import MotionTable, MotionTableError, point_body_distance
 
-__all__ = ["PlannedReflex", "PlannerParams", "predict_path"]
+__all__ = ["PlannedReflex", "predict_path", "REPLAN_AFTER_S"]
 
 LOG = get_logger("aprebot.reflex.planner")
-G_M_S2 = 9.81
-
-
-class PlannerParams:
-    """The planner's settings (config section ``reflex``, keys ``plan_*``); m, s."""
-
-    def __init__(self, margin_m: float = 0.08, commit_lead_s: float = 0.04, tie_m: float = 0.05,
-                 max_start_s: float = 0.3, max_fall_share: float = 0.25, bounce_restitution: float = 0.6,
-                 replan_after_s: float = 0.3, horizon_s: float = 1.6, poke_reach_m: float = 0.5,
-                 velocity_sigma_m_s: float = 0.0):
-        self.margin_m = float(margin_m)
-        self.commit_lead_s = float(commit_lead_s)
-        self.tie_m = float(tie_m)
-        self.max_start_s = float(max_start_s)
-        self.max_fall_share = float(max_fall_share)
-        self.bounce_restitution = float(bounce_restitution)
-        self.replan_after_s = float(replan_after_s)
-        self.horizon_s = float(horizon_s)
-        self.poke_reach_m = float(poke_reach_m)
-        self.velocity_sigma_m_s = float(velocity_sigma_m_s)
-
-    @classmethod
-    def from_config(cls, cfg) -> "PlannerParams":
-        return cls(cfg.get("reflex.plan_margin_m"), cfg.get("reflex.plan_commit_lead_s"), cfg.get("reflex.plan_tie_m"),
-                   cfg.get("reflex.plan_max_start_s"), cfg.get("reflex.plan_max_fall_share"),
-                   cfg.get("reflex.plan_bounce_restitution"), horizon_s=cfg.get("reflex.plan_horizon_s"),
-                   poke_reach_m=cfg.get("reflex.plan_poke_reach_m"),
-                   velocity_sigma_m_s=cfg.get("reflex.plan_velocity_sigma_m_s"))
+#: After asking for a skill the planner waits this long (s) for the robot to start it before it
+#: plans again.
+REPLAN_AFTER_S = 0.3
 
 
 def predict_path(p, v, r_m: float, t_s: np.ndarray, ballistic: bool, restitution: float = 0.6) -> np.ndarray:
@@ -97,15 +73,15 @@ def predict_path(p, v, r_m: float, t_s: np.ndarray, ballistic: bool, restitution
     zs = np.empty(len(t))
     for k, tk in enumerate(t):  # a few tens of samples, a bounce or two
         while not rolling:
-            tau_hit = (vz0 + math.sqrt(vz0 * vz0 + 2.0 * G_M_S2 * (z0 - r_m))) / G_M_S2
+            tau_hit = (vz0 + math.sqrt(vz0 * vz0 + 2.0 * GRAVITY_M_S2 * (z0 - r_m))) / GRAVITY_M_S2
             if t0 + tau_hit > tk:
                 break
             t0 += tau_hit  # the bounce: the vertical speed reverses, reduced by the restitution
-            vz0 = restitution * (G_M_S2 * tau_hit - vz0)
+            vz0 = restitution * (GRAVITY_M_S2 * tau_hit - vz0)
             z0 = r_m
             rolling = vz0 < 0.05
         dt = tk - t0
-        zs[k] = r_m if rolling else max(z0 + vz0 * dt - 0.5 * G_M_S2 * dt * dt, r_m)
+        zs[k] = r_m if rolling else max(z0 + vz0 * dt - 0.5 * GRAVITY_M_S2 * dt * dt, r_m)
     out[:, 2] = zs
     return out
 
@@ -127,17 +103,20 @@ def _held_reach(P: np.ndarray, v: np.ndarray, robot_p, reach_m: float) -> np.nda
 
 
 class PlannedReflex:
-    """The model-predictive reflex (see the module's doc), registered as ``planned``. ``table``: a
-    :class:`MotionTable` or the path of one ('builtin': the shipped one). Without a usable motion
-    table it is the analytic sidestep (logged once)."""
+    """The model-predictive reflex (see the module's doc), registered as ``planned``. ``settings``:
+    the ``reflex`` settings (``config.reflex``: ``trigger_beta`` and the ``plan_*`` keys; m, s).
+    ``table``: a :class:`MotionTable` or the path of one ('builtin': the shipped one), by default
+    ``reflex.motion_table``. Without a usable motion table it is the analytic sidestep (logged
+    once)."""
 
     name = "planned"
 
-    def __init__(self, analytic: AnalyticSidestepReflex, trigger_beta: float = 0.3,
-                 params: PlannerParams | None = None, table="builtin"):
+    def __init__(self, analytic: AnalyticSidestepReflex, settings, table=None):
         self.analytic = analytic
-        self.trigger_beta = float(trigger_beta)
-        self.params = params or PlannerParams()
+        self.settings = settings
+        self.trigger_beta = float(settings.trigger_beta)
+        if table is None:
+            table = settings.motion_table
         try:
             self.table: MotionTable | None = table if isinstance(table, MotionTable) else MotionTable.load(table)
         except MotionTableError as exc:
@@ -178,7 +157,7 @@ class PlannedReflex:
         if obs.skill_active:
             self.report = {"mode": "skill running"}
             return self._walking(walk, self.report)
-        if self._asked_t is not None and obs.t - self._asked_t < self.params.replan_after_s:
+        if self._asked_t is not None and obs.t - self._asked_t < REPLAN_AFTER_S:
             self.report = {"mode": "skill asked"}
             return self._walking(walk, self.report)
         plan = self.plan(obs, yaw_rate, self._walk_index)
@@ -207,13 +186,13 @@ class PlannedReflex:
 
     def velocity_cases(self, v, vertical: bool) -> np.ndarray:
         """(S, 3) m/s, W: the target velocities whose paths span the robust clearance's tube
-        (:meth:`clearance_cases`): the perceived ``v`` and, with ``velocity_sigma_m_s`` σ > 0,
+        (:meth:`clearance_cases`): the perceived ``v`` and, with ``plan_velocity_sigma_m_s`` σ > 0,
         ``v`` ± σ along its horizontal direction (where and when it arrives, where a ball
         bounces), across it, and (``vertical``: a ball) up and down. A young fast track's velocity
         is that far off (eval-perception: 0.5 m/s RMSE over a ball's first 0.3 s), and a dodge
         along the target's own path only clears while it arrives as predicted."""
         v = np.asarray(v, dtype=float)
-        sig = self.params.velocity_sigma_m_s
+        sig = self.settings.plan_velocity_sigma_m_s
         if sig <= 0:
             return v[None, :]
         h = float(np.hypot(v[0], v[1]))
@@ -231,19 +210,19 @@ class PlannedReflex:
 
     def clearance_cases(self, obs: ReflexObservation, yaw_rate: float) -> tuple[np.ndarray, np.ndarray, int]:
         """As :meth:`clearances`, as perceived and robustly: clear (S, C, J) m, carry (S, K+1) m,
-        the entry bin; S = 1 (as perceived) without ``velocity_sigma_m_s``, else 2, the second
+        the entry bin; S = 1 (as perceived) without ``plan_velocity_sigma_m_s``, else 2, the second
         the *robust* clearance, the perceived one less the tube the paths of
         :meth:`velocity_cases` span around the perceived path at each tick (a lower bound of the
         clearance against each of them, for the cost of one)."""
-        tab, prm = self.table, self.params
+        tab, prm = self.table, self.settings
         r, tg = obs.robot, obs.target
         dt = tab.dt_s
         # the horizon: past the target's closest approach (its time to contact and a little more)
-        k_max = int(round(prm.horizon_s / dt))
+        k_max = int(round(prm.plan_horizon_s / dt))
         ttc = float(tg.ttc_s)
         K = min(k_max, int(math.ceil((ttc + 0.4) / dt))) if math.isfinite(ttc) else k_max
         K = max(K, 10)
-        J = max(1, int(round(prm.max_start_s / dt)) + 1)
+        J = max(1, int(round(prm.plan_max_start_s / dt)) + 1)
         t = dt * np.arange(0, K + 1)  # now and every tick ahead
         label = str(tg.label)
         # the target as perceived now, not the state the tree sees predicted ahead by the latency
@@ -273,9 +252,9 @@ class PlannedReflex:
         cp, sp = np.cos(pose[..., 2]), np.sin(pose[..., 2])
         paths = []
         for vk in self.velocity_cases(v, ballistic):
-            P = predict_path(p0, vk, float(tg.r), t, ballistic, prm.bounce_restitution)  # (K+1, 3)
+            P = predict_path(p0, vk, float(tg.r), t, ballistic, prm.plan_bounce_restitution)  # (K+1, 3)
             if label == "stick":  # a held stick stops within reach past the robot: its tip goes no farther
-                P = _held_reach(P, vk, r.p, prm.poke_reach_m)
+                P = _held_reach(P, vk, r.p, prm.plan_poke_reach_m)
             paths.append(P)
         P = paths[0]  # as perceived
         # the target in the frame the robot has at each tick (for the carried-on body)
@@ -334,10 +313,10 @@ class PlannedReflex:
         paths of :meth:`velocity_cases` span; ``robust_m`` in the report): it waits only while some
         skill started later still clears robustly (a later start bets that the target comes as
         predicted), and of the motions that clear it takes the one that clears most robustly, the
-        least energy among those within ``tie_m`` of it."""
-        tab, prm = self.table, self.params
+        least energy among those within ``plan_tie_m`` of it."""
+        tab, prm = self.table, self.settings
         cases, carries, b = self.clearance_cases(obs, yaw_rate)
-        ok = tab.fell[:, b] <= prm.max_fall_share
+        ok = tab.fell[:, b] <= prm.plan_max_fall_share
         if not obs.skills_available:  # a velocity-only robot: the steps are all it has
             ok &= self._is_walk
         clear = np.where(ok[:, None], cases[0], -np.inf)
@@ -354,16 +333,16 @@ class PlannedReflex:
         if committed_walk is not None:
             carry_all = float(now[committed_walk])  # what the step it is taking clears
             report["carry_on_m"] = round(carry_all, 3)
-        if carry_all >= prm.margin_m:
+        if carry_all >= prm.plan_margin_m:
             return report
-        m = prm.margin_m
-        better = walk & (now >= max(m, carry_all + prm.tie_m))
+        m = prm.plan_margin_m
+        better = walk & (now >= max(m, carry_all + prm.plan_tie_m))
         if np.any(better):  # a step clears: take it now (early is cheap), or change to one that does
             pick = self._least_energy(np.flatnonzero(better), robust, b)
             report.update(mode="walk", commit=pick, choice=tab.names[pick], clear_m=round(float(now[pick]), 3))
             return report
         skills = ~walk
-        lead = max(1, int(math.ceil(prm.commit_lead_s / tab.dt_s - 1e-9)))
+        lead = max(1, int(math.ceil(prm.plan_commit_lead_s / tab.dt_s - 1e-9)))
         # waiting bets that the target comes as predicted: only while a later start clears robustly
         later = np.where(ok[:, None], cases.min(axis=0), -np.inf)[skills, lead:]
         if later.size and float(later.max()) >= m:  # a skill still clears when started later: wait
@@ -383,8 +362,8 @@ class PlannedReflex:
 
     def _least_energy(self, idx: np.ndarray, score: np.ndarray, b: int) -> int:
         """Among motions ``idx``, the least energy of those whose ``score`` (C,) m (a clearance) lies
-        within ``tie_m`` of the best."""
+        within ``plan_tie_m`` of the best."""
         best = float(score[idx].max())
-        near = idx[score[idx] >= best - self.params.tie_m]
+        near = idx[score[idx] >= best - self.settings.plan_tie_m]
         return int(near[np.argmin(self.table.energy_j[near, b])])
 

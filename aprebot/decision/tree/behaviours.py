@@ -1,4 +1,4 @@
-"""APREBot's leaves: the perception adapter, threat assessment and the five behaviours.
+"""APREBot's leaves: the perception adapter, threat assessment, the β schedules and the five behaviours.
 
 Leaves read the blackboard keys they declare in ``READS`` and write those in ``WRITES``
 (:mod:`aprebot.core.keys`); ``__init__`` takes configuration only. The five behaviours — scan,
@@ -18,11 +18,11 @@ from aprebot.core import keys
 from aprebot.core.log import get_logger
 from aprebot.core.messages import Target, TrackSet
 from aprebot.config.params import Param, did_you_mean
-from aprebot.decision.escape import EscapeParams, escape_direction, radial_direction
+from aprebot.decision.escape import EscapeSettings, escape_direction, radial_direction
 from aprebot.decision.reflex import ReflexObservation
 from aprebot.core.transforms import world_to_body
 from aprebot.core.transforms import wrap_angle
-from aprebot.decision.threat import assess
+from aprebot.decision.threat import assess, beta_schedule
 from aprebot.decision.turn import TURN_LATCH, TurnLatch
 from aprebot.decision.tree.ports import Ports
 from aprebot.decision.tree.registry import NodeParamError, register
@@ -123,17 +123,25 @@ class ReadPerception(Node):
 class ThreatAssessment(Node):
     """Compute T^L and TTC of every LiDAR track and T^C of every camera track (Eq. 1)."""
 
+    PARAMS = (
+        Param("alpha", float, unit="-", lo=0.0, hi=1.0, config="threat.alpha",
+              description="weight of the closing-speed term against the proximity prior"),
+        Param("gamma", float, unit="-", lo=1.0, config="threat.gamma", description="exponent of the proximity prior"),
+        Param("r_safe_m", float, unit="m", lo=0.0, lo_open=True, config="threat.r_safe_m",
+              description="proximity radius of the prior"),
+        Param("epsilon_m", float, unit="m", lo=0.0, lo_open=True, config="threat.epsilon_m",
+              description="regulariser of the distance in Eq. 1"),
+        Param("ttc_epsilon_m_s", float, unit="m/s", lo=0.0, lo_open=True, config="threat.ttc_epsilon_m_s",
+              description="regulariser of the closing speed in TTC = d/(c + eps)"),
+    )
     READS = (keys.ROBOT, keys.LIDAR_TRACKS, keys.CAMERA_TRACKS)
     WRITES = (keys.THREATS,)
 
     def __init__(self, name, params, ctx, children=()):
         super().__init__(name, params, ctx, children)
-        # plain attributes: read every tick, faster than the config's section view
-        th = ctx.config.threat
-        self._threat_cfg = SimpleNamespace(
-            alpha=th.alpha, gamma=th.gamma, r_safe_m=th.r_safe_m, epsilon_m=th.epsilon_m,
-            ttc_epsilon_m_s=th.ttc_epsilon_m_s,
-        )
+        # plain attributes: read every tick, faster than a dict lookup per term
+        self._threat_cfg = SimpleNamespace(**{k: params[k] for k in (
+            "alpha", "gamma", "r_safe_m", "epsilon_m", "ttc_epsilon_m_s")})
 
     def update(self) -> Status:
         table = assess(
@@ -141,6 +149,52 @@ class ThreatAssessment(Node):
         )
         self.write(keys.THREATS, table)
         self.feedback_message = f"T^L_max = {table.lidar_max:.3f}"
+        return Status.SUCCESS
+
+
+@register
+class BetaSchedule(Node):
+    """β = g(T) of the fused target's threat, written for the evade leaves and the blend (0 with no target)."""
+
+    PARAMS = (
+        Param("schedule", str, choices=("smoothstep", "linear"), config="beta.schedule",
+              description="shape of g between the thresholds"),
+        Param("threat_low", float, unit="-", lo=0.0, config="beta.threat_low",
+              description="threat at which beta starts to rise from 0"),
+        Param("threat_high", float, unit="-", lo=0.0, lo_open=True, config="beta.threat_high",
+              description="threat at which beta reaches 1"),
+    )
+    ORDER = (("threat_low", "<", "threat_high"),)
+    READS = (keys.TARGET,)
+    WRITES = (keys.BETA,)
+
+    def update(self) -> Status:
+        target = self.read(keys.TARGET)
+        p = self.params
+        beta = 0.0 if target is None else beta_schedule(target.threat, p["threat_low"], p["threat_high"],
+                                                        p["schedule"])
+        self.write(keys.BETA, beta)
+        self.feedback_message = "no target: beta 0" if target is None else f"T = {target.threat:.3f}: beta {beta:.2f}"
+        return Status.SUCCESS
+
+
+@register
+class TTCSchedule(Node):
+    """Fixed TTC rule (the 'w/o threat' ablation): β = 1 when the target's TTC ≤ ``reflex_ttc_s``,
+    else 0 (0 with no target)."""
+
+    PARAMS = (
+        Param("reflex_ttc_s", float, unit="s", lo=0.0, lo_open=True, config="ttc_rule.reflex_ttc_s",
+              description="TTC under which the reflex takes over"),
+    )
+    READS = (keys.TARGET,)
+    WRITES = (keys.BETA,)
+
+    def update(self) -> Status:
+        target = self.read(keys.TARGET)
+        beta = 0.0 if target is None else (1.0 if target.ttc_s <= self.params["reflex_ttc_s"] else 0.0)
+        self.write(keys.BETA, beta)
+        self.feedback_message = "no target: beta 0" if target is None else f"TTC {target.ttc_s:.2f} s: beta {beta:.0f}"
         return Status.SUCCESS
 
 
@@ -235,7 +289,7 @@ def fuse_target(target_id, robot, lidar: TrackSet, camera: TrackSet, table) -> T
 
 
 def reorient_yaw_rate(k_psi: float, t_lidar_max: float, t_camera: float, err_rad: float) -> float:
-    """ψ̇_ref = k_ψ·[T^L_max − T^C]₊·e in rad/s, before saturation (design.md §2), for the bearing
+    """ψ̇_ref = k_ψ·[T^L_max − T^C]₊·e in rad/s, before saturation (docs/design.md §2), for the bearing
     error e = wrap(φ − ψ) (as the turn latch gives it)."""
     return k_psi * max(0.0, t_lidar_max - t_camera) * err_rad
 
@@ -365,12 +419,12 @@ class NavigateRetreat(Node):
     the obstacle's path to the side that needs the least motion, blended with "away" as the
     obstacle slows, and avoids directions that run into the static occupied cells within the
     retreat horizon (:mod:`aprebot.decision.escape`; a blocked escape is logged once). Engages at
-    fused threat ≥ ``threat_on`` and stops under ``threat_off`` (mode 'threat', β = g(T) from the
-    blend above), or at TTC ≤ ``retreat_ttc_s`` until TTC > ``retreat_off_ttc_s`` with a fixed
-    speed (mode 'ttc'). A still target (planar speed in W under ``retreat.still_speed_m_s``) is
+    fused threat ≥ ``threat_on`` and stops under ``threat_off`` (mode 'threat', β as a schedule leaf
+    wrote it), or at TTC ≤ ``retreat_ttc_s`` until TTC > ``retreat_off_ttc_s`` with a fixed
+    speed (mode 'ttc'). A still target (planar speed in W under ``still_speed_m_s``) is
     backed off from only to ``standoff_m`` (horizontal distance); there the robot holds (zero
-    command, not engaged) until the target comes ``retreat.standoff_hysteresis_m`` nearer or
-    moves. Writes a body-frame command (m/s), zero when not engaged; fails without a target.
+    command, not engaged) until the target comes ``standoff_hysteresis_m`` nearer or moves.
+    Writes a body-frame command (m/s), zero when not engaged; fails without a target.
     """
 
     LABEL = "retreat"
@@ -397,8 +451,25 @@ class NavigateRetreat(Node):
               description="TTC over which an engaged retreat stops (mode: ttc)"),
         Param("ttc_speed_m_s", float, unit="m/s", lo=0.0, lo_open=True, config="ttc_rule.retreat_speed_m_s",
               description="fixed retreat speed (mode: ttc)"),
+        Param("standoff_hysteresis_m", float, unit="m", lo=0.0, config="retreat.standoff_hysteresis_m",
+              description="a robot holding at the stand-off retreats again once the still target comes this much nearer"),
+        Param("still_speed_m_s", float, unit="m/s", lo=0.0, config="retreat.still_speed_m_s",
+              description="a target slower than this (planar, W) is still: stand-off, and escaped straight away from"),
+        Param("moving_speed_m_s", float, unit="m/s", lo=0.0, lo_open=True, config="retreat.moving_speed_m_s",
+              description="a target faster than this is escaped from sideways only (direction: escape)"),
+        Param("horizon_s", float, unit="s", lo=0.0, lo_open=True, config="retreat.horizon_s",
+              description="an escape direction is checked for static obstacles over horizon_s x the retreat speed"),
+        Param("robot_radius_m", float, unit="m", lo=0.0, config="robot.radius_m",
+              description="radius of the robot's footprint in the static check (direction: escape)"),
+        Param("clearance_m", float, unit="m", lo=0.0, config="retreat.clearance_m",
+              description="kept between the robot's footprint and a static occupied cell (direction: escape)"),
+        Param("candidate_step_rad", float, unit="rad", lo=0.01, hi=3.1416, config="retreat.candidate_step_rad",
+              description="spacing of the escape directions tried around the preferred one"),
+        Param("max_deviation_rad", float, unit="rad", lo=0.0, hi=3.1416, config="retreat.max_deviation_rad",
+              description="farthest an escape direction turns from the preferred one, on each side"),
     )
-    ORDER = (("threat_off", "<=", "threat_on"), ("retreat_ttc_s", "<=", "retreat_off_ttc_s"))
+    ORDER = (("threat_off", "<=", "threat_on"), ("retreat_ttc_s", "<=", "retreat_off_ttc_s"),
+             ("still_speed_m_s", "<", "moving_speed_m_s"), ("standoff_hysteresis_m", "<=", "standoff_m"))
     READS = (keys.TARGET, keys.ROBOT, keys.BETA, keys.STATIC_XY, keys.TIME)
     WRITES = (keys.NAV_CMD,)
 
@@ -407,9 +478,11 @@ class NavigateRetreat(Node):
         self._retreating: int | None = None  # id of the target being retreated from
         self._holding: int | None = None  # id of the still target held at the stand-off
         self._blocked = False  # the last escape found no free direction (logged on the change)
-        self._escape = EscapeParams.from_config(ctx.config)
-        self._still2 = ctx.config.retreat.still_speed_m_s ** 2
-        self._hysteresis_m = ctx.config.retreat.standoff_hysteresis_m
+        self._escape = EscapeSettings(params["horizon_s"], params["robot_radius_m"], params["clearance_m"],
+                                    params["still_speed_m_s"], params["moving_speed_m_s"],
+                                    params["candidate_step_rad"], params["max_deviation_rad"])
+        self._still2 = params["still_speed_m_s"] ** 2
+        self._hysteresis_m = params["standoff_hysteresis_m"]
 
     def update(self) -> Status:
         target = self.read(keys.TARGET)

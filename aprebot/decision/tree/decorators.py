@@ -12,20 +12,19 @@ import py_trees
 
 from aprebot.core import keys
 from aprebot.config.params import Param
-from aprebot.decision.threat import beta_schedule
 from aprebot.decision.tree.ports import Ports
 from aprebot.decision.tree.registry import register
 
 Status = py_trees.common.Status
 
-__all__ = ["DecoratorNode", "TargetHysteresis", "YawRateSaturation", "YieldToReflex", "BetaBlend", "TTCBlend"]
+__all__ = ["DecoratorNode", "TargetHysteresis", "YawRateSaturation", "YieldToReflex", "BetaBlend"]
 
 
 class DecoratorNode(Ports, py_trees.decorators.Decorator):
     """Base of APREBot's decorators: declared ports like :class:`aprebot.decision.tree.behaviours.Node`.
 
-    ``before_child()`` runs before the child is ticked (to publish what the child needs);
-    ``update()`` runs after it, reading ``self.decorated.status``.
+    ``update()`` runs after the child has ticked, reading ``self.decorated.status`` and what the
+    child wrote.
     """
 
     KIND = "decorator"
@@ -33,13 +32,6 @@ class DecoratorNode(Ports, py_trees.decorators.Decorator):
     def __init__(self, name, params, ctx, children):
         super().__init__(name=name, child=children[0])
         self.attach_ports(params, ctx)
-
-    def before_child(self) -> None:
-        pass
-
-    def tick(self):
-        self.before_child()
-        yield from super().tick()
 
 
 @register
@@ -148,7 +140,7 @@ class YieldToReflex(DecoratorNode):
     """The reflex owns the body: during a fast engagement the child's turn request becomes 0 rad/s.
 
     A fast engagement is on while an evasive skill owns the legs or the target's time to contact
-    is below ``horizon_s`` (design.md §7: a 2 rad/s reorientation under a committed skill turns a
+    is below ``horizon_s`` (docs/design.md §7: a 2 rad/s reorientation under a committed skill turns a
     dodge into a fall). Otherwise the child's yaw request passes through. While it yields, the
     turning leaves below it are not counted as engaged (they shaped no command this tick). The
     child's status passes up either way.
@@ -185,35 +177,28 @@ class YieldToReflex(DecoratorNode):
         return None
 
 
-class _Blend(DecoratorNode):
-    """Publish β before the child ticks, then blend: v = (1 − β)·v_nav + β·v_reflex (body, m/s).
+@register
+class BetaBlend(DecoratorNode):
+    """Blend the child's commands by β: v = (1 − β)·v_nav + β·v_reflex (body, m/s).
 
-    β is applied here and only here: the reflex command is the policy's own full command
-    (:mod:`aprebot.decision.reflex.base`), not one already scaled by β. With no target there is
-    nothing to evade: the command is zero and the blend SUCCEEDS whatever the child returned
-    (its leaves fail without a target; idle is normal, not a failure). With a target, a failing
-    child gives a zero command and the failure passes up.
+    β is the value a schedule leaf below (``BetaSchedule``, ``TTCSchedule``) wrote this tick,
+    before the evade leaves read it; it is applied here and only here: the reflex command is the
+    policy's own full command (:mod:`aprebot.decision.reflex.base`), not one already scaled by β.
+    With no target there is nothing to evade: the command is zero and the blend SUCCEEDS whatever
+    the child returned (its leaves fail without a target; idle is normal, not a failure). With a
+    target, a failing child gives a zero command and the failure passes up.
     """
 
-    READS = (keys.TARGET, keys.NAV_CMD, keys.REFLEX_CMD)
-    WRITES = (keys.BETA, keys.V_CMD)
-
-    def beta(self, target) -> float:
-        raise NotImplementedError
-
-    def before_child(self) -> None:
-        target = self.read(keys.TARGET)
-        self._idle = target is None
-        self._beta = 0.0 if target is None else self.beta(target)
-        self.write(keys.BETA, self._beta)
+    READS = (keys.TARGET, keys.BETA, keys.NAV_CMD, keys.REFLEX_CMD)
+    WRITES = (keys.V_CMD,)
 
     def update(self) -> Status:
         status = self.decorated.status
-        b = self._beta
-        if self._idle:
+        if self.read(keys.TARGET) is None:
             self.write(keys.V_CMD, _ZERO2)
             self.feedback_message = "no target: idle, v_cmd 0"
             return Status.SUCCESS
+        b = self.read(keys.BETA)
         if status == Status.FAILURE:
             v = _ZERO2
         else:
@@ -225,36 +210,3 @@ class _Blend(DecoratorNode):
 
 _ZERO2 = np.zeros(2)
 _ZERO2.flags.writeable = False  # shared: nodes replace the command, never write into it
-
-
-@register
-class BetaBlend(_Blend):
-    """β = g(T) of the fused threat; blend navigation and reflex commands a = (1 − β)·a_nav + β·a_reflex."""
-
-    PARAMS = (
-        Param("schedule", str, choices=("smoothstep", "linear"), config="beta.schedule",
-              description="shape of g between the thresholds"),
-        Param("threat_low", float, unit="-", lo=0.0, config="beta.threat_low",
-              description="threat at which beta starts to rise from 0"),
-        Param("threat_high", float, unit="-", lo=0.0, lo_open=True, config="beta.threat_high",
-              description="threat at which beta reaches 1"),
-    )
-
-    ORDER = (("threat_low", "<", "threat_high"),)
-
-    def beta(self, target) -> float:
-        p = self.params
-        return beta_schedule(target.threat, p["threat_low"], p["threat_high"], p["schedule"])
-
-
-@register
-class TTCBlend(_Blend):
-    """Fixed TTC rule (the 'w/o threat' ablation): β = 1 when the target's TTC ≤ ``reflex_ttc_s``, else 0."""
-
-    PARAMS = (
-        Param("reflex_ttc_s", float, unit="s", lo=0.0, lo_open=True, config="ttc_rule.reflex_ttc_s",
-              description="TTC under which the reflex takes over"),
-    )
-
-    def beta(self, target) -> float:
-        return 1.0 if target.ttc_s <= self.params["reflex_ttc_s"] else 0.0

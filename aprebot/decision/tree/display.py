@@ -91,6 +91,7 @@ def render_types() -> str:
         lines += [_param_line(p) for p in spec.params] or ["    (no parameters)"]
         lines.append("")
     lines.append(f"{SUBTREE}  (reference: no children)")
-    lines.append("    Insert a fresh copy of an entry of the file's 'subtrees'.")
+    lines.append("    Insert a fresh copy of an entry of the file's 'subtrees' (or, in a file that")
+    lines.append("    'extends' another, of that file's, unless this file replaces it).")
     lines.append("    tree: the subtree's name")
     return "\n".join(lines) + "\n"

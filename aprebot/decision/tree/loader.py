@@ -2,7 +2,11 @@
 
 A tree file names registered node types (:mod:`aprebot.decision.tree.registry`) and gives their
 parameters; ``$dotted.key`` strings take the value of a config key and ``{type: Subtree, tree:
-NAME}`` reuses an entry of ``subtrees``. Loading runs in two passes: the file is validated as a
+NAME}`` reuses an entry of ``subtrees``. ``extends: FILE`` (relative to the tree file) makes the
+tree that file's tree, with this file's ``subtrees`` entries replacing its entries of the same
+name (every reference to the name then takes this file's node), and this file's ``root`` and
+``name`` (the root node's name), when given, replacing its own; each node's problems are reported
+in the file it is written in. Loading runs in two passes: the file is validated as a
 whole (every problem collected as ``FILE:LINE:COL: message``), then the py_trees nodes are built
 (a constructor may raise :class:`NodeParamError`, reported at that parameter). Any problem raises
 :class:`TreeError`, so a broken tree never runs. A string starting ``$$`` is the literal ``$...``.
@@ -23,10 +27,11 @@ import py_trees
 
 from aprebot.core import keys
 from aprebot.config.params import REQUIRED, Param, describe_value, did_you_mean
+from aprebot.config.schema import RENAMED, renamed_text
 from aprebot.decision.reflex import REFLEX_POLICIES
 from aprebot.decision.tree.nodes import REGISTRY
 from aprebot.decision.tree.registry import BuildContext, NodeParamError, NodeSpec, node_spec
-from aprebot.config.yamlpos import Located, Mark, YamlFileError, load_yaml_file
+from aprebot.config.yamlpos import Located, Mark, YamlFileError, display_path, load_yaml_file
 
 __all__ = [
     "TreeError",
@@ -40,7 +45,9 @@ __all__ = [
 ]
 
 SUBTREE = "Subtree"
-TOP_KEYS = ("description", "root", "subtrees")
+TOP_KEYS = ("description", "name", "extends", "root", "subtrees")
+#: The most files one tree may chain through ``extends``.
+MAX_EXTENDS = 8
 RESERVED = ("type", "name", "child", "children")
 SUBTREE_KEYS = ("type", "name", "tree")
 
@@ -72,12 +79,14 @@ class TreeNodeInfo:
 
 @dataclass
 class LoadedTree:
-    """A built tree: ``root`` is ready to tick, ``info`` describes it for display."""
+    """A built tree: ``root`` is ready to tick, ``info`` describes it for display; ``files`` are
+    the tree file and those it ``extends``, nearest first (what a recording must keep to rebuild it)."""
 
     path: str
     description: str
     root: py_trees.behaviour.Behaviour
     info: TreeNodeInfo
+    files: tuple[str, ...] = ()
 
 
 @dataclass
@@ -94,6 +103,18 @@ class _Plan:
     children: list[_Plan] = field(default_factory=list)
     subtree: str | None = None  # for a Subtree reference: the name it refers to
     rename: bool = False  # a Subtree reference with its own `name`
+
+
+@dataclass
+class _File:
+    """One file of a tree (the tree file or one it extends), its top level checked."""
+
+    loc: Located
+    description: str = ""
+    extends: str | None = None
+    name: str | None = None
+    subtrees: list[str] = field(default_factory=list)
+    keys: dict[str, Any] = field(default_factory=dict)  # subtree name -> its key in the YAML
 
 
 def load_tree(path: str | Path, ctx: BuildContext, *, outputs=ROBOT_COMMAND) -> LoadedTree:
@@ -172,13 +193,77 @@ class _Loader:
     # ------------------------------------------------------------------ walking
 
     def run(self) -> LoadedTree | None:
-        data, loc = self.loc.data, self.loc
+        chain = self.chain()
+        if not chain:
+            return None
+        main = chain[0]
+        # the nearest file that gives each: a file's entries replace those of the file it extends
+        root_file = next((f for f in chain if "root" in f.loc.data), None)
+        name_file = next((f for f in chain if f.name is not None), None)
+        owner: dict[str, _File] = {}
+        for f in reversed(chain):
+            for key in f.subtrees:
+                owner[str(key)] = f
+        self.subtree_names = list(owner)
+        root_plan = None
+        if root_file is None:
+            self.err(main.loc.mark(()), "missing 'root' (the tree's top node)")
+        else:
+            self.loc = root_file.loc
+            root_plan = self.node(("root",))
+        for name, f in owner.items():
+            self.loc, self.current = f.loc, name
+            self.subplans[name] = self.node(("subtrees", f.keys[name]))
+        self.current, self.loc = None, main.loc
+        self.check_cycles()
+        self.check_replacements(chain)
+        if root_plan is None:
+            return None
+        if name_file is not None:
+            root_plan.info.name, root_plan.rename = name_file.name, True
+            root_plan.label = f"node '{name_file.name}' ({root_plan.info.type_name})"
+        self.link_info(root_plan, ())
+        self.check_wiring(root_plan)
+        root = self.build(root_plan, ())
+        if root is None:
+            return None
+        return LoadedTree(str(main.loc.file), main.description.strip(), root, root_plan.info,
+                          tuple(str(f.loc.file) for f in chain))
+
+    def chain(self) -> list[_File]:
+        """The tree file and the files it ``extends``, nearest first (empty on a problem)."""
+        out: list[_File] = []
+        loc = self.loc
+        seen: list[Path] = []
+        while True:
+            top = self.top_level(loc)
+            if top is None:
+                return []
+            out.append(top)
+            seen.append(Path(loc.file).resolve())
+            if top.extends is None:
+                return out
+            mark = loc.mark(("extends",))
+            path = Path(loc.file).parent / top.extends
+            if path.resolve() in seen:
+                text = " -> ".join([*(display_path(f.loc.file) for f in out), display_path(path)])
+                self.err(mark, f"'extends' makes a cycle: {text}")
+                return []
+            if len(out) >= MAX_EXTENDS:
+                self.err(mark, f"'extends' goes more than {MAX_EXTENDS} files deep")
+                return []
+            try:
+                loc = load_yaml_file(path)
+            except YamlFileError as exc:
+                self.err(mark, f"extends '{top.extends}': {exc}")
+                return []
+
+    def top_level(self, loc: Located) -> _File | None:
+        """Check one file's top-level keys; None (reported) when it is not a mapping."""
+        data = loc.data
         if not isinstance(data, dict):
             found = "an empty file" if data is None else describe_value(data)
-            self.err(
-                loc.mark(()),
-                f"a tree file must be a mapping with a 'root' node, found {found}",
-            )
+            self.err(loc.mark(()), f"a tree file must be a mapping with a 'root' node, found {found}")
             return None
         for key in data:
             if key not in TOP_KEYS:
@@ -187,47 +272,47 @@ class _Loader:
                     f"unknown top-level key '{key}'{did_you_mean(str(key), TOP_KEYS)}"
                     f" (allowed: {', '.join(TOP_KEYS)})",
                 )
+        top = _File(loc)
         description = data.get("description", "")
         if not isinstance(description, str):
-            self.err(
-                loc.mark(("description",)),
-                f"'description' must be a string, found {describe_value(description)}",
-            )
-            description = ""
+            self.err(loc.mark(("description",)),
+                     f"'description' must be a string, found {describe_value(description)}")
+        else:
+            top.description = description
+        for key in ("extends", "name"):
+            value = data.get(key)
+            if key in data and (not isinstance(value, str) or not value.strip()):
+                self.err(loc.mark((key,)), f"'{key}' must be a non-empty string, found {describe_value(value)}")
+            elif key in data:
+                setattr(top, key, value)
         subtrees = data.get("subtrees", {})
         if subtrees is None:
             subtrees = {}
         if not isinstance(subtrees, dict):
-            self.err(
-                loc.mark(("subtrees",)),
-                f"'subtrees' must be a mapping of name -> node, found {describe_value(subtrees)}",
-            )
+            self.err(loc.mark(("subtrees",)),
+                     f"'subtrees' must be a mapping of name -> node, found {describe_value(subtrees)}")
             subtrees = {}
-        self.subtree_names = [str(k) for k in subtrees]
         for name in subtrees:
             if not isinstance(name, str):
-                self.err(
-                    loc.key_mark(("subtrees", name)),
-                    f"subtree name must be a string, found {describe_value(name)}",
-                )
-        root_plan = None
-        if "root" not in data:
-            self.err(loc.mark(()), "missing 'root' (the tree's top node)")
-        else:
-            root_plan = self.node(("root",))
-        for name in subtrees:
-            self.current = str(name)
-            self.subplans[str(name)] = self.node(("subtrees", name))
-        self.current = None
-        self.check_cycles()
-        if root_plan is None:
-            return None
-        self.link_info(root_plan, ())
-        self.check_wiring(root_plan)
-        root = self.build(root_plan, ())
-        if root is None:
-            return None
-        return LoadedTree(str(self.loc.file), description.strip(), root, root_plan.info)
+                self.err(loc.key_mark(("subtrees", name)),
+                         f"subtree name must be a string, found {describe_value(name)}")
+            top.subtrees.append(str(name))
+            top.keys[str(name)] = name
+        return top
+
+    def check_replacements(self, chain: list[_File]) -> None:
+        """In a file that extends another, an entry of 'subtrees' replaces one of the other's or is used."""
+        used = {target for refs in self.refs.values() for target, _ in refs}
+        for i, f in enumerate(chain[:-1]):
+            below = {n for g in chain[i + 1:] for n in g.subtrees}
+            for name in f.subtrees:
+                if name not in below and name not in used:
+                    base = display_path(chain[i + 1].loc.file)
+                    self.err(
+                        f.loc.key_mark(("subtrees", f.keys[name])),
+                        f"subtree '{name}' replaces none of {base}'s subtrees and nothing uses it"
+                        f"{did_you_mean(name, sorted(below))}",
+                    )
 
     def node(self, path: tuple) -> _Plan | None:
         """Validate the node at ``path`` and its children; ``None`` if it is not a mapping."""
@@ -370,7 +455,7 @@ class _Loader:
             plan.ok = False
         elif target not in self.subtree_names:
             hint = did_you_mean(target, self.subtree_names) or (
-                "" if self.subtree_names else " (this file has no 'subtrees')"
+                "" if self.subtree_names else " (this tree has no 'subtrees')"
             )
             self.err(loc.mark(path + ("tree",)), f"unknown subtree '{target}'{hint}")
             plan.ok = False
@@ -390,6 +475,9 @@ class _Loader:
             plan.marks[p.name] = vmark
             if isinstance(raw, str) and raw.startswith("$") and not raw.startswith("$$"):
                 key = raw[1:]
+                if key in RENAMED:
+                    self.err(vmark, f"{where}: config key {renamed_text(key)}")
+                    return False
                 if not key or not self.has(key):
                     hint = did_you_mean(key, self.config_keys()) if key else ""
                     self.err(vmark, f"{where}: unknown config key '{key}'{hint}")

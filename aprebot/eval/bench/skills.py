@@ -1,5 +1,5 @@
-"""``aprebot bench skills``: what each evasive skill does at full intensity against the goals of
-issue 23, in the MuJoCo Go2 with the motors' torque–speed limit (:class:`aprebot_sim.world.skill_player.SkillRig`).
+"""``aprebot bench skills``: what each evasive skill does at full intensity against its goals
+(listed below), in the MuJoCo Go2 with the motors' torque–speed limit (:class:`aprebot_sim.world.skill_player.SkillRig`).
 
 For each of hop left, hop right, dash, back-off, crouch and jump:
 

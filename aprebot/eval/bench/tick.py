@@ -103,10 +103,10 @@ class _Replay:
 def _predicted(frames: list[Perception], config, frame_every: int = 2) -> tuple[list[Perception], dict]:
     """``frames`` as the predictor hands them to the tree (a new perception frame every
     ``frame_every`` ticks), and the predictor's wall time per frame (ms)."""
-    from aprebot.perception.predict.source import PredictingSource, PredictParams, load_predictor
+    from aprebot.perception.predict.source import PredictingSource, load_predictor
 
     pc = config.prediction
-    src = PredictingSource(_Replay(frames), load_predictor(pc.model, pc.threads), PredictParams.from_config(config))
+    src = PredictingSource(_Replay(frames), load_predictor(pc.model, pc.threads), config)
     out, ms = [], []
     for k, f in enumerate(frames):
         new = k % frame_every == 0

@@ -50,6 +50,28 @@ def _fingerprint(path: str) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()[:16]
 
 
+def _tree_fingerprint(path: str) -> str:
+    """The tree file's fingerprint, and with it those of the files it ``extends`` (a change to
+    the shipped tree changes an ablation that extends it): the tree file's own alone when it
+    extends none, as before ``extends`` existed."""
+    from aprebot.record.writer import extended_tree_files
+
+    based = extended_tree_files(path)
+    if not based:
+        return _fingerprint(path)
+    text = Path(path).read_bytes() + b"".join(f"\0{k}\0{v}".encode() for k, v in sorted(based.items()))
+    return hashlib.sha256(text).hexdigest()[:16]
+
+
+def _mission_config(config) -> dict:
+    """The config a trial runs with: every section but the training commands' (``train.yaml``),
+    which no trial reads and which are present only where the [train] extra is installed."""
+    from aprebot.config.schema import SCHEMA
+
+    return {s: v for s, v in config.to_dict().items()
+            if s not in SCHEMA or any(f != "train.yaml" for f in SCHEMA[s].files.values())}
+
+
 def read_results(path: Path, check_row=None) -> tuple[dict[int, dict], int]:
     """{trial index: result} from a results file, and the count of lines not used (unreadable,
     invalid or duplicate: see :func:`read_rows`)."""
@@ -311,8 +333,8 @@ def campaign_identity(*, suite: str, base_seed: int, perception: str, tree: str,
     if method.fingerprint is not None:  # a learned method: its model is part of what the campaign is
         extra["method_sha256"] = method.fingerprint(config)
     return {"suite": suite, "base_seed": base_seed, "perception": perception,
-            "tree": Path(tree).name, "tree_sha256": _fingerprint(tree),
-            "config_sha256": hashlib.sha256(json.dumps(config.to_dict(), sort_keys=True).encode())
+            "tree": Path(tree).name, "tree_sha256": _tree_fingerprint(tree),
+            "config_sha256": hashlib.sha256(json.dumps(_mission_config(config), sort_keys=True).encode())
             .hexdigest()[:16], **extra}
 
 

@@ -1,4 +1,4 @@
-"""The paper's evaluation metrics (Sec. V-A, design.md §5) on ground truth, in pure numpy.
+"""The paper's evaluation metrics (Sec. V-A, docs/design.md §5) on ground truth, in pure numpy.
 
 One trial is a :class:`TrialRecord` (arrays per control tick, world frame W, SI units) that the
 simulator or a real-robot logger fills. :func:`compute_metrics` turns it into a JSON-safe dict
@@ -25,7 +25,7 @@ from aprebot.core.messages import DIRECTIONS  # re-exported: approach directions
 
 __all__ = [
     "TrialRecord",
-    "MetricParams",
+    "TRIGGER_BEHAVIOURS",
     "METRIC_KEYS",
     "DIRECTIONS",
     "safety_gap_m",
@@ -199,34 +199,8 @@ class TrialRecord:
         return cls(**kw)
 
 
-@dataclass(frozen=True)
-class MetricParams:
-    """Thresholds of the metrics.
-
-    - ``recover_speed_m_s``: base speed ‖v‖ (3-D, m/s) under which the robot counts as settled.
-    - ``recover_hold_s``: how long (s) it must stay settled (and upright) to count as recovered.
-    - ``ttc_epsilon_m_s``: the paper's ε in TTC = ‖Δp‖/(max(0, c) + ε), m/s (the decision
-      layer's ``threat.ttc_epsilon_m_s`` default): TTC stays finite for an obstacle that is not
-      closing in, so every triggered trial has a TNL.
-    - ``trigger_behaviours``: the behaviours whose first tick is the trigger t_trig.
-    """
-
-    recover_speed_m_s: float = 0.3
-    recover_hold_s: float = 0.5
-    ttc_epsilon_m_s: float = 1e-3
-    trigger_behaviours: tuple[str, ...] = ("reorient", "retreat", "reflex")
-
-    def __post_init__(self) -> None:
-        for name in ("recover_speed_m_s", "recover_hold_s", "ttc_epsilon_m_s"):
-            v = getattr(self, name)
-            if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-                raise ValueError(f"MetricParams.{name}: expected a finite number >= 0, found {v!r}")
-        if self.ttc_epsilon_m_s == 0:
-            raise ValueError("MetricParams.ttc_epsilon_m_s: must be > 0 (TTC of an obstacle that does not close in)")
-        tb = self.trigger_behaviours
-        if isinstance(tb, str) or not all(isinstance(b, str) for b in tb):
-            raise ValueError(f"MetricParams.trigger_behaviours: expected a sequence of str, found {tb!r}")
-        object.__setattr__(self, "trigger_behaviours", tuple(tb))
+#: The behaviours whose first tick is the trigger t_trig.
+TRIGGER_BEHAVIOURS = ("reorient", "retreat", "reflex")
 
 
 def safety_gap_m(rec: TrialRecord) -> np.ndarray:
@@ -249,10 +223,15 @@ def closest_approach(rec: TrialRecord) -> tuple[int, int, float] | None:
     return int(k), int(dyn[j]), float(c[k, j])
 
 
-def compute_metrics(rec: TrialRecord, params: MetricParams | None = None) -> dict:
-    """The metrics of one trial as a JSON-safe dict with keys :data:`METRIC_KEYS`.
+def compute_metrics(rec: TrialRecord, config) -> dict:
+    """The metrics of one trial as a JSON-safe dict with keys :data:`METRIC_KEYS`, with the
+    thresholds of ``config``: ``mission.recover_speed_m_s`` (m/s, base speed ‖v‖ 3-D under which
+    the robot counts as settled), ``mission.recover_hold_s`` (s, how long it must stay settled and
+    upright) and ``threat.ttc_epsilon_m_s`` (m/s, the paper's ε in TTC = ‖Δp‖/(max(0, c) + ε), the
+    decision layer's own: TTC stays finite for an obstacle that is not closing in, so every
+    triggered trial has a TNL).
 
-    Definitions (design.md §5; the choices where it is silent are marked *):
+    Definitions (docs/design.md §5; the choices where it is silent are marked *):
 
     - ``collision``: any contact with any obstacle (static clutter included). ``fell``: any
       fallen tick.
@@ -267,7 +246,7 @@ def compute_metrics(rec: TrialRecord, params: MetricParams | None = None) -> dic
       body); None when not measured or no dynamic obstacle. 0 means touching.
     - ``t_closest_s``: time of the minimum gap to the PRIMARY obstacle (first on a tie);
       None without a primary.
-    - ``t_trig_s``: time of the first tick whose behaviour is in ``trigger_behaviours``; None when
+    - ``t_trig_s``: time of the first tick whose behaviour is in :data:`TRIGGER_BEHAVIOURS`; None when
       the controller never reacts. *It may come at or after t_closest (a late reaction).*
     - ``ttc_trig_s``: ground-truth TTC of the primary at t_trig as the paper computes it,
       ‖Δp‖/(max(0, c) + ε) with Δp = p_o − p_r (its closest core point, centre distance),
@@ -285,15 +264,16 @@ def compute_metrics(rec: TrialRecord, params: MetricParams | None = None) -> dic
       [t_trig, t_recover)); *to the end of the trial (last increment included) when the robot
       never recovers*; None without a trigger.
     """
-    p = params or MetricParams()
+    recover_speed_m_s, recover_hold_s = config.mission.recover_speed_m_s, config.mission.recover_hold_s
+    ttc_epsilon_m_s = config.threat.ttc_epsilon_m_s
     t = rec.t_s
     k_total = rec.n_ticks
     collision = bool(np.any(rec.contact))
     fell = bool(np.any(rec.fallen))
 
-    settled = (np.linalg.norm(rec.robot_v, axis=1) < p.recover_speed_m_s) & ~rec.fallen
+    settled = (np.linalg.norm(rec.robot_v, axis=1) < recover_speed_m_s) & ~rec.fallen
     run_end = _run_ends(settled)
-    held = settled & (t[np.maximum(run_end, 0)] - t >= p.recover_hold_s - _TOL_S)
+    held = settled & (t[np.maximum(run_end, 0)] - t >= recover_hold_s - _TOL_S)
     recovered = bool(settled[-1] and held[_run_start(settled)])
 
     clear = safety_gap_m(rec)
@@ -305,7 +285,7 @@ def compute_metrics(rec: TrialRecord, params: MetricParams | None = None) -> dic
         body = float(np.min(rec.body_clearance_m[:, dyn]))
 
     k_closest = None if rec.primary is None else int(np.argmin(clear[:, rec.primary]))
-    triggers = set(p.trigger_behaviours)
+    triggers = set(TRIGGER_BEHAVIOURS)
     k_trig = next((k for k, b in enumerate(rec.behaviour) if b in triggers), None)
 
     ttc = None
@@ -315,7 +295,7 @@ def compute_metrics(rec: TrialRecord, params: MetricParams | None = None) -> dic
         if dist > 0.0:
             v_rel = rec.obstacle_v[k_trig, rec.primary] - rec.robot_v[k_trig]
             c = max(0.0, -float(v_rel @ dp) / dist)
-            ttc = dist / (c + p.ttc_epsilon_m_s)
+            ttc = dist / (c + ttc_epsilon_m_s)
     tnl = late = None
     if k_trig is not None and k_closest is not None:
         late = k_trig >= k_closest

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from aprebot.eval.missions.metrics import MetricParams, TrialRecord, compute_metrics
+from aprebot.eval.missions.metrics import TrialRecord, compute_metrics
 from aprebot.methods import DEFAULT_METHOD, DEFAULT_PERCEPTION, build_method, method_perception
 from aprebot.robot.mission import MissionResult, run_mission
 from aprebot.robot.interface import RobotError, opengl_error
@@ -178,9 +178,7 @@ def run_trial(trial, config, options: TrialOptions, progress=None) -> dict:
             feasibility = oracle.evaluate(robot, fork_tap, oracle.reference_set(config.feasibility.primitives),
                                           contact_s=_first_time(record.t_s, record.contact.any(axis=1)),
                                           fallen_s=_first_time(record.t_s, record.fallen))
-    params = MetricParams(recover_speed_m_s=config.mission.recover_speed_m_s,
-                          recover_hold_s=config.mission.recover_hold_s)
-    metrics = compute_metrics(record, params)
+    metrics = compute_metrics(record, config)
     metrics.update({"method": options.method, "perception": mode, "tree": Path(options.tree).name,
                     **({"faults": faults.to_text()} if faults else {}),
                     "end": result.end, "ticks": result.ticks, "rtf": round(result.rtf, 2),

@@ -1,6 +1,6 @@
 """``aprebot demo``: validate the shipped trees, then rehearse scripted scenarios in closed loop.
 
-The main job until the MuJoCo world lands: it shows, per scenario, the sequence of behaviours
+A check that needs no simulator: it shows, per scenario, the sequence of behaviours
 the tree chose, when each began, and the closest approach, for a point robot that executes
 the commands exactly (:mod:`aprebot.eval.rehearsal.scripted`).
 """

@@ -33,7 +33,7 @@ from scipy.optimize import linear_sum_assignment
 
 from aprebot.core.geometry import iou_xyxy
 
-__all__ = ["ByteTrackParams", "BoxTrack", "ByteTracker"]
+__all__ = ["BoxTrack", "ByteTracker"]
 
 _STD_POS = 1.0 / 20.0   # position noise per px of box height
 _STD_VEL = 1.0 / 160.0  # ByteTrack's velocity noise per px of box height, per frame
@@ -41,34 +41,6 @@ _FORBIDDEN = 1e6
 _F = np.eye(8)
 _F[:4, 4:] = np.eye(4)  # one frame of constant velocity
 _H = np.eye(4, 8)
-
-
-@dataclass(frozen=True)
-class ByteTrackParams:
-    """The ``camera_tracking`` section (meaning and units in ``config/default.yaml``)."""
-
-    high_score: float = 0.5
-    low_score: float = 0.1
-    new_track_score: float = 0.6
-    match_iou: float = 0.2
-    low_match_iou: float = 0.5
-    unconfirmed_match_iou: float = 0.3
-    buffer_frames: int = 15  # frames
-    min_box_px: float = 4.0  # px
-    velocity_noise: float = _STD_VEL  # Kalman velocity noise per px of box height, per frame
-    buffer_scale: float = 0.0  # boxes grow by this share of their size per side for the IoU (0: plain IoU)
-
-    @staticmethod
-    def from_config(config) -> "ByteTrackParams":
-        """From ``camera_tracking`` at ``camera.rate_hz``: ``buffer_s`` (s) becomes frames, and
-        ``velocity_diffusion`` (1/s^1.5, a random walk's σ over 1 s) the per-frame velocity
-        noise diffusion·rate^-1.5."""
-        ct = config.camera_tracking
-        rate = float(config.camera.rate_hz)
-        names = [f for f in ByteTrackParams.__dataclass_fields__ if f not in ("buffer_frames", "velocity_noise")]
-        return ByteTrackParams(**{f: float(getattr(ct, f)) for f in names},
-                               buffer_frames=max(1, round(ct.buffer_s * rate)),
-                               velocity_noise=float(ct.velocity_diffusion) * rate ** -1.5)
 
 
 @dataclass(frozen=True)
@@ -177,10 +149,16 @@ def _match(tracks: list[_Track], boxes: np.ndarray, min_iou: float, buffer: floa
 
 
 class ByteTracker:
-    """ByteTrack over a stream of frames of detector boxes (px); one :meth:`update` per frame."""
+    """ByteTrack over a stream of frames of detector boxes (px); one :meth:`update` per frame.
+    Settings: the ``camera_tracking`` section ``ct`` at ``rate_hz`` (Hz, ``camera.rate_hz``), which
+    makes ``buffer_s`` (s) :attr:`buffer_frames` and ``velocity_diffusion`` (1/s^1.5, a random
+    walk's σ over 1 s) the per-frame velocity noise :attr:`velocity_noise`, diffusion·rate^-1.5."""
 
-    def __init__(self, params: ByteTrackParams):
-        self.params = params
+    def __init__(self, ct, rate_hz: float):
+        self.ct = ct
+        rate = float(rate_hz)
+        self.buffer_frames = max(1, round(ct.buffer_s * rate))  # a lost track is kept this many frames
+        self.velocity_noise = float(ct.velocity_diffusion) * rate ** -1.5  # per px of box height, per frame
         self._next_id = 1
         self.reset()
 
@@ -212,10 +190,10 @@ class ByteTracker:
             finite = np.isfinite(b).all(axis=1) & np.isfinite(s) & np.isfinite(c)
             w, h = b[:, 2] - b[:, 0], b[:, 3] - b[:, 1]
             good = finite & (w > 0) & (h > 0)
-            small = good & ((w < self.params.min_box_px) | (h < self.params.min_box_px))
+            small = good & ((w < self.ct.min_box_px) | (h < self.ct.min_box_px))
         self._counts["boxes_bad"] += int((~good).sum())
         self._counts["boxes_small"] += int(small.sum())
-        keep = np.flatnonzero(good & ~small & (s >= self.params.low_score))
+        keep = np.flatnonzero(good & ~small & (s >= self.ct.low_score))
         return b[keep], s[keep], c[keep].astype(int), keep
 
     def update(self, xyxy, scores, class_ids) -> list[BoxTrack]:
@@ -223,7 +201,7 @@ class ByteTracker:
 
         Returns the confirmed tracks matched in this frame, sorted by id.
         """
-        p = self.params
+        p = self.ct
         boxes, sc, cls, rows = self._clean(xyxy, scores, class_ids)
         self._frame += 1
         self._counts["frames"] += 1
@@ -234,7 +212,7 @@ class ByteTracker:
             for i, t in enumerate(self._tracks):
                 if t.lost:
                     mean[i, 7] = 0.0  # a lost box keeps its size, as in ByteTrack
-            mean, cov = kf_predict(mean, np.stack([t.cov for t in self._tracks]), p.velocity_noise)
+            mean, cov = kf_predict(mean, np.stack([t.cov for t in self._tracks]), self.velocity_noise)
             for i, t in enumerate(self._tracks):
                 t.mean, t.cov = mean[i], cov[i]
 
@@ -271,13 +249,13 @@ class ByteTracker:
                 t.mean, t.cov = mean[k], cov[k]
                 t.record(float(sc[j]), int(cls[j]), int(rows[j]), frame)
 
-        dead |= {id(t) for t in self._tracks if t.lost and frame - t.last_frame > p.buffer_frames}
+        dead |= {id(t) for t in self._tracks if t.lost and frame - t.last_frame > self.buffer_frames}
         self._counts["tracks_removed"] += len(dead)
         self._tracks = [t for t in self._tracks if id(t) not in dead]
 
         born = high_left[sc[high_left] >= p.new_track_score]
         if len(born):
-            mean, cov = kf_initiate(_to_cxcyah(boxes[born]), p.velocity_noise)
+            mean, cov = kf_initiate(_to_cxcyah(boxes[born]), self.velocity_noise)
             for k, j in enumerate(born):
                 t = _Track(self._next_id, mean[k], cov[k], frame, confirmed=frame == 1)
                 t.record(float(sc[j]), int(cls[j]), int(rows[j]), frame)

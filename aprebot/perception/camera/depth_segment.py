@@ -21,21 +21,7 @@ import numpy as np
 
 from aprebot.core.frames import CameraIntrinsics
 
-__all__ = ["SegmentParams", "Segment", "Floor", "valid_depth", "choose_seed", "segment_box"]
-
-
-@dataclass(frozen=True)
-class SegmentParams:
-    depth_tol_m: float = 0.06       #: τ_depth between neighbouring pixels (m)
-    roi_grow: float = 0.1           #: the fill may leave the box by this share of its size per side
-    max_depth_span_m: float = 1.2   #: pixels deeper than seed + this are dropped (m)
-    seed_window: float = 0.3        #: the fallback seed's window, as a fraction of the box
-    min_pixels: int = 6             #: a smaller mask is no measurement
-
-    @staticmethod
-    def from_config(config) -> "SegmentParams":
-        c = config.camera_state
-        return SegmentParams(c.depth_tol_m, c.roi_grow, c.max_depth_span_m, c.seed_window, c.min_pixels)
+__all__ = ["Segment", "Floor", "valid_depth", "choose_seed", "segment_box"]
 
 
 @dataclass(frozen=True)
@@ -138,12 +124,13 @@ def choose_seed(depth_roi: np.ndarray, valid_roi: np.ndarray, centre: tuple[int,
     return (int(cols[k]), int(rows[k])), True
 
 
-def segment_box(depth_m: np.ndarray, xyxy, params: SegmentParams, floor: Floor | None = None) -> Segment | None:
+def segment_box(depth_m: np.ndarray, xyxy, cs, floor: Floor | None = None) -> Segment | None:
     """The depth-consistent mask of the object in box ``xyxy`` (x1, y1, x2, y2 px), or None when
-    the box is empty, has no depth, or the mask has fewer than ``params.min_pixels`` pixels;
-    pixels of the ``floor`` never join."""
+    the box is empty, has no depth, or the mask has fewer than ``min_pixels`` pixels; pixels of
+    the ``floor`` never join. Settings: the ``camera_state`` section ``cs`` (``depth_tol_m``,
+    ``roi_grow``, ``max_depth_span_m``, ``seed_window``, ``min_pixels``)."""
     height, width = depth_m.shape
-    bounds = _box_px(xyxy, width, height, params.roi_grow)
+    bounds = _box_px(xyxy, width, height, cs.roi_grow)
     if bounds is None or _box_px(xyxy, width, height) is None:
         return None
     x0, y0, xe, ye = bounds
@@ -155,20 +142,20 @@ def segment_box(depth_m: np.ndarray, xyxy, params: SegmentParams, floor: Floor |
     x1, y1, x2, y2 = (float(c) for c in xyxy)
     centre = (min(w - 1, max(0, int(round(0.5 * (x1 + x2))) - x0)),
               min(h - 1, max(0, int(round(0.5 * (y1 + y2))) - y0)))
-    seed = choose_seed(roi, valid, centre, params.seed_window, params.depth_tol_m)
+    seed = choose_seed(roi, valid, centre, cs.seed_window, cs.depth_tol_m)
     if seed is None:
         return None
     (su, sv), fallback = seed
     fill = np.where(valid, roi, np.float32(0.0))  # holes are walls of the mask, their value is moot
     mask = np.zeros((h + 2, w + 2), dtype=np.uint8)
     mask[1:-1, 1:-1][~valid] = 1  # non-zero mask pixels are never filled
-    tol = float(params.depth_tol_m)
+    tol = float(cs.depth_tol_m)
     cv2.floodFill(fill, mask, (su, sv), 0.0, tol, tol, 4 | cv2.FLOODFILL_MASK_ONLY | (255 << 8))
     inside = mask[1:-1, 1:-1] == 255
     seed_z = float(roi[sv, su])
-    inside &= roi <= seed_z + params.max_depth_span_m
+    inside &= roi <= seed_z + cs.max_depth_span_m
     rows, cols = np.nonzero(inside)
-    if rows.size < params.min_pixels:
+    if rows.size < cs.min_pixels:
         return None
     u, v = cols + x0, rows + y0
     # the object may go on beyond the region the fill had, or beyond the image where the box does

@@ -9,7 +9,7 @@ frame's time, and a reference point, radius and velocity per camera track
 (:mod:`aprebot.perception.camera.state`). :class:`~aprebot.perception.fusion.Fusion` binds
 camera tracks to LiDAR tracks; a bound camera track is reported in the camera list under the
 LiDAR id, so that while the camera has the target its state and T^C stand for the LiDAR's in the
-tree (design.md §2); that state is the two sensors' combined per axis of the camera's line of sight
+tree (docs/design.md §2); that state is the two sensors' combined per axis of the camera's line of sight
 (``fusion.per_axis``: the camera good across its ray, the LiDAR in range). The motion model
 follows the track's class (:class:`~aprebot.perception.camera.state.TrackMotion`): ballistic for
 a ball in the air, constant velocity for a stick's tip, smoothed differencing for a person.
@@ -38,11 +38,11 @@ import numpy as np
 from aprebot.core.log import get_logger
 from aprebot.core.messages import Perception, TrackSet
 from aprebot.perception.base import BadFrames, CameraBox, PerceptionModeError, PerceptionSource, register_mode
-from aprebot.perception.camera.bytetrack import ByteTracker, ByteTrackParams
-from aprebot.perception.camera.state import Measurement, MotionFit, MotionParams, StateParams, TrackMotion, measure
-from aprebot.perception.camera.depth_segment import Floor, SegmentParams, segment_box
-from aprebot.perception.fusion import (CameraObservation, Fusion, FusionParams, camera_only_id, camera_state_covariance,
-                                       fuse_per_axis, los_frame)
+from aprebot.perception.camera.bytetrack import ByteTracker
+from aprebot.perception.camera.state import Measurement, MotionFit, TrackMotion, measure, surface_offsets
+from aprebot.perception.camera.depth_segment import Floor, segment_box
+from aprebot.perception.fusion import (CameraObservation, Fusion, camera_only_id, camera_sigma, camera_state_covariance,
+                                       fuse_per_axis, lidar_sigma, los_frame)
 from aprebot.perception.lidar.pipeline import LidarPerception
 from aprebot.core.frames import LidarFrame, Odometry, RGBDFrame, SensorRig
 from aprebot.core.transforms import Transform
@@ -55,16 +55,16 @@ CAMERA_STAGES = ("detect", "track", "segment", "state")
 
 class CameraTrack:
     """One ByteTrack track lifted to 3-D: its latest measurement, motion model and class votes;
-    ``radius_gain`` is the weight of a new measurement in its running radius
-    (``camera_state.radius_gain``); ``origin`` (3,) m, W: the camera's optical centre when it was
-    last measured."""
+    ``cs`` is the ``camera_state`` section (its motion models' windows, and ``radius_gain``: the
+    weight of a new measurement in its running radius); ``origin`` (3,) m, W: the camera's
+    optical centre when it was last measured."""
 
-    def __init__(self, track_id: int, motion: MotionParams, t_s: float, radius_gain: float):
+    def __init__(self, track_id: int, cs, t_s: float):
         self.id = track_id
-        self.radius_gain = float(radius_gain)
+        self.radius_gain = float(cs.radius_gain)
         self.seen_s = float(t_s)  # time of the newest measurement (s), or of the track's start
         self.measured = 0  # 3-D measurements so far
-        self.motion = TrackMotion(motion)
+        self.motion = TrackMotion(cs)
         self.last: Measurement | None = None
         self.r_m = 0.0
         self.votes: dict[str, float] = {}
@@ -106,13 +106,11 @@ class CameraPipeline:
             detector = build_detector(config)
         self.detector = detector
         self.rig = rig
-        self.tracker = ByteTracker(ByteTrackParams.from_config(config))
-        self.segment = SegmentParams.from_config(config)
-        self.state = StateParams.from_config(config)
-        self.motion = MotionParams.from_config(config)
-        self.max_gap_s = config.camera_state.max_gap_s
-        self.hold_s = config.camera_state.hold_s
-        self.radius_gain = config.camera_state.radius_gain
+        self.tracker = ByteTracker(config.camera_tracking, config.camera.rate_hz)
+        self.cs = config.camera_state  # segmentation, 3-D measurement and motion models
+        self.offsets = surface_offsets(self.cs)
+        self.max_gap_s = self.cs.max_gap_s
+        self.hold_s = self.cs.hold_s
         self.tracks: dict[int, CameraTrack] = {}
         self.last_timing_ms: dict[str, float] = {}
         self.last_detections = None
@@ -131,9 +129,9 @@ class CameraPipeline:
         masks = []
         k = frame.intrinsics
         floor = Floor(world_from_camera.R, world_from_camera.t, k,
-                      ground_z_m + self.state.ground_clear_m)
+                      ground_z_m + self.cs.ground_clear_m)
         for b in boxes:
-            seg = segment_box(frame.depth_m, det.xyxy[b.det_index], self.segment, floor)
+            seg = segment_box(frame.depth_m, det.xyxy[b.det_index], self.cs, floor)
             masks.append(seg)
             if seg is None:
                 self.counts["masks_empty"] += 1
@@ -144,7 +142,7 @@ class CameraPipeline:
         for b, seg in zip(boxes, masks):
             tr = self.tracks.get(b.id)
             if tr is None:
-                tr = self.tracks[b.id] = CameraTrack(b.id, self.motion, frame.t_s, self.radius_gain)
+                tr = self.tracks[b.id] = CameraTrack(b.id, self.cs, frame.t_s)
                 self.counts["tracks"] += 1
             tr.xyxy = np.asarray(det.xyxy[b.det_index], dtype=float)
             if seg is None:
@@ -153,7 +151,7 @@ class CameraPipeline:
                 self.counts["masks_at_side"] += 1
                 continue
             m = measure(seg, det.label[b.det_index], frame.t_s, frame.intrinsics, world_from_camera,
-                        ground_z_m, self.state)
+                        ground_z_m, self.cs, self.offsets)
             if m is None:
                 continue
             tr.add(m, float(det.score[b.det_index]), ground_z_m)
@@ -189,7 +187,7 @@ class LidarCameraPerception(PerceptionSource):
     def __init__(self, config, rig: SensorRig, detector=None):
         self.lidar = LidarPerception(config, rig)
         self.camera = CameraPipeline(config, rig, detector)
-        self.fusion = Fusion(FusionParams.from_config(config))
+        self.fusion = Fusion(config.fusion, config.camera.rate_hz)
         self.rig = rig
         self.max_frame_age_s = config.lidar_tracking.max_frame_age_s
         self.base_height_m = config.lidar_tracking.base_height_m
@@ -258,10 +256,10 @@ class LidarCameraPerception(PerceptionSource):
         (when ``fusion.camera_only``)."""
         ids, ps, vs, rs, labels = [], [], [], [], []
         hold = self.camera.hold_s
-        prm = self.fusion.params
+        fs = self.fusion.fs
 
         def add(track_id, tr, row=None):
-            p, v = tr.state(t_s) if row is None or not prm.per_axis else self._fused(t_s, tr, lidar, row)
+            p, v = tr.state(t_s) if row is None or not fs.per_axis else self._fused(t_s, tr, lidar, row)
             ids.append(track_id)
             ps.append(p)
             vs.append(v)
@@ -274,10 +272,10 @@ class LidarCameraPerception(PerceptionSource):
             if tr is None or tr.last is None or lid in ids or t_s - tr.last.t_s > hold:
                 continue
             add(lid, tr, lidar.index_of(lid))
-        if prm.camera_only:
+        if fs.camera_only:
             for cid in sorted(self.camera.tracks):
                 tr = self.camera.tracks[cid]
-                if (cid in bound or tr.last is None or tr.measured < prm.camera_only_min_frames
+                if (cid in bound or tr.last is None or tr.measured < self.fusion.camera_only_min_frames
                         or t_s - tr.last.t_s > hold):
                     continue
                 p, _ = tr.state(t_s)
@@ -294,17 +292,17 @@ class LidarCameraPerception(PerceptionSource):
         fit and ``fusion``'s camera σ, the LiDAR's from ``fusion``'s LiDAR σ. A stick keeps the
         camera's position (its tip; the LiDAR's is the shaft's centre), a height the camera did
         not measure is the LiDAR's, a person's vertical velocity is 0."""
-        noise = self.fusion.params.noise
+        fs = self.fusion.fs
         fit = tr.fit()
         p_c, v_c, _, _ = fit.at(t_s)
         ray = p_c - tr.origin
         d = float(np.linalg.norm(ray))
         R = los_frame(ray)
-        var_p, var_v = camera_state_covariance(fit, t_s, noise.camera_sigma(d), noise.unknown_velocity_m_s)
+        var_p, var_v = camera_state_covariance(fit, t_s, camera_sigma(fs, d), fs.unknown_velocity_m_s)
         if not tr.last.z_measured:
             var_p[2] = np.inf
-        lp = noise.lidar_sigma(d) ** 2
-        lv = np.full(3, noise.lidar_velocity_m_s ** 2)
+        lp = lidar_sigma(fs, d) ** 2
+        lv = np.full(3, fs.lidar_velocity_m_s ** 2)
         label = tr.label
         p = p_c if label == "stick" else fuse_per_axis(p_c, var_p, lidar.p[row], lp, R)[0]
         v = fuse_per_axis(v_c, var_v, lidar.v[row], lv, R)[0]

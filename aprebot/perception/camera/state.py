@@ -12,9 +12,9 @@ across the line of sight (a stick: half its height; a ball: both), from the spre
 in the world frame W (m), velocities m/s, times s.
 
 Motion per class (:class:`TrackMotion`): a ball in the air follows the ballistic model, gravity
-known (:data:`G_M_S2` along −z of W), fitted by least squares to its measurements since it last
-touched the ground (:class:`BallisticFit`; a bounce, seen or predicted by the fit crossing the
-floor, restarts it from the contact point); a stick's tip a constant-velocity fit
+known (:data:`~aprebot.core.physics.GRAVITY_M_S2` along −z of W), fitted by least squares to its
+measurements since it last touched the ground (:class:`BallisticFit`; a bounce, seen or predicted
+by the fit crossing the floor, restarts it from the contact point); a stick's tip a constant-velocity fit
 (:class:`ConstantVelocityFit`); a person smoothed differencing (:class:`VelocityEstimator`).
 Each fit gives, besides the state, the factors that turn the measurement covariance into the
 covariance of its position and velocity (:class:`MotionFit`), which the fusion with the LiDAR
@@ -25,18 +25,18 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
+from aprebot.core.physics import GRAVITY_M_S2
 from aprebot.perception.camera.depth_segment import Segment
 from aprebot.core.frames import CameraIntrinsics
 from aprebot.core.transforms import Transform
 
-__all__ = ["StateParams", "MotionParams", "Measurement", "measure", "MotionFit", "VelocityEstimator", "BallisticFit",
-           "ConstantVelocityFit", "TrackMotion", "line_fit", "G_M_S2"]
+__all__ = ["surface_offsets", "Measurement", "measure", "MotionFit", "VelocityEstimator", "BallisticFit",
+           "ConstantVelocityFit", "TrackMotion", "line_fit"]
 
-G_M_S2 = 9.81  #: gravity (m/s², along −z of W)
 _DEFAULT_OFFSET = 0.5  # k for a label with no surface_offset entry
 _LAUNCH_SEED_S = 0.1  # a ball's last ground measurement at most this long (s) before its first airborne one starts its arc
 _MIN_AFTER_BOUNCE = 0.25  # a predicted bounce restarts the arc once the new point is this share of the frame gap past it
@@ -57,24 +57,10 @@ def parse_label_values(entries, what: str) -> dict[str, float]:
     return out
 
 
-@dataclass(frozen=True)
-class StateParams:
-    ground_clear_m: float = 0.04
-    max_points: int = 3000
-    min_points: int = 6
-    surface_offset: dict = field(default_factory=lambda: {"human": 0.785, "ball": 0.667, "stick": 0.0})
-    human_reference_fraction: float = 0.53
-    human_reference_height_m: float = 0.9
-    radius_pad_m: float = 0.0
-    velocity_window_s: float = 0.3
-
-    @staticmethod
-    def from_config(config) -> "StateParams":
-        c = config.camera_state
-        return StateParams(c.ground_clear_m, c.max_points, c.min_pixels,
-                           parse_label_values(c.surface_offset, "camera_state.surface_offset"),
-                           c.human_reference_fraction, c.human_reference_height_m, c.radius_pad_m,
-                           c.velocity_window_s)
+def surface_offsets(cs) -> dict[str, float]:
+    """{label: k} from ``camera_state.surface_offset`` (``cs``: that section): the centre lies k·r
+    behind the mean of the seen surface; ValueError naming a malformed entry."""
+    return parse_label_values(cs.surface_offset, "camera_state.surface_offset")
 
 
 @dataclass(frozen=True)
@@ -144,15 +130,17 @@ def tangent_fit(rel: np.ndarray, half_px_rad: float) -> tuple[np.ndarray, float]
 
 
 def measure(seg: Segment, label: str, t_s: float, intrinsics: CameraIntrinsics, world_from_camera: Transform,
-            ground_z_m: float, params: StateParams) -> Measurement | None:
+            ground_z_m: float, cs, offsets: dict[str, float]) -> Measurement | None:
     """The 3-D measurement of the mask ``seg`` of an object labelled ``label``, seen at ``t_s`` by
     the camera at pose ``world_from_camera`` (W ← optical frame), or None when too few of its
-    points stand clear of the ground at ``ground_z_m`` (m, W)."""
+    points (fewer than ``min_pixels``) stand ``ground_clear_m`` clear of the ground at
+    ``ground_z_m`` (m, W). Settings: the ``camera_state`` section ``cs``, and its surface offsets
+    by label, ``offsets`` (:func:`surface_offsets`)."""
     n = len(seg)
-    idx = np.linspace(0, n - 1, params.max_points).astype(np.int64) if n > params.max_points else slice(None)
+    idx = np.linspace(0, n - 1, cs.max_points).astype(np.int64) if n > cs.max_points else slice(None)
     pw = world_from_camera.apply(intrinsics.backproject(seg.u[idx], seg.v[idx], seg.z[idx]))
-    pw = pw[pw[:, 2] > ground_z_m + params.ground_clear_m]
-    if pw.shape[0] < params.min_points:
+    pw = pw[pw[:, 2] > ground_z_m + cs.ground_clear_m]
+    if pw.shape[0] < cs.min_pixels:
         return None
     cam = world_from_camera.t
     centroid = pw.mean(axis=0)
@@ -168,8 +156,8 @@ def measure(seg: Segment, label: str, t_s: float, intrinsics: CameraIntrinsics, 
     def var_z() -> float:
         return float(np.var(pw[:, 2]))
 
-    k = params.surface_offset.get(label, _DEFAULT_OFFSET)
-    pad = params.radius_pad_m
+    k = offsets.get(label, _DEFAULT_OFFSET)
+    pad = cs.radius_pad_m
     half_px = 0.5 / intrinsics.fx
     z_measured, airborne = True, False
     if label == "stick":
@@ -195,10 +183,10 @@ def measure(seg: Segment, label: str, t_s: float, intrinsics: CameraIntrinsics, 
             p[:2], r = cam[:2] + fit[0], fit[1] + pad
         if seg.touches[1]:  # the head is above the image: the height is the class's prior
             z_measured = False
-            p[2] = ground_z_m + params.human_reference_height_m
+            p[2] = ground_z_m + cs.human_reference_height_m
         else:
             top = float(np.quantile(pw[:, 2], 0.99)) if pw.shape[0] >= 10 else float(pw[:, 2].max())
-            p[2] = ground_z_m + params.human_reference_fraction * (top - ground_z_m)
+            p[2] = ground_z_m + cs.human_reference_fraction * (top - ground_z_m)
     return Measurement(float(t_s), p, float(r), label, z_measured, airborne, int(pw.shape[0]))
 
 
@@ -240,7 +228,7 @@ class VelocityEstimator:
             return np.zeros(3)
         v = (tc @ (p - p.mean(axis=0))) / denom
         if all(self._ballistic):  # z + g t²/2 is linear in t: its slope is v_z at t = 0 (the newest)
-            y = p[:, 2] + 0.5 * G_M_S2 * t * t
+            y = p[:, 2] + 0.5 * GRAVITY_M_S2 * t * t
             v[2] = float(tc @ (y - y.mean())) / denom
         return v
 
@@ -270,21 +258,6 @@ class VelocityEstimator:
 
 
 @dataclass(frozen=True)
-class MotionParams:
-    """Track-model windows (s) and the ballistic fit's restart gate (m), from ``camera_state``."""
-
-    velocity_window_s: float = 0.3  # people: smoothed differencing
-    ballistic_window_s: float = 0.5  # a ball in the air: ballistic least squares
-    stick_window_s: float = 0.2  # a stick's tip (and a ball on the ground): constant velocity
-    ballistic_gate_m: float = 0.4  # a ball measured farther than this from its fit's prediction restarts it
-
-    @staticmethod
-    def from_config(config) -> "MotionParams":
-        c = config.camera_state
-        return MotionParams(c.velocity_window_s, c.ballistic_window_s, c.stick_window_s, c.ballistic_gate_m)
-
-
-@dataclass(frozen=True)
 class MotionFit:
     """A track's motion at ``t_s`` (its newest measurement): position ``p`` (3,) m and velocity
     ``v`` (3,) m/s in W, ``ballistic`` when it extrapolates under gravity. ``c_pp``, ``c_pv``
@@ -307,8 +280,8 @@ class MotionFit:
         p = self.p + self.v * dt
         v = self.v.copy()
         if self.ballistic:
-            p[2] -= 0.5 * G_M_S2 * dt * dt
-            v[2] -= G_M_S2 * dt
+            p[2] -= 0.5 * GRAVITY_M_S2 * dt * dt
+            v[2] -= GRAVITY_M_S2 * dt
         if math.isinf(self.c_vv):
             return p, v, (self.c_pp if dt == 0 else math.inf), math.inf
         return p, v, self.c_pp + 2 * self.c_pv * dt + self.c_vv * dt * dt, self.c_vv
@@ -424,7 +397,7 @@ class BallisticFit:
             return None
         z0 = float(f.p[2]) - radius_m - ground_z_m
         vz = float(f.v[2])
-        tc = (vz + math.sqrt(max(vz * vz + 2 * G_M_S2 * max(z0, 0.0), 0.0))) / G_M_S2
+        tc = (vz + math.sqrt(max(vz * vz + 2 * GRAVITY_M_S2 * max(z0, 0.0), 0.0))) / GRAVITY_M_S2
         p, _, _, _ = f.at(f.t_s + tc)
         p[2] = ground_z_m + radius_m
         return f.t_s + tc, p
@@ -504,7 +477,7 @@ class BallisticFit:
         p = np.array(self._p)
         tau = t - t[-1]
         y = p.copy()
-        y[:, 2] += 0.5 * G_M_S2 * tau * tau  # z + g τ²/2 is linear in τ
+        y[:, 2] += 0.5 * GRAVITY_M_S2 * tau * tau  # z + g τ²/2 is linear in τ
         a, b, c_aa, c_ab, c_bb = line_fit(t, y)
         if math.isinf(c_bb):  # one measurement: the position it gives, the velocity not known
             return MotionFit(float(t[-1]), p[-1].copy(), self._last_v.copy(), True, 1.0, 0.0, math.inf)
@@ -525,13 +498,13 @@ class BallisticFit:
 class TrackMotion:
     """All three models fed with every measurement of a camera track; :meth:`fit` answers with the
     one of its class: ball → :class:`BallisticFit`, stick → :class:`ConstantVelocityFit`, a person
-    or anything else → :class:`VelocityEstimator` (v_z = 0 for a person)."""
+    or anything else → :class:`VelocityEstimator` (v_z = 0 for a person). Settings: the
+    ``camera_state`` section ``cs`` (its ``*_window_s`` and ``ballistic_gate_m``)."""
 
-    def __init__(self, params: MotionParams):
-        self.params = params
-        self.ball = BallisticFit(params.ballistic_window_s, params.ballistic_gate_m, params.stick_window_s)
-        self.stick = ConstantVelocityFit(params.stick_window_s)
-        self.person = VelocityEstimator(params.velocity_window_s)
+    def __init__(self, cs):
+        self.ball = BallisticFit(cs.ballistic_window_s, cs.ballistic_gate_m, cs.stick_window_s)
+        self.stick = ConstantVelocityFit(cs.stick_window_s)
+        self.person = VelocityEstimator(cs.velocity_window_s)
         self._last: tuple[float, np.ndarray] | None = None
 
     def add(self, t_s: float, p, airborne: bool = False, radius_m: float = 0.0, ground_z_m: float | None = None) -> None:

@@ -5,30 +5,30 @@ the ground (a thrown ball) and an along-axis fit of a pole's reported end (a pok
 centroids its clusters are made of, W frame, m, each with its mean time, s; a point no newer than
 the newest one taken is a repeat of the sliding window and is skipped) and fits
 
-    p(t) = p0 + v·(t − t0) − ½·g·(t − t0)²·ẑ        (g = :data:`G_M_S2` known)
+    p(t) = p0 + v·(t − t0) − ½·g·(t − t0)²·ẑ        (g known: core.physics.GRAVITY_M_S2)
 
-by weighted least squares, t0 the newest burst's mean time. A detection's new points come in
-bursts (the scan pattern crosses a small object for a few ms every 30–100 ms); each burst b is one
-row: its mean point at its mean time, modelled as p(t̄_b) + b_b + ē_b, where b_b
-(σ_b = ``centroid_sigma_m``) is the error of the burst as a whole (which part of the surface the
-pattern hit) and ē_b the mean of its n_b points' scatter (σ_e = ``point_sigma_m`` each): weight
-n_b / (σ_e² + n_b·σ_b²), both σ widened by the points' own scatter about their bursts' means where
-that is wider than σ_e (a larger object seen in part). The spread of stamps within a burst is not
-used for the velocity (which part of the surface is hit correlates with time there). Rows are kept
-as sums (a fit costs O(rows)); the three axes share one 2×2 normal matrix. The fit's χ² (3 per
-row, 6 parameters) must stay within ``max_chi2`` per degree of freedom; when it does not, the
-bounce prior is dropped, then every detection but the newest (a ball held, then thrown; a bounce
-the fit did not see coming), and the fit needs three detections again. A constant-velocity fit
-of the same rows is kept beside it: until the track is a fast mover that one leads, the ballistic
-one taken only when its χ² is lower by more than ``cv_margin`` (a hand moved, a stick's fragment,
-a box on a shelf do not fall); a fast mover's fit is ballistic unless the other's χ² is lower by
-that much.
+by weighted least squares, t0 the newest burst's mean time. A detection's new points come in bursts
+(the scan pattern crosses a small object for a few ms every 30–100 ms); each burst b is one row: its
+mean point at its mean time, modelled as p(t̄_b) + b_b + ē_b, where b_b (σ_b =
+``ballistic_centroid_sigma_m``) is the error of the burst as a whole (which part of the surface the
+pattern hit) and ē_b the mean of its n_b points' scatter (σ_e = ``ballistic_point_sigma_m`` each):
+weight n_b / (σ_e² + n_b·σ_b²), both σ widened by the points' own scatter about their bursts' means
+where that is wider than σ_e (a larger object seen in part). The spread of stamps within a burst is
+not used for the velocity (which part of the surface is hit correlates with time there). Rows are
+kept as sums (a fit costs O(rows)); the three axes share one 2×2 normal matrix. The fit's χ² (3 per
+row, 6 parameters) must stay within ``ballistic_max_chi2`` per degree of freedom; when it does not,
+the bounce prior is dropped, then every detection but the newest (a ball held, then thrown; a bounce
+the fit did not see coming), and the fit needs three detections again. A constant-velocity fit of
+the same rows is kept beside it: until the track is a fast mover that one leads, the ballistic one
+taken only when its χ² is lower by more than ``ballistic_cv_margin`` (a hand moved, a stick's
+fragment, a box on a shelf do not fall); a fast mover's fit is ballistic unless the other's χ² is
+lower by that much.
 
 Through a bounce: when the fit's centre (the points' fit plus the track's centre offset) reaches
 floor + radius before a new detection, the fit restarts at the contact time t_b with the prior
 p(t_b), v(t_b) = (vx, vy, −e·vz_impact) (σ ``bounce_pos_sigma_m``, ``bounce_vel_sigma_m_s``): a
-prior that weighs as much as a few detections, so it leads while the post-bounce points are few.
-A bounce slower than ``min_bounce_m_s`` ends the fit (the ball rolls on).
+prior that weighs as much as a few detections, so it leads while the post-bounce points are few. A
+bounce slower than ``bounce_min_speed_m_s`` ends the fit (the ball rolls on).
 
 :class:`TrackFits` holds a track's fits and decides which one a detection feeds, and whether the
 track is a fast mover (:meth:`TrackFits.fast`).
@@ -37,66 +37,20 @@ track is a fast mover (:meth:`TrackFits.fast`).
 over its recent detections and fits the end's position along the axis against its time: a poke
 moves along its shaft, so its velocity is that slope times the axis, without the sideways jitter of
 the nearest point.
+
+Each class takes ``lt``, the config's ``lidar_tracking`` section, and reads its settings from it
+(the settings named here are its keys).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 
-__all__ = ["G_M_S2", "FitParams", "TrackFits", "BallisticFit", "PoleFit", "nearest_within", "same_object"]
+from aprebot.core.physics import GRAVITY_M_S2
 
-G_M_S2 = 9.81  # gravity (m/s²), along −z of W
+__all__ = ["TrackFits", "BallisticFit", "PoleFit", "nearest_within", "same_object"]
+
 _NEW_S = 1e-6  # a point this little newer than the newest taken is no new point
-
-
-@dataclass(frozen=True)
-class FitParams:
-    """The fits' settings (``lidar_tracking``, :meth:`from_tracker`; units in the names)."""
-
-    window_s: float           # detections older than this before the newest are dropped
-    burst_gap_s: float        # a detection's points split into bursts at gaps of this in their stamps
-    max_detections: int       # at most this many rows kept per fit
-    point_sigma_m: float      # σ_e: scatter of a point about its burst's mean
-    centroid_sigma_m: float   # σ_b: error of a burst's mean as a whole
-    min_span_s: float         # a fit is usable once its rows' mean times span this
-    max_chi2: float           # ... and its χ² per degree of freedom is at most this
-    cv_margin: float          # a constant-velocity fit with a χ² lower by more than this is taken instead
-    max_size_m: float         # new points spanning more than this are no compact mover
-    person_height_m: float    # a track that had a box this tall is a person (never a ball or a pole)
-    restitution: float        # vertical velocity kept (reversed) at a bounce
-    bounce_pos_sigma_m: float
-    bounce_vel_sigma_m_s: float
-    min_bounce_m_s: float     # a slower bounce ends the fit
-    pole_window_s: float      # a pole's points older than this before the newest are dropped
-    pole_tip_sigma_m: float   # σ of a pole end's position along its axis
-    pole_sigma_margin: float  # a pole speed under this many σ is reported as 0
-    pole_max_turn_rad: float  # an axis turned more than this from the last restarts the pole's fit
-    pole_max_speed_m_s: float  # an end that stepped along the axis faster than this restarts it
-    fast_speed_m_s: float     # the fast-mover test (:meth:`TrackFits.fast`)
-    fast_sigma_margin: float
-    fast_sigma_margin_alone: float
-    fast_min_detections: int
-    fast_split_detections: int
-    fast_split_min_points: int
-    fast_min_span_s: float
-    fast_max_radius_m: float
-    fast_away_cos: float
-    fast_split_clearance_m: float
-    fast_max_chi2: float
-
-    @staticmethod
-    def from_tracker(tp) -> "FitParams":
-        """From :class:`~aprebot.perception.lidar.tracker.TrackerParams` ``tp``."""
-        return FitParams(
-            tp.ballistic_window_s, tp.ballistic_burst_gap_s, tp.ballistic_max_detections, tp.ballistic_point_sigma_m,
-            tp.ballistic_centroid_sigma_m, tp.ballistic_min_span_s, tp.ballistic_max_chi2, tp.ballistic_cv_margin,
-            tp.ballistic_max_size_m, tp.fast_parent_min_height_m, tp.bounce_restitution, tp.bounce_pos_sigma_m,
-            tp.bounce_vel_sigma_m_s, tp.bounce_min_speed_m_s, tp.pole_window_s, tp.pole_tip_sigma_m,
-            tp.pole_sigma_margin, float(np.radians(tp.pole_max_turn_deg)), tp.pole_max_speed_m_s, tp.fast_speed_m_s, tp.fast_sigma_margin, tp.fast_sigma_margin_alone,
-            tp.fast_min_detections, tp.fast_split_detections, tp.fast_split_min_points, tp.fast_min_span_s, tp.fast_max_radius_m,
-            tp.fast_away_cos, tp.fast_split_clearance_m, tp.fast_max_chi2)
 
 
 class TrackFits:
@@ -105,8 +59,8 @@ class TrackFits:
     tallest box), ``was_pole`` (it had an elongated detection), ``parent_xy`` (2,) m, W: the
     centre of the person-sized track it was born beside (NaN: none)."""
 
-    def __init__(self, fp: FitParams, parent_xy: np.ndarray):
-        self.fp = fp
+    def __init__(self, lt, parent_xy: np.ndarray):
+        self.lt = lt
         self.ball: BallisticFit | None = None
         self.pole: PoleFit | None = None
         self.max_h = 0.0
@@ -117,19 +71,19 @@ class TrackFits:
         """Take detection ``di`` of ``det`` (:class:`~aprebot.perception.lidar.frontend.Clusters`).
         A track that had an elongated detection and never a person-sized box is a pole: its points
         go to the along-axis fit. Otherwise the new points of a cluster off the ground, spanning at
-        most ``max_size_m``, go to the ballistic fit (which only a compact cluster off the ground
+        most ``ballistic_max_size_m``, go to the ballistic fit (which only a compact cluster off the ground
         starts, on a track never person-sized: a person seen in part is no ball), after checking it
         for a bounce (``floor_z_m``, the track's ``radius_m`` and centre offset ``offset_z_m``, m)
         since its last point; a compact cluster reaching the ground (a ball at its bounce: the
         ground cut hides its lower half) only checks for the bounce; anything else ends it."""
-        fp = self.fp
+        lt = self.lt
         self.max_h = max(self.max_h, float(det.box_max[di, 2] - det.box_min[di, 2]))
         self.was_pole |= bool(det.elongated[di])
-        small = self.max_h < fp.person_height_m
+        small = self.max_h < lt.fast_parent_min_height_m
         pts, times = det.members(di)
         if self.was_pole and small:  # a stick, seen whole or as a fragment
             self.ball = None
-            self.pole = self.pole if self.pole is not None else PoleFit(fp)
+            self.pole = self.pole if self.pole is not None else PoleFit(lt)
             self.pole.add(pts, times, det.axis[di] if det.elongated[di] else None)
             return
         self.pole = None
@@ -145,15 +99,15 @@ class TrackFits:
         if not new.any():
             return
         q, tq = pts[new], times[new]
-        if float(np.max(np.ptp(q, axis=0))) > fp.max_size_m:
+        if float(np.max(np.ptp(q, axis=0))) > lt.ballistic_max_size_m:
             self.ball = None
             return
         if fit is not None and fit.bounce(float(tq.min()), floor_z_m, radius_m, offset_z_m) == 2:
             fit = None
         if fit is None and det.airborne[di] and small and not self.was_pole:
-            fit = BallisticFit(fp)
+            fit = BallisticFit(lt)
         if fit is not None:
-            held = fit.n >= 2 and not fit.prefer_fall and fit.speed_both < fp.fast_speed_m_s
+            held = fit.n >= 2 and not fit.prefer_fall and fit.speed_both < lt.fast_speed_m_s
             fit.add(q, tq)
             if held and fit.restarted and fit.n == 1 and np.all(np.isfinite(self.parent_xy)):
                 fit.restarted = False  # a thing held beside a person, then thrown: the throw restarted it
@@ -185,7 +139,7 @@ class TrackFits:
         pole = self.pole
         if pole is not None and not pole.valid and pole.restarts == 0:
             return np.r_[float(pole.seed_v[:2] @ pole.axis) * pole.axis, 0.0]
-        if pole is None or not pole.valid or abs(pole.speed) < self.fp.pole_sigma_margin * pole.sigma:
+        if pole is None or not pole.valid or abs(pole.speed) < self.lt.pole_sigma_margin * pole.sigma:
             return np.zeros(3)
         return np.array([pole.speed * pole.axis[0], pole.speed * pole.axis[1], 0.0])
 
@@ -203,20 +157,20 @@ class TrackFits:
         ``fast_split_detections`` and a margin of
         ``fast_sigma_margin`` (a ball leaving the thrower's hand). A fast mover's fit is
         ballistic from then on (``prefer_fall``)."""
-        fp, fit = self.fp, self.ball
-        if fit is None or not fit.valid or fit.span_s < fp.fast_min_span_s or radius_m > fp.fast_max_radius_m:
+        lt, fit = self.lt, self.ball
+        if fit is None or not fit.valid or fit.span_s < lt.fast_min_span_s or radius_m > lt.fast_max_radius_m:
             return False
-        if fit.dof > 0 and fit.chi2 > fp.fast_max_chi2 * fit.dof:
+        if fit.dof > 0 and fit.chi2 > lt.fast_max_chi2 * fit.dof:
             return False
         v = fit.v
         d = fit.p[:2] + np.asarray(offset_xy_m)[:2] - self.parent_xy
         dist = float(np.hypot(d[0], d[1])) if np.all(np.isfinite(d)) else 0.0
-        away = float(v[:2] @ d) >= fp.fast_away_cos * float(np.hypot(v[0], v[1])) * dist
-        split = dist >= fp.fast_split_clearance_m and away and fit.points >= fp.fast_split_min_points
-        need, margin = (fp.fast_split_detections, fp.fast_sigma_margin) if split else \
-            (fp.fast_min_detections, fp.fast_sigma_margin_alone)
+        away = float(v[:2] @ d) >= lt.fast_away_cos * float(np.hypot(v[0], v[1])) * dist
+        split = dist >= lt.fast_split_clearance_m and away and fit.points >= lt.fast_split_min_points
+        need, margin = (lt.fast_split_detections, lt.fast_sigma_margin) if split else \
+            (lt.fast_min_detections, lt.fast_sigma_margin_alone)
         # fast by either model (gravity forced on a still box makes it "fall" at g·T/2)
-        if fit.n < need or fit.speed_both - margin * fit.sigma_eff < fp.fast_speed_m_s:
+        if fit.n < need or fit.speed_both - margin * fit.sigma_eff < lt.fast_speed_m_s:
             return False
         if not fit.prefer_fall:  # a fast mover off the ground is falling: refit with gravity leading
             fit.prefer_fall = True
@@ -231,8 +185,8 @@ class BallisticFit:
     m and ``v`` (3,) m/s at ``t_ref`` s (the newest burst's mean time), ``sigma_v`` m/s (per
     axis), ``n`` detections (each one or more bursts), ``span_s`` s (its bursts' mean times)."""
 
-    def __init__(self, fp: FitParams):
-        self.fp = fp
+    def __init__(self, lt):
+        self.lt = lt
         # per burst: t̄ s, n, Σ(t − t̄)² s², p̄ (3) m, detection number, Σ|p − p̄|² m²
         self._rows: list[np.ndarray] = []
         self._added = 0  # detections taken
@@ -276,15 +230,15 @@ class BallisticFit:
 
     def add(self, pts: np.ndarray, times: np.ndarray) -> bool:
         """Take a detection's points (k, 3) m with their stamps (k,) s (its repeats skipped), one
-        row per burst (runs of stamps with no gap of ``burst_gap_s``: the scan pattern crosses a
-        small object in bursts), and refit; False when it brought no new point."""
+        row per burst (runs of stamps with no gap of ``ballistic_burst_gap_s``: the scan pattern
+        crosses a small object in bursts), and refit; False when it brought no new point."""
         new = self.new_points(times)
         if not new.any():
             return False
         p, t = np.asarray(pts, dtype=float)[new], np.asarray(times, dtype=float)[new]
         order = np.argsort(t, kind="stable")
         p, t = p[order], t[order]
-        cuts = np.flatnonzero(np.diff(t) >= self.fp.burst_gap_s) + 1
+        cuts = np.flatnonzero(np.diff(t) >= self.lt.ballistic_burst_gap_s) + 1
         for a, b in zip(np.r_[0, cuts], np.r_[cuts, t.size]):
             tb, pb = t[a:b], p[a:b]
             tm = float(tb.mean())
@@ -294,10 +248,11 @@ class BallisticFit:
         self.t_newest = max(self.t_newest, float(t[-1]))
         self._added += 1
         tm = float(self._rows[-1][0])
-        fp = self.fp
-        while len(self._rows) > 2 and (self._rows[0][0] < tm - fp.window_s or len(self._rows) > fp.max_detections):
+        lt = self.lt
+        while len(self._rows) > 2 and (self._rows[0][0] < tm - lt.ballistic_window_s
+                                      or len(self._rows) > lt.ballistic_max_detections):
             self._rows.pop(0)  # (a detection's oldest bursts may go before its newest)
-        if self.prior is not None and self.prior[0] < tm - fp.window_s:
+        if self.prior is not None and self.prior[0] < tm - lt.ballistic_window_s:
             self.prior = None
         self._solve()
         return True
@@ -305,7 +260,7 @@ class BallisticFit:
     def at(self, t_s: float) -> tuple[np.ndarray, np.ndarray]:
         """The fit's position (3,) m and velocity (3,) m/s at ``t_s`` s (free flight, no bounce)."""
         tau = t_s - self.t_ref
-        g = G_M_S2 if self.falls else 0.0
+        g = GRAVITY_M_S2 if self.falls else 0.0
         p = self.p + self.v * tau
         p[2] -= 0.5 * g * tau * tau
         v = self.v.copy()
@@ -318,7 +273,7 @@ class BallisticFit:
         restarted from the bounce prior, 2 yes and the bounce is too slow (the fit is cleared)."""
         if not self.valid or not self.falls or floor_z_m is None or not np.isfinite(self.t_ref):
             return 0
-        g = G_M_S2
+        g = GRAVITY_M_S2
         h = float(self.p[2] + offset_z_m - (floor_z_m + radius_m))  # centre above contact (m)
         vz = float(self.v[2])
         if h < 0.0 and vz >= 0.0:
@@ -326,10 +281,10 @@ class BallisticFit:
         tau = (vz + np.sqrt(vz * vz + 2.0 * g * max(h, 0.0))) / g
         if self.t_ref + tau > t_new:
             return 0
-        v_after = -self.fp.restitution * (vz - g * tau)
+        v_after = -self.lt.bounce_restitution * (vz - g * tau)
         self._rows.clear()
         self.restarted = False
-        if v_after < self.fp.min_bounce_m_s:
+        if v_after < self.lt.bounce_min_speed_m_s:
             self.prior = None
             self.valid = False
             return 2
@@ -349,7 +304,7 @@ class BallisticFit:
     def _lsq(self, g: float) -> tuple | None:
         """Solve the normal equations over the kept detections (and the prior) with gravity ``g``
         (m/s²): (t_ref s, p (3,) m, v (3,) m/s, σ_v m/s, χ², degrees of freedom); None when singular."""
-        fp = self.fp
+        lt = self.lt
         R = np.asarray(self._rows).reshape(-1, 8)
         k = R.shape[0]
         t_ref = float(R[-1, 0]) if k else float(self.prior[0])
@@ -357,8 +312,8 @@ class BallisticFit:
         # the points' own scatter about their bursts' means, where it is wider than a ball's, widens
         # both σ (a larger object's partial views: a box on a shelf, a person's part)
         dof_pts = 3.0 * float(np.sum(n - 1))
-        scale2 = max(1.0, float(R[:, 7].sum()) / dof_pts / fp.point_sigma_m ** 2) if dof_pts >= 6 else 1.0
-        se2, sb2 = scale2 * fp.point_sigma_m ** 2, scale2 * fp.centroid_sigma_m ** 2
+        scale2 = max(1.0, float(R[:, 7].sum()) / dof_pts / lt.ballistic_point_sigma_m ** 2) if dof_pts >= 6 else 1.0
+        se2, sb2 = scale2 * lt.ballistic_point_sigma_m ** 2, scale2 * lt.ballistic_centroid_sigma_m ** 2
         W = n / (se2 + n * sb2)
         y = R[:, 3:6].copy()
         y[:, 2] += 0.5 * g * (tau * tau + stt / n)  # the mean of ½·g·τ² over the burst's points
@@ -366,7 +321,7 @@ class BallisticFit:
         b0, b1 = W @ y, (W * tau) @ y
         if self.prior is not None:
             tb = self.prior[0] - t_ref
-            wp, wv = fp.bounce_pos_sigma_m ** -2, fp.bounce_vel_sigma_m_s ** -2
+            wp, wv = lt.bounce_pos_sigma_m ** -2, lt.bounce_vel_sigma_m_s ** -2
             yp, yv = self.prior[1].copy(), self.prior[2].copy()
             yp[2] += 0.5 * g * tb * tb
             yv[2] += g * tb
@@ -389,27 +344,27 @@ class BallisticFit:
     def _solve(self) -> None:
         """Fit with gravity and without (a constant-velocity path: a stick's fragment, a hand) and
         keep the leading one (the ballistic one once ``prefer_fall``, else the other) unless the
-        other's χ² is lower by more than ``cv_margin``; while its χ² is too large for its degrees
-        of freedom drop the bounce prior, then all but the newest detection; set ``valid``."""
-        fp = self.fp
+        other's χ² is lower by more than ``ballistic_cv_margin``; while its χ² is too large for its
+        degrees of freedom drop the bounce prior, then all but the newest detection; set ``valid``."""
+        lt = self.lt
         self.valid = False
         if not self._rows and self.prior is None:
             return
         while True:
-            fall = self._lsq(G_M_S2)
+            fall = self._lsq(GRAVITY_M_S2)
             if fall is None:
                 return
             flat = self._lsq(0.0) if self.prior is None else None
             if flat is None:
                 self.falls = True
             elif self.prefer_fall:  # a fast mover off the ground falls unless it clearly does not
-                self.falls = not flat[4] < fall[4] - fp.cv_margin
+                self.falls = not flat[4] < fall[4] - lt.ballistic_cv_margin
             else:  # anything else keeps its height unless it clearly falls
-                self.falls = fall[4] < flat[4] - fp.cv_margin
+                self.falls = fall[4] < flat[4] - lt.ballistic_cv_margin
             self.t_ref, self.p, self.v, self.sigma_v, self.chi2, self.dof = fall if self.falls else flat
             self.speed_both = min(float(np.linalg.norm(fall[2])), float(np.linalg.norm(flat[2]))) \
                 if flat is not None else float(np.linalg.norm(fall[2]))
-            if self.dof <= 0 or self.chi2 <= fp.max_chi2 * self.dof:
+            if self.dof <= 0 or self.chi2 <= lt.ballistic_max_chi2 * self.dof:
                 break
             if self.prior is not None:
                 self.prior = None
@@ -421,9 +376,9 @@ class BallisticFit:
             else:
                 break
             self.restarted = True
-        consistent = self.dof <= 0 or self.chi2 <= fp.max_chi2 * self.dof
+        consistent = self.dof <= 0 or self.chi2 <= lt.ballistic_max_chi2 * self.dof
         n = self.n
-        enough = n >= 2 and self.span_s >= fp.min_span_s and (n >= 3 or not self.restarted)
+        enough = n >= 2 and self.span_s >= lt.ballistic_min_span_s and (n >= 3 or not self.restarted)
         self.valid = consistent and (enough or self.prior is not None)
 
 
@@ -439,8 +394,10 @@ class PoleFit:
     along-axis position from the line, its across and height those of the newest end), ``n``
     detections used; ``seed_v``, ``restarts``: see their comments."""
 
-    def __init__(self, fp: FitParams):
-        self.fp = fp
+    def __init__(self, lt):
+        self.lt = lt
+        # an axis turned more than pole_max_turn_deg from the last one restarts the fit
+        self._cos_max_turn = float(np.cos(np.radians(lt.pole_max_turn_deg)))
         self._rows: list[np.ndarray] = []  # per detection: t s, x, y, z m of its end
         self.axis = np.zeros(2)
         self.t_newest = -np.inf  # newest point stamp taken (s)
@@ -460,7 +417,7 @@ class PoleFit:
         (None: a pole seen as a fragment keeps the axis it had); False (and nothing changes) when
         it brought no new point or there is no axis yet."""
         if axis is not None and float(np.hypot(axis[0], axis[1])) > 0.5:
-            if self._rows and abs(float(axis @ self.axis)) < np.cos(self.fp.pole_max_turn_rad):
+            if self._rows and abs(float(axis @ self.axis)) < self._cos_max_turn:
                 self._rows.clear()  # the pole turned (or another one): start again
                 self.restarts += 1
             flip = bool(self._rows) and float(axis @ self.axis) < 0
@@ -473,22 +430,22 @@ class PoleFit:
         p, t = np.asarray(pts, dtype=float)[new], np.asarray(times, dtype=float)[new]
         self.t_newest = max(self.t_newest, float(t.max()))
         k = int(np.argmax(p[:, :2] @ self.axis))
-        fp = self.fp
+        lt = self.lt
         if self._rows:  # the end jumped along the shaft (the scan missed its tip, or hit it again): start again
             last = self._rows[-1]
             step = abs(float((p[k, :2] - last[1:3]) @ self.axis))
-            if step > fp.pole_max_speed_m_s * max(float(t[k] - last[0]), 0.0) + 2.0 * fp.pole_tip_sigma_m:
+            if step > lt.pole_max_speed_m_s * max(float(t[k] - last[0]), 0.0) + 2.0 * lt.pole_tip_sigma_m:
                 self._rows.clear()
                 self.restarts += 1
         self._rows.append(np.r_[t[k], p[k]])
-        while len(self._rows) > 2 and (self._rows[0][0] < self.t_newest - fp.pole_window_s
-                                      or len(self._rows) > fp.max_detections):
+        while len(self._rows) > 2 and (self._rows[0][0] < self.t_newest - lt.pole_window_s
+                                      or len(self._rows) > lt.ballistic_max_detections):
             self._rows.pop(0)
         self._fit()
         return True
 
     def _fit(self) -> None:
-        fp = self.fp
+        lt = self.lt
         R = np.asarray(self._rows)
         order = np.argsort(R[:, 0], kind="stable")
         R = R[order]
@@ -499,17 +456,17 @@ class PoleFit:
         keep = np.ones(t.size, dtype=bool)
         for _ in range(3):
             self.n = int(keep.sum())
-            if self.n < 3 or float(np.ptp(t[keep])) < fp.min_span_s:
+            if self.n < 3 or float(np.ptp(t[keep])) < lt.ballistic_min_span_s:
                 return
             tm, sm = float(t[keep].mean()), float(s[keep].mean())
             stt = float(np.sum((t[keep] - tm) ** 2))
             b = float(np.sum((t[keep] - tm) * (s[keep] - sm)) / stt)
-            low = s - (sm + b * (t - tm)) < -2.0 * fp.pole_tip_sigma_m
+            low = s - (sm + b * (t - tm)) < -2.0 * lt.pole_tip_sigma_m
             if not np.any(low & keep):
                 break
             keep &= ~low
         self.speed = b
-        self.sigma = fp.pole_tip_sigma_m / np.sqrt(stt)
+        self.sigma = lt.pole_tip_sigma_m / np.sqrt(stt)
         s_now = sm + b * (0.0 - tm)
         self.p[:2] += (s_now - float(self.p[:2] @ self.axis)) * self.axis
         self.valid = True

@@ -48,7 +48,7 @@ from aprebot.core.frames import Odometry
 from aprebot.core.transforms import Transform, quat_to_matrix
 
 __all__ = ["PoseBuffer", "register", "estimate_ground_z", "filter_points", "voxel_downsample", "StaticMap", "dbscan", "Clusters",
-           "cluster_boxes", "FilterParams", "BoxParams"]
+           "cluster_boxes", "self_box_reach_m"]
 
 
 class PoseBuffer:
@@ -139,43 +139,25 @@ def register(points_l: np.ndarray, t_offset_s: np.ndarray, t_frame_s: float, pos
     return out
 
 
-@dataclass(frozen=True)
-class FilterParams:
-    """Filtering limits (m): ranges in L, the ROI around the robot in W, the self box in B
-    (the values of ``lidar.range_*`` and ``lidar_tracking``: :meth:`from_config`)."""
-
-    range_min_m: float
-    range_max_m: float
-    roi_radius_m: float
-    ground_cut_m: float
-    roi_height_m: float
-    self_box_min_m: tuple
-    self_box_max_m: tuple
-
-    @property
-    def self_box_reach_m(self) -> float:
-        """Distance (m) from the body origin to the self box's farthest corner: no point of the box,
-        however the body is turned or tilted, lies farther than this from the body origin."""
-        lo, hi = np.asarray(self.self_box_min_m, dtype=float), np.asarray(self.self_box_max_m, dtype=float)
-        return float(np.sqrt(np.sum(np.maximum(np.abs(lo), np.abs(hi)) ** 2)))
-
-    @staticmethod
-    def from_config(config) -> "FilterParams":
-        lt = config.lidar_tracking
-        return FilterParams(config.lidar.range_min_m, config.lidar.range_max_m, lt.roi_radius_m, lt.ground_cut_m,
-                            lt.roi_height_m, tuple(lt.self_box_min_m), tuple(lt.self_box_max_m))
+def self_box_reach_m(self_box_min_m, self_box_max_m) -> float:
+    """Distance (m) from the body origin to the farthest corner of the self box (body-frame corners
+    ``self_box_min_m``, ``self_box_max_m``): no point of the box, however the body is turned or
+    tilted, lies farther than this from the body origin."""
+    lo, hi = np.asarray(self_box_min_m, dtype=float), np.asarray(self_box_max_m, dtype=float)
+    return float(np.sqrt(np.sum(np.maximum(np.abs(lo), np.abs(hi)) ** 2)))
 
 
-def finite_in_range(points_l: np.ndarray, fp: FilterParams) -> tuple[np.ndarray, np.ndarray]:
+def finite_in_range(points_l: np.ndarray, lidar) -> tuple[np.ndarray, np.ndarray]:
     """(N,) bool twice, for points in the L frame: which are finite, and which are finite and
-    within the sensor's range limits (one pass over the points for both)."""
+    within the sensor's range limits (``lidar.range_min_m``, ``range_max_m``; one pass over the
+    points for both)."""
     pts = np.asarray(points_l)
     if pts.shape[0] == 0:
         return np.zeros(0, dtype=bool), np.zeros(0, dtype=bool)
     with np.errstate(invalid="ignore", over="ignore"):
         r2 = np.einsum("ij,ij->i", pts, pts, dtype=np.float64)  # float64: no float32 coordinate overflows
         finite = np.isfinite(r2)
-        return finite, finite & (r2 >= fp.range_min_m ** 2) & (r2 <= fp.range_max_m ** 2)
+        return finite, finite & (r2 >= lidar.range_min_m ** 2) & (r2 <= lidar.range_max_m ** 2)
 
 
 def estimate_ground_z(points_w: np.ndarray, robot_p_w: np.ndarray, prior_z_m: float, band_m: float,
@@ -198,10 +180,11 @@ def estimate_ground_z(points_w: np.ndarray, robot_p_w: np.ndarray, prior_z_m: fl
 
 
 def filter_points(points_w: np.ndarray, robot_p_w: np.ndarray, world_from_body: Transform,
-                  ground_z_m: float, fp: FilterParams) -> np.ndarray:
-    """(N,) bool: finite W points inside the ROI (horizontal radius around ``robot_p_w``, height
-    above ``ground_z_m`` within [ground cut, ROI height]) and outside the robot's self box (in the
-    body frame of ``world_from_body``, whatever its size)."""
+                  ground_z_m: float, lt) -> np.ndarray:
+    """(N,) bool: finite W points inside the ROI (horizontal radius ``lt.roi_radius_m`` around
+    ``robot_p_w``, height above ``ground_z_m`` within [``ground_cut_m``, ``roi_height_m``]) and
+    outside the robot's self box (``self_box_min_m``, ``self_box_max_m`` in the body frame of
+    ``world_from_body``, whatever its size); ``lt``: the ``lidar_tracking`` section."""
     p = np.asarray(points_w)
     if p.shape[0] == 0:
         return np.zeros(0, dtype=bool)
@@ -210,15 +193,15 @@ def filter_points(points_w: np.ndarray, robot_p_w: np.ndarray, world_from_body: 
     dy = p[:, 1] - robot_p_w[1]
     # Only points within the self box's reach of the body origin can be on the robot: test just
     # those against the box (the margin is numerical: the transform rounds).
-    reach = fp.self_box_reach_m + 1e-9
+    reach = self_box_reach_m(lt.self_box_min_m, lt.self_box_max_m) + 1e-9
     body = np.asarray(world_from_body.t, dtype=float)
     with np.errstate(invalid="ignore"):
-        keep = (z > fp.ground_cut_m) & (z < fp.roi_height_m) & (dx * dx + dy * dy < fp.roi_radius_m ** 2)
+        keep = (z > lt.ground_cut_m) & (z < lt.roi_height_m) & (dx * dx + dy * dy < lt.roi_radius_m ** 2)
         near = keep & (np.abs(p[:, 0] - body[0]) <= reach) & (np.abs(p[:, 1] - body[1]) <= reach)
     idx = np.flatnonzero(near)
     if idx.size:
         pb = world_from_body.inverse().apply(p[idx])
-        lo, hi = np.asarray(fp.self_box_min_m), np.asarray(fp.self_box_max_m)
+        lo, hi = np.asarray(lt.self_box_min_m), np.asarray(lt.self_box_max_m)
         inside = np.all((pb > lo) & (pb < hi), axis=1)
         keep[idx[inside]] = False
     return keep
@@ -340,31 +323,6 @@ def dbscan(points: np.ndarray, eps_m: float, min_samples: int) -> np.ndarray:
 
 
 @dataclass(frozen=True)
-class BoxParams:
-    """Cluster acceptance and the radius/centre model (m; ``surface_offset`` in radii), from
-    ``lidar_tracking`` (:meth:`from_config`)."""
-
-    min_points: int
-    max_size_m: float
-    static_fraction: float
-    elongation_ratio: float
-    elongated_min_length_m: float
-    radius_pad_m: float
-    radius_min_m: float
-    radius_max_m: float
-    surface_offset: float
-    compact_height_ratio: float
-    smear_max_residual_m: float = 0.0
-
-    @staticmethod
-    def from_config(config) -> "BoxParams":
-        lt = config.lidar_tracking
-        return BoxParams(lt.min_cluster_points, lt.max_cluster_size_m, lt.static_cluster_fraction,
-                         lt.elongation_ratio, lt.elongated_min_length_m, lt.radius_pad_m, lt.radius_min_m,
-                         lt.radius_max_m, lt.surface_offset, lt.compact_height_ratio, lt.smear_max_residual_m)
-
-
-@dataclass(frozen=True)
 class Clusters:
     """Detections of one frame (W): ``center`` (n, 3) m, ``radius`` (n,) m, ``box_min`` and
     ``box_max`` (n, 3) m of the axis-aligned boxes, ``t_s`` (n,) mean time of their points,
@@ -432,7 +390,7 @@ class Clusters:
 
 
 def cluster_boxes(points: np.ndarray, times: np.ndarray, labels: np.ndarray, sensor_xy_m: np.ndarray,
-                  bp: BoxParams, static: np.ndarray | None = None, ground_touch_z_m: float = -np.inf,
+                  lt, static: np.ndarray | None = None, ground_touch_z_m: float = -np.inf,
                   split_from: int | None = None) -> Clusters:
     """Per cluster (label ≥ 0): box, effective radius r = half its width across the line of sight
     from ``sensor_xy_m`` + pad (clipped), and centre: across the line of sight the box middle,
@@ -445,10 +403,10 @@ def cluster_boxes(points: np.ndarray, times: np.ndarray, labels: np.ndarray, sen
     ``elongated_min_length_m`` long is reported at its point nearest the sensor, radius
     ``radius_min_m`` + pad, unless its points' positions along that length, fitted against their
     times, leave a residual of at most ``smear_max_residual_m`` (a fast ball's trail over the
-    sliding window). Clusters with fewer than ``min_points`` points, wider than
-    ``max_size_m``, or with at least ``static_fraction`` of their points flagged in ``static``
-    (N,) bool are dropped. Labels ``split_from`` and up are flagged ``split`` (cut off a person's
-    cluster)."""
+    sliding window). Clusters with fewer than ``min_cluster_points`` points, wider than
+    ``max_cluster_size_m``, or with at least ``static_cluster_fraction`` of their points flagged in
+    ``static`` (N,) bool are dropped (settings: ``lt``, the ``lidar_tracking`` section). Labels
+    ``split_from`` and up are flagged ``split`` (cut off a person's cluster)."""
     keep = labels >= 0
     if not keep.any():
         return Clusters.empty()
@@ -476,15 +434,15 @@ def cluster_boxes(points: np.ndarray, times: np.ndarray, labels: np.ndarray, sen
     a_min = np.minimum.reduceat(across, starts)
     a_max = np.maximum.reduceat(across, starts)
     along_mean = np.add.reduceat(along, starts) / counts
-    radius = np.clip(0.5 * (a_max - a_min) + bp.radius_pad_m, bp.radius_min_m, bp.radius_max_m)
-    c_along = along_mean + bp.surface_offset * radius
+    radius = np.clip(0.5 * (a_max - a_min) + lt.radius_pad_m, lt.radius_min_m, lt.radius_max_m)
+    c_along = along_mean + lt.surface_offset * radius
     c_across = 0.5 * (a_min + a_max)
     center = np.empty_like(mean)
     center[:, 0] = sensor_xy_m[0] + c_along * u[:, 0] - c_across * u[:, 1]
     center[:, 1] = sensor_xy_m[1] + c_along * u[:, 1] + c_across * u[:, 0]
     height = bmax[:, 2] - bmin[:, 2]
     zmean = mean[:, 2]
-    compact = height <= bp.compact_height_ratio * radius
+    compact = height <= lt.compact_height_ratio * radius
     grounded = bmin[:, 2] <= ground_touch_z_m
     center[:, 2] = np.where(~compact, 0.5 * (bmin[:, 2] + bmax[:, 2]),
                             np.where(grounded, np.maximum(bmax[:, 2] - radius, bmin[:, 2]), zmean))
@@ -496,9 +454,9 @@ def cluster_boxes(points: np.ndarray, times: np.ndarray, labels: np.ndarray, sen
     half_tr, det = 0.5 * (sxx + syy), sxx * syy - sxy ** 2
     root = np.sqrt(np.maximum(half_tr ** 2 - det, 0.0))
     lam1, lam2 = half_tr + root, np.maximum(half_tr - root, 0.0)
-    elong = (lam1 > bp.elongation_ratio ** 2 * np.maximum(lam2, 1e-6)) \
-        & (np.sqrt(12.0 * lam1) >= bp.elongated_min_length_m)
-    if elong.any() and bp.smear_max_residual_m > 0:
+    elong = (lam1 > lt.elongation_ratio ** 2 * np.maximum(lam2, 1e-6)) \
+        & (np.sqrt(12.0 * lam1) >= lt.elongated_min_length_m)
+    if elong.any() and lt.smear_max_residual_m > 0:
         # a length that the points' times explain is a mover's trail over the sliding window (a fast
         # ball), not a pole: the points' position along the long axis against their time leaves
         # little residual
@@ -508,7 +466,7 @@ def cluster_boxes(points: np.ndarray, times: np.ndarray, labels: np.ndarray, sen
             sl = slice(starts[k], starts[k] + counts[k])
             sa, ta = dxy[sl] @ e / max(float(np.hypot(e[0], e[1])), 1e-12), t[sl] - tmean[k]
             vt = float(ta @ ta)
-            if vt > 0 and (float(sa @ sa) - float(sa @ ta) ** 2 / vt) / counts[k] <= bp.smear_max_residual_m ** 2:
+            if vt > 0 and (float(sa @ sa) - float(sa @ ta) ** 2 / vt) / counts[k] <= lt.smear_max_residual_m ** 2:
                 elong[k] = False
     axis = np.zeros((starts.size, 2))
     end_t = tmean.copy()
@@ -524,11 +482,12 @@ def cluster_boxes(points: np.ndarray, times: np.ndarray, labels: np.ndarray, sen
                 (np.array([1.0, 0.0]) if sxx[k] >= syy[k] else np.array([0.0, 1.0]))
             e /= max(float(np.hypot(e[0], e[1])), 1e-12)
             axis[k] = e if float((center[k, :2] - mean[k, :2]) @ e) >= 0 else -e
-        radius = np.where(elong, np.clip(2.0 * np.sqrt(lam2) + bp.radius_pad_m, bp.radius_min_m,
-                                         bp.radius_max_m), radius)
+        radius = np.where(elong, np.clip(2.0 * np.sqrt(lam2) + lt.radius_pad_m, lt.radius_min_m,
+                                         lt.radius_max_m), radius)
     size_xy = np.max(bmax[:, :2] - bmin[:, :2], axis=1)
     static_frac = np.add.reduceat(st, starts) / counts
-    ok = (counts >= bp.min_points) & (size_xy <= bp.max_size_m) & (static_frac < bp.static_fraction)
+    ok = (counts >= lt.min_cluster_points) & (size_xy <= lt.max_cluster_size_m) \
+        & (static_frac < lt.static_cluster_fraction)
     # Box of the object (not of its seen surface): the centre ± r horizontally.
     box_min = np.column_stack([center[:, :2] - radius[:, None], bmin[:, 2]])
     box_max = np.column_stack([center[:, :2] + radius[:, None], bmax[:, 2]])

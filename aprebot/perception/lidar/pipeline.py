@@ -29,11 +29,11 @@ import numpy as np
 from aprebot.core.log import get_logger
 from aprebot.core.messages import Perception, TrackSet
 from aprebot.perception.base import BadFrames, PerceptionSource, odometry_to_state, register_mode
-from aprebot.perception.lidar.frontend import (BoxParams, Clusters, FilterParams, PoseBuffer, StaticMap,
-                                               cluster_boxes, dbscan, estimate_ground_z, filter_points,
-                                               finite_in_range, register, voxel_downsample)
-from aprebot.perception.lidar.split import SplitParams, split_at_hand
-from aprebot.perception.lidar.tracker import BoxTracker, TrackerParams
+from aprebot.perception.lidar.frontend import (Clusters, PoseBuffer, StaticMap, cluster_boxes, dbscan,
+                                               estimate_ground_z, filter_points, finite_in_range, register,
+                                               voxel_downsample)
+from aprebot.perception.lidar.split import split_at_hand
+from aprebot.perception.lidar.tracker import BoxTracker
 from aprebot.core.frames import LidarFrame, Odometry, RGBDFrame, SensorRig
 
 __all__ = ["LidarPipeline", "LidarPerception", "STAGES"]
@@ -47,6 +47,8 @@ class LidarPipeline:
 
     def __init__(self, config, rig: SensorRig):
         lt = config.lidar_tracking
+        self.lt = lt  # the filter's, boxes' and hand split's settings (frontend, split)
+        self.lidar = config.lidar  # the sensor's range limits
         self.rig = rig
         self.deskew = bool(lt.deskew)
         self.base_height_m = lt.base_height_m
@@ -62,12 +64,9 @@ class LidarPipeline:
         self.max_voxels = lt.max_voxels
         self.eps_m = lt.dbscan_eps_m
         self.min_samples = lt.dbscan_min_samples
-        self.filter = FilterParams.from_config(config)
-        self.boxes = BoxParams.from_config(config)
-        self.split = SplitParams.from_config(config)
         # a box reaching this low above the ground sits on it
         self._touch_m = lt.ground_cut_m + lt.ground_touch_voxels * lt.voxel_m
-        self.tracker = BoxTracker(TrackerParams.from_config(config))
+        self.tracker = BoxTracker(lt, config.lidar.rate_hz, config.inputs.max_track_speed_m_s)
         self.poses = PoseBuffer(lt.pose_buffer_s)
         self.static_map = StaticMap(lt.static_cell_m, 2 * lt.roi_radius_m + 1.0, lt.roi_height_m + 1.0,
                                     lt.static_age_s, lt.static_gap_s) if lt.static_map else None
@@ -104,7 +103,7 @@ class LidarPipeline:
         problem = self.check(frame, now_s)
         nonfinite = 0
         if not problem:
-            finite, usable = finite_in_range(frame.points, self.filter)
+            finite, usable = finite_in_range(frame.points, self.lidar)
             nonfinite = int(finite.size - np.count_nonzero(finite))
             if nonfinite == finite.size:
                 problem = "all points non-finite"
@@ -138,7 +137,7 @@ class LidarPipeline:
         elif self.ground_z_m is None or abs(self.ground_z_m - prior) > self.ground_band_m:
             self.ground_z_m = prior
         ground_z = self.ground_z_m
-        keep = filter_points(pts_w, np.asarray(odom.p, dtype=float), wfb, ground_z, self.filter)
+        keep = filter_points(pts_w, np.asarray(odom.p, dtype=float), wfb, ground_z, self.lt)
         pts_w, times = pts_w[keep], frame.t_s + t_off[keep]
         if self.accumulate_s > 0:  # the window: this frame's points and the previous frames' recent ones
             newest = frame.t_s + (float(t_off.max()) if t_off.size else 0.0)
@@ -158,19 +157,19 @@ class LidarPipeline:
         if self.static_map is not None:
             static = self.static_map.update(vox, frame.t_s, self._held(vox, frame.t_s))
             self.static_xy = self.static_map.static_cells_xy(frame.t_s, odom.p, self.export_radius_m,
-                                                             ground_z + self.filter.ground_cut_m,
+                                                             ground_z + self.lt.ground_cut_m,
                                                              ground_z + self.export_height_m) \
                 if self.export_radius_m > 0 else np.zeros((0, 2))
         t4 = clock()
         labels = dbscan(vox, self.eps_m, self.min_samples)
         split_from = None
-        if self.split.enabled and vox.shape[0]:  # what a person just threw is a cluster of its own
-            centres, radii, seen = self.tracker.people(float(np.mean(vt)), self.split.person_height_m)
+        if self.lt.split_at_hand and vox.shape[0]:  # what a person just threw is a cluster of its own
+            centres, radii, seen = self.tracker.people(float(np.mean(vt)), self.lt.fast_parent_min_height_m)
             split_from = int(labels.max()) + 1
-            labels = split_at_hand(vox, vt, labels, centres, radii, seen, ground_z + self._touch_m, self.split)
+            labels = split_at_hand(vox, vt, labels, centres, radii, seen, ground_z + self._touch_m, self.lt)
         t5 = clock()
         sensor_w = wfb.apply(self.rig.body_from_lidar.t)
-        det = cluster_boxes(vox, vt, labels, sensor_w[:2], self.boxes, static, ground_touch_z_m=ground_z + self._touch_m,
+        det = cluster_boxes(vox, vt, labels, sensor_w[:2], self.lt, static, ground_touch_z_m=ground_z + self._touch_m,
                             split_from=split_from)
         t6 = clock()
         self.tracker.step(det, floor_z_m=ground_z, robot_xy_m=odom.p[:2])

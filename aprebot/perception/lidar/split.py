@@ -32,46 +32,27 @@ says it leaves the person at ``fast_speed_m_s`` or more
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 from scipy.spatial import cKDTree
 
 from aprebot.perception.lidar.frontend import dbscan
 
-__all__ = ["SplitParams", "split_at_hand"]
+__all__ = ["split_at_hand"]
 
 _NEW_S = 1e-6  # a point this little newer than a track's newest is no new point
 
 
-@dataclass(frozen=True)
-class SplitParams:
-    """The hand split's settings (``lidar_tracking``: :meth:`from_config`; units in the names)."""
-
-    enabled: bool
-    margin_m: float         # a point this far beyond a person's radius from its centre sticks out
-    move_m: float           # a new point this far from every older point moved
-    max_size_m: float       # a group of such points spanning at most this (every axis) is split off
-    min_points: int         # ... holding at least this many points
-    eps_m: float            # such points within this of each other are one group (DBSCAN's eps)
-    person_height_m: float  # a track whose box is this tall is a person
-
-    @staticmethod
-    def from_config(config) -> "SplitParams":
-        lt = config.lidar_tracking
-        return SplitParams(bool(lt.split_at_hand), lt.split_margin_m, lt.split_move_m, lt.split_max_size_m,
-                           lt.split_min_points, lt.dbscan_eps_m, lt.fast_parent_min_height_m)
-
-
 def split_at_hand(points: np.ndarray, times: np.ndarray, labels: np.ndarray, centres_xy: np.ndarray,
-                  radii: np.ndarray, seen_s: np.ndarray, touch_z_m: float, sp: SplitParams) -> np.ndarray:
+                  radii: np.ndarray, seen_s: np.ndarray, touch_z_m: float, lt) -> np.ndarray:
     """DBSCAN ``labels`` (N,) of ``points`` (N, 3) m stamped ``times`` (N,) s with, for each
     person (centres (k, 2) m, radii (k,) m, newest stamps seen (k,) s), the groups of new points
     sticking out of the cluster it stands in that moved, compact and clear of the ground (lowest
     point above ``touch_z_m``, m), relabelled as clusters of their own: labels from the input's
-    largest + 1 up (a copy; the input is unchanged)."""
+    largest + 1 up (a copy; the input is unchanged). Settings: ``lt``, the ``lidar_tracking``
+    section (``split_at_hand``, ``split_*``, ``dbscan_eps_m``; a cluster at least
+    ``fast_parent_min_height_m`` tall is person-sized)."""
     out = np.asarray(labels).copy()
-    if not sp.enabled or not radii.size or not out.size or not np.any(out >= 0):
+    if not lt.split_at_hand or not radii.size or not out.size or not np.any(out >= 0):
         return out
     p = np.asarray(points, dtype=float)
     t = np.asarray(times, dtype=float)
@@ -85,34 +66,34 @@ def split_at_hand(points: np.ndarray, times: np.ndarray, labels: np.ndarray, cen
         # the cluster the person stands in: the one holding most of its points within its radius
         lab = int(np.bincount(out[inner]).argmax())
         member = out == lab
-        if float(np.ptp(p[member, 2])) < sp.person_height_m:
+        if float(np.ptp(p[member, 2])) < lt.fast_parent_min_height_m:
             continue  # not person-sized: nothing to cut
         new = t > seen + _NEW_S
-        out_ = member & (d > r + sp.margin_m)
+        out_ = member & (d > r + lt.split_margin_m)
         cand = np.flatnonzero(out_ & new)
         # something stuck out before too (a hand, a held ball): the new points are judged against
         # where it was (a held ball seen again after a gap would look moved)
-        if cand.size < sp.min_points or not np.any(out_ & ~new):
+        if cand.size < lt.split_min_points or not np.any(out_ & ~new):
             continue
         if seen not in trees:
             old = ~new
             trees[seen] = (cKDTree(p[old]) if old.any() else None,)
         tree = trees[seen][0]
         if tree is not None:
-            near, _ = tree.query(p[cand], k=1, distance_upper_bound=sp.move_m)
+            near, _ = tree.query(p[cand], k=1, distance_upper_bound=lt.split_move_m)
             cand = cand[~np.isfinite(near)]
-        if cand.size < sp.min_points:
+        if cand.size < lt.split_min_points:
             continue
         # grouped with everything that sticks out (old points too): the part of a passer-by that
         # sticks out reaches the ground, however little of it moved
         part = np.flatnonzero(out_)
         g = np.full(p.shape[0], -1)
-        g[part] = dbscan(p[part], sp.eps_m, 1)  # one sample per core: the groups linked within eps
+        g[part] = dbscan(p[part], lt.dbscan_eps_m, 1)  # one sample per core: the groups linked within eps
         for gi in np.unique(g[cand]).tolist():
             idx = cand[g[cand] == gi]
-            if idx.size < sp.min_points or member.sum() - idx.size < sp.min_points:
+            if idx.size < lt.split_min_points or member.sum() - idx.size < lt.split_min_points:
                 continue
-            if float(np.max(np.ptp(p[idx], axis=0))) > sp.max_size_m or float(p[g == gi, 2].min()) <= touch_z_m:
+            if float(np.max(np.ptp(p[idx], axis=0))) > lt.split_max_size_m or float(p[g == gi, 2].min()) <= touch_z_m:
                 continue
             out[idx] = nxt
             member[idx] = False

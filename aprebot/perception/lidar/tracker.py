@@ -85,16 +85,18 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from aprebot.core.geometry import box_iou
 from aprebot.core.messages import TrackSet
-from aprebot.perception.lidar.ballistic import FitParams, TrackFits, nearest_within, same_object
+from aprebot.core.physics import GRAVITY_M_S2
+from aprebot.perception.lidar.ballistic import TrackFits, nearest_within, same_object
 from aprebot.perception.lidar.frontend import Clusters
-from aprebot.perception.lidar.tracker_params import TrackerParams
 
-__all__ = ["TrackerParams", "BoxTracker", "association_cost"]
+__all__ = ["TrackerFrames", "BoxTracker", "association_cost"]
 
 _FORBIDDEN = 1e6
 _SAME_S = 1e-6  # a cluster whose newest point is no newer than this past a track's newest has no new point
@@ -112,13 +114,45 @@ def association_cost(pred_p: np.ndarray, pred_min: np.ndarray, pred_max: np.ndar
     return cost
 
 
+@dataclass(frozen=True)
+class TrackerFrames:
+    """The durations (s) of ``lidar_tracking`` that the tracker counts in LiDAR frames, at the
+    LiDAR's rate (:meth:`at`)."""
+
+    confirm_hits: int             # consistent detections over confirm_s: one at its start, one per frame after
+    max_coast_frames: int         # max_coast_s
+    tentative_coast_frames: int   # tentative_coast_s
+    motion_window_frames: int     # motion_window_s
+    motion_min_frames: int        # motion_min_s
+    motion_speed_after_hits: int  # motion_speed_after_s
+    static_release_frames: int    # static_release_s
+    keep_still_frames: int        # keep_still_max_s
+
+    @staticmethod
+    def at(lt, rate_hz: float) -> "TrackerFrames":
+        """From the ``lidar_tracking`` section ``lt`` at ``rate_hz`` (Hz, ``lidar.rate_hz``)."""
+        return TrackerFrames(confirm_hits=max(2, round(lt.confirm_s * rate_hz) + 1),
+                             max_coast_frames=max(0, round(lt.max_coast_s * rate_hz)),
+                             tentative_coast_frames=max(0, round(lt.tentative_coast_s * rate_hz)),
+                             motion_window_frames=max(2, round(lt.motion_window_s * rate_hz)),
+                             motion_min_frames=max(2, round(lt.motion_min_s * rate_hz)),
+                             motion_speed_after_hits=max(0, round(lt.motion_speed_after_s * rate_hz)),
+                             static_release_frames=max(1, round(lt.static_release_s * rate_hz)),
+                             keep_still_frames=max(0, round(lt.keep_still_max_s * rate_hz)))
+
+
 class BoxTracker:
-    """Multi-object tracker over LiDAR cluster boxes; :meth:`step` once per frame."""
+    """Multi-object tracker over LiDAR cluster boxes; :meth:`step` once per frame. Its settings
+    are the ``lidar_tracking`` section ``lt`` (its durations counted in frames at ``rate_hz``,
+    ``lidar.rate_hz``: :attr:`frames`); a track faster than ``max_speed_m_s`` (m/s,
+    ``inputs.max_track_speed_m_s``) has diverged and dies."""
 
-    _G = np.array([0.0, 0.0, 0.0, -9.81])  # gravity per filter axis (m/s²): only the ballistic z
+    _G = np.array([0.0, 0.0, 0.0, -GRAVITY_M_S2])  # gravity per filter axis (m/s²): only the ballistic z
 
-    def __init__(self, params: TrackerParams):
-        self.params = params
+    def __init__(self, lt, rate_hz: float, max_speed_m_s: float):
+        self.lt = lt
+        self.frames = TrackerFrames.at(lt, rate_hz)
+        self.max_speed_m_s = max_speed_m_s
         self._next_id = 1
         self.floor_z_m: float | None = None  # ground height (m, W)
         n = 0
@@ -163,12 +197,10 @@ class BoxTracker:
         self.pole_p = np.zeros((n, 3))          # the pole's reported end (m, W) at pole_t
         self.pole_v = np.zeros((n, 3))          # its velocity along the axis (m/s, W)
         self.counts = {"births": 0, "deaths": 0, "confirmed": 0}
-        self._fitp = FitParams.from_tracker(params)
-        axy, az, ab = params.accel_noise_xy_m_s2, params.accel_noise_z_m_s2, params.accel_noise_ballistic_m_s2
+        axy, az, ab = lt.accel_noise_xy_m_s2, lt.accel_noise_z_m_s2, lt.accel_noise_ballistic_m_s2
         self._q = np.array([axy, axy, az, ab]) ** 2
-        self._q_grounded = params.accel_noise_grounded_z_m_s2 ** 2
-        self._r = np.array([params.meas_noise_xy_m, params.meas_noise_xy_m, params.meas_noise_z_m,
-                            params.meas_noise_z_m]) ** 2
+        self._q_grounded = lt.accel_noise_grounded_z_m_s2 ** 2
+        self._r = np.array([lt.meas_noise_xy_m, lt.meas_noise_xy_m, lt.meas_noise_z_m, lt.meas_noise_z_m]) ** 2
 
     def __len__(self) -> int:
         return int(self.ids.size)
@@ -186,7 +218,7 @@ class BoxTracker:
         ground, unless its cluster is compact (a ball touching the ground at a bounce, not a person);
         or it is a fast mover born off the ground and the ballistic model fits at least as well."""
         fit = self.fit[idx]
-        clearly = (fit[:, 1] < self.params.ballistic_fit_ratio * fit[:, 0]) & (~self.grounded[idx] | self.compact[idx])
+        clearly = (fit[:, 1] < self.lt.ballistic_fit_ratio * fit[:, 0]) & (~self.grounded[idx] | self.compact[idx])
         # a fast mover that was born off the ground is falling unless its height says otherwise
         kalman = clearly | ((self.fast_run[idx] > 0) & self.airborne_prior[idx] & (fit[:, 1] <= fit[:, 0]))
         # where a least-squares fit of the track's points has judged (a fast mover's, or over 3
@@ -241,7 +273,7 @@ class BoxTracker:
         if np.any(under):
             z0, v0, d, lo = np.maximum(z[under], low[under]), vz[under], dt[under], low[under]
             tau = np.clip((v0 + np.sqrt(np.maximum(v0 * v0 + 2 * g * (z0 - lo), 0.0))) / g, 0.0, d)
-            vo = -self.params.bounce_restitution * np.minimum(v0 - g * tau, 0.0)
+            vo = -self.lt.bounce_restitution * np.minimum(v0 - g * tau, 0.0)
             rem = d - tau
             zb, vb = lo + vo * rem - 0.5 * g * rem * rem, vo - g * rem
             roll = zb < lo
@@ -281,14 +313,14 @@ class BoxTracker:
         z = np.column_stack([z3, z3[:, 2]])
         y = z - self.X[idx]
         nis = y ** 2 / (self.P[idx, :, 0] + self._r[None, :])
-        lam = self.params.model_fit_decay
-        self.fit[idx] = lam * self.fit[idx] + (1 - lam) * np.minimum(nis[:, 2:], self.params.model_fit_nis_cap)
+        lam = self.lt.model_fit_decay
+        self.fit[idx] = lam * self.fit[idx] + (1 - lam) * np.minimum(nis[:, 2:], self.lt.model_fit_nis_cap)
         # Manoeuvre: an innovation beyond the gate (a ball thrown, a stick starting its poke) means
         # the constant-velocity model broke; reopen the velocity uncertainty on that axis so the
         # filter re-learns the velocity from the next measurements instead of lagging for seconds.
         # (Restarting the axis from the last two positions instead was tried: on the jumps of a
         # cluster's shape it gave wild velocities — MOTA 0.857 → 0.825 on paper x18.)
-        jump = nis > self.params.maneuver_nis
+        jump = nis > self.lt.maneuver_nis
         jump[:, 2:] = jump[:, 2:].any(axis=1, keepdims=True)  # z: both models re-learn together
         if jump.any():
             reset = idx[jump[:, 2]]  # after a manoeuvre the height models start again from the prior
@@ -296,7 +328,7 @@ class BoxTracker:
             self.fit[reset] = self._fit_prior(self.airborne_prior[reset] | now_airborne[jump[:, 2]])
             ti, ax = np.nonzero(jump)
             rows = idx[ti]
-            self.P[rows, ax, 2] = np.maximum(self.P[rows, ax, 2], self.params.init_vel_sigma_m_s ** 2)
+            self.P[rows, ax, 2] = np.maximum(self.P[rows, ax, 2], self.lt.init_vel_sigma_m_s ** 2)
             self.P[rows, ax, 1] = 0.0
             self.P[rows, ax, 0] = np.maximum(self.P[rows, ax, 0], self._r[ax])
         a, b, c = self.P[idx, :, 0], self.P[idx, :, 1], self.P[idx, :, 2]
@@ -320,7 +352,7 @@ class BoxTracker:
         if robot_xy_m is not None:
             self.robot_xy = np.asarray(robot_xy_m, dtype=float)[:2].copy()
         n, m = len(self), len(det)
-        p = self.params
+        p = self.lt
         matched_t = np.zeros(0, dtype=np.int64)
         matched_d = np.zeros(0, dtype=np.int64)
         if n and m:
@@ -403,13 +435,14 @@ class BoxTracker:
         self.misses[missed] += 1
         # Deaths: tentative tracks missed once, confirmed ones past coasting, diverged ones.
         speed = np.linalg.norm(self.V[:, :2], axis=1)
-        dead = (~self.confirmed & (self.misses > p.tentative_coast_frames)) | (self.misses > p.max_coast_frames) | ~np.isfinite(speed) \
-            | (speed > p.max_speed_m_s) | ~np.isfinite(self.X).all(axis=1)
+        f = self.frames
+        dead = (~self.confirmed & (self.misses > f.tentative_coast_frames)) | (self.misses > f.max_coast_frames) | ~np.isfinite(speed) \
+            | (speed > self.max_speed_m_s) | ~np.isfinite(self.X).all(axis=1)
         # A fast mover off the ground (a thrown ball: its ballistic fit clearly faster than
         # fast_speed_m_s, :meth:`_fast`) is never static clutter: confirmed and dynamic at once,
         # also when it was a still track before (a ball held still, then thrown).
         fast = (self.fast_run > 0) | poke
-        newly = (~self.confirmed) & ((self.hits >= p.confirm_hits) | fast)
+        newly = (~self.confirmed) & ((self.hits >= self.frames.confirm_hits) | fast)
         self.counts["confirmed"] += int(np.sum(newly & ~dead))
         self.confirmed |= newly
         self.dynamic |= fast
@@ -436,7 +469,7 @@ class BoxTracker:
         tf = self._tf[ti]
         fit, pole = tf.ball, tf.pole
         if pole is not None and not self.pole_on[ti] and self.fit_on[ti] and self.dynamic[ti] \
-                and float(np.hypot(*self.fit_v[ti, :2])) <= self.params.pole_max_speed_m_s:
+                and float(np.hypot(*self.fit_v[ti, :2])) <= self.lt.pole_max_speed_m_s:
             pole.seed_v = self.fit_v[ti].copy()  # a mover just seen as a pole: what its fit measured carries on
         self.fit_on[ti] = tf.stands(float(np.mean(self.P[ti, :2, 2])))
         if self.fit_on[ti]:
@@ -455,7 +488,7 @@ class BoxTracker:
         if rows.size < 2:
             return out
         p, v = self._state(rows, float(np.max(self.t_s[rows])) - self.t_s[rows])
-        out[rows[same_object(self.ids[rows], p, v, 0.5 * self.params.absorb_gate_m, 1.0)]] = True
+        out[rows[same_object(self.ids[rows], p, v, 0.5 * self.lt.absorb_gate_m, 1.0)]] = True
         return out
 
     def _fast(self, rows: np.ndarray) -> np.ndarray:
@@ -476,7 +509,7 @@ class BoxTracker:
         hit here and there along it, makes fragment tracks beside its holder whose centroids seem to
         run along it at 2–3 m/s with a tight fit; a poked tip's first track is born a stick's length
         or more from the hand."""
-        p, out = self.params, np.zeros(len(rows), dtype=bool)
+        p, out = self.lt, np.zeros(len(rows), dtype=bool)
         if self.robot_xy is None or p.poke_range_m <= 0 or not rows.size:
             return out
         pos, vel = self._state(rows)
@@ -503,7 +536,7 @@ class BoxTracker:
         two clusters), and the track of each. Such a detection — ``absorb_dt_s`` or more from the
         track's own detection and within ``absorb_gate_m`` of the track's prediction at its time —
         updates the track's filter when it is later, and in any case starts no new track."""
-        p = self.params
+        p = self.lt
         free = np.ones(len(det), dtype=bool)
         free[matched_d] = False
         if not free.any() or not matched_t.size:
@@ -530,16 +563,16 @@ class BoxTracker:
         """Add a detection's centroid (3,) m, W, measured at ``t_s`` s, and its box height (m) to
         track ``ti``'s motion histories: the last k frames (Σ_p, σ_v) and the last
         ``slow_window_s`` (the slow test)."""
-        k = self.params.motion_window_frames
+        k = self.frames.motion_window_frames
         hp, hs = self._hist_p[ti], self._hist_speed[ti]
         hp.append(np.r_[center, t_s])
         # the filtered speed is a start-up transient over the first hits
-        if self.hits[ti] > self.params.motion_speed_after_hits:
+        if self.hits[ti] > self.frames.motion_speed_after_hits:
             hs.append(float(np.hypot(self.V[ti, 0], self.V[ti, 1])))
         del hp[:-k], hs[:-k]
         hl = self._hist_slow[ti]
         hl.append((float(t_s), float(center[0]), float(center[1]), float(height_m)))
-        start = t_s - self.params.slow_window_s - 1e-9
+        start = t_s - self.lt.slow_window_s - 1e-9
         drop = 0
         while drop < len(hl) and hl[drop][0] < start:
             drop += 1
@@ -554,7 +587,7 @@ class BoxTracker:
         of the way, (m1 − m0)·d̂ and (m2 − m1)·d̂, is at least ``slow_steady_share`` · ‖d‖ (a walk
         goes on; a jump of the centroid — a partial occlusion, a merge — lies in one half, and a
         mover that stopped makes no progress in the newest half)."""
-        p = self.params
+        p = self.lt
         hl = self._hist_slow[ti]
         if len(hl) < 6:
             return False
@@ -583,11 +616,11 @@ class BoxTracker:
         """tr(Σ_p) > ε_p or σ_v > ε_v over the last k detections (for the tracks just updated).
         Σ_p is the horizontal covariance: box heights jitter with the scan pattern's elevation
         bands, and the obstacles that matter move horizontally."""
-        p = self.params
+        p = self.lt
         kept = self.kept_still()
         for ti in updated.tolist():
             hp = self._hist_p[ti]
-            if len(hp) < min(p.motion_min_frames, p.motion_window_frames):
+            if len(hp) < min(self.frames.motion_min_frames, self.frames.motion_window_frames):
                 continue
             h = np.asarray(hp)
             pts = h[:, :2]
@@ -620,8 +653,8 @@ class BoxTracker:
                 self.static_run[ti] += 1
                 # a person who walked up to the robot and stopped is still there: kept (for up to
                 # keep_still_frames of standing) while near it
-                held = kept[ti] and self.static_run[ti] < p.keep_still_frames
-                if self.static_run[ti] >= p.static_release_frames and not held:
+                held = kept[ti] and self.static_run[ti] < self.frames.keep_still_frames
+                if self.static_run[ti] >= self.frames.static_release_frames and not held:
                     self.dynamic[ti] = False
 
     def kept_still(self) -> np.ndarray:
@@ -630,7 +663,7 @@ class BoxTracker:
         that flickered), and within ``keep_still_radius_m`` (horizontal) of the robot's last
         known position. Their static-map cells do not age (:meth:`footprints`) and the motion
         filter keeps them while they stand still (for up to ``keep_still_frames`` frames)."""
-        p = self.params
+        p = self.lt
         if self.robot_xy is None or not len(self) or p.keep_still_radius_m <= 0:
             return np.zeros(len(self), dtype=bool)
         xy = self.X[:, :2] + self.offset[:, :2]
@@ -677,7 +710,7 @@ class BoxTracker:
 
     def _birth(self, det: Clusters, cols: np.ndarray) -> None:
         k = cols.size
-        p = self.params
+        p = self.lt
         P = np.zeros((k, 4, 3))
         P[:, :, 0] = self._r[None, :]
         P[:, :, 2] = p.init_vel_sigma_m_s ** 2
@@ -702,7 +735,7 @@ class BoxTracker:
         self.half_h = np.r_[self.half_h, 0.5 * (det.box_max[cols, 2] - det.box_min[cols, 2])]
         self.hits = np.r_[self.hits, np.ones(k, dtype=np.int64)]
         self.misses = np.r_[self.misses, np.zeros(k, dtype=np.int64)]
-        self.confirmed = np.r_[self.confirmed, np.full(k, p.confirm_hits <= 1)]
+        self.confirmed = np.r_[self.confirmed, np.full(k, self.frames.confirm_hits <= 1)]
         self.dynamic = np.r_[self.dynamic, np.zeros(k, dtype=bool)]
         self.static_run = np.r_[self.static_run, np.zeros(k, dtype=np.int64)]
         self.travel = np.r_[self.travel, np.zeros(k)]
@@ -716,7 +749,7 @@ class BoxTracker:
             setattr(self, name, np.r_[getattr(self, name), np.zeros(k)])
         for name in ("fit_p", "fit_v", "pole_p", "pole_v"):
             setattr(self, name, np.r_[getattr(self, name), np.zeros((k, 3))])
-        self._tf += [TrackFits(self._fitp, xy) for xy in self._parents(det.center[cols])]
+        self._tf += [TrackFits(self.lt, xy) for xy in self._parents(det.center[cols])]
         # The birth detection stays out of the motion test: an object coming into view (or a
         # first frame seeing part of the sweep) has a centroid that settles over the next frames.
         self._hist_p += [[] for _ in range(k)]
@@ -730,7 +763,7 @@ class BoxTracker:
         """(k, 2): for new detections' centres (k, 3) m, the centre (m, W) of the nearest
         person-sized track (a box at least ``fast_parent_min_height_m`` tall, ever) within
         ``fast_parent_gate_m`` horizontally; NaN where none."""
-        p = self.params
+        p = self.lt
         old = np.arange(len(self) - centres.shape[0])
         person = old[np.array([tf.max_h for tf in self._tf[:old.size]], dtype=float) >= p.fast_parent_min_height_m]
         return nearest_within(centres[:, :2], self.X[person, :2] + self.offset[person, :2], p.fast_parent_gate_m)

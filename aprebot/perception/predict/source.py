@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -32,7 +31,7 @@ from aprebot.perception.predict.features import STEP_S, class_onehot
 from aprebot.perception.predict.history import TrackHistory
 from aprebot.perception.predict.model import LstmPredictor, PredictorModelError, builtin_model_path, constant_velocity
 
-__all__ = ["PredictParams", "PredictingSource", "load_predictor", "Rollout", "stop_at_closest_approach",
+__all__ = ["PredictingSource", "load_predictor", "Rollout", "stop_at_closest_approach",
            "closest_approach_s"]
 
 
@@ -66,26 +65,6 @@ def closest_approach_s(p: np.ndarray, v: np.ndarray, robot, horizon_s: float) ->
     with np.errstate(divide="ignore", invalid="ignore"):
         t = np.where(dv2 > 1e-12, -np.einsum("ij,ij->i", dp, dv) / dv2, horizon_s)
     return np.clip(t, 0.0, horizon_s)
-
-
-@dataclass(frozen=True)
-class PredictParams:
-    """The ``prediction`` section (see :mod:`aprebot.perception.predict.settings`)."""
-
-    latency_s: float = 0.37
-    oracle_latency_s: float = 0.37
-    history_steps: int = 8
-    min_history_steps: int = 3
-    max_gap_s: float = 0.3
-    hold_s: float = 0.1
-    max_step_m: float = 1.0
-    base_height_m: float = 0.30
-
-    @classmethod
-    def from_config(cls, config) -> "PredictParams":
-        c = config.prediction
-        return cls(c.latency_s, c.oracle_latency_s, c.history_steps, c.min_history_steps, c.max_gap_s, c.hold_s,
-                   c.max_step_m, config.lidar_tracking.base_height_m)
 
 
 def load_predictor(model: str, threads: int = 1, logger=None) -> LstmPredictor | None:
@@ -127,19 +106,22 @@ class Rollout:
 
 
 class PredictingSource(PerceptionSource):
-    """``source`` with its LiDAR and camera tracks predicted forward by ``params.latency_s``
-    (``oracle_latency_s`` for an oracle); ``predictor`` None predicts at constant velocity."""
+    """``source`` with its LiDAR and camera tracks predicted forward by ``prediction.latency_s``
+    of ``config`` (``oracle_latency_s`` for an oracle); ``predictor`` None predicts at constant
+    velocity. The ground lies ``lidar_tracking.base_height_m`` below the robot's base."""
 
-    def __init__(self, source: PerceptionSource, predictor: LstmPredictor | None, params: PredictParams):
+    def __init__(self, source: PerceptionSource, predictor: LstmPredictor | None, config):
+        pc = config.prediction
         self._source = source
         self.predictor = predictor
-        self.params = params
-        self.latency_s = params.oracle_latency_s if source.oracle else params.latency_s
+        self.pc = pc
+        self.base_height_m = config.lidar_tracking.base_height_m
+        self.latency_s = pc.oracle_latency_s if source.oracle else pc.latency_s
         self.step_s = predictor.step_s if predictor is not None else STEP_S
-        keep = params.history_steps * self.step_s + params.max_gap_s
-        self.history = {"lidar": TrackHistory(keep, params.max_gap_s), "camera": TrackHistory(keep, params.max_gap_s)}
+        keep = pc.history_steps * self.step_s + pc.max_gap_s
+        self.history = {"lidar": TrackHistory(keep, pc.max_gap_s), "camera": TrackHistory(keep, pc.max_gap_s)}
         self._rollout: dict[str, Rollout | None] = {"lidar": None, "camera": None}
-        self.horizon_steps = max(1, int(math.ceil((self.latency_s + params.hold_s) / self.step_s - 1e-9)))
+        self.horizon_steps = max(1, int(math.ceil((self.latency_s + pc.hold_s) / self.step_s - 1e-9)))
         self.counts = {"predict_frames": 0, "predict_lstm": 0, "predict_cv": 0, "predict_model_missing":
                        int(predictor is None), "predict_nonfinite": 0}
         self.last_ms = 0.0  # wall time of the latest frame's prediction, ms
@@ -204,7 +186,7 @@ class PredictingSource(PerceptionSource):
             return
         p0 = np.concatenate(p0).astype(np.float64)
         v0 = np.concatenate(v0).astype(np.float64)
-        K, H = self.horizon_steps, self.params.history_steps
+        K, H = self.horizon_steps, self.pc.history_steps
         pk, vk = constant_velocity(p0, v0, K, self.step_s)
         use = np.zeros(n, dtype=bool)
         if self.predictor is not None:
@@ -214,12 +196,12 @@ class PredictingSource(PerceptionSource):
                 if rows:
                     a, b, c = self.history[key].grid([ids_all[k] for k in rows], t, H, self.step_s)
                     hp[rows], hv[rows], hvalid[rows] = a, b, c
-            use = (hvalid.sum(axis=1) >= self.params.min_history_steps) & hvalid[:, -1]
+            use = (hvalid.sum(axis=1) >= self.pc.min_history_steps) & hvalid[:, -1]
             if use.any():
                 robot = np.asarray(frame.robot.p, dtype=float)
-                ground = float(robot[2]) - self.params.base_height_m
+                ground = float(robot[2]) - self.base_height_m
                 lp, lv = self.predictor.rollout(hp[use], hv[use], hvalid[use], class_onehot([labels[k] for k in
-                                                np.flatnonzero(use)]), robot[:2], ground, K, self.params.max_step_m)
+                                                np.flatnonzero(use)]), robot[:2], ground, K, self.pc.max_step_m)
                 ok = np.all(np.isfinite(lp), axis=(1, 2))
                 self.counts["predict_nonfinite"] += int((~ok).sum())
                 idx = np.flatnonzero(use)

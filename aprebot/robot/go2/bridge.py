@@ -123,7 +123,7 @@ class Go2Robot(Robot):
         self._intrinsics = None
         self._lock = threading.Lock()
         self._count_lock = threading.Lock()
-        self.envelope = SpeedEnvelope.from_config(config, self.control_period_s)
+        self.envelope = SpeedEnvelope(config.envelope, self.control_period_s)
         self.geofence: Geofence | None = None  # made at the first fresh pose
         self.estop_state = EStop("go2")
         self.watchdog = CommandWatchdog(config.robot.command_timeout_s, name="go2")
@@ -646,8 +646,10 @@ class Go2Robot(Robot):
         """The geofence at the first fresh pose: a circle around it, or the configured polygon,
         which must contain it (else a fault: the run is refused, nothing is ever sent)."""
         p = np.asarray(odom.p, dtype=float)[:2]
+        g = self.config.go2
         try:
-            fence = Geofence.from_config(self.config.go2, p)
+            fence = Geofence(radius_m=g.geofence_radius_m, center_xy_m=p, polygon_xy_m=list(g.geofence_polygon_xy_m),
+                             lookahead_s=g.geofence_lookahead_s)
         except SafetyError as exc:
             self._set_fault(str(exc), stop=False)
             return

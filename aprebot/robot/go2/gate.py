@@ -278,8 +278,7 @@ class SafetyGate:
     ``counts`` maps reason → rejections; ``joint_clipped`` and ``torque_limited`` count
     corrected writes. Thread-safe (the control and the low-level threads share it)."""
 
-    def __init__(self, *, stale_s: float, robot_radius_m: float, motor_temp_limit_c: float = 75.0,
-                 name: str = "go2"):
+    def __init__(self, *, stale_s: float, robot_radius_m: float, motor_temp_limit_c: float, name: str = "go2"):
         self.stale_s = float(stale_s)
         self.robot_radius_m = float(robot_radius_m)
         self.motor_temp_limit_c = float(motor_temp_limit_c)

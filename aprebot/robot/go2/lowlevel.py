@@ -86,10 +86,12 @@ def lowcmd_targets(cmd) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 class LowLevelDriver:
     """The low-level loop of a :class:`aprebot.robot.go2.bridge.Go2Robot` (see the module doc).
     ``g`` the config's ``go2`` section, ``estop`` the bridge's latched
-    :class:`aprebot.robot.go2.safety.EStop`, ``now`` the robot clock (s); DDS must be initialised."""
+    :class:`aprebot.robot.go2.safety.EStop`, ``now`` the robot clock (s), ``gate`` the bridge's
+    :class:`SafetyGate` (built with ``robot.radius_m``) every target goes through; DDS must be
+    initialised."""
 
-    def __init__(self, g, *, estop, now, dry_run: bool, policy: WalkingPolicy | None = None,
-                 gate: SafetyGate | None = None, stand_blocker=None, on_bad=None):
+    def __init__(self, g, *, estop, now, dry_run: bool, gate: SafetyGate, policy: WalkingPolicy | None = None,
+                 stand_blocker=None, on_bad=None):
         from unitree_sdk2py.utils.crc import CRC
 
         self.dry_run = dry_run
@@ -103,8 +105,7 @@ class LowLevelDriver:
         self.policy_period_s = 1.0 / POLICY_RATE_HZ
         self.publish_period_s = 1.0 / float(g.lowcmd_rate_hz)
         self.policy = policy if policy is not None else WalkingPolicy()
-        self.gate = gate if gate is not None else SafetyGate(stale_s=float(g.sensor_stale_s), robot_radius_m=0.35,
-                                                             motor_temp_limit_c=self.motor_temp_limit_c)
+        self.gate = gate
         self.stand_blocker = stand_blocker if stand_blocker is not None else (lambda: None)
         self.on_bad = on_bad
         self._crc = CRC()

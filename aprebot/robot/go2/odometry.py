@@ -75,7 +75,7 @@ class OdometrySelector:
     'sport'; ``stale_s`` (s) a pose's age limit; ``start_window_s`` (s, robot clock from the
     start) how long 'auto' waits for LIO. Not thread-safe: the bridge calls it under its lock."""
 
-    def __init__(self, mode: str, *, stale_s: float, start_window_s: float = 2.0, name: str = "go2"):
+    def __init__(self, mode: str, *, stale_s: float, start_window_s: float, name: str = "go2"):
         if mode not in ("auto", *SOURCES):
             raise ValueError(f"go2.odometry_source must be 'auto', 'lio' or 'sport', got {mode!r}")
         self.mode = mode

@@ -95,7 +95,7 @@ class Geofence:
     inwards is kept. ``clipped`` counts the velocities it changed."""
 
     def __init__(self, *, radius_m: float | None = None, center_xy_m=(0.0, 0.0), polygon_xy_m=None,
-                 lookahead_s: float = 0.5):
+                 lookahead_s: float):
         if not (math.isfinite(lookahead_s) and lookahead_s > 0):
             raise SafetyError(f"go2.geofence_lookahead_s must be > 0, got {lookahead_s!r}")
         self.lookahead_s = float(lookahead_s)
@@ -115,13 +115,6 @@ class Geofence:
         self.center_xy_m = np.asarray(center_xy_m, dtype=float).reshape(2)
         if not np.all(np.isfinite(self.center_xy_m)):
             raise SafetyError(f"geofence centre {self.center_xy_m.tolist()} is not finite (a pose without a position?)")
-
-    @classmethod
-    def from_config(cls, g, center_xy_m) -> "Geofence":
-        """The fence of the config's ``go2`` section; the circle is centred on ``center_xy_m``
-        (the start position), a polygon is used as configured."""
-        return cls(radius_m=g.geofence_radius_m, center_xy_m=center_xy_m,
-                   polygon_xy_m=list(g.geofence_polygon_xy_m), lookahead_s=g.geofence_lookahead_s)
 
     def inside_distance(self, p_xy_m) -> tuple[float, np.ndarray]:
         """(signed distance to the fence, m: positive inside; outward unit normal (2,) at the

@@ -17,7 +17,7 @@ from aprebot.train.detector.data import DetectionSet, concat, load_dataset
 from aprebot.train.detector.export import export_onnx, write_metadata
 from aprebot.train.detector.init import freeze_batchnorm, init_from, load_onnx_weights
 from aprebot.train.detector.latency import format_latency, latency_images, measure_latency
-from aprebot.train.detector.loop import TrainSettings, train_detector, train_model
+from aprebot.train.detector.loop import train_detector, train_model
 from aprebot.train.detector.loss import LEVEL_RANGES, TOPK, TRAIN_MIN_AREA_PX, TRAIN_MIN_SIDE_PX, assign_targets, \
     detection_loss
 from aprebot.train.detector.model import IMGSZ_WH, LOG_WH_MAX, STRIDES, TinyYolo
@@ -25,6 +25,6 @@ from aprebot.train.detector.score import IGNORE_REGION_PX, IOU_MATCH, MIN_BOX_AR
     average_precision, evaluate_model, format_score, is_ignored, recall_at, score_detections
 
 __all__ = ["IMGSZ_WH", "STRIDES", "MIN_BOX_SIDE_PX", "MIN_BOX_AREA_PX", "IGNORE_REGION_PX", "DetectionSet",
-           "load_dataset", "concat", "init_from", "load_onnx_weights", "freeze_batchnorm", "recall_at", "TinyYolo", "TrainSettings", "train_model", "export_onnx", "write_metadata",
+           "load_dataset", "concat", "init_from", "load_onnx_weights", "freeze_batchnorm", "recall_at", "TinyYolo", "train_model", "export_onnx", "write_metadata",
            "evaluate_model", "score_detections", "average_precision", "is_ignored", "measure_latency", "latency_images",
            "train_detector", "model_card_path", "format_score", "format_latency"]

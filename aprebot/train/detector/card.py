@@ -21,7 +21,7 @@ def model_card(out_path, train, val, settings, info: dict, score: dict, latency:
                data_info: dict) -> dict:
     """The card of the model at ``out_path`` (its metadata already written: the card holds the
     file's final sha256): ``train`` and ``val``
-    the data sets, ``settings`` the :class:`~aprebot.train.detector.loop.TrainSettings`, ``info``
+    the data sets, ``settings`` the :class:`~aprebot.train.settings.DetectorTrainSettings`, ``info``
     the training summary, ``score`` of :func:`~aprebot.train.detector.score.evaluate_model`,
     ``latency`` of :func:`~aprebot.train.detector.latency.measure_latency`."""
     out_path = Path(out_path)

@@ -55,11 +55,13 @@ def fine_tune(args, command: str, say) -> dict:
     from aprebot.train.detector.export import export_onnx, write_metadata
     from aprebot.train.detector.init import onnx_architecture
     from aprebot.train.detector.latency import latency_images, measure_latency
-    from aprebot.train.detector.loop import TrainSettings, train_model
+    from aprebot.train.detector.loop import train_model
+    from aprebot.train.settings import DetectorTrainSettings
     from aprebot_sim.tools.detector_data import render_dataset
 
     t_all = time.perf_counter()
-    rig = rig_from_config(load_config())
+    cfg = load_config(getattr(args, "config", ()), getattr(args, "sets", ()))
+    rig = rig_from_config(cfg)
     data, s = Path(args.data), args.seed
     sets = {}
     for key, folder, n, split, variant in [
@@ -76,8 +78,9 @@ def fine_tune(args, command: str, say) -> dict:
     arch.pop("classes", None)
     run = Path(args.run_dir)
     run.mkdir(parents=True, exist_ok=True)
-    settings = TrainSettings(epochs=args.epochs, lr=args.lr, warmup_iters=args.warmup, seed=s, init=str(init),
-                             checkpoint=str(run / "checkpoint.pt"), checkpoint_every=args.checkpoint_every, **arch)
+    settings = DetectorTrainSettings.from_config(cfg, epochs=args.epochs, lr=args.lr, warmup_iters=args.warmup, seed=s,
+                                                 init=str(init), checkpoint=str(run / "checkpoint.pt"),
+                                                 checkpoint_every=args.checkpoint_every, **arch)
     model, info = train_model(train, settings, say)
     cand = run / "detector.onnx"
     meta = {"aprebot_seed": s, "aprebot_command": command, "aprebot_train_images": len(train),
@@ -125,8 +128,10 @@ def fine_tune(args, command: str, say) -> dict:
 
 
 def main(argv=None) -> int:
+    from aprebot.config import load_config
     from aprebot.core.model_hash import file_sha256
     from aprebot.perception.camera.detector import builtin_model_path
+    from aprebot.train.settings import finetune_value
 
     ap = argparse.ArgumentParser(prog="aprebot train detector-finetune", description=__doc__.split("\n\n")[0])
     ap.add_argument("--init", default=str(builtin_model_path()), help="model to start from (default: the builtin one)")
@@ -134,18 +139,30 @@ def main(argv=None) -> int:
     ap.add_argument("--flight-images", type=int, default=3000, help="motion-blurred training renders (default 3000)")
     ap.add_argument("--val-images", type=int, default=1000, help="original held-out renders (default 1000)")
     ap.add_argument("--flight-val-images", type=int, default=1000, help="motion-blurred held-out renders (default 1000)")
-    ap.add_argument("--epochs", type=int, default=3)
-    ap.add_argument("--lr", type=float, default=5e-4, help="peak learning rate (default 5e-4)")
-    ap.add_argument("--warmup", type=int, default=50, help="warm-up iterations (default 50)")
+    ap.add_argument("--epochs", type=int, default=None, help="passes (default: train_detector_finetune.epochs, 3)")
+    ap.add_argument("--lr", type=float, default=None, help="peak learning rate (default: train_detector_finetune.lr, "
+                                                           "5e-4)")
+    ap.add_argument("--warmup", type=int, default=None, help="warm-up iterations (default: "
+                                                             "train_detector_finetune.warmup_iters, 50)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--data", default="runs/detector-data", help="render folder, reused (default runs/detector-data)")
     ap.add_argument("--run-dir", default=None, help="checkpoint, candidate model and comparison.json "
                                                     "(default runs/detector-ft-s<seed>)")
-    ap.add_argument("--checkpoint-every", type=int, default=50, help="iterations between checkpoints (default 50)")
+    ap.add_argument("--checkpoint-every", type=int, default=None, help="iterations between checkpoints (default: "
+                                                                       "train_detector_finetune.checkpoint_every, 50)")
     ap.add_argument("--workers", type=int, default=2, help="rendering processes (default 2)")
     ap.add_argument("--ship", action="store_true", help="replace --out by the fine-tuned model when the ship rule holds")
     ap.add_argument("--out", default=str(builtin_model_path()), help="model file --ship writes (default: the builtin one)")
+    ap.add_argument("--config", action="append", default=[], metavar="FILE",
+                    help="config overlay over config/default.yaml and train.yaml (repeatable, applied in order)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="sets",
+                    help="override one config key, e.g. --set train_detector.batch=16 (repeatable, applied last)")
     args = ap.parse_args(argv)
+    cfg = load_config(args.config, args.sets)  # the options given override the config's values
+    for name, key in (("epochs", "epochs"), ("lr", "lr"), ("warmup", "warmup_iters"),
+                      ("checkpoint_every", "checkpoint_every")):
+        if getattr(args, name) is None:
+            setattr(args, name, finetune_value(cfg, key))
     args.run_dir = args.run_dir or f"runs/detector-ft-s{args.seed}"
     args.init_sha256 = file_sha256(args.init) if Path(args.init).is_file() else None
     argv = sys.argv[1:] if argv is None else list(argv)

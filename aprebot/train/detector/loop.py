@@ -1,11 +1,12 @@
-"""The training loop (:class:`TrainSettings`, :func:`train_model`) and the whole command,
-:func:`train_detector`: train, export, score, time (ms) and write the model card; durations in s.
+"""The training loop (:func:`train_model`, its settings
+:class:`~aprebot.train.settings.DetectorTrainSettings`, section ``train_detector``) and the whole
+command, :func:`train_detector`: train, export, score, time (ms) and write the model card; durations in s.
 
 AdamW, linear warm-up then cosine decay, weight EMA, bf16 autocast where the CPU supports it;
 seeded (``torch.manual_seed``, numpy), ``torch.set_num_threads(2)``; torch on first use. A run may
-start from an existing model (``TrainSettings.init``: an exported ONNX, fine-tuned with its
+start from an existing model (``DetectorTrainSettings.init``: an exported ONNX, fine-tuned with its
 BatchNorm statistics frozen, or a checkpoint; :mod:`.init`) and write a checkpoint as it goes
-(``TrainSettings.checkpoint``), from which the same call resumes.
+(``DetectorTrainSettings.checkpoint``), from which the same call resumes.
 """
 
 from __future__ import annotations
@@ -13,7 +14,6 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -27,34 +27,11 @@ from aprebot.train.detector.export import export_onnx, write_metadata
 from aprebot.train.detector.init import freeze_batchnorm, init_from, load_checkpoint, save_checkpoint
 from aprebot.train.detector.latency import latency_images, measure_latency
 from aprebot.train.detector.loss import _batch_targets, detection_loss
-from aprebot.train.detector.model import IMGSZ_WH, TinyYolo, _torch
+from aprebot.train.detector.model import TinyYolo, _torch
 from aprebot.train.detector.score import evaluate_model
+from aprebot.train.settings import DetectorTrainSettings
 
-__all__ = ["TrainSettings", "train_model", "train_detector"]
-
-
-@dataclass(frozen=True)
-class TrainSettings:
-    """Settings of :func:`train_model`: optimisation, and the network's shape (``channels`` at
-    strides 2, 4, 8, 16, 32; ``head_channels`` at 8, 16, 32; input ``imgsz`` width × height)."""
-
-    epochs: int = 12
-    batch: int = 32
-    lr: float = 2e-3
-    weight_decay: float = 5e-4
-    warmup_iters: int = 200
-    ema_decay: float = 0.999
-    seed: int = 0
-    threads: int = 2
-    bf16: bool = True
-    channels: tuple = (16, 24, 48, 64, 96)
-    head_channels: tuple = (32, 48, 48)
-    imgsz: tuple = IMGSZ_WH
-    act: str = "relu"
-    stem_block: bool = False
-    init: str = ""  # start from this model (.onnx export or .pt checkpoint); '' from scratch
-    checkpoint: str = ""  # write a checkpoint here every checkpoint_every iterations and resume from it
-    checkpoint_every: int = 100  # iterations
+__all__ = ["train_model", "train_detector"]
 
 
 def _bf16_ok() -> bool:
@@ -88,7 +65,8 @@ class _EMA:
                     v.copy_(msd[k])
 
 
-def train_model(data: DetectionSet, settings: TrainSettings = TrainSettings(), progress: Callable | None = None):
+def train_model(data: DetectionSet, settings: DetectorTrainSettings = DetectorTrainSettings(),
+                progress: Callable | None = None):
     """Train a :class:`TinyYolo` on ``data`` (from ``settings.init`` when set; resuming from
     ``settings.checkpoint`` when that file exists); the EMA model (eval mode) and a summary dict."""
     torch = _torch()
@@ -192,7 +170,7 @@ def train_model(data: DetectionSet, settings: TrainSettings = TrainSettings(), p
                    "parameters": int(sum(p.numel() for p in final.parameters()))}
 
 
-def train_detector(train: DetectionSet, val: DetectionSet, out_path, *, settings: TrainSettings,
+def train_detector(train: DetectionSet, val: DetectionSet, out_path, *, settings: DetectorTrainSettings,
                    command: str, data_info: dict, progress: Callable | None = None, latency_runs: int = 100,
                    nms_iou: float = 0.6) -> dict:
     """Train, export ``out_path``, measure mAP on ``val`` through the ONNX and its latency, write

@@ -6,9 +6,9 @@ policy, balls, sticks, and here also walking people; the same domain randomisati
 friction and joint damping; the same contact test) and replaces its one-plan-per-engagement
 action with what an end-to-end policy does: every ``decision_ticks`` control ticks it reads the
 point cloud history (:func:`aprebot.methods.omni_features.omni_observation`) and commands a
-planar body velocity (the walking policy tracks it; no skills, no yaw: documented in docs/paper.md).
+planar body velocity (the walking policy tracks it; no skills, no yaw: documented in docs/baselines.md).
 
-**The LiDAR in training is a reduced pattern** (the issue allows it; the evaluation uses the full
+**The LiDAR in training is a reduced pattern** (for the CPU budget; the evaluation uses the full
 simulated MID-360): every 50 ms (20 Hz) ``rays`` directions drawn at random over the MID-360's
 field of view (360° × −7°…52°) from the sensor's pose, intersected analytically with the obstacle
 (a sphere, or a capsule as a chain of spheres), with 2 cm range noise; the points the runtime
@@ -28,43 +28,22 @@ person stays in view after passing, it never stops (it never meets the "stable r
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import replace
 
 import numpy as np
 
 from aprebot.core.transforms import quat_to_matrix, world_to_body
 from aprebot.methods.omni_features import CloudHistory, N_ACTIONS, N_OBS, omni_observation
-from aprebot.train.reflex.env import G, DT, Engagement, ReflexEnv, ReflexEnvConfig, sample_engagement
+from aprebot.train.reflex.env import Engagement, ReflexEnv, sample_engagement
+from aprebot.train.settings import OmniEnvSettings, ReflexEnvSettings
 
-__all__ = ["OmniEnvConfig", "OmniEnv", "sample_omni_engagement", "sample_distractor", "cast_rays"]
+__all__ = ["OmniEnv", "sample_omni_engagement", "sample_distractor", "cast_rays"]
 
 ELEV_MIN_RAD, ELEV_MAX_RAD = math.radians(-7.0), math.radians(52.0)
 
 
-@dataclass(frozen=True)
-class OmniEnvConfig:
-    """The environment's knobs."""
-
-    decision_ticks: int = 2
-    rays: int = 4000
-    lidar_rate_hz: float = 20.0
-    range_noise_m: float = 0.02
-    lidar_mount_m: tuple = (0.0, 0.0, 0.10)
-    ground_cut_m: float = 0.1
-    max_speed_m_s: float = 1.0
-    cmd_cost: float = 0.02
-    ball_fraction: float = 0.45
-    stick_fraction: float = 0.2
-    ttc_range_s: tuple = (0.8, 2.0)
-    human_ttc_range_s: tuple = (1.5, 3.5)
-    max_episode_s: float = 4.5
-    randomise: bool = True
-    distractor_fraction: float = 0.0
-    still_cost: float = 0.5
-
-
-def sample_omni_engagement(rng: np.random.Generator, base_xy: np.ndarray, yaw: float, rcfg: ReflexEnvConfig,
-                           cfg: OmniEnvConfig, from_rad: float | None = None, kind: str | None = None) -> Engagement:
+def sample_omni_engagement(rng: np.random.Generator, base_xy: np.ndarray, yaw: float, rcfg: ReflexEnvSettings,
+                           cfg: OmniEnvSettings, from_rad: float | None = None, kind: str | None = None) -> Engagement:
     """A ball, a stick (the reflex environment's, arriving 0.8–2 s out) or a person walking at
     0.8–2 m/s straight at the base (within ±0.3 m), arriving 1.5–3.5 s out, from any direction."""
     u = rng.random()
@@ -138,10 +117,13 @@ class OmniEnv:
     """``reset(seed)`` → observation (N_OBS,); ``step(action)`` → (observation, reward, done,
     info) with ``info['engagement']`` at the end (hit, fallen, kind)."""
 
-    def __init__(self, cfg: OmniEnvConfig = OmniEnvConfig(), *, seed: int = 0):
+    def __init__(self, cfg: OmniEnvSettings = OmniEnvSettings(), *, seed: int = 0,
+                 reflex: ReflexEnvSettings | None = None):
         self.cfg = cfg
-        rcfg = ReflexEnvConfig(decision_ticks=cfg.decision_ticks, g_floor=1.0, max_episode_s=cfg.max_episode_s,
-                               randomise=cfg.randomise, lookahead_s=0.0)
+        # the reflex environment's settings (``reflex``, the config's: ReflexEnvSettings.from_config)
+        # with this one's decisions and episodes, no threat scaling (g_floor 1) and no look-ahead
+        rcfg = replace(reflex or ReflexEnvSettings(), decision_ticks=cfg.decision_ticks, g_floor=1.0,
+                       max_episode_s=cfg.max_episode_s, randomise=cfg.randomise, lookahead_s=0.0)
         self.env = ReflexEnv(rcfg, seed=seed)
         self.env.tick_hook = self._on_tick
         self.history = CloudHistory(0.5)

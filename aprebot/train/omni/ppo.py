@@ -10,7 +10,9 @@ this project's CPU budget (≤ 75 min on 2 cores). The policy (:class:`PDRiskNet
 - both codes and the proprioception (base velocity, previous action) go to the actor and critic
   MLPs; the action is a planar body velocity in [-1, 1]² × ``max_speed_m_s``.
 
-Checkpoints, resumption and the wall budget are :func:`aprebot.train.reflex.ppo.ppo_learn`'s.
+The settings are :class:`~aprebot.train.settings.OmniTrainSettings` (section ``train_omni``) and
+:class:`~aprebot.train.settings.OmniEnvSettings`. Checkpoints, resumption and the wall budget are
+:func:`aprebot.train.rl.ppo.ppo_learn`'s.
 At the end the deterministic actor is exported to ONNX (``aprebot/models/omni.onnx``), scored on
 held-out engagements against standing still, and the card (``omni.md``/``omni.json``) and the
 learning curve (``omni_curve.png``) are written.
@@ -19,7 +21,7 @@ learning curve (``omni_curve.png``) are written.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -27,37 +29,13 @@ import numpy as np
 from aprebot.core.model_hash import stamp_model_hash
 from aprebot.methods.omni_features import (FEATURES_VERSION, HISTORY_LAGS_S, K_DIST, K_PROX, N_ACTIONS, N_OBS,
                                            N_POINT_ROWS, N_PROPRIO)
-from aprebot.train.omni.env import OmniEnv, OmniEnvConfig
-from aprebot.train.reflex.ppo import export_onnx, plot_curve, ppo_learn
+from aprebot.train.omni.env import OmniEnv
+from aprebot.train.rl.curve import plot_curve
+from aprebot.train.rl.export import export_onnx
+from aprebot.train.rl.ppo import ppo_learn
+from aprebot.train.settings import OmniEnvSettings, OmniTrainSettings, ReflexEnvSettings
 
-__all__ = ["OmniTrainConfig", "train_omni", "export_omni", "evaluate_omni", "pd_risknet_class"]
-
-
-@dataclass(frozen=True)
-class OmniTrainConfig:
-    seed: int = 0
-    total_steps: int = 2_000_000
-    budget_s: float = 60 * 60.0
-    n_envs: int = 2
-    n_steps: int = 1024
-    batch_size: int = 256
-    n_epochs: int = 5
-    learning_rate: float = 3e-4
-    gamma: float = 0.98
-    gae_lambda: float = 0.95
-    ent_coef: float = 0.0
-    width: int = 32
-    code: int = 64
-    hidden: int = 64
-    log_std_init: float = -0.7
-    checkpoint_every: int = 2
-    eval_episodes: int = 200
-
-    @classmethod
-    def quick(cls, seed: int = 0) -> "OmniTrainConfig":
-        """A tiny run for tests (well under a minute)."""
-        return cls(seed=seed, total_steps=256, budget_s=60.0, n_envs=1, n_steps=128, batch_size=64, n_epochs=1,
-                   width=8, code=8, hidden=16, checkpoint_every=1, eval_episodes=4)
+__all__ = ["train_omni", "export_omni", "evaluate_omni", "pd_risknet_class"]
 
 
 def pd_risknet_class():
@@ -90,14 +68,14 @@ def pd_risknet_class():
     return PDRiskNet
 
 
-def _gym_env(seed: int, env_cfg: OmniEnvConfig):
+def _gym_env(seed: int, env_cfg: OmniEnvSettings, reflex: ReflexEnvSettings | None = None):
     import gymnasium as gym
 
     class _Env(gym.Env):
         metadata = {"render_modes": []}
 
         def __init__(self):
-            self.env = OmniEnv(env_cfg, seed=seed)
+            self.env = OmniEnv(env_cfg, seed=seed, reflex=reflex)
             self.observation_space = gym.spaces.Box(-np.inf, np.inf, (N_OBS,), np.float32)
             self.action_space = gym.spaces.Box(-1.0, 1.0, (N_ACTIONS,), np.float32)
             self._episode = 0
@@ -116,12 +94,12 @@ def _gym_env(seed: int, env_cfg: OmniEnvConfig):
     return _Env()
 
 
-def _make(seed: int, env_cfg: OmniEnvConfig):
+def _make(seed: int, env_cfg: OmniEnvSettings, reflex: ReflexEnvSettings | None = None):
     def f():
         import torch
 
         torch.set_num_threads(1)
-        env = _gym_env(seed, env_cfg)
+        env = _gym_env(seed, env_cfg, reflex)
         env.env.reset(seed)  # seeds the env's own streams once; later resets continue them
         return env
     return f
@@ -148,10 +126,11 @@ def export_omni(model, path: Path, card: dict) -> Path:
                                                      "n_actions": str(N_ACTIONS), "card": json.dumps(card)})
 
 
-def evaluate_omni(act, episodes: int, seed: int = 90_000, env_cfg: OmniEnvConfig | None = None) -> dict:
+def evaluate_omni(act, episodes: int, seed: int = 90_000, env_cfg: OmniEnvSettings | None = None,
+                  reflex: ReflexEnvSettings | None = None) -> dict:
     """Dodge figures of ``act(obs) -> action`` on held-out engagements (seeds from ``seed``), per
     obstacle kind."""
-    env = OmniEnv(env_cfg or OmniEnvConfig(), seed=seed)
+    env = OmniEnv(env_cfg or OmniEnvSettings(), seed=seed, reflex=reflex)
     rows = []
     for k in range(episodes):
         obs = env.reset(seed + k)
@@ -174,14 +153,15 @@ def _stand(obs) -> np.ndarray:
     return np.zeros(N_ACTIONS, dtype=np.float32)
 
 
-def train_omni(out_dir: Path, cfg: OmniTrainConfig, *, model_path: Path, env_cfg: OmniEnvConfig | None = None,
-               command: str = "aprebot train omni", say=print) -> dict:
-    """Train (resuming from ``out_dir``), export, score, write the card and the curve."""
+def train_omni(out_dir: Path, cfg: OmniTrainSettings, *, model_path: Path, env_cfg: OmniEnvSettings | None = None,
+               reflex: ReflexEnvSettings | None = None, command: str = "aprebot train omni", say=print) -> dict:
+    """Train (resuming from ``out_dir``), export, score, write the card and the curve; ``reflex``:
+    the reflex environment's settings under the Omni environment (default: the declared ones)."""
     import torch
     from stable_baselines3 import PPO
 
-    env_cfg = env_cfg or OmniEnvConfig()
-    fns = [_make(cfg.seed * 1000 + i, env_cfg) for i in range(cfg.n_envs)]
+    env_cfg = env_cfg or OmniEnvSettings()
+    fns = [_make(cfg.seed * 1000 + i, env_cfg, reflex) for i in range(cfg.n_envs)]
 
     def build(venv):
         model = PPO("MlpPolicy", venv, n_steps=cfg.n_steps, batch_size=cfg.batch_size, n_epochs=cfg.n_epochs,
@@ -209,8 +189,8 @@ def train_omni(out_dir: Path, cfg: OmniTrainConfig, *, model_path: Path, env_cfg
 
     sess = ort.InferenceSession(str(model_path), providers=["CPUExecutionProvider"])
     act = lambda o: sess.run(None, {"obs": o.reshape(1, -1).astype(np.float32)})[0][0]  # noqa: E731
-    card["held_out"] = {"omni": evaluate_omni(act, cfg.eval_episodes, env_cfg=env_cfg),
-                        "stand_still": evaluate_omni(_stand, cfg.eval_episodes, env_cfg=env_cfg)}
+    card["held_out"] = {"omni": evaluate_omni(act, cfg.eval_episodes, env_cfg=env_cfg, reflex=reflex),
+                        "stand_still": evaluate_omni(_stand, cfg.eval_episodes, env_cfg=env_cfg, reflex=reflex)}
     export_omni(model, model_path, card)
     model_path.with_suffix(".json").write_text(json.dumps(card, indent=1) + "\n")
     title = "Omni baseline (PD-RiskNet re-implementation): PPO training"

@@ -1,14 +1,15 @@
 """Training the one-step LSTM on recorded samples: tensors in the local frame, a loss on the
 one-step predictions over the history and on the rollout (the model's own outputs fed back, as
 at runtime), Adam with a cosine schedule, a checkpoint after every epoch (the same command
-resumes from it)."""
+resumes from it); the settings are :class:`~aprebot.train.settings.PredictorTrainSettings`
+(section ``train_predictor``)."""
 
 from __future__ import annotations
 
 import json
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -17,30 +18,16 @@ import torch
 from aprebot.perception.predict.features import (CLASSES, OUT_DP_SCALE_M, VEL_SCALE_M_S, LocalFrame, class_onehot,
                                                  step_features)
 from aprebot.train.predictor.model import OneStepLSTM, rollout_torch
+from aprebot.train.settings import PredictorTrainSettings
 
-__all__ = ["TrainSettings", "tensors", "train", "LABEL_KNOWN_P"]
+__all__ = ["tensors", "train", "LABEL_KNOWN_P"]
 
 #: Share of training samples whose class is shown to the model (the camera labels only the tracks
 #: it sees; the others are 'unknown').
 LABEL_KNOWN_P = 0.5
 
 
-@dataclass(frozen=True)
-class TrainSettings:
-    history_steps: int = 8
-    horizon_steps: int = 10
-    hidden: int = 64
-    head: int = 64
-    epochs: int = 40
-    batch: int = 256
-    lr: float = 2e-3
-    weight_decay: float = 1e-5
-    hist_weight: float = 0.5
-    vel_weight: float = 0.02
-    seed: int = 0
-
-
-def tensors(s, settings: TrainSettings, seed: int, label_known_p: float = LABEL_KNOWN_P,
+def tensors(s, settings: PredictorTrainSettings, seed: int, label_known_p: float = LABEL_KNOWN_P,
             labels_known: bool | None = None) -> dict:
     """Local-frame torch tensors of :class:`~aprebot.eval.perception.predictor_data.Samples` ``s``.
     ``labels_known`` True/False shows every/no class; None: each with ``label_known_p``."""
@@ -64,7 +51,7 @@ def tensors(s, settings: TrainSettings, seed: int, label_known_p: float = LABEL_
             "H": H}
 
 
-def _loss(model, b: dict, settings: TrainSettings, K: int):
+def _loss(model, b: dict, settings: PredictorTrainSettings, K: int):
     H = b["H"]
     ys, ps, vs = rollout_torch(model, b["x"], b["p_in"][:, -1], b["z_ref"], b["range"], b["onehot"], K)
     # one-step over the history: y_j predicts the state at history step j + 1 (truth index j)
@@ -86,7 +73,8 @@ def _batch(t: dict, idx) -> dict:
     return {k: (v[idx] if torch.is_tensor(v) else v) for k, v in t.items()}
 
 
-def train(train_t: dict, val_t: dict, settings: TrainSettings, ckpt_dir, progress=None) -> tuple[OneStepLSTM, dict]:
+def train(train_t: dict, val_t: dict, settings: PredictorTrainSettings, ckpt_dir,
+          progress=None) -> tuple[OneStepLSTM, dict]:
     """Train (or resume from ``ckpt_dir/checkpoint.pt``); the model and a summary."""
     torch.manual_seed(settings.seed)
     torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
@@ -147,7 +135,7 @@ def train(train_t: dict, val_t: dict, settings: TrainSettings, ckpt_dir, progres
 
 
 @torch.no_grad()
-def evaluate(model, t: dict, settings: TrainSettings, batch: int = 4096) -> dict:
+def evaluate(model, t: dict, settings: PredictorTrainSettings, batch: int = 4096) -> dict:
     """Rollout position RMSE (m) at 0.05, 0.3 and 0.5 s over ``t``."""
     model.eval()
     K = settings.horizon_steps

@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 import platform
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -17,29 +17,16 @@ import numpy as np
 from aprebot.core.model_hash import file_sha256, md_hash_line, stamp_model_hash
 from aprebot.eval.perception import predictor as ep
 from aprebot.train.predictor.export import export_onnx, set_card
-from aprebot.train.predictor.loop import LABEL_KNOWN_P, TrainSettings, tensors, train
+from aprebot.train.predictor.loop import LABEL_KNOWN_P, tensors, train
+from aprebot.train.settings import PredictorRunSettings, PredictorTrainSettings
 
-__all__ = ["RunSettings", "QUICK", "FULL", "train_predictor", "card_markdown", "card_paths"]
-
-
-@dataclass(frozen=True)
-class RunSettings:
-    """How much data and training: training trials, held-out trials per scored scenario, epochs."""
-
-    train_trials: int
-    eval_per_scenario: int
-    epochs: int
-    batch: int = 512
-    val_every: int = 10  # every this many-th training trial is validation
+__all__ = ["train_predictor", "card_markdown", "card_paths"]
 
 
 #: What the training trials are (the card's words for :func:`aprebot.eval.perception.predictor.train_jobs`).
 TRIALS_MIX = ("3/5 wanderer scenes (walk, turn, pause, speed up; with a ball and a stick half the time), 2/5 the "
               "full suite's scenario files, and 1/8 as many again accelerating_human; LiDAR pipeline tracks, tree in "
               "the loop")
-
-FULL = RunSettings(train_trials=200, eval_per_scenario=8, epochs=20)
-QUICK = RunSettings(train_trials=2, eval_per_scenario=0, epochs=1, batch=256)
 
 
 def card_paths(model_path) -> tuple[Path, Path]:
@@ -48,9 +35,10 @@ def card_paths(model_path) -> tuple[Path, Path]:
     return p.with_suffix(".json"), p.with_suffix(".md")
 
 
-def train_predictor(*, out, data_dir, eval_dir, run: RunSettings, seed: int, config, config_files, sets, tree: str,
-                    workers: int, command: str, progress=print) -> dict:
-    """The whole run; returns the model card."""
+def train_predictor(*, out, data_dir, eval_dir, run: PredictorRunSettings, seed: int, config, config_files, sets,
+                    tree: str, workers: int, command: str, progress=print) -> dict:
+    """The whole run (``run``: how much data and training; the network and the optimiser are
+    ``config``'s section ``train_predictor``); returns the model card."""
     from aprebot.perception.predict.model import LstmPredictor
 
     start = time.perf_counter()
@@ -65,7 +53,8 @@ def train_predictor(*, out, data_dir, eval_dir, run: RunSettings, seed: int, con
     is_val = (s.trial % run.val_every) == run.val_every - 1
     if not is_val.any() or is_val.all():
         is_val = np.arange(len(s)) % 10 == 9
-    settings = TrainSettings(history_steps=H, epochs=run.epochs, batch=run.batch, seed=seed)
+    settings = PredictorTrainSettings.from_config(config, history_steps=H, epochs=run.epochs, batch=run.batch,
+                                                  seed=seed)
     tr = tensors(s.take(~is_val), settings, seed)
     va = tensors(s.take(is_val), settings, seed + 1)
     progress(f"{len(s)} samples from {len(jobs)} trials: {int((~is_val).sum())} training, {int(is_val.sum())} "

@@ -11,7 +11,7 @@
   the environment's noise-free observation; t_clear is the time from the trigger until the
   robot's body, frozen where it is, is out of the obstacle's swept volume.
 
-  **The grid's own ceiling** (design.md §7): from each case's trigger state (the same fork every
+  **The grid's own ceiling** (docs/design.md §7): from each case's trigger state (the same fork every
   policy starts from), every motion of the dodgeability oracle's reference set
   (``feasibility.primitives``, :mod:`aprebot_sim.oracle.primitives`) is rolled out open loop; the case is
   dodgeable when some motion is neither hit nor falls (the motions are tried in the set's order
@@ -32,7 +32,8 @@ import numpy as np
 from aprebot.decision.reflex import REFLEX_POLICIES
 from aprebot.decision.reflex.base import ReflexObservation
 from aprebot.decision.reflex.features import N_ACTIONS
-from aprebot.train.reflex.env import ReflexEnv, ReflexEnvConfig, bare_physics_rtf, sample_engagement
+from aprebot.train.reflex.env import ReflexEnv, bare_physics_rtf, sample_engagement
+from aprebot.train.settings import ReflexEnvSettings
 
 __all__ = ["bench_train_env", "bench_reflex", "dodge_grid", "case_id", "case_ceiling", "dodge_ceiling", "of_ceiling",
            "format_bench_reflex", "format_bench_train_env", "DEFAULT_POLICIES"]
@@ -50,7 +51,7 @@ def bench_train_env(seconds: float = 10.0, seed: int = 0) -> dict:
     """Env decisions/s and real-time factor (random actions), and the bare physics RTF of the
     same model (mean of a measurement before and after); ratio = env_rtf / physics_rtf."""
     phys0 = bare_physics_rtf(max(seconds / 5, 1.0))
-    env = ReflexEnv(ReflexEnvConfig(), seed=seed)
+    env = ReflexEnv(ReflexEnvSettings(), seed=seed)
     rng = np.random.default_rng(seed)
     env.reset()
     steps, episodes, sim0 = 0, 0, env.sim_s_total
@@ -190,7 +191,7 @@ def bench_reflex(config, policies: Sequence[str] | None = None, seed: int = 0, c
     config's reference set (see the module's doc). ``policies`` None: :data:`DEFAULT_POLICIES`."""
     t_start = time.perf_counter()
     names, skipped = _policy_names(policies)
-    env_cfg = ReflexEnvConfig.from_config(config, randomise=False)
+    env_cfg = ReflexEnvSettings.from_config(config, randomise=False)
     env = ReflexEnv(env_cfg, seed=seed, track_clear=True)
     cases = dodge_grid()
     out = {"policies": {}, "cases": len(cases), "trigger_ttc_s": TRIGGER_TTC_S}

@@ -1,6 +1,5 @@
 """``aprebot train reflex --teacher planned``: the learned skill chooser distilled from the
-model-predictive planner (issue 23: "retrain the PPO chooser over the new primitives; the
-planner may serve as its teacher").
+model-predictive planner, which serves as its teacher.
 
 The learned reflex plans once per engagement (:mod:`aprebot.decision.reflex.features`: a
 choice among keep-walking and the skills, an intensity, and the time to contact at which the
@@ -23,7 +22,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -31,25 +30,11 @@ import numpy as np
 from aprebot.core.log import get_logger
 from aprebot.decision.reflex.base import ReflexObservation
 from aprebot.decision.reflex.features import CHOICES, N_ACTIONS, N_OBS, TIMING_RANGE_S, reflex_features
+from aprebot.train.settings import DistillSettings, ReflexEnvSettings
 
-__all__ = ["DistillConfig", "collect_teacher", "distill_reflex"]
+__all__ = ["collect_teacher", "distill_reflex"]
 
 LOG = get_logger("aprebot.train.reflex.distill")
-
-
-@dataclass(frozen=True)
-class DistillConfig:
-    seed: int = 0
-    episodes: int = 1500
-    val_share: float = 0.15
-    epochs: int = 300
-    hidden: int = 64
-    lr: float = 3e-3
-    workers: int = 2
-
-    @classmethod
-    def quick(cls, seed: int = 0) -> "DistillConfig":
-        return cls(seed=seed, episodes=16, epochs=5, workers=1)
 
 
 def _label(skill, sidestep_vy: float, ttc_at_start: float) -> tuple[int, float, float]:
@@ -72,10 +57,10 @@ def _collect_chunk(job) -> list:
     seeds, config_files, sets = job
     from aprebot.config import load_config
     from aprebot.decision.reflex import REFLEX_POLICIES
-    from aprebot.train.reflex.env import ReflexEnv, ReflexEnvConfig
+    from aprebot.train.reflex.env import ReflexEnv
 
     config = load_config(config_files, sets)
-    env = ReflexEnv(ReflexEnvConfig.from_config(config), seed=int(seeds[0]))
+    env = ReflexEnv(ReflexEnvSettings.from_config(config), seed=int(seeds[0]))
     teacher = REFLEX_POLICIES["planned"](config)
     out = []
     for seed in seeds:
@@ -97,7 +82,7 @@ def _collect_chunk(job) -> list:
     return out
 
 
-def collect_teacher(cfg: DistillConfig, run_dir: Path, config_files=(), sets=(), say=print) -> list:
+def collect_teacher(cfg: DistillSettings, run_dir: Path, config_files=(), sets=(), say=print) -> list:
     """The labelled samples (resumed from ``run_dir/samples.json``)."""
     from multiprocessing import get_context
 
@@ -123,13 +108,13 @@ def collect_teacher(cfg: DistillConfig, run_dir: Path, config_files=(), sets=(),
     return [row for k in sorted(done["chunks"], key=int) for row in done["chunks"][k]]
 
 
-def distill_reflex(run_dir: Path, cfg: DistillConfig, *, model_path: Path, config_files=(), sets=(),
+def distill_reflex(run_dir: Path, cfg: DistillSettings, *, model_path: Path, config_files=(), sets=(),
                    command: str = "", say=print) -> dict:
     """Collect the teacher's decisions, fit the MLP, export ONNX and its card; the card."""
     import torch
 
     from aprebot.core.model_hash import stamp_model_hash
-    from aprebot.train.reflex.ppo import export_onnx
+    from aprebot.train.rl.export import export_onnx
     from aprebot.decision.reflex.learned import FEATURES_VERSION
 
     run_dir.mkdir(parents=True, exist_ok=True)

@@ -36,7 +36,7 @@ after a low-threat decision still counts):
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
@@ -47,53 +47,13 @@ from aprebot.decision.reflex.base import ReflexObservation
 from aprebot.decision.reflex.features import N_OBS, ReflexPlan, decode_action, reflex_features, resolve_skill
 from aprebot.decision.threat import beta_schedule, closing_speed, threat_level, time_to_contact
 from aprebot.core.messages import RobotState, Target
-from aprebot_sim.world.go2 import HULL_PREFIX, OBSTACLE_CONTACT_BIT, Go2, Go2Params, add_ground, go2_spec
-from aprebot_sim.world.locomotion import Locomotion, LocomotionParams, WalkingPolicy
+from aprebot.core.physics import CONTROL_PERIOD_S, GRAVITY_M_S2
+from aprebot_sim.world.go2 import HULL_PREFIX, OBSTACLE_CONTACT_BIT, Go2, Go2Settings, add_ground, go2_spec
+from aprebot_sim.world.locomotion import Locomotion, LocomotionSettings, WalkingPolicy
 from aprebot_sim.world.skill_player import SkillPlayer
+from aprebot.train.settings import ReflexEnvSettings
 
-__all__ = ["ReflexEnvConfig", "ReflexEnv", "Engagement", "sample_engagement", "bare_physics_rtf"]
-
-G = 9.81
-DT = 0.02
-
-
-@dataclass(frozen=True)
-class ReflexEnvConfig:
-    """The environment's knobs (the paper's λ weights, the tree's β band and trigger)."""
-
-    decision_ticks: int = 1
-    trigger_beta: float = 0.3
-    threat_alpha: float = 0.5
-    threat_gamma: float = 2.0
-    threat_r_safe_m: float = 1.0
-    threat_epsilon_m: float = 0.05
-    ttc_epsilon_m_s: float = 0.001
-    beta_low: float = 0.25
-    beta_high: float = 0.6
-    reflex_speed_m_s: float = 1.0
-    away_fraction: float = 0.3
-    #: λ_safe, λ_dir, λ_ene, λ_stab, λ_rec. Stability weighs 0.2: the tilt of an intended hop is no
-    #: harm (a fall is r_rec's), and at 1 it outweighed the hop's gain in safety.
-    lambdas: tuple[float, float, float, float, float] = (1.0, 1.0, 1.0, 0.2, 1.0)
-    g_floor: float = 0.25
-    ball_fraction: float = 0.75
-    ttc_range_s: tuple[float, float] = (0.35, 1.0)
-    max_episode_s: float = 3.0
-    randomise: bool = True
-    #: The tree sees each track predicted this far ahead (``prediction.latency_s``), never past its
-    #: closest approach to the robot (as ``PredictingSource``); the env shows the policy the same.
-    lookahead_s: float = 0.37
-
-    @classmethod
-    def from_config(cls, config, **changes) -> "ReflexEnvConfig":
-        """The tree's threat, β and trigger settings from an APREBot config."""
-        t, b, r = config.threat, config.beta, config.reflex
-        return cls(trigger_beta=r.trigger_beta, threat_alpha=t.alpha, threat_gamma=t.gamma,
-                   threat_r_safe_m=t.r_safe_m, threat_epsilon_m=t.epsilon_m,
-                   ttc_epsilon_m_s=t.ttc_epsilon_m_s, beta_low=b.threat_low,
-                   beta_high=b.threat_high, reflex_speed_m_s=r.max_speed_m_s, away_fraction=r.away_fraction,
-                   lookahead_s=config.prediction.latency_s if config.prediction.enabled else 0.0, **changes)
-
+__all__ = ["ReflexEnv", "Engagement", "sample_engagement", "bare_physics_rtf"]
 
 @dataclass
 class Engagement:
@@ -124,25 +84,26 @@ class Engagement:
         p, v, tt = self.p0.copy(), self.v0.copy(), t
         for _ in range(6):  # bounces
             # time until the ball's bottom touches the floor
-            a, b, c = -0.5 * G, v[2], p[2] - self.radius_m
+            a, b, c = -0.5 * GRAVITY_M_S2, v[2], p[2] - self.radius_m
             disc = b * b - 4 * a * c
             t_hit = (-b - math.sqrt(max(disc, 0.0))) / (2 * a) if disc >= 0 else math.inf
             if t_hit <= 1e-9 and v[2] <= 0:
                 t_hit = 0.0
             if t_hit >= tt:
                 break
-            p = p + v * t_hit + np.array([0.0, 0.0, -0.5 * G * t_hit * t_hit])
-            v = v + np.array([0.0, 0.0, -G * t_hit])
+            p = p + v * t_hit + np.array([0.0, 0.0, -0.5 * GRAVITY_M_S2 * t_hit * t_hit])
+            v = v + np.array([0.0, 0.0, -GRAVITY_M_S2 * t_hit])
             v[2] = abs(v[2]) * 0.6
             p[2] = self.radius_m
             tt -= t_hit
             if v[2] < 0.3:
                 v[2] = 0.0
                 return p + v * tt, v
-        return p + v * tt + np.array([0.0, 0.0, -0.5 * G * tt * tt]), v + np.array([0.0, 0.0, -G * tt])
+        return (p + v * tt + np.array([0.0, 0.0, -0.5 * GRAVITY_M_S2 * tt * tt]),
+                v + np.array([0.0, 0.0, -GRAVITY_M_S2 * tt]))
 
 
-def sample_engagement(rng: np.random.Generator, base_xy: np.ndarray, yaw: float, cfg: ReflexEnvConfig,
+def sample_engagement(rng: np.random.Generator, base_xy: np.ndarray, yaw: float, cfg: ReflexEnvSettings,
                       *, kind: str | None = None, speed_m_s: float | None = None, from_rad: float | None = None,
                       height_m: float | None = None, offset_m: float | None = None,
                       ttc_s: float | None = None, radius_m: float | None = None,
@@ -165,11 +126,11 @@ def sample_engagement(rng: np.random.Generator, base_xy: np.ndarray, yaw: float,
         h = height_m if height_m is not None else rng.uniform(0.08, 0.5)
         h = max(h, r)
         vz_aim = vz_aim_m_s if vz_aim_m_s is not None else rng.uniform(-1.5, 0.5)
-        z0 = h - vz_aim * t0 - 0.5 * G * t0 * t0
+        z0 = h - vz_aim * t0 - 0.5 * GRAVITY_M_S2 * t0 * t0
         if z0 < r + 0.05:  # a throw from too low: it arrives still rising
-            vz_aim = (h - (r + 0.05) - 0.5 * G * t0 * t0) / t0
-            z0 = h - vz_aim * t0 - 0.5 * G * t0 * t0
-        vz0 = vz_aim + G * t0
+            vz_aim = (h - (r + 0.05) - 0.5 * GRAVITY_M_S2 * t0 * t0) / t0
+            z0 = h - vz_aim * t0 - 0.5 * GRAVITY_M_S2 * t0 * t0
+        vz0 = vz_aim + GRAVITY_M_S2 * t0
         p0 = np.r_[aim_xy + u_from * speed * t0, z0]
         v0 = np.r_[-u_from * speed, vz0]
         return Engagement("ball", r, p0, v0, t_arrive_s=t0, aim_height_m=h)
@@ -181,7 +142,7 @@ def sample_engagement(rng: np.random.Generator, base_xy: np.ndarray, yaw: float,
     return Engagement("stick", 0.03, p0, v0, t_stop_s=t0 + 0.2 / speed, t_arrive_s=t0, aim_height_m=h)
 
 
-def _model(params: Go2Params) -> mujoco.MjModel:
+def _model(params: Go2Settings) -> mujoco.MjModel:
     spec = go2_spec(params)
     add_ground(spec)
     for name, gtype, size in (("ball", mujoco.mjtGeom.mjGEOM_SPHERE, [0.1, 0, 0]),
@@ -198,14 +159,14 @@ class ReflexEnv:
     reward, done, info) with ``info['terms']`` the reward terms and ``info['sim_s']`` the time the
     step simulated. Gymnasium-compatible through :class:`aprebot.train.reflex.ppo.GymReflexEnv`."""
 
-    def __init__(self, cfg: ReflexEnvConfig = ReflexEnvConfig(), *, seed: int = 0, policy: WalkingPolicy | None = None,
-                 track_clear: bool = False):
+    def __init__(self, cfg: ReflexEnvSettings = ReflexEnvSettings(), *, seed: int = 0,
+                 policy: WalkingPolicy | None = None, track_clear: bool = False):
         self.cfg = cfg
         self.track_clear = track_clear
-        self.model = _model(Go2Params())
+        self.model = _model(Go2Settings())
         self.data = mujoco.MjData(self.model)
         self.go2 = Go2(self.model)
-        self.loco = Locomotion(self.model, self.go2, LocomotionParams(), policy or WalkingPolicy())
+        self.loco = Locomotion(self.model, self.go2, LocomotionSettings(), policy or WalkingPolicy())
         self.player = SkillPlayer(self.model, self.go2)
         self.analytic = AnalyticSidestepReflex(cfg.reflex_speed_m_s, cfg.away_fraction)
         m = self.model
@@ -248,7 +209,7 @@ class ReflexEnv:
         walk_in = int(rng.integers(10, 20))
         for _ in range(walk_in):
             self.loco.step(d)
-        self.sim_s_total += walk_in * DT
+        self.sim_s_total += walk_in * CONTROL_PERIOD_S
         self.loco.set_command(0.0, 0.0, 0.0)
         base = g.base_position(d)
         make = engagement or (lambda r, xy, yaw, c: sample_engagement(r, xy, yaw, c))
@@ -337,18 +298,18 @@ class ReflexEnv:
         energy = 0.0
         if near:
             for k in range(n):
-                self._place(self.t + (k + 1) * DT / n)
+                self._place(self.t + (k + 1) * CONTROL_PERIOD_S / n)
                 mujoco.mj_step(m, d)
                 energy += g.mechanical_power_w(d)
                 if d.ncon and not self.hit:
                     self.hit = self._touching()
             energy *= m.opt.timestep
         else:
-            self._place(self.t + DT)
+            self._place(self.t + CONTROL_PERIOD_S)
             mujoco.mj_step(m, d, nstep=n)
-            energy = g.mechanical_power_w(d) * DT
-        self.t += DT
-        self.sim_s_total += DT
+            energy = g.mechanical_power_w(d) * CONTROL_PERIOD_S
+        self.t += CONTROL_PERIOD_S
+        self.sim_s_total += CONTROL_PERIOD_S
         self.energy_j += energy
         self._tick_energy += energy
         self._tilt_sum += g.tilt_rad(d)
@@ -489,8 +450,8 @@ class ReflexEnv:
         pos0, mat0 = d.geom_xpos[gid].copy(), d.geom_xmat[gid].copy()
         best = 1.0
         try:
-            for k in range(int(horizon_s / DT)):
-                t = self.t + k * DT
+            for k in range(int(horizon_s / CONTROL_PERIOD_S)):
+                t = self.t + k * CONTROL_PERIOD_S
                 p, v = self.eng.state(t)
                 if self.eng.kind == "stick":
                     if t > 2 * self.eng.t_stop_s:
@@ -551,12 +512,12 @@ class ReflexEnv:
         elif primitive.kind == "stand":
             self.loco.set_command(0.0, 0.0, 0.0)
         else:
-            walk(int(round(primitive.offset_s / DT)))
+            walk(int(round(primitive.offset_s / CONTROL_PERIOD_S)))
             if not stop():
                 self.play_plan(primitive.plan)
         while not stop() and not self._passed() and self.t < self.cfg.max_episode_s:
             walk(1)
-        walk(int(round(recover_s / DT)))
+        walk(int(round(recover_s / CONTROL_PERIOD_S)))
         return {"hit": bool(self.hit), "fallen": bool(self.fallen), "sim_s": self.t - t0}
 
 
@@ -565,13 +526,13 @@ def bare_physics_rtf(seconds: float = 2.0) -> float:
     servos in MuJoCo, one ``mj_step(nstep=8)`` per tick, no Python per step): the ceiling."""
     import time
 
-    m = _model(Go2Params())
+    m = _model(Go2Settings())
     d = mujoco.MjData(m)
     g = Go2(m)
     g.reset(d)
-    n = int(round(DT / m.opt.timestep))
-    ticks = int(seconds / DT)
+    n = int(round(CONTROL_PERIOD_S / m.opt.timestep))
+    ticks = int(seconds / CONTROL_PERIOD_S)
     t0 = time.perf_counter()
     for _ in range(ticks):
         mujoco.mj_step(m, d, nstep=n)
-    return ticks * DT / (time.perf_counter() - t0)
+    return ticks * CONTROL_PERIOD_S / (time.perf_counter() - t0)

@@ -1,6 +1,8 @@
 """``aprebot train reflex``: PPO (stable-baselines3) over the skills in :class:`ReflexEnv`.
 
-The run checkpoints every ``checkpoint_every`` rollouts into ``out`` (``checkpoint.zip`` with the
+The settings are :class:`~aprebot.train.settings.ReflexTrainSettings` (section ``train_reflex``) and
+:class:`~aprebot.train.settings.ReflexEnvSettings`. The run (:func:`aprebot.train.rl.ppo.ppo_learn`)
+checkpoints every ``checkpoint_every`` rollouts into ``out`` (``checkpoint.zip`` with the
 optimiser state, ``progress.json`` with the steps, wall time and learning curve), and the same
 command resumes it; it stops at ``total_steps`` or when the wall-time budget (summed over
 resumptions) is spent. At the end it exports the deterministic actor to ONNX
@@ -12,9 +14,7 @@ learning curve (``reflex_curve.png``).
 from __future__ import annotations
 
 import json
-import math
-import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -23,41 +23,15 @@ from aprebot.core.log import get_logger
 from aprebot.core.model_hash import stamp_model_hash
 from aprebot.decision.reflex.features import N_ACTIONS, N_OBS
 from aprebot.decision.reflex.learned import FEATURES_VERSION
-from aprebot.train.reflex.env import ReflexEnv, ReflexEnvConfig
+from aprebot.train.reflex.env import ReflexEnv
+from aprebot.train.rl.curve import plot_curve
+from aprebot.train.rl.export import export_onnx
+from aprebot.train.rl.ppo import ppo_learn
+from aprebot.train.settings import ReflexEnvSettings, ReflexTrainSettings
 
-__all__ = ["ReflexTrainConfig", "GymReflexEnv", "train_reflex", "ppo_learn", "export_actor", "export_onnx", "evaluate_policy",
-           "plot_curve"]
+__all__ = ["GymReflexEnv", "train_reflex", "export_actor", "evaluate_policy"]
 
 LOG = get_logger("aprebot.train.reflex")
-
-
-@dataclass(frozen=True)
-class ReflexTrainConfig:
-    """PPO settings. A step is one engagement (one plan), so the rollouts are episodes and
-    ``gamma`` does not matter; ``walk_bias`` starts the policy at the analytic reflex ("keep
-    walking" scores that much above the skills), ``log_std_init`` narrows the first exploration."""
-
-    seed: int = 0
-    total_steps: int = 200_000
-    budget_s: float = 60 * 60.0
-    n_envs: int = 2
-    n_steps: int = 256
-    batch_size: int = 128
-    n_epochs: int = 10
-    learning_rate: float = 3e-4
-    gamma: float = 0.0
-    ent_coef: float = 0.005
-    hidden: int = 64
-    checkpoint_every: int = 2
-    eval_episodes: int = 300
-    walk_bias: float = 0.5
-    log_std_init: float = -0.5
-
-    @classmethod
-    def quick(cls, seed: int = 0) -> "ReflexTrainConfig":
-        """A tiny run for tests (about a minute)."""
-        return cls(seed=seed, total_steps=256, budget_s=90.0, n_envs=2, n_steps=64, batch_size=64,
-                   n_epochs=2, hidden=16, checkpoint_every=1, eval_episodes=10)
 
 
 def _gym():
@@ -66,14 +40,14 @@ def _gym():
 
 
 class GymReflexEnv:  # a gymnasium.Env (built lazily so the module imports without gymnasium)
-    def __new__(cls, seed: int = 0, env_cfg: ReflexEnvConfig | None = None):
+    def __new__(cls, seed: int = 0, env_cfg: ReflexEnvSettings | None = None):
         gym = _gym()
 
         class _Env(gym.Env):
             metadata = {"render_modes": []}
 
             def __init__(self):
-                self.env = ReflexEnv(env_cfg or ReflexEnvConfig(), seed=seed)
+                self.env = ReflexEnv(env_cfg or ReflexEnvSettings(), seed=seed)
                 self.observation_space = gym.spaces.Box(-np.inf, np.inf, (N_OBS,), np.float32)
                 self.action_space = gym.spaces.Box(-1.0, 1.0, (N_ACTIONS,), np.float32)
 
@@ -90,7 +64,7 @@ class GymReflexEnv:  # a gymnasium.Env (built lazily so the module imports witho
         return _Env()
 
 
-def _make(seed: int, env_cfg: ReflexEnvConfig):
+def _make(seed: int, env_cfg: ReflexEnvSettings):
     def f():
         import torch
 
@@ -126,38 +100,9 @@ def export_actor(model, path: Path, card: dict, norm=None) -> Path:
                                                      "n_actions": str(N_ACTIONS), "card": json.dumps(card)})
 
 
-def export_onnx(actor, path: Path, n_obs: int, metadata: dict) -> Path:
-    """Export the torch module ``actor`` (``obs`` (n, n_obs) → ``action``) to ONNX at ``path``
-    with ``metadata`` (str → str), checked against torch on random inputs; written whole or not
-    at all (a temporary file is renamed)."""
-    import onnx
-    import onnxruntime as ort
-    import torch
-
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.stem + ".tmp.onnx")
-    torch.onnx.export(actor, (torch.zeros(2, n_obs),), str(tmp), input_names=["obs"], output_names=["action"],
-                      dynamic_axes={"obs": {0: "n"}, "action": {0: "n"}}, opset_version=17, dynamo=False)
-    m = onnx.load(str(tmp))
-    del m.metadata_props[:]
-    for k, v in metadata.items():
-        e = m.metadata_props.add()
-        e.key, e.value = k, v
-    onnx.save(m, str(tmp))
-    sess = ort.InferenceSession(str(tmp), providers=["CPUExecutionProvider"])
-    obs = np.random.default_rng(0).normal(size=(6, n_obs)).astype(np.float32)
-    with torch.no_grad():
-        ref = actor(torch.from_numpy(obs)).numpy()
-    err = float(np.abs(sess.run(None, {"obs": obs})[0] - ref).max())
-    if err > 1e-4:
-        raise RuntimeError(f"{tmp}: onnxruntime differs from torch by {err:.2e}")
-    tmp.replace(path)
-    return path
-
-
-def evaluate_policy(act, episodes: int, seed: int = 90_000, env_cfg: ReflexEnvConfig | None = None) -> dict:
+def evaluate_policy(act, episodes: int, seed: int = 90_000, env_cfg: ReflexEnvSettings | None = None) -> dict:
     """Dodge figures of ``act(obs) -> action`` on held-out engagements (seeds from ``seed``)."""
-    env = ReflexEnv(env_cfg or ReflexEnvConfig(), seed=seed)
+    env = ReflexEnv(env_cfg or ReflexEnvSettings(), seed=seed)
     hits = falls = 0
     energy, skills, ret = [], {}, []
     for k in range(episodes):
@@ -185,119 +130,13 @@ def walk_only_action(obs) -> np.ndarray:
     return a
 
 
-#: What does not make a run another run: when to stop (a larger budget continues it).
-_STOPPING = ("budget_s", "total_steps", "eval_episodes")
-
-
-def _identity(cfg: dict) -> dict:
-    return {k: v for k, v in cfg.items() if k not in _STOPPING}
-
-
-def ppo_learn(out_dir: Path, cfg, fns, build_model, *, normalize: bool, say=print, stage: dict | None = None):
-    """The resumable PPO loop shared by ``train reflex`` and ``train omni``: ``fns`` make the
-    environments (one process each when more than one), ``build_model(venv)`` the fresh PPO model
-    (a checkpoint in ``out_dir`` is resumed instead). ``cfg`` (a dataclass with ``seed``,
-    ``total_steps``, ``budget_s``, ``checkpoint_every``) identifies the run: a checkpoint made with
-    another is discarded (the stopping rules ``budget_s``, ``total_steps`` excepted: a larger
-budget continues the run; ``stage``, when given, records the settings each resumption ran with in
-``progress['stages']``). Steps until ``total_steps`` or the wall budget (over resumptions), saving
-    every ``checkpoint_every`` rollouts; the learning curve reads the episodes' ``engagement``
-    infos. Returns (model, venv, progress); the venv is closed."""
-    import torch
-    from stable_baselines3 import PPO
-    from stable_baselines3.common.callbacks import BaseCallback
-    from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv, VecMonitor, VecNormalize
-
-    torch.set_num_threads(1)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    ckpt, prog_path, norm_path = out_dir / "checkpoint.zip", out_dir / "progress.json", out_dir / "obs_norm.pkl"
-    progress = json.loads(prog_path.read_text()) if prog_path.is_file() else {}
-    if progress and _identity(progress.get("config", {})) != _identity(asdict(cfg)):
-        say(f"{prog_path}: made with another configuration; starting afresh")
-        progress = {}
-        ckpt.unlink(missing_ok=True)
-    progress["config"] = asdict(cfg)  # the stopping rules (budget, steps) may grow: the run goes on
-    progress.setdefault("wall_s", 0.0)
-    progress.setdefault("sim_s", 0.0)
-    progress.setdefault("curve", [])
-    progress.setdefault("stages", [])
-    if stage is not None and (not progress["stages"] or progress["stages"][-1]["stage"] != stage):
-        # a resumption with other settings (e.g. the environment's): recorded where it starts
-        progress["stages"].append({"stage": stage, "from_steps": int(progress.get("steps", 0)),
-                                   "from_wall_s": round(progress["wall_s"], 1)})
-    venv = VecMonitor(SubprocVecEnv(fns, start_method="spawn") if len(fns) > 1 else DummyVecEnv(fns))
-    if normalize:  # observations normalised by running statistics (baked into the exported ONNX)
-        if ckpt.is_file() and norm_path.is_file():
-            venv = VecNormalize.load(str(norm_path), venv)
-        else:
-            venv = VecNormalize(venv, norm_obs=True, norm_reward=False, clip_obs=10.0)
-    if ckpt.is_file():
-        model = PPO.load(str(ckpt), env=venv, device="cpu")
-        say(f"resuming {ckpt} at {model.num_timesteps} steps, {progress['wall_s'] / 60:.1f} min in")
-    else:
-        model = build_model(venv)
-
-    class Progress(BaseCallback):
-        def __init__(self):
-            super().__init__()
-            self.t0 = time.time()
-            self.wall0 = progress["wall_s"]
-            self.sim0 = progress["sim_s"]  # simulated before this resumption
-            self.rollouts = 0
-            self.eps: list[dict] = []
-            self.sim = {}
-
-        def _on_step(self) -> bool:
-            for i, info in enumerate(self.locals["infos"]):
-                self.sim[i] = info.get("sim_s_total", 0.0)
-                if "engagement" in info:
-                    e = info["engagement"]
-                    self.eps.append({"hit": e["hit"], "fallen": e["fallen"], "skills": len(e["skills"])})
-            return self.wall0 + time.time() - self.t0 < cfg.budget_s
-
-        def _on_rollout_end(self) -> None:
-            self.rollouts += 1
-            wall = self.wall0 + time.time() - self.t0
-            if self.eps:
-                progress["curve"].append({
-                    "steps": int(self.num_timesteps), "wall_s": round(wall, 1), "episodes": len(self.eps),
-                    "dodge_rate": round(1 - float(np.mean([e["hit"] for e in self.eps])), 4),
-                    "fall_rate": round(float(np.mean([e["fallen"] for e in self.eps])), 4),
-                    "skill_rate": round(float(np.mean([e["skills"] for e in self.eps])), 3),
-                    "reward_mean": round(float(np.mean(self.model.ep_info_buffer and
-                                                       [e["r"] for e in self.model.ep_info_buffer] or [0.0])), 3)})
-                self.eps = []
-            if self.rollouts % cfg.checkpoint_every == 0:
-                self._save(wall)
-
-        def _save(self, wall):
-            progress["wall_s"] = wall
-            progress["steps"] = int(self.num_timesteps)
-            progress["sim_s"] = self.sim0 + sum(self.sim.values())
-            self.model.save(str(ckpt))
-            if normalize:
-                venv.save(str(norm_path))
-            prog_path.write_text(json.dumps(progress, indent=1))
-            if progress["curve"]:
-                c = progress["curve"][-1]
-                say(f"{c['steps']} steps, {wall / 60:.1f} min: dodge {c['dodge_rate']:.2f}, falls {c['fall_rate']:.2f}")
-
-    cb = Progress()
-    remaining = max(cfg.total_steps - model.num_timesteps, 0)
-    if remaining and progress["wall_s"] < cfg.budget_s:
-        model.learn(total_timesteps=remaining, callback=cb, reset_num_timesteps=False, progress_bar=False)
-        cb._save(cb.wall0 + time.time() - cb.t0)
-    venv.close()
-    return model, venv, progress
-
-
-def train_reflex(out_dir: Path, cfg: ReflexTrainConfig, *, model_path: Path, env_cfg: ReflexEnvConfig | None = None,
+def train_reflex(out_dir: Path, cfg: ReflexTrainSettings, *, model_path: Path, env_cfg: ReflexEnvSettings | None = None,
                  command: str = "aprebot train reflex", say=print) -> dict:
     """Train (resuming from ``out_dir``), export, score, write the card and the curve."""
     import torch
     from stable_baselines3 import PPO
 
-    env_cfg = env_cfg or ReflexEnvConfig()
+    env_cfg = env_cfg or ReflexEnvSettings()
     n_curve = len(json.loads((out_dir / "progress.json").read_text()).get("curve", [])) \
         if (out_dir / "progress.json").is_file() else 0
     fns = [_make(cfg.seed * 1000 + i + 17 * n_curve, env_cfg) for i in range(cfg.n_envs)]
@@ -332,7 +171,9 @@ def train_reflex(out_dir: Path, cfg: ReflexTrainConfig, *, model_path: Path, env
     card["final_reward_terms"] = _reward_terms(act, min(cfg.eval_episodes, 100), env_cfg)
     export_actor(model, model_path, card, norm)
     model_path.with_suffix(".json").write_text(json.dumps(card, indent=1) + "\n")
-    _plot_curve(progress["curve"], model_path.with_name(model_path.stem + "_curve.png"))
+    plot_curve(progress["curve"], model_path.with_name(model_path.stem + "_curve.png"),
+               title="Learned reflex: PPO training (rollouts of the training environment)",
+               xlabel="engagements (PPO steps)")
     _write_card(model_path.with_suffix(".md"), card)
     card["sha256"] = stamp_model_hash(model_path)  # into reflex.json and .md: checked when the model loads
     return card
@@ -349,33 +190,6 @@ def _reward_terms(act, episodes: int, env_cfg) -> dict:
             for name, v in info["terms"].items():
                 sums[name] = sums.get(name, 0.0) + v
     return {k: round(v / episodes, 4) for k, v in sums.items()}
-
-
-def _plot_curve(curve: list, path: Path, title: str = "Learned reflex: PPO training (rollouts of the training environment)",
-                xlabel: str = "engagements (PPO steps)", skills: bool = True) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    if not curve:
-        return
-    steps = np.array([c["steps"] for c in curve])
-    fig, ax = plt.subplots(1, 2, figsize=(9, 3.2))
-    ax[0].plot(steps, [c["dodge_rate"] for c in curve], label="dodge rate")
-    ax[0].plot(steps, [c["fall_rate"] for c in curve], label="fall rate")
-    if skills:
-        ax[0].plot(steps, [c["skill_rate"] for c in curve], label="skill used")
-    ax[0].set_xlabel(xlabel)
-    ax[0].set_ylim(0, 1)
-    ax[0].legend()
-    ax[1].plot(steps, [c["reward_mean"] for c in curve])
-    ax[1].set_xlabel(xlabel)
-    ax[1].set_ylabel("episode return")
-    fig.suptitle(title)
-    fig.tight_layout()
-    fig.savefig(path, dpi=80)
-    plt.close(fig)
 
 
 def _write_card(path: Path, card: dict) -> None:
@@ -404,5 +218,3 @@ sidestep through the walking policy, in the same environment.
 Learning curve: `reflex_curve.png`.
 """)
 
-
-plot_curve = _plot_curve

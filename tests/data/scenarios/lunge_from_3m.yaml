@@ -1,5 +1,5 @@
 # A person walks at the robot, stops 3 m short of it for 3 s, then lunges at it at 2 m/s
-# (issue 12's test of a still-then-lunging obstacle).
+# (a test of a still-then-lunging obstacle).
 name: lunge_from_3m
 description: human stops 3 m out for 3 s, then lunges at 2 m/s
 duration_s: 14.0

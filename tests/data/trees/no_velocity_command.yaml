@@ -1,5 +1,5 @@
 # Broken on purpose (tests/test_tree_loader.py): it turns toward targets but nothing writes the
-# planar velocity command the robot reads (no BetaBlend / TTCBlend).
+# planar velocity command the robot reads (no BetaBlend).
 root:
   type: Sequence
   name: Turn only

@@ -27,8 +27,8 @@ root:
               - type: Scan
         - type: BetaBlend
           child:
-            type: Parallel
+            type: Sequence
             name: Evade
             children:
-              - type: NavigateRetreat
-              - type: ReflexEvade
+              - type: BetaSchedule
+              - {type: Parallel, children: [{type: NavigateRetreat}, {type: ReflexEvade}]}

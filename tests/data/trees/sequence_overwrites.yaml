@@ -21,5 +21,5 @@ subtrees:
   evade:
     type: BetaBlend
     child:
-      type: Parallel
-      children: [{type: NavigateRetreat}, {type: ReflexEvade}]
+      type: Sequence
+      children: [{type: BetaSchedule}, {type: Parallel, children: [{type: NavigateRetreat}, {type: ReflexEvade}]}]

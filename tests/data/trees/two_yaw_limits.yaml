@@ -22,8 +22,8 @@ root:
             children: [{type: Track}, {type: Scan}]
         - type: BetaBlend
           child:
-            type: Parallel
-            children: [{type: NavigateRetreat}, {type: ReflexEvade}]
+            type: Sequence
+            children: [{type: BetaSchedule}, {type: Parallel, children: [{type: NavigateRetreat}, {type: ReflexEvade}]}]
         - type: YawRateSaturation
           name: Reorient limit
           child: {type: Reorient}
