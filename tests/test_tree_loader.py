@@ -160,6 +160,23 @@ def test_unknown_parameter(tmp_path):
     ]
 
 
+def test_a_replaced_node_type_and_a_moved_parameter_say_what_to_write_instead(tmp_path):
+    p = write(tmp_path, """
+        root:
+          type: Sequence
+          children:
+            - type: TTCBlend
+              child: {type: TestLeaf}
+            - type: BetaBlend
+              threat_low: 0.2
+              child: {type: TestLeaf}
+        """)
+    found = problems(p)
+    assert f"{p}:4:13: unknown node type 'TTCBlend': it is now a BetaBlend whose child starts with a " \
+           "TTCSchedule leaf (reflex_ttc_s), as trees/ablation_no_threat.yaml does" in found
+    assert any(m.startswith(f"{p}:7:7: ") and "'threat_low' moved to the BetaSchedule leaf" in m for m in found)
+
+
 def test_missing_parameter(tmp_path):
     p = write(tmp_path, """
         root:

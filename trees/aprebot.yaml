@@ -1,4 +1,4 @@
-# APREBot: threat-aware active perception and reflexive evasion (paper Sec. III-IV, design.md §2-3).
+# APREBot: threat-aware active perception and reflexive evasion (paper Sec. III-IV, docs/design.md §2-3).
 # Perceive writes the blackboard: tracks, their threat (Eq. 1), the engaged target with
 # switching hysteresis, and its fused state (the camera's while it sees it). Act then turns the
 # camera toward the target (reorient), keeps it in view (track) or holds heading (scan) — turning

@@ -46,6 +46,12 @@ __all__ = [
 
 SUBTREE = "Subtree"
 TOP_KEYS = ("description", "name", "extends", "root", "subtrees")
+#: Node types that are gone, and what a tree file uses instead (the hint of the error).
+REPLACED_NODES = {"TTCBlend": ": it is now a BetaBlend whose child starts with a TTCSchedule leaf "
+                              "(reflex_ttc_s), as trees/ablation_no_threat.yaml does"}
+#: Parameters that moved to another node: (node type, key) → the hint of the error.
+MOVED_PARAMS = {("BetaBlend", k): f": '{k}' moved to the BetaSchedule leaf that writes beta inside the blend "
+                                  "(see trees/aprebot.yaml)" for k in ("schedule", "threat_low", "threat_high")}
 #: The most files one tree may chain through ``extends``.
 MAX_EXTENDS = 8
 RESERVED = ("type", "name", "child", "children")
@@ -372,10 +378,8 @@ class _Loader:
         spec = node_spec(type_name)
         if spec is None:
             options = sorted(set(REGISTRY) | {SUBTREE})
-            self.err(
-                loc.mark(path + ("type",)),
-                f"unknown node type '{type_name}'{did_you_mean(type_name, options)}",
-            )
+            hint = REPLACED_NODES.get(type_name) or did_you_mean(type_name, options)
+            self.err(loc.mark(path + ("type",)), f"unknown node type '{type_name}'{hint}")
             plan.ok = False
             self.unknown_types = True
             return
@@ -386,7 +390,7 @@ class _Loader:
         for key in data:
             if key in RESERVED or spec.param(key) is not None:
                 continue
-            hint = did_you_mean(str(key), spec.param_names) or (
+            hint = MOVED_PARAMS.get((type_name, key)) or did_you_mean(str(key), spec.param_names) or (
                 "" if spec.params else " (it takes no parameters)"
             )
             self.err(loc.key_mark(path + (key,)), f"{label}: unknown parameter '{key}'{hint}")
