@@ -260,3 +260,34 @@ def test_tree_replay_reads_lines_with_the_flag(tmp_path, capsys):
 def test_the_hold_still_decision_asks_for_no_skill():
     assert Decision.hold_still(1.0).skill is None
     assert VelocityCommand().skill is None
+
+
+def test_a_tree_file_s_reflex_settings_reach_the_policy(cfg, tmp_path):
+    """ReflexEvade declares the policies' reflex settings as its own parameters: the policy is built
+    with the tree's values (the config's where the tree gives none), not the config's behind them."""
+    seen = []
+    ctx = BuildContext(config=cfg, reflex_policies={"stub": lambda c: seen.append(c) or Stub()},
+                       namespace=f"/test_skill_command/{next(_ns)}")
+    ReflexEvade("Reflex", {"policy": "stub", "trigger_beta": 0.3}, ctx)
+    assert seen[-1] is cfg  # nothing changed: the config itself
+    ReflexEvade("Reflex", {"policy": "stub", "trigger_beta": 0.5, "plan_margin_m": 0.2}, ctx)
+    assert seen[-1].reflex.plan_margin_m == 0.2 and seen[-1].reflex.trigger_beta == 0.5
+    assert seen[-1].source("reflex.plan_margin_m") == "tree node 'Reflex'"
+    assert seen[-1].reflex.plan_horizon_s == cfg.reflex.plan_horizon_s
+
+
+def test_the_planner_built_by_the_shipped_tree_uses_a_tree_file_s_margin(cfg, tmp_path):
+    from pathlib import Path
+
+    from aprebot.decision.controller import Controller
+
+    repo = Path(__file__).resolve().parents[1]
+    text = (repo / "trees" / "aprebot.yaml").read_text().replace(
+        "    policy: $reflex.policy\n", "    policy: $reflex.policy\n                    plan_margin_m: 0.15\n")
+    assert "plan_margin_m: 0.15" in text
+    tree = tmp_path / "aprebot.yaml"
+    tree.write_text(text)
+    controller = Controller(str(tree), cfg)
+    reflex = next(n for n in controller.root.iterate() if isinstance(n, ReflexEvade))
+    assert reflex.params["plan_margin_m"] == 0.15
+    assert reflex.policy.settings.plan_margin_m == 0.15

@@ -126,6 +126,31 @@ class Config:
             builder.apply_set(s)
         return builder.finish()
 
+    def with_values(self, values: Mapping[str, Any], source: str) -> "Config":
+        """A copy with the dotted keys of ``values`` set to those values (already typed, e.g. a tree
+        node's parameters), each checked by its :class:`Param`, their source ``source``; ``self``
+        when every value is already the one it holds. :class:`ConfigError` names a bad key or value."""
+        problems = []
+        changed: dict[str, Any] = {}
+        for dotted, value in values.items():
+            if dotted not in self._params:
+                problems.append(f"{source}: {unknown_key_text(dotted, list(self._params))}")
+                continue
+            try:
+                coerced = self._params[dotted].coerce(value)
+            except ValueError as exc:
+                problems.append(f"{source}: {dotted}: {exc}")
+                continue
+            if coerced != self._values[dotted]:
+                changed[dotted] = coerced
+        if problems:
+            raise ConfigError(problems)
+        if not changed:
+            return self
+        layer = max(self._layers.values(), default=0) + 1
+        return Config(self._params, {**self._values, **changed},
+                      {**self._sources, **{k: source for k in changed}}, {**self._layers, **{k: layer for k in changed}})
+
     def __getattr__(self, section: str) -> Any:
         if section.startswith("_"):
             raise AttributeError(section)

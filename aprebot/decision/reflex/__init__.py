@@ -18,7 +18,15 @@ from aprebot.decision.reflex.learned import SKILLS, FixedSkillReflex, LearnedRef
 from aprebot.decision.reflex.planner import PlannedReflex
 
 __all__ = ["ReflexObservation", "ReflexAction", "ReflexPolicy", "AnalyticSidestepReflex", "LearnedReflex",
-           "FixedSkillReflex", "PlannedReflex", "REFLEX_POLICIES"]
+           "FixedSkillReflex", "PlannedReflex", "REFLEX_POLICIES", "POLICY_KEYS"]
+
+#: The ``reflex`` keys the policies below read from the config they are built with: the tree's
+#: ``ReflexEvade`` declares each as a parameter of its own (the key its default) and builds its
+#: policy with the values the tree gives.
+POLICY_KEYS = ("trigger_beta", "max_speed_m_s", "away_fraction", "static_speed_m_s", "learned_model",
+               "motion_table", "plan_margin_m", "plan_commit_lead_s", "plan_tie_m", "plan_horizon_s",
+               "plan_max_start_s", "plan_max_fall_share", "plan_poke_reach_m", "plan_bounce_restitution",
+               "plan_velocity_sigma_m_s")
 
 
 def _analytic(cfg) -> AnalyticSidestepReflex:

@@ -9,6 +9,7 @@ when they shape this tick's command, which is how the controller names the domin
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from types import SimpleNamespace
 
 import numpy as np
@@ -17,9 +18,10 @@ import py_trees
 from aprebot.core import keys
 from aprebot.core.log import get_logger
 from aprebot.core.messages import Target, TrackSet
-from aprebot.config.params import Param, did_you_mean
+from aprebot.config.params import REQUIRED, Param, did_you_mean
+from aprebot.config.schema import SCHEMA
 from aprebot.decision.escape import EscapeSettings, escape_direction, radial_direction
-from aprebot.decision.reflex import ReflexObservation
+from aprebot.decision.reflex import POLICY_KEYS, ReflexObservation
 from aprebot.core.transforms import world_to_body
 from aprebot.core.transforms import wrap_angle
 from aprebot.decision.threat import assess, beta_schedule
@@ -555,8 +557,8 @@ class ReflexEvade(Node):
     LABEL = "reflex"
     PARAMS = (
         Param("policy", str, config="reflex.policy", description="registered reflex policy name"),
-        Param("trigger_beta", float, unit="-", lo=0.0, hi=1.0, config="reflex.trigger_beta",
-              description="beta at which the reflex counts as triggered"),
+        # the policies' settings (POLICY_KEYS), declared as the config declares them
+        *(replace(SCHEMA["reflex"].params[k], default=REQUIRED, config=f"reflex.{k}") for k in POLICY_KEYS),
     )
     READS = (keys.TARGET, keys.ROBOT, keys.BETA, keys.TIME, keys.SKILL_ACTIVE, keys.SKILLS_AVAILABLE)
     WRITES = (keys.REFLEX_CMD, keys.REFLEX_SKILL, keys.REFLEX_PLAN)
@@ -571,7 +573,11 @@ class ReflexEvade(Node):
                 f"unknown reflex policy '{params['policy']}'{did_you_mean(params['policy'], list(factories))}"
                 f" (known: {known})",
             )
-        self.policy = factories[params["policy"]](ctx.config)
+        # the loader gives every parameter; a node built by hand (a test) may leave the policy's
+        # out, which then keep the config's values
+        policy_config = ctx.config.with_values({f"reflex.{k}": params[k] for k in POLICY_KEYS if k in params},
+                                               source=f"tree node '{name}'")
+        self.policy = factories[params["policy"]](policy_config)
         self._last_target = None
 
     def update(self) -> Status:
