@@ -306,7 +306,7 @@ def test_the_view_draws_the_measured_target_and_its_forecast(tmp_path):
 
     with RerunView(CONFIG, RIG, path=tmp_path / "e.rrd") as view:
         stream = CapturingStream()
-        view.logger = RerunLogger(rr, stream, RIG)
+        view.logger = RerunLogger(rr, stream, RIG, robot_radius_m=0.35)
         for tick in engagement_ticks():
             view.on_mission_tick(tick)
     assert _labels(stream.last("world/target")) == ["#7 target measured (camera) 1.00 m"]
@@ -332,7 +332,7 @@ def test_a_recording_without_the_measured_state_draws_one_target():
     new = {**tick.record, "target": tick_target(tick)}
     old = {**new, "target": {k: new["target"][k] for k in ("id", "source", "p", "v", "r", "distance_m")}}
     stream = CapturingStream()
-    logger = RerunLogger(rr, stream, RIG)
+    logger = RerunLogger(rr, stream, RIG, robot_radius_m=0.35)
     logger.log(old, k=0)
     assert _labels(stream.last("world/target")) == ["#7 target (camera) 0.10 m"]
     assert not any(e == "world/target_forecast" for e, _, _ in stream.logged)

@@ -101,7 +101,7 @@ class RerunLogger:
     only on a change). ``rig`` (:class:`~aprebot.core.frames.SensorRig`) places the camera; without
     it the camera entities are left out. ``robot_radius_m`` draws the safety radius."""
 
-    def __init__(self, rr, stream, rig=None, *, robot_radius_m: float = 0.35):
+    def __init__(self, rr, stream, rig=None, *, robot_radius_m: float):
         self.rr, self.stream, self.rig = rr, stream, rig
         self.path: list[list[float]] = []
         self.ticks = 0
@@ -308,7 +308,7 @@ class RerunView:
     def __init__(self, config, rig, *, spawn: bool = True, path: str | Path | None = None):
         self.path = None if path is None else Path(path)
         rr, self.stream = open_stream(self.path, spawn=spawn)
-        radius = float(getattr(getattr(config, "robot", None), "radius_m", 0.35))
+        radius = float(config.robot.radius_m)
         self.logger = RerunLogger(rr, self.stream, rig, robot_radius_m=radius)
         self.rig = rig
         self._closed = False
@@ -377,14 +377,22 @@ def recording_to_rrd(recording, path: str | Path, *, progress=None) -> dict:
 
 
 def robot_radius_of(meta: dict | None) -> float:
-    """The robot's safety radius (m) from a recording's metadata (its config YAML), else 0.35 m."""
+    """The robot's safety radius (m) from a recording's metadata (its config YAML), else the
+    declared default of ``robot.radius_m``."""
     try:  # the project's bounded loader: a received recording's config is not trusted
         from aprebot.config.yamlpos import load_yaml_text
 
         cfg = load_yaml_text((meta or {}).get("config_yaml", ""), "recording config").data or {}
-        return float(cfg.get("robot", {}).get("radius_m", 0.35))
+        return float(cfg.get("robot", {}).get("radius_m", _declared_radius_m()))
     except Exception:  # noqa: BLE001 — a picture never fails on metadata
-        return 0.35
+        return _declared_radius_m()
+
+
+def _declared_radius_m() -> float:
+    from aprebot.config.schema import SCHEMA, discover
+
+    discover()
+    return float(SCHEMA["robot"].params["radius_m"].default)
 
 
 class TickFrames:

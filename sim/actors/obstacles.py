@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from aprebot.core.physics import GRAVITY_M_S2
 from aprebot.core.transforms import yaw_to_quat
 
 __all__ = [
@@ -30,7 +31,7 @@ __all__ = [
     "THROWER_BALL_SINK_M", "THROWER_HAND_M",
 ]
 
-G_M_S2 = 9.81  #: gravity, m/s² (along −z of W)
+G_M_S2 = GRAVITY_M_S2  #: gravity, m/s² (along −z of W)
 GEOM_TYPES = {"sphere": 1, "capsule": 2, "box": 3}  #: geom type -> number of size values
 KINDS = ("human", "ball", "stick", "static")
 ROLES = ("threat", "distractor", "clutter")

@@ -18,6 +18,7 @@ import time
 import numpy as np
 
 from aprebot.core.messages import Perception, RobotState, TrackSet
+from aprebot.core.physics import CONTROL_PERIOD_S
 
 __all__ = ["one_core", "pin_one_core", "bench_tick"]
 
@@ -59,7 +60,7 @@ def pin_one_core() -> int | None:
     return one_core()["core"]
 
 
-def _frames(n_tracks: int, n_frames: int, seed: int, dt: float = 0.02) -> list[Perception]:
+def _frames(n_tracks: int, n_frames: int, seed: int, dt: float = CONTROL_PERIOD_S) -> list[Perception]:
     """Seeded frames: N tracks around the robot moving at 0–3 m/s, the camera on the nearest one."""
     rng = np.random.default_rng(seed)
     bearing = rng.uniform(-np.pi, np.pi, n_tracks)

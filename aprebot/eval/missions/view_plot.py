@@ -17,6 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
+from aprebot.core.physics import CONTROL_PERIOD_S
 from aprebot.view import behaviour_rgb, forecast_label, height_rgb, merged_tracks, target_layers, threat_of, threat_rgb
 
 __all__ = ["Timeline", "plot_view", "timeline_panel", "highest_threat_index", "index_at_time"]
@@ -157,7 +158,7 @@ def timeline_panel(ax, tl: Timeline, *, at_t: float | None = None, distance: boo
     if not len(t):
         ax.text(0.5, 0.5, "no ticks", ha="center", va="center", transform=ax.transAxes)
         return
-    dt = float(np.median(np.diff(t))) if len(t) > 1 else 0.02
+    dt = float(np.median(np.diff(t))) if len(t) > 1 else CONTROL_PERIOD_S
     edges = np.append(t, t[-1] + dt)
     bands = []
     for a, b, name in _runs(tl.behaviour):

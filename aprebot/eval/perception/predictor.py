@@ -31,6 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
+from aprebot.core.physics import GRAVITY_M_S2
 from aprebot.eval.perception.predictor_data import EVAL_SCENARIOS, Samples, build_samples, load_record
 from aprebot.perception.predict.features import STEP_S, class_onehot
 from aprebot.perception.predict.model import constant_velocity
@@ -46,7 +47,7 @@ HORIZONS_S = (0.05, 0.3, 0.5)
 CLASSES = ("human", "human_accelerating", "ball", "stick")
 METHODS = ("lstm", "cv", "kf")
 HORIZON_STEPS = 10  # 0.5 s at 0.05 s
-G_M_S2 = 9.81
+G_M_S2 = GRAVITY_M_S2
 
 
 # ------------------------------------------------------------------------------------ data sets

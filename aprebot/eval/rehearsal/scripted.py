@@ -17,6 +17,7 @@ import numpy as np
 
 from aprebot.core.codec import frame_to_json
 from aprebot.core.messages import Decision, Perception, RobotState, TrackSet
+from aprebot.core.physics import CONTROL_PERIOD_S
 
 __all__ = ["ScriptedObstacle", "IdealCamera", "Rehearsal", "Step", "SCENARIOS", "write_jsonl"]
 
@@ -74,7 +75,7 @@ class Rehearsal:
     obstacles: list[ScriptedObstacle]
     robot: RobotState = field(default_factory=RobotState.at_rest)
     camera: IdealCamera | None = field(default_factory=IdealCamera)
-    dt: float = 0.02
+    dt: float = CONTROL_PERIOD_S
 
     def frame(self, t: float) -> Perception:
         states = [o.state(t) for o in self.obstacles]
