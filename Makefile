@@ -58,6 +58,10 @@ results: $(STAMP)
 		--out $(RESULTS_RUNS)/eval-paper-lidar+camera --results $(RESULTS)
 	$(BIN)/aprebot eval --suite paper --trials 50 --seed 1000 --perception privileged \
 		--out $(RESULTS_RUNS)/eval-paper-privileged --results $(RESULTS)
+	$(BIN)/aprebot eval --suite paper --trials 54 --seed 3000 --perception lidar+camera \
+		--out $(RESULTS_RUNS)/eval-paper3000-lidar+camera --results $(RESULTS)
+	$(BIN)/aprebot eval --suite paper --trials 54 --seed 3000 --perception privileged \
+		--out $(RESULTS_RUNS)/eval-paper3000-privileged --results $(RESULTS)
 	$(BIN)/aprebot eval-perception --suite paper --trials 50 --seed 1000 \
 		--out $(RESULTS_RUNS)/evalperc-paper-lidar+camera --results $(RESULTS)
 	$(BIN)/aprebot paper --out $(RESULTS_RUNS)/paper --results $(RESULTS)
