@@ -43,6 +43,7 @@ __all__ = [
     "dormant_keys",
     "defaults_files",
     "flat_schema",
+    "config_param",
 ]
 
 #: The runtime's defaults file (in ``config/``).
@@ -221,6 +222,19 @@ def defaults_files() -> list[str]:
 
 
 _DISCOVERED = False
+
+
+def config_param(key: str, name: str | None = None, **changes) -> Param:
+    """A tree node's parameter declared as the config key ``key`` (``section.key``) is: its type,
+    unit, bounds and description, named ``name`` (the key's name by default), defaulting to the
+    key (``config=key``); ``changes`` replace fields (a node's own description)."""
+    import dataclasses
+
+    from aprebot.config.params import REQUIRED
+
+    discover()
+    section, _, k = key.partition(".")
+    return dataclasses.replace(SCHEMA[section].params[k], name=name or k, default=REQUIRED, config=key, **changes)
 
 
 def discover() -> None:

@@ -67,33 +67,17 @@ def run_meta(config, tree: str | None, method: str, perception: str | None, cont
 
 def extended_tree_files(tree) -> dict[str, str]:
     """The files the tree file ``tree`` ``extends`` (directly or through one another), each by its
-    path relative to the tree file's folder as the files name it, with its text; empty when it
-    extends none or a file cannot be read (the recording then keeps the tree file alone, and
-    loading the tree reports the problem)."""
-    import yaml
+    path relative to the tree file's folder, with its text; empty when it extends none or the
+    chain has a problem (the recording then keeps the tree file alone, and loading the tree
+    reports the problem)."""
+    from aprebot.decision.tree.loader import tree_files
 
-    from aprebot.decision.tree.loader import MAX_EXTENDS
-
+    chain = tree_files(tree)
     root = Path(tree).resolve().parent
-    out: dict[str, str] = {}
-    here = Path(tree).resolve()
-    for _ in range(MAX_EXTENDS):
-        try:
-            doc = yaml.safe_load(here.read_text())
-        except (OSError, yaml.YAMLError, UnicodeDecodeError):
-            return {}
-        base = doc.get("extends") if isinstance(doc, dict) else None
-        if not isinstance(base, str):
-            break
-        here = (here.parent / base).resolve()
-        name = os.path.relpath(here, root)
-        if name in out:
-            break
-        try:
-            out[name] = here.read_text()
-        except (OSError, UnicodeDecodeError):
-            return {}
-    return out
+    try:
+        return {os.path.relpath(Path(f).resolve(), root): Path(f).read_text() for f in chain[1:]}
+    except (OSError, UnicodeDecodeError):
+        return {}
 
 
 def _ns(t_s: float) -> int:

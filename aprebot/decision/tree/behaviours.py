@@ -9,7 +9,6 @@ when they shape this tick's command, which is how the controller names the domin
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 from types import SimpleNamespace
 
 import numpy as np
@@ -18,8 +17,8 @@ import py_trees
 from aprebot.core import keys
 from aprebot.core.log import get_logger
 from aprebot.core.messages import Target, TrackSet
-from aprebot.config.params import REQUIRED, Param, did_you_mean
-from aprebot.config.schema import SCHEMA
+from aprebot.config.params import Param, did_you_mean
+from aprebot.config.schema import config_param
 from aprebot.decision.escape import EscapeSettings, escape_direction, radial_direction
 from aprebot.decision.reflex import POLICY_KEYS, ReflexObservation
 from aprebot.core.transforms import world_to_body
@@ -126,15 +125,8 @@ class ThreatAssessment(Node):
     """Compute T^L and TTC of every LiDAR track and T^C of every camera track (Eq. 1)."""
 
     PARAMS = (
-        Param("alpha", float, unit="-", lo=0.0, hi=1.0, config="threat.alpha",
-              description="weight of the closing-speed term against the proximity prior"),
-        Param("gamma", float, unit="-", lo=1.0, config="threat.gamma", description="exponent of the proximity prior"),
-        Param("r_safe_m", float, unit="m", lo=0.0, lo_open=True, config="threat.r_safe_m",
-              description="proximity radius of the prior"),
-        Param("epsilon_m", float, unit="m", lo=0.0, lo_open=True, config="threat.epsilon_m",
-              description="regulariser of the distance in Eq. 1"),
-        Param("ttc_epsilon_m_s", float, unit="m/s", lo=0.0, lo_open=True, config="threat.ttc_epsilon_m_s",
-              description="regulariser of the closing speed in TTC = d/(c + eps)"),
+        *(config_param(f"threat.{k}") for k in ("alpha", "gamma", "r_safe_m", "epsilon_m")),
+        config_param("threat.ttc_epsilon_m_s", description="regulariser of the closing speed in TTC = d/(c + eps)"),
     )
     READS = (keys.ROBOT, keys.LIDAR_TRACKS, keys.CAMERA_TRACKS)
     WRITES = (keys.THREATS,)
@@ -453,22 +445,15 @@ class NavigateRetreat(Node):
               description="TTC over which an engaged retreat stops (mode: ttc)"),
         Param("ttc_speed_m_s", float, unit="m/s", lo=0.0, lo_open=True, config="ttc_rule.retreat_speed_m_s",
               description="fixed retreat speed (mode: ttc)"),
-        Param("standoff_hysteresis_m", float, unit="m", lo=0.0, config="retreat.standoff_hysteresis_m",
-              description="a robot holding at the stand-off retreats again once the still target comes this much nearer"),
-        Param("still_speed_m_s", float, unit="m/s", lo=0.0, config="retreat.still_speed_m_s",
-              description="a target slower than this (planar, W) is still: stand-off, and escaped straight away from"),
-        Param("moving_speed_m_s", float, unit="m/s", lo=0.0, lo_open=True, config="retreat.moving_speed_m_s",
-              description="a target faster than this is escaped from sideways only (direction: escape)"),
-        Param("horizon_s", float, unit="s", lo=0.0, lo_open=True, config="retreat.horizon_s",
-              description="an escape direction is checked for static obstacles over horizon_s x the retreat speed"),
+        config_param("retreat.standoff_hysteresis_m", description="a robot holding at the stand-off retreats again once the still target comes this much nearer"),
+        config_param("retreat.still_speed_m_s", description="a target slower than this (planar, W) is still: stand-off, and escaped straight away from"),
+        config_param("retreat.moving_speed_m_s", description="a target faster than this is escaped from sideways only (direction: escape)"),
+        config_param("retreat.horizon_s", description="an escape direction is checked for static obstacles over horizon_s x the retreat speed"),
         Param("robot_radius_m", float, unit="m", lo=0.0, config="robot.radius_m",
               description="radius of the robot's footprint in the static check (direction: escape)"),
-        Param("clearance_m", float, unit="m", lo=0.0, config="retreat.clearance_m",
-              description="kept between the robot's footprint and a static occupied cell (direction: escape)"),
-        Param("candidate_step_rad", float, unit="rad", lo=0.01, hi=3.1416, config="retreat.candidate_step_rad",
-              description="spacing of the escape directions tried around the preferred one"),
-        Param("max_deviation_rad", float, unit="rad", lo=0.0, hi=3.1416, config="retreat.max_deviation_rad",
-              description="farthest an escape direction turns from the preferred one, on each side"),
+        config_param("retreat.clearance_m", description="kept between the robot's footprint and a static occupied cell (direction: escape)"),
+        config_param("retreat.candidate_step_rad", description="spacing of the escape directions tried around the preferred one"),
+        config_param("retreat.max_deviation_rad", description="farthest an escape direction turns from the preferred one, on each side"),
     )
     ORDER = (("threat_off", "<=", "threat_on"), ("retreat_ttc_s", "<=", "retreat_off_ttc_s"),
              ("still_speed_m_s", "<", "moving_speed_m_s"), ("standoff_hysteresis_m", "<=", "standoff_m"))
@@ -558,7 +543,7 @@ class ReflexEvade(Node):
     PARAMS = (
         Param("policy", str, config="reflex.policy", description="registered reflex policy name"),
         # the policies' settings (POLICY_KEYS), declared as the config declares them
-        *(replace(SCHEMA["reflex"].params[k], default=REQUIRED, config=f"reflex.{k}") for k in POLICY_KEYS),
+        *(config_param(f"reflex.{k}") for k in POLICY_KEYS),
     )
     READS = (keys.TARGET, keys.ROBOT, keys.BETA, keys.TIME, keys.SKILL_ACTIVE, keys.SKILLS_AVAILABLE)
     WRITES = (keys.REFLEX_CMD, keys.REFLEX_SKILL, keys.REFLEX_PLAN)

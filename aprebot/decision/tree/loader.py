@@ -34,6 +34,7 @@ from aprebot.decision.tree.registry import BuildContext, NodeParamError, NodeSpe
 from aprebot.config.yamlpos import Located, Mark, YamlFileError, display_path, load_yaml_file
 
 __all__ = [
+    "tree_files",
     "TreeError",
     "NodeParamError",
     "TreeNodeInfo",
@@ -138,6 +139,16 @@ def check_tree(path: str | Path, config: Any, *, outputs=ROBOT_COMMAND) -> list[
     """Every problem of the tree file (empty when valid); builds the nodes to run their checks."""
     ctx = BuildContext(config=config, reflex_policies=dict(REFLEX_POLICIES))
     return _load(path, ctx, outputs)[1]
+
+
+def tree_files(path: str | Path) -> list[Path]:
+    """The tree file and the files it ``extends``, nearest first, as loading resolves them;
+    empty when the chain has a problem (loading the tree reports it). Builds no nodes."""
+    try:
+        loc = load_yaml_file(path)
+    except YamlFileError:
+        return []
+    return [Path(f.loc.file) for f in _Loader(loc, BuildContext(config=None)).chain()]
 
 
 def _load(path: str | Path, ctx: BuildContext, outputs=ROBOT_COMMAND) -> tuple[LoadedTree | None, list[str]]:
