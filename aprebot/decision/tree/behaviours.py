@@ -558,9 +558,7 @@ class ReflexEvade(Node):
                 f"unknown reflex policy '{params['policy']}'{did_you_mean(params['policy'], list(factories))}"
                 f" (known: {known})",
             )
-        # the loader gives every parameter; a node built by hand (a test) may leave the policy's
-        # out, which then keep the config's values
-        policy_config = ctx.config.with_values({f"reflex.{k}": params[k] for k in POLICY_KEYS if k in params},
+        policy_config = ctx.config.with_values({f"reflex.{k}": self.params[k] for k in POLICY_KEYS},
                                                source=f"tree node '{name}'")
         self.policy = factories[params["policy"]](policy_config)
         self._last_target = None

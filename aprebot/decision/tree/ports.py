@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import py_trees
 
-from aprebot.config.params import Param
+from aprebot.config.params import REQUIRED, Param
 from aprebot.decision.tree.registry import NodeParamError
 
 __all__ = ["Ports"]
@@ -38,6 +38,11 @@ class Ports:
     LABEL: str | None = None
 
     def attach_ports(self, params, ctx) -> None:
+        # the loader gives every parameter; a node built by hand (a test) gets the ones it leaves
+        # out from their config key, else their declared default
+        missing = [p for p in self.PARAMS if p.name not in params and (p.config or p.default is not REQUIRED)]
+        if missing:
+            params = {**{p.name: ctx.config.get(p.config) if p.config else p.default for p in missing}, **params}
         for a, op, b in self.ORDER:
             va, vb = params[a], params[b]
             if op == "<" and not va < vb:
