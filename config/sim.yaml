@@ -24,6 +24,16 @@ sim:
   fall_height_m: 0.15           # [m] the robot has fallen when its base is lower than this
   fall_tilt_rad: 1.0            # [rad] ... or tilted more than this from upright
 
+# perturbations of the simulated Go2's dynamics and sensor timing, the same under every scenario (`--dynamics SPEC` sets them for a run or campaign; the defaults perturb nothing)
+sim_dynamics:
+  friction: 0.0                 # [-] sliding friction coefficient of every robot-floor contact (0: the model's own, 0.786 at the feet)
+  payload_kg: 0.0               # [kg] a payload box (0.20 x 0.15 x 0.06 m) strapped on top of the trunk
+  motor_strength: 1.0           # [-] factor on every joint motor's torque (PD gains, torque limit, back-EMF)
+  action_delay_s: 0.0           # [s] every command the controller sends (twist, skill request) reaches the robot this late: applied at the first 20 ms control tick at or after send + D
+  joint_delay_s: 0.0            # [s] the joint commands (walking policy, skills, an outside low-level controller) reach the servos this late (2.5 ms physics steps)
+  camera_latency_s: 0.0         # [s] every RGB-D frame reaches the controller this long after capture, with its capture stamp
+  odom_latency_s: 0.0           # [s] every odometry sample reaches the controller this late, with its stamp
+
 # the dodgeability oracle (`aprebot eval --feasibility`): which reference motions it tries
 feasibility:
   primitives: ref-v2            # [-] reference set of motions rolled out at each fork: a set shipped in aprebot_sim/oracle/primitive_sets (NAME.json: ref-v1 the CEM skills without a dash, ref-v2 the CMA-ES skills with the dash) or a path to one; every figure names it

@@ -24,8 +24,9 @@ from aprebot.robot.interface import NO_SKILL, CommandWatchdog, Robot, RobotError
 from aprebot.core.frames import LidarFrame, Odometry, RGBDFrame, SensorRig, VelocityCommand, rig_from_config
 from aprebot.core.transforms import Transform
 from aprebot.robot.envelope import SpeedEnvelope
-from aprebot_sim.sensors.faults import FaultInjector
-from aprebot_sim.world.go2 import Go2Settings
+from aprebot_sim.sensors.faults import Delay, FaultInjector
+from aprebot_sim.world.dynamics import CommandDelay, DynamicsSpec, JointDelay, perturb_model
+from aprebot_sim.world.go2 import Go2Settings, servo_bias
 from aprebot_sim.world.locomotion import Locomotion, LocomotionSettings, WalkingPolicy
 from aprebot_sim.sensors.odometry import OdometryModel
 from aprebot_sim.world.skill_player import SkillPlayer
@@ -62,37 +63,65 @@ class SimRobot(Robot):
     Skills: :meth:`send` starts the skill a command carries unless one runs (refused: the running
     one is never cut); while it runs it owns the legs (the walking policy does not run, and the
     watchdog only zeroes the walking command); the tick it ends, the walking policy is reset and
-    walks on the latest velocity command. ``skills_started`` and ``skills_refused`` count them.
+    walks on the latest velocity command. ``skills_started`` and ``skills_refused`` count them,
+    ``skill_log`` holds each start.
 
     ``faults`` (:class:`aprebot_sim.sensors.faults.FaultSpec`) are injected between the sensors and what
     :meth:`lidar`, :meth:`rgbd` and :meth:`odometry` return, seeded from the trial seed;
-    :meth:`fault_stats` counts what they did."""
+    :meth:`fault_stats` counts what they did.
+
+    ``dynamics`` (:class:`aprebot_sim.world.dynamics.DynamicsSpec`, its text or None) perturbs
+    the robot's dynamics and sensor timing over the config's ``sim_dynamics``
+    (:meth:`DynamicsSpec.effective`; :attr:`dynamics` is what the trial runs with): friction,
+    payload and motor strength in this trial's own model, the controller's commands (:meth:`send`)
+    through a :class:`aprebot_sim.world.dynamics.CommandDelay` (``action_delay_s``: each applied,
+    the watchdog fed and a skill started, at the first tick at or after send + D), the joint
+    commands through a :class:`aprebot_sim.world.dynamics.JointDelay` (``joint_delay_s``), the
+    camera's frames and the odometry through latency queues upstream of the faults;
+    :meth:`dynamics_record` says what was applied."""
 
     supports_skills = True
 
-    def __init__(self, trial, config, *, chase_camera: bool = False, seed: int | None = None, faults=None):
+    def __init__(self, trial, config, *, chase_camera: bool = False, seed: int | None = None, faults=None,
+                 dynamics=None):
         self.trial = trial
         self.config = config
         self.seed = trial.seed if seed is None else int(seed)
         self._faults = FaultInjector(faults, trial, seed=self.seed)  # between the sensors and the controller
+        #: The dynamics perturbation the trial runs with (the config's, with ``dynamics`` over it).
+        self.dynamics = dyn = DynamicsSpec.effective(config, dynamics)
         self._rig = rig_from_config(config)
         model, obstacles = build_world(trial, self._rig, go2_params=Go2Settings())
+        self._dynamics_model = perturb_model(model, dyn)  # the trial's own copy; nothing when nominal
         self.model = model
         loco_params = locomotion_settings(config)
         self.world = World(model, obstacles, loco_params.substeps)
         self.go2 = self.world.go2
         self.loco = Locomotion(model, self.go2, loco_params, _policy())
         self.control_period_s = self.world.dt_s
+        self._joint_delay = None
+        if dyn.joint_delay_s > 0.0:
+            self._joint_delay = JointDelay(model, self.go2, dyn.joint_delay_s, loco_params.substeps)
+            self.world.joint_delay = self._joint_delay
+        #: The controller's commands on their way to the robot (None: they act at once).
+        self.command_delay = (CommandDelay(dyn.action_delay_s, self.control_period_s)
+                              if dyn.action_delay_s > 0.0 else None)
         rs = trial.robot_start
         self.world.reset(rs[0], rs[1], rs[2])
         self.loco.reset()
-        self.world.settle(SETTLE_S, lambda: self.loco.update(self.world.data))
+        if self._joint_delay is None:
+            self.world.settle(SETTLE_S, lambda: self.loco.update(self.world.data))
+        else:  # the delayed robot stands up under its own delay
+            self._joint_delay.prime(self.world.data)
+            self.world.settle(SETTLE_S, self._settle_tick)
         sc = config.sim
         self._fall_limits = (sc.fall_height_m, sc.fall_tilt_rad)  # (m, rad), read once: used every tick
         self.watchdog = CommandWatchdog(config.robot.command_timeout_s, name="sim")
-        self.skills = SkillPlayer(self.model, self.go2)
+        self.skills = SkillPlayer(self.model, self.go2, strength=dyn.motor_strength)
         self.skills_started = 0
         self.skills_refused = 0
+        #: Each skill the robot started: (t s when it started, the SkillCommand), in order.
+        self.skill_log: list[tuple[float, object]] = []
         self._velocity = (0.0, 0.0, 0.0)  # the latest velocity command (body m/s, rad/s)
         self._joint_command = None  # external (q rad, kp, kd) per joint: set_joint_command
         self._odom_model = OdometryModel(
@@ -106,6 +135,16 @@ class SimRobot(Robot):
         self._lidar_new: list[LidarFrame] = []  # frames completed during this tick (substep hook)
         self._pending_lidar: list[LidarFrame] = []  # frames delivered, not yet read by lidar()
         self._pending_rgbd: RGBDFrame | None = None
+        self._camera_latency = Delay(dyn.camera_latency_s)  # the robot's own, upstream of the faults
+        self._odom_latency = Delay(dyn.odom_latency_s)
+        # the odometry sample a tick delivers is measured at the substep odom_latency_s before
+        # a later tick (None: at the tick's end); _substep_k counts the tick's substeps
+        self._odom_substep, self._odom_sample, self._substep_k = None, None, 0
+        if dyn.odom_latency_s > 0.0:
+            n, steps = loco_params.substeps, int(round(dyn.odom_latency_s / float(model.opt.timestep)))
+            if (-steps) % n:
+                self._odom_substep = (-steps) % n - 1
+                self.world.substep_hook = self._substep
         self._odom = self._measure_odometry()
         # facts for the metrics (TruthSource)
         self.obstacles = obstacles
@@ -137,7 +176,7 @@ class SimRobot(Robot):
                                  exclude_geom_ids=self.go2.robot_geom_ids, seed=self.seed * 7919 + 2)
             self._faults.scale_noise(self._lidar)
             self._lidar.update(self.world.data, self.world.t_s)  # starts the scan clock now
-            self.world.substep_hook = self._lidar_substep
+            self.world.substep_hook = self._lidar_substep if self._odom_substep is None else self._substep
         if camera and self._camera is None:
             from aprebot_sim.sensors.camera import RGBDCamera
 
@@ -148,10 +187,24 @@ class SimRobot(Robot):
                                       hole_fraction=sc.depth_hole_fraction, seed=self.seed * 7919 + 3)
             self._faults.scale_noise(self._camera)
 
-    def _measure_odometry(self) -> Odometry:
+    def _measure_odometry(self, t_s: float | None = None) -> Odometry:
         d, g = self.world.data, self.go2
-        return self._odom_model.measure(self.world.t_s, g.base_position(d), g.base_quat(d),
+        return self._odom_model.measure(self.world.t_s if t_s is None else t_s, g.base_position(d), g.base_quat(d),
                                         g.base_velocity_world(d), g.base_angvel_body(d))
+
+    def _settle_tick(self) -> None:
+        """A settling tick under the joint delay: the walking policy's targets into the line."""
+        self.loco.update(self.world.data)
+        self._joint_delay.push(self.world.data)
+
+    def _substep(self, data, t_s: float) -> None:
+        """The substep hook with an odometry latency: the LiDAR's rays (when on) and, at its
+        substep, the odometry sample a later tick delivers."""
+        if self._lidar is not None:
+            self._lidar_substep(data, t_s)
+        if self._substep_k == self._odom_substep:
+            self._odom_sample = self._measure_odometry(t_s)
+        self._substep_k += 1
 
     # -- Robot interface ----------------------------------------------------------------------
 
@@ -188,6 +241,16 @@ class SimRobot(Robot):
         return f
 
     def send(self, command: VelocityCommand) -> None:
+        """Hand ``command`` to the robot: at once, or with ``action_delay_s`` into the command line
+        (:meth:`wait_tick` applies it when it arrives)."""
+        if self.command_delay is not None:
+            self.command_delay.push(self.world.t_s, command)
+            return
+        self._arrive(command)
+
+    def _arrive(self, command: VelocityCommand) -> None:
+        """``command`` reaches the robot now: the watchdog is fed, the walking command set, and
+        its skill started unless one runs (refused: counted)."""
         t = self.world.t_s
         self.watchdog.feed(t)
         self._velocity = (command.vx, command.vy, command.yaw_rate)
@@ -195,6 +258,7 @@ class SimRobot(Robot):
         if command.skill is not None:
             if self.skills.start(command.skill, t):
                 self.skills_started += 1
+                self.skill_log.append((t, command.skill))
             else:  # one is running: it owns the legs until it completes
                 self.skills_refused += 1
 
@@ -202,7 +266,9 @@ class SimRobot(Robot):
         """Drive the servos from outside from the next tick on: joint targets (12,) rad and gains
         (12,) N·m/rad, N·m·s/rad, policy (Unitree motor) order — a low-level controller of its own,
         such as the Go2 bridge through the stand-in's ``rt/lowcmd``. The walking policy and the
-        skills then stand aside (velocity commands and the watchdog no longer move the legs)."""
+        skills then stand aside (velocity commands and the watchdog no longer move the legs).
+        Not delayed by ``action_delay_s`` (the controller's command path); ``joint_delay_s``
+        delays it at the servos."""
         self._joint_command = tuple(np.array(x, dtype=float).reshape(12) for x in (q_rad, kp_nm_rad, kd_nms_rad))
 
     def skill_state(self) -> SkillState:
@@ -213,25 +279,41 @@ class SimRobot(Robot):
 
     def wait_tick(self) -> None:
         w = self.world
+        if self.command_delay is not None:  # the commands that reach the robot by this tick, in order
+            for command in self.command_delay.due(w.t_s):
+                self._arrive(command)
         stopped = self.watchdog.expired(w.t_s)
         if stopped:  # no command for robot.command_timeout_s: stop walking (a skill ends by itself)
             self.loco.set_command(0.0, 0.0, 0.0)
         if self._joint_command is not None:  # an outside low-level controller owns the servos
             q, kp, kd = self._joint_command
+            s = self.dynamics.motor_strength
+            if s != 1.0:  # the motors' strength scales any controller's gains
+                kp, kd = kp * s, kd * s
             self.go2.set_servo_gains(kp, kd)
             self.go2.set_joint_targets(w.data, q)
+            command = (kp, servo_bias(kp, kd, self.go2.back_emf_nms_rad))
         else:  # a running skill's joint targets, else the walking policy's (restarted when a skill ends)
             self.skills.drive(w.data, w.t_s, self.loco, (0.0, 0.0, 0.0) if stopped else self._velocity)
+            command = self.skills.servo_command() if self._joint_delay is not None else None
+        if self._joint_delay is not None:  # into the delay line: the servos get it joint_delay_s late
+            self._joint_delay.push(w.data, *command)
+        self._substep_k = 0
         w.step_tick()
         t = w.t_s
         if self._lidar is not None:  # each sensor's output through the faults (dropped, delayed)
             new, self._lidar_new = self._lidar_new, []
             self._pending_lidar.extend(self._faults.lidar_frames(new, t))
         if self._camera is not None:
-            frame = self._faults.rgbd(self._camera.update(w.data, t), t)
+            frame = self._camera_latency(self._faults.rgbd(self._camera.update(w.data, t), t), t)
             if frame is not None:
                 self._pending_rgbd = frame
-        odom = self._faults.odometry(self._measure_odometry(), t)
+        if self.dynamics.odom_latency_s > 0.0:  # the robot's own latency, then the faults
+            sample = self._measure_odometry() if self._odom_substep is None else self._odom_sample
+            sample = self._odom_latency(sample, t, stamp_s=None if sample is None else sample.t_s)
+            odom = self._faults.odometry(sample, t)
+        else:
+            odom = self._faults.odometry(self._measure_odometry(), t)
         if odom is not None:  # None: a delayed sample is not due yet, the last one stands
             self._odom = odom
         fallen, reason = self.go2.fallen(w.data, *self._fall_limits)
@@ -244,6 +326,23 @@ class SimRobot(Robot):
         """What the injected sensor faults did so far (:meth:`aprebot_sim.sensors.faults.FaultInjector.stats`:
         frames dropped per sensor, blackout frames, ...); zero counters without faults."""
         return self._faults.stats()
+
+    def dynamics_record(self) -> dict:
+        """What a trial's outputs record of its dynamics perturbation ({} when nominal):
+        ``dynamics`` its canonical spec text, ``dynamics_values`` every key's effective value,
+        and ``dynamics_model`` what was derived (``payload_com_m`` body frame and
+        ``base_mass_kg`` with a payload; ``action_delay_s`` as realised in whole control ticks,
+        ``joint_delay_s`` in whole physics steps)."""
+        dyn = self.dynamics
+        if not dyn:
+            return {}
+        derived = dict(self._dynamics_model)
+        if self.command_delay is not None:
+            derived["action_delay_s"] = round(self.command_delay.delay_s, 6)
+        if self._joint_delay is not None:
+            derived["joint_delay_s"] = round(self._joint_delay.delay_s, 6)
+        return {"dynamics": dyn.to_text(), "dynamics_values": dyn.values(),
+                **({"dynamics_model": derived} if derived else {})}
 
     def close(self) -> None:
         for s in (self._camera, self._chase):

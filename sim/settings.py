@@ -3,6 +3,11 @@
 ``mission``). The simulated walking stack's command limits are the runtime's speed envelope
 (section ``envelope``, :mod:`aprebot.robot.envelope`), shared with the real Go2's bridge.
 
+The section ``sim_dynamics`` declares the simulated robot's dynamics and sensor timing
+(:mod:`aprebot_sim.world.dynamics`: friction, payload, motor strength, the command (action) and
+joint delays, camera and odometry latency), at "no perturbation" by default; ``--dynamics SPEC``
+is their shorthand.
+
 Registered through the ``aprebot.config`` entry point; ``EXTRA`` names the extra it needs: with the
 ``[sim]`` extra installed they are validated and loaded like the runtime's; without it they are
 dormant (accepted in an overlay, not loaded).
@@ -32,6 +37,28 @@ register_section(
         float_param("odom_drift_m_per_m", 0.0, "m/m", "odometry xy random-walk drift per metre travelled", 0, 1),
         float_param("fall_height_m", 0.15, "m", "the robot has fallen when its base is lower than this", 0, 1),
         float_param("fall_tilt_rad", 1.0, "rad", "... or tilted more than this from upright", 0.1, 3.14),
+    ],
+    defaults=SIM_DEFAULTS,
+)
+register_section(
+    "sim_dynamics",
+    "perturbations of the simulated Go2's dynamics and sensor timing, the same under every scenario "
+    "(`--dynamics SPEC` sets them for a run or campaign; the defaults perturb nothing)",
+    [
+        float_param("friction", 0.0, "-", "sliding friction coefficient of every robot-floor contact "
+                    "(0: the model's own, 0.786 at the feet)", 0, 3),
+        float_param("payload_kg", 0.0, "kg", "a payload box (0.20 x 0.15 x 0.06 m) strapped on top of the trunk", 0, 15),
+        float_param("motor_strength", 1.0, "-", "factor on every joint motor's torque (PD gains, torque limit, "
+                    "back-EMF)", 0, 2, lo_open=True),
+        float_param("action_delay_s", 0.0, "s", "every command the controller sends (twist, skill request) "
+                    "reaches the robot this late: applied at the first 20 ms control tick at or after send + D",
+                    0, 0.2),
+        float_param("joint_delay_s", 0.0, "s", "the joint commands (walking policy, skills, an outside "
+                    "low-level controller) reach the servos this late (2.5 ms physics steps)", 0, 0.2),
+        float_param("camera_latency_s", 0.0, "s", "every RGB-D frame reaches the controller this long after "
+                    "capture, with its capture stamp", 0, 1),
+        float_param("odom_latency_s", 0.0, "s", "every odometry sample reaches the controller this late, "
+                    "with its stamp", 0, 1),
     ],
     defaults=SIM_DEFAULTS,
 )

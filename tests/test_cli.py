@@ -184,7 +184,7 @@ def test_config_show_prints_every_key_with_unit_and_source(run_cli, cfg):
             key = f"{section}.{m.group(1)}"
             assert m.group(3) == cfg.param(key).unit, key
             owner = next((w for w in ("sim", "train") if f"{w}.yaml" in cfg.source(key)), "default")
-            assert owner == ("sim" if key.startswith(("sim.", "locomotion.", "feasibility.")) or key in SIM_MISSION
+            assert owner == ("sim" if key.startswith(("sim.", "sim_dynamics.", "locomotion.", "feasibility.")) or key in SIM_MISSION
                              else "train" if key.startswith("train_") else "default"), key
             assert re.search(rf"{owner}\.yaml:\d+:\d+$", m.group(4)), line
             seen.add(key)

@@ -163,7 +163,7 @@ def resolve(args, tree: bool = True):
 
 def _sim_errors() -> tuple[type, ...]:
     """The errors a user causes or can mend in a simulated run: a bad scenario, no OpenGL, an
-    unknown perception mode or method, a bad fault spec, a missing or broken detector model,
+    unknown perception mode or method, a bad fault or dynamics spec, a missing or broken detector model,
     another campaign in a folder."""
     from aprebot.eval.missions.campaign import CampaignError
     from aprebot.eval.missions.trial import scenario_error_type
@@ -172,9 +172,10 @@ def _sim_errors() -> tuple[type, ...]:
     from aprebot.methods import MethodError
     from aprebot.robot.interface import RobotError
     from aprebot_sim.sensors.faults import FaultSpecError
+    from aprebot_sim.world.dynamics import DynamicsSpecError
 
     return (CampaignError, scenario_error_type(), RobotError, PerceptionModeError, DetectorError, MethodError,
-            FaultSpecError)
+            FaultSpecError, DynamicsSpecError)
 
 
 def _os_error(exc: OSError) -> str:

@@ -34,11 +34,17 @@ def _method_help() -> str:
 #: The fault keys (aprebot_sim.sensors.faults.FAULT_KEYS; not imported here: the parser stays light).
 FAULTS_HELP = ("inject sensor faults in the simulator, e.g. lidar_drop=0.2,camera_drop=0.2,latency_s=0.1,"
                "noise_scale=2,odom_drift_m_s=0.02,camera_blackout_s=2 (any subset)")
+#: The dynamics keys (aprebot_sim.world.dynamics.DYNAMICS_KEYS; not imported here: the parser stays light).
+DYNAMICS_HELP = ("perturb the simulated robot's dynamics and sensor timing (over the config's sim_dynamics), e.g. "
+                 "friction=0.4,payload_kg=3,motor_strength=0.8,action_delay_s=0.04,camera_latency_s=0.14,"
+                 "odom_latency_s=0.045 (any subset; friction absolute, payload on the trunk in kg, motor torque "
+                 "factor, delays in s: action_delay_s delays the commands the controller sends, applied at the "
+                 "first 20 ms tick at or after send + D; joint_delay_s delays the joint commands at the servos)")
 
 
 def _add_trial_args(p, seed_help: str, out_help: str, printed: str, methods: bool = True) -> None:
-    """The options ``run`` and ``eval`` share: seed, tree, method, perception, faults, output
-    folder, JSON, config. The help of ``--method`` and ``--perception`` lists what is registered,
+    """The options ``run`` and ``eval`` share: seed, tree, method, perception, faults, dynamics,
+    output folder, JSON, config. The help of ``--method`` and ``--perception`` lists what is registered,
     made when shown (:class:`LazyHelp`): building the parser imports no perception or method."""
     from aprebot.methods import DEFAULT_METHOD, DEFAULT_PERCEPTION
 
@@ -47,6 +53,7 @@ def _add_trial_args(p, seed_help: str, out_help: str, printed: str, methods: boo
     if methods:
         p.add_argument("--method", default=DEFAULT_METHOD, metavar="NAME", action=LazyHelp, help=_method_help)
         p.add_argument("--faults", metavar="SPEC", help=FAULTS_HELP)
+        p.add_argument("--dynamics", metavar="SPEC", help=DYNAMICS_HELP)
     p.add_argument("--perception", default=None, metavar="MODE", action=LazyHelp,
                    help=lambda: _perception_help() + f" (default {DEFAULT_PERCEPTION}; a baseline reads its own input)")
     p.add_argument("--out", metavar="DIR", help=out_help)
@@ -177,6 +184,7 @@ def cmd_run(args) -> int:
         require_extras("run --view", "view")
     port = foxglove_port(args, "run")
     mode, faults = _method_and_faults(args)  # before anything is printed or built
+    dynamics = _dynamics(args)
     _check_tree(args, cfg, tree)
     trial = load_trial(args.scenario, args.suite, args.seed, args.index)
     out = args.out or str(Path("runs") / f"{trial.scenario}-s{trial.seed}")
@@ -185,11 +193,12 @@ def cmd_run(args) -> int:
     with contextlib.ExitStack() as stack:
         live = None if port is None else stack.enter_context(open_foxglove(args, port))  # before the simulator
         options = TrialOptions(tree=tree, perception=mode, out_dir=out, video=args.video,
-                               plot=not args.no_plot, method=args.method, faults=faults,
+                               plot=not args.no_plot, method=args.method, faults=faults, dynamics=dynamics,
                                taps=_run_taps(args, Path(out), tree, mode, meta, live))
         print(f"trial: {trial.scenario} seed {trial.seed}, {trial.duration_s:.1f} s, primary threat from "
               f"the {trial.direction}; perception {mode}; {who}"
-              + (f"; faults {faults.to_text()}" if faults else ""), file=sys.stderr)
+              + (f"; faults {faults.to_text()}" if faults else "")
+              + (f"; dynamics {dynamics.to_text()}" if dynamics else ""), file=sys.stderr)
         with _removed_if_empty_on_failure(Path(out)):
             metrics = run_trial(trial, cfg, options, progress=progress_line())
     if args.json:
@@ -276,6 +285,18 @@ def _method_and_faults(args):
     return mode, parse_faults(args.faults)
 
 
+def _dynamics(args):
+    """The parsed ``--dynamics`` (None when it changes nothing), checked before anything is
+    built: a bad one is one line, exit 2."""
+    from aprebot.eval.missions.trial import parse_dynamics
+    from aprebot_sim.world.dynamics import DynamicsSpecError
+
+    try:
+        return parse_dynamics(getattr(args, "dynamics", None))
+    except DynamicsSpecError as exc:
+        raise UsageError(str(exc)) from None
+
+
 #: The longest perception delay ``--feasibility`` accepts (s).
 MAX_FEASIBILITY_DELAY_S = 10.0
 
@@ -333,6 +354,7 @@ def cmd_eval(args) -> int:
     workers = _campaign_workers(args)
     check_results(args)
     mode, faults = _method_and_faults(args)
+    dynamics = _dynamics(args)
     _check_tree(args, cfg, tree)  # before the campaign folder is made
     if delays is not None:
         from aprebot.eval.missions.trial import feasibility_set
@@ -343,14 +365,17 @@ def cmd_eval(args) -> int:
             raise UsageError(f"feasibility.primitives: {exc}") from None
     who = mode if args.method == "aprebot" else args.method
     fault_tag = "" if faults is None else "-" + faults.slug()
+    fault_tag += "" if dynamics is None else "-" + dynamics.slug()
     feas_tag = "" if delays is None else "-feasibility"
     out = args.out or str(Path("runs") / f"eval-{args.suite}-{who}-{Path(tree).stem}{fault_tag}{feas_tag}")
     summary = run_campaign(suite=args.suite, trials=args.trials, base_seed=args.seed, workers=workers,
                            perception=mode, tree=tree, config=cfg, config_files=args.config,
                            sets=args.sets, out_dir=out, keep_logs=args.keep_logs, method=args.method,
-                           faults=None if faults is None else faults.to_text(), ray=args.ray, feasibility=delays)
+                           faults=None if faults is None else faults.to_text(), ray=args.ray, feasibility=delays,
+                           dynamics=None if dynamics is None else dynamics.to_text())
     what = f"tree {Path(tree).name}" if args.method == "aprebot" else f"method {args.method}"
     what += "" if faults is None else f", faults {faults.to_text()}"
+    what += "" if dynamics is None else f", dynamics {dynamics.to_text()}"
     title = f"{args.suite} x{args.trials}, perception {mode}, {what}"
     text = format_summary(summary, title)
     where = f"results: {out}/results.jsonl"
@@ -362,6 +387,7 @@ def cmd_eval(args) -> int:
     rc = _report_campaign(args, summary, text, where)
     key = (f"eval {args.suite} {who}" + ("" if Path(tree).stem == "aprebot" else f" tree={Path(tree).stem}")
            + ("" if faults is None else f" faults={faults.slug()}")
+           + ("" if dynamics is None else f" dynamics={dynamics.slug()}")
            + ("" if delays is None else " feasibility=" + ",".join(f"{d:g}" for d in delays))
            + f" s{args.seed} x{args.trials}" + config_tag(args))
     from aprebot.eval.results import eval_markdown

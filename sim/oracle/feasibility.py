@@ -34,6 +34,18 @@ clutter too: a dodge into a wall is no dodge) or fall (the mission's test,
 predicted closest approach to the base at the fork plus :data:`TAIL_S`, and on while it still
 closes in within 1 m, at most :data:`MAX_EXTRA_S` more; never past the trial's end.
 
+Under the simulated dynamics perturbations (:mod:`aprebot_sim.world.dynamics`): a rollout of a
+robot with a joint delay (``joint_delay_s``) carries the joint commands in flight at the
+snapshot and pushes its own through the same line (the servos are the robot's); one with an
+action (command) delay (``action_delay_s``) drops the controller's commands in flight at the
+snapshot — they are what the controller had committed to, as its running skill — and its
+primitive acts at once, as without the delay (a rollout drives the robot directly, not through
+``SimRobot.send``): the command path's D is then part of the reaction delay, so a controller
+reacting at the onset + δ acts at the onset + δ + D. The fork's command is the one the robot
+was executing (the latest that arrived; the fork tick's own is still in flight). The
+controller's skills are taken from the robot's record of what it started, with the time each
+started (its request's arrival), since ``tick.started`` never sees a delayed start.
+
 A lost trial is then attributed at each delay (:func:`outcome`): not dodgeable; dodgeable, but
 no reference motion of the kind the controller answered with survives (:func:`response_family`:
 the skill and side it started, else the way it walked, or standing) — the wrong choice; or one
@@ -181,7 +193,13 @@ class Snapshot:
     the next tick reads too, so a restored run repeats the original to the bit), the world's
     clock, obstacle states and hull switch, the servo gains, and the walking stack's command
     pipeline and policy memory. ``command`` (3,) is what the walking policy executes from here,
-    ``skill`` the controller's skill running at the snapshot (None: none)."""
+    ``skill`` the controller's skill running at the snapshot (None: none). ``joint_delay``: the
+    joint commands still on their way to the servos when the robot runs with a joint delay
+    (:class:`aprebot_sim.world.dynamics.JointDelay`; () without one): a rollout of the delayed
+    robot starts with them in the line and pushes its own. ``commands``: the controller's
+    commands still on their way to the robot when it runs with an action (command) delay
+    (:class:`aprebot_sim.world.dynamics.CommandDelay`; () without one): restored with the rest,
+    so the mission's state comes back exactly, but a rollout drops them (:func:`rollout`)."""
 
     t_s: float
     data: mujoco.MjData
@@ -191,6 +209,8 @@ class Snapshot:
     command: np.ndarray
     skill: str | None = None
     player: tuple = ()
+    joint_delay: tuple = ()
+    commands: tuple = ()
 
     @classmethod
     def capture(cls, robot, command=None, skill: str | None = None) -> "Snapshot":
@@ -204,7 +224,9 @@ class Snapshot:
                   lo.filtered_command.copy(), lo.trim.copy(), lo.ticks, lo.policy.last_action.copy()),
             gains=(m.actuator_gainprm[ids].copy(), m.actuator_biasprm[ids].copy()),
             command=np.array(lo.command if command is None else command, dtype=float).reshape(3),
-            skill=skill, player=(pl.plan, pl.t0_s, pl._gains, pl.completed, pl.refused))
+            skill=skill, player=(pl.plan, pl.t0_s, pl._gains, pl.completed, pl.refused),
+            joint_delay=() if w.joint_delay is None else w.joint_delay.state(),
+            commands=() if getattr(robot, "command_delay", None) is None else robot.command_delay.state())
 
     def restore(self, robot) -> None:
         """Put ``robot`` back in this state (its own arrays, written in place)."""
@@ -226,6 +248,10 @@ class Snapshot:
         ids = robot.go2.actuator_ids
         m.actuator_gainprm[ids], m.actuator_biasprm[ids] = self.gains
         pl.plan, pl.t0_s, pl._gains, pl.completed, pl.refused = self.player
+        if w.joint_delay is not None:
+            w.joint_delay.restore(self.joint_delay)
+        if getattr(robot, "command_delay", None) is not None:
+            robot.command_delay.restore(self.commands)
 
 
 @dataclass
@@ -262,6 +288,8 @@ def _rollout(robot, snap: Snapshot, prim: Primitive, primary: int, t_pass_s: flo
     w, loco, player, go2, d = robot.world, robot.loco, robot.skills, robot.go2, robot.world.data
     limits = (robot.config.sim.fall_height_m, robot.config.sim.fall_tilt_rad)
     player.cancel()
+    if getattr(robot, "command_delay", None) is not None:  # the controller's commands in flight: dropped
+        robot.command_delay.clear()
     if snap.skill is not None:
         loco.reset()  # the walking policy takes over from a skill: zero memory, as SkillPlayer.drive
     if prim.kind == "stand":
@@ -284,6 +312,8 @@ def _rollout(robot, snap: Snapshot, prim: Primitive, primary: int, t_pass_s: flo
             player.start_plan(prim.plan, t)
             t_skill = math.inf
         player.drive(d, t, loco, (0.0, 0.0, 0.0))  # after the skill: stand
+        if w.joint_delay is not None:  # the delayed robot's joint commands reach its servos late here too
+            w.joint_delay.push(d, *player.servo_command())
         w.step_tick()
         ticks += 1
         if w.contact_since.any():
@@ -337,6 +367,7 @@ class ForkTap:
         self.commands: list[tuple[float, float, float]] = []
         self.error: str | None = None
         self._prev_command = np.zeros(3)
+        self._skills_seen = 0  # entries of the robot's skill_log taken (with an action delay)
 
     def on_mission_tick(self, tick) -> None:
         if self.error is not None or not self.applicable:
@@ -351,6 +382,7 @@ class ForkTap:
         if tick.started and tick.command.skill is not None:
             s = tick.command.skill
             self.skills.append((t, s.name, float(s.direction), float(s.intensity)))
+        self._sync_skills()
         if tick.command is not None:
             self.commands.append((t, float(tick.command.vx), float(tick.command.vy)))
         if self.fixed is None and self.ttc is None:
@@ -363,8 +395,21 @@ class ForkTap:
             for delay in self.delays_s:
                 key = (onset.rule, delay)
                 if key not in self.snapshots and t >= onset.t_s + delay - _EPS_S:
-                    self.snapshots[key] = Snapshot.capture(robot, self._prev_command, running)
+                    command = robot.loco.command if getattr(robot, "command_delay", None) is not None \
+                        else self._prev_command  # delayed: the latest that arrived (the fork's own is in flight)
+                    self.snapshots[key] = Snapshot.capture(robot, command, running)
         self._prev_command = robot.loco.command.copy()
+
+    def _sync_skills(self) -> None:
+        """With an action (command) delay a skill starts when its request reaches the robot, after
+        the tick that sent it (``tick.started`` never says so): the robot's own log of the skills
+        it started, with their start times, is the record then."""
+        if getattr(self.robot, "command_delay", None) is None:
+            return
+        log = self.robot.skill_log
+        for t, s in log[self._skills_seen:]:
+            self.skills.append((float(t), s.name, float(s.direction), float(s.intensity)))
+        self._skills_seen = len(log)
 
     @property
     def onset(self) -> Onset | None:
@@ -386,6 +431,7 @@ def evaluate(robot, tap: ForkTap, pset: PrimitiveSet, *, contact_s: float | None
         out["reason"] = f"the primary obstacle ({tap.obstacle.kind}) does not move"
         out["delays"] = {k: {"dodgeable": False, "by": [], "reason": out["reason"]} for k in keys}
         return out
+    tap._sync_skills()  # a skill the last tick's command started
     onset = tap.onset
     out.update(onset=onset.rule, threat=onset.threat, fork_s=round(onset.t_s, 4))
     out["chosen"], skill = response_family(tap.skills, tap.commands, onset.t_s, pset)

@@ -44,7 +44,7 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
-__all__ = ["FaultSpec", "FaultSpecError", "FAULT_KEYS", "FaultInjector", "blackout_window_s", "NOISE_ATTRS"]
+__all__ = ["FaultSpec", "FaultSpecError", "FAULT_KEYS", "FaultInjector", "blackout_window_s", "NOISE_ATTRS", "Delay"]
 
 
 class FaultSpecError(ValueError):
@@ -167,21 +167,23 @@ def blackout_window_s(trial, blackout_s: float, rng: np.random.Generator) -> tup
     return start, start + blackout_s
 
 
-class _Delay:
-    """Items released ``delay_s`` of sim time after they were pushed, oldest first."""
+class Delay:
+    """Items released ``delay_s`` of sim time after they were produced, oldest first (a latency
+    queue: these faults' ``latency_s``, and the robot's own sensor latencies of
+    :mod:`aprebot_sim.world.dynamics`)."""
 
     def __init__(self, delay_s: float):
         self.delay_s = delay_s
         self._queue: deque = deque()
 
-    def __call__(self, item, t_s: float):
-        """Push ``item`` (None: nothing new) produced at ``t_s``; the latest item due by ``t_s``
-        (None if none is): several due at once leave only the newest, as a driver's latest-
-        message buffer does."""
+    def __call__(self, item, t_s: float, stamp_s: float | None = None):
+        """Push ``item`` (None: nothing new) produced at ``stamp_s`` (default ``t_s``, now); the
+        latest item due by ``t_s`` (None if none is): several due at once leave only the newest,
+        as a driver's latest-message buffer does."""
         if self.delay_s <= 0.0:
             return item
         if item is not None:
-            self._queue.append((t_s + self.delay_s, item))
+            self._queue.append(((t_s if stamp_s is None else stamp_s) + self.delay_s, item))
         out = None
         while self._queue and self._queue[0][0] <= t_s + _EPS_S:
             out = self._queue.popleft()[1]
@@ -213,8 +215,8 @@ class FaultInjector:
         self.blackout_s = (blackout_window_s(trial, spec.camera_blackout_s, rngs["blackout"])
                            if spec.camera_blackout_s > 0.0 else None)
         self._lidar_queue: deque = deque()  # (due s, frame) of lidar_frames
-        self._rgbd_delay = _Delay(spec.latency_s)
-        self._odom_delay = _Delay(spec.latency_s)
+        self._rgbd_delay = Delay(spec.latency_s)
+        self._odom_delay = Delay(spec.latency_s)
         self._counts = {"lidar_frames_dropped": 0, "rgbd_frames_dropped": 0, "rgbd_frames_blacked_out": 0}
         self._last_drift_m = 0.0
 
@@ -265,10 +267,10 @@ class FaultInjector:
         return self._rgbd_delay(frame, t_s)
 
     def odometry(self, odom, t_s: float):
-        """The odometry the controller receives at ``t_s`` given the sample measured then (None:
-        none is due yet; the controller keeps the last one). The drift is added at the sample's
-        own stamp."""
-        if self.spec.odom_drift_m_s > 0.0:
+        """The odometry the controller receives at ``t_s`` given the sample measured then (``odom``
+        None: none new) (None: none is due yet; the controller keeps the last one). The drift is
+        added at the sample's own stamp."""
+        if odom is not None and self.spec.odom_drift_m_s > 0.0:
             offset = float(odom.t_s) * self.drift_velocity_m_s
             p = np.array(odom.p, dtype=float)
             p[:2] += offset

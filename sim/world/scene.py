@@ -228,6 +228,10 @@ class World:
         self._vels = np.zeros((self.substeps, self.model.nu))
         #: The hook's time offset (s) after each substep within the tick.
         self._hook_dt = [self.dt_s * float(f) for f in self._frac[:, 0]]
+        #: The joint commands' delay line (:class:`aprebot_sim.world.dynamics.JointDelay`): called
+        #: as ``joint_delay.apply(data, substep)`` before every physics substep of
+        #: :meth:`step_tick` and :meth:`settle`; None: the commands in ``data.ctrl`` act at once.
+        self.joint_delay = None
 
     def reset(self, x_m: float, y_m: float, yaw_rad: float) -> None:
         """A fresh episode: the Go2 standing at (x, y) m heading ``yaw_rad`` (W), the obstacles at
@@ -249,10 +253,17 @@ class World:
                 np.array([s[1] for s in states], dtype=float).reshape(m, 3))
 
     def settle(self, seconds: float, before_tick) -> None:
-        """Let the robot stand (``before_tick()`` sets the controls) with the obstacles frozen at t = 0."""
+        """Let the robot stand (``before_tick()`` sets the controls; with a :attr:`joint_delay`
+        it also pushes them) with the obstacles frozen at t = 0."""
+        delay = self.joint_delay
         for _ in range(int(round(seconds / self.dt_s))):
             before_tick()
-            mujoco.mj_step(self.model, self.data, nstep=self.substeps)
+            if delay is None:
+                mujoco.mj_step(self.model, self.data, nstep=self.substeps)
+                continue
+            for s in range(self.substeps):
+                delay.apply(self.data, s)
+                mujoco.mj_step(self.model, self.data)
         self.contact_since[:] = False
         self.energy_since_j = 0.0
 
@@ -286,9 +297,12 @@ class World:
         self._hulls_enable(inspect)
         force, vel, forces, vels = self._force, self._vel, self._forces, self._vels
         t0, dt = self.t_s, self.dt_s
+        delay = self.joint_delay
         for s in range(self.substeps):
             if interpolate:
                 d.mocap_pos[ids] = p0 + (p1 - p0) * self._frac[s]
+            if delay is not None:
+                delay.apply(d, s)
             mujoco.mj_step(m, d)
             forces[s] = force
             vels[s] = vel

@@ -40,11 +40,14 @@ SETTLE_SPEED_M_S = 0.2
 
 
 class SkillPlayer:
-    """Runs one skill at a time on ``go2`` in ``model`` (its own copy)."""
+    """Runs one skill at a time on ``go2`` in ``model`` (its own copy). ``strength`` multiplies a
+    skill's gains (kp, kd), as the motors' strength (:mod:`aprebot_sim.world.dynamics`) scales
+    the walking gains in the model: pass the model's motor strength."""
 
-    def __init__(self, model: mujoco.MjModel, go2: Go2):
+    def __init__(self, model: mujoco.MjModel, go2: Go2, strength: float = 1.0):
         self.model = model
         self.go2 = go2
+        self.strength = float(strength)
         ids = go2.actuator_ids
         self._ids = ids
         self.rebase(go2.back_emf_nms_rad)
@@ -96,8 +99,13 @@ class SkillPlayer:
         the skill's or the walking policy's (what :class:`SkillRig` delays with the targets)."""
         if self._gains is None:
             return self._walk_gain, self._walk_bias
-        kp, kd = self._gains
+        kp, kd = self._scaled(self._gains)
         return np.full(len(self._ids), kp), servo_bias(kp, kd, self._k)
+
+    def _scaled(self, gains: tuple[float, float]) -> tuple[float, float]:
+        """A skill's (kp, kd) times :attr:`strength`."""
+        s = self.strength
+        return gains if s == 1.0 else (gains[0] * s, gains[1] * s)
 
     def remaining_s(self, t_s: float) -> float:
         return 0.0 if self.plan is None else max(0.0, self.plan.duration_s - (t_s - self.t0_s))
@@ -139,7 +147,7 @@ class SkillPlayer:
             m.actuator_gainprm[ids, 0] = self._walk_gain
             m.actuator_biasprm[ids, :3] = self._walk_bias
         else:
-            kp, kd = gains
+            kp, kd = self._scaled(gains)
             m.actuator_gainprm[ids, 0] = kp
             m.actuator_biasprm[ids, :3] = servo_bias(kp, kd, self._k)
         self._gains = gains

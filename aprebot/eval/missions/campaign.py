@@ -17,6 +17,12 @@ the dodgeability oracle (:mod:`aprebot_sim.oracle.feasibility`); its reference s
 the delays are part of the campaign's identity, each row carries its ``feasibility`` entry, and
 ``OUT/feasibility.jsonl`` (rewritten at the end, one row per trial) gathers them.
 
+With ``dynamics`` (a spec's text: ``aprebot eval --dynamics friction=0.4``,
+:mod:`aprebot_sim.world.dynamics`) every trial runs the perturbed robot; its canonical text is
+part of the campaign's identity (only then: a campaign without one keeps the identity it always
+had, as does the config's ``sim_dynamics`` section at its nominal values), and each row and
+``trial.json`` record ``dynamics`` and ``dynamics_values``.
+
 The campaign machinery (identity check, resumable JSONL file, process pool) is shared with
 ``aprebot eval-perception`` (:mod:`aprebot.eval.perception.tracks`): :func:`campaign_identity`,
 :func:`open_campaign`, :func:`read_results`, :func:`pending_trials`, :func:`run_jobs` and
@@ -65,13 +71,23 @@ def _tree_fingerprint(path: str) -> str:
     return hashlib.sha256(text).hexdigest()[:16]
 
 
+#: The config section of the simulated robot's dynamics (aprebot_sim.world.dynamics.DYNAMICS_SECTION).
+_DYNAMICS_SECTION = "sim_dynamics"
+
+
 def _mission_config(config) -> dict:
     """The config a trial runs with: every section but the training commands' (``train.yaml``),
-    which no trial reads and which are present only where the [train] extra is installed."""
+    which no trial reads and which are present only where the [train] extra is installed, and
+    but ``sim_dynamics`` at its defaults (nothing perturbed: the identity every campaign had
+    before the section existed)."""
     from aprebot.config.schema import SCHEMA
 
-    return {s: v for s, v in config.to_dict().items()
-            if s not in SCHEMA or any(f != "train.yaml" for f in SCHEMA[s].files.values())}
+    out = {s: v for s, v in config.to_dict().items()
+           if s not in SCHEMA or any(f != "train.yaml" for f in SCHEMA[s].files.values())}
+    section = SCHEMA.get(_DYNAMICS_SECTION)
+    if section is not None and out.get(_DYNAMICS_SECTION) == {k: p.default for k, p in section.params.items()}:
+        del out[_DYNAMICS_SECTION]
+    return out
 
 
 def read_results(path: Path, check_row=None) -> tuple[dict[int, dict], int]:
@@ -282,7 +298,7 @@ def _run_one(job: dict) -> dict:
         feasibility = job.get("feasibility")
         options = TrialOptions(tree=job["tree"], perception=job["perception"], out_dir=str(out),
                                plot=False, log_ticks=job["keep_logs"], method=job.get("method", "aprebot"),
-                               faults=job.get("faults"),
+                               faults=job.get("faults"), dynamics=job.get("dynamics"),
                                feasibility=None if feasibility is None else tuple(feasibility))
         metrics = run_trial(trial, _WORKER["config"], options)
         return {"index": index, **metrics}
@@ -294,19 +310,22 @@ def _run_one(job: dict) -> dict:
 def run_campaign(*, suite: str, trials: int, base_seed: int, workers: int, perception: str | None, tree: str,
                  config, config_files=(), sets=(), out_dir: str, keep_logs: bool = False,
                  stream=None, method: str = "aprebot", faults: str | None = None, ray: str | None = None,
-                 feasibility=None) -> dict:
+                 feasibility=None, dynamics: str | None = None) -> dict:
     """Run (or resume) the campaign; return :func:`aprebot.eval.missions.metrics.summarize` of all its
     trials. ``method`` is the controller (:mod:`aprebot.methods`), ``faults`` a fault spec's
     text (:class:`aprebot_sim.sensors.faults.FaultSpec`), ``ray`` a Ray address ('local' starts one
     here) to run the trials on instead of ``workers`` local processes; ``feasibility`` the
     dodgeability oracle's delays (s; None: off), which adds ``feasibility`` to the summary
-    (:func:`aprebot.eval.missions.metrics.summarize_feasibility`) and writes ``OUT/feasibility.jsonl``."""
+    (:func:`aprebot.eval.missions.metrics.summarize_feasibility`) and writes ``OUT/feasibility.jsonl``;
+    ``dynamics`` a dynamics perturbation's text (:class:`aprebot_sim.world.dynamics.DynamicsSpec`;
+    None or '': none), part of the identity when it changes anything."""
     from aprebot.methods import method_perception
 
     stream = stream or sys.stderr
     perception = method_perception(method, perception)
     faults = _fault_text(faults)
-    extra = {}
+    dynamics = _dynamics_text(dynamics)  # a bad spec fails before any folder is made
+    extra = {} if dynamics is None else {"dynamics": dynamics}
     if feasibility is not None:
         from aprebot.eval.missions.trial import feasibility_set
 
@@ -321,7 +340,8 @@ def run_campaign(*, suite: str, trials: int, base_seed: int, workers: int, perce
     done, todo = pending_trials(results_path, trials, stream, check_row=check)
     jobs = [{"index": i, "suite": suite, "base_seed": base_seed, "perception": perception,
              "tree": str(tree), "out": str(out), "keep_logs": keep_logs, "method": method,
-             "faults": faults, **({"feasibility": feasibility} if feasibility is not None else {})} for i in todo]
+             "faults": faults, **({"dynamics": dynamics} if dynamics is not None else {}),
+             **({"feasibility": feasibility} if feasibility is not None else {})} for i in todo]
     if jobs:
         run_jobs(jobs, workers, config, config_files, sets, results_path, done, trials, stream, ray=ray)
     rows = [done[i] for i in range(trials) if i in done]
@@ -362,15 +382,29 @@ def _fault_text(faults) -> str | None:
     return spec.to_text() if spec else None
 
 
-def campaign_identity(*, suite: str, base_seed: int, perception: str, tree: str, config, **extra) -> dict:
+def _dynamics_text(dynamics) -> str | None:
+    """The canonical text of a dynamics spec (checked: a bad one raises DynamicsSpecError), or None."""
+    from aprebot.eval.missions.trial import parse_dynamics
+
+    spec = parse_dynamics(dynamics)
+    return spec.to_text() if spec else None
+
+
+def campaign_identity(*, suite: str, base_seed: int, perception: str, tree: str, config, dynamics: str | None = None,
+                      **extra) -> dict:
     """What a campaign is (``campaign.json``): suite, base seed, perception mode, tree and config
-    fingerprints, and any ``extra`` keys. Checks the suite and the mode first, so that a typo
-    fails before any folder is made or process started."""
+    fingerprints, the dynamics spec's canonical text when it changes anything (``dynamics``:
+    otherwise the key is absent, the identity as before), and any ``extra`` keys. Checks the
+    suite, the mode and the dynamics spec first, so that a typo fails before any folder is made
+    or process started."""
     from aprebot.eval.missions.trial import load_trial
     from aprebot.perception.modes import check_mode
 
     from aprebot.methods import check_method
 
+    dynamics = _dynamics_text(dynamics)
+    if dynamics is not None:
+        extra["dynamics"] = dynamics
     load_trial(None, suite, base_seed, 0)  # an unknown suite fails here
     method = check_method(extra.get("method", "aprebot"))
     if method.factory is None:

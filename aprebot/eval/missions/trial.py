@@ -22,14 +22,16 @@ from aprebot.robot.interface import RobotError, opengl_error
 from aprebot.perception.modes import check_mode
 
 __all__ = ["TrialOptions", "run_trial", "load_trial", "cached_suite", "DEFAULT_PERCEPTION", "trial_record",
-           "progress_line", "parse_faults", "feasibility_set"]
+           "progress_line", "parse_faults", "parse_dynamics", "feasibility_set"]
 
 @dataclass(frozen=True)
 class TrialOptions:
     """How to run one trial: tree file, perception mode, outputs (``out_dir`` None: none);
     ``method`` the controller (:mod:`aprebot.methods`; a baseline fixes its own perception, and
     ``perception`` None means the method's default); ``faults`` a fault spec
-    (:class:`aprebot_sim.sensors.faults.FaultSpec` or its text) injected in the simulator's sensor path.
+    (:class:`aprebot_sim.sensors.faults.FaultSpec` or its text) injected in the simulator's sensor path;
+    ``dynamics`` a dynamics perturbation (:class:`aprebot_sim.world.dynamics.DynamicsSpec` or its
+    text) of the simulated robot, over the config's ``sim_dynamics``.
 
     ``perception_tap(source, robot)``, when given, returns the perception source the mission runs
     in place of ``source`` (built for the mode, sensors enabled from it): ``aprebot
@@ -49,6 +51,7 @@ class TrialOptions:
     perception: str | None = DEFAULT_PERCEPTION
     method: str = DEFAULT_METHOD
     faults: object = None
+    dynamics: object = None
     out_dir: str | None = None
     video: bool = False
     plot: bool = True
@@ -177,12 +180,13 @@ def run_trial(trial, config, options: TrialOptions, progress=None) -> dict:
     if options.method == DEFAULT_METHOD:
         check_mode(mode)  # before the world is built
     faults = parse_faults(options.faults)
+    dynamics = parse_dynamics(options.dynamics)
     out = Path(options.out_dir) if options.out_dir else None
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
     video_on = options.video and out is not None
     oracle = _feasibility_oracle(config) if options.feasibility is not None else None  # a bad set fails first
-    with backend.SimRobot(trial, config, chase_camera=video_on, faults=faults) as robot:
+    with backend.SimRobot(trial, config, chase_camera=video_on, faults=faults, dynamics=dynamics) as robot:
         fork_tap = oracle.ForkTap(robot, trial, options.feasibility) if oracle is not None else None
         perception, controller = build_method(options.method, config, robot.rig, perception=mode,
                                               tree=options.tree, oracle=robot.oracle_tracks)
@@ -210,9 +214,11 @@ def run_trial(trial, config, options: TrialOptions, progress=None) -> dict:
             feasibility = oracle.evaluate(robot, fork_tap, oracle.reference_set(config.feasibility.primitives),
                                           contact_s=_first_time(record.t_s, record.contact.any(axis=1)),
                                           fallen_s=_first_time(record.t_s, record.fallen))
+        dynamics_record = robot.dynamics_record()  # {} when nominal: the outputs stay as they were
     metrics = compute_metrics(record, config)
     metrics.update({"method": options.method, "perception": mode, "tree": Path(options.tree).name,
                     **({"faults": faults.to_text()} if faults else {}),
+                    **dynamics_record,
                     "end": result.end, "ticks": result.ticks, "rtf": round(result.rtf, 2),
                     **{k: v for k, v in result.counters.items() if v},
                     **{k: v for k, v in perception.stats().items() if v},
@@ -223,7 +229,7 @@ def run_trial(trial, config, options: TrialOptions, progress=None) -> dict:
         metrics["feasibility"] = feasibility
     if out is not None:
         (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
-        (out / "trial.json").write_text(json.dumps(trial.to_json(), indent=2) + "\n")
+        (out / "trial.json").write_text(json.dumps({**trial.to_json(), **dynamics_record}, indent=2) + "\n")
         if options.plot:
             from aprebot.eval.missions.plot import plot_trajectory
             from aprebot.eval.missions.view_plot import Timeline
@@ -269,6 +275,18 @@ def parse_faults(spec):
     from aprebot_sim.sensors.faults import FaultSpec
 
     spec = spec if isinstance(spec, FaultSpec) else FaultSpec.parse(str(spec))
+    return spec or None
+
+
+def parse_dynamics(spec):
+    """A :class:`aprebot_sim.world.dynamics.DynamicsSpec` from its text (a spec passes through),
+    or None when it changes nothing (None, '', ``payload_kg=0``); a bad spec raises
+    :class:`aprebot_sim.world.dynamics.DynamicsSpecError` (one line naming the key or value)."""
+    if spec is None or spec == "":
+        return None
+    from aprebot_sim.world.dynamics import DynamicsSpec
+
+    spec = spec if isinstance(spec, DynamicsSpec) else DynamicsSpec.parse(str(spec))
     return spec or None
 
 
