@@ -1,9 +1,10 @@
-# Ablation "w/o Reorient." (paper Tab. II): APREBot (aprebot.yaml) with active reorientation removed.
-# The robot never turns toward a target the camera does not see; it only keeps a target that
-# happens to be in view centred (track) and otherwise holds heading (scan). Everything else is
-# aprebot.yaml's: threat assessment, target switching, yielding turns to the reflex, retreat and
-# the beta-blended reflex.
-description: "APREBot without active reorientation"
+# Ablation "w/o Reorient." (paper Tab. II): APREBot (aprebot.yaml) with reorientation removed, so
+# the heading is held: the heading subtree keeps only Scan (zero yaw request). Neither Reorient
+# (the turn toward a target the camera does not see) nor Track (the same threat-gap turn
+# k_psi·[T^L_max − T^C]₊·wrap(φ − ψ), plus centring, while the camera sees it) is left, so the robot
+# never turns toward a target. Everything else is aprebot.yaml's: threat assessment, target
+# switching, retreat and the beta-blended reflex (tests/test_ablation_diff.py checks it).
+description: "APREBot without reorientation: heading held"
 extends: aprebot.yaml
 name: APREBot w/o reorientation
 subtrees:
@@ -11,7 +12,5 @@ subtrees:
     type: Selector
     name: Heading
     children:
-      - type: Track
-        name: Track
       - type: Scan
         name: Scan
