@@ -64,7 +64,9 @@ results: $(STAMP)
 		--out $(RESULTS_RUNS)/eval-paper3000-privileged --results $(RESULTS)
 	$(BIN)/aprebot eval-perception --suite paper --trials 50 --seed 1000 \
 		--out $(RESULTS_RUNS)/evalperc-paper-lidar+camera --results $(RESULTS)
-	$(BIN)/aprebot paper --out $(RESULTS_RUNS)/paper --results $(RESULTS)
+	# the paper's page: both tables x100 with paired tests, the faults and the dynamics x36 (<= 75 min on
+	# 2 cores); it also redraws README.md's headline from its section
+	$(BIN)/aprebot paper --out $(RESULTS_RUNS)/paper-x100 --results $(RESULTS)
 
 clean:
 	rm -rf $(VENV) build *.egg-info

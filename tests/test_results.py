@@ -201,13 +201,26 @@ def test_eval_perception_results(run_cli, tmp_path, monkeypatch):
     assert "| MOTA | 1.000 |" in sec and "| IDF1 | 1.000 |" in sec and "| human | 1 | 20 |" in sec
 
 
+def fake_paper_trial(job: dict) -> dict:
+    """:func:`fake_eval_trial`, with the dodgeability oracle's entry when the campaign runs it
+    (the paper's aprebot campaign does): even trials dodgeable."""
+    row = fake_eval_trial(job)
+    if job.get("feasibility") is not None:
+        i, dodge = job["index"], job["index"] % 2 == 0
+        row["feasibility"] = {"primitives": "ref-v2", "applicable": True, "delays": {
+            f"{float(d):g}": {"dodgeable": dodge, "by": [], "best_clearance_m": None,
+                              "outcome": "won" if row["success"] else ("execution" if dodge else "not_dodgeable")}
+            for d in job["feasibility"]}}
+    return row
+
+
 @pytest.fixture
 def fake_paper(monkeypatch):
-    """Trials by :func:`fake_eval_trial`, and a method registry of aprebot only."""
+    """Trials by :func:`fake_paper_trial`, and a method registry of aprebot only."""
     methods.available_methods()
     monkeypatch.setattr(methods, "METHODS", {"aprebot": methods.METHODS["aprebot"]})
     monkeypatch.setattr(methods, "_loaded", True)
-    monkeypatch.setattr(campaign, "_run_one", fake_eval_trial)
+    monkeypatch.setattr(campaign, "_run_one", fake_paper_trial)
 
 
 @pytest.mark.integration
@@ -217,8 +230,100 @@ def test_paper_results(run_cli, tmp_path, fake_paper):
                                "--json", "--results", path)
     assert rc == 0, err  # the other rows are not asked for
     sec = body_of(path.read_text(), "paper paper s1000 x4 only=aprebot")
-    assert "### Table I" in sec and "### Table II" in sec and "| Row | ASR (95 % CI) |" in sec
-    assert "75 % [30, 95]" in sec and "ordering on ASR" in sec
+    assert "### Table I" in sec and "### Table II" in sec and "| Row | ASR (95 % CI) | won / dodgeable |" in sec
+    assert "75 % [30, 95]" in sec and "ordering on ASR" in sec and "### Paired comparisons" in sec
+    assert "| 2/2 (100 %) |" in sec and "### Wall time" in sec and "Figures in " in sec and "`fig_tnl.png`" in sec
+    assert "### Sensor faults" not in sec and "### Dynamics" not in sec  # not asked for
+    assert "headline" not in err  # no README with the markers beside tmp_path
+
+
+@pytest.mark.integration
+def test_paper_results_redraw_the_readme_headline(run_cli, tmp_path, fake_paper):
+    """``--results DOCS/results.md`` rewrites the headline of the README above it (when it has the
+    markers) from the section just written; the rest of the README stays."""
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# X\n\nabove\n\n{results.HEADLINE_OPEN}\nstale\n{results.HEADLINE_CLOSE}\n\nbelow\n")
+    path = tmp_path / "docs" / "results.md"
+    rc, _, err = run_cli("paper", "--trials", 4, "--workers", 1, "--only", "aprebot", "--only", "no_threat",
+                         "--out", tmp_path / "p", "--results", path)
+    assert rc == 0, err
+    text = readme.read_text()
+    assert "stale" not in text and text.startswith("# X\n\nabove\n\n") and text.endswith("\n\nbelow\n")
+    block = results.readme_headline(text)
+    assert block == results.headline_markdown(path.read_text(), "docs/results.md")
+    assert "| APREBot (ours) | 75 % [30, 95] | 78.7 % | — |" in block and "[docs/results.md](docs/results.md)" in block
+    assert "| Raycast | not run | 34.8 % | not run |" in block  # not selected: no figures
+    assert "no_threat not separated (net +0, p 1.000)" in block  # the fake scores every aprebot variant alike
+    assert f"headline of {readme}" in err
+
+
+_PAPER_SECTION = """<!-- results:paper paper s1000 x100 faults x36 dynamics x36 -->
+## paper: paper x100 (seed 1000), faults x36, dynamics x36
+
+- command: `aprebot paper --results docs/results.md`
+- commit: abc1234
+- date: 2026-12-25 10:00 UTC
+- machine: test
+
+### Table I: methods
+
+| Row | ASR (95 % CI) | won / dodgeable | stops | d_min [m] | TNL | E [J] | trials | notes |
+|---|---|---|---|---|---|---|---|---|
+| Raycast (`raycast`) | 40 % [31, 50] (paper 34.8 ± 10.2) | — | — | — | — | — | 100 | |
+| Omni (`omni`) | not run: MethodError: a \\| pipe | — | — | — | — | — | — | |
+| APREBot (ours) (`aprebot`) | 80 % [71, 87] (paper 78.7 ± 8.1) | — | — | — | — | — | 100 | |
+
+### Paired comparisons (McNemar's exact test)
+
+| Comparison | pairs | both won | only first | only second | net | p | verdict |
+|---|---|---|---|---|---|---|---|
+| APREBot (ours) (`aprebot`) vs Raycast (`raycast`) | 100 | 38 | 42 | 2 | +40 | 1.2e-10 | better, p < 0.05 |
+| APREBot (ours) (`aprebot`) vs Omni (`omni`) | — | — | — | — | — | — | not run: no figures for omni |
+| APREBot (full) (`full`) vs w/o Threat (`no_threat`) | 100 | 70 | 10 | 2 | +8 | 0.039 | better, p < 0.05 |
+
+<!-- /results:paper paper s1000 x100 faults x36 dynamics x36 -->
+"""
+
+
+def test_headline_is_drawn_from_the_complete_latest_paper_section():
+    partial = _PAPER_SECTION.replace("x100 faults x36 dynamics x36 -->", "x100 only=raycast -->").replace(
+        "2026-12-25", "2026-12-26").replace("| 40 % [31, 50]", "| 10 % [5, 18]")
+    text = SIGNATURE + "\n\n" + _PAPER_SECTION + "\n" + partial
+    key, _ = results.paper_section(text)
+    assert key == "paper paper s1000 x100 faults x36 dynamics x36"  # complete before partial, even if older
+    block = results.headline_markdown(text, "results.md")
+    assert "commit abc1234, 2026-12-25 10:00 UTC" in block and "section `paper paper s1000 x100 faults x36" in block
+    assert "| Raycast | 40 % [31, 50] | 34.8 % | better, p < 0.05 (net +40, p 1.2e-10) |" in block
+    assert "| Omni | not run | — | not run |" in block and "| APREBot (ours) | 80 % [71, 87] | 78.7 % | — |" in block
+    assert "no_threat better, p < 0.05 (net +8, p 0.039)" in block and "no_prediction not run" in block
+    # a section without its parts, and a file without the section: "not run"
+    bare = SIGNATURE + "\n\n" + _PAPER_SECTION[:_PAPER_SECTION.index("### Table I")] + \
+        "<!-- /results:paper paper s1000 x100 faults x36 dynamics x36 -->\n"
+    assert "Table I: not run." in results.headline_markdown(bare)
+    assert "no section" in results.headline_markdown(SIGNATURE + "\n") and "not run" in results.headline_markdown("")
+
+
+def test_readme_headline_markers_are_checked():
+    text = f"a\n{results.HEADLINE_OPEN}\nold\n{results.HEADLINE_CLOSE}\nb\n"
+    assert results.readme_headline(text) == "old"
+    assert results.replace_headline(text, "new") == f"a\n{results.HEADLINE_OPEN}\n\nnew\n\n{results.HEADLINE_CLOSE}\nb\n"
+    assert results.readme_headline("no markers") is None
+    with pytest.raises(ResultsFileError, match=r"README.md:2: the headline needs one"):
+        results.readme_headline(f"a\n{results.HEADLINE_OPEN}\nb\n")
+    with pytest.raises(ResultsFileError, match="no '<!-- headline:paper -->' line"):
+        results.replace_headline("plain", "x")
+
+
+def test_readme_headline_matches_docs_results():
+    """The README's headline is what docs/results.md's paper section renders: re-make it with
+    ``aprebot paper --results docs/results.md`` (it rewrites the block) rather than by hand."""
+    root = Path(__file__).resolve().parents[1]
+    readme = (root / "README.md").read_text(encoding="utf-8")
+    block = results.readme_headline(readme)
+    assert block is not None, "README.md has no <!-- headline:paper --> block"
+    assert block == results.headline_markdown((root / results.RESULTS_FILE).read_text(encoding="utf-8"),
+                                              results.RESULTS_FILE), \
+        "README.md's headline differs from docs/results.md's paper section: redraw it (results.update_readme)"
 
 
 def test_a_generic_bench_results(run_cli, tmp_path, monkeypatch):

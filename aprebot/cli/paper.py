@@ -1,6 +1,7 @@
-"""``aprebot paper``: the paper's Table I (methods) and Table II (ablations), and with
-``--faults`` a sensor-fault table, run in the simulator as resumable campaigns
-(:mod:`aprebot.eval.paper.tables`; the [sim] and [eval] extras)."""
+"""``aprebot paper``: the paper's Table I (methods) and Table II (ablations) with paired tests,
+the sensor-fault table and the dynamics section, run in the simulator as resumable campaigns
+(:mod:`aprebot.eval.paper.tables`; the [sim] and [eval] extras). Everything runs by default;
+``--only`` picks rows or sections."""
 
 from __future__ import annotations
 
@@ -13,16 +14,18 @@ from aprebot.cli.missions import add_results_arg, check_results, config_tag, wri
 
 __all__ = ["add_parser", "HANDLERS"]
 
-# the row names are aprebot.eval.paper.tables.row_names() (not imported here: the parser stays light)
+# the row names are aprebot.eval.paper.rows.row_names() (not imported here: the parser stays light)
 _ROWS_HELP = ("raycast, fapp, omni, aprebot_paper, aprebot, privileged (Table I); no_prediction, no_reorient, "
-              "no_threat, full (Table II; full is the aprebot campaign); faults (the fault table alone)")
+              "no_threat, full (Table II; full is the aprebot campaign); faults (the sensor-fault table); dynamics "
+              "(the dynamics section)")
 
 
 def add_parser(sub) -> None:
-    p = sub.add_parser("paper", help="run the paper's Table I (methods) and Table II (ablations) in the simulator, "
-                                     "resumably, and write them with figures (and a fault table with --faults)")
+    p = sub.add_parser("paper", help="run the paper's Table I (methods) and Table II (ablations) with paired tests, "
+                                     "the sensor faults and the dynamics perturbations in the simulator, resumably, "
+                                     "and write them with figures")
     p.add_argument("--suite", default="paper", metavar="S", help="scenario suite (default paper)")
-    p.add_argument("--trials", type=int, default=50, metavar="N", help="trials per row: 0 .. N-1 (default 50)")
+    p.add_argument("--trials", type=int, default=100, metavar="N", help="trials per row: 0 .. N-1 (default 100)")
     p.add_argument("--seed", type=int, default=1000, help="base seed: trial i uses seed+i (default 1000)")
     p.add_argument("--workers", type=int, default=None, metavar="W",
                    help=f"parallel processes per campaign ({WORKERS_HELP})")
@@ -30,11 +33,15 @@ def add_parser(sub) -> None:
                    "('local': start one on this machine with --workers CPUs; needs aprebot[ray])")
     p.add_argument("--out", metavar="DIR", help="output folder (default runs/paper-<suite>-x<trials>-s<seed>); "
                                                 "each row's campaign is OUT/<row>/")
-    p.add_argument("--json", action="store_true", help="print the tables (and faults) as one JSON object")
-    p.add_argument("--faults", action="store_true", help="also run the fault table: aprebot and fapp under each "
-                   "sensor fault alone and all combined, against their no-fault reference")
-    p.add_argument("--fault-trials", type=int, default=18, metavar="N",
-                   help="trials per fault campaign: the first N of the suite and seed (default 18)")
+    p.add_argument("--json", action="store_true", help="print the tables, paired tests, targets, faults and dynamics "
+                                                       "as one JSON object")
+    p.add_argument("--fault-trials", type=int, default=36, metavar="N",
+                   help="trials per sensor-fault campaign (aprebot and fapp under each fault alone and all at once, "
+                        "against their Table I campaign's same trials): the first N of the suite and seed (default 36)")
+    p.add_argument("--dynamics-trials", type=int, default=36, metavar="N",
+                   help="trials per dynamics campaign (aprebot and fapp under each perturbation of the simulated "
+                        "robot alone and all at once, against their Table I campaign's same trials): the first N of "
+                        "the suite and seed (default 36)")
     p.add_argument("--only", action="append", default=[], metavar="ROW",
                    help=f"run only this row (repeatable; the others are read from OUT when there): {_ROWS_HELP}")
     add_config_args(p)
@@ -43,9 +50,9 @@ def add_parser(sub) -> None:
 
 def _check(args) -> tuple[int, tuple[str, ...]]:
     """The worker count and the ``--only`` rows, checked (bad ones: one line, exit 2)."""
-    from aprebot.eval.paper.tables import row_names
+    from aprebot.eval.paper.rows import row_names
 
-    for name in ("trials", "fault_trials"):
+    for name in ("trials", "fault_trials", "dynamics_trials"):
         if getattr(args, name) < 1:
             raise UsageError(f"--{name.replace('_', '-')} must be >= 1, found {getattr(args, name)}")
     if args.seed < 0:
@@ -61,6 +68,7 @@ def _check(args) -> tuple[int, tuple[str, ...]]:
 
 @clear_errors("sim", "eval")
 def cmd_paper(args) -> int:
+    from aprebot.eval.paper.render import PAGES
     from aprebot.eval.paper.tables import PaperOptions, json_view, run_paper
     from aprebot.eval.missions.trial import scenario_catalog
 
@@ -72,23 +80,36 @@ def cmd_paper(args) -> int:
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {out}: not a folder")
     opts = PaperOptions(suite=args.suite, trials=args.trials, seed=args.seed, workers=workers, out=out, ray=args.ray,
-                        only=only, faults=args.faults, fault_trials=args.fault_trials,
+                        only=only, fault_trials=args.fault_trials, dynamics_trials=args.dynamics_trials,
                         config_files=tuple(args.config), sets=tuple(args.sets), stream=sys.stderr)
     result = run_paper(opts)
     if args.json:
         print(json.dumps(json_view(result)))
     else:
-        for name in ("table1.md", "table2.md", "faults.md"):
+        for name in PAGES:
             if name in result["files"]:
                 print((out / name).read_text(encoding="utf-8"))
         print(result["ordering"]["line"])
         print(f"wrote {out}/: {', '.join(result['files'])} (total {result['wall_s']['total']:.1f} s)")
-    from aprebot.eval.results import paper_markdown
+    from aprebot.eval.results import ResultsFileError, paper_markdown, update_readme
 
-    key = (f"paper {args.suite} s{args.seed} x{args.trials}" + (f" faults x{args.fault_trials}" if args.faults else "")
+    faults = result["faults"] is not None
+    dynamics = result["dynamics"] is not None
+    key = (f"paper {args.suite} s{args.seed} x{args.trials}" + (f" faults x{args.fault_trials}" if faults else "")
+           + (f" dynamics x{args.dynamics_trials}" if dynamics else "")
            + "".join(f" only={r}" for r in only) + config_tag(args))
-    write_results(args, key, f"paper: {args.suite} x{args.trials} (seed {args.seed})"
-                  + (f", faults x{args.fault_trials}" if args.faults else ""), lambda: paper_markdown(out, result))
+    title = (f"paper: {args.suite} x{args.trials} (seed {args.seed})" + (f", faults x{args.fault_trials}" if faults
+                                                                          else "")
+             + (f", dynamics x{args.dynamics_trials}" if dynamics else ""))
+    write_results(args, key, title, lambda: paper_markdown(out, result))
+    if args.results:
+        try:
+            readme = update_readme(args.results)
+        except (ResultsFileError, OSError) as exc:  # the section is written: say why the README is not
+            print(f"--results: README headline not updated: {exc}", file=sys.stderr)
+        else:
+            if readme is not None:
+                print(f"--results: the headline of {readme} drawn from {args.results}", file=sys.stderr)
     return result["exit_code"]
 
 

@@ -16,6 +16,11 @@ file opens with a fixed header saying it is generated; ``make results`` re-makes
 goes to a temporary file renamed over FILE, so an interrupted write loses nothing, under a lock
 on FILE's folder, so two commands writing at once both land. A file whose markers are broken is
 refused with :class:`ResultsFileError` naming the file and line.
+
+The README's headline (between ``<!-- headline:paper -->`` and ``<!-- /headline:paper -->``) is
+drawn from the ``aprebot paper`` section of the results file (:func:`headline_markdown`) and
+rewritten whenever ``aprebot paper --results FILE`` writes its section and FILE's checkout has a
+README with those markers (:func:`update_readme`); a test keeps the two from drifting apart.
 """
 
 from __future__ import annotations
@@ -33,7 +38,8 @@ from pathlib import Path
 
 __all__ = ["RESULTS_FILE", "HEADER", "ResultsFileError", "check_file", "write_section", "stamp",
            "git_commit", "machine", "md_table", "eval_markdown", "perception_markdown", "bench_markdown",
-           "paper_markdown"]
+           "paper_markdown", "HEADLINE_OPEN", "HEADLINE_CLOSE", "paper_section", "headline_markdown",
+           "readme_headline", "replace_headline", "update_readme"]
 
 #: The results file ``make results`` makes, relative to the checkout.
 RESULTS_FILE = "docs/results.md"
@@ -574,12 +580,156 @@ def _bench_perception(r: dict) -> str:
 
 
 def paper_markdown(out_dir, result: dict) -> str:
-    """``aprebot paper``'s tables (its table1.md, table2.md and faults.md, headings one level
-    down) and the ordering check."""
+    """``aprebot paper``'s pages (its table1.md, table2.md, paired.md, faults.md, dynamics.md and
+    wall.md that it wrote, headings one level down), the ordering check and the figures' names."""
+    from aprebot.eval.paper.render import PAGES
+
     parts = []
-    for name in ("table1.md", "table2.md", "faults.md"):
+    for name in PAGES:
         if name in result["files"]:
             text = (Path(out_dir) / name).read_text(encoding="utf-8").strip("\n")
             parts.append(re.sub(r"^(#+) ", r"#\1 ", text, flags=re.M))
     parts.append(result["ordering"]["line"])
+    figures = result.get("figures") or []
+    parts.append(f"Figures in `{out_dir}`: " + (", ".join(f"`{f}`" for f in figures) if figures else "none drawn")
+                 + ".")
     return "\n\n".join(parts)
+
+
+# ------------------------------------------------------------------------ the README's headline
+
+
+HEADLINE_OPEN = "<!-- headline:paper -->"
+HEADLINE_CLOSE = "<!-- /headline:paper -->"
+_ROW_LINE = re.compile(r"^\| (?P<label>.+?) \(`(?P<name>\w+)`\) \| (?P<cells>.*)\|\s*$")
+_PAIR_LINE = re.compile(r"^\| .+?\(`(?P<first>\w+)`\) vs .+?\(`(?P<second>\w+)`\) \| (?P<cells>.*)\|\s*$")
+_PAPER_FIGURE = re.compile(r"^(?P<ours>.*?)(?: \(paper (?P<paper>[\d.]+) ± [\d.]+\))?$")
+
+
+def _cells(text: str) -> list[str]:
+    """A Markdown table line's cells (``\\|`` is not a separator)."""
+    return [c.strip() for c in re.split(r"(?<!\\)\|", text)]
+
+
+def paper_section(text: str, path="results file") -> tuple[str, list[str]] | None:
+    """The ``aprebot paper`` section the headline is drawn from: of the sections whose key starts
+    with ``paper ``, a complete run's (no ``only=``) before a partial one's, then the latest date
+    stamp, then the last in the file; ``(key, lines)`` or None when there is none."""
+    found = []
+    for n, chunk in enumerate(_parse(text, Path(path))):
+        if chunk[0] != "section" or not chunk[1].startswith("paper "):
+            continue
+        lines = [line.rstrip("\r\n") for line in chunk[2]]
+        date = next((line[len("- date: "):] for line in lines if line.startswith("- date: ")), "")
+        found.append(((" only=" not in chunk[1], date, n), chunk[1], lines))
+    if not found:
+        return None
+    _, key, lines = max(found)
+    return key, lines
+
+
+def _block(lines: list[str], heading: str) -> list[str]:
+    """The lines under the ``### heading...`` of a section, up to the next heading."""
+    out, inside = [], False
+    for line in lines:
+        if line.startswith("#"):
+            if inside:
+                break
+            inside = line.lstrip("#").strip().startswith(heading)
+            continue
+        if inside:
+            out.append(line)
+    return out
+
+
+def headline_markdown(text: str, link: str = RESULTS_FILE) -> str:
+    """The README's headline, from the results file's text (:func:`paper_section`): per Table I row
+    its ASR with the 95 % interval and the paper's figure, and APREBot's paired verdict against it,
+    then the full system's against each ablation; what the section lacks reads "not run".
+    ``link``: the results file's path from the README."""
+    found = paper_section(text)
+    if found is None:
+        return f"`aprebot paper` has no section in [{link}]({link}) yet: not run."
+    key, lines = found
+    title = next((line[3:] for line in lines if line.startswith("## ")), key)
+    stamp = {k: next((line.split(": ", 1)[1] for line in lines if line.startswith(f"- {k}: ")), "unknown")
+             for k in ("commit", "date")}
+    rows = {}
+    for line in _block(lines, "Table I"):
+        m = _ROW_LINE.match(line)
+        if m and m["name"] not in rows:
+            f = _PAPER_FIGURE.match(_cells(m["cells"])[0])
+            ours = f["ours"] if re.match(r"^(\d|—)", f["ours"]) else "not run"
+            rows[m["name"]] = (m["label"], ours, f["paper"])
+    paired = {}
+    for line in _block(lines, "Paired comparisons"):
+        m = _PAIR_LINE.match(line)
+        if m:
+            c = _cells(m["cells"])
+            ok = len(c) == 7 and not c[-1].startswith("not run")
+            paired[(m["first"], m["second"])] = f"{c[-1]} (net {c[4]}, p {c[5]})" if ok else "not run"
+    head = (f"`aprebot paper`, simulated: {title.removeprefix('paper: ')}; commit {stamp['commit']}, "
+            f"{stamp['date']}. Drawn from [{link}]({link}), section `{key}`, which holds the whole page.")
+    if not rows:
+        return head + "\n\nTable I: not run."
+    table = md_table(["Table I", "ASR [95 % CI]", "paper", "APREBot vs it, paired (McNemar)"],
+                     [[label, ours, "—" if paper is None else f"{paper} %",
+                       "—" if name == "aprebot" or name not in ("raycast", "fapp", "omni")
+                       else paired.get(("aprebot", name), "not run")]
+                      for name, (label, ours, paper) in rows.items()])
+    ablations = [f"{second} {paired.get(('full', second), 'not run')}"
+                 for second in ("no_prediction", "no_reorient", "no_threat")]
+    return head + "\n\n" + table + "\n\nThe full system vs each ablation, paired: " + "; ".join(ablations) + "."
+
+
+def _headline_span(text: str, path) -> tuple[int, int] | None:
+    """The (first, last) line numbers (0-based) of the README's headline markers; None when absent;
+    broken markers are a :class:`ResultsFileError`."""
+    lines = text.splitlines()
+    opens = [i for i, line in enumerate(lines) if line.strip() == HEADLINE_OPEN]
+    closes = [i for i, line in enumerate(lines) if line.strip() == HEADLINE_CLOSE]
+    if not opens and not closes:
+        return None
+    if len(opens) != 1 or len(closes) != 1 or closes[0] < opens[0]:
+        where = (opens + closes)[0] + 1
+        raise ResultsFileError(f"{path}:{where}: the headline needs one {HEADLINE_OPEN!r} line and one "
+                               f"{HEADLINE_CLOSE!r} line after it (found {len(opens)} and {len(closes)})")
+    return opens[0], closes[0]
+
+
+def readme_headline(text: str, path="README.md") -> str | None:
+    """What the README holds between its headline markers (stripped), None without the markers."""
+    span = _headline_span(text, path)
+    if span is None:
+        return None
+    return "\n".join(text.splitlines()[span[0] + 1:span[1]]).strip("\n")
+
+
+def replace_headline(text: str, block: str, path="README.md") -> str:
+    """``text`` with ``block`` between its headline markers (a blank line either side)."""
+    span = _headline_span(text, path)
+    if span is None:
+        raise ResultsFileError(f"{path}: no {HEADLINE_OPEN!r} line")
+    lines = text.splitlines(keepends=True)
+    inner = "\n" + block.strip("\n") + "\n\n"
+    return "".join(lines[:span[0] + 1]) + inner + "".join(lines[span[1]:])
+
+
+def update_readme(results_path) -> Path | None:
+    """Redraw the headline of the README beside the results file (in its folder or the one above,
+    the first that has the headline markers) from the file's paper section; returns the README's
+    path, or None when there is no such README."""
+    results = Path(results_path)
+    for folder in (results.resolve().parent, results.resolve().parent.parent):
+        readme = folder / "README.md"
+        if not readme.is_file():
+            continue
+        text = readme.read_text(encoding="utf-8")
+        if _headline_span(text, readme) is None:
+            continue
+        link = os.path.relpath(results.resolve(), folder).replace(os.sep, "/")
+        new = replace_headline(text, headline_markdown(_read(results), link), readme)
+        if new != text:
+            _atomic_write(readme, new)
+        return readme
+    return None

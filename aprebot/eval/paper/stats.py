@@ -9,6 +9,10 @@
   and the bootstrap interval of a list of values.
 - :func:`campaign_stats`: everything the paper's tables report for one campaign's result rows
   (crashed trials, rows with an ``error``, are set apart and counted, never scored).
+- :func:`mcnemar_exact` and :func:`paired_comparison`: two rows on the same trials (trial i =
+  seed + i in both), McNemar's exact test on the trials only one of them won.
+- :func:`won_of_dodgeable`: of the trials the dodgeability oracle found dodgeable, how many a
+  row won.
 """
 
 from __future__ import annotations
@@ -19,8 +23,9 @@ import numpy as np
 
 from aprebot.eval.missions.metrics import DIRECTIONS
 
-__all__ = ["Z95", "BOOTSTRAP_RESAMPLES", "BOOTSTRAP_SEED", "SCORED_KEYS", "wilson_interval", "bootstrap_mean_ci",
-           "describe", "campaign_stats"]
+__all__ = ["Z95", "BOOTSTRAP_RESAMPLES", "BOOTSTRAP_SEED", "SCORED_KEYS", "ALPHA", "CLASS_NAMES", "wilson_interval",
+           "bootstrap_mean_ci", "describe", "campaign_stats", "mcnemar_exact", "paired_comparison", "paired_verdict",
+           "dodgeable_trials", "won_of_dodgeable", "stops"]
 
 #: The standard normal quantile of a two-sided 95 % interval.
 Z95 = 1.959963984540054
@@ -30,6 +35,10 @@ BOOTSTRAP_SEED = 20250
 #: The per-trial figures averaged over successful trials (the paper's d_min m, TNL, E J), and the
 #: real-size body clearance m beside them.
 SCORED_KEYS = ("d_min_m", "tnl", "energy_j", "clearance_m")
+#: The significance level of the paired tests (two-sided).
+ALPHA = 0.05
+#: A trial's obstacle class, from the kind of its scenario's primary obstacle, in print order.
+CLASS_NAMES = {"human": "people", "ball": "balls", "stick": "sticks"}
 
 
 def wilson_interval(successes: int, trials: int, z: float = Z95) -> tuple[float, float] | None:
@@ -84,7 +93,15 @@ def _rate(successes: int, trials: int) -> dict:
             "successes": successes, "trials": trials}
 
 
-def campaign_stats(rows, resamples: int = BOOTSTRAP_RESAMPLES, seed: int = BOOTSTRAP_SEED) -> dict:
+def _class_of(row: dict, kinds: dict[str, str]) -> str:
+    """The obstacle class of a trial row: its scenario's primary kind (``kinds``: scenario name ->
+    kind) named by :data:`CLASS_NAMES`; ``other`` for a scenario the catalog does not know."""
+    kind = kinds.get(str(row.get("scenario")))
+    return "other" if kind is None else CLASS_NAMES.get(kind, kind)
+
+
+def campaign_stats(rows, resamples: int = BOOTSTRAP_RESAMPLES, seed: int = BOOTSTRAP_SEED,
+                   kinds: dict[str, str] | None = None) -> dict:
     """The paper's figures of one campaign from its result rows (dicts of
     :func:`aprebot.eval.missions.metrics.compute_metrics` keys, one per trial; a row with an ``error``
     key is a crash, counted in ``errors`` and left out of everything else).
@@ -95,7 +112,9 @@ def campaign_stats(rows, resamples: int = BOOTSTRAP_RESAMPLES, seed: int = BOOTS
     :data:`SCORED_KEYS` :func:`describe` over the SUCCESSFUL trials whose value is not None;
     ``late_triggers`` how many of those TNLs came at or after the closest approach;
     ``asr_by_direction`` ``{direction: {"asr", "ci", "successes", "trials"}}`` in the order
-    front, left, right, rear, then any other label alphabetically.
+    front, left, right, rear, then any other label alphabetically; ``asr_by_class`` the same per
+    obstacle class (people, balls, sticks, then any other: ``kinds`` maps each scenario name to
+    its primary obstacle's kind; None: no per-class figures); ``stops`` :func:`stops`.
     """
     rows = list(rows)
     scored = [r for r in rows if "error" not in r]
@@ -115,4 +134,100 @@ def campaign_stats(rows, resamples: int = BOOTSTRAP_RESAMPLES, seed: int = BOOTS
     for d in order:
         mine = [r for r in scored if str(r.get("direction")) == d]
         out["asr_by_direction"][d] = _rate(sum(bool(r.get("success")) for r in mine), len(mine))
+    out["asr_by_class"] = {}
+    if kinds is not None:
+        present = {_class_of(r, kinds) for r in scored}
+        names = list(CLASS_NAMES.values())
+        for c in [c for c in names if c in present] + sorted(present - set(names)):
+            mine = [r for r in scored if _class_of(r, kinds) == c]
+            out["asr_by_class"][c] = _rate(sum(bool(r.get("success")) for r in mine), len(mine))
+    out["stops"] = stops(scored)
     return out
+
+
+def stops(rows) -> dict:
+    """Of the contact-free trials (no ``collision``, no ``fell``; crashed rows left out), how many
+    ended ``recovered`` (settled: :func:`aprebot.eval.missions.metrics.compute_metrics`):
+    ``{"contact_free", "recovered", "share"}`` (share None over no trial)."""
+    free = [r for r in rows if "error" not in r and not r.get("collision") and not r.get("fell")]
+    k = sum(bool(r.get("recovered")) for r in free)
+    return {"contact_free": len(free), "recovered": k, "share": k / len(free) if free else None}
+
+
+# --------------------------------------------------------------------------- paired trials
+
+
+def mcnemar_exact(b: int, c: int) -> float:
+    """McNemar's exact test, two-sided: the p-value of ``b`` trials won by the first row only and
+    ``c`` by the second only, under the null that each discordant trial is a fair coin
+    (``2 * P(X <= min(b, c))``, X ~ Binomial(b + c, 1/2), capped at 1; no discordant trial: 1)."""
+    if isinstance(b, bool) or isinstance(c, bool) or int(b) != b or int(c) != c or b < 0 or c < 0:
+        raise ValueError(f"mcnemar_exact: need counts >= 0, found b={b!r}, c={c!r}")
+    b, c = int(b), int(c)
+    n = b + c
+    if n == 0:
+        return 1.0
+    tail = sum(math.comb(n, k) for k in range(min(b, c) + 1))
+    return min(1.0, 2.0 * tail / 2.0 ** n)
+
+
+def paired_verdict(net: int, p_value: float | None, alpha: float = ALPHA) -> str:
+    """``better, p < 0.05``, ``worse, p < 0.05`` (the first row against the second) or ``not
+    separated``; ``not run`` without pairs (p None)."""
+    if p_value is None:
+        return "not run"
+    if p_value < alpha and net != 0:
+        return f"{'better' if net > 0 else 'worse'}, p < {alpha:g}"
+    return "not separated"
+
+
+def _by_index(rows) -> dict[int, dict]:
+    return {int(r["index"]): r for r in rows if "index" in r}
+
+
+def paired_comparison(first_rows, second_rows, alpha: float = ALPHA) -> dict:
+    """Two campaigns on the same trials, paired by trial ``index`` (trial i = seed + i in both):
+    only the indices scored in both (no ``error``) are pairs; the others are ``unpaired``.
+
+    Returns ``{"pairs", "both_won", "both_lost", "only_first", "only_second", "net" (only_first -
+    only_second: the first's gain in trials), "p_value" (:func:`mcnemar_exact`; None without
+    pairs), "verdict" (:func:`paired_verdict`), "unpaired"}``."""
+    a, b = _by_index(first_rows), _by_index(second_rows)
+    both = sorted(i for i in set(a) & set(b) if "error" not in a[i] and "error" not in b[i])
+    wa = {i: bool(a[i].get("success")) for i in both}
+    wb = {i: bool(b[i].get("success")) for i in both}
+    only_a = sum(1 for i in both if wa[i] and not wb[i])
+    only_b = sum(1 for i in both if wb[i] and not wa[i])
+    p = mcnemar_exact(only_a, only_b) if both else None
+    return {"pairs": len(both), "both_won": sum(1 for i in both if wa[i] and wb[i]),
+            "both_lost": sum(1 for i in both if not wa[i] and not wb[i]), "only_first": only_a,
+            "only_second": only_b, "net": only_a - only_b, "p_value": p,
+            "verdict": paired_verdict(only_a - only_b, p, alpha), "unpaired": len(set(a) | set(b)) - len(both)}
+
+
+# --------------------------------------------------------------------------- the oracle's ceiling
+
+
+def dodgeable_trials(rows, delay_s: float) -> set[int]:
+    """The indices of ``rows`` (a campaign run with the dodgeability oracle) whose oracle entry is
+    applicable and dodgeable at ``delay_s`` (s after the threat's onset)."""
+    key = f"{float(delay_s):g}"  # the rows key their delays so (aprebot.eval.missions.metrics)
+    out = set()
+    for r in rows:
+        f = r.get("feasibility")
+        if "error" in r or not isinstance(f, dict) or not f.get("applicable"):
+            continue
+        if ((f.get("delays") or {}).get(key) or {}).get("dodgeable"):
+            out.add(int(r["index"]))
+    return out
+
+
+def won_of_dodgeable(rows, dodgeable: set[int] | None) -> dict:
+    """Of the ``dodgeable`` trial indices (None: the oracle did not run), how many ``rows``
+    scored and won: ``{"won", "dodgeable" (those of them this row scored), "share"}``, all None
+    when the oracle did not run."""
+    if dodgeable is None:
+        return {"won": None, "dodgeable": None, "share": None}
+    mine = {i: r for i, r in _by_index(rows).items() if i in dodgeable and "error" not in r}
+    won = sum(bool(r.get("success")) for r in mine.values())
+    return {"won": won, "dodgeable": len(mine), "share": won / len(mine) if mine else None}
