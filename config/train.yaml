@@ -117,8 +117,13 @@ train_omni_env:
   human_ttc_range_s: [1.5, 3.5]       # [s] a person's time to contact at the start
   max_episode_s: 4.5                  # [s] longest engagement
   randomise: true                     # [-] domain randomisation (mass, friction, damping, entry gait)
-  distractor_fraction: 0.0            # [-] share of the episodes with a person who is no threat in view (--distractors)
-  still_cost: 0.5                     # [-] with a distractor: cost of commanding motion, still_cost·‖a‖²
+  distractor_fraction: 0.35           # [-] share of the episodes with no threat: a person walking past or standing, or a ball at rest, in view (--distractors)
+  distractor_s: 3.0                   # [s] length of an episode with no threat
+  still_cost: 0.5                     # [-] with no threat (a distractor, or the obstacle passed): cost of commanding motion per decision, still_cost·‖a‖²
+  tail_s: 3.0                         # [s] the policy stays in control at most this long after the obstacle passed (or after max_episode_s when it never does)
+  settle_speed_m_s: 0.3               # [m/s] base speed ‖v‖ (3-D) under which the robot is still (the missions' mission.recover_speed_m_s)
+  settle_hold_s: 1.0                  # [s] still this long after the pass ends the episode, settled
+  settle_bonus: 3.0                   # [-] reward of an episode that ends settled; one that ends moving (tail_s out, a no-threat episode moving at its end) pays it
 
 # `aprebot train omni`: PPO on the point cloud through the PD-RiskNet-style encoder
 train_omni:

@@ -124,8 +124,8 @@ def add_parser(sub) -> None:
                   steps="PPO steps (40 ms decisions; default: the config's train_omni.total_steps)",
                   envs="environment processes (default one per CPU)")
     tom.add_argument("--distractors", type=float, default=None, metavar="F",
-                     help="share of the episodes with a person who is no threat in view (walking past, standing; "
-                          "default: the config's train_omni_env.distractor_fraction, 0)")
+                     help="share of the episodes with no threat in view (a person walking past or standing, a "
+                          "ball at rest; default: the config's train_omni_env.distractor_fraction, 0.35)")
     add_config_args(tom)
 
 

@@ -117,3 +117,72 @@ def test_a_distractor_rewards_standing_still():
             assert info["engagement"]["kind"] == "distractor" and not info["engagement"]["hit"]
         returns[name] = total
     assert returns["stand"] > returns["flee"] + 5.0
+
+
+def _settle_after_pass(env: OmniEnv, obs) -> np.ndarray:
+    """The oracle side step until the obstacle has passed, then a zero command."""
+    return np.zeros(2) if env.env.passed_at is not None else _oracle_side_step(env)
+
+
+@pytest.mark.integration
+def test_a_threat_episode_outlasts_the_pass_and_ends_only_when_the_robot_is_still():
+    """No stop is forced at the pass: a policy that stops ends settled, one that goes on moving
+    runs to the tail's end unsettled and earns less."""
+    cfg = OmniEnvSettings()
+    env = OmniEnv(cfg, seed=21)
+    make = lambda r, xy, yaw, c: sample_omni_engagement(r, xy, yaw, c, env.cfg, from_rad=0.0, kind="human")  # noqa: E731
+    out = {}
+    for name in ("stop", "keep_going"):
+        obs = env.reset(21, engagement=make)
+        done, total, last_speed = False, 0.0, None
+        while not done:
+            a = _settle_after_pass(env, obs) if name == "stop" else _oracle_side_step(env)
+            obs, r, done, info = env.step(a)
+            total += r
+        e, passed = info["engagement"], env.env.passed_at
+        assert not e["hit"] and not e["fallen"] and passed is not None
+        out[name] = (total, e, env.env.t, passed)
+    total, e, t_end, passed = out["stop"]
+    assert e["settled"] and e["t_settle_s"] is not None
+    assert t_end >= passed + cfg.settle_hold_s - 1e-9  # it was still for the hold after the pass
+    assert t_end < passed + cfg.tail_s
+    total_go, e_go, t_go, passed_go = out["keep_going"]
+    assert not e_go["settled"] and e_go["t_settle_s"] is None
+    assert t_go == pytest.approx(passed_go + cfg.tail_s, abs=0.05)  # the tail ran out
+    assert total > total_go + cfg.settle_bonus  # stopping pays the bonus, moving on pays it back and more
+
+
+def test_no_threat_kinds_ball_at_rest_and_standing_person_stay_put():
+    from aprebot.train.omni.env import DISTRACTOR_KINDS, sample_distractor
+
+    rng = np.random.default_rng(4)
+    base = np.array([1.0, -2.0])
+    ball = sample_distractor(rng, base, 0.3, "ball_at_rest")
+    p0, v0 = ball.state(0.0)
+    p3, v3 = ball.state(3.0)
+    assert ball.kind == "ball" and np.allclose(p0, p3) and np.allclose(v3, 0.0)
+    assert p0[2] == pytest.approx(ball.radius_m) and 0.6 <= np.linalg.norm(p0[:2] - base) <= 4.0
+    person = sample_distractor(rng, base, 0.3, "standing")
+    assert person.kind == "human" and np.allclose(person.state(2.0)[0], person.state(0.0)[0])
+    assert 1.2 <= np.linalg.norm(person.p0[:2] - base) <= 5.0
+    walker = sample_distractor(rng, base, 0.3, "walk_past")
+    u = walker.v0[:2] / np.linalg.norm(walker.v0[:2])
+    rel = base - walker.p0[:2]
+    assert 1.2 - 1e-9 <= abs(rel[0] * u[1] - rel[1] * u[0]) <= 3.0 + 1e-9  # its path misses the base
+    kinds = {sample_distractor(rng, base, 0.0).kind for _ in range(40)}
+    assert kinds == {"ball", "human"} and set(DISTRACTOR_KINDS) == {"walk_past", "standing", "ball_at_rest"}
+    with pytest.raises(ValueError, match="distractor kind 'sofa'"):
+        sample_distractor(rng, base, 0.0, "sofa")
+
+
+@pytest.mark.integration
+def test_held_out_stop_rate_tells_a_policy_that_stops_from_one_that_never_does():
+    from aprebot.train.omni.ppo import evaluate_omni
+
+    cfg = OmniEnvSettings(distractor_fraction=0.999)  # no-threat episodes only (the sampler draws below it)
+    still = evaluate_omni(lambda o: np.zeros(2), 6, seed=123, env_cfg=cfg)
+    moving = evaluate_omni(lambda o: np.array([0.0, 1.0]), 6, seed=123, env_cfg=cfg)
+    assert still["stop_rate"] == 1.0 and still["dodge_rate"] == 1.0
+    assert moving["stop_rate"] == 0.0
+    assert set(still["by_kind"]) <= {"walk_past", "standing", "ball_at_rest"}
+    assert all(v["stop_rate"] == 1.0 for v in still["by_kind"].values())

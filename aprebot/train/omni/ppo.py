@@ -128,8 +128,10 @@ def export_omni(model, path: Path, card: dict) -> Path:
 
 def evaluate_omni(act, episodes: int, seed: int = 90_000, env_cfg: OmniEnvSettings | None = None,
                   reflex: ReflexEnvSettings | None = None) -> dict:
-    """Dodge figures of ``act(obs) -> action`` on held-out engagements (seeds from ``seed``), per
-    obstacle kind."""
+    """Dodge and stop figures of ``act(obs) -> action`` on held-out episodes (seeds from ``seed``),
+    per kind (a no-threat episode's kind is its distractor's): ``dodge_rate`` the share not hit,
+    ``stop_rate`` the share of those neither hit nor fallen that ended settled (the robot still
+    for ``settle_hold_s`` after the pass; still at the end of a no-threat episode)."""
     env = OmniEnv(env_cfg or OmniEnvSettings(), seed=seed, reflex=reflex)
     rows = []
     for k in range(episodes):
@@ -139,13 +141,21 @@ def evaluate_omni(act, episodes: int, seed: int = 90_000, env_cfg: OmniEnvSettin
             obs, r, done, info = env.step(act(obs))
             total += r
         e = info["engagement"]
-        rows.append((e["kind"], e["hit"], e["fallen"], e["energy_j"], total))
-    out = {"episodes": episodes, "dodge_rate": round(1 - float(np.mean([r[1] for r in rows])), 4),
+        kind = e.get("distractor") or e["kind"]
+        rows.append((kind, e["hit"], e["fallen"], e["energy_j"], total, e.get("settled", False), e.get("t_settle_s")))
+
+    def rates(sel: list) -> dict:
+        clean = [r for r in sel if not r[1] and not r[2]]
+        t_settle = [r[6] for r in clean if r[5] and r[6] is not None]
+        return {"n": len(sel), "dodge_rate": round(1 - float(np.mean([r[1] for r in sel])), 4),
+                "stop_rate": round(float(np.mean([r[5] for r in clean])), 4) if clean else None,
+                "t_settle_s_median": round(float(np.median(t_settle)), 3) if t_settle else None}
+
+    out = {"episodes": episodes, **{k: v for k, v in rates(rows).items() if k != "n"},
            "falls": int(sum(r[2] for r in rows)), "energy_j_mean": round(float(np.mean([r[3] for r in rows])), 2),
            "return_mean": round(float(np.mean([r[4] for r in rows])), 3), "by_kind": {}}
     for kind in sorted({r[0] for r in rows}):
-        sel = [r for r in rows if r[0] == kind]
-        out["by_kind"][kind] = {"n": len(sel), "dodge_rate": round(1 - float(np.mean([r[1] for r in sel])), 4)}
+        out["by_kind"][kind] = rates([r for r in rows if r[0] == kind])
     return out
 
 
@@ -206,8 +216,12 @@ def train_omni(out_dir: Path, cfg: OmniTrainSettings, *, model_path: Path, env_c
 
 def _write_card(path: Path, card: dict) -> None:
     h = card["held_out"]
-    rows = "\n".join(f"| {name} | {r['dodge_rate']:.3f} | "
-                     + ", ".join(f"{k} {v['dodge_rate']:.2f} (n={v['n']})" for k, v in r["by_kind"].items())
+    def pct(x) -> str:
+        return "—" if x is None else f"{x:.2f}"
+
+    rows = "\n".join(f"| {name} | {r['dodge_rate']:.3f} | {pct(r.get('stop_rate'))} | "
+                     + ", ".join(f"{k} {v['dodge_rate']:.2f} / {pct(v.get('stop_rate'))} (n={v['n']})"
+                                 for k, v in r["by_kind"].items())
                      + f" | {r['falls']} | {r['energy_j_mean']} |" for name, r in h.items())
     c = card["config"]
     st = card.get("stages", [])
@@ -224,17 +238,23 @@ this project's CPU budget; it is a baseline for the paper's Table I, not the aut
 {stages}
 - Environment: `aprebot.train.omni.env.OmniEnv` — the reflex environment's Go2 with the walking policy,
   balls, sticks and walking people from any direction, domain randomisation of mass, friction and
-  joint damping; a reduced LiDAR pattern ({card['env']['rays']} random rays per 20 Hz frame over the MID-360's
+  joint damping; episodes outlast the engagement (the policy in control until the robot is still
+  {card['env']['settle_hold_s']} s after the pass, at most {card['env']['tail_s']} s), and
+  {100 * card['env']['distractor_fraction']:.0f} % have no threat (a person walking past or standing, a ball at rest,
+  {card['env']['distractor_s']} s, moving costs); a reduced LiDAR pattern ({card['env']['rays']} random rays per 20 Hz frame over the MID-360's
   field of view, analytic hits on the obstacle). Evaluation in the missions uses the full simulated MID-360.
 - Policy: PD-RiskNet-style encoder (proximal {K_PROX} points by farthest-point sampling, distal {K_DIST} by
   sorted subsampling, frames at lags {list(HISTORY_LAGS_S)} s, per-point MLP width {c['width']}, history
   code {c['code']}) + MLP {c['hidden']}×{c['hidden']}; action: planar body velocity (vx, vy) in
   [-1, 1] × {card['env']['max_speed_m_s']} m/s, sent to the walking policy. Features version {card['features_version']}.
 
-Held out ({h['omni']['episodes']} engagements, seeds 90000+), same environment:
+Held out ({h['omni']['episodes']} episodes, seeds 90000+), same environment: the dodge rate is the share
+not hit; the stop rate the share of those neither hit nor fallen that ended settled (still for
+{card['env']['settle_hold_s']} s after the pass, within {card['env']['tail_s']} s of it; still at the end of a
+no-threat episode). By kind: dodge / stop.
 
-| policy | dodge rate | by kind | falls | energy (J) |
-|---|---|---|---|---|
+| policy | dodge rate | stop rate | by kind | falls | energy (J) |
+|---|---|---|---|---|---|
 {rows}
 
 Learning curve: `omni_curve.png`.

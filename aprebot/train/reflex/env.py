@@ -174,6 +174,10 @@ class ReflexEnv:
         self._geoms = {k: int(m.geom(k).id) for k in ("ball", "stick", "human")}
         #: called after every control tick (the Omni environment's LiDAR samples there)
         self.tick_hook = None
+        #: True: an episode ends once the obstacle has passed (or at ``max_episode_s``), the robot
+        #: walked to a stop 0.5 s by the environment. False (the Omni environment): it never ends
+        #: there; ``passed_at`` (s) records the pass and the caller ends the episode.
+        self.end_at_pass = True
         self._robot_geom = np.zeros(m.ngeom, dtype=bool)
         self._robot_geom[sorted(self.go2.robot_geom_ids)] = True
         self._hulls = [g for g in range(m.ngeom) if m.geom(g).name.startswith(HULL_PREFIX)]
@@ -407,6 +411,9 @@ class ReflexEnv:
             r_safe, done = -10.0, True
         elif self.fallen:
             r_rec, done = -10.0, True
+        elif not self.end_at_pass:
+            if self.passed_at is None and self._passed():
+                self.passed_at = self.t  # the caller (the Omni environment) decides when it ends
         elif self._passed() or self.t >= cfg.max_episode_s:
             # the engagement is over: walk 0.5 s more to see the robot recover
             self.loco.set_command(0.0, 0.0, 0.0)

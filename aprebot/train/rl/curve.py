@@ -26,6 +26,8 @@ def plot_curve(curve: list, path: Path, *, title: str, xlabel: str, skills: bool
     ax[0].plot(steps, [c["fall_rate"] for c in curve], label="fall rate")
     if skills:
         ax[0].plot(steps, [c["skill_rate"] for c in curve], label="skill used")
+    if any("stop_rate" in c for c in curve):
+        ax[0].plot(steps, [c.get("stop_rate", np.nan) for c in curve], label="stop rate (not hit)")
     ax[0].set_xlabel(xlabel)
     ax[0].set_ylim(0, 1)
     ax[0].legend()

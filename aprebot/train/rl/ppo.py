@@ -82,7 +82,8 @@ def ppo_learn(out_dir: Path, cfg, fns, build_model, *, normalize: bool, say=prin
                 self.sim[i] = info.get("sim_s_total", 0.0)
                 if "engagement" in info:
                     e = info["engagement"]
-                    self.eps.append({"hit": e["hit"], "fallen": e["fallen"], "skills": len(e["skills"])})
+                    self.eps.append({"hit": e["hit"], "fallen": e["fallen"], "skills": len(e["skills"]),
+                                     **({"settled": bool(e["settled"])} if "settled" in e else {})})
             return self.wall0 + time.time() - self.t0 < cfg.budget_s
 
         def _on_rollout_end(self) -> None:
@@ -94,6 +95,10 @@ def ppo_learn(out_dir: Path, cfg, fns, build_model, *, normalize: bool, say=prin
                     "dodge_rate": round(1 - float(np.mean([e["hit"] for e in self.eps])), 4),
                     "fall_rate": round(float(np.mean([e["fallen"] for e in self.eps])), 4),
                     "skill_rate": round(float(np.mean([e["skills"] for e in self.eps])), 3),
+                    # the share of the episodes neither hit nor fallen that ended settled (the Omni env's)
+                    **({"stop_rate": round(float(np.mean(stops)), 4)} if (stops := [
+                        e["settled"] for e in self.eps if "settled" in e and not e["hit"] and not e["fallen"]])
+                       else {}),
                     "reward_mean": round(float(np.mean(self.model.ep_info_buffer and
                                                        [e["r"] for e in self.model.ep_info_buffer] or [0.0])), 3)})
                 self.eps = []
@@ -110,7 +115,8 @@ def ppo_learn(out_dir: Path, cfg, fns, build_model, *, normalize: bool, say=prin
             prog_path.write_text(json.dumps(progress, indent=1))
             if progress["curve"]:
                 c = progress["curve"][-1]
-                say(f"{c['steps']} steps, {wall / 60:.1f} min: dodge {c['dodge_rate']:.2f}, falls {c['fall_rate']:.2f}")
+                say(f"{c['steps']} steps, {wall / 60:.1f} min: dodge {c['dodge_rate']:.2f}, falls {c['fall_rate']:.2f}"
+                    + (f", stop {c['stop_rate']:.2f}" if "stop_rate" in c else ""))
 
     cb = Progress()
     remaining = max(cfg.total_steps - model.num_timesteps, 0)
