@@ -66,8 +66,10 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, fields
 
-import mujoco
 import numpy as np
+
+# mujoco is imported where the model is touched, never at import: the spec and its error are read
+# by the CLI's error handling, which must not need a working MuJoCo (a bad MUJOCO_GL is its own error)
 
 __all__ = ["DynamicsSpec", "DynamicsSpecError", "DYNAMICS_KEYS", "DYNAMICS_SECTION", "PAYLOAD_SIZE_M",
            "perturb_model", "payload_inertia", "JointDelay", "CommandDelay"]
@@ -214,6 +216,8 @@ def payload_inertia(mass_kg: float, size_m=PAYLOAD_SIZE_M) -> np.ndarray:
 
 def _body_inertia_tensor(model: mujoco.MjModel, body: int) -> np.ndarray:
     """The body's inertia tensor (3, 3) kg·m² about its centre of mass, in the body frame."""
+    import mujoco
+
     R = np.zeros(9)
     mujoco.mju_quat2Mat(R, model.body_iquat[body])
     R = R.reshape(3, 3)
@@ -228,6 +232,8 @@ def _shift(mass: float, d: np.ndarray) -> np.ndarray:
 def _trunk_top_z_m(model: mujoco.MjModel, go2) -> float:
     """The height (m, body frame) of the trunk's top: its body hull's highest vertex, else the
     highest point of the base body's collision geoms' bounding boxes."""
+    import mujoco
+
     from aprebot_sim.world.go2 import BASE_BODY, HULL_PREFIX
 
     base = go2.base_body_id
@@ -244,6 +250,8 @@ def _trunk_top_z_m(model: mujoco.MjModel, go2) -> float:
 
 
 def _apply_payload(model: mujoco.MjModel, go2, mass_kg: float) -> dict:
+    import mujoco
+
     b = go2.base_body_id
     m0, c0 = float(model.body_mass[b]), model.body_ipos[b].copy()
     top = _trunk_top_z_m(model, go2)
@@ -299,6 +307,8 @@ def perturb_model(model: mujoco.MjModel, spec: DynamicsSpec) -> dict:
     what was derived (``payload_com_m`` (3,) m body frame, ``base_mass_kg``), {} for none; a
     spec without these changes leaves the model untouched. The delays are not model fields:
     :class:`JointDelay`, :class:`CommandDelay` and the robot's sensor queues."""
+    import mujoco
+
     from aprebot_sim.world.go2 import Go2
 
     if not (spec.friction > 0.0 or spec.payload_kg > 0.0 or spec.motor_strength != 1.0):
