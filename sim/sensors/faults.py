@@ -44,6 +44,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from aprebot_sim.world.spec_text import SpecText, parse_pairs
+
 __all__ = ["FaultSpec", "FaultSpecError", "FAULT_KEYS", "FaultInjector", "blackout_window_s", "NOISE_ATTRS", "Delay"]
 
 
@@ -68,7 +70,7 @@ def _allowed(key: str) -> str:
 
 
 @dataclass(frozen=True)
-class FaultSpec:
+class FaultSpec(SpecText):
     """The faults of a trial (defaults: none). ``lidar_drop``, ``camera_drop``: probability a
     frame is lost, [0, 1); ``latency_s``: delivery delay (s), [0, 1]; ``noise_scale``: factor on
     every sensor noise σ, [0, 20]; ``odom_drift_m_s``: odometry position drift speed (m/s),
@@ -97,42 +99,7 @@ class FaultSpec:
         """The spec of ``KEY=VALUE[,KEY=VALUE...]`` (blank: no faults). Unknown keys, a missing
         '=', a key given twice, a value that is not a finite number or is out of its range each
         raise :class:`FaultSpecError` with one line naming the key and value."""
-        text = str(text).strip()
-        vals: dict[str, float] = {}
-        if not text:
-            return FaultSpec()
-        for part in (p.strip() for p in text.split(",")):
-            if not part:
-                raise FaultSpecError(f"--faults: empty entry in {text!r} (expected KEY=VALUE[,KEY=VALUE...])")
-            key, sep, value = (s.strip() for s in part.partition("="))
-            if key not in FAULT_KEYS:
-                raise FaultSpecError(f"--faults: unknown fault {key!r}; known: {', '.join(FAULT_KEYS)}")
-            if not sep or not value:
-                raise FaultSpecError(f"--faults: {key} needs a value, as {key}=VALUE (allowed: {_allowed(key)})")
-            if key in vals:
-                raise FaultSpecError(f"--faults: {key} is given twice in {text!r}")
-            try:
-                number = float(value)
-            except ValueError:
-                raise FaultSpecError(f"--faults: {key}={value!r} is not a number "
-                                     f"(allowed: {_allowed(key)})") from None
-            if not math.isfinite(number):
-                raise FaultSpecError(f"--faults: {key}={value} is not a finite number (allowed: {_allowed(key)})")
-            vals[key] = number
-        return FaultSpec(**vals)
-
-    def changed(self) -> dict:
-        """The keys that differ from their defaults, with their values, in field order."""
-        return {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) != f.default}
-
-    def to_text(self) -> str:
-        """The canonical text of the changed keys (field order, ``%g`` values; '' for no fault):
-        ``FaultSpec.parse(s.to_text()) == s`` up to ``%g`` rounding."""
-        return ",".join(f"{k}={v:g}" for k, v in self.changed().items())
-
-    def slug(self) -> str:
-        """A filesystem-safe tag of :meth:`to_text` (for folder names)."""
-        return self.to_text().replace(",", "_").replace("=", "")
+        return FaultSpec(**parse_pairs(text, FAULT_KEYS, _allowed, FaultSpecError, "--faults", noun="fault"))
 
     def __bool__(self) -> bool:
         return bool(self.changed())

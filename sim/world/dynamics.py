@@ -68,6 +68,8 @@ from dataclasses import dataclass, fields
 
 import numpy as np
 
+from aprebot_sim.world.spec_text import SpecText, parse_pairs
+
 # mujoco is imported where the model is touched, never at import: the spec and its error are read
 # by the CLI's error handling, which must not need a working MuJoCo (a bad MUJOCO_GL is its own error)
 
@@ -102,7 +104,7 @@ def _allowed(key: str) -> str:
 
 
 @dataclass(frozen=True)
-class DynamicsSpec:
+class DynamicsSpec(SpecText):
     """The dynamics perturbation of a trial (defaults: none). ``friction``: the robot's sliding
     friction against the floor, (0, 3] (0: the model's own); ``payload_kg``: a payload on the
     trunk (kg), [0, 15]; ``motor_strength``: factor on every joint motor's torque, (0, 2];
@@ -136,31 +138,10 @@ class DynamicsSpec:
         a key given twice, a value that is not a finite number or is out of its range (an
         explicit ``friction=0`` too) each raise :class:`DynamicsSpecError` with one line naming
         the key and value."""
-        text = str(text).strip()
-        vals: dict[str, float] = {}
-        if not text:
-            return DynamicsSpec()
-        for part in (p.strip() for p in text.split(",")):
-            if not part:
-                raise DynamicsSpecError(f"--dynamics: empty entry in {text!r} (expected KEY=VALUE[,KEY=VALUE...])")
-            key, sep, value = (s.strip() for s in part.partition("="))
-            if key not in DYNAMICS_KEYS:
-                raise DynamicsSpecError(f"--dynamics: unknown key {key!r}; known: {', '.join(DYNAMICS_KEYS)}")
-            if not sep or not value:
-                raise DynamicsSpecError(f"--dynamics: {key} needs a value, as {key}=VALUE (allowed: {_allowed(key)})")
-            if key in vals:
-                raise DynamicsSpecError(f"--dynamics: {key} is given twice in {text!r}")
-            try:
-                number = float(value)
-            except ValueError:
-                raise DynamicsSpecError(f"--dynamics: {key}={value!r} is not a number "
-                                        f"(allowed: {_allowed(key)})") from None
-            if not math.isfinite(number):
-                raise DynamicsSpecError(f"--dynamics: {key}={value} is not a finite number (allowed: {_allowed(key)})")
-            if key == "friction" and number == 0.0:
-                raise DynamicsSpecError(f"--dynamics: friction=0 is out of range (allowed: {_allowed(key)}; "
-                                        "leave it out for the model's own)")
-            vals[key] = number
+        vals = parse_pairs(text, DYNAMICS_KEYS, _allowed, DynamicsSpecError, "--dynamics")
+        if vals.get("friction") == 0.0:
+            raise DynamicsSpecError(f"--dynamics: friction=0 is out of range (allowed: {_allowed('friction')}; "
+                                    "leave it out for the model's own)")
         return DynamicsSpec(**vals)
 
     @staticmethod
@@ -184,19 +165,6 @@ class DynamicsSpec:
     def values(self) -> dict:
         """Every key with its value, in field order."""
         return {f.name: getattr(self, f.name) for f in fields(self)}
-
-    def changed(self) -> dict:
-        """The keys that differ from their defaults, with their values, in field order."""
-        return {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) != f.default}
-
-    def to_text(self) -> str:
-        """The canonical text of the changed keys (field order, ``%g`` values; '' for none):
-        ``DynamicsSpec.parse(s.to_text()) == s`` up to ``%g`` rounding."""
-        return ",".join(f"{k}={v:g}" for k, v in self.changed().items())
-
-    def slug(self) -> str:
-        """A filesystem-safe tag of :meth:`to_text` (for folder names)."""
-        return self.to_text().replace(",", "_").replace("=", "")
 
     def __bool__(self) -> bool:
         return bool(self.changed())
