@@ -46,7 +46,7 @@ from pathlib import Path
 
 from aprebot.eval.missions.metrics import summarize, summarize_feasibility
 
-__all__ = ["CampaignError", "run_campaign", "read_results", "read_rows", "check_trial_row", "campaign_identity",
+__all__ = ["CampaignError", "run_campaign", "read_results", "read_rows", "check_trial_row", "campaign_identity", "oracle_identity",
            "open_campaign", "pending_trials", "run_jobs", "shared_workers", "trials_per_min", "worker_config"]
 
 
@@ -307,6 +307,16 @@ def _run_one(job: dict) -> dict:
                 "trace": traceback.format_exc(limit=4)}
 
 
+def oracle_identity(config, delays_s) -> dict:
+    """The dodgeability oracle's part of a campaign's identity: its delays (s, sorted, unique)
+    and its reference set's name and sha256 (:func:`aprebot.eval.missions.trial.feasibility_set`;
+    a set that cannot be used raises)."""
+    from aprebot.eval.missions.trial import feasibility_set
+
+    name, sha = feasibility_set(config)
+    return {"delays_s": sorted({float(d) for d in delays_s}), "primitives": name, "set_sha256": sha[:16]}
+
+
 def run_campaign(*, suite: str, trials: int, base_seed: int, workers: int, perception: str | None, tree: str,
                  config, config_files=(), sets=(), out_dir: str, keep_logs: bool = False,
                  stream=None, method: str = "aprebot", faults: str | None = None, ray: str | None = None,
@@ -327,11 +337,8 @@ def run_campaign(*, suite: str, trials: int, base_seed: int, workers: int, perce
     dynamics = _dynamics_text(dynamics)  # a bad spec fails before any folder is made
     extra = {} if dynamics is None else {"dynamics": dynamics}
     if feasibility is not None:
-        from aprebot.eval.missions.trial import feasibility_set
-
         feasibility = sorted({float(d) for d in feasibility})
-        name, sha = feasibility_set(config)  # a set that cannot be used fails before any folder is made
-        extra["feasibility"] = {"delays_s": feasibility, "primitives": name, "set_sha256": sha[:16]}
+        extra["feasibility"] = oracle_identity(config, feasibility)  # a bad set fails before any folder is made
     identity = campaign_identity(suite=suite, base_seed=base_seed, perception=perception, tree=tree,
                                  config=config, method=method, faults=faults, **extra)
     out = open_campaign(out_dir, identity)

@@ -176,17 +176,11 @@ def _campaign(row: PaperRow, opts: PaperOptions, folder: Path, trials: int, faul
 
 def _identity(row: PaperRow, opts: PaperOptions) -> dict:
     """The identity :func:`run_campaign` writes for the row's own campaign (its oracle included)."""
-    from aprebot.eval.missions.campaign import campaign_identity
+    from aprebot.eval.missions.campaign import campaign_identity, oracle_identity
     from aprebot.methods import method_perception
 
     cfg, _, tree = _row_setup(row, opts)
-    extra = {}
-    if row.feasibility is not None:  # as run_campaign(feasibility=...) puts it
-        from aprebot.eval.missions.trial import feasibility_set
-
-        name, sha = feasibility_set(cfg)
-        extra["feasibility"] = {"delays_s": sorted({float(d) for d in row.feasibility}), "primitives": name,
-                                "set_sha256": sha[:16]}
+    extra = {} if row.feasibility is None else {"feasibility": oracle_identity(cfg, row.feasibility)}
     return campaign_identity(suite=opts.suite, base_seed=opts.seed,
                              perception=method_perception(row.method, row.perception), tree=tree, config=cfg,
                              method=row.method, faults=None, **extra)
